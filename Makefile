@@ -1,0 +1,54 @@
+# berth: two commands on a fresh clone — `make demo` and `make test`.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+DEV_STAMP := $(VENV)/.installed-dev
+
+.PHONY: demo test test-slow check lint typecheck sysdeps clean bench
+
+# open3d's wheel links libusb-1.0 and libgomp; install them when we can, else say how.
+sysdeps:
+	@if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing libusb-1.0-0 (open3d needs it)"; \
+	    (apt-get install -y -qq libusb-1.0-0 >/dev/null 2>&1 || (apt-get update -qq && apt-get install -y -qq libusb-1.0-0 >/dev/null)); \
+	  else echo "berth needs libusb-1.0 for open3d: run  sudo apt-get install libusb-1.0-0"; exit 1; fi; \
+	fi
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(MAKE) sysdeps
+	$(BIN)/pip install -q -e '.[opencv]'
+	touch $@
+
+$(DEV_STAMP): pyproject.toml | $(BIN)/python
+	$(MAKE) sysdeps
+	$(BIN)/pip install -q -e '.[opencv,dev]'
+	touch $@ $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/berth demo
+
+test: $(DEV_STAMP) check
+	$(BIN)/pytest -q
+
+test-slow: $(DEV_STAMP)
+	$(BIN)/pytest -q -m slow
+
+lint: $(DEV_STAMP)
+	$(BIN)/ruff check slam tags control planning tools tests
+
+typecheck: $(DEV_STAMP)
+	$(BIN)/mypy
+
+check: lint typecheck
+
+bench: $(STAMP)
+	$(BIN)/berth bench tags --json
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,169 @@
+"""Array aliases and the typed records that flow between berth's packages.
+
+Every record carries `stamp_ns` (integer nanoseconds) and SI units. Poses are
+`gtsam.Pose3` and their names carry the frames (`T_map_base`: base_link in map).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+"""Any float64 array."""
+Vec3 = npt.NDArray[np.float64]
+"""Shape (3,)."""
+Mat3 = npt.NDArray[np.float64]
+"""Shape (3, 3)."""
+Corners = npt.NDArray[np.float64]
+"""Shape (4, 2): a tag's corners in pixels, official AprilTag order (see tags.frames)."""
+Image = npt.NDArray[np.uint8]
+"""An image, HxW (mono) or HxWx3 (BGR)."""
+
+Pose3 = Any
+"""`gtsam.Pose3` (gtsam ships no type stubs)."""
+
+
+@dataclass(frozen=True)
+class ImuSample:
+    """One IMU reading in the IMU frame.
+
+    Attributes:
+        stamp_ns: time, ns.
+        accel_mps2: specific force (includes gravity: +9.81 up when at rest), m/s^2.
+        gyro_radps: angular rate, rad/s.
+    """
+
+    stamp_ns: int
+    accel_mps2: Vec3
+    gyro_radps: Vec3
+
+
+@dataclass(frozen=True)
+class GpsFix:
+    """One GNSS fix (WGS-84).
+
+    Attributes:
+        stamp_ns: time, ns.
+        latitude_deg, longitude_deg: degrees.
+        altitude_m: metres above the ellipsoid.
+        position_covariance_m2: 3x3 ENU covariance, m^2 (NaN where unknown).
+    """
+
+    stamp_ns: int
+    latitude_deg: float
+    longitude_deg: float
+    altitude_m: float
+    position_covariance_m2: Mat3
+
+
+@dataclass(frozen=True)
+class TruthPose:
+    """An externally measured pose of base_link in map (drone ground truth)."""
+
+    stamp_ns: int
+    T_map_base: Pose3
+
+
+@dataclass(frozen=True)
+class ImageFrame:
+    """One camera frame; `image` is decoded lazily by the source when `encoded` is set.
+
+    Attributes:
+        stamp_ns: exposure time, ns.
+        image: decoded pixels (HxW mono or HxWx3 BGR), or None if not yet decoded.
+        encoded: compressed bytes (JPEG/PNG) when the source carried a CompressedImage.
+        frame_id: the message's frame id.
+    """
+
+    stamp_ns: int
+    image: Image | None
+    encoded: bytes | None = None
+    frame_id: str = ""
+
+
+@dataclass(frozen=True)
+class CameraInfo:
+    """Camera intrinsics in ROS camera_info terms.
+
+    Attributes:
+        width, height: image size, px.
+        K: 3x3 intrinsic matrix, px.
+        D: distortion coefficients (length by model).
+        distortion_model: `plumb_bob`, `rational_polynomial` or `equidistant`.
+        frame_id: optical frame id.
+    """
+
+    width: int
+    height: int
+    K: Mat3
+    D: FloatArray
+    distortion_model: str
+    frame_id: str = "csi_cam_0_optical"
+
+
+@dataclass(frozen=True)
+class TagCornerDetection:
+    """A tag found by some detector: id and its 4 corners in pixels (official order)."""
+
+    tag_id: int
+    corners_px: Corners
+    family: str = "tag36h11"
+    hamming: int = 0
+    decision_margin: float = float("nan")
+
+
+@dataclass(frozen=True)
+class TagPoseDetection:
+    """A tag pose reported by a detector such as ar_track_alvar: T_cam_tag per tag."""
+
+    tag_id: int
+    T_cam_tag: Pose3
+    confidence: float = float("nan")
+
+
+@dataclass(frozen=True)
+class TagDetections:
+    """Precomputed detections for one frame, as carried in a bag.
+
+    Exactly one of `corners` / `poses` is usually non-empty: apriltag_msgs carries
+    corners, ar_track_alvar_msgs carries poses.
+    """
+
+    stamp_ns: int
+    corners: tuple[TagCornerDetection, ...] = ()
+    poses: tuple[TagPoseDetection, ...] = ()
+    frame_id: str = ""
+
+
+@dataclass(frozen=True)
+class StateEstimate:
+    """What the estimator hands to control and sinks: a plain record, no gtsam graph.
+
+    Attributes:
+        stamp_ns: time of the estimate, ns.
+        T_map_base: pose of base_link in map.
+        velocity_map_mps: base_link velocity in map, m/s.
+        angular_velocity_base_radps: body rate in base_link, rad/s.
+        covariance: 6x6 pose covariance (rotation then translation, gtsam's tangent order).
+        lost: True when no tag has been accepted for longer than the configured time.
+    """
+
+    stamp_ns: int
+    T_map_base: Pose3
+    velocity_map_mps: Vec3
+    angular_velocity_base_radps: Vec3
+    covariance: FloatArray = field(default_factory=lambda: np.full((6, 6), np.nan))
+    lost: bool = False
+
+
+@dataclass(frozen=True)
+class ThrustCommand:
+    """Throttle command for the two thrusters, each in [-1, 1] (fraction of full)."""
+
+    stamp_ns: int
+    left: float
+    right: float

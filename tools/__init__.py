@@ -1,0 +1,1 @@
+"""Everything a person runs: the `berth` CLI and one subpackage per job."""

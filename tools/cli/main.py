@@ -1,0 +1,65 @@
+"""Entry point of the `berth` command: dispatch to a verb, print known errors as one line.
+
+Verbs are registered here by module path and imported only when run, so `berth --help`
+stays instant. Each verb module defines `build_parser() -> argparse.ArgumentParser` and
+`main(argv) -> int`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Sequence
+
+# name -> (module, one-line summary). Keep alphabetical.
+VERBS: dict[str, tuple[str, str]] = {
+}
+
+USAGE = """usage: berth VERB [options]   (berth VERB --help for each)
+
+berth: localization and docking for small underactuated boats.
+
+verbs:
+{verbs}
+
+example:
+  berth dock-sim --start 2.0,1.0,3.14 --out out/dock
+"""
+
+
+def _usage() -> str:
+    width = max((len(name) for name in VERBS), default=4)
+    lines = [f"  {name:<{width}}  {summary}" for name, (_, summary) in sorted(VERBS.items())]
+    return USAGE.format(verbs="\n".join(lines))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run `berth` with `argv` (default: sys.argv[1:]) and return the exit code."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help"):
+        sys.stdout.write(_usage())
+        return 0 if args else 2
+    if args[0] == "--version":
+        from importlib.metadata import version
+
+        print(f"berth {version('berth')}")
+        return 0
+    name = args[0]
+    if name not in VERBS:
+        sys.stderr.write(f"berth: error: unknown verb {name!r}; run `berth --help`\n")
+        return 2
+    from tags.errors import BerthError
+
+    module = importlib.import_module(VERBS[name][0])
+    try:
+        return int(module.main(args[1:]))
+    except BerthError as exc:
+        sys.stderr.write(f"berth: error: {exc}\n")
+        return 1
+    except KeyboardInterrupt:
+        sys.stderr.write("berth: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
