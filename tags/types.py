@@ -167,3 +167,72 @@ class ThrustCommand:
     stamp_ns: int
     left: float
     right: float
+
+
+@dataclass(frozen=True)
+class TagPoseSolution:
+    """One IPPE solution for a tag: its pose in the camera and how well it reprojects.
+
+    Attributes:
+        T_cam_tag: tag frame in the camera optical frame.
+        reprojection_rms_px: RMS corner reprojection error through the real lens, px.
+    """
+
+    T_cam_tag: Pose3
+    reprojection_rms_px: float
+
+
+@dataclass(frozen=True)
+class TagObservation:
+    """A detected tag with both planar-pose (IPPE) solutions, best first.
+
+    Attributes:
+        stamp_ns: frame time, ns.
+        tag_id: family id.
+        corners_px: 4x2 corners in raw (distorted) pixels, official AprilTag order,
+            OpenCV pixel convention (centre of the top-left pixel at (0, 0)).
+        size_m: black-square side used for the pose, m.
+        solutions: the IPPE solutions sorted by reprojection error (1 or 2).
+        decision_margin: detector confidence (NaN when unknown).
+        hamming: corrected bit errors.
+    """
+
+    stamp_ns: int
+    tag_id: int
+    corners_px: Corners
+    size_m: float
+    solutions: tuple[TagPoseSolution, ...]
+    decision_margin: float = float("nan")
+    hamming: int = 0
+
+    @property
+    def best(self) -> TagPoseSolution:
+        """The solution with the lowest reprojection error."""
+        return self.solutions[0]
+
+    @property
+    def ambiguity_ratio(self) -> float:
+        """Best over second-best reprojection error (TagSLAM gates flips at 0.3).
+
+        Near 1 the two branches are indistinguishable; 0 when there is one solution.
+        """
+        if len(self.solutions) < 2:
+            return 0.0
+        second = self.solutions[1].reprojection_rms_px
+        return float(self.solutions[0].reprojection_rms_px / second) if second > 0 else 1.0
+
+    @property
+    def range_m(self) -> float:
+        """Distance from the camera to the tag centre (best solution), m."""
+        return float(np.linalg.norm(self.best.T_cam_tag.translation()))
+
+    @property
+    def viewing_angle_rad(self) -> float:
+        """Angle between the tag normal and the line of sight (best solution), rad.
+
+        0 when the camera looks straight at the tag.
+        """
+        T = self.best.T_cam_tag
+        normal_cam = T.rotation().matrix()[:, 2]
+        to_camera = -np.asarray(T.translation()) / max(self.range_m, 1e-12)
+        return float(np.arccos(np.clip(normal_cam @ to_camera, -1.0, 1.0)))

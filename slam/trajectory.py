@@ -1,0 +1,131 @@
+"""Stamped 3-D trajectories and the TUM file format (`t x y z qx qy qz qw`, seconds)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from slam.errors import TrajectoryError
+from tags.frames import pose3_from_tq, quat_xyzw_from_rot
+from tags.types import FloatArray, Pose3
+from tags.yamlio import atomic_write_text
+
+__all__ = ["Trajectory", "read_tum", "write_tum"]
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Poses of one frame in another over time (e.g. base_link in map).
+
+    Attributes:
+        stamps_ns: (N,) int64, strictly increasing, ns.
+        positions_xyz: (N, 3) translations, m.
+        orientations_quat_xyzw: (N, 4) unit quaternions (qx, qy, qz, qw).
+    """
+
+    stamps_ns: npt.NDArray[np.int64]
+    positions_xyz: FloatArray
+    orientations_quat_xyzw: FloatArray
+
+    def __post_init__(self) -> None:
+        n = len(self.stamps_ns)
+        if self.positions_xyz.shape != (n, 3) or self.orientations_quat_xyzw.shape != (n, 4):
+            raise TrajectoryError(
+                f"trajectory arrays disagree: {n} stamps, positions {self.positions_xyz.shape},"
+                f" orientations {self.orientations_quat_xyzw.shape}")
+
+    def __len__(self) -> int:
+        return len(self.stamps_ns)
+
+    @property
+    def stamps_s(self) -> FloatArray:
+        """Stamps in seconds (float64)."""
+        return np.asarray(self.stamps_ns, dtype=np.float64) * 1e-9
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last pose, s."""
+        return float((self.stamps_ns[-1] - self.stamps_ns[0]) * 1e-9) if len(self) else 0.0
+
+    def pose(self, index: int) -> Pose3:
+        """Return pose `index` as a `gtsam.Pose3`."""
+        return pose3_from_tq(self.positions_xyz[index], self.orientations_quat_xyzw[index])
+
+    def poses(self) -> list[Pose3]:
+        """Return all poses as `gtsam.Pose3`."""
+        return [self.pose(i) for i in range(len(self))]
+
+    @classmethod
+    def from_poses(cls, stamps_ns: Sequence[int] | npt.NDArray[np.int64],
+                   poses: Iterable[Pose3]) -> Trajectory:
+        """Build a trajectory from stamps (ns) and `gtsam.Pose3` poses."""
+        plist = list(poses)
+        positions = np.array([np.asarray(p.translation()) for p in plist]).reshape(-1, 3)
+        quats = np.array([quat_xyzw_from_rot(p.rotation().matrix()) for p in plist]).reshape(-1, 4)
+        return cls(np.asarray(stamps_ns, dtype=np.int64), positions, quats)
+
+    def slice(self, mask: npt.NDArray[np.bool_]) -> Trajectory:
+        """Return the poses where `mask` is True."""
+        return Trajectory(self.stamps_ns[mask], self.positions_xyz[mask],
+                          self.orientations_quat_xyzw[mask])
+
+
+def read_tum(path: str | Path) -> Trajectory:
+    """Read a TUM trajectory file (`t x y z qx qy qz qw` per line; `#` comments).
+
+    Rows are sorted by time; exact duplicate stamps keep the first.
+
+    Raises:
+        TrajectoryError: naming the file and line of the first malformed row.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise TrajectoryError(f"{p}: cannot read ({exc.strerror or exc})") from exc
+    rows: list[list[float]] = []
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if not stripped or stripped.startswith("#"):
+            continue
+        parts = stripped.replace(",", " ").split()
+        if len(parts) != 8:
+            raise TrajectoryError(f"{p}: line {lineno}: expected 8 columns "
+                                  f"(t x y z qx qy qz qw), got {len(parts)}")
+        try:
+            values = [float(v) for v in parts]
+        except ValueError as exc:
+            raise TrajectoryError(f"{p}: line {lineno}: not a number ({exc})") from exc
+        if not all(math.isfinite(v) for v in values):
+            raise TrajectoryError(f"{p}: line {lineno}: NaN or infinite value")
+        rows.append(values)
+    if not rows:
+        raise TrajectoryError(f"{p}: no poses")
+    data = np.array(rows)
+    stamps_ns = np.round(data[:, 0] * 1e9).astype(np.int64)
+    order = np.argsort(stamps_ns, kind="stable")
+    stamps_ns, data = stamps_ns[order], data[order]
+    keep = np.concatenate([[True], np.diff(stamps_ns) > 0])
+    quats = data[keep, 4:8]
+    norms = np.linalg.norm(quats, axis=1, keepdims=True)
+    if np.any(norms < 1e-9):
+        raise TrajectoryError(f"{p}: a quaternion has zero norm")
+    return Trajectory(stamps_ns[keep], data[keep, 1:4], quats / norms)
+
+
+def write_tum(path: str | Path, trajectory: Trajectory, header: str = "") -> None:
+    """Write a TUM trajectory atomically (seconds with ns resolution)."""
+    lines = [f"# {line}" for line in header.splitlines()] if header else []
+    lines.append("# t x y z qx qy qz qw")
+    for i in range(len(trajectory)):
+        s, ns = divmod(int(trajectory.stamps_ns[i]), 1_000_000_000)
+        x, y, z = trajectory.positions_xyz[i]
+        qx, qy, qz, qw = trajectory.orientations_quat_xyzw[i]
+        lines.append(f"{s}.{ns:09d} {x:.9f} {y:.9f} {z:.9f} {qx:.9f} {qy:.9f} {qz:.9f} {qw:.9f}")
+    atomic_write_text(path, "\n".join(lines) + "\n")
+

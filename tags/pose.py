@@ -1,0 +1,128 @@
+"""Tag pose from corners: both IPPE solutions per tag, and multi-tag PnP on a layout.
+
+Pure functions on arrays. IPPE runs on undistorted, normalized corners (identity K) so
+that it works for any lens; reprojection errors are then measured through the real lens
+in pixels, which is what the ambiguity ratio compares.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import gtsam
+import numpy as np
+
+from tags.camera import CameraModel
+from tags.frames import tag_corners_in_tag_frame
+from tags.layout import TagLayout
+from tags.types import Corners, FloatArray, Pose3, TagObservation, TagPoseSolution
+
+__all__ = ["observe_tag", "pose_from_rvec_tvec", "reprojection_rms_px", "solve_multi_tag_pnp",
+           "solve_tag_ippe"]
+
+_EYE3 = np.eye(3)
+
+
+def pose_from_rvec_tvec(rvec: FloatArray, tvec: FloatArray) -> Pose3:
+    """Return the `gtsam.Pose3` of an OpenCV (rvec, tvec) pair (object in camera)."""
+    R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=float).reshape(3, 1))
+    return gtsam.Pose3(gtsam.Rot3(R), np.asarray(tvec, dtype=float).reshape(3))
+
+
+def reprojection_rms_px(
+    camera: CameraModel, T_cam_obj: Pose3, points_obj: FloatArray, pixels: FloatArray
+) -> float:
+    """Return the RMS pixel distance between projected object points and observed pixels."""
+    pts_cam = np.array([T_cam_obj.transformFrom(p) for p in np.asarray(points_obj)])
+    proj = camera.project(pts_cam)
+    diff = proj - np.asarray(pixels, dtype=float).reshape(-1, 2)
+    if not np.all(np.isfinite(diff)):
+        return float("inf")
+    return float(np.sqrt(np.mean(np.sum(diff**2, axis=1))))
+
+
+def solve_tag_ippe(
+    corners_px: Corners, size_m: float, camera: CameraModel
+) -> tuple[TagPoseSolution, ...]:
+    """Return both IPPE solutions for one square tag, sorted by reprojection error.
+
+    Args:
+        corners_px: 4x2 raw pixels, official order (TL, TR, BR, BL as seen facing the tag).
+        size_m: black-square side, m.
+        camera: the lens that took the image.
+
+    Returns:
+        One or two solutions (T_cam_tag, RMS px); empty if IPPE failed.
+    """
+    normalized = camera.undistort_points(corners_px).reshape(-1, 1, 2)
+    obj = tag_corners_in_tag_frame(size_m)
+    try:
+        count, rvecs, tvecs, _ = cv2.solvePnPGeneric(
+            obj.reshape(-1, 1, 3), normalized, _EYE3, None, flags=cv2.SOLVEPNP_IPPE_SQUARE
+        )
+    except cv2.error:
+        return ()
+    solutions = []
+    for i in range(int(count)):
+        T = pose_from_rvec_tvec(rvecs[i], tvecs[i])
+        if T.translation()[2] <= 0:
+            continue
+        solutions.append(TagPoseSolution(T, reprojection_rms_px(camera, T, obj, corners_px)))
+    solutions.sort(key=lambda s: s.reprojection_rms_px)
+    return tuple(solutions)
+
+
+def observe_tag(
+    stamp_ns: int, tag_id: int, corners_px: Corners, size_m: float, camera: CameraModel,
+    decision_margin: float = float("nan"), hamming: int = 0,
+) -> TagObservation | None:
+    """Build a TagObservation (both IPPE solutions) from detected corners; None if IPPE fails."""
+    solutions = solve_tag_ippe(corners_px, size_m, camera)
+    if not solutions:
+        return None
+    return TagObservation(stamp_ns, tag_id, np.asarray(corners_px, dtype=float).reshape(4, 2),
+                          size_m, solutions, decision_margin, hamming)
+
+
+def solve_multi_tag_pnp(
+    observations: Sequence[TagObservation], layout: TagLayout, camera: CameraModel,
+) -> tuple[Pose3, float] | None:
+    """Solve T_map_cam from all corners of all known tags at once.
+
+    Starts from the best single-tag IPPE solution (lowest error among tags of the
+    layout) and refines with Levenberg-Marquardt on every corner, so one ambiguous tag
+    cannot flip the result when others constrain it.
+
+    Returns:
+        (T_map_cam, RMS reprojection error px), or None if no observed tag is in the layout.
+    """
+    known = [o for o in observations if o.tag_id in layout]
+    if not known:
+        return None
+    obj = np.concatenate([layout.tags[o.tag_id].corners_map() for o in known])
+    pixels = np.concatenate([o.corners_px for o in known])
+    normalized = camera.undistort_points(pixels)
+    best_error = float("inf")
+    best: Pose3 | None = None
+    # Seed from every single-tag solution and keep the one that explains all corners best.
+    for o in known:
+        T_map_tag = layout.tags[o.tag_id].T_map_tag
+        for sol in o.solutions:
+            T_map_cam = T_map_tag.compose(sol.T_cam_tag.inverse())
+            err = reprojection_rms_px(camera, T_map_cam.inverse(), obj, pixels)
+            if err < best_error:
+                best_error, best = err, T_map_cam
+    if best is None:
+        return None
+    if len(known) > 1:
+        T_cam_map = best.inverse()
+        rvec, _ = cv2.Rodrigues(np.array(T_cam_map.rotation().matrix()))
+        tvec = np.array(T_cam_map.translation(), dtype=float).reshape(3, 1)
+        rvec, tvec = cv2.solvePnPRefineLM(obj.reshape(-1, 1, 3), normalized.reshape(-1, 1, 2),
+                                          _EYE3, None, rvec, tvec)
+        refined = pose_from_rvec_tvec(rvec, tvec).inverse()
+        err = reprojection_rms_px(camera, refined.inverse(), obj, pixels)
+        if err <= best_error:
+            best, best_error = refined, err
+    return best, best_error
