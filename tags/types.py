@@ -195,6 +195,9 @@ class TagObservation:
         solutions: the IPPE solutions sorted by reprojection error (1 or 2).
         decision_margin: detector confidence (NaN when unknown).
         hamming: corrected bit errors.
+        corners_measured: False when the source gave only a pose (ar_track_alvar) and
+            `corners_px` were synthesized by projecting it; estimators must then not use
+            the corners as independent measurements.
     """
 
     stamp_ns: int
@@ -204,6 +207,7 @@ class TagObservation:
     solutions: tuple[TagPoseSolution, ...]
     decision_margin: float = float("nan")
     hamming: int = 0
+    corners_measured: bool = True
 
     @property
     def best(self) -> TagPoseSolution:
