@@ -1,0 +1,328 @@
+"""Convert deserialized ROS messages to berth records (pure functions, no I/O).
+
+Messages are the dataclass instances rosbags deserializes to; ROS1 and ROS2 look the same
+there (`header.stamp.sec`, `.nanosec`), so one converter serves both.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from tags.frames import pose3_from_tq
+from tags.types import (
+    CameraInfo,
+    FloatArray,
+    GpsFix,
+    ImageFrame,
+    ImuSample,
+    Pose3,
+    StateEstimate,
+    TagCornerDetection,
+    TagDetections,
+    TagPoseDetection,
+    TruthPose,
+)
+from tools.bags.records import StampedPath, TransformRecord
+
+__all__ = [
+    "UnusableMessageError",
+    "alvar_stamp_and_frame",
+    "camera_info_from_msg",
+    "covariance_gtsam_from_ros",
+    "covariance_ros_from_gtsam",
+    "detections_from_alvar",
+    "detections_from_apriltag",
+    "estimate_from_msg",
+    "gps_from_navsatfix",
+    "image_from_msg",
+    "imu_from_msg",
+    "path_from_msg",
+    "pose3_from_msg",
+    "stamp_ns_of",
+    "transforms_from_tf",
+    "truth_from_msg",
+]
+
+Msg = Any
+"""A message instance from a rosbags typestore (generated dataclasses, no stubs)."""
+
+# NavSatStatus.STATUS_NO_FIX: the receiver has no position, whatever the fields say.
+_STATUS_NO_FIX = -1
+
+
+class UnusableMessageError(ValueError):
+    """A message that is well-formed but unusable (NaN, no fix, ...); `reason` says why."""
+
+    def __init__(self, reason: str) -> None:
+        """Record the reason (a short key such as `nan` or `no_fix`)."""
+        super().__init__(reason)
+        self.reason = reason
+
+
+def stamp_ns_of(time_msg: Msg) -> int:
+    """Return a builtin_interfaces/Time (or ROS1 time) as integer nanoseconds."""
+    return int(time_msg.sec) * 1_000_000_000 + int(time_msg.nanosec)
+
+
+def _vec3(msg: Msg) -> FloatArray:
+    return np.array([msg.x, msg.y, msg.z], dtype=float)
+
+
+def _quat_xyzw(msg: Msg) -> FloatArray:
+    return np.array([msg.x, msg.y, msg.z, msg.w], dtype=float)
+
+
+def pose3_from_msg(position: Msg, orientation: Msg) -> Pose3:
+    """Build a Pose3 from a geometry_msgs Point/Vector3 and Quaternion.
+
+    Raises:
+        UnusableMessageError: `nan` if any value is not finite or the quaternion has zero norm.
+    """
+    t = _vec3(position)
+    q = _quat_xyzw(orientation)
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))) or np.linalg.norm(q) < 1e-9:
+        raise UnusableMessageError("nan")
+    return pose3_from_tq(t, q)
+
+
+def image_from_msg(msg: Msg, stamp_ns: int, compressed: bool) -> ImageFrame:
+    """Wrap a sensor_msgs Image or CompressedImage as an ImageFrame.
+
+    Compressed data stays encoded (`ImageFrame.encoded`, decode with `decode_image`); raw
+    data is decoded now, which is a reshape and at most a colour conversion.
+
+    Raises:
+        ImageDecodeError: a raw image with an unsupported encoding or short data.
+    """
+    from tools.bags.images import decode_raw_image
+
+    frame_id = str(msg.header.frame_id)
+    if compressed:
+        return ImageFrame(stamp_ns, None, bytes(msg.data), frame_id)
+    pixels = decode_raw_image(
+        bytes(msg.data), int(msg.width), int(msg.height), str(msg.encoding),
+        int(msg.step), bool(msg.is_bigendian), where=f"{frame_id} at {stamp_ns * 1e-9:.9f} s",
+    )
+    return ImageFrame(stamp_ns, pixels, None, frame_id)
+
+
+def camera_info_from_msg(msg: Msg) -> CameraInfo:
+    """Convert sensor_msgs/CameraInfo (ROS1 `K`/`D` or ROS2 `k`/`d` field names)."""
+    K = getattr(msg, "K", None)
+    D = getattr(msg, "D", None)
+    return CameraInfo(
+        width=int(msg.width),
+        height=int(msg.height),
+        K=np.asarray(msg.k if K is None else K, dtype=float).reshape(3, 3),
+        D=np.asarray(msg.d if D is None else D, dtype=float).copy(),
+        distortion_model=str(msg.distortion_model),
+        frame_id=str(msg.header.frame_id),
+    )
+
+
+def imu_from_msg(msg: Msg, stamp_ns: int) -> ImuSample:
+    """Convert sensor_msgs/Imu (orientation is ignored: berth integrates the rates).
+
+    Raises:
+        UnusableMessageError: `nan` for non-finite rates or accelerations; `no_data` when the
+            covariance's first element is -1, ROS's mark for "this field is not filled".
+    """
+    accel = _vec3(msg.linear_acceleration)
+    gyro = _vec3(msg.angular_velocity)
+    if msg.linear_acceleration_covariance[0] == -1 or msg.angular_velocity_covariance[0] == -1:
+        raise UnusableMessageError("no_data")
+    if not (np.all(np.isfinite(accel)) and np.all(np.isfinite(gyro))):
+        raise UnusableMessageError("nan")
+    return ImuSample(stamp_ns, accel, gyro)
+
+
+def gps_from_navsatfix(msg: Msg, stamp_ns: int) -> GpsFix:
+    """Convert sensor_msgs/NavSatFix; unknown covariance (type 0) becomes NaN.
+
+    Raises:
+        UnusableMessageError: `no_fix` for STATUS_NO_FIX, `nan` for a non-finite latitude/longitude.
+    """
+    if int(msg.status.status) == _STATUS_NO_FIX:
+        raise UnusableMessageError("no_fix")
+    lat, lon, alt = float(msg.latitude), float(msg.longitude), float(msg.altitude)
+    if not (math.isfinite(lat) and math.isfinite(lon)):
+        raise UnusableMessageError("nan")
+    covariance = np.asarray(msg.position_covariance, dtype=float).reshape(3, 3)
+    if int(msg.position_covariance_type) == 0:
+        covariance = np.full((3, 3), np.nan)
+    return GpsFix(stamp_ns, lat, lon, alt, covariance)
+
+
+def truth_from_msg(msg: Msg, msgtype: str, stamp_ns: int) -> TruthPose:
+    """Convert a PoseStamped, PoseWithCovarianceStamped or Odometry to a TruthPose.
+
+    Raises:
+        UnusableMessageError: `nan` for a non-finite pose.
+    """
+    pose = msg.pose if msgtype.endswith("/PoseStamped") else msg.pose.pose
+    return TruthPose(stamp_ns, pose3_from_msg(pose.position, pose.orientation))
+
+
+def covariance_ros_from_gtsam(covariance: FloatArray, T_map_base: Pose3) -> FloatArray:
+    """Map a gtsam Pose3 covariance (body tangent, rotation first) to ROS's 6x6 order.
+
+    ROS orders (x, y, z, rot x, rot y, rot z) in the parent frame. gtsam retracts as
+    t' = t + R dt and R' = R Exp(dw), so the parent-frame perturbations are R dt and R dw.
+    NaN (unknown) becomes all zeros, ROS's mark for an unknown covariance.
+
+    Args:
+        covariance: 6x6, gtsam order [dw, dt] in the body frame.
+        T_map_base: the pose the covariance belongs to.
+
+    Returns:
+        6x6 covariance in ROS order, parent frame.
+    """
+    cov = np.asarray(covariance, dtype=float)
+    if not np.all(np.isfinite(cov)):
+        return np.zeros((6, 6))
+    R = np.asarray(T_map_base.rotation().matrix())
+    # [dp; dtheta] = J [dw; dt] with J = [[0, R], [R, 0]]; Sigma_ros = J Sigma J^T.
+    J = np.zeros((6, 6))
+    J[:3, 3:] = R
+    J[3:, :3] = R
+    return np.asarray(J @ cov @ J.T)
+
+
+def covariance_gtsam_from_ros(covariance_ros: FloatArray, T_map_base: Pose3) -> FloatArray:
+    """Invert `covariance_ros_from_gtsam`; an all-zero covariance becomes NaN (unknown).
+
+    Args:
+        covariance_ros: 6x6 (or 36 values) in ROS order, parent frame.
+        T_map_base: the pose the covariance belongs to.
+
+    Returns:
+        6x6 covariance in gtsam order [dw, dt], body frame.
+    """
+    cov = np.asarray(covariance_ros, dtype=float).reshape(6, 6)
+    if not np.any(cov):
+        return np.full((6, 6), np.nan)
+    R = np.asarray(T_map_base.rotation().matrix())
+    J = np.zeros((6, 6))
+    J[:3, 3:] = R
+    J[3:, :3] = R
+    # J is orthogonal, so its inverse is J^T.
+    return np.asarray(J.T @ cov @ J)
+
+
+def estimate_from_msg(msg: Msg, msgtype: str, stamp_ns: int) -> StateEstimate:
+    """Convert an Odometry or PoseWithCovarianceStamped back to a StateEstimate.
+
+    Odometry twist is in the child (base_link) frame and becomes a map-frame velocity;
+    a PoseWithCovarianceStamped carries no velocity (NaN).
+
+    Raises:
+        UnusableMessageError: `nan` for a non-finite pose.
+    """
+    T = pose3_from_msg(msg.pose.pose.position, msg.pose.pose.orientation)
+    covariance = covariance_gtsam_from_ros(np.asarray(msg.pose.covariance), T)
+    if msgtype.endswith("/Odometry"):
+        R = np.asarray(T.rotation().matrix())
+        velocity_map = R @ _vec3(msg.twist.twist.linear)
+        angular = _vec3(msg.twist.twist.angular)
+    else:
+        velocity_map = np.full(3, np.nan)
+        angular = np.full(3, np.nan)
+    return StateEstimate(stamp_ns, T, velocity_map, angular, covariance)
+
+
+def path_from_msg(msg: Msg, stamp_ns: int) -> StampedPath:
+    """Convert a nav_msgs/Path.
+
+    Raises:
+        UnusableMessageError: `nan` if any pose is not finite.
+    """
+    poses = tuple(
+        (stamp_ns_of(p.header.stamp), pose3_from_msg(p.pose.position, p.pose.orientation))
+        for p in msg.poses
+    )
+    return StampedPath(stamp_ns, str(msg.header.frame_id), poses)
+
+
+def transforms_from_tf(msg: Msg, is_static: bool) -> list[TransformRecord]:
+    """Convert a tf2_msgs/TFMessage (or ROS1 tf/tfMessage); non-finite transforms drop.
+
+    Returns:
+        One record per finite transform, each with its own header stamp.
+    """
+    records = []
+    for transform in msg.transforms:
+        try:
+            pose = pose3_from_msg(transform.transform.translation, transform.transform.rotation)
+        except UnusableMessageError:
+            continue
+        records.append(
+            TransformRecord(
+                stamp_ns_of(transform.header.stamp),
+                str(transform.header.frame_id),
+                str(transform.child_frame_id),
+                pose,
+                is_static,
+            )
+        )
+    return records
+
+
+def detections_from_apriltag(msg: Msg, stamp_ns: int) -> TagDetections:
+    """Convert apriltag_msgs/ApriltagArrayStamped to corner detections, values as given.
+
+    The corners are what the detector published. AprilRobotics-based detectors (the
+    apriltag library, OpenCV's CORNER_REFINE_APRILTAG) put pixel centres at +0.5 px
+    relative to OpenCV's convention, and their corner order is their own; converting to
+    berth's convention is the tags package's job, so nothing is shifted or reordered here.
+    A tag with a non-finite corner is dropped.
+    """
+    corners = []
+    for tag in msg.apriltags:
+        corners_px = np.array([[p.x, p.y] for p in tag.corners], dtype=float)
+        if corners_px.shape != (4, 2) or not np.all(np.isfinite(corners_px)):
+            continue
+        corners.append(
+            TagCornerDetection(
+                tag_id=int(tag.id),
+                corners_px=corners_px,
+                family=str(tag.family),
+                hamming=int(tag.hamming),
+            )
+        )
+    return TagDetections(stamp_ns, corners=tuple(corners), frame_id=str(msg.header.frame_id))
+
+
+def alvar_stamp_and_frame(msg: Msg) -> tuple[int, str]:
+    """Return the (stamp ns, frame id) of an AlvarMarkers message.
+
+    ar_track_alvar before 0.7 leaves the array header empty and stamps only the markers,
+    so an empty array header falls back to the first marker's header.
+    """
+    stamp_ns = stamp_ns_of(msg.header.stamp)
+    frame_id = str(msg.header.frame_id)
+    if msg.markers:
+        first = msg.markers[0]
+        if stamp_ns == 0:
+            stamp_ns = stamp_ns_of(first.header.stamp) or stamp_ns_of(first.pose.header.stamp)
+        if not frame_id:
+            frame_id = str(first.header.frame_id) or str(first.pose.header.frame_id)
+    return stamp_ns, frame_id
+
+
+def detections_from_alvar(msg: Msg, stamp_ns: int, frame_id: str) -> TagDetections:
+    """Convert ar_track_alvar_msgs/AlvarMarkers to pose detections (T_cam_tag per marker).
+
+    A marker with a non-finite pose is dropped.
+    """
+    poses = []
+    for marker in msg.markers:
+        try:
+            T_cam_tag = pose3_from_msg(marker.pose.pose.position, marker.pose.pose.orientation)
+        except UnusableMessageError:
+            continue
+        poses.append(TagPoseDetection(int(marker.id), T_cam_tag, float(marker.confidence)))
+    return TagDetections(stamp_ns, poses=tuple(poses), frame_id=frame_id)
+
