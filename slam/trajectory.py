@@ -75,6 +75,16 @@ class Trajectory:
                           self.orientations_quat_xyzw[mask])
 
 
+def _stamp_ns(text: str) -> int:
+    """Parse seconds as written ("1600000000.033333333" or "1.6e9") into exact ns."""
+    if "e" in text.lower() or text.count(".") > 1:
+        return round(float(text) * 1e9)
+    whole, _, frac = text.partition(".")
+    sign = -1 if whole.startswith("-") else 1
+    frac_ns = int((frac + "000000000")[:9]) if frac else 0
+    return sign * (abs(int(whole or "0")) * 1_000_000_000 + frac_ns)
+
+
 def read_tum(path: str | Path) -> Trajectory:
     """Read a TUM trajectory file (`t x y z qx qy qz qw` per line; `#` comments).
 
@@ -89,6 +99,7 @@ def read_tum(path: str | Path) -> Trajectory:
     except OSError as exc:
         raise TrajectoryError(f"{p}: cannot read ({exc.strerror or exc})") from exc
     rows: list[list[float]] = []
+    stamps: list[int] = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         stripped = line.strip()
         if not stripped or stripped.startswith("#"):
@@ -104,10 +115,11 @@ def read_tum(path: str | Path) -> Trajectory:
         if not all(math.isfinite(v) for v in values):
             raise TrajectoryError(f"{p}: line {lineno}: NaN or infinite value")
         rows.append(values)
+        stamps.append(_stamp_ns(parts[0]))
     if not rows:
         raise TrajectoryError(f"{p}: no poses")
     data = np.array(rows)
-    stamps_ns = np.round(data[:, 0] * 1e9).astype(np.int64)
+    stamps_ns = np.array(stamps, dtype=np.int64)
     order = np.argsort(stamps_ns, kind="stable")
     stamps_ns, data = stamps_ns[order], data[order]
     keep = np.concatenate([[True], np.diff(stamps_ns) > 0])
