@@ -1,0 +1,448 @@
+"""Read recorded runs (ROS1 .bag, ROS2 sqlite3 or mcap) as time-ordered berth records.
+
+Message definitions come from the bags themselves (rosbags `AnyReader`), so Melodic-era
+types such as ar_track_alvar_msgs/AlvarMarkers or apriltag_msgs read without ROS.
+
+Timestamps (`StampSource.AUTO`, the default): a record is stamped with its header stamp
+when that is non-zero and within `max_clock_skew_s` of the time the bag recorded it,
+else with the bag time (counted as `bag_time:<topic>`: drivers that stamp with a boot
+clock or leave stamps at zero). Records come out in stamp order: a reorder buffer holds
+them for `max_clock_skew_s` of bag time, which is enough because every accepted header
+stamp is within that skew of its bag time. Within a topic a stamp that does not increase
+is skipped (`out_of_order:<topic>`); unusable messages are skipped with their reason
+(`nan`, `no_data`, `no_fix`). `BagSource.stats` holds every count.
+"""
+
+from __future__ import annotations
+
+import heapq
+import logging
+import struct
+from collections import Counter
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.interfaces import Connection
+from rosbags.rosbag1 import ReaderError as Rosbag1ReaderError
+from rosbags.rosbag2 import ReaderError as Rosbag2ReaderError
+from rosbags.serde import SerdeError
+from rosbags.typesys import TypesysError
+
+from tags.types import CameraInfo
+from tools.bags import convert
+from tools.bags.records import BagRecord, Record, TopicKind
+from tools.bags.topics import DEFAULT_KINDS, IMAGE_COMPRESSED, resolve_topics
+from tools.errors import BagError
+
+__all__ = [
+    "BagInventory",
+    "BagPaths",
+    "BagSource",
+    "StampSource",
+    "TopicSummary",
+    "inventory",
+]
+
+_LOG = logging.getLogger(__name__)
+
+BagPaths = str | Path | Sequence[str | Path]
+"""One bag path (file or ROS2 directory) or several."""
+
+# What rosbags and the libraries under it raise for files that are not bags, are cut
+# short or hold garbage. rosbags guards some of its parsing with asserts, so a corrupt
+# chunk can surface as AssertionError.
+_READ_ERRORS: tuple[type[BaseException], ...] = (
+    AnyReaderError,
+    Rosbag1ReaderError,
+    Rosbag2ReaderError,
+    SerdeError,
+    TypesysError,
+    OSError,
+    EOFError,
+    struct.error,
+    ValueError,
+    KeyError,
+    IndexError,
+    AssertionError,
+    RuntimeError,
+)
+
+
+class StampSource(Enum):
+    """Which clock orders the records."""
+
+    AUTO = "auto"
+    """Header stamp when non-zero and near bag time, else bag time."""
+    HEADER = "header"
+    """Header stamp whenever the message has a non-zero one."""
+    BAG = "bag"
+    """The time the recorder received the message."""
+
+
+def _as_paths(paths: BagPaths) -> list[Path]:
+    if isinstance(paths, (str, Path)):
+        return [Path(paths)]
+    return [Path(p) for p in paths]
+
+
+def _one_line(err: BaseException) -> str:
+    text = " ".join(str(err).split())
+    return text or type(err).__name__
+
+
+@contextmanager
+def _open(path: Path) -> Iterator[AnyReader]:
+    """Open one bag with AnyReader, turning every read failure into a one-line BagError."""
+    if not path.exists():
+        raise BagError(f"{path}: no such file or directory")
+    try:
+        reader = AnyReader([path])
+        reader.open()
+    except _READ_ERRORS as err:
+        raise BagError(f"{path}: not a readable bag ({_one_line(err)})") from err
+    try:
+        yield reader
+    finally:
+        reader.close()
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    """One topic of a bag: name, message type, message count."""
+
+    topic: str
+    msgtype: str
+    count: int
+
+
+@dataclass(frozen=True)
+class BagInventory:
+    """What a set of bags holds (for `berth info` and for error messages).
+
+    Attributes:
+        paths: the bags.
+        topics: one entry per topic, sorted by name (counts summed over the bags).
+        start_ns, end_ns: first and last bag time, ns (0, 0 when empty).
+        message_count: all messages.
+    """
+
+    paths: tuple[Path, ...]
+    topics: tuple[TopicSummary, ...]
+    start_ns: int
+    end_ns: int
+    message_count: int
+
+    @property
+    def duration_s(self) -> float:
+        """Return the time between the first and last message, s."""
+        return (self.end_ns - self.start_ns) * 1e-9
+
+    def topic_types(self) -> dict[str, str]:
+        """Return topic -> message type."""
+        return {t.topic: t.msgtype for t in self.topics}
+
+    def as_dict(self) -> dict[str, Any]:
+        """Return a JSON-ready dict (paths as strings, times in ns and s)."""
+        return {
+            "paths": [str(p) for p in self.paths],
+            "start_ns": self.start_ns,
+            "end_ns": self.end_ns,
+            "duration_s": self.duration_s,
+            "message_count": self.message_count,
+            "topics": [
+                {"topic": t.topic, "type": t.msgtype, "count": t.count} for t in self.topics
+            ],
+        }
+
+    def describe(self) -> str:
+        """Return a human-readable table, one topic a line."""
+        lines = [
+            f"{', '.join(str(p) for p in self.paths)}: {self.message_count} messages, "
+            f"{self.duration_s:.3f} s"
+        ]
+        width = max((len(t.topic) for t in self.topics), default=0)
+        lines += [f"  {t.topic:<{width}}  {t.msgtype}  {t.count}" for t in self.topics]
+        return "\n".join(lines)
+
+
+def inventory(paths: BagPaths) -> BagInventory:
+    """List the topics, types, counts and time span of one or several bags.
+
+    Args:
+        paths: bag file(s) or ROS2 bag directory(ies).
+
+    Returns:
+        The inventory, counts summed per topic over the bags.
+
+    Raises:
+        BagError: a path is missing or not a readable bag (one line naming the file).
+    """
+    bag_paths = _as_paths(paths)
+    if not bag_paths:
+        raise BagError("no bag paths given")
+    counts: Counter[str] = Counter()
+    types: dict[str, str] = {}
+    starts, ends = [], []
+    total = 0
+    for path in bag_paths:
+        with _open(path) as reader:
+            for connection in reader.connections:
+                counts[connection.topic] += connection.msgcount
+                types.setdefault(connection.topic, connection.msgtype)
+            if reader.message_count:
+                starts.append(reader.start_time)
+                # rosbags' end_time is one past the last message.
+                ends.append(reader.end_time - 1)
+            total += reader.message_count
+    topics = tuple(TopicSummary(t, types[t], counts[t]) for t in sorted(types))
+    return BagInventory(
+        tuple(bag_paths), topics, min(starts, default=0), max(ends, default=0), total
+    )
+
+
+@dataclass(frozen=True)
+class _Selected:
+    kind: TopicKind
+    topic: str
+    msgtype: str
+
+
+class BagSource:
+    """Yield berth records from one or several bags in timestamp order.
+
+    Usage:
+        source = BagSource("run.bag", topics={"image": "/cam/image/compressed"})
+        for item in source:          # BagRecord(stamp_ns, kind, topic, frame_id, record)
+            ...
+        source.stats                 # {"read:/imu/data": 3061, "nan:/imu/data": 2, ...}
+
+    Topics are found by message type (see tools.bags.topics for the rules); the bags
+    are opened once here to check them, and again for each pass over the records.
+    """
+
+    def __init__(
+        self,
+        paths: BagPaths,
+        *,
+        topics: Mapping[TopicKind | str, str] | None = None,
+        kinds: Collection[TopicKind] | None = None,
+        required: Collection[TopicKind] = (),
+        stamp_source: StampSource = StampSource.AUTO,
+        max_clock_skew_s: float = 2.0,
+    ) -> None:
+        """Open the bags, check them and choose the topics.
+
+        Args:
+            paths: bag file(s) (.bag, .mcap, .db3) or ROS2 bag directory(ies); several
+                are merged by time.
+            topics: explicit topic per kind, e.g. {"imu": "/mavros/imu/data"}.
+            kinds: the kinds to read (default: the sensor kinds, `DEFAULT_KINDS`;
+                `estimate` and `path`, the replay outputs, only when asked).
+            required: kinds that must be present.
+            stamp_source: which clock orders the records (see the module docstring).
+            max_clock_skew_s: largest accepted |header - bag time|, s; also the length
+                of the reorder buffer.
+
+        Raises:
+            BagError: a bag is missing or unreadable, an override names a missing topic,
+                a kind is ambiguous, or a required kind is absent (listing the topics).
+        """
+        self.paths = _as_paths(paths)
+        if not self.paths:
+            raise BagError("no bag paths given")
+        self.stamp_source = stamp_source
+        self.max_clock_skew_ns = int(max_clock_skew_s * 1e9)
+        self.inventory = inventory(self.paths)
+        where = ", ".join(str(p) for p in self.paths)
+        self.topics: dict[TopicKind, tuple[str, ...]] = resolve_topics(
+            self.inventory.topic_types(),
+            DEFAULT_KINDS if kinds is None else kinds,
+            topics,
+            required,
+            where=where,
+        )
+        types = self.inventory.topic_types()
+        self._selected = {
+            topic: _Selected(kind, topic, types[topic])
+            for kind, chosen in self.topics.items()
+            for topic in chosen
+        }
+        self._stats: Counter[str] = Counter()
+
+    @property
+    def stats(self) -> dict[str, int]:
+        """Return the counts of the last pass: `read:`, skips and fallbacks, per topic."""
+        return dict(self._stats)
+
+    def topic(self, kind: TopicKind) -> str | None:
+        """Return the (first) topic chosen for a kind, or None if the bags have none."""
+        chosen = self.topics.get(kind, ())
+        return chosen[0] if chosen else None
+
+    def first_camera_info(self) -> CameraInfo | None:
+        """Return the first CameraInfo of the chosen camera_info topic, or None."""
+        for item in self.records(only=(TopicKind.CAMERA_INFO,)):
+            if isinstance(item.record, CameraInfo):
+                return item.record
+        return None
+
+    def __iter__(self) -> Iterator[BagRecord]:
+        """Iterate over all chosen records (same as `records()`)."""
+        return self.records()
+
+    def _count(self, reason: str, topic: str) -> None:
+        key = f"{reason}:{topic}"
+        if self._stats[key] == 0 and reason not in {"read", "yielded"}:
+            _LOG.warning("%s: first %s message (counted in stats[%r])", topic, reason, key)
+        self._stats[key] += 1
+
+    def _choose_stamp(self, header_ns: int, bag_ns: int, topic: str, quiet: bool = False) -> int:
+        # Static transforms are often stamped 0 on purpose: that fallback is not news.
+        if self.stamp_source is StampSource.BAG or header_ns <= 0:
+            if self.stamp_source is not StampSource.BAG and not quiet:
+                self._count("bag_time", topic)
+            return bag_ns
+        if self.stamp_source is StampSource.AUTO and (
+            abs(header_ns - bag_ns) > self.max_clock_skew_ns
+        ):
+            self._count("bag_time", topic)
+            return bag_ns
+        return header_ns
+
+    def _convert(self, selected: _Selected, msg: Any, bag_ns: int) -> list[BagRecord]:
+        """Convert one deserialized message into zero or more records."""
+        kind, topic, msgtype = selected.kind, selected.topic, selected.msgtype
+        if kind is TopicKind.TF:
+            is_static = topic.endswith("tf_static")
+            return [
+                BagRecord(
+                    self._choose_stamp(t.stamp_ns, bag_ns, topic, quiet=is_static),
+                    kind, topic, t.parent_frame, t,
+                )
+                for t in convert.transforms_from_tf(msg, is_static)
+            ]
+        if kind is TopicKind.TAGS and msgtype.endswith("/AlvarMarkers"):
+            header_ns, frame_id = convert.alvar_stamp_and_frame(msg)
+        else:
+            header_ns = convert.stamp_ns_of(msg.header.stamp)
+            frame_id = str(msg.header.frame_id)
+        stamp_ns = self._choose_stamp(header_ns, bag_ns, topic)
+        record: Record
+        if kind is TopicKind.IMAGE:
+            record = convert.image_from_msg(msg, stamp_ns, msgtype == IMAGE_COMPRESSED)
+        elif kind is TopicKind.CAMERA_INFO:
+            record = convert.camera_info_from_msg(msg)
+        elif kind is TopicKind.IMU:
+            record = convert.imu_from_msg(msg, stamp_ns)
+        elif kind is TopicKind.GPS:
+            record = convert.gps_from_navsatfix(msg, stamp_ns)
+        elif kind is TopicKind.TRUTH:
+            record = convert.truth_from_msg(msg, msgtype, stamp_ns)
+        elif kind is TopicKind.TAGS and msgtype.endswith("/AlvarMarkers"):
+            record = convert.detections_from_alvar(msg, stamp_ns, frame_id)
+        elif kind is TopicKind.TAGS:
+            record = convert.detections_from_apriltag(msg, stamp_ns)
+        elif kind is TopicKind.ESTIMATE:
+            record = convert.estimate_from_msg(msg, msgtype, stamp_ns)
+        else:
+            record = convert.path_from_msg(msg, stamp_ns)
+        return [BagRecord(stamp_ns, kind, topic, frame_id, record)]
+
+    def _raw_messages(
+        self, stack: ExitStack, topics: Collection[str]
+    ) -> Iterator[tuple[int, int, Path, Connection, bytes, Callable[[bytes, str], object]]]:
+        """Merge the chosen connections of every bag by bag time."""
+        streams = []
+        for index, path in enumerate(self.paths):
+            reader = stack.enter_context(_open(path))
+            connections = [c for c in reader.connections if c.topic in topics]
+            if connections:
+                streams.append(_tagged(reader, connections, index, path))
+        return heapq.merge(*streams, key=lambda item: (item[0], item[1]))
+
+    def records(self, only: Collection[TopicKind] | None = None) -> Iterator[BagRecord]:
+        """Yield the records of the chosen topics in stamp order, resetting `stats`.
+
+        Args:
+            only: restrict this pass to some of the chosen kinds.
+
+        Yields:
+            BagRecord(stamp_ns, kind, topic, frame_id, record).
+
+        Raises:
+            BagError: a message cannot be read or deserialized (one line naming the file,
+                topic and bag time).
+        """
+        self._stats = Counter()
+        topics = {
+            topic for topic, sel in self._selected.items() if only is None or sel.kind in only
+        }
+        window_ns = 0 if self.stamp_source is StampSource.BAG else self.max_clock_skew_ns
+        pending: list[tuple[int, int, BagRecord]] = []
+        last_per_topic: dict[str, int] = {}
+        last_out = -(2**63)
+        sequence = 0
+        with ExitStack() as stack:
+            raw = self._raw_messages(stack, topics)
+            while True:
+                try:
+                    item = next(raw, None)
+                except BagError:
+                    raise
+                except _READ_ERRORS as err:
+                    raise BagError(
+                        f"{', '.join(map(str, self.paths))}: read failed after "
+                        f"{sum(v for k, v in self._stats.items() if k.startswith('read:'))} "
+                        f"messages ({_one_line(err)})"
+                    ) from err
+                if item is None:
+                    break
+                bag_ns, _, path, connection, data, deserialize = item
+                topic = connection.topic
+                self._count("read", topic)
+                try:
+                    msg = deserialize(data, connection.msgtype)
+                    converted = self._convert(self._selected[topic], msg, bag_ns)
+                except convert.UnusableMessageError as skip:
+                    self._count(skip.reason, topic)
+                    converted = []
+                except BagError:
+                    raise
+                except _READ_ERRORS as err:
+                    raise BagError(
+                        f"{path}: cannot read {topic} at bag time {bag_ns * 1e-9:.9f} s "
+                        f"({_one_line(err)})"
+                    ) from err
+                for record in converted:
+                    if record.kind is not TopicKind.TF:
+                        if record.stamp_ns <= last_per_topic.get(topic, -(2**63)):
+                            self._count("out_of_order", topic)
+                            continue
+                        last_per_topic[topic] = record.stamp_ns
+                    if record.stamp_ns < last_out:
+                        self._count("late", topic)
+                        continue
+                    heapq.heappush(pending, (record.stamp_ns, sequence, record))
+                    sequence += 1
+                while pending and pending[0][0] <= bag_ns - window_ns:
+                    last_out = pending[0][0]
+                    out = heapq.heappop(pending)[2]
+                    self._count("yielded", out.topic)
+                    yield out
+            while pending:
+                out = heapq.heappop(pending)[2]
+                self._count("yielded", out.topic)
+                yield out
+
+
+def _tagged(
+    reader: AnyReader, connections: list[Connection], index: int, path: Path
+) -> Iterator[tuple[int, int, Path, Connection, bytes, Callable[[bytes, str], object]]]:
+    """Tag one bag's messages with its index, path and deserializer for the merge."""
+    for connection, bag_ns, data in reader.messages(connections=connections):
+        yield bag_ns, index, path, connection, data, reader.deserialize
