@@ -25,6 +25,7 @@ from tags.types import (
     TagPoseDetection,
     TruthPose,
 )
+from tools.bags.images import decode_raw_image
 from tools.bags.records import StampedPath, TransformRecord
 
 __all__ = [
@@ -97,8 +98,6 @@ def image_from_msg(msg: Msg, stamp_ns: int, compressed: bool) -> ImageFrame:
     Raises:
         ImageDecodeError: a raw image with an unsupported encoding or short data.
     """
-    from tools.bags.images import decode_raw_image
-
     frame_id = str(msg.header.frame_id)
     if compressed:
         return ImageFrame(stamp_ns, None, bytes(msg.data), frame_id)

@@ -15,8 +15,10 @@ is skipped (`out_of_order:<topic>`); unusable messages are skipped with their re
 
 from __future__ import annotations
 
+import errno
 import heapq
 import logging
+import os
 import struct
 from collections import Counter
 from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
@@ -99,7 +101,8 @@ def _one_line(err: BaseException) -> str:
 def _open(path: Path) -> Iterator[AnyReader]:
     """Open one bag with AnyReader, turning every read failure into a one-line BagError."""
     if not path.exists():
-        raise BagError(f"{path}: no such file or directory")
+        missing = FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), str(path))
+        raise BagError(f"{path}: no such file or directory") from missing
     try:
         reader = AnyReader([path])
         reader.open()
@@ -390,16 +393,7 @@ class BagSource:
         with ExitStack() as stack:
             raw = self._raw_messages(stack, topics)
             while True:
-                try:
-                    item = next(raw, None)
-                except BagError:
-                    raise
-                except _READ_ERRORS as err:
-                    raise BagError(
-                        f"{', '.join(map(str, self.paths))}: read failed after "
-                        f"{sum(v for k, v in self._stats.items() if k.startswith('read:'))} "
-                        f"messages ({_one_line(err)})"
-                    ) from err
+                item = next(raw, None)
                 if item is None:
                     break
                 bag_ns, _, path, connection, data, deserialize = item
@@ -443,6 +437,17 @@ class BagSource:
 def _tagged(
     reader: AnyReader, connections: list[Connection], index: int, path: Path
 ) -> Iterator[tuple[int, int, Path, Connection, bytes, Callable[[bytes, str], object]]]:
-    """Tag one bag's messages with its index, path and deserializer for the merge."""
-    for connection, bag_ns, data in reader.messages(connections=connections):
-        yield bag_ns, index, path, connection, data, reader.deserialize
+    """Tag one bag's messages with its index, path and deserializer for the merge.
+
+    Raises:
+        BagError: the bag breaks off or holds a corrupt chunk (names the file and the last
+            bag time read).
+    """
+    last_ns: int | None = None
+    try:
+        for connection, bag_ns, data in reader.messages(connections=connections):
+            last_ns = bag_ns
+            yield bag_ns, index, path, connection, data, reader.deserialize
+    except _READ_ERRORS as err:
+        after = "at the start" if last_ns is None else f"after bag time {last_ns * 1e-9:.9f} s"
+        raise BagError(f"{path}: cannot read {after} ({_one_line(err)})") from err

@@ -18,6 +18,7 @@ from types import TracebackType
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 from rosbags.interfaces import Connection
 from rosbags.rosbag1 import Writer as Rosbag1Writer
 from rosbags.rosbag1 import WriterError as Rosbag1WriterError
@@ -78,7 +79,9 @@ class BagWriter:
         with BagWriter(out_dir / "run.mcap") as bag:
             bag.write_imu("/imu/data", sample, "imu_link")
 
-    The bag time of every message is its stamp.
+    The bag time of a message is its stamp, unless a sensor writer is given
+    `bag_time_ns`: when the recorder received it, later than the stamp by the transport
+    latency (what a real recording looks like, and what `BagSource` reorders).
     """
 
     def __init__(
@@ -207,7 +210,9 @@ class BagWriter:
     def _msg(self, msgtype: str, **fields: Any) -> Any:
         return self._typestore.types[msgtype](**fields)
 
-    def _write(self, topic: str, msgtype: str, stamp_ns: int, msg: Any) -> None:
+    def _write(
+        self, topic: str, msgtype: str, stamp_ns: int, msg: Any, bag_time_ns: int | None = None
+    ) -> None:
         writer = self._writer
         if writer is None:
             raise BagError(f"{self.path}: writer is not open (use it as a context manager)")
@@ -227,7 +232,7 @@ class BagWriter:
                 data = self._typestore.serialize_ros1(msg, msgtype)
             else:
                 data = self._typestore.serialize_cdr(msg, msgtype)
-            writer.write(connection, int(stamp_ns), data)
+            writer.write(connection, int(stamp_ns if bag_time_ns is None else bag_time_ns), data)
         except _WRITE_ERRORS as err:
             raise BagError(
                 f"{self.path}: cannot write {msgtype} on {topic} at {stamp_ns * 1e-9:.9f} s "
@@ -300,7 +305,7 @@ class BagWriter:
 
     def write_image_compressed(
         self, topic: str, stamp_ns: int, jpeg_bytes: bytes, frame_id: str,
-        image_format: str = "jpeg",
+        image_format: str = "jpeg", *, bag_time_ns: int | None = None,
     ) -> None:
         """Write a sensor_msgs/CompressedImage.
 
@@ -320,9 +325,48 @@ class BagWriter:
             format=image_format,
             data=np.frombuffer(jpeg_bytes, dtype=np.uint8).copy(),
         )
-        self._write(topic, "sensor_msgs/msg/CompressedImage", stamp_ns, msg)
+        self._write(topic, "sensor_msgs/msg/CompressedImage", stamp_ns, msg, bag_time_ns)
 
-    def write_camera_info(self, topic: str, stamp_ns: int, info: CameraInfo) -> None:
+    def write_image(
+        self, topic: str, stamp_ns: int, pixels: npt.NDArray[Any], frame_id: str, *,
+        bag_time_ns: int | None = None,
+    ) -> None:
+        """Write a raw sensor_msgs/Image: mono8 (HxW uint8), mono16 (HxW uint16), bgr8.
+
+        Args:
+            topic: e.g. `/csi_cam_0/image_raw`.
+            stamp_ns: exposure time, ns.
+            pixels: HxW uint8/uint16 or HxWx3 uint8 BGR.
+            frame_id: the camera optical frame.
+
+        Raises:
+            BagError: an unsupported pixel layout, or the message cannot be written.
+        """
+        array = np.ascontiguousarray(pixels)
+        layouts = {(2, "uint8"): "mono8", (2, "uint16"): "mono16", (3, "uint8"): "bgr8"}
+        encoding = layouts.get((array.ndim, str(array.dtype)))
+        if encoding is None or array.size == 0 or (array.ndim == 3 and array.shape[2] != 3):
+            raise BagError(
+                f"{self.path}: cannot write a {array.dtype} image of shape {array.shape} on "
+                f"{topic} (mono8, mono16 or bgr8)"
+            )
+        height, width = array.shape[:2]
+        data = array.astype(array.dtype.newbyteorder("<"), copy=False).tobytes()
+        msg = self._msg(
+            "sensor_msgs/msg/Image",
+            header=self._header(topic, stamp_ns, frame_id),
+            height=height,
+            width=width,
+            encoding=encoding,
+            is_bigendian=0,
+            step=len(data) // height,
+            data=np.frombuffer(data, dtype=np.uint8).copy(),
+        )
+        self._write(topic, "sensor_msgs/msg/Image", stamp_ns, msg, bag_time_ns)
+
+    def write_camera_info(
+        self, topic: str, stamp_ns: int, info: CameraInfo, *, bag_time_ns: int | None = None
+    ) -> None:
         """Write a sensor_msgs/CameraInfo (R = identity, P = [K | 0], no binning or ROI).
 
         Args:
@@ -358,9 +402,11 @@ class BagWriter:
             roi=roi,
             **fields,
         )
-        self._write(topic, "sensor_msgs/msg/CameraInfo", stamp_ns, msg)
+        self._write(topic, "sensor_msgs/msg/CameraInfo", stamp_ns, msg, bag_time_ns)
 
-    def write_imu(self, topic: str, sample: ImuSample, frame_id: str) -> None:
+    def write_imu(
+        self, topic: str, sample: ImuSample, frame_id: str, *, bag_time_ns: int | None = None
+    ) -> None:
         """Write a sensor_msgs/Imu with no orientation (orientation_covariance[0] = -1).
 
         Args:
@@ -383,9 +429,11 @@ class BagWriter:
             linear_acceleration=self._vector3(sample.accel_mps2),
             linear_acceleration_covariance=np.zeros(9),
         )
-        self._write(topic, "sensor_msgs/msg/Imu", sample.stamp_ns, msg)
+        self._write(topic, "sensor_msgs/msg/Imu", sample.stamp_ns, msg, bag_time_ns)
 
-    def write_navsatfix(self, topic: str, fix: GpsFix, frame_id: str) -> None:
+    def write_navsatfix(
+        self, topic: str, fix: GpsFix, frame_id: str, *, bag_time_ns: int | None = None
+    ) -> None:
         """Write a sensor_msgs/NavSatFix (status FIX, GPS service).
 
         A covariance with any NaN is written as unknown (type 0, zeros); otherwise as
@@ -406,16 +454,19 @@ class BagWriter:
             position_covariance=covariance.copy() if known else np.zeros(9),
             position_covariance_type=3 if known else 0,
         )
-        self._write(topic, "sensor_msgs/msg/NavSatFix", fix.stamp_ns, msg)
+        self._write(topic, "sensor_msgs/msg/NavSatFix", fix.stamp_ns, msg, bag_time_ns)
 
-    def write_pose_stamped(self, topic: str, stamp_ns: int, pose: Pose3, frame_id: str) -> None:
+    def write_pose_stamped(
+        self, topic: str, stamp_ns: int, pose: Pose3, frame_id: str, *,
+        bag_time_ns: int | None = None,
+    ) -> None:
         """Write a geometry_msgs/PoseStamped (drone truth: T_map_base with frame_id `map`).
 
         Raises:
             BagError: the writer is not open or the message cannot be written.
         """
         msg = self._pose_stamped(topic, stamp_ns, pose, frame_id)
-        self._write(topic, "geometry_msgs/msg/PoseStamped", stamp_ns, msg)
+        self._write(topic, "geometry_msgs/msg/PoseStamped", stamp_ns, msg, bag_time_ns)
 
     def write_tf_static(
         self, transforms: Sequence[Transform], stamp_ns: int = 0, topic: str = "/tf_static"
@@ -453,7 +504,8 @@ class BagWriter:
     # -- detections --------------------------------------------------------------------
 
     def write_alvar_markers(
-        self, topic: str, stamp_ns: int, detections: Sequence[TagPoseDetection], frame_id: str
+        self, topic: str, stamp_ns: int, detections: Sequence[TagPoseDetection], frame_id: str,
+        *, bag_time_ns: int | None = None,
     ) -> None:
         """Write an ar_track_alvar_msgs/AlvarMarkers (array, markers and poses all stamped).
 
@@ -483,9 +535,11 @@ class BagWriter:
         msg = self._msg(
             ALVAR_MARKERS, header=self._header(topic, stamp_ns, frame_id), markers=markers
         )
-        self._write(topic, ALVAR_MARKERS, stamp_ns, msg)
+        self._write(topic, ALVAR_MARKERS, stamp_ns, msg, bag_time_ns)
 
-    def write_apriltag_detections(self, topic: str, detections: TagDetections) -> None:
+    def write_apriltag_detections(
+        self, topic: str, detections: TagDetections, *, bag_time_ns: int | None = None
+    ) -> None:
         """Write an apriltag_msgs/ApriltagArrayStamped of corner detections.
 
         Corners are written as given (no +0.5 px shift, no reordering); the centre is
@@ -522,7 +576,7 @@ class BagWriter:
             header=self._header(topic, detections.stamp_ns, detections.frame_id),
             apriltags=tags,
         )
-        self._write(topic, APRILTAG_ARRAY, detections.stamp_ns, msg)
+        self._write(topic, APRILTAG_ARRAY, detections.stamp_ns, msg, bag_time_ns)
 
     # -- replay outputs ----------------------------------------------------------------
 
