@@ -1,0 +1,565 @@
+"""Trajectory error metrics with evo's definitions, plus what evo lacks.
+
+Definitions (identical to evo 1.x where they overlap; checked against evo's own code in
+tests/slam/test_metrics_evo.py):
+
+- APE translation: e_i = ||t_est,i - t_ref,i||, m, after the chosen alignment.
+- APE rotation: e_i = angle(R_ref,i^T R_est,i), degrees (the angle of evo's
+  `rotation_angle_deg` of E_i = P_i^-1 Q_i; the same angle either way round).
+- RPE (TUM RGB-D convention, evo's `rpe_base`): for a pose pair (i, j),
+  E_ij = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j) with Q the reference and P the estimate; translation
+  error ||t(E_ij)||, m; rotation error angle(R(E_ij)), degrees. Pairs are chosen on the
+  estimate, every `delta` frames or every `delta` metres of travelled path.
+- The seven statistics (`ErrorStats`): rmse, mean, median, std (population, ddof 0),
+  min, max, sse (sum of squares).
+
+What evo lacks: interpolated association and time-offset search (`slam.association`),
+yaw-only alignment (`slam.alignment`), errors over sub-trajectory lengths
+(rpg_trajectory_evaluation style), the worst one-second window, and held-out scoring.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from slam.alignment import Alignment, SimilarityTransform, align
+from slam.association import DEFAULT_MAX_GAP_S, Association, associate, estimate_time_offset
+from slam.errors import TrajectoryError
+from slam.trajectory import Trajectory
+from tags.types import FloatArray
+
+__all__ = [
+    "DeltaUnit",
+    "ErrorStats",
+    "Evaluation",
+    "PoseErrors",
+    "SegmentErrors",
+    "absolute_pose_errors",
+    "evaluate",
+    "held_out_mask",
+    "max_window_rms",
+    "relative_pose_errors",
+    "rotation_angle_rad",
+    "rpe_pairs",
+    "segment_errors",
+    "segment_lengths_from_fractions",
+]
+
+WINDOW_S = 1.0
+"""Window of `max_error_1s_window_m`, s."""
+
+
+@dataclass(frozen=True)
+class ErrorStats:
+    """evo's seven statistics of an error sequence (in the errors' unit).
+
+    Attributes:
+        rmse: sqrt(mean(e^2)).
+        mean: mean(e).
+        median: median(e).
+        std: population standard deviation (ddof 0).
+        min: smallest error.
+        max: largest error.
+        sse: sum(e^2).
+    """
+
+    rmse: float
+    mean: float
+    median: float
+    std: float
+    min: float
+    max: float
+    sse: float
+
+    @classmethod
+    def from_errors(cls, errors: FloatArray) -> ErrorStats:
+        """Compute the statistics of a non-empty error array.
+
+        Raises:
+            TrajectoryError: if `errors` is empty.
+        """
+        e = np.asarray(errors, dtype=np.float64).ravel()
+        if e.size == 0:
+            raise TrajectoryError("no errors to summarise (nothing was matched)")
+        squared = e * e
+        return cls(rmse=math.sqrt(float(np.mean(squared))), mean=float(np.mean(e)),
+                   median=float(np.median(e)), std=float(np.std(e)), min=float(np.min(e)),
+                   max=float(np.max(e)), sse=float(np.sum(squared)))
+
+    def as_dict(self) -> dict[str, float]:
+        """Return {rmse, mean, median, std, min, max, sse} (evo's key names)."""
+        return {"rmse": self.rmse, "mean": self.mean, "median": self.median, "std": self.std,
+                "min": self.min, "max": self.max, "sse": self.sse}
+
+    def scaled(self, factor: float) -> ErrorStats:
+        """Return the statistics in another unit (e.g. factor 100 for m -> cm)."""
+        return ErrorStats(self.rmse * factor, self.mean * factor, self.median * factor,
+                          self.std * factor, self.min * factor, self.max * factor,
+                          self.sse * factor * factor)
+
+
+class DeltaUnit(Enum):
+    """Unit of the RPE pair spacing."""
+
+    FRAMES = "frames"
+    METRES = "m"
+
+
+@dataclass(frozen=True)
+class PoseErrors:
+    """Per-pose (APE) or per-pair (RPE) errors.
+
+    Attributes:
+        stamps_ns: (N,) stamp of each error (for RPE, the second pose of the pair), ns.
+        translation_m: (N,) translation errors, m.
+        rotation_deg: (N,) rotation errors, degrees.
+    """
+
+    stamps_ns: npt.NDArray[np.int64]
+    translation_m: FloatArray
+    rotation_deg: FloatArray
+
+    def __len__(self) -> int:
+        return len(self.stamps_ns)
+
+    @property
+    def translation(self) -> ErrorStats:
+        """Statistics of the translation errors, m."""
+        return ErrorStats.from_errors(self.translation_m)
+
+    @property
+    def rotation(self) -> ErrorStats:
+        """Statistics of the rotation errors, degrees."""
+        return ErrorStats.from_errors(self.rotation_deg)
+
+
+@dataclass(frozen=True)
+class SegmentErrors:
+    """Relative errors over sub-trajectories of one length (rpg_trajectory_evaluation).
+
+    Attributes:
+        length_m: the sub-trajectory length along the reference path, m.
+        pairs: number of sub-trajectories (one starting at every pose that has an end).
+        translation_m: end-point translation error of the relative pose, m.
+        rotation_deg: rotation error of the relative pose, degrees.
+        translation_percent: translation error as a percentage of `length_m`.
+    """
+
+    length_m: float
+    pairs: int
+    translation_m: ErrorStats
+    rotation_deg: ErrorStats
+    translation_percent: ErrorStats
+
+    def as_dict(self) -> dict[str, Any]:
+        """Return the record as a JSON-ready dict."""
+        return {"length_m": self.length_m, "pairs": self.pairs,
+                "translation_m": self.translation_m.as_dict(),
+                "rotation_deg": self.rotation_deg.as_dict(),
+                "translation_percent": self.translation_percent.as_dict()}
+
+
+def rotation_matrices(quats_xyzw: FloatArray) -> FloatArray:
+    """Return the (N, 3, 3) rotation matrices of (N, 4) quaternions (qx, qy, qz, qw)."""
+    q = np.asarray(quats_xyzw, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    out = np.empty((len(q), 3, 3))
+    out[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    out[:, 0, 1] = 2 * (x * y - z * w)
+    out[:, 0, 2] = 2 * (x * z + y * w)
+    out[:, 1, 0] = 2 * (x * y + z * w)
+    out[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    out[:, 1, 2] = 2 * (y * z - x * w)
+    out[:, 2, 0] = 2 * (x * z - y * w)
+    out[:, 2, 1] = 2 * (y * z + x * w)
+    out[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return out
+
+
+def rotation_angle_rad(R: FloatArray) -> FloatArray:
+    """Return the rotation angle of each (N, 3, 3) rotation matrix, rad in [0, pi].
+
+    Uses theta = atan2(||vee(R - R^T)|| / 2, (tr R - 1) / 2), accurate near 0 and pi
+    where acos((tr R - 1) / 2) loses half the digits.
+    """
+    m = np.asarray(R, dtype=np.float64)
+    vee = np.stack([m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0],
+                    m[:, 1, 0] - m[:, 0, 1]], axis=1)
+    sin_theta = 0.5 * np.linalg.norm(vee, axis=1)
+    cos_theta = 0.5 * (np.trace(m, axis1=1, axis2=2) - 1.0)
+    return np.arctan2(sin_theta, cos_theta)
+
+
+def absolute_pose_errors(estimate: Trajectory, reference: Trajectory) -> PoseErrors:
+    """Return the APE of an associated (and already aligned) pair of trajectories.
+
+    Args:
+        estimate: the estimate, pose for pose with `reference`.
+        reference: the reference at the same stamps.
+
+    Returns:
+        Translation errors ||t_est - t_ref|| (m) and rotation angles of R_ref^T R_est (deg).
+
+    Raises:
+        TrajectoryError: if the lengths differ or the trajectories are empty.
+    """
+    _check_pair(estimate, reference)
+    # e_t = ||t_est - t_ref||
+    translation = np.linalg.norm(estimate.positions_xyz - reference.positions_xyz, axis=1)
+    R_est = rotation_matrices(estimate.orientations_quat_xyzw)
+    R_ref = rotation_matrices(reference.orientations_quat_xyzw)
+    # e_R = angle(R_ref^T R_est)
+    R_err = np.einsum("nji,njk->nik", R_ref, R_est)
+    rotation = np.degrees(rotation_angle_rad(R_err))
+    return PoseErrors(estimate.stamps_ns.copy(), translation, rotation)
+
+
+def rpe_pairs(positions_xyz: FloatArray, delta: float, unit: DeltaUnit,
+              all_pairs: bool = False, rel_tol: float = 0.1) -> list[tuple[int, int]]:
+    """Choose the RPE pose pairs exactly as evo does (`id_pairs_from_delta`).
+
+    Args:
+        positions_xyz: (N, 3) positions of the trajectory the pairs are chosen on, m.
+        delta: spacing, in frames (an integer) or metres of travelled path.
+        unit: the unit of `delta`.
+        all_pairs: every pose starts a pair (else consecutive, non-overlapping pairs).
+        rel_tol: with all pairs in metres, accept pairs within delta * rel_tol of delta.
+
+    Returns:
+        The (i, j) index pairs.
+
+    Raises:
+        TrajectoryError: if delta is invalid or no pair fits.
+    """
+    n = len(positions_xyz)
+    pairs: list[tuple[int, int]]
+    if delta <= 0:
+        raise TrajectoryError(f"RPE delta must be positive, got {delta}")
+    if unit is DeltaUnit.FRAMES:
+        if not float(delta).is_integer():
+            raise TrajectoryError(f"RPE delta in frames must be an integer, got {delta}")
+        step = int(delta)
+        if all_pairs:
+            pairs = [(i, i + step) for i in range(n - step)]
+        else:
+            ids = list(range(0, n, step))
+            pairs = list(itertools.pairwise(ids))
+    else:
+        steps = np.linalg.norm(np.diff(positions_xyz, axis=0), axis=1)
+        if all_pairs:
+            distances = np.concatenate([[0.0], np.cumsum(steps)])
+            tol = delta * rel_tol
+            pairs = []
+            for i in range(n - 1):
+                ahead = distances[i + 1:] - distances[i]
+                k = int(np.argmin(np.abs(ahead - delta)))
+                if abs(ahead[k] - delta) <= tol:
+                    pairs.append((i, i + 1 + k))
+        else:
+            # Accumulate path length; start a new pair each time it reaches delta (evo).
+            ids = [0]
+            travelled = 0.0
+            for i in range(1, n):
+                travelled += float(steps[i - 1])
+                if travelled >= delta:
+                    ids.append(i)
+                    travelled = 0.0
+            pairs = list(itertools.pairwise(ids))
+    if not pairs:
+        raise TrajectoryError(f"RPE delta {delta} {unit.value} leaves no pose pairs among "
+                              f"{n} poses; try a smaller --rpe-delta")
+    return pairs
+
+
+def relative_pose_errors(estimate: Trajectory, reference: Trajectory, delta: float = 1,
+                         unit: DeltaUnit = DeltaUnit.FRAMES, all_pairs: bool = False,
+                         pairs_from_reference: bool = False) -> PoseErrors:
+    """Return the RPE of an associated pair of trajectories (evo's definition).
+
+    Args:
+        estimate: the estimate P, pose for pose with `reference`.
+        reference: the reference Q at the same stamps.
+        delta: pair spacing, frames or metres (see `rpe_pairs`).
+        unit: unit of `delta`.
+        all_pairs: use every pose as a pair start.
+        pairs_from_reference: choose the pairs on the reference path (evo default: estimate).
+
+    Returns:
+        Per pair: ||t(E_ij)|| (m) and angle(R(E_ij)) (deg), stamped at pose j.
+
+    Raises:
+        TrajectoryError: if the trajectories differ in length or no pair fits.
+    """
+    _check_pair(estimate, reference)
+    chooser = reference if pairs_from_reference else estimate
+    pairs = np.array(rpe_pairs(chooser.positions_xyz, delta, unit, all_pairs), dtype=np.int64)
+    return _relative_errors_for_pairs(estimate, reference, pairs)
+
+
+def segment_lengths_from_fractions(reference: Trajectory,
+                                   fractions: Sequence[float] = (0.1, 0.2, 0.5)) -> list[float]:
+    """Return sub-trajectory lengths as fractions of the reference's path length, m."""
+    steps = np.linalg.norm(np.diff(reference.positions_xyz, axis=0), axis=1)
+    total = float(np.sum(steps))
+    return [f * total for f in fractions if f * total > 0]
+
+
+def segment_errors(estimate: Trajectory, reference: Trajectory,
+                   lengths_m: Sequence[float]) -> list[SegmentErrors]:
+    """Return relative errors over sub-trajectories of the given lengths.
+
+    rpg_trajectory_evaluation's relative error: every pose i starts a sub-trajectory that
+    ends at the first pose j whose reference path distance from i reaches L. The error of
+    each is that of the relative pose, E_ij = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j), so it measures
+    drift over L and not the absolute offset. Lengths no sub-trajectory reaches are
+    skipped.
+
+    Args:
+        estimate: the estimate, pose for pose with `reference` (aligned or not: the
+            relative error is invariant to a rigid alignment).
+        reference: the reference at the same stamps.
+        lengths_m: sub-trajectory lengths along the reference path, m.
+
+    Returns:
+        One record per length that has at least one sub-trajectory.
+    """
+    _check_pair(estimate, reference)
+    steps = np.linalg.norm(np.diff(reference.positions_xyz, axis=0), axis=1)
+    distances = np.concatenate([[0.0], np.cumsum(steps)])
+    out: list[SegmentErrors] = []
+    for length in lengths_m:
+        if length <= 0:
+            continue
+        ends = np.searchsorted(distances, distances + length, side="left")
+        starts = np.flatnonzero(ends < len(distances))
+        if starts.size == 0:
+            continue
+        pairs = np.stack([starts, ends[starts]], axis=1)
+        errors = _relative_errors_for_pairs(estimate, reference, pairs)
+        out.append(SegmentErrors(float(length), len(pairs),
+                                 ErrorStats.from_errors(errors.translation_m),
+                                 ErrorStats.from_errors(errors.rotation_deg),
+                                 ErrorStats.from_errors(errors.translation_m / length * 100.0)))
+    return out
+
+
+def max_window_rms(stamps_ns: npt.NDArray[np.int64], errors: FloatArray,
+                   window_s: float = WINDOW_S) -> float:
+    """Return the largest RMS error over any window of `window_s` seconds.
+
+    A window is [t_k, t_k + W) for every sample k whose window fits in the run
+    (t_k + W <= t_last); its value is sqrt(mean(e^2)) of the samples inside. This is
+    `max_error_1s_window_m` for W = 1 s: the worst second, which a flip jump dominates
+    while it barely moves the whole-run RMSE. A run shorter than W is one window.
+
+    Args:
+        stamps_ns: (N,) increasing stamps, ns.
+        errors: (N,) errors (e.g. APE translation, m).
+        window_s: window length, s.
+
+    Returns:
+        The largest windowed RMS, in the errors' unit.
+
+    Raises:
+        TrajectoryError: if there are no errors.
+    """
+    t = np.asarray(stamps_ns, dtype=np.int64)
+    e = np.asarray(errors, dtype=np.float64)
+    if e.size == 0:
+        raise TrajectoryError("no errors to window")
+    window_ns = round(window_s * 1e9)
+    starts = np.flatnonzero(t + window_ns <= t[-1])
+    if starts.size == 0:
+        return math.sqrt(float(np.mean(e * e)))
+    ends = np.searchsorted(t, t[starts] + window_ns, side="left")
+    cumulative = np.concatenate([[0.0], np.cumsum(e * e)])
+    # RMS_k = sqrt((S[end_k] - S[k]) / (end_k - k)), S the cumulative sum of e^2.
+    mean_sq = (cumulative[ends] - cumulative[starts]) / (ends - starts)
+    return math.sqrt(max(float(np.max(mean_sq)), 0.0))
+
+
+def held_out_mask(stamps_ns: npt.NDArray[np.int64],
+                  fused_intervals_ns: Sequence[tuple[int, int]]) -> npt.NDArray[np.bool_]:
+    """Return True for the stamps outside every fused interval (the held-out poses).
+
+    When the estimator fuses ground truth over some intervals (e.g. drone poses to anchor
+    the tag map), only the poses outside them are a fair test.
+
+    Args:
+        stamps_ns: (N,) stamps, ns.
+        fused_intervals_ns: closed intervals [start, end] during which truth was fused, ns.
+
+    Returns:
+        (N,) mask of held-out stamps.
+    """
+    t = np.asarray(stamps_ns, dtype=np.int64)
+    keep = np.ones(t.shape, dtype=bool)
+    for start, end in fused_intervals_ns:
+        keep &= ~((t >= start) & (t <= end))
+    return keep
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Everything `evaluate` measured.
+
+    Attributes:
+        association: the matched pairs, before alignment.
+        aligned_estimate: the matched estimate after alignment.
+        alignment: the alignment group used.
+        transform: the alignment transform applied to the estimate.
+        ape: per-pose absolute errors.
+        rpe: per-pair relative errors, or None if no pair fits.
+        rpe_delta: RPE spacing, in `rpe_unit`.
+        rpe_unit: unit of `rpe_delta`.
+        max_error_1s_window_m: largest 1 s windowed RMS of the APE translation, m.
+        segments: sub-trajectory errors per length.
+        t_offset_estimated: True if the time offset was searched for.
+        held_out: number of poses scored after removing fused intervals (None if not used).
+    """
+
+    association: Association
+    aligned_estimate: Trajectory
+    alignment: Alignment
+    transform: SimilarityTransform
+    ape: PoseErrors
+    rpe: PoseErrors | None
+    rpe_delta: float
+    rpe_unit: DeltaUnit
+    max_error_1s_window_m: float
+    segments: tuple[SegmentErrors, ...] = field(default_factory=tuple)
+    t_offset_estimated: bool = False
+    held_out: int | None = None
+
+    @property
+    def matched_poses(self) -> int:
+        """Number of estimate poses scored."""
+        return len(self.ape)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Return the results as one JSON-ready dict (metrics.json key names)."""
+        out: dict[str, Any] = {
+            "matched_poses": self.matched_poses,
+            "unmatched_poses": self.association.unmatched,
+            "alignment": self.alignment.value,
+            "alignment_transform": self.transform.as_dict(),
+            "t_offset_s": self.association.t_offset_s,
+            "t_offset_estimated": self.t_offset_estimated,
+            "duration_s": self.association.estimate.duration_s,
+            "ape_translation_m": self.ape.translation.as_dict(),
+            "ape_rotation_deg": self.ape.rotation.as_dict(),
+            "max_error_1s_window_m": self.max_error_1s_window_m,
+            "rpe_delta": {"value": self.rpe_delta, "unit": self.rpe_unit.value},
+            "rpe_translation_m": None if self.rpe is None else self.rpe.translation.as_dict(),
+            "rpe_rotation_deg": None if self.rpe is None else self.rpe.rotation.as_dict(),
+            "segments": [s.as_dict() for s in self.segments],
+        }
+        if self.held_out is not None:
+            out["held_out_poses"] = self.held_out
+        return out
+
+
+def evaluate(
+    estimate: Trajectory,
+    reference: Trajectory,
+    *,
+    alignment: Alignment = Alignment.NONE,
+    t_offset_s: float | None = 0.0,
+    t_offset_search_s: float = 1.0,
+    max_gap_s: float = DEFAULT_MAX_GAP_S,
+    rpe_delta: float = 1,
+    rpe_unit: DeltaUnit = DeltaUnit.FRAMES,
+    segment_lengths_m: Sequence[float] = (),
+    fused_intervals_ns: Sequence[tuple[int, int]] | None = None,
+) -> Evaluation:
+    """Associate, align and score an estimate against a reference.
+
+    Args:
+        estimate: the trajectory to score.
+        reference: the ground truth (interpolated at the estimate's stamps).
+        alignment: transform fitted before the errors are taken (default none).
+        t_offset_s: seconds added to the estimate stamps (t_ref = t_est + offset); None
+            searches for the offset that minimises the aligned APE translation RMSE.
+        t_offset_search_s: half width of that search, s.
+        max_gap_s: the longest reference gap interpolated across, s.
+        rpe_delta: RPE pair spacing, in `rpe_unit`.
+        rpe_unit: frames or metres.
+        segment_lengths_m: sub-trajectory lengths for `segment_errors`, m.
+        fused_intervals_ns: if given, score only the poses outside these intervals of the
+            reference clock (held-out scoring), ns.
+
+    Returns:
+        The evaluation.
+
+    Raises:
+        TrajectoryError: if nothing can be matched or aligned.
+    """
+    estimated = t_offset_s is None
+    if t_offset_s is None:
+        def rmse_after_alignment(association: Association) -> float:
+            moved, _ = align(association.estimate, association.reference, alignment)
+            diff = moved.positions_xyz - association.reference.positions_xyz
+            return math.sqrt(float(np.mean(np.sum(diff * diff, axis=1))))
+
+        t_offset_s = estimate_time_offset(estimate, reference, rmse_after_alignment,
+                                          search_s=t_offset_search_s, max_gap_s=max_gap_s)
+    association = associate(estimate, reference, t_offset_s=t_offset_s, max_gap_s=max_gap_s)
+    held_out: int | None = None
+    if fused_intervals_ns is not None:
+        keep = held_out_mask(association.estimate.stamps_ns, fused_intervals_ns)
+        if not np.any(keep):
+            raise TrajectoryError("every matched pose lies inside a fused interval")
+        association = Association(association.estimate.slice(keep),
+                                  association.reference.slice(keep),
+                                  association.estimate_indices[keep], association.t_offset_s,
+                                  association.unmatched)
+        held_out = int(np.count_nonzero(keep))
+    est, ref = association.estimate, association.reference
+    moved, transform = align(est, ref, alignment)
+    ape = absolute_pose_errors(moved, ref)
+    try:
+        rpe: PoseErrors | None = relative_pose_errors(moved, ref, rpe_delta, rpe_unit)
+    except TrajectoryError:
+        rpe = None
+    return Evaluation(
+        association=association, aligned_estimate=moved, alignment=alignment,
+        transform=transform, ape=ape, rpe=rpe, rpe_delta=float(rpe_delta), rpe_unit=rpe_unit,
+        max_error_1s_window_m=max_window_rms(ape.stamps_ns, ape.translation_m),
+        segments=tuple(segment_errors(moved, ref, segment_lengths_m)),
+        t_offset_estimated=estimated, held_out=held_out)
+
+
+def _relative_errors_for_pairs(estimate: Trajectory, reference: Trajectory,
+                               pairs: npt.NDArray[np.int64]) -> PoseErrors:
+    i, j = pairs[:, 0], pairs[:, 1]
+    RP = rotation_matrices(estimate.orientations_quat_xyzw)
+    RQ = rotation_matrices(reference.orientations_quat_xyzw)
+    tP, tQ = estimate.positions_xyz, reference.positions_xyz
+    # P_rel = P_i^-1 P_j = (R_i^T R_j, R_i^T (t_j - t_i)); the same for Q.
+    RP_rel = np.einsum("nki,nkj->nij", RP[i], RP[j])
+    RQ_rel = np.einsum("nki,nkj->nij", RQ[i], RQ[j])
+    tP_rel = np.einsum("nki,nk->ni", RP[i], tP[j] - tP[i])
+    tQ_rel = np.einsum("nki,nk->ni", RQ[i], tQ[j] - tQ[i])
+    # E = Q_rel^-1 P_rel: R_E = RQ_rel^T RP_rel, t_E = RQ_rel^T (tP_rel - tQ_rel), and
+    # ||t_E|| = ||tP_rel - tQ_rel|| since rotations keep norms.
+    translation = np.linalg.norm(tP_rel - tQ_rel, axis=1)
+    R_E = np.einsum("nki,nkj->nij", RQ_rel, RP_rel)
+    rotation = np.degrees(rotation_angle_rad(R_E))
+    return PoseErrors(estimate.stamps_ns[j].copy(), translation, rotation)
+
+
+def _check_pair(estimate: Trajectory, reference: Trajectory) -> None:
+    if len(estimate) != len(reference):
+        raise TrajectoryError(f"trajectories must be associated first: {len(estimate)} "
+                              f"estimate poses, {len(reference)} reference poses")
+    if len(estimate) == 0:
+        raise TrajectoryError("no poses to compare")
