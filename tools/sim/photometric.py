@@ -1,0 +1,285 @@
+"""Photometric realism as pure functions: exposure schedule, shadows, blur, noise, JPEG.
+
+Everything works on linear radiance (float32, BGR) until `to_uint8` applies the sensor's
+tone curve, because shot noise and motion blur are linear-light phenomena. Randomness comes
+only from the `numpy.random.Generator` passed in, or from (seed, stamp_ns) for things that
+must not depend on the order frames are rendered in (the exposure schedule), so a run and
+any re-rendering of part of it give identical images.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from tags.layout import TagLayout
+from tags.types import FloatArray, Image
+from tools.errors import ToolError
+
+__all__ = [
+    "PhotometricConfig",
+    "ShadowStrip",
+    "add_sensor_noise",
+    "decode_jpeg",
+    "encode_jpeg",
+    "exposure_at",
+    "make_tag_shadows",
+    "motion_blur",
+    "shadow_factor",
+    "to_uint8",
+]
+
+F32Array = npt.NDArray[np.float32]
+
+# 12-bit linear -> 8-bit display LUT (sRGB-like gamma 1/2.2), built once.
+_LUT_BITS = 12
+_TONE_LUT = np.round(255.0 * np.linspace(0.0, 1.0, 1 << _LUT_BITS) ** (1.0 / 2.2)).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class PhotometricConfig:
+    """How the camera turns scene radiance into pixels.
+
+    Attributes:
+        exposure_time_s: shutter time, s (sets the motion-blur length).
+        exposure_drift: amplitude of the slow auto-exposure wander, in log2 stops.
+        exposure_drift_period_s: period of that wander, s.
+        exposure_step_rate_hz: mean rate of sudden exposure steps (clouds, auto-exposure
+            hunting), 1/s.
+        exposure_step_stops: standard deviation of one step, log2 stops.
+        full_well_e: electrons collected at linear value 1.0 (sets the shot noise).
+        read_noise_e: read noise, electrons RMS.
+        vignetting: relative light loss at the edge of the lens field (cos^4-like).
+        shadow_fraction: fraction of tags with a soft shadow edge across them.
+        shadow_depth: (min, max) fraction of light a shadow removes.
+        shadow_penumbra_m: (min, max) width of the shadow's soft edge, m.
+        jpeg_quality: quality the bag's CompressedImage frames are encoded with (0-100).
+    """
+
+    exposure_time_s: float = 0.012
+    exposure_drift: float = 0.35
+    exposure_drift_period_s: float = 23.0
+    exposure_step_rate_hz: float = 0.04
+    exposure_step_stops: float = 0.4
+    full_well_e: float = 5000.0
+    read_noise_e: float = 6.0
+    vignetting: float = 0.35
+    shadow_fraction: float = 0.35
+    shadow_depth: tuple[float, float] = (0.35, 0.65)
+    shadow_penumbra_m: tuple[float, float] = (0.004, 0.025)
+    jpeg_quality: int = 85
+
+    def __post_init__(self) -> None:
+        if self.exposure_time_s < 0 or self.full_well_e <= 0 or self.read_noise_e < 0:
+            raise ToolError("exposure time, full well and read noise must be non-negative")
+        if not 0 <= self.jpeg_quality <= 100:
+            raise ToolError(f"jpeg_quality must be in [0, 100], got {self.jpeg_quality}")
+        if not 0.0 <= self.shadow_fraction <= 1.0:
+            raise ToolError(f"shadow_fraction must be in [0, 1], got {self.shadow_fraction}")
+
+    @classmethod
+    def ideal(cls) -> PhotometricConfig:
+        """Return a camera with no drift, steps, shadows, blur, vignetting or noise.
+
+        Shot noise cannot vanish in electrons; a huge full well makes it negligible.
+        """
+        return cls(exposure_time_s=0.0, exposure_drift=0.0, exposure_step_rate_hz=0.0,
+                   full_well_e=1e12, read_noise_e=0.0, vignetting=0.0, shadow_fraction=0.0)
+
+
+@dataclass(frozen=True)
+class ShadowStrip:
+    """A soft-edged band of shadow on a planar surface (the shadow of a post or railing).
+
+    Attributes:
+        origin_map: a point on the band's centre line, on the surface, m.
+        normal_map: the surface's unit normal (the band applies to surfaces facing it).
+        across_map: unit vector in the surface, perpendicular to the band.
+        half_width_m: half the band's width, m.
+        penumbra_m: width of its soft edges, m.
+        depth: fraction of light removed in the umbra.
+    """
+
+    origin_map: FloatArray
+    normal_map: FloatArray
+    across_map: FloatArray
+    half_width_m: float
+    penumbra_m: float
+    depth: float
+
+
+def exposure_at(stamp_ns: int, config: PhotometricConfig, seed: int) -> float:
+    """Return the camera's exposure gain at a time: slow drift times occasional steps.
+
+    A pure function of (stamp_ns, seed): frames may be rendered in any order.
+
+    Args:
+        stamp_ns: frame time, ns (from the start of the run).
+        config: the camera.
+        seed: run seed.
+
+    Returns:
+        Linear gain (1.0 = nominal).
+    """
+    t_s = stamp_ns * 1e-9
+    rng = np.random.default_rng([seed, 0xE4])
+    phase = float(rng.uniform(0.0, 2.0 * math.pi))
+    # Two incommensurate sines so the wander does not look periodic.
+    stops = config.exposure_drift * (0.7 * math.sin(2 * math.pi * t_s / config.exposure_drift_period_s
+                                                    + phase)
+                                     + 0.3 * math.sin(2 * math.pi * t_s
+                                                      / (0.37 * config.exposure_drift_period_s)
+                                                      + 2.0 * phase))
+    if config.exposure_step_rate_hz > 0:
+        # Steps form a Poisson process; each later partly decays back (auto exposure).
+        clock = float(rng.exponential(1.0 / config.exposure_step_rate_hz))
+        while clock <= t_s:
+            size = float(rng.normal(0.0, config.exposure_step_stops))
+            stops += size * math.exp(-(t_s - clock) / 8.0)
+            clock += float(rng.exponential(1.0 / config.exposure_step_rate_hz))
+    return 2.0**stops
+
+
+def make_tag_shadows(
+    layout: TagLayout, rng: np.random.Generator, config: PhotometricConfig
+) -> tuple[ShadowStrip, ...]:
+    """Choose tags that get a shadow edge across them and build the shadow bands.
+
+    Each chosen tag gets a band, tilted up to 35 deg from vertical, whose one edge crosses
+    the black square, so part of the tag is lit and part is not.
+
+    Args:
+        layout: the tags.
+        rng: randomness (deterministic per seed).
+        config: shadow fraction, depth and penumbra.
+    """
+    strips = []
+    for spec in sorted(layout, key=lambda s: s.tag_id):
+        draw = rng.uniform(size=6)
+        if draw[0] >= config.shadow_fraction:
+            continue
+        R = np.asarray(spec.T_map_tag.rotation().matrix())
+        centre = np.asarray(spec.T_map_tag.translation())
+        tilt = (draw[1] - 0.5) * math.radians(70.0)
+        across = R[:, 0] * math.cos(tilt) + R[:, 1] * math.sin(tilt)
+        half_width = 0.05 + 0.25 * float(draw[2])
+        # Put one band edge within the middle 60 % of the black square.
+        edge = (draw[3] - 0.5) * 0.6 * spec.size_m
+        side = 1.0 if draw[4] < 0.5 else -1.0
+        origin = centre + across * (edge + side * half_width)
+        lo, hi = config.shadow_penumbra_m
+        depth_lo, depth_hi = config.shadow_depth
+        strips.append(ShadowStrip(origin, R[:, 2].copy(), across, half_width,
+                                  lo + (hi - lo) * float(draw[5]),
+                                  depth_lo + (depth_hi - depth_lo) * float(rng.uniform())))
+    return tuple(strips)
+
+
+def shadow_factor(points_map: F32Array, normals_map: F32Array,
+                  shadows: tuple[ShadowStrip, ...]) -> F32Array:
+    """Return the fraction of light reaching each point (1 = unshadowed).
+
+    A band darkens points within 2 cm of its surface plane whose normal faces the same
+    way; its edges ramp linearly over the penumbra.
+
+    Args:
+        points_map: (N, 3) surface points, m.
+        normals_map: (N, 3) unit surface normals.
+        shadows: the bands.
+    """
+    light = np.ones(points_map.shape[0], dtype=np.float32)
+    for strip in shadows:
+        offset = points_map - strip.origin_map.astype(np.float32)
+        on_plane = (np.abs(offset @ strip.normal_map.astype(np.float32)) < 0.02) & (
+            normals_map @ strip.normal_map.astype(np.float32) > 0.9)
+        rows = np.nonzero(on_plane)[0]
+        if rows.size == 0:
+            continue
+        across = np.abs(offset[rows] @ strip.across_map.astype(np.float32))
+        # Coverage 1 inside, 0 outside, linear across a penumbra centred on the edge.
+        coverage = np.clip((strip.half_width_m - across) / strip.penumbra_m + 0.5, 0.0, 1.0)
+        light[rows] *= 1.0 - strip.depth * coverage
+    return light
+
+
+def motion_blur(image: F32Array, yaw_rate_radps: float, exposure_time_s: float,
+                focal_px: float) -> F32Array:
+    """Blur horizontally by the image motion a yaw rate causes during the exposure.
+
+    The blur length is |yaw rate| x exposure time x focal length (the image-centre
+    angular-to-pixel scale); the kernel is a box with fractional end taps.
+
+    Args:
+        image: (H, W, 3) linear image.
+        yaw_rate_radps: yaw rate of the camera, rad/s.
+        exposure_time_s: shutter time, s.
+        focal_px: focal length, px.
+    """
+    length_px = abs(yaw_rate_radps) * exposure_time_s * focal_px
+    if length_px < 0.25:
+        return image
+    taps = int(math.ceil(length_px)) | 1  # odd, so the blur stays centred
+    kernel = np.ones(taps, dtype=np.float32)
+    # Trim both end taps so the kernel's total length is exactly length_px.
+    end = 0.5 * (length_px - (taps - 2)) if taps > 1 else 1.0
+    if taps > 1:
+        kernel[0] = kernel[-1] = max(end, 0.0)
+    kernel /= kernel.sum()
+    out = cv2.filter2D(image, -1, kernel.reshape(1, -1), borderType=cv2.BORDER_REPLICATE)
+    return np.asarray(out, dtype=np.float32)
+
+
+def add_sensor_noise(image: F32Array, rng: np.random.Generator,
+                     config: PhotometricConfig) -> F32Array:
+    """Add shot and read noise in linear space (Gaussian approximation of Poisson).
+
+    sigma(s) = sqrt(s * full_well + read^2) / full_well for linear signal s.
+
+    Args:
+        image: (H, W, 3) linear image (1.0 = full well).
+        rng: randomness.
+        config: full well and read noise.
+    """
+    if config.full_well_e >= 1e11 and config.read_noise_e == 0:
+        return image
+    variance = np.maximum(image, 0.0) * np.float32(1.0 / config.full_well_e)
+    variance += np.float32((config.read_noise_e / config.full_well_e) ** 2)
+    noise = rng.standard_normal(image.shape, dtype=np.float32)
+    noise *= np.sqrt(variance)
+    noise += image
+    return noise
+
+
+def to_uint8(image: F32Array) -> Image:
+    """Apply the sensor's tone curve (gamma 1/2.2) and quantize to 8 bits, clipping."""
+    scale = np.float32((1 << _LUT_BITS) - 1)
+    index = np.clip(image * scale + 0.5, 0, scale).astype(np.uint16)
+    return _TONE_LUT[index]
+
+
+def encode_jpeg(image: Image, quality: int = 85) -> bytes:
+    """Encode a BGR (or mono) uint8 image as JPEG bytes, as a CompressedImage carries.
+
+    Raises:
+        ToolError: if OpenCV cannot encode the image.
+    """
+    ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ToolError(f"cannot JPEG-encode an image of shape {image.shape}")
+    return bytes(buffer.tobytes())
+
+
+def decode_jpeg(data: bytes) -> Image:
+    """Decode JPEG bytes to a BGR uint8 image.
+
+    Raises:
+        ToolError: if the bytes are not an image.
+    """
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
+    if image is None:
+        raise ToolError("bytes are not a decodable image")
+    return np.asarray(image, dtype=np.uint8)

@@ -1,0 +1,329 @@
+"""The pool as a triangle mesh, and ray casting against it with open3d.
+
+`build_scene` turns a `WorldConfig` into plain arrays (surfaces with a material each, and
+the tags as textured quads at their surveyed pose); `RaycastScene` loads them into two
+`open3d.t.geometry.RaycastingScene`s and answers "what does this ray hit first".
+
+Tags live in a scene of their own: a tag is drawn exactly at `T_map_tag` (which is the
+truth every test compares against) and wins over the wall behind it whenever the two hits
+are within a mounting tolerance along the ray, so a layout that puts a tag flush with its
+wall renders without z-fighting instead of needing a fudge offset.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+import os
+
+import numpy as np
+import numpy.typing as npt
+import open3d as o3d
+
+from planning.world import WorldConfig
+from tags.family import family_size_cells, official_tag_image
+from tags.types import FloatArray
+from tools.errors import ToolError
+
+__all__ = ["Hits", "Material", "RaycastScene", "SceneMesh", "Surface", "TagQuad", "build_scene"]
+
+F32Array = npt.NDArray[np.float32]
+I32Array = npt.NDArray[np.int32]
+U8Array = npt.NDArray[np.uint8]
+BoolArray = npt.NDArray[np.bool_]
+
+# How far behind a tag (along its normal) another surface may lie and still count as
+# the surface the tag is stuck to, m. Printed tags sit 0-2 mm proud of their wall.
+_MOUNT_TOLERANCE_M = 3e-3
+# Below-water parts of walls and dock are never seen (the water is opaque) but extend a
+# little so no crack opens at the waterline when the camera bobs.
+_BELOW_WATER_M = 0.05
+# The deck around the pool, beyond the coping, m: far enough to fill the view above walls.
+_DECK_EXTENT_M = 6.0
+
+
+class Material(IntEnum):
+    """What a ray hit; `NONE` is a miss (sky)."""
+
+    NONE = 0
+    WATER = 1
+    WALL = 2
+    DECK = 3
+    DOCK = 4
+    TAG = 5
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A triangle mesh of one material, map frame.
+
+    Attributes:
+        name: for debugging and tests ("wall x=-0.5", "dock +y", ...).
+        material: what it is made of.
+        vertices_map: (V, 3) float32 vertices, m.
+        triangles: (T, 3) uint32 vertex indices.
+    """
+
+    name: str
+    material: Material
+    vertices_map: F32Array
+    triangles: npt.NDArray[np.uint32]
+
+
+@dataclass(frozen=True)
+class TagQuad:
+    """One tag as drawn: its pose, bitmap and extent.
+
+    Attributes:
+        tag_id: family id.
+        T_map_tag: 4x4 pose of the tag frame in map.
+        size_m: side of the black square, m.
+        white_cells: (C, C) bool, True = white; row 0 is the tag's top (+y), column 0 its
+            left (-x), quiet zone included.
+        cell_m: side of one cell, m.
+    """
+
+    tag_id: int
+    T_map_tag: FloatArray
+    size_m: float
+    white_cells: npt.NDArray[np.bool_]
+    cell_m: float
+
+    @property
+    def half_extent_m(self) -> float:
+        """Half the side of the printed square including its quiet zone, m."""
+        return 0.5 * self.cell_m * self.white_cells.shape[0]
+
+
+@dataclass(frozen=True)
+class SceneMesh:
+    """The static world: surfaces (environment) and tag quads."""
+
+    surfaces: tuple[Surface, ...]
+    tags: tuple[TagQuad, ...]
+
+
+def _quad(corners: FloatArray) -> tuple[F32Array, npt.NDArray[np.uint32]]:
+    # Two triangles, counter-clockwise seen from the side the normal points to.
+    vertices = np.asarray(corners, dtype=np.float32).reshape(4, 3)
+    return vertices, np.array([[0, 1, 2], [0, 2, 3]], dtype=np.uint32)
+
+
+def _merge(quads: list[FloatArray]) -> tuple[F32Array, npt.NDArray[np.uint32]]:
+    vertices, triangles = [], []
+    for i, corners in enumerate(quads):
+        v, t = _quad(corners)
+        vertices.append(v)
+        triangles.append(t + 4 * i)
+    return np.concatenate(vertices), np.concatenate(triangles).astype(np.uint32)
+
+
+def _box(x0: float, x1: float, y0: float, y1: float, z0: float, z1: float) -> list[FloatArray]:
+    c = np.array([[x, y, z] for z in (z0, z1) for y in (y0, y1) for x in (x0, x1)])
+    # Corner index = 4 iz + 2 iy + ix; each face counter-clockwise seen from outside.
+    faces = [(0, 2, 6, 4), (1, 5, 7, 3), (0, 4, 5, 1), (2, 3, 7, 6), (0, 1, 3, 2), (4, 6, 7, 5)]
+    return [c[list(f)] for f in faces]
+
+
+def _surface(name: str, material: Material, quads: list[FloatArray]) -> Surface:
+    vertices, triangles = _merge(quads)
+    return Surface(name, material, vertices, triangles)
+
+
+def build_scene(world: WorldConfig, quiet_zone_cells: int = 1) -> SceneMesh:
+    """Build the pool's mesh: water, walls, deck, the dock's two blocks and the tags.
+
+    The dock is a block against the x = back_x wall spanning |y| < face_half_width and
+    reaching to x = back_x + finger_length, with the berth slot |y| < half_width cut out;
+    its top is `height_m` above the waterline.
+
+    Args:
+        world: the world (pool, dock, tag layout).
+        quiet_zone_cells: white margin printed around each tag's black square, cells.
+
+    Returns:
+        The mesh; tags in layout order sorted by id.
+
+    Raises:
+        ToolError: if the dock does not fit the pool or the tag family has no bitmaps.
+    """
+    p, d = world.pool, world.dock
+    zb, h = -_BELOW_WATER_M, p.wall_height_m
+    if not (p.x_min_m <= d.back_x_m < d.back_x_m + d.finger_length_m < p.x_max_m
+            and d.half_width_m < d.face_half_width_m < p.y_max_m
+            and -d.face_half_width_m > p.y_min_m):
+        raise ToolError("the dock does not fit inside the pool walls")
+    x0, x1, y0, y1 = p.x_min_m, p.x_max_m, p.y_min_m, p.y_max_m
+    water = [np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])]
+    # Inner wall faces, normals pointing into the pool.
+    walls = [
+        np.array([[x0, y1, zb], [x0, y0, zb], [x0, y0, h], [x0, y1, h]]),
+        np.array([[x1, y0, zb], [x1, y1, zb], [x1, y1, h], [x1, y0, h]]),
+        np.array([[x0, y0, zb], [x1, y0, zb], [x1, y0, h], [x0, y0, h]]),
+        np.array([[x1, y1, zb], [x0, y1, zb], [x0, y1, h], [x1, y1, h]]),
+    ]
+    e = _DECK_EXTENT_M
+    deck = [
+        np.array([[x0 - e, y0 - e, h], [x0, y0 - e, h], [x0, y1 + e, h], [x0 - e, y1 + e, h]]),
+        np.array([[x1, y0 - e, h], [x1 + e, y0 - e, h], [x1 + e, y1 + e, h], [x1, y1 + e, h]]),
+        np.array([[x0, y0 - e, h], [x1, y0 - e, h], [x1, y0, h], [x0, y0, h]]),
+        np.array([[x0, y1, h], [x1, y1, h], [x1, y1 + e, h], [x0, y1 + e, h]]),
+    ]
+    front = d.back_x_m + d.finger_length_m
+    dock = _box(d.back_x_m, front, d.half_width_m, d.face_half_width_m, zb, d.height_m)
+    dock += _box(d.back_x_m, front, -d.face_half_width_m, -d.half_width_m, zb, d.height_m)
+    surfaces = (
+        _surface("water", Material.WATER, water),
+        _surface("walls", Material.WALL, walls),
+        _surface("deck", Material.DECK, deck),
+        _surface("dock", Material.DOCK, dock),
+    )
+    return SceneMesh(surfaces, _tag_quads(world, quiet_zone_cells))
+
+
+def _tag_quads(world: WorldConfig, quiet_zone_cells: int) -> tuple[TagQuad, ...]:
+    family = world.tags.family
+    try:
+        black_cells = family_size_cells(family)
+    except Exception as exc:  # the family module raises its own errors for unknown names
+        raise ToolError(f"cannot draw tag family {family!r}: {exc}") from exc
+    quads = []
+    for spec in sorted(world.tags, key=lambda s: s.tag_id):
+        image = official_tag_image(spec.tag_id, family=family, quiet_zone_cells=quiet_zone_cells)
+        quads.append(TagQuad(
+            tag_id=spec.tag_id,
+            T_map_tag=np.asarray(spec.T_map_tag.matrix(), dtype=float),
+            size_m=float(spec.size_m),
+            white_cells=np.asarray(image) > 127,
+            cell_m=float(spec.size_m) / black_cells,
+        ))
+    return tuple(quads)
+
+
+@dataclass(frozen=True)
+class Hits:
+    """What a batch of rays hit.
+
+    Attributes:
+        t_m: (N,) distance along the (unit) ray, m; inf on a miss.
+        material: (N,) uint8 `Material`.
+        normal_map: (N, 3) unit surface normal in map, facing the ray's origin.
+        tag_index: (N,) index into `SceneMesh.tags`, -1 where no tag was hit.
+        white: (N,) True where a tag hit lands on a white cell.
+        tag_xy_m: (N, 2) hit point in the tag frame (zero where no tag was hit), m.
+    """
+
+    t_m: F32Array
+    material: U8Array
+    normal_map: F32Array
+    tag_index: I32Array
+    white: BoolArray
+    tag_xy_m: F32Array
+
+
+class RaycastScene:
+    """The mesh loaded into open3d; casts batches of rays.
+
+    Args:
+        mesh: the static world.
+        nthreads: threads open3d may use (0: one per CPU; open3d's own default
+            oversubscribes a 2-core machine and runs 3x slower).
+    """
+
+    def __init__(self, mesh: SceneMesh, nthreads: int = 0) -> None:
+        self.mesh = mesh
+        self._nthreads = nthreads or (os.cpu_count() or 1)
+        self._env = o3d.t.geometry.RaycastingScene()
+        materials = [Material.NONE]
+        for surface in mesh.surfaces:
+            self._env.add_triangles(o3d.core.Tensor(surface.vertices_map),
+                                    o3d.core.Tensor(surface.triangles))
+            materials.append(surface.material)
+        # geometry id g -> material at index g + 1; open3d's invalid id maps to index 0.
+        self._material_of = np.array(materials, dtype=np.uint8)
+        self._tags = o3d.t.geometry.RaycastingScene()
+        for quad in mesh.tags:
+            h = quad.half_extent_m
+            local = np.array([[-h, -h, 0.0, 1.0], [h, -h, 0.0, 1.0], [h, h, 0.0, 1.0],
+                              [-h, h, 0.0, 1.0]])
+            vertices, triangles = _quad((local @ quad.T_map_tag.T)[:, :3])
+            self._tags.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(triangles))
+        if mesh.tags:
+            self._R_map_tag = np.stack([q.T_map_tag[:3, :3] for q in mesh.tags]).astype(np.float32)
+            self._t_map_tag = np.stack([q.T_map_tag[:3, 3] for q in mesh.tags]).astype(np.float32)
+            side = max(q.white_cells.shape[0] for q in mesh.tags)
+            bitmaps = np.ones((len(mesh.tags), side, side), dtype=bool)
+            for i, q in enumerate(mesh.tags):
+                bitmaps[i, : q.white_cells.shape[0], : q.white_cells.shape[1]] = q.white_cells
+            self._bitmaps = bitmaps
+            self._cells = np.array([q.white_cells.shape[0] for q in mesh.tags], dtype=np.int32)
+            self._cell_m = np.array([q.cell_m for q in mesh.tags], dtype=np.float32)
+
+    def cast(self, origins_map: F32Array, directions_map: F32Array) -> Hits:
+        """Cast rays and return what each hits first.
+
+        Args:
+            origins_map: (N, 3) or (3,) ray origins in map, m.
+            directions_map: (N, 3) unit ray directions in map.
+
+        Returns:
+            The hits, one per ray.
+
+        Raises:
+            ToolError: on mismatched shapes.
+        """
+        directions = np.ascontiguousarray(directions_map, dtype=np.float32).reshape(-1, 3)
+        n = directions.shape[0]
+        origins = np.broadcast_to(np.asarray(origins_map, dtype=np.float32), (n, 3))
+        if origins.shape != (n, 3):
+            raise ToolError(f"origins {origins.shape} do not match directions {directions.shape}")
+        rays = np.empty((n, 6), dtype=np.float32)
+        rays[:, :3] = origins
+        rays[:, 3:] = directions
+        tensor = o3d.core.Tensor(rays)
+        env = self._env.cast_rays(tensor, nthreads=self._nthreads)
+        t_env = env["t_hit"].numpy()
+        geometry = env["geometry_ids"].numpy().astype(np.int64)
+        # open3d marks a miss with the invalid id (2^32 - 1); shift so a miss indexes 0.
+        index = np.where(np.isfinite(t_env), geometry + 1, 0)
+        material = self._material_of[index]
+        normal = env["primitive_normals"].numpy()
+        tag_index = np.full(n, -1, dtype=np.int32)
+        white = np.zeros(n, dtype=bool)
+        tag_xy = np.zeros((n, 2), dtype=np.float32)
+        if self.mesh.tags:
+            tag = self._tags.cast_rays(tensor, nthreads=self._nthreads)
+            t_tag = tag["t_hit"].numpy()
+            rows = np.nonzero(np.isfinite(t_tag))[0]
+            if rows.size:
+                ids = tag["geometry_ids"].numpy()[rows].astype(np.int64)
+                normal_tag = self._R_map_tag[ids, :, 2]
+                # The along-ray gap between a tag and its wall grows as 1/cos(incidence).
+                cos_in = np.abs(np.einsum("ij,ij->i", normal_tag, directions[rows]))
+                slack = _MOUNT_TOLERANCE_M / np.maximum(cos_in, 0.05)
+                wins = t_tag[rows] <= t_env[rows] + slack
+                rows, ids, normal_tag = rows[wins], ids[wins], normal_tag[wins]
+                t_env[rows] = t_tag[rows]
+                material[rows] = Material.TAG
+                normal[rows] = normal_tag
+                tag_index[rows] = ids
+                points = origins[rows] + t_tag[rows, None] * directions[rows]
+                # p_tag = R_map_tag^T (p_map - t_map_tag); only x, y matter on the quad.
+                local = np.einsum("nji,nj->ni", self._R_map_tag[ids],
+                                  points - self._t_map_tag[ids])[:, :2]
+                tag_xy[rows] = local
+                white[rows] = self._white_at(ids, local)
+        # Shade both sides of every face alike: flip normals toward the ray origin.
+        flip = np.einsum("ij,ij->i", normal, directions) > 0
+        normal[flip] *= -1.0
+        return Hits(t_env, material, normal, tag_index, white, tag_xy)
+
+    def _white_at(self, ids: npt.NDArray[np.int64], local_xy: F32Array) -> BoolArray:
+        # Cell (row, col) of a tag-frame point: columns run with +x, rows down from +y.
+        cells = self._cells[ids]
+        half = 0.5 * cells * self._cell_m[ids]
+        col = np.floor((local_xy[:, 0] + half) / self._cell_m[ids]).astype(np.int64)
+        row = np.floor((half - local_xy[:, 1]) / self._cell_m[ids]).astype(np.int64)
+        np.clip(col, 0, cells - 1, out=col)
+        np.clip(row, 0, cells - 1, out=row)
+        return self._bitmaps[ids, row, col]
