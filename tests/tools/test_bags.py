@@ -16,6 +16,7 @@ from tools.bags import (
     decode_image,
     inventory,
 )
+from tools.bags.images import decode_raw_image
 from tools.bags.topics import resolve_topics
 from tools.errors import BagError
 
@@ -242,3 +243,20 @@ def test_undecodable_jpeg_raises_an_image_error_naming_topic_and_time(
     assert "/raspicam_node/image/compressed" in text
     assert "1491682360.314066" in text
     assert isinstance(caught.value, BagError)
+
+
+def test_raw_image_rows_with_padding_and_big_endian_mono16_decode() -> None:
+    pixels = np.arange(12, dtype=">u2").reshape(3, 4)
+    rows = [row.tobytes() + b"\x00\x00" for row in pixels]  # step 10 for 8 bytes of data
+    decoded = decode_raw_image(b"".join(rows), 4, 3, "mono16", 10, is_bigendian=True)
+    np.testing.assert_array_equal(decoded, np.arange(12).reshape(3, 4))
+    assert decoded.dtype == np.uint16
+    rgb = np.array([[[255, 0, 0]]], dtype=np.uint8)
+    np.testing.assert_array_equal(decode_raw_image(rgb.tobytes(), 1, 1, "rgb8", 3), [[[0, 0, 255]]])
+
+
+def test_raw_image_with_unknown_encoding_or_short_data_is_an_image_error() -> None:
+    with pytest.raises(ImageDecodeError, match="unsupported encoding 'yuv422'"):
+        decode_raw_image(b"\x00" * 8, 2, 2, "yuv422", 4, where="/cam at 1.0 s")
+    with pytest.raises(ImageDecodeError, match="cannot hold 4x4 mono8"):
+        decode_raw_image(b"\x00" * 8, 4, 4, "mono8", 4, where="/cam at 1.0 s")

@@ -10,7 +10,6 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 import pytest
-from rosbags.typesys import get_types_from_msg
 
 from tags.frames import pose2d_to_pose3, pose3_from_tq
 from tags.types import (
@@ -55,6 +54,7 @@ OUTPUTS = {
     BagFormat.ROS1: "run.bag",
     BagFormat.MCAP: "run.mcap",
     BagFormat.ROS2_DIR: "run_ros2",
+    BagFormat.SQLITE3: "run_sqlite3",
 }
 
 
@@ -81,7 +81,7 @@ def _estimate(stamp_ns: int) -> StateEstimate:
     )
 
 
-def _write_everything(path: Path) -> dict[str, object]:
+def _write_everything(path: Path, bag_format: BagFormat) -> dict[str, object]:
     """Write one message of every type; return what was written, by topic."""
     jpeg = _jpeg()
     info = CameraInfo(
@@ -104,7 +104,7 @@ def _write_everything(path: Path) -> dict[str, object]:
     markers = [TagPoseDetection(4, T_CAM_TAG, 3.0), TagPoseDetection(9, T_MAP_BASE, 0.0)]
     estimate = _estimate(T0 + 7_000)
     path_poses = [(T0 + 8_000, T_MAP_BASE), (T0 + 8_500, T_CAM_TAG)]
-    with BagWriter(path) as bag:
+    with BagWriter(path, bag_format=bag_format) as bag:
         bag.write_tf_static([("base_link", "csi_cam_0_optical", T_BASE_CAM)])
         bag.write_image_compressed("/cam/image_raw/compressed", T0, jpeg, "csi_cam_0_optical")
         bag.write_camera_info("/cam/camera_info", T0, info)
@@ -133,7 +133,7 @@ def _read(path: Path, **overrides: str) -> dict[str, list[BagRecord]]:
 @pytest.mark.parametrize("bag_format", list(OUTPUTS))
 def test_every_written_type_reads_back_equal(tmp_path: Path, bag_format: BagFormat) -> None:
     path = tmp_path / OUTPUTS[bag_format]
-    written = _write_everything(path)
+    written = _write_everything(path, bag_format)
     assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]  # no staging left
     topics = {"tags": "/detector/tags", "estimate": "/berth/odom"}
     got = _read(path, **topics)
@@ -329,8 +329,8 @@ def test_several_bags_merge_into_one_time_ordered_stream(tmp_path: Path) -> None
 
 
 def test_writer_leaves_nothing_behind_when_the_block_raises(tmp_path: Path) -> None:
-    for name in OUTPUTS.values():
-        with pytest.raises(RuntimeError), BagWriter(tmp_path / name) as bag:
+    for bag_format, name in OUTPUTS.items():
+        with pytest.raises(RuntimeError), BagWriter(tmp_path / name, bag_format=bag_format) as bag:
             bag.write_imu("/imu", ImuSample(T0, np.ones(3), np.ones(3)), "imu")
             raise RuntimeError("simulated crash")
     assert list(tmp_path.iterdir()) == []
@@ -389,8 +389,5 @@ def test_alvar_definition_matches_the_released_md5sum() -> None:
     typestore = writer_typestore(BagFormat.ROS1)
     _, md5 = typestore.generate_msgdef("ar_track_alvar_msgs/msg/AlvarMarkers")
     assert md5 == "943fe17bfb0b4ea7890368d0b25ad0ad"
-    # The definition parses as plain .msg text too (what a ROS1 bag embeds).
-    assert "ar_track_alvar_msgs/msg/AlvarMarker" in get_types_from_msg(
-        "Header header\nuint32 id\nuint32 confidence\ngeometry_msgs/PoseStamped pose\n",
-        "ar_track_alvar_msgs/msg/AlvarMarker",
-    )
+    _, md5 = typestore.generate_msgdef("apriltag_msgs/msg/ApriltagArrayStamped")
+    assert md5 == "179c9ccf1becf89d2541dd94fbd5accd"  # as embedded in the tagslam_test bags

@@ -64,6 +64,8 @@ class BagFormat(Enum):
     """A single ROS2 `.mcap` file (Humble definitions, CDR)."""
     ROS2_DIR = "ros2_dir"
     """A ROS2 bag directory: `metadata.yaml` plus one mcap file."""
+    SQLITE3 = "sqlite3"
+    """A ROS2 bag directory with sqlite3 storage (`metadata.yaml` plus one .db3)."""
 
 
 def writer_typestore(bag_format: BagFormat) -> Typestore:

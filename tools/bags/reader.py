@@ -9,8 +9,11 @@ else with the bag time (counted as `bag_time:<topic>`: drivers that stamp with a
 clock or leave stamps at zero). Records come out in stamp order: a reorder buffer holds
 them for `max_clock_skew_s` of bag time, which is enough because every accepted header
 stamp is within that skew of its bag time. Within a topic a stamp that does not increase
-is skipped (`out_of_order:<topic>`); unusable messages are skipped with their reason
-(`nan`, `no_data`, `no_fix`). `BagSource.stats` holds every count.
+is skipped (`out_of_order:<topic>`), as is a record older than one already yielded
+(`late:<topic>`, only possible with `StampSource.HEADER`); unusable messages are skipped
+with their reason (`nan`, `no_data`, `no_fix`, `undecodable` for raw images).
+`BagSource.stats` holds every count, and the first of each kind is logged as a warning.
+Compressed images stay encoded: `decode_image` decodes them when the consumer wants them.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from rosbags.typesys import TypesysError
 
 from tags.types import CameraInfo
 from tools.bags import convert
+from tools.bags.errors import ImageDecodeError
 from tools.bags.records import BagRecord, Record, TopicKind
 from tools.bags.topics import DEFAULT_KINDS, IMAGE_COMPRESSED, resolve_topics
 from tools.errors import BagError
@@ -288,11 +292,18 @@ class BagSource:
         return chosen[0] if chosen else None
 
     def first_camera_info(self) -> CameraInfo | None:
-        """Return the first CameraInfo of the chosen camera_info topic, or None."""
-        for item in self.records(only=(TopicKind.CAMERA_INFO,)):
-            if isinstance(item.record, CameraInfo):
-                return item.record
-        return None
+        """Return the first CameraInfo of the chosen camera_info topic, or None.
+
+        Reads only that topic; `stats` of the last full pass are kept.
+        """
+        saved = self._stats
+        try:
+            for item in self.records(only=(TopicKind.CAMERA_INFO,)):
+                if isinstance(item.record, CameraInfo):
+                    return item.record
+            return None
+        finally:
+            self._stats = saved
 
     def __iter__(self) -> Iterator[BagRecord]:
         """Iterate over all chosen records (same as `records()`)."""
@@ -404,6 +415,11 @@ class BagSource:
                     converted = self._convert(self._selected[topic], msg, bag_ns)
                 except convert.UnusableMessageError as skip:
                     self._count(skip.reason, topic)
+                    converted = []
+                except ImageDecodeError:
+                    # A raw image with an unknown encoding or short data: skip like a
+                    # corrupt JPEG, which the consumer meets in decode_image.
+                    self._count("undecodable", topic)
                     converted = []
                 except BagError:
                     raise

@@ -3,7 +3,8 @@
 The output appears under its final name only when the writer closes without error: the
 bag is written into a hidden sibling directory, renamed into place on success and removed
 on failure. The format follows the path: `.bag` is ROS1 (Noetic types), `.mcap` a single
-ROS2 mcap file (Humble types, CDR), anything else a ROS2 bag directory with mcap storage.
+ROS2 mcap file (Humble types, CDR), anything else a ROS2 bag directory with mcap storage;
+`bag_format=BagFormat.SQLITE3` writes a ROS2 directory with sqlite3 storage instead.
 """
 
 from __future__ import annotations
@@ -19,7 +20,15 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from rosbags.interfaces import Connection
+from rosbags.interfaces import (
+    Connection,
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
 from rosbags.rosbag1 import Writer as Rosbag1Writer
 from rosbags.rosbag1 import WriterError as Rosbag1WriterError
 from rosbags.rosbag2 import StoragePlugin
@@ -46,6 +55,12 @@ __all__ = ["BagWriter", "bag_format_for"]
 
 Transform = tuple[str, str, Pose3]
 """(parent frame, child frame, T_parent_child)."""
+
+# What tf2's static broadcaster offers, so `ros2 bag play` republishes /tf_static latched.
+_LATCHED_QOS = Qos(
+    QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL,
+    QosTime(0, 0), QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0), False,
+)
 
 _WRITE_ERRORS = (Rosbag1WriterError, Rosbag2WriterError, SerdeError, OSError, ValueError)
 
@@ -137,7 +152,12 @@ class BagWriter:
         if self._is_ros1:
             writer = Rosbag1Writer(inner)
         else:
-            writer = Rosbag2Writer(inner, version=9, storage_plugin=StoragePlugin.MCAP)
+            plugin = (
+                StoragePlugin.SQLITE3
+                if self.bag_format is BagFormat.SQLITE3
+                else StoragePlugin.MCAP
+            )
+            writer = Rosbag2Writer(inner, version=9, storage_plugin=plugin)
         try:
             writer.open()
         except _WRITE_ERRORS as err:
@@ -226,7 +246,10 @@ class BagWriter:
                         topic, msgtype, typestore=self._typestore, latching=latching
                     )
                 else:
-                    connection = writer.add_connection(topic, msgtype, typestore=self._typestore)
+                    qos = [_LATCHED_QOS] if topic.endswith("tf_static") else []
+                    connection = writer.add_connection(
+                        topic, msgtype, typestore=self._typestore, offered_qos_profiles=qos
+                    )
                 self._connections[key] = connection
             if self._is_ros1:
                 data = self._typestore.serialize_ros1(msg, msgtype)
