@@ -1,0 +1,488 @@
+"""AprilTag detection: OpenCV's ArucoDetector, official corners, quality gates, ROI tracking.
+
+`TagDetector.detect` turns one image into `TagObservation`s (both IPPE solutions per tag).
+Where the speed comes from: one adaptive-threshold scale instead of OpenCV's three, and,
+when a predicted camera pose is given, searching only the regions where the layout's tags
+should appear, with a full-frame pass every N frames to pick up what the prediction
+missed. Where the wide angle is handled: tags predicted far off-axis are searched in
+precomputed perspective views (`tags.rectify`) and their corners mapped back to raw pixels.
+
+Corners come out in the official AprilTag order whatever OpenCV does (`tags.family`), in
+raw (distorted) pixels, OpenCV convention. Every candidate is re-read with berth's own
+bit sampler, which yields the hamming distance and an AprilTag-style decision margin that
+the gates use (OpenCV reports neither).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from tags.camera import CameraModel
+from tags.errors import DetectionError
+from tags.family import (
+    aruco_dictionary,
+    family_size_cells,
+    official_families,
+    official_tag_bits,
+    to_official_corners,
+)
+from tags.layout import TagLayout
+from tags.pose import observe_tag
+from tags.rectify import PerspectiveView, make_perspective_view
+from tags.types import Corners, FloatArray, Image, Pose3, TagCornerDetection, TagObservation
+
+__all__ = [
+    "CornerRefinement",
+    "DetectorConfig",
+    "RectifiedViews",
+    "TagDetector",
+    "load_image_gray",
+    "read_tag_bits",
+]
+
+Box = tuple[int, int, int, int]
+"""(x0, y0, x1, y1) pixel box, exclusive of x1/y1."""
+
+
+class CornerRefinement(Enum):
+    """How OpenCV refines corner locations."""
+
+    NONE = "none"
+    SUBPIX = "subpix"
+    CONTOUR = "contour"
+
+
+class RectifiedViews(Enum):
+    """When to search perspective views of a wide-angle image."""
+
+    NONE = "none"
+    PREDICTED = "predicted"
+    """Only around tags a pose prediction places far off-axis."""
+    FIXED = "fixed"
+    """Fixed left/right views on every full-frame pass, plus predicted ones."""
+
+
+_REFINEMENT_CV = {
+    CornerRefinement.NONE: cv2.aruco.CORNER_REFINE_NONE,
+    CornerRefinement.SUBPIX: cv2.aruco.CORNER_REFINE_SUBPIX,
+    CornerRefinement.CONTOUR: cv2.aruco.CORNER_REFINE_CONTOUR,
+}
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Detector settings.
+
+    Attributes:
+        family: tag family (`tag36h11`, ... or an OpenCV `DICT_*` name).
+        threshold_windows_px: adaptive-threshold window sizes, px (odd); one is fastest,
+            more find tags under uneven light.
+        corner_refinement: OpenCV's corner refinement.
+        max_hamming: largest number of corrected bits to accept.
+        min_decision_margin: smallest decision margin (grey levels) to accept; the
+            margin is the mean distance of the cells from the black/white threshold.
+        min_side_px: smallest tag side (raw pixels) to report.
+        full_frame_every_n: with a prediction, search the whole frame every N frames.
+        roi_margin: ROI padding as a fraction of the predicted tag side.
+        roi_min_margin_px: smallest ROI padding, px.
+        rectified_views: when to search perspective views (wide-angle lenses only).
+        off_axis_rectify_deg: tags whose centre is predicted further off-axis than this
+            are searched in a rectified view as well as on the raw frame, deg.
+        side_view_yaw_deg: direction of the fixed left/right views, deg.
+        side_view_fov_deg: (horizontal, vertical) field of the fixed views, deg.
+    """
+
+    family: str = "tag36h11"
+    threshold_windows_px: tuple[int, ...] = (13,)
+    corner_refinement: CornerRefinement = CornerRefinement.SUBPIX
+    max_hamming: int = 2
+    min_decision_margin: float = 20.0
+    min_side_px: float = 8.0
+    full_frame_every_n: int = 15
+    roi_margin: float = 0.6
+    roi_min_margin_px: int = 16
+    rectified_views: RectifiedViews = RectifiedViews.PREDICTED
+    off_axis_rectify_deg: float = 55.0
+    side_view_yaw_deg: float = 60.0
+    side_view_fov_deg: tuple[float, float] = (70.0, 90.0)
+
+    def __post_init__(self) -> None:
+        if not self.threshold_windows_px or any(
+                w < 3 or w % 2 == 0 for w in self.threshold_windows_px):
+            raise DetectionError(
+                f"threshold_windows_px must be odd sizes >= 3, got {self.threshold_windows_px}")
+        if self.full_frame_every_n < 1:
+            raise DetectionError("full_frame_every_n must be >= 1")
+
+
+def load_image_gray(path: str | Path) -> Image:
+    """Read an image file as 8-bit grey.
+
+    Raises:
+        DetectionError: naming the file if it is missing or cannot be decoded.
+    """
+    data = np.fromfile(str(path), dtype=np.uint8) if Path(path).is_file() else None
+    if data is None:
+        raise DetectionError(f"{path}: no such image file")
+    image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise DetectionError(f"{path}: cannot decode image")
+    return np.asarray(image)
+
+
+def _gray(image: Image) -> Image:
+    if image.ndim == 3:
+        return np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
+    return np.ascontiguousarray(image)
+
+
+# Sub-samples per cell for the bit reader: a 3x3 pattern inside the central half of the
+# cell, so blur across cell edges does not pull the mean toward grey.
+_SUB = np.array([0.3, 0.5, 0.7])
+
+
+def read_tag_bits(
+    image: Image, corners_px: Corners, family: str, tag_id: int
+) -> tuple[int, float]:
+    """Re-read a tag's cells and compare them with its official pattern.
+
+    Args:
+        image: grey image the corners are in.
+        corners_px: 4x2, official order (TL, TR, BR, BL), OpenCV pixel convention.
+        family: a family with an official table.
+        tag_id: the id the detector decoded.
+
+    Returns:
+        (hamming: data cells that disagree, decision margin: the smaller of the mean
+        white and mean black cell distances from the threshold, grey levels).
+    """
+    expected = official_tag_bits(tag_id, family)
+    cells = expected.shape[0]
+    # Cell (0, 0) is the top-left of the black square; corners are its outer corners.
+    square = np.array([[0, 0], [cells, 0], [cells, cells], [0, cells]], dtype=np.float32)
+    H = cv2.getPerspectiveTransform(square, np.asarray(corners_px, dtype=np.float32))
+    grid = np.arange(cells, dtype=float)
+    cx = (grid[None, :, None, None] + _SUB[None, None, None, :])
+    cy = (grid[:, None, None, None] + _SUB[None, None, :, None])
+    cx, cy = np.broadcast_arrays(cx, cy)
+    pts = np.stack([cx.ravel(), cy.ravel()], axis=1).reshape(-1, 1, 2)
+    px = cv2.perspectiveTransform(pts, H).reshape(-1, 2).astype(np.float32)
+    samples = cv2.remap(image, px[:, 0].reshape(1, -1), px[:, 1].reshape(1, -1),
+                        cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    values = np.asarray(samples, dtype=float).reshape(cells, cells, -1).mean(axis=2)
+    white = values[expected]
+    black = values[~expected]
+    if white.size == 0 or black.size == 0:
+        return cells * cells, 0.0
+    threshold = 0.5 * (float(np.median(white)) + float(np.median(black)))
+    data = slice(1, cells - 1)
+    hamming = int(np.count_nonzero((values[data, data] > threshold) != expected[data, data]))
+    margin = min(float(np.mean(white - threshold)), float(np.mean(threshold - black)))
+    return hamming, margin
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    tag_id: int
+    corners_px: Corners
+    hamming: int
+    decision_margin: float
+    source: str
+
+
+class TagDetector:
+    """Detect one family's tags in images of one camera, with optional ROI tracking.
+
+    Holds the OpenCV detector, the precomputed perspective views, a frame counter (for
+    the periodic full-frame pass) and cumulative `stats`.
+    """
+
+    def __init__(
+        self, camera: CameraModel, layout: TagLayout | None = None,
+        config: DetectorConfig | None = None, default_size_m: float | None = None,
+    ) -> None:
+        """Build the detector.
+
+        Args:
+            camera: the lens images come from (raw, distorted pixels).
+            layout: known tags (ids, sizes, poses); tags not in it are counted and
+                skipped. Needed for ROI tracking.
+            config: settings (defaults: `DetectorConfig()`).
+            default_size_m: tag size used when `layout` is None, m.
+
+        Raises:
+            DetectionError: for an unknown family, or a layout of another family.
+        """
+        self.camera = camera
+        self.layout = layout
+        self.config = config or DetectorConfig()
+        self.default_size_m = default_size_m
+        family = self.config.family
+        if layout is not None and layout.family != family:
+            raise DetectionError(f"layout family {layout.family!r} != detector {family!r}")
+        self._dictionary = aruco_dictionary(family)
+        self._official = family in official_families()
+        self._detectors = [self._make_detector(w) for w in self.config.threshold_windows_px]
+        self._views: list[PerspectiveView] | None = None
+        self._frame_index = 0
+        self.stats: Counter[str] = Counter()
+
+    def _make_detector(self, window_px: int) -> cv2.aruco.ArucoDetector:
+        params = cv2.aruco.DetectorParameters()
+        params.adaptiveThreshWinSizeMin = window_px
+        params.adaptiveThreshWinSizeMax = window_px
+        params.adaptiveThreshWinSizeStep = 10
+        params.cornerRefinementMethod = _REFINEMENT_CV[self.config.corner_refinement]
+        # Small tags need small perimeters; 8 px sides are the floor the bit reader handles.
+        params.minMarkerPerimeterRate = 0.01
+        params.minDistanceToBorder = 1
+        return cv2.aruco.ArucoDetector(self._dictionary, params)
+
+    # ----------------------------------------------------------------- views
+    @property
+    def views(self) -> list[PerspectiveView]:
+        """The fixed left/right perspective views (built on first use; empty for pinholes)."""
+        if self._views is None:
+            self._views = []
+            if self.camera.fisheye and self.config.rectified_views is not RectifiedViews.NONE:
+                yaw = math.radians(self.config.side_view_yaw_deg)
+                hfov, vfov = (math.radians(a) for a in self.config.side_view_fov_deg)
+                focal = float(self.camera.K[0, 0])
+                self._views = [
+                    make_perspective_view(self.camera, name, sign * yaw, 0.0, hfov, vfov, focal)
+                    for name, sign in (("left", -1.0), ("right", 1.0))
+                ]
+        return self._views
+
+    # ---------------------------------------------------------------- detect
+    def detect(
+        self, image: Image, stamp_ns: int, T_map_cam_predicted: Pose3 | None = None
+    ) -> list[TagObservation]:
+        """Detect tags in one frame and solve both IPPE poses for each.
+
+        Args:
+            image: raw frame (mono or BGR), the camera's resolution.
+            stamp_ns: frame time, ns.
+            T_map_cam_predicted: predicted camera pose in map; with a layout it switches
+                on ROI tracking (full frame every `full_frame_every_n` frames).
+
+        Returns:
+            One observation per accepted tag of the layout (all tags if no layout),
+            sorted by id.
+        """
+        observations = []
+        for found in self.detect_corners(image, T_map_cam_predicted):
+            size_m = self._size_of(found.tag_id)
+            if size_m is None:
+                continue
+            obs = observe_tag(stamp_ns, found.tag_id, found.corners_px, size_m, self.camera,
+                              found.decision_margin, found.hamming)
+            if obs is None or not np.all(np.isfinite(obs.corners_px)):
+                self.stats["rejected_pose"] += 1
+                continue
+            observations.append(obs)
+        self.stats["observations"] += len(observations)
+        return observations
+
+    def _size_of(self, tag_id: int) -> float | None:
+        if self.layout is not None:
+            spec = self.layout.get(tag_id)
+            if spec is None:
+                self.stats["unknown_id"] += 1
+                return None
+            return spec.size_m
+        if self.default_size_m is None:
+            self.stats["no_size"] += 1
+            return None
+        return self.default_size_m
+
+    def detect_corners(
+        self, image: Image, T_map_cam_predicted: Pose3 | None = None
+    ) -> list[TagCornerDetection]:
+        """Detect tags and return their ids and official-order corners (no pose).
+
+        Args:
+            image: raw frame (mono or BGR).
+            T_map_cam_predicted: optional predicted camera pose (see `detect`).
+
+        Returns:
+            Accepted detections, sorted by id; unknown ids are kept here (the layout
+            only filters in `detect`).
+
+        Raises:
+            DetectionError: if the image size differs from the camera's.
+        """
+        gray = _gray(image)
+        h, w = gray.shape[:2]
+        if (w, h) != self.camera.size:
+            raise DetectionError(f"image is {w}x{h}, the camera model {self.camera.size}")
+        self.stats["frames"] += 1
+        full = (T_map_cam_predicted is None or self.layout is None
+                or self._frame_index % self.config.full_frame_every_n == 0)
+        self._frame_index += 1
+        candidates: list[_Candidate] = []
+        if full:
+            self.stats["full_frame_passes"] += 1
+            candidates += self._run(gray, (0, 0, w, h), "raw")
+            if self.config.rectified_views is RectifiedViews.FIXED:
+                for view in self.views:
+                    candidates += self._run_view(gray, view, (0, 0, *view.size))
+        else:
+            raw_boxes, view_boxes = self._predicted_boxes(T_map_cam_predicted)
+            for box in raw_boxes:
+                self.stats["roi_passes"] += 1
+                candidates += self._run(gray, box, "raw")
+            for view, box in view_boxes:
+                candidates += self._run_view(gray, view, box)
+        return self._accept(gray, candidates)
+
+    def _run(self, gray: Image, box: Box, source: str) -> list[_Candidate]:
+        x0, y0, x1, y1 = box
+        crop = gray if (x0, y0, x1, y1) == (0, 0, gray.shape[1], gray.shape[0]) else \
+            np.ascontiguousarray(gray[y0:y1, x0:x1])
+        found: list[_Candidate] = []
+        offset = np.array([x0, y0], dtype=float)
+        for detector in self._detectors:
+            corners, ids, _ = detector.detectMarkers(crop)
+            if ids is None:
+                continue
+            for tag_corners, tag_id in zip(corners, np.asarray(ids).ravel()):
+                pts = to_official_corners(np.asarray(tag_corners, dtype=float).reshape(4, 2),
+                                          self.config.family)
+                found.append(_Candidate(int(tag_id), pts + offset, 0, float("nan"), source))
+        return found
+
+    def _run_view(self, gray: Image, view: PerspectiveView, box: Box) -> list[_Candidate]:
+        self.stats["rectified_passes"] += 1
+        rendered = view.render(gray, box)
+        found = []
+        for cand in self._run(rendered, (0, 0, rendered.shape[1], rendered.shape[0]),
+                              view.name):
+            in_view = cand.corners_px + np.array([box[0], box[1]], dtype=float)
+            raw = view.view_to_raw(self.camera, in_view)
+            if np.all(np.isfinite(raw)):
+                found.append(_Candidate(cand.tag_id, raw, 0, float("nan"), view.name))
+        return found
+
+    def _accept(self, gray: Image, candidates: list[_Candidate]) -> list[TagCornerDetection]:
+        best: dict[int, TagCornerDetection] = {}
+        for cand in candidates:
+            side_px = float(np.min(np.linalg.norm(
+                cand.corners_px - np.roll(cand.corners_px, 1, axis=0), axis=1)))
+            if side_px < self.config.min_side_px:
+                self.stats["rejected_small"] += 1
+                continue
+            if self._official:
+                hamming, margin = read_tag_bits(gray, cand.corners_px, self.config.family,
+                                                cand.tag_id)
+                if hamming > self.config.max_hamming:
+                    self.stats["rejected_hamming"] += 1
+                    continue
+                if margin < self.config.min_decision_margin:
+                    self.stats["rejected_margin"] += 1
+                    continue
+            else:
+                hamming, margin = 0, float("nan")
+            det = TagCornerDetection(cand.tag_id, cand.corners_px, self.config.family,
+                                     hamming, margin)
+            previous = best.get(cand.tag_id)
+            # The same tag seen twice (raw and a view, or overlapping ROIs): keep the
+            # clearer reading.
+            if previous is None or margin > previous.decision_margin:
+                best[cand.tag_id] = det
+        self.stats["detections"] += len(best)
+        return [best[k] for k in sorted(best)]
+
+    # ------------------------------------------------------------------- ROI
+    def _predicted_boxes(
+        self, T_map_cam: Pose3
+    ) -> tuple[list[Box], list[tuple[PerspectiveView, Box]]]:
+        assert self.layout is not None  # guaranteed by the caller's `full` test
+        w, h = self.camera.size
+        T_cam_map = T_map_cam.inverse()
+        R = np.asarray(T_cam_map.rotation().matrix())
+        t = np.asarray(T_cam_map.translation())
+        cells = family_size_cells(self.config.family)
+        raw_boxes: list[Box] = []
+        view_boxes: list[tuple[PerspectiveView, Box]] = []
+        rectify = self.camera.fisheye and self.config.rectified_views is not RectifiedViews.NONE
+        for spec in self.layout:
+            # The quiet zone is part of what the detector must see.
+            corners_cam = spec.corners_map() @ R.T + t
+            centre_cam = corners_cam.mean(axis=0)
+            normal_cam = R @ np.asarray(spec.T_map_tag.rotation().matrix())[:, 2]
+            if float(normal_cam @ -centre_cam) <= 0.0:
+                continue  # seen from behind
+            grown = centre_cam + (corners_cam - centre_cam) * ((cells + 2) / cells)
+            px = self.camera.project(grown)
+            if not np.all(np.isfinite(px)):
+                continue
+            side_px = float(np.max(np.linalg.norm(px - np.roll(px, 1, axis=0), axis=1)))
+            pad = max(self.config.roi_margin * side_px, self.config.roi_min_margin_px)
+            x0, y0 = np.floor(px.min(axis=0) - pad).astype(int)
+            x1, y1 = np.ceil(px.max(axis=0) + pad).astype(int) + 1
+            box = (max(int(x0), 0), max(int(y0), 0), min(int(x1), w), min(int(y1), h))
+            if box[2] - box[0] < 8 or box[3] - box[1] < 8:
+                continue
+            raw_boxes.append(box)
+            off_axis = math.degrees(math.acos(
+                float(np.clip(centre_cam[2] / np.linalg.norm(centre_cam), -1.0, 1.0))))
+            if rectify and off_axis > self.config.off_axis_rectify_deg:
+                vbox = self._view_box(grown, pad)
+                if vbox is not None:
+                    view_boxes.append(vbox)
+        return _merge_boxes(raw_boxes), view_boxes
+
+    def _view_box(
+        self, corners_cam: FloatArray, pad_px: float
+    ) -> tuple[PerspectiveView, Box] | None:
+        rays = corners_cam / np.linalg.norm(corners_cam, axis=1, keepdims=True)
+        if not self.views:
+            return None
+        # The view looking closest toward the tag sees it least distorted.
+        view = max(self.views, key=lambda v: float(rays.mean(axis=0) @ v.R_cam_view[:, 2]))
+        px = view.rays_to_view(rays)
+        if not np.all(np.isfinite(px)):
+            return None
+        vw, vh = view.size
+        x0, y0 = np.floor(px.min(axis=0) - pad_px).astype(int)
+        x1, y1 = np.ceil(px.max(axis=0) + pad_px).astype(int) + 1
+        box = (max(int(x0), 0), max(int(y0), 0), min(int(x1), vw), min(int(y1), vh))
+        if box[2] - box[0] < 8 or box[3] - box[1] < 8:
+            return None
+        return view, box
+
+
+def _merge_boxes(boxes: list[Box]) -> list[Box]:
+    """Merge overlapping boxes so a region is never searched twice."""
+    merged = list(boxes)
+    changed = True
+    while changed:
+        changed = False
+        out: list[Box] = []
+        while merged:
+            a = merged.pop()
+            for i, b in enumerate(merged):
+                if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]:
+                    merged[i] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]),
+                                 max(a[3], b[3]))
+                    changed = True
+                    break
+            else:
+                out.append(a)
+        merged = out
+    return merged
+
+
+def corners_to_array(detections: list[TagCornerDetection]) -> FloatArray:
+    """Stack detections' corners into an Nx4x2 array (handy for drawing)."""
+    if not detections:
+        return np.zeros((0, 4, 2))
+    return np.stack([d.corners_px for d in detections])
