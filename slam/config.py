@@ -1,0 +1,149 @@
+"""Estimator settings: the choices as Enums and one frozen configuration record."""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from tags.camera import CameraModel
+from tags.layout import TagLayout
+from tags.rig import RigConfig
+
+__all__ = ["EstimatorConfig", "GpsOrigin", "Mode", "RobustKernel", "TagFactorKind"]
+
+
+class Mode(enum.Enum):
+    """What `finish()` returns: the causal per-frame estimate or the best full-run one."""
+
+    ONLINE = "online"
+    SMOOTHER = "smoother"
+
+
+class TagFactorKind(enum.Enum):
+    """How tag detections enter the graph."""
+
+    CORNERS = "corners"  # corner reprojection on the known tag corners (no IPPE branch)
+    POSE = "pose"  # a pose prior from the IPPE branch consistent with the prediction
+    BOTH = "both"
+
+
+class RobustKernel(enum.Enum):
+    """The M-estimator wrapped around every tag factor."""
+
+    CAUCHY = "cauchy"
+    DCS = "dcs"
+    GEMAN_MCCLURE = "geman_mcclure"
+    HUBER = "huber"
+    NONE = "none"
+
+
+@dataclass(frozen=True)
+class GpsOrigin:
+    """Where map's origin is on the earth, to turn fixes into map positions.
+
+    Attributes:
+        latitude_deg, longitude_deg: WGS-84 origin, degrees.
+        altitude_m: origin altitude, m.
+        map_x_bearing_deg: compass bearing of map +x (clockwise from north), degrees.
+    """
+
+    latitude_deg: float
+    longitude_deg: float
+    altitude_m: float = 0.0
+    map_x_bearing_deg: float = 90.0
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """All settings of the estimators (fg, ekf, pnp); units in the names.
+
+    Attributes:
+        layout: the known tags (T_map_tag per tag).
+        camera: the bow camera's lens.
+        rig: camera and IMU extrinsics and IMU noise.
+        mode: causal or full-run output.
+        tag_factor: corners, pose or both.
+        robust_kernel: M-estimator on tag factors.
+        robust_k: kernel width in whitened units (sigmas).
+        use_imu: False for camera-only recordings (random-walk pose motion prior).
+        lag_s: fixed-lag smoother window, s.
+        lost_after_s: declare `lost` when no tag was accepted for this long, s.
+        corner_sigma_px: corner reprojection noise, px.
+        corner_gate_px: reject a tag whose predicted corners are further than this, px.
+        pose_sigma_rot_rad: IPPE pose rotation noise floor, rad.
+        pose_sigma_rot_per_ratio: rotation noise per unit of range / tag size, rad
+            (fitted on synthetic 0.5 px corners: 0.0035 rad x range/size).
+        pose_sigma_trans_m: base translation noise floor, m (the rotation error levers
+            into position by the range on top of it).
+        pose_sigma_angle_gain: noise multiplier growth with sin(viewing angle).
+        max_ambiguity_ratio: IPPE best/second error ratio above which a tag is ambiguous.
+        mahalanobis_gate: chi-square(6) gate on pose innovations (22.46 = 99.9 %).
+        max_viewing_angle_rad: reject tags seen more obliquely than this, rad.
+        water_prior: add the soft water-surface prior on every keyframe.
+        base_height_m: base_link height above the waterline at rest, m.
+        heave_sigma_m: water-surface prior z sigma, m.
+        tilt_sigma_rad: water-surface prior roll and pitch sigma, rad.
+        random_walk_sigma_mps, random_walk_sigma_radps: camera-only motion prior, per s.
+        init_max_rms_px: initial multi-tag PnP must reproject better than this, px.
+        gps_origin: map origin on the earth; None ignores GPS fixes.
+        gps_sigma_m: GPS position noise when the fix carries none, m.
+        fuse_truth: add drone truth priors (offline smoothing only).
+        truth_sigma_m, truth_sigma_rad: truth prior noise.
+        truth_max_dt_s: truth must be this close to a keyframe, s.
+        truth_fusion_segments_s: fuse truth only in alternating segments of this length
+            (even segments fused, odd ones held out for scoring); None fuses all.
+        extra_iterations: additional iSAM2 iterations per frame.
+        shared_landmarks: one landmark per tag corner for the whole window (True) or
+            fresh pinned landmarks per frame (False, cheaper: they are leaves).
+        covariance_every_frames: recompute the pose marginal covariance every N frames
+            (it costs as much as the update itself); in between the last one is reused.
+        relinearize_threshold: iSAM2 relinearization threshold (tangent units).
+        smoother_batch: SMOOTHER mode re-optimises the whole run in batch at `finish`
+            (memory grows with the run; otherwise the fixed-lag states are written out
+            as they leave the window).
+        ekf_median_window: EKF baseline median filter on PnP poses (1 = off).
+        ekf_gate: EKF baseline chi-square gate on PnP innovations (None = off, like
+            robot_localization).
+    """
+
+    layout: TagLayout
+    camera: CameraModel
+    rig: RigConfig
+    mode: Mode = Mode.ONLINE
+    tag_factor: TagFactorKind = TagFactorKind.CORNERS
+    robust_kernel: RobustKernel = RobustKernel.CAUCHY
+    robust_k: float = 2.0
+    use_imu: bool = True
+    lag_s: float = 3.0
+    lost_after_s: float = 1.0
+    corner_sigma_px: float = 1.0
+    corner_gate_px: float = 40.0
+    pose_sigma_rot_rad: float = 0.005
+    pose_sigma_rot_per_ratio: float = 0.0035
+    pose_sigma_trans_m: float = 0.005
+    pose_sigma_angle_gain: float = 0.5
+    max_ambiguity_ratio: float = 0.3
+    mahalanobis_gate: float = 22.46
+    max_viewing_angle_rad: float = math.radians(80.0)
+    water_prior: bool = True
+    base_height_m: float = 0.0
+    heave_sigma_m: float = 0.01
+    tilt_sigma_rad: float = math.radians(3.0)
+    random_walk_sigma_mps: float = 0.5
+    random_walk_sigma_radps: float = 1.0
+    init_max_rms_px: float = 3.0
+    gps_origin: GpsOrigin | None = None
+    gps_sigma_m: float = 2.0
+    fuse_truth: bool = False
+    truth_sigma_m: float = 0.005
+    truth_sigma_rad: float = math.radians(0.5)
+    truth_max_dt_s: float = 0.02
+    truth_fusion_segments_s: float | None = None
+    extra_iterations: int = 0
+    shared_landmarks: bool = False
+    covariance_every_frames: int = 1
+    relinearize_threshold: float = 0.01
+    smoother_batch: bool = False
+    ekf_median_window: int = 1
+    ekf_gate: float | None = None

@@ -1,0 +1,288 @@
+"""The functional core of the factor graph: tag-pose measurement math, gating, noise
+models and the native GTSAM factors built from them. Pure functions, no estimator state.
+
+Tangent conventions are gtsam's: a Pose3 error is Logmap(T_a^-1 T_b) = (rot, trans) in
+the body frame of T_a.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from slam.config import EstimatorConfig, GpsOrigin, RobustKernel
+from slam.errors import EstimatorError
+from tags.camera import CameraModel
+from tags.types import FloatArray, Pose3, TagObservation, Vec3
+
+__all__ = [
+    "BranchChoice",
+    "base_pose_from_tag",
+    "calibration_of",
+    "choose_branch",
+    "corner_noise",
+    "corner_projection_factor",
+    "map_position_from_geodetic",
+    "pnp_base_pose",
+    "pose_innovation",
+    "pose_measurement_sigmas",
+    "robust_noise",
+    "tilt_from_specific_force",
+    "truth_fused_at",
+    "water_surface_prior",
+]
+
+_EARTH_RADIUS_M = 6378137.0
+
+
+def calibration_of(camera: CameraModel) -> Any:
+    """Return the gtsam calibration equivalent to a CameraModel.
+
+    Equidistant maps to `Cal3Fisheye` (same Kannala-Brandt polynomial as OpenCV);
+    plumb_bob to `Cal3DS2` (k1, k2, p1, p2; a k3 term is not representable).
+
+    Raises:
+        EstimatorError: for lenses gtsam's native factors cannot represent.
+    """
+    K, D = camera.K, camera.D
+    fx, fy, skew, u0, v0 = K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2]
+    if camera.fisheye:
+        d = np.zeros(4)
+        d[: min(4, len(D))] = D[:4]
+        return gtsam.Cal3Fisheye(fx, fy, skew, u0, v0, *d)
+    d = np.zeros(5)
+    d[: min(5, len(D))] = D[:5]
+    if camera.info.distortion_model == "rational_polynomial" and np.any(np.abs(D[5:]) > 1e-6):
+        raise EstimatorError("corner factors need plumb_bob or equidistant lenses; "
+                             "use --tag-factor pose for rational_polynomial")
+    if abs(d[4]) > 1e-3:
+        raise EstimatorError(f"plumb_bob k3 = {d[4]:.4g} is not representable by Cal3DS2")
+    return gtsam.Cal3DS2(fx, fy, skew, u0, v0, d[0], d[1], d[2], d[3])
+
+
+def robust_noise(base: Any, kernel: RobustKernel, k: float) -> Any:
+    """Wrap a gtsam noise model in the chosen M-estimator (width k in sigmas)."""
+    m = gtsam.noiseModel.mEstimator
+    if kernel is RobustKernel.NONE:
+        return base
+    estimator: Any
+    if kernel is RobustKernel.CAUCHY:
+        estimator = m.Cauchy.Create(k)
+    elif kernel is RobustKernel.DCS:
+        estimator = m.DCS.Create(k)
+    elif kernel is RobustKernel.GEMAN_MCCLURE:
+        estimator = m.GemanMcClure.Create(k)
+    else:
+        estimator = m.Huber.Create(k)
+    return gtsam.noiseModel.Robust.Create(estimator, base)
+
+
+def base_pose_from_tag(T_map_tag: Pose3, T_cam_tag: Pose3, T_base_cam: Pose3) -> Pose3:
+    """Return the base pose implied by one tag pose measurement.
+
+    Args:
+        T_map_tag: the tag's surveyed pose.
+        T_cam_tag: the measured tag pose in the camera optical frame.
+        T_base_cam: camera optical frame in base_link.
+
+    Returns:
+        T_map_base.
+    """
+    # T_map_base = T_map_tag * T_cam_tag^-1 * T_base_cam^-1
+    return T_map_tag.compose(T_cam_tag.inverse()).compose(T_base_cam.inverse())
+
+
+def pose_measurement_sigmas(range_m: float, size_m: float, viewing_angle_rad: float,
+                            config: EstimatorConfig) -> FloatArray:
+    """Return the 6 sigmas (rot rad x3, trans m x3) of a tag-derived base pose.
+
+    IPPE's orientation error grows with range over tag size (fewer pixels across the
+    tag) and with obliquity; it levers into the base position by the range.
+
+    Args:
+        range_m: camera to tag centre, m.
+        size_m: tag side, m.
+        viewing_angle_rad: tag normal to line of sight, rad.
+        config: the noise constants.
+    """
+    # gain = 1 + g sin(angle); s_rot = (a + b r / size) gain; s_t = c gain + r s_rot
+    gain = 1.0 + config.pose_sigma_angle_gain * math.sin(viewing_angle_rad)
+    s_rot = (config.pose_sigma_rot_rad
+             + config.pose_sigma_rot_per_ratio * range_m / max(size_m, 1e-3)) * gain
+    s_trans = config.pose_sigma_trans_m * gain + range_m * s_rot
+    return np.array([s_rot] * 3 + [s_trans] * 3)
+
+
+def pose_innovation(T_pred: Pose3, T_meas: Pose3) -> FloatArray:
+    """Return the tangent-space difference of a measured pose from a predicted one."""
+    # e = Log(T_pred^-1 T_meas)
+    return np.asarray(gtsam.Pose3.Logmap(T_pred.between(T_meas)), dtype=float)
+
+
+@dataclass(frozen=True)
+class BranchChoice:
+    """The IPPE branch chosen for one tag and its gating numbers.
+
+    Attributes:
+        index: index into `observation.solutions` (0 = best reprojection), or -1 if none.
+        T_map_base: the base pose implied by that branch.
+        sigmas: its 6 measurement sigmas.
+        mahalanobis_sq: squared Mahalanobis distance of each branch (same order).
+        ambiguous: both branches pass the gate, so the prediction cannot tell them apart.
+    """
+
+    index: int
+    T_map_base: Pose3 | None
+    sigmas: FloatArray
+    mahalanobis_sq: tuple[float, ...]
+    ambiguous: bool
+
+
+def choose_branch(observation: TagObservation, T_map_tag: Pose3, T_base_cam: Pose3,
+                  T_pred: Pose3 | None, P_pred: FloatArray | None,
+                  config: EstimatorConfig) -> BranchChoice:
+    """Pick the IPPE branch consistent with the predicted pose, or none.
+
+    Without a prediction only the best branch of an unambiguous tag is usable. With one,
+    every branch is gated on d^2 = e^T (P_pred + R)^-1 e; the smallest passing d^2 wins,
+    and if the tag is ambiguous (ratio above the limit) while both branches pass, the
+    prediction cannot resolve it and none is used.
+
+    Args:
+        observation: the tag, solutions best first.
+        T_map_tag: its surveyed pose.
+        T_base_cam: camera in base_link.
+        T_pred: predicted T_map_base, or None before initialisation.
+        P_pred: 6x6 covariance of the prediction (gtsam tangent order), or None.
+        config: gating and noise settings.
+    """
+    sigmas = pose_measurement_sigmas(observation.range_m, observation.size_m,
+                                     observation.viewing_angle_rad, config)
+    candidates = [base_pose_from_tag(T_map_tag, s.T_cam_tag, T_base_cam)
+                  for s in observation.solutions]
+    ambiguous_ratio = observation.ambiguity_ratio > config.max_ambiguity_ratio
+    if T_pred is None or P_pred is None:
+        if ambiguous_ratio:
+            return BranchChoice(-1, None, sigmas, (), True)
+        return BranchChoice(0, candidates[0], sigmas, (), False)
+    S = P_pred + np.diag(sigmas**2)
+    S_inv = np.linalg.inv(S)
+    d2 = []
+    for T in candidates:
+        e = pose_innovation(T_pred, T)
+        # d^2 = e^T S^-1 e
+        d2.append(float(e @ S_inv @ e))
+    passing = [i for i, d in enumerate(d2) if d <= config.mahalanobis_gate]
+    if not passing:
+        return BranchChoice(-1, None, sigmas, tuple(d2), False)
+    if ambiguous_ratio and len(passing) > 1:
+        return BranchChoice(-1, None, sigmas, tuple(d2), True)
+    best = min(passing, key=lambda i: d2[i])
+    return BranchChoice(best, candidates[best], sigmas, tuple(d2), False)
+
+
+def corner_noise(sigma_px: float, kernel: RobustKernel, robust_k: float) -> Any:
+    """Return the (robust) isotropic 2-D pixel noise model of a corner measurement."""
+    return robust_noise(gtsam.noiseModel.Isotropic.Sigma(2, sigma_px), kernel, robust_k)
+
+
+def corner_projection_factor(pixel: FloatArray, noise: Any, pose_key: int, point_key: int,
+                             calibration: Any, T_base_cam: Pose3) -> Any:
+    """Return the native reprojection factor of one tag corner seen from base pose X.
+
+    The camera offset enters as body_P_sensor, so the factor acts on T_map_base directly;
+    cheirality failures return a large constant error rather than throwing.
+
+    Args:
+        pixel: measured corner (raw pixels).
+        noise: from `corner_noise`.
+        pose_key, point_key: keys of X (T_map_base) and of the corner landmark.
+        calibration: from `calibration_of`.
+        T_base_cam: camera optical frame in base_link.
+    """
+    pixel_2 = np.asarray(pixel, dtype=float).reshape(2)
+    if isinstance(calibration, gtsam.Cal3Fisheye):
+        return gtsam.GenericProjectionFactorCal3Fisheye(
+            pixel_2, noise, pose_key, point_key, calibration, False, False, T_base_cam)
+    return gtsam.GenericProjectionFactorCal3DS2(
+        pixel_2, noise, pose_key, point_key, calibration, False, False, T_base_cam)
+
+
+def water_surface_prior(pose_key: int, T_pred: Pose3, config: EstimatorConfig) -> Any:
+    """Return a soft prior holding base_link on the water: z, roll and pitch only.
+
+    The mean keeps the predicted heading and x, y, whose sigmas are large, so only
+    height (heave) and tilt are constrained.
+    """
+    heading = float(T_pred.rotation().yaw())
+    t = np.asarray(T_pred.translation(), dtype=float)
+    mean = gtsam.Pose3(gtsam.Rot3.Ypr(heading, 0.0, 0.0),
+                       np.array([t[0], t[1], config.base_height_m]))
+    free = 1.0e3
+    sigmas = np.array([config.tilt_sigma_rad, config.tilt_sigma_rad, free,
+                       free, free, config.heave_sigma_m])
+    return gtsam.PriorFactorPose3(pose_key, mean, gtsam.noiseModel.Diagonal.Sigmas(sigmas))
+
+
+def map_position_from_geodetic(latitude_deg: float, longitude_deg: float, altitude_m: float,
+                               origin: GpsOrigin) -> Vec3:
+    """Return a WGS-84 position in map (local tangent plane, fine over a few km).
+
+    Returns:
+        (x, y, z) in map, m.
+    """
+    lat0 = math.radians(origin.latitude_deg)
+    # east = R dlon cos(lat0); north = R dlat (equirectangular)
+    east = _EARTH_RADIUS_M * math.radians(longitude_deg - origin.longitude_deg) * math.cos(lat0)
+    north = _EARTH_RADIUS_M * math.radians(latitude_deg - origin.latitude_deg)
+    bearing = math.radians(origin.map_x_bearing_deg)
+    # map x points along the bearing (clockwise from north); y = z x x is 90 deg CCW of it.
+    x = east * math.sin(bearing) + north * math.cos(bearing)
+    y = -east * math.cos(bearing) + north * math.sin(bearing)
+    return np.array([x, y, altitude_m - origin.altitude_m])
+
+
+def truth_fused_at(stamp_ns: int, start_ns: int, segment_s: float | None) -> bool:
+    """Return True if truth at this stamp is fused (even segment) rather than held out."""
+    if segment_s is None:
+        return True
+    return int(((stamp_ns - start_ns) * 1e-9) // segment_s) % 2 == 0
+
+
+def pnp_base_pose(observations: list[TagObservation], config: EstimatorConfig,
+                  require_unambiguous: bool = True) -> tuple[Pose3, float] | None:
+    """Return T_map_base from a frame's multi-tag PnP, or None if it is not trustworthy.
+
+    A single tag must be unambiguous (ratio below the limit) to be trusted when
+    `require_unambiguous`; several tags constrain the flip together.
+
+    Returns:
+        (T_map_base, RMS reprojection px) or None.
+    """
+    from tags.pose import solve_multi_tag_pnp
+
+    known = [o for o in observations if o.tag_id in config.layout]
+    if not known:
+        return None
+    if (require_unambiguous and len(known) == 1
+            and known[0].ambiguity_ratio > config.max_ambiguity_ratio):
+        return None
+    solved = solve_multi_tag_pnp(known, config.layout, config.camera)
+    if solved is None:
+        return None
+    T_map_cam, rms_px = solved
+    return T_map_cam.compose(config.rig.T_base_cam.inverse()), rms_px
+
+
+def tilt_from_specific_force(accel_base_mps2: Vec3) -> tuple[float, float]:
+    """Return (roll, pitch) rad of a body at rest from its accelerometer (gravity up).
+
+    At rest f_base = R_map_base^T (0, 0, g).
+    """
+    fx, fy, fz = (float(v) for v in accel_base_mps2)
+    # roll = atan2(fy, fz); pitch = atan2(-fx, sqrt(fy^2 + fz^2))
+    return math.atan2(fy, fz), math.atan2(-fx, math.hypot(fy, fz))

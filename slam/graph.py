@@ -1,0 +1,494 @@
+"""The factor-graph estimator: IMU preintegration and ambiguity-aware robust tag factors
+on an incremental fixed-lag smoother (iSAM2), so the cost per frame stays flat.
+
+State per camera keyframe k: X_k = T_map_base, V_k (map velocity), B_k (IMU bias).
+Tag corners are landmarks L shared per tag corner, pinned by tight priors at their
+surveyed positions; the camera offset enters each projection factor as body_P_sensor.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter, deque
+from collections.abc import Sequence
+from typing import Any
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import B, L, V, X
+
+from slam.config import EstimatorConfig, Mode, TagFactorKind
+from slam.errors import EstimatorError
+from slam.factors import (
+    calibration_of,
+    choose_branch,
+    corner_noise,
+    corner_projection_factor,
+    map_position_from_geodetic,
+    pnp_base_pose,
+    robust_noise,
+    tilt_from_specific_force,
+    truth_fused_at,
+    water_surface_prior,
+)
+from slam.health import EstimatorHistory, RejectReason, UpdateReport, reasons_tuple
+from slam.trajectory import Trajectory
+from tags.types import (
+    FloatArray,
+    GpsFix,
+    ImuSample,
+    Pose3,
+    StateEstimate,
+    TagObservation,
+    TruthPose,
+)
+
+__all__ = ["FactorGraphEstimator", "imu_params"]
+
+# Tight enough that the surveyed corners do not move, loose enough for iSAM2's conditioning.
+_LANDMARK_SIGMA_M = 1.0e-4
+# Growth of the pose covariance per second between solutions, for gating (rot, trans).
+_PREDICTION_GROWTH = np.array([0.05**2] * 3 + [0.05**2] * 3)
+# Landmark keys per frame when they are not shared (tag ids below 4096).
+_MAX_TAG_CORNERS = 4 * 4096
+
+
+def imu_params(config: EstimatorConfig) -> Any:
+    """Return PreintegrationCombinedParams from the rig (gravity 9.80665 m/s^2 along -z)."""
+    from tags.frames import GRAVITY_MPS2
+
+    noise = config.rig.imu
+    params = gtsam.PreintegrationCombinedParams.MakeSharedU(GRAVITY_MPS2)
+    eye = np.eye(3)
+    params.setAccelerometerCovariance(eye * noise.accel_noise_density**2)
+    params.setGyroscopeCovariance(eye * noise.gyro_noise_density**2)
+    params.setIntegrationCovariance(eye * 1e-8)
+    params.setBiasAccCovariance(eye * noise.accel_random_walk**2)
+    params.setBiasOmegaCovariance(eye * noise.gyro_random_walk**2)
+    params.setBodyPSensor(config.rig.T_base_imu)
+    return params
+
+
+class FactorGraphEstimator:
+    """berth's `fg` estimator (see the module docstring); implements slam.Estimator."""
+
+    def __init__(self, config: EstimatorConfig) -> None:
+        self._config = config
+        self._corners = config.tag_factor in (TagFactorKind.CORNERS, TagFactorKind.BOTH)
+        self._poses = config.tag_factor in (TagFactorKind.POSE, TagFactorKind.BOTH)
+        self._calibration = calibration_of(config.camera) if self._corners else None
+        self._T_base_cam = config.rig.T_base_cam
+        self._corner_noise = corner_noise(config.corner_sigma_px, config.robust_kernel,
+                                          config.robust_k)
+        self._landmark_noise = gtsam.noiseModel.Isotropic.Sigma(3, _LANDMARK_SIGMA_M)
+        self._corners_map = {spec.tag_id: spec.corners_map() for spec in config.layout}
+        self._R_base_imu = np.asarray(config.rig.T_base_imu.rotation().matrix())
+        isam_params = gtsam.ISAM2Params()
+        isam_params.setRelinearizeThreshold(config.relinearize_threshold)
+        isam_params.relinearizeSkip = 1
+        self._smoother = gtsam.IncrementalFixedLagSmoother(config.lag_s, isam_params)
+        self._imu_params = imu_params(config) if config.use_imu else None
+        self._pim: Any = None
+        self._imu_stamp_ns: int | None = None
+        self._last_imu: ImuSample | None = None
+        self._accel_recent: deque[FloatArray] = deque(maxlen=100)
+        self._k = -1
+        self._t0_ns: int | None = None
+        self._prev_t_s = 0.0
+        self._prev2_t_s = 0.0
+        self._nav: Any = None
+        self._bias: Any = gtsam.imuBias.ConstantBias()
+        self._pose: Pose3 | None = None
+        self._prev_pose: Pose3 | None = None
+        self._prev_stamp_ns = 0
+        self._P = np.eye(6) * 0.01
+        self._landmark_t_s: dict[int, float] = {}
+        self._last_accept_ns: int | None = None
+        self._truth: deque[TruthPose] = deque(maxlen=200)
+        self._gps: deque[GpsFix] = deque(maxlen=50)
+        self._fused_truth_ns: list[int] = []
+        self._history = EstimatorHistory()
+        self._online_ns: list[int] = []
+        self._online_poses: list[Pose3] = []
+        self._window: deque[tuple[int, int, float]] = deque()
+        self._smoothed: dict[int, tuple[int, Pose3]] = {}
+        self._batch_graph: Any = gtsam.NonlinearFactorGraph() if config.smoother_batch else None
+        self._batch_values: Any = gtsam.Values() if config.smoother_batch else None
+
+    # ---- inputs -------------------------------------------------------------------------
+
+    def add_imu(self, sample: ImuSample) -> None:
+        """Add one IMU sample; integrate it into the current preintegration window."""
+        if self._imu_params is None:
+            return
+        if self._pim is None:
+            self._accel_recent.append(np.asarray(sample.accel_mps2, dtype=float))
+        elif self._imu_stamp_ns is not None and sample.stamp_ns > self._imu_stamp_ns:
+            dt_s = (sample.stamp_ns - self._imu_stamp_ns) * 1e-9
+            self._pim.integrateMeasurement(np.asarray(sample.accel_mps2, dtype=float),
+                                           np.asarray(sample.gyro_radps, dtype=float), dt_s)
+            self._imu_stamp_ns = sample.stamp_ns
+        self._last_imu = sample
+
+    def add_gps(self, fix: GpsFix) -> None:
+        """Queue a GNSS fix for the next keyframe (ignored without `gps_origin`)."""
+        if self._config.gps_origin is not None:
+            self._gps.append(fix)
+
+    def add_truth(self, truth: TruthPose) -> None:
+        """Queue a drone truth pose (fused only with `fuse_truth`)."""
+        if self._config.fuse_truth:
+            self._truth.append(truth)
+
+    @property
+    def history(self) -> EstimatorHistory:
+        """Per-frame update records."""
+        return self._history
+
+    @property
+    def fused_truth_stamps_ns(self) -> list[int]:
+        """Keyframe stamps at which a truth prior was fused (score the others)."""
+        return list(self._fused_truth_ns)
+
+    # ---- camera frames ------------------------------------------------------------------
+
+    def add_tags(self, stamp_ns: int, observations: Sequence[TagObservation]) -> UpdateReport:
+        """Add one camera frame: a keyframe with its IMU, tag and boat factors; solve.
+
+        Raises:
+            EstimatorError: if the smoother fails (indeterminate system).
+        """
+        start = time.perf_counter()
+        obs = list(observations)
+        if self._k < 0:
+            report = self._try_initialise(stamp_ns, obs, start)
+        elif stamp_ns <= self._prev_stamp_ns:
+            report = UpdateReport(stamp_ns, 0.0, 0, ((RejectReason.NOT_INITIALISED, len(obs)),))
+        else:
+            report = self._update(stamp_ns, obs, start)
+        self._history.append(report)
+        return report
+
+    def _try_initialise(self, stamp_ns: int, obs: list[TagObservation],
+                        start: float) -> UpdateReport:
+        config = self._config
+        solved = pnp_base_pose(obs, config)
+        if solved is None or solved[1] > config.init_max_rms_px:
+            ms = (time.perf_counter() - start) * 1e3
+            return UpdateReport(stamp_ns, ms, 0, ((RejectReason.NOT_INITIALISED, len(obs)),)
+                                if obs else (), lost=True)
+        T_map_base, _ = solved
+        if self._imu_params is not None and self._accel_recent:
+            accel_base = self._R_base_imu @ np.mean(np.array(self._accel_recent), axis=0)
+            roll, pitch = tilt_from_specific_force(accel_base)
+            T_map_base = gtsam.Pose3(gtsam.Rot3.Ypr(T_map_base.rotation().yaw(), pitch, roll),
+                                     T_map_base.translation())
+        self._k = 0
+        self._t0_ns = stamp_ns
+        graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
+        prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([0.1] * 3 + [0.1] * 3))
+        graph.add(gtsam.PriorFactorPose3(X(0), T_map_base, prior))
+        values.insert(X(0), T_map_base)
+        stamps[X(0)] = 0.0
+        if self._imu_params is not None:
+            graph.add(gtsam.PriorFactorVector(V(0), np.zeros(3),
+                                              gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
+            graph.add(gtsam.PriorFactorConstantBias(
+                B(0), gtsam.imuBias.ConstantBias(),
+                gtsam.noiseModel.Diagonal.Sigmas(np.array([0.1] * 3 + [0.01] * 3))))
+            values.insert(V(0), np.zeros(3))
+            values.insert(B(0), gtsam.imuBias.ConstantBias())
+            stamps[V(0)] = stamps[B(0)] = 0.0
+        return self._solve_and_report(stamp_ns, 0.0, obs, graph, values, stamps,
+                                      T_map_base, start, initial=True)
+
+    def _update(self, stamp_ns: int, obs: list[TagObservation], start: float) -> UpdateReport:
+        assert self._pose is not None and self._t0_ns is not None
+        config = self._config
+        k = self._k + 1
+        t_s = (stamp_ns - self._t0_ns) * 1e-9
+        dt_s = t_s - self._prev_t_s
+        graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
+        if self._imu_params is not None:
+            self._integrate_to(stamp_ns)
+            nav_pred = self._pim.predict(self._nav, self._bias)
+            T_pred = nav_pred.pose()
+            graph.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k),
+                                              self._pim))
+            values.insert(V(k), nav_pred.velocity())
+            values.insert(B(k), self._bias)
+            stamps[V(k)] = stamps[B(k)] = t_s
+        else:
+            # Constant-velocity guess; the factor itself is a random walk on the pose.
+            assert self._prev_pose is not None
+            step = self._prev_pose.between(self._pose)
+            scale = dt_s / max(self._prev_t_s - self._prev2_t_s, 1e-3)
+            T_pred = self._pose.compose(gtsam.Pose3.Expmap(gtsam.Pose3.Logmap(step) *
+                                                           min(scale, 3.0)))
+            sigmas = np.array([config.random_walk_sigma_radps] * 3 +
+                              [config.random_walk_sigma_mps] * 3) * max(dt_s, 1e-3)
+            graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(),
+                                               gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+        values.insert(X(k), T_pred)
+        stamps[X(k)] = t_s
+        self._k = k
+        return self._solve_and_report(stamp_ns, t_s, obs, graph, values, stamps, T_pred, start,
+                                      initial=False, dt_s=dt_s)
+
+    def _integrate_to(self, stamp_ns: int) -> None:
+        # Hold the last IMU sample up to the frame time so the keyframe sits exactly there.
+        if self._last_imu is not None and self._imu_stamp_ns is not None \
+                and stamp_ns > self._imu_stamp_ns:
+            dt_s = (stamp_ns - self._imu_stamp_ns) * 1e-9
+            self._pim.integrateMeasurement(np.asarray(self._last_imu.accel_mps2, dtype=float),
+                                           np.asarray(self._last_imu.gyro_radps, dtype=float),
+                                           dt_s)
+            self._imu_stamp_ns = stamp_ns
+
+    def _lost_at(self, stamp_ns: int) -> bool:
+        if self._last_accept_ns is None:
+            return True
+        return (stamp_ns - self._last_accept_ns) * 1e-9 > self._config.lost_after_s
+
+    def _add_tag_factors(self, k: int, t_s: float, obs: list[TagObservation], T_pred: Pose3,
+                         P_pred: FloatArray | None, graph: Any, values: Any,
+                         stamps: dict[int, float]) -> tuple[int, Counter[RejectReason], int,
+                                                            list[float]]:
+        config = self._config
+        rejected: Counter[RejectReason] = Counter()
+        accepted = flips = 0
+        innovations: list[float] = []
+        T_map_cam_pred = T_pred.compose(self._T_base_cam)
+        predicted_px = self._predict_corners_px(obs, T_map_cam_pred) if self._corners else {}
+        for o in obs:
+            spec = config.layout.get(o.tag_id)
+            if spec is None:
+                rejected[RejectReason.UNKNOWN_TAG] += 1
+                continue
+            if o.viewing_angle_rad > config.max_viewing_angle_rad:
+                rejected[RejectReason.VIEW_ANGLE] += 1
+                continue
+            if self._corners and o.corners_measured:
+                corners_map = self._corners_map[o.tag_id]
+                residual = predicted_px[o.tag_id] - o.corners_px
+                rms = float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))) \
+                    if np.all(np.isfinite(residual)) else math.inf
+                if P_pred is not None and rms > config.corner_gate_px:
+                    rejected[RejectReason.REPROJECTION] += 1
+                    innovations.append(rms / config.corner_sigma_px)
+                    continue
+                innovations.append(rms / config.corner_sigma_px)
+                for c in range(4):
+                    key = self._landmark_key(k, o.tag_id, c)
+                    if not self._landmark_alive(key):
+                        values.insert(key, corners_map[c])
+                        graph.add(gtsam.PriorFactorPoint3(
+                            key, corners_map[c],
+                            self._landmark_noise))
+                    self._landmark_t_s[key] = t_s
+                    stamps[key] = t_s
+                    graph.add(corner_projection_factor(
+                        o.corners_px[c], self._corner_noise, X(k), key, self._calibration,
+                        self._T_base_cam))
+                accepted += 1
+                if not self._poses:
+                    continue
+            if self._poses or not o.corners_measured:
+                choice = choose_branch(o, spec.T_map_tag, self._T_base_cam,
+                                       T_pred if P_pred is not None else None, P_pred, config)
+                if choice.mahalanobis_sq:
+                    innovations.append(math.sqrt(min(choice.mahalanobis_sq)))
+                if choice.T_map_base is None:
+                    if choice.ambiguous:
+                        rejected[RejectReason.AMBIGUOUS] += 1
+                    elif not o.corners_measured:
+                        rejected[RejectReason.FLIP_BRANCH] += 1
+                    else:
+                        rejected[RejectReason.MAHALANOBIS] += 1
+                    continue
+                if choice.index > 0:
+                    flips += 1
+                noise = robust_noise(gtsam.noiseModel.Diagonal.Sigmas(choice.sigmas),
+                                     config.robust_kernel, config.robust_k)
+                graph.add(gtsam.PriorFactorPose3(X(k), choice.T_map_base, noise))
+                if not (self._corners and o.corners_measured):
+                    accepted += 1
+        return accepted, rejected, flips, innovations
+
+    def _predict_corners_px(self, obs: list[TagObservation],
+                            T_map_cam: Pose3) -> dict[int, FloatArray]:
+        # One vectorized projection for every known tag of the frame.
+        ids = [o.tag_id for o in obs if o.tag_id in self._corners_map]
+        if not ids:
+            return {}
+        points_map = np.concatenate([self._corners_map[i] for i in ids])
+        R_map_cam = np.asarray(T_map_cam.rotation().matrix())
+        # p_cam = R_map_cam^T (p_map - t_map_cam)
+        points_cam = (points_map - np.asarray(T_map_cam.translation())) @ R_map_cam
+        pixels = self._config.camera.project(points_cam)
+        return {tag_id: pixels[4 * i: 4 * i + 4] for i, tag_id in enumerate(ids)}
+
+    def _landmark_key(self, k: int, tag_id: int, corner: int) -> int:
+        # Shared keys tie every pose in the window to one landmark (denser Bayes tree);
+        # per-frame keys are leaves eliminated at once. Both are pinned by a tight prior.
+        if self._config.shared_landmarks:
+            return int(L(tag_id * 4 + corner))
+        return int(L(k * _MAX_TAG_CORNERS + tag_id * 4 + corner))
+
+    def _landmark_alive(self, key: int) -> bool:
+        # The smoother drops keys whose timestamp fell behind (latest - lag) at the last
+        # update; a landmark seen since then is still in the window.
+        last = self._landmark_t_s.get(key)
+        return last is not None and last >= self._prev_t_s - self._config.lag_s + 1e-6
+
+    def _add_boat_factors(self, k: int, stamp_ns: int, T_pred: Pose3, graph: Any) -> None:
+        config = self._config
+        if config.water_prior:
+            graph.add(water_surface_prior(X(k), T_pred, config))
+        while self._gps and config.gps_origin is not None:
+            fix = self._gps.popleft()
+            if abs(fix.stamp_ns - stamp_ns) * 1e-9 > 0.1:
+                continue
+            position = map_position_from_geodetic(fix.latitude_deg, fix.longitude_deg,
+                                                  fix.altitude_m, config.gps_origin)
+            cov = np.asarray(fix.position_covariance_m2, dtype=float)
+            sigmas = np.sqrt(np.diag(cov)) if np.all(np.isfinite(np.diag(cov))) \
+                else np.full(3, config.gps_sigma_m)
+            graph.add(gtsam.GPSFactor(X(k), position, gtsam.noiseModel.Diagonal.Sigmas(
+                np.maximum(sigmas, 1e-3))))
+        if config.fuse_truth and self._t0_ns is not None:
+            while self._truth and self._truth[0].stamp_ns < stamp_ns - config.truth_max_dt_s * 1e9:
+                self._truth.popleft()
+            if self._truth and abs(self._truth[0].stamp_ns - stamp_ns) * 1e-9 \
+                    <= config.truth_max_dt_s \
+                    and truth_fused_at(stamp_ns, self._t0_ns, config.truth_fusion_segments_s):
+                sigmas = np.array([config.truth_sigma_rad] * 3 + [config.truth_sigma_m] * 3)
+                graph.add(gtsam.PriorFactorPose3(X(k), self._truth[0].T_map_base,
+                                                 gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+                self._fused_truth_ns.append(stamp_ns)
+
+    def _solve_and_report(self, stamp_ns: int, t_s: float, obs: list[TagObservation],
+                          graph: Any, values: Any, stamps: dict[int, float], T_pred: Pose3,
+                          start: float, initial: bool, dt_s: float = 0.0) -> UpdateReport:
+        config = self._config
+        k = self._k
+        # Always gate against the prediction: the marginal covariance grows by itself
+        # while no tag is accepted, so a lost filter widens its gate instead of
+        # dropping it (a 2 s flip episode must not be let in after lost_after_s).
+        P_pred = None if initial else self._P + _PREDICTION_GROWTH * dt_s
+        accepted, rejected, flips, innovations = self._add_tag_factors(
+            k, t_s, obs, T_pred, P_pred, graph, values, stamps)
+        self._add_boat_factors(k, stamp_ns, T_pred, graph)
+        key_stamps: Any = gtsam.FixedLagSmootherKeyTimestampMap()
+        for key, stamp in stamps.items():
+            key_stamps.insert((key, stamp))
+        if self._batch_graph is not None and self._batch_values is not None:
+            self._batch_graph.push_back(graph)
+            self._batch_values.insert(values)
+        try:
+            self._smoother.update(graph, values, key_stamps)
+            for _ in range(config.extra_iterations):
+                self._smoother.update()
+            pose = self._smoother.calculateEstimatePose3(X(k))
+            if initial or k % config.covariance_every_frames == 0:
+                self._P = np.asarray(self._smoother.marginalCovariance(X(k)), dtype=float)
+            P = self._P
+            if self._imu_params is not None:
+                velocity = np.asarray(self._smoother.calculateEstimateVector(V(k)), dtype=float)
+                self._bias = self._smoother.calculateEstimateConstantBias(B(k))
+            else:
+                velocity = np.zeros(3)
+        except RuntimeError as exc:
+            raise EstimatorError(f"smoother failed at frame {k} ({stamp_ns} ns): {exc}") from exc
+        if accepted:
+            self._last_accept_ns = stamp_ns
+        self._prev2_t_s = self._prev_t_s
+        self._prev_t_s = t_s
+        self._prev_stamp_ns = stamp_ns
+        self._prev_pose, self._pose = self._pose, pose
+        if self._prev_pose is None:
+            self._prev_pose = pose
+        if self._imu_params is not None:
+            self._nav = gtsam.NavState(pose, velocity)
+            self._pim = gtsam.PreintegratedCombinedMeasurements(self._imu_params, self._bias)
+            self._imu_stamp_ns = stamp_ns
+        self._online_ns.append(stamp_ns)
+        self._online_poses.append(pose)
+        if config.mode is Mode.SMOOTHER:
+            self._record_leaving(k, stamp_ns, t_s)
+        lost = self._lost_at(stamp_ns)
+        estimate = StateEstimate(stamp_ns, pose, velocity, self._body_rate(), P, lost)
+        ms = (time.perf_counter() - start) * 1e3
+        return UpdateReport(
+            stamp_ns, ms, accepted, reasons_tuple(rejected), flips,
+            float(np.mean(innovations)) if innovations else float("nan"),
+            float(np.max(innovations)) if innovations else float("nan"),
+            lost, np.diag(P).copy(), estimate)
+
+    def _record_leaving(self, k: int, stamp_ns: int, t_s: float) -> None:
+        # Write out each state as it is about to leave the window: its smoothed value.
+        self._window.append((k, stamp_ns, t_s))
+        margin = 0.2
+        while self._window and self._window[0][2] < t_s - self._config.lag_s + margin:
+            key_index, key_ns, _ = self._window.popleft()
+            self._smoothed[key_index] = (key_ns, self._smoother.calculateEstimatePose3(
+                X(key_index)))
+
+    def _body_rate(self) -> FloatArray:
+        if self._last_imu is None:
+            return np.zeros(3)
+        gyro = np.asarray(self._last_imu.gyro_radps, dtype=float)
+        return np.asarray(self._R_base_imu @ (gyro - np.asarray(self._bias.gyroscope())))
+
+    # ---- outputs ------------------------------------------------------------------------
+
+    def latest(self) -> StateEstimate | None:
+        """Return the estimate predicted to the latest IMU sample (or the last frame)."""
+        if self._pose is None:
+            return None
+        lost = self._lost_at(self._imu_stamp_ns or self._prev_stamp_ns)
+        if self._pim is None or self._nav is None or self._imu_stamp_ns is None:
+            return StateEstimate(self._prev_stamp_ns, self._pose, np.zeros(3),
+                                 np.zeros(3), self._P, lost)
+        nav = self._pim.predict(self._nav, self._bias)
+        return StateEstimate(self._imu_stamp_ns, nav.pose(), np.asarray(nav.velocity()),
+                             self._body_rate(), self._P, lost)
+
+    def finish(self) -> Trajectory:
+        """Return the causal per-frame trajectory (ONLINE) or the smoothed one (SMOOTHER)."""
+        if self._config.mode is Mode.ONLINE or self._k < 0:
+            return Trajectory.from_poses(self._online_ns, self._online_poses)
+        if self._batch_graph is not None and self._batch_values is not None:
+            return self._batch_solution()
+        for key_index, key_ns, _ in self._window:
+            self._smoothed[key_index] = (key_ns, self._smoother.calculateEstimatePose3(
+                X(key_index)))
+        self._window.clear()
+        items = [self._smoothed[i] for i in sorted(self._smoothed)]
+        return Trajectory.from_poses([s for s, _ in items], [p for _, p in items])
+
+    def _batch_solution(self) -> Trajectory:
+        assert self._batch_graph is not None and self._batch_values is not None
+        initial = gtsam.Values()
+        for i in range(self._k + 1):
+            initial.insert(X(i), self._online_poses[i])
+        for key in self._batch_values.keys():  # noqa: SIM118 (gtsam.Values)
+            if not initial.exists(key):
+                initial.insert(key, self._batch_values.atPose3(key)
+                               if gtsam.Symbol(key).chr() == ord("x") else
+                               self._value_of(key))
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(20)
+        result = gtsam.LevenbergMarquardtOptimizer(self._batch_graph, initial, params).optimize()
+        poses = [result.atPose3(X(i)) for i in range(self._k + 1)]
+        return Trajectory.from_poses(self._online_ns, poses)
+
+    def _value_of(self, key: int) -> Any:
+        assert self._batch_values is not None
+        chr_ = chr(gtsam.Symbol(key).chr())
+        if chr_ == "v":
+            return self._batch_values.atVector(key)
+        if chr_ == "b":
+            return self._batch_values.atConstantBias(key)
+        return self._batch_values.atPoint3(key)

@@ -1,0 +1,107 @@
+"""Per-update health records: what each camera frame did to the estimate, and why."""
+
+from __future__ import annotations
+
+import enum
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tags.types import FloatArray, StateEstimate
+
+__all__ = ["EstimatorHistory", "RejectReason", "UpdateReport"]
+
+
+class RejectReason(enum.Enum):
+    """Why a tag observation was not used."""
+
+    UNKNOWN_TAG = "unknown_tag"  # not in the layout
+    VIEW_ANGLE = "view_angle"  # seen too obliquely
+    AMBIGUOUS = "ambiguous"  # both IPPE branches fit the prediction
+    FLIP_BRANCH = "flip_branch"  # the only solution offered is the branch the prediction rules out
+    MAHALANOBIS = "mahalanobis"  # innovation outside the chi-square gate
+    REPROJECTION = "reprojection"  # predicted corners too far from the measured ones
+    NOT_INITIALISED = "not_initialised"  # arrived before the estimator started
+
+
+@dataclass(frozen=True)
+class UpdateReport:
+    """What one camera frame did.
+
+    Attributes:
+        stamp_ns: frame time, ns.
+        update_ms: wall time of the update, ms.
+        accepted: observations used.
+        rejected: (reason, count) pairs of observations not used.
+        flips_corrected: accepted observations whose second IPPE branch was used.
+        innovation_mean: mean normalized innovation (sigmas) of accepted observations.
+        innovation_max: largest normalized innovation (sigmas) over all observations.
+        lost: no tag accepted for longer than `lost_after_s`.
+        covariance_diag: pose covariance diagonal (rot rad^2, trans m^2), NaN if unknown.
+        estimate: the frame's estimate, None before initialisation.
+    """
+
+    stamp_ns: int
+    update_ms: float
+    accepted: int
+    rejected: tuple[tuple[RejectReason, int], ...] = ()
+    flips_corrected: int = 0
+    innovation_mean: float = float("nan")
+    innovation_max: float = float("nan")
+    lost: bool = False
+    covariance_diag: FloatArray = field(default_factory=lambda: np.full(6, np.nan))
+    estimate: StateEstimate | None = None
+
+    @property
+    def rejected_total(self) -> int:
+        """All rejected observations of the frame."""
+        return sum(count for _, count in self.rejected)
+
+
+def reasons_tuple(counter: Counter[RejectReason]) -> tuple[tuple[RejectReason, int], ...]:
+    """Return a compact, sorted (reason, count) tuple of a counter."""
+    return tuple(sorted(counter.items(), key=lambda item: item[0].value))
+
+
+class EstimatorHistory:
+    """Append-only list of UpdateReports with summaries for reports."""
+
+    def __init__(self) -> None:
+        self._reports: list[UpdateReport] = []
+
+    def append(self, report: UpdateReport) -> None:
+        """Record one frame."""
+        self._reports.append(report)
+
+    def __len__(self) -> int:
+        return len(self._reports)
+
+    def __iter__(self) -> Iterator[UpdateReport]:
+        return iter(self._reports)
+
+    def __getitem__(self, index: int) -> UpdateReport:
+        return self._reports[index]
+
+    def update_ms(self) -> FloatArray:
+        """Return every frame's update time, ms."""
+        return np.array([r.update_ms for r in self._reports], dtype=float)
+
+    def rejected_counts(self) -> dict[str, int]:
+        """Return total rejections per reason name."""
+        total: Counter[str] = Counter()
+        for report in self._reports:
+            for reason, count in report.rejected:
+                total[reason.value] += count
+        return dict(total)
+
+    def accepted_total(self) -> int:
+        """Return the number of accepted observations over the run."""
+        return sum(r.accepted for r in self._reports)
+
+    def lost_fraction(self) -> float:
+        """Return the fraction of frames flagged lost."""
+        if not self._reports:
+            return 0.0
+        return sum(r.lost for r in self._reports) / len(self._reports)
