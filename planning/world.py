@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -9,8 +10,8 @@ from typing import Any
 from tags.layout import TagLayout, layout_from_fields, layout_to_yaml
 from tags.yamlio import Fields, dump_yaml, load_yaml
 
-__all__ = ["Dock", "GeoOrigin", "Pool", "SemicircleObstacle", "WorldConfig", "load_world",
-           "save_world", "world_to_yaml"]
+__all__ = ["Dock", "GeoOrigin", "Pool", "SemicircleObstacle", "WorldConfig",
+           "default_dataset_dir", "load_world", "save_world", "world_to_yaml"]
 
 
 @dataclass(frozen=True)
@@ -145,3 +146,23 @@ def world_to_yaml(world: WorldConfig) -> dict[str, Any]:
 def save_world(path: str | Path, world: WorldConfig) -> None:
     """Write world.yaml atomically."""
     dump_yaml(path, world_to_yaml(world))
+
+
+def default_dataset_dir() -> Path:
+    """Return the folder holding the default world.yaml, camera.yaml and boat.yaml.
+
+    Looks at `$BERTH_DATASET_DIR`, then `datasets/pool` beside this package (a source
+    checkout or an editable install), then `./datasets/pool`; the first that has a
+    world.yaml wins, else the package-relative path is returned so the loader's error
+    names it.
+    """
+    candidates: list[Path] = []
+    env = os.environ.get("BERTH_DATASET_DIR")
+    if env:
+        candidates.append(Path(env))
+    packaged = Path(__file__).resolve().parents[1] / "datasets" / "pool"
+    candidates += [packaged, Path.cwd() / "datasets" / "pool"]
+    for candidate in candidates:
+        if (candidate / "world.yaml").is_file():
+            return candidate
+    return packaged
