@@ -391,3 +391,14 @@ def test_alvar_definition_matches_the_released_md5sum() -> None:
     assert md5 == "943fe17bfb0b4ea7890368d0b25ad0ad"
     _, md5 = typestore.generate_msgdef("apriltag_msgs/msg/ApriltagArrayStamped")
     assert md5 == "179c9ccf1becf89d2541dd94fbd5accd"  # as embedded in the tagslam_test bags
+
+
+def test_unwritable_values_raise_a_bag_error_naming_the_output(tmp_path: Path) -> None:
+    path = tmp_path / "bad_values.mcap"
+    with BagWriter(path) as bag:
+        with pytest.raises(BagError, match=r"bad_values\.mcap: cannot write .* on /cam"):
+            bag.write_image("/cam", T0, np.zeros((4, 4, 2), dtype=np.uint8), "cam")
+        with pytest.raises(BagError, match="negative stamp"):
+            bag.write_imu("/imu", ImuSample(-1, np.ones(3), np.ones(3)), "imu")
+        bag.write_imu("/imu", ImuSample(T0, np.ones(3), np.ones(3)), "imu")
+    assert inventory(path).message_count == 1
