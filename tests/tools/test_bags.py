@@ -260,3 +260,12 @@ def test_raw_image_with_unknown_encoding_or_short_data_is_an_image_error() -> No
         decode_raw_image(b"\x00" * 8, 2, 2, "yuv422", 4, where="/cam at 1.0 s")
     with pytest.raises(ImageDecodeError, match="cannot hold 4x4 mono8"):
         decode_raw_image(b"\x00" * 8, 4, 4, "mono8", 4, where="/cam at 1.0 s")
+
+
+def test_ros1_bag_without_the_bag_suffix_gets_a_hint(realdata: Path, tmp_path: Path) -> None:
+    # `rosbag record` leaves an interrupted recording as NAME.bag.active.
+    active = tmp_path / "test2.bag.active"
+    active.write_bytes((realdata / ROBOT_LOCALIZATION).read_bytes())
+    with pytest.raises(BagError, match="it is a ROS1 bag: name it") as caught:
+        inventory(active)
+    _single_line_naming(caught.value, active)

@@ -25,7 +25,7 @@ import os
 import struct
 from collections import Counter
 from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack, contextmanager, suppress
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -79,6 +79,9 @@ _READ_ERRORS: tuple[type[BaseException], ...] = (
 )
 
 
+_ROS1_MAGIC = b"#ROSBAG V2.0"
+
+
 class StampSource(Enum):
     """Which clock orders the records."""
 
@@ -101,6 +104,23 @@ def _one_line(err: BaseException) -> str:
     return text or type(err).__name__
 
 
+def _hint(path: Path) -> str:
+    """Explain the one failure rosbags reports misleadingly: a ROS1 bag without `.bag`.
+
+    AnyReader picks ROS1 or ROS2 by suffix alone, and `rosbag record` leaves an
+    interrupted recording as `name.bag.active` (unindexed: `rosbag reindex` repairs it).
+    """
+    if path.suffix == ".bag" or not path.is_file():
+        return ""
+    with suppress(OSError), path.open("rb") as stream:
+        if stream.read(len(_ROS1_MAGIC)) == _ROS1_MAGIC:
+            return (
+                "; it is a ROS1 bag: name it *.bag "
+                "(an interrupted *.bag.active needs `rosbag reindex` first)"
+            )
+    return ""
+
+
 @contextmanager
 def _open(path: Path) -> Iterator[AnyReader]:
     """Open one bag with AnyReader, turning every read failure into a one-line BagError."""
@@ -111,7 +131,7 @@ def _open(path: Path) -> Iterator[AnyReader]:
         reader = AnyReader([path])
         reader.open()
     except _READ_ERRORS as err:
-        raise BagError(f"{path}: not a readable bag ({_one_line(err)})") from err
+        raise BagError(f"{path}: not a readable bag ({_one_line(err)}){_hint(path)}") from err
     try:
         yield reader
     finally:
@@ -230,6 +250,8 @@ class BagSource:
 
     Topics are found by message type (see tools.bags.topics for the rules); the bags
     are opened once here to check them, and again for each pass over the records.
+    Values are passed on as recorded: apriltag corners keep the detector's pixel
+    convention (see `convert.detections_from_apriltag`), IMU orientation is dropped.
     """
 
     def __init__(
