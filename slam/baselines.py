@@ -1,0 +1,336 @@
+"""Baselines the factor graph must beat on the same data.
+
+`pnp`: raw per-frame multi-tag PnP, camera -> base. `ekf`: a conventional 15-state
+error-state EKF propagated by the IMU and corrected by those PnP poses, with an optional
+median filter on them and the outlier gate off by default, as the thesis and
+robot_localization do.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter, deque
+from collections.abc import Sequence
+
+import gtsam
+import numpy as np
+
+from slam.config import EstimatorConfig
+from slam.factors import pnp_base_pose, tilt_from_specific_force
+from slam.health import EstimatorHistory, RejectReason, UpdateReport, reasons_tuple
+from slam.trajectory import Trajectory
+from tags.frames import GRAVITY_MPS2
+from tags.types import (
+    FloatArray,
+    GpsFix,
+    ImuSample,
+    Mat3,
+    Pose3,
+    StateEstimate,
+    TagObservation,
+    TruthPose,
+)
+
+__all__ = ["EkfEstimator", "PnpEstimator", "ekf_predict", "ekf_update_pose", "skew"]
+
+_GRAVITY_MAP = np.array([0.0, 0.0, -GRAVITY_MPS2])
+# PnP pose noise the EKF assumes (thesis: 0.5-3 cm), m and rad.
+_PNP_SIGMA_M = 0.03
+_PNP_SIGMA_RAD = 0.03
+
+
+def skew(v: FloatArray) -> Mat3:
+    """Return the cross-product matrix [v]x."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _exp_so3(phi: FloatArray) -> Mat3:
+    return np.asarray(gtsam.Rot3.Expmap(np.asarray(phi, dtype=float)).matrix())
+
+
+def _log_so3(R: Mat3) -> FloatArray:
+    return np.asarray(gtsam.Rot3.Logmap(gtsam.Rot3(R)), dtype=float)
+
+
+def _unknown_counts(observations: Sequence[TagObservation],
+                    config: EstimatorConfig) -> Counter[RejectReason]:
+    counts: Counter[RejectReason] = Counter()
+    unknown = sum(o.tag_id not in config.layout for o in observations)
+    if unknown:
+        counts[RejectReason.UNKNOWN_TAG] = unknown
+    return counts
+
+
+class PnpEstimator:
+    """Raw per-frame multi-tag PnP; no memory, no gating (implements slam.Estimator)."""
+
+    def __init__(self, config: EstimatorConfig) -> None:
+        self._config = config
+        self._stamps: list[int] = []
+        self._poses: list[Pose3] = []
+        self._history = EstimatorHistory()
+
+    def add_imu(self, sample: ImuSample) -> None:
+        """Ignore IMU samples."""
+
+    def add_gps(self, fix: GpsFix) -> None:
+        """Ignore GNSS fixes."""
+
+    def add_truth(self, truth: TruthPose) -> None:
+        """Ignore truth."""
+
+    @property
+    def history(self) -> EstimatorHistory:
+        """Per-frame update records."""
+        return self._history
+
+    def add_tags(self, stamp_ns: int, observations: Sequence[TagObservation]) -> UpdateReport:
+        """Solve the frame's multi-tag PnP and output it as the base pose."""
+        start = time.perf_counter()
+        solved = pnp_base_pose(list(observations), self._config, require_unambiguous=False)
+        rejected = _unknown_counts(observations, self._config)
+        estimate = None
+        accepted = 0
+        if solved is not None:
+            T_map_base, _ = solved
+            self._stamps.append(stamp_ns)
+            self._poses.append(T_map_base)
+            accepted = len(observations) - sum(rejected.values())
+            estimate = StateEstimate(stamp_ns, T_map_base, np.zeros(3), np.zeros(3))
+        report = UpdateReport(stamp_ns, (time.perf_counter() - start) * 1e3, accepted,
+                              reasons_tuple(rejected), lost=solved is None, estimate=estimate)
+        self._history.append(report)
+        return report
+
+    def latest(self) -> StateEstimate | None:
+        """Return the last PnP pose."""
+        if not self._poses:
+            return None
+        return StateEstimate(self._stamps[-1], self._poses[-1], np.zeros(3), np.zeros(3))
+
+    def finish(self) -> Trajectory:
+        """Return every frame's PnP pose."""
+        return Trajectory.from_poses(self._stamps, self._poses)
+
+
+def ekf_predict(p: FloatArray, v: FloatArray, R: Mat3, P: FloatArray, accel: FloatArray,
+                gyro: FloatArray, bias_a: FloatArray, bias_g: FloatArray, dt_s: float,
+                q: FloatArray) -> tuple[FloatArray, FloatArray, Mat3, FloatArray]:
+    """Propagate the nominal state and the 15x15 error covariance by one IMU sample.
+
+    Error state (dp, dv, dtheta_body, dba, dbg); gravity along -z of map.
+
+    Args:
+        p, v: position, velocity in map (m, m/s); R: R_map_base.
+        P: 15x15 covariance.
+        accel, gyro: specific force (m/s^2) and rate (rad/s) in base_link.
+        bias_a, bias_g: current bias estimates.
+        dt_s: step, s.
+        q: continuous noise (accel, gyro, accel walk, gyro walk) variances per second.
+
+    Returns:
+        (p, v, R, P) after the step.
+    """
+    f = accel - bias_a
+    w = gyro - bias_g
+    # a = R (f - ba) + g;  p += v dt + a dt^2 / 2;  v += a dt;  R = R Exp(w dt)
+    a = R @ f + _GRAVITY_MAP
+    p_next = p + v * dt_s + 0.5 * a * dt_s**2
+    v_next = v + a * dt_s
+    R_next = R @ _exp_so3(w * dt_s)
+    A = np.zeros((15, 15))
+    A[0:3, 3:6] = np.eye(3)
+    A[3:6, 6:9] = -R @ skew(f)
+    A[3:6, 9:12] = -R
+    A[6:9, 6:9] = -skew(w)
+    A[6:9, 12:15] = -np.eye(3)
+    F = np.eye(15) + A * dt_s
+    Q = np.zeros((15, 15))
+    Q[3:6, 3:6] = np.eye(3) * q[0] * dt_s
+    Q[6:9, 6:9] = np.eye(3) * q[1] * dt_s
+    Q[9:12, 9:12] = np.eye(3) * q[2] * dt_s
+    Q[12:15, 12:15] = np.eye(3) * q[3] * dt_s
+    return p_next, v_next, R_next, F @ P @ F.T + Q
+
+
+def ekf_update_pose(P: FloatArray, p: FloatArray, R: Mat3, p_meas: FloatArray, R_meas: Mat3,
+                    sigma_m: float, sigma_rad: float,
+                    gate: float | None) -> tuple[FloatArray | None, FloatArray, float]:
+    """Return the error-state correction for a pose measurement, its covariance, and d^2.
+
+    The correction is None when the gate rejects the measurement.
+    """
+    # r = [p_meas - p; Log(R^T R_meas)],  H = [[I 0 0 0 0], [0 0 I 0 0]]
+    r = np.concatenate([p_meas - p, _log_so3(R.T @ R_meas)])
+    H = np.zeros((6, 15))
+    H[0:3, 0:3] = np.eye(3)
+    H[3:6, 6:9] = np.eye(3)
+    Rn = np.diag([sigma_m**2] * 3 + [sigma_rad**2] * 3)
+    S = H @ P @ H.T + Rn
+    S_inv = np.linalg.inv(S)
+    d2 = float(r @ S_inv @ r)
+    if gate is not None and d2 > gate:
+        return None, P, d2
+    # K = P H^T S^-1;  dx = K r;  P = (I - K H) P
+    K = P @ H.T @ S_inv
+    dx = K @ r
+    P_next = (np.eye(15) - K @ H) @ P
+    return dx, 0.5 * (P_next + P_next.T), d2
+
+
+class EkfEstimator:
+    """IMU-propagated 15-state EKF corrected by per-frame PnP (implements slam.Estimator)."""
+
+    def __init__(self, config: EstimatorConfig) -> None:
+        self._config = config
+        noise = config.rig.imu
+        self._q = np.array([noise.accel_noise_density**2, noise.gyro_noise_density**2,
+                            noise.accel_random_walk**2, noise.gyro_random_walk**2])
+        self._R_base_imu = np.asarray(config.rig.T_base_imu.rotation().matrix())
+        self._p = np.zeros(3)
+        self._v = np.zeros(3)
+        self._R = np.eye(3)
+        self._ba = np.zeros(3)
+        self._bg = np.zeros(3)
+        self._P = np.eye(15)
+        self._stamp_ns: int | None = None
+        self._last_imu: ImuSample | None = None
+        self._accel_recent: deque[FloatArray] = deque(maxlen=100)
+        window = max(1, config.ekf_median_window)
+        self._median: deque[tuple[FloatArray, Mat3]] = deque(maxlen=window)
+        self._initialised = False
+        self._last_accept_ns: int | None = None
+        self._stamps: list[int] = []
+        self._poses: list[Pose3] = []
+        self._history = EstimatorHistory()
+
+    @property
+    def history(self) -> EstimatorHistory:
+        """Per-frame update records."""
+        return self._history
+
+    def add_gps(self, fix: GpsFix) -> None:
+        """Ignore GNSS fixes."""
+
+    def add_truth(self, truth: TruthPose) -> None:
+        """Ignore truth."""
+
+    def add_imu(self, sample: ImuSample) -> None:
+        """Propagate by one IMU sample (zero-order hold of the previous one)."""
+        if not self._config.use_imu:
+            return
+        if not self._initialised:
+            self._accel_recent.append(np.asarray(sample.accel_mps2, dtype=float))
+        else:
+            self._propagate_to(sample.stamp_ns)
+        self._last_imu = sample
+
+    def _propagate_to(self, stamp_ns: int) -> None:
+        if self._stamp_ns is None or stamp_ns <= self._stamp_ns:
+            return
+        dt_s = (stamp_ns - self._stamp_ns) * 1e-9
+        if self._last_imu is not None and self._config.use_imu:
+            accel = self._R_base_imu @ np.asarray(self._last_imu.accel_mps2, dtype=float)
+            gyro = self._R_base_imu @ np.asarray(self._last_imu.gyro_radps, dtype=float)
+            self._p, self._v, self._R, self._P = ekf_predict(
+                self._p, self._v, self._R, self._P, accel, gyro, self._ba, self._bg, dt_s,
+                self._q)
+        else:
+            # Camera-only: constant velocity with a random-walk velocity.
+            self._p = self._p + self._v * dt_s
+            F = np.eye(15)
+            F[0:3, 3:6] = np.eye(3) * dt_s
+            self._P = F @ self._P @ F.T
+            self._P[3:6, 3:6] += np.eye(3) * self._config.random_walk_sigma_mps**2 * dt_s
+            self._P[6:9, 6:9] += np.eye(3) * self._config.random_walk_sigma_radps**2 * dt_s
+        self._stamp_ns = stamp_ns
+
+    def add_tags(self, stamp_ns: int, observations: Sequence[TagObservation]) -> UpdateReport:
+        """Propagate to the frame and correct with its multi-tag PnP pose."""
+        start = time.perf_counter()
+        config = self._config
+        rejected = _unknown_counts(observations, config)
+        solved = pnp_base_pose(list(observations), config, require_unambiguous=False)
+        accepted = 0
+        innovation = float("nan")
+        if not self._initialised:
+            if solved is not None and solved[1] <= config.init_max_rms_px:
+                self._initialise(stamp_ns, solved[0])
+                accepted = len(observations) - sum(rejected.values())
+        else:
+            self._propagate_to(stamp_ns)
+            if solved is not None:
+                accepted, innovation = self._correct(solved[0], len(observations),
+                                                     rejected)
+        if accepted:
+            self._last_accept_ns = stamp_ns
+        lost = self._last_accept_ns is None or \
+            (stamp_ns - self._last_accept_ns) * 1e-9 > config.lost_after_s
+        estimate = None
+        if self._initialised:
+            T = gtsam.Pose3(gtsam.Rot3(self._R), self._p)
+            self._stamps.append(stamp_ns)
+            self._poses.append(T)
+            cov6 = np.zeros((6, 6))
+            idx = [6, 7, 8, 0, 1, 2]
+            cov6[:, :] = self._P[np.ix_(idx, idx)]
+            estimate = StateEstimate(stamp_ns, T, self._v.copy(), np.zeros(3), cov6, lost)
+        report = UpdateReport(
+            stamp_ns, (time.perf_counter() - start) * 1e3, accepted, reasons_tuple(rejected),
+            0, innovation, innovation, lost,
+            np.diag(estimate.covariance).copy() if estimate else np.full(6, np.nan), estimate)
+        self._history.append(report)
+        return report
+
+    def _initialise(self, stamp_ns: int, T_map_base: Pose3) -> None:
+        R = np.asarray(T_map_base.rotation().matrix())
+        if self._config.use_imu and self._accel_recent:
+            roll, pitch = tilt_from_specific_force(
+                self._R_base_imu @ np.mean(np.array(self._accel_recent), axis=0))
+            R = np.asarray(gtsam.Rot3.Ypr(T_map_base.rotation().yaw(), pitch, roll).matrix())
+        self._R = R
+        self._p = np.asarray(T_map_base.translation(), dtype=float)
+        self._P = np.diag([0.01] * 3 + [0.25] * 3 + [0.01] * 3 + [0.01] * 3 + [1e-4] * 3)
+        self._stamp_ns = stamp_ns
+        self._initialised = True
+
+    def _correct(self, T_map_base: Pose3, n_obs: int,
+                 rejected: Counter[RejectReason]) -> tuple[int, float]:
+        config = self._config
+        self._median.append((np.asarray(T_map_base.translation(), dtype=float),
+                             np.asarray(T_map_base.rotation().matrix())))
+        p_meas, R_meas = self._median_pose()
+        dx, P, d2 = ekf_update_pose(self._P, self._p, self._R, p_meas, R_meas, _PNP_SIGMA_M,
+                                    _PNP_SIGMA_RAD, config.ekf_gate)
+        if dx is None:
+            rejected[RejectReason.MAHALANOBIS] += n_obs - sum(rejected.values())
+            return 0, float(np.sqrt(d2))
+        self._p = self._p + dx[0:3]
+        self._v = self._v + dx[3:6]
+        self._R = self._R @ _exp_so3(dx[6:9])
+        if config.use_imu:
+            self._ba = self._ba + dx[9:12]
+            self._bg = self._bg + dx[12:15]
+        self._P = P
+        return n_obs - sum(rejected.values()), float(np.sqrt(d2))
+
+    def _median_pose(self) -> tuple[FloatArray, Mat3]:
+        # Component-wise median of recent positions; the orientation of the sample whose
+        # position is closest to that median (a rotation has no component-wise median).
+        if len(self._median) == 1:
+            return self._median[0]
+        positions = np.array([p for p, _ in self._median])
+        median = np.median(positions, axis=0)
+        closest = int(np.argmin(np.linalg.norm(positions - median, axis=1)))
+        return median, self._median[closest][1]
+
+    def latest(self) -> StateEstimate | None:
+        """Return the current (IMU-propagated) state."""
+        if not self._initialised or self._stamp_ns is None:
+            return None
+        return StateEstimate(self._stamp_ns, gtsam.Pose3(gtsam.Rot3(self._R), self._p),
+                             self._v.copy(), np.zeros(3))
+
+    def finish(self) -> Trajectory:
+        """Return the per-frame corrected estimates."""
+        return Trajectory.from_poses(self._stamps, self._poses)
