@@ -64,7 +64,14 @@ class UnusableMessageError(ValueError):
 
 
 def stamp_ns_of(time_msg: Msg) -> int:
-    """Return a builtin_interfaces/Time (or ROS1 time) as integer nanoseconds."""
+    """Return a builtin_interfaces/Time (or ROS1 time) as integer nanoseconds.
+
+    Args:
+        time_msg: a message with `sec` and `nanosec`.
+
+    Returns:
+        sec * 1e9 + nanosec, ns.
+    """
     return int(time_msg.sec) * 1_000_000_000 + int(time_msg.nanosec)
 
 
@@ -78,6 +85,13 @@ def _quat_xyzw(msg: Msg) -> FloatArray:
 
 def pose3_from_msg(position: Msg, orientation: Msg) -> Pose3:
     """Build a Pose3 from a geometry_msgs Point/Vector3 and Quaternion.
+
+    Args:
+        position: translation message (x, y, z), m.
+        orientation: quaternion message (x, y, z, w); normalised here.
+
+    Returns:
+        The pose as a `gtsam.Pose3`.
 
     Raises:
         UnusableMessageError: `nan` if any value is not finite or the quaternion has zero norm.
@@ -95,6 +109,14 @@ def image_from_msg(msg: Msg, stamp_ns: int, compressed: bool) -> ImageFrame:
     Compressed data stays encoded (`ImageFrame.encoded`, decode with `decode_image`); raw
     data is decoded now, which is a reshape and at most a colour conversion.
 
+    Args:
+        msg: the image message.
+        stamp_ns: the stamp chosen for it, ns.
+        compressed: True for sensor_msgs/CompressedImage.
+
+    Returns:
+        The frame (pixels set for raw images, `encoded` set for compressed ones).
+
     Raises:
         ImageDecodeError: a raw image with an unsupported encoding or short data.
     """
@@ -109,7 +131,14 @@ def image_from_msg(msg: Msg, stamp_ns: int, compressed: bool) -> ImageFrame:
 
 
 def camera_info_from_msg(msg: Msg) -> CameraInfo:
-    """Convert sensor_msgs/CameraInfo (ROS1 `K`/`D` or ROS2 `k`/`d` field names)."""
+    """Convert sensor_msgs/CameraInfo (ROS1 `K`/`D` or ROS2 `k`/`d` field names).
+
+    Args:
+        msg: the CameraInfo message.
+
+    Returns:
+        The intrinsics, frame_id from the header.
+    """
     K = getattr(msg, "K", None)
     D = getattr(msg, "D", None)
     return CameraInfo(
@@ -124,6 +153,13 @@ def camera_info_from_msg(msg: Msg) -> CameraInfo:
 
 def imu_from_msg(msg: Msg, stamp_ns: int) -> ImuSample:
     """Convert sensor_msgs/Imu (orientation is ignored: berth integrates the rates).
+
+    Args:
+        msg: the Imu message.
+        stamp_ns: the stamp chosen for it, ns.
+
+    Returns:
+        The sample, m/s^2 and rad/s in the message's frame.
 
     Raises:
         UnusableMessageError: `nan` for non-finite rates or accelerations; `no_data` when the
@@ -141,6 +177,13 @@ def imu_from_msg(msg: Msg, stamp_ns: int) -> ImuSample:
 def gps_from_navsatfix(msg: Msg, stamp_ns: int) -> GpsFix:
     """Convert sensor_msgs/NavSatFix; unknown covariance (type 0) becomes NaN.
 
+    Args:
+        msg: the NavSatFix message.
+        stamp_ns: the stamp chosen for it, ns.
+
+    Returns:
+        The fix, degrees and metres, ENU covariance in m^2.
+
     Raises:
         UnusableMessageError: `no_fix` for STATUS_NO_FIX, `nan` for a non-finite latitude/longitude.
     """
@@ -157,6 +200,14 @@ def gps_from_navsatfix(msg: Msg, stamp_ns: int) -> GpsFix:
 
 def truth_from_msg(msg: Msg, msgtype: str, stamp_ns: int) -> TruthPose:
     """Convert a PoseStamped, PoseWithCovarianceStamped or Odometry to a TruthPose.
+
+    Args:
+        msg: the message.
+        msgtype: its type name (which of the three it is).
+        stamp_ns: the stamp chosen for it, ns.
+
+    Returns:
+        T_map_base as recorded (the parent frame is the message's frame_id).
 
     Raises:
         UnusableMessageError: `nan` for a non-finite pose.
@@ -217,6 +268,14 @@ def estimate_from_msg(msg: Msg, msgtype: str, stamp_ns: int) -> StateEstimate:
     Odometry twist is in the child (base_link) frame and becomes a map-frame velocity;
     a PoseWithCovarianceStamped carries no velocity (NaN).
 
+    Args:
+        msg: the message.
+        msgtype: its type name.
+        stamp_ns: the stamp chosen for it, ns.
+
+    Returns:
+        The estimate, covariance back in gtsam order (NaN when the message says unknown).
+
     Raises:
         UnusableMessageError: `nan` for a non-finite pose.
     """
@@ -235,6 +294,13 @@ def estimate_from_msg(msg: Msg, msgtype: str, stamp_ns: int) -> StateEstimate:
 def path_from_msg(msg: Msg, stamp_ns: int) -> StampedPath:
     """Convert a nav_msgs/Path.
 
+    Args:
+        msg: the Path message.
+        stamp_ns: the stamp chosen for it, ns.
+
+    Returns:
+        The path, each point with its own header stamp.
+
     Raises:
         UnusableMessageError: `nan` if any pose is not finite.
     """
@@ -247,6 +313,10 @@ def path_from_msg(msg: Msg, stamp_ns: int) -> StampedPath:
 
 def transforms_from_tf(msg: Msg, is_static: bool) -> list[TransformRecord]:
     """Convert a tf2_msgs/TFMessage (or ROS1 tf/tfMessage); non-finite transforms drop.
+
+    Args:
+        msg: the tf message.
+        is_static: mark the records as static (read from /tf_static).
 
     Returns:
         One record per finite transform, each with its own header stamp.
@@ -277,6 +347,13 @@ def detections_from_apriltag(msg: Msg, stamp_ns: int) -> TagDetections:
     relative to OpenCV's convention, and their corner order is their own; converting to
     berth's convention is the tags package's job, so nothing is shifted or reordered here.
     A tag with a non-finite corner is dropped.
+
+    Args:
+        msg: the ApriltagArrayStamped message.
+        stamp_ns: the stamp chosen for it, ns.
+
+    Returns:
+        One TagCornerDetection per tag: corners (4, 2) px in the detector's order.
     """
     corners = []
     for tag in msg.apriltags:
@@ -299,6 +376,12 @@ def alvar_stamp_and_frame(msg: Msg) -> tuple[int, str]:
 
     ar_track_alvar before 0.7 leaves the array header empty and stamps only the markers,
     so an empty array header falls back to the first marker's header.
+
+    Args:
+        msg: the AlvarMarkers message.
+
+    Returns:
+        (stamp ns, frame id); (0, "") when neither the array nor a marker has them.
     """
     stamp_ns = stamp_ns_of(msg.header.stamp)
     frame_id = str(msg.header.frame_id)
@@ -315,6 +398,14 @@ def detections_from_alvar(msg: Msg, stamp_ns: int, frame_id: str) -> TagDetectio
     """Convert ar_track_alvar_msgs/AlvarMarkers to pose detections (T_cam_tag per marker).
 
     A marker with a non-finite pose is dropped.
+
+    Args:
+        msg: the AlvarMarkers message.
+        stamp_ns: the stamp chosen for it, ns.
+        frame_id: the camera frame (see `alvar_stamp_and_frame`).
+
+    Returns:
+        One TagPoseDetection per marker: T_cam_tag and the tracker's confidence.
     """
     poses = []
     for marker in msg.markers:
