@@ -25,17 +25,18 @@ import cv2
 import numpy as np
 
 from tags.camera import CameraModel
+from tags.decode import decode_quad, read_tag_bits
 from tags.errors import DetectionError
 from tags.family import (
     aruco_dictionary,
     family_size_cells,
     official_families,
-    official_tag_bits,
     to_official_corners,
 )
 from tags.layout import TagLayout
 from tags.pose import observe_tag
 from tags.rectify import PerspectiveView, make_perspective_view
+from tags.refine import refine_corners_on_edges
 from tags.types import Corners, FloatArray, Image, Pose3, TagCornerDetection, TagObservation
 
 __all__ = [
@@ -44,7 +45,6 @@ __all__ = [
     "RectifiedViews",
     "TagDetector",
     "load_image_gray",
-    "read_tag_bits",
 ]
 
 Box = tuple[int, int, int, int]
@@ -84,8 +84,12 @@ class DetectorConfig:
         family: tag family (`tag36h11`, ... or an OpenCV `DICT_*` name).
         threshold_windows_px: adaptive-threshold window sizes, px (odd); one is fastest,
             more find tags under uneven light.
-        corner_refinement: OpenCV's corner refinement.
+        corner_refinement: OpenCV's corner refinement (the starting point).
+        edge_refinement: refine corners from sub-pixel edge fits in undistorted pixels
+            (`tags.refine`); far more accurate than corner windows on small tags.
         max_hamming: largest number of corrected bits to accept.
+        decode_rejected: decode the quads OpenCV rejects with berth's own bit reader
+            (recovers blurred tags).
         min_decision_margin: smallest decision margin (grey levels) to accept; the
             margin is the mean distance of the cells from the black/white threshold.
         min_side_px: smallest tag side (raw pixels) to report.
@@ -102,7 +106,9 @@ class DetectorConfig:
     family: str = "tag36h11"
     threshold_windows_px: tuple[int, ...] = (13,)
     corner_refinement: CornerRefinement = CornerRefinement.SUBPIX
+    edge_refinement: bool = True
     max_hamming: int = 2
+    decode_rejected: bool = True
     min_decision_margin: float = 20.0
     min_side_px: float = 8.0
     full_frame_every_n: int = 15
@@ -141,51 +147,6 @@ def _gray(image: Image) -> Image:
     if image.ndim == 3:
         return np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
     return np.ascontiguousarray(image)
-
-
-# Sub-samples per cell for the bit reader: a 3x3 pattern inside the central half of the
-# cell, so blur across cell edges does not pull the mean toward grey.
-_SUB = np.array([0.3, 0.5, 0.7])
-
-
-def read_tag_bits(
-    image: Image, corners_px: Corners, family: str, tag_id: int
-) -> tuple[int, float]:
-    """Re-read a tag's cells and compare them with its official pattern.
-
-    Args:
-        image: grey image the corners are in.
-        corners_px: 4x2, official order (TL, TR, BR, BL), OpenCV pixel convention.
-        family: a family with an official table.
-        tag_id: the id the detector decoded.
-
-    Returns:
-        (hamming: data cells that disagree, decision margin: the smaller of the mean
-        white and mean black cell distances from the threshold, grey levels).
-    """
-    expected = official_tag_bits(tag_id, family)
-    cells = expected.shape[0]
-    # Cell (0, 0) is the top-left of the black square; corners are its outer corners.
-    square = np.array([[0, 0], [cells, 0], [cells, cells], [0, cells]], dtype=np.float32)
-    H = cv2.getPerspectiveTransform(square, np.asarray(corners_px, dtype=np.float32))
-    grid = np.arange(cells, dtype=float)
-    cx = (grid[None, :, None, None] + _SUB[None, None, None, :])
-    cy = (grid[:, None, None, None] + _SUB[None, None, :, None])
-    cx, cy = np.broadcast_arrays(cx, cy)
-    pts = np.stack([cx.ravel(), cy.ravel()], axis=1).reshape(-1, 1, 2)
-    px = cv2.perspectiveTransform(pts, H).reshape(-1, 2).astype(np.float32)
-    samples = cv2.remap(image, px[:, 0].reshape(1, -1), px[:, 1].reshape(1, -1),
-                        cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    values = np.asarray(samples, dtype=float).reshape(cells, cells, -1).mean(axis=2)
-    white = values[expected]
-    black = values[~expected]
-    if white.size == 0 or black.size == 0:
-        return cells * cells, 0.0
-    threshold = 0.5 * (float(np.median(white)) + float(np.median(black)))
-    data = slice(1, cells - 1)
-    hamming = int(np.count_nonzero((values[data, data] > threshold) != expected[data, data]))
-    margin = min(float(np.mean(white - threshold)), float(np.mean(threshold - black)))
-    return hamming, margin
 
 
 @dataclass(frozen=True)
@@ -229,6 +190,7 @@ class TagDetector:
             raise DetectionError(f"layout family {layout.family!r} != detector {family!r}")
         self._dictionary = aruco_dictionary(family)
         self._official = family in official_families()
+        self._cells = family_size_cells(family)
         self._detectors = [self._make_detector(w) for w in self.config.threshold_windows_px]
         self._views: list[PerspectiveView] | None = None
         self._frame_index = 0
@@ -350,7 +312,16 @@ class TagDetector:
         found: list[_Candidate] = []
         offset = np.array([x0, y0], dtype=float)
         for detector in self._detectors:
-            corners, ids, _ = detector.detectMarkers(crop)
+            corners, ids, rejected = detector.detectMarkers(crop)
+            if self.config.decode_rejected and self._official:
+                for quad in rejected:
+                    decoded = decode_quad(crop, np.asarray(quad, dtype=float).reshape(4, 2),
+                                          self.config.family, self.config.max_hamming)
+                    if decoded is not None:
+                        self.stats["decoded_rejected"] += 1
+                        found.append(_Candidate(decoded.tag_id, decoded.corners_px + offset,
+                                                decoded.hamming, decoded.decision_margin,
+                                                source))
             if ids is None:
                 continue
             for tag_corners, tag_id in zip(corners, np.asarray(ids).ravel()):
@@ -379,6 +350,13 @@ class TagDetector:
             if side_px < self.config.min_side_px:
                 self.stats["rejected_small"] += 1
                 continue
+            if self.config.edge_refinement:
+                refined = refine_corners_on_edges(gray, cand.corners_px, self.camera,
+                                                  self._cells)
+                if refined is None:
+                    self.stats["edge_refinement_failed"] += 1
+                else:
+                    cand = _Candidate(cand.tag_id, refined, 0, float("nan"), cand.source)
             if self._official:
                 hamming, margin = read_tag_bits(gray, cand.corners_px, self.config.family,
                                                 cand.tag_id)

@@ -1,0 +1,179 @@
+"""Read a tag's cells from a quad and decode them against the official code table.
+
+berth's own bit reader, used twice: to re-check every tag OpenCV decodes (the hamming
+distance and an AprilTag-style decision margin, which OpenCV does not report) and to
+decode the quads OpenCV found but rejected (blurred tags whose bits OpenCV's sampler
+misreads). Each cell is sampled on a 3x3 pattern in its central part and compared with a
+threshold halfway between the black border and the white quiet zone around it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from tags.errors import DetectionError
+from tags.family import official_tag_bits
+from tags.types import Corners, FloatArray, Image
+
+__all__ = ["DecodedTag", "decode_quad", "read_tag_bits", "sample_cells"]
+
+# Sub-sample positions inside a cell (fractions): the central part, so blur across cell
+# edges does not pull the mean toward grey.
+_SUB = np.array([0.3, 0.5, 0.7])
+
+
+@dataclass(frozen=True)
+class DecodedTag:
+    """A quad decoded as a tag.
+
+    Attributes:
+        tag_id: the id.
+        corners_px: 4x2 corners, official order (TL, TR, BR, BL).
+        hamming: data cells that disagree with the code.
+        decision_margin: the smaller of the mean white and mean black cell distances from
+            the threshold, grey levels.
+    """
+
+    tag_id: int
+    corners_px: Corners
+    hamming: int
+    decision_margin: float
+
+
+def sample_cells(image: Image, corners_px: Corners, cells: int) -> FloatArray:
+    """Return the mean grey level of every cell of a tag, quiet-zone ring included.
+
+    Args:
+        image: grey image.
+        corners_px: 4x2 outer corners of the black square; corner 0 is the top-left of
+            the returned grid, then clockwise in the image.
+        cells: black-square side in cells (8 for tag36h11).
+
+    Returns:
+        (cells + 2) x (cells + 2) grey levels; row/column 0 and -1 are the quiet zone.
+    """
+    square = np.array([[0, 0], [cells, 0], [cells, cells], [0, cells]], dtype=np.float32)
+    H = cv2.getPerspectiveTransform(square, np.asarray(corners_px, dtype=np.float32))
+    grid = np.arange(-1, cells + 1, dtype=float)
+    cx = grid[None, :, None, None] + _SUB[None, None, None, :]
+    cy = grid[:, None, None, None] + _SUB[None, None, :, None]
+    cx, cy = np.broadcast_arrays(cx, cy)
+    pts = np.stack([cx.ravel(), cy.ravel()], axis=1).reshape(-1, 1, 2)
+    px = cv2.perspectiveTransform(pts, H).reshape(-1, 2).astype(np.float32)
+    samples = cv2.remap(image, px[:, 0].reshape(1, -1), px[:, 1].reshape(1, -1),
+                        cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    n = cells + 2
+    return np.asarray(samples, dtype=float).reshape(n, n, -1).mean(axis=2)
+
+
+def _levels(values: FloatArray) -> tuple[float, float]:
+    n = values.shape[0]
+    ring = np.ones((n, n), dtype=bool)
+    ring[1:-1, 1:-1] = False
+    border = np.zeros((n, n), dtype=bool)
+    border[1:-1, 1:-1] = True
+    border[2:-2, 2:-2] = False
+    return float(np.median(values[border])), float(np.median(values[ring]))
+
+
+def _margin(values: FloatArray, white_expected: npt.NDArray[np.bool_], threshold: float
+            ) -> float:
+    white = values[white_expected]
+    black = values[~white_expected]
+    if white.size == 0 or black.size == 0:
+        return 0.0
+    return min(float(np.mean(white - threshold)), float(np.mean(threshold - black)))
+
+
+def read_tag_bits(
+    image: Image, corners_px: Corners, family: str, tag_id: int
+) -> tuple[int, float]:
+    """Re-read a tag's cells and compare them with its official pattern.
+
+    Args:
+        image: grey image the corners are in.
+        corners_px: 4x2, official order (TL, TR, BR, BL), OpenCV pixel convention.
+        family: a family with an official table.
+        tag_id: the id the detector decoded.
+
+    Returns:
+        (hamming, decision margin in grey levels; see `DecodedTag`).
+    """
+    expected = official_tag_bits(tag_id, family)
+    cells = expected.shape[0]
+    values = sample_cells(image, corners_px, cells)
+    black, white = _levels(values)
+    threshold = 0.5 * (black + white)
+    inner = values[1:-1, 1:-1]
+    data = slice(1, cells - 1)
+    hamming = int(np.count_nonzero((inner[data, data] > threshold) != expected[data, data]))
+    return hamming, _margin(inner, expected, threshold)
+
+
+@cache
+def _code_words(family: str) -> npt.NDArray[np.uint64]:
+    """Data bits of every id under 0..3 CCW quarter-turns, row-major, as uint64 [4, N]."""
+    words = []
+    tag_id = 0
+    while True:
+        try:
+            bits = official_tag_bits(tag_id, family)
+        except DetectionError:
+            break
+        words.append([_pack(np.rot90(bits[1:-1, 1:-1], k)) for k in range(4)])
+        tag_id += 1
+    return np.array(words, dtype=np.uint64).T.copy()
+
+
+def _pack(bits: npt.NDArray[np.bool_]) -> int:
+    value = 0
+    for bit in bits.ravel():
+        value = (value << 1) | int(bit)
+    return value
+
+
+def decode_quad(
+    image: Image, corners_px: Corners, family: str, max_hamming: int
+) -> DecodedTag | None:
+    """Decode a quad of unknown orientation against the family's official table.
+
+    Args:
+        image: grey image.
+        corners_px: 4x2 outer corners of a candidate black square, any start, either
+            winding.
+        family: a family with an official table.
+        max_hamming: most bit errors to accept.
+
+    Returns:
+        The decoded tag with corners in the official order, or None.
+    """
+    corners = np.asarray(corners_px, dtype=float).reshape(4, 2)
+    x, y = corners[:, 0], corners[:, 1]
+    # Shoelace area with y down: positive when the corners run clockwise on screen.
+    if float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y)) < 0:
+        corners = corners[[0, 3, 2, 1]]
+    words = _code_words(family)
+    cells = official_tag_bits(0, family).shape[0]
+    values = sample_cells(image, corners, cells)
+    black, white = _levels(values)
+    if white - black < 10.0:
+        return None
+    threshold = 0.5 * (black + white)
+    inner = values[1:-1, 1:-1]
+    observed = _pack(inner[1:-1, 1:-1] > threshold)
+    distances = np.bitwise_count(words ^ np.uint64(observed))
+    k, tag_id = np.unravel_index(int(np.argmin(distances)), distances.shape)
+    hamming = int(distances[k, tag_id])
+    if hamming > max_hamming:
+        return None
+    # The quad shows the official pattern turned k quarter-turns CCW: official corner j
+    # is quad corner j - k (as in tags.family.to_official_corners).
+    official = np.roll(corners, int(k), axis=0)
+    expected = official_tag_bits(int(tag_id), family)
+    margin = _margin(sample_cells(image, official, cells)[1:-1, 1:-1], expected, threshold)
+    return DecodedTag(int(tag_id), official, hamming, margin)
