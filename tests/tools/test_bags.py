@@ -269,3 +269,16 @@ def test_ros1_bag_without_the_bag_suffix_gets_a_hint(realdata: Path, tmp_path: P
     with pytest.raises(BagError, match="it is a ROS1 bag: name it") as caught:
         inventory(active)
     _single_line_naming(caught.value, active)
+
+
+def test_mavros_poses_are_never_taken_for_truth_unless_named() -> None:
+    topic_types = {
+        "/mavros/local_position/pose": "geometry_msgs/msg/PoseStamped",
+        "/mavros/vision_pose/pose": "geometry_msgs/msg/PoseStamped",
+        "/drone/boat_pose": "geometry_msgs/msg/PoseStamped",
+    }
+    assert resolve_topics(topic_types, [TopicKind.TRUTH]) == {
+        TopicKind.TRUTH: ("/drone/boat_pose",)
+    }
+    named = resolve_topics(topic_types, (), {"truth": "/mavros/local_position/pose"})
+    assert named == {TopicKind.TRUTH: ("/mavros/local_position/pose",)}

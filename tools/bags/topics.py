@@ -11,8 +11,10 @@ Rules (the functional core of discovery; `BagSource` calls `resolve_topics`):
      name ends in `tf_static`.
    - camera_info with several candidates takes the one whose namespace contains the
      chosen image topic (`/cam/camera_info` for `/cam/image_raw/compressed`), if unique.
-3. Truth discovers only geometry_msgs/PoseStamped, but an override may name a
-   nav_msgs/Odometry or PoseWithCovarianceStamped topic (TagSLAM's reference.bag, say).
+3. Truth discovers only geometry_msgs/PoseStamped, and not under `/mavros/`: those are
+   the autopilot's own estimate, setpoints or vision input, never external truth. An
+   override may name any PoseStamped, nav_msgs/Odometry or PoseWithCovarianceStamped
+   topic (TagSLAM's reference.bag odometry, say).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 POSE_COV_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
 ODOMETRY = "nav_msgs/msg/Odometry"
 TF_TYPES = ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage")
+_AUTOPILOT_NAMESPACE = "/mavros/"
 
 DISCOVERED_TYPES: Mapping[TopicKind, tuple[str, ...]] = {
     TopicKind.IMAGE: (IMAGE_RAW, IMAGE_COMPRESSED),
@@ -139,6 +142,8 @@ def resolve_topics(
             resolved[kind] = (topic,)
             continue
         candidates = sorted(t for t, m in topic_types.items() if m in DISCOVERED_TYPES[kind])
+        if kind is TopicKind.TRUTH:
+            candidates = [t for t in candidates if not t.startswith(_AUTOPILOT_NAMESPACE)]
         if kind is TopicKind.TF or len(candidates) == 1:
             if candidates:
                 resolved[kind] = tuple(candidates)
