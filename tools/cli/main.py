@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 # name -> (module, one-line summary). Keep alphabetical.
 VERBS: dict[str, tuple[str, str]] = {
+    "sim": ("tools.cli.sim", "simulate a pool run: camera, IMU, GPS, drone truth as a ROS bag"),
 }
 
 USAGE = """usage: berth VERB [options]   (berth VERB --help for each)

@@ -1,0 +1,309 @@
+"""ar_track_alvar emulation: per-tag camera-frame poses with the thesis's "singularity" jumps.
+
+The thesis (State Estimation, Figures 18-19) saw ar_track_alvar report, for seconds at a
+time and at the *same places* in the pool, a pose that was "a rotation around the rear AR
+tag": the other branch of the planar-pose ambiguity. We reproduce that mechanism exactly:
+in flip regions (annular sectors around the dock mouth, drawn once per seed and world,
+one always at a fixed distance band for the rear tag), the reported T_cam_tag of the
+region's tag is the *mirrored* IPPE solution (`tags.pose.solve_tag_ippe` on the true,
+noise-free projected corners: the branch that is not the truth). Once started, a flip
+holds for a drawn number of seconds while the tag stays in view, so jumps last seconds
+as in the thesis. Outside flips, poses carry 0.5-3 cm of noise growing with range.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from planning.world import WorldConfig
+from tags.camera import CameraModel
+from tags.frames import tag_corners_in_tag_frame
+from tags.layout import TagSpec
+from tags.pose import solve_tag_ippe
+from tags.types import FloatArray, Pose3, TagPoseDetection
+from tags.yamlio import atomic_write_text
+
+__all__ = [
+    "AlvarNoise",
+    "AlvarReport",
+    "FlipEvent",
+    "FlipRegion",
+    "make_flip_regions",
+    "mirrored_pose",
+    "simulate_alvar",
+    "visible_tags",
+    "write_flips_csv",
+]
+
+
+@dataclass(frozen=True)
+class AlvarNoise:
+    """Pose noise of correct detections (thesis: "0.5-3cm, depending on the distance").
+
+    Attributes:
+        near_std_m, far_std_m: position std per axis at `near_m` and at `far_m` and beyond.
+        near_rot_std_rad, far_rot_std_rad: rotation std per axis, rad.
+        near_m, far_m: the ranges the std is interpolated between, m.
+        max_range_m: no detection beyond this, m (thesis: ~4 m at 1920x1080).
+        min_side_px: no detection when the tag's shortest side is smaller, px.
+        max_view_angle_rad: no detection beyond this angle off the tag normal, rad.
+    """
+
+    near_std_m: float = 0.005
+    far_std_m: float = 0.03
+    near_rot_std_rad: float = math.radians(0.5)
+    far_rot_std_rad: float = math.radians(2.5)
+    near_m: float = 0.3
+    far_m: float = 3.0
+    max_range_m: float = 4.0
+    min_side_px: float = 10.0
+    max_view_angle_rad: float = math.radians(75.0)
+
+    def stds(self, range_m: float) -> tuple[float, float]:
+        """Return (position std m, rotation std rad) at a range."""
+        f = min(1.0, max(0.0, (range_m - self.near_m) / (self.far_m - self.near_m)))
+        return (self.near_std_m + f * (self.far_std_m - self.near_std_m),
+                self.near_rot_std_rad + f * (self.far_rot_std_rad - self.near_rot_std_rad))
+
+
+@dataclass(frozen=True)
+class FlipRegion:
+    """Where one tag's reported pose flips: an annular sector around the dock mouth.
+
+    Attributes:
+        tag_id: the tag that flips there.
+        range_min_m, range_max_m: distance band of the camera from the map origin, m.
+        bearing_min_rad, bearing_max_rad: bearing band (atan2(y, x) of the camera), rad.
+        hold_s: once started, the flip lasts at least this long while the tag is seen, s.
+    """
+
+    tag_id: int
+    range_min_m: float
+    range_max_m: float
+    bearing_min_rad: float
+    bearing_max_rad: float
+    hold_s: float
+
+    def contains(self, x_m: float, y_m: float) -> bool:
+        """Return True if the camera at (x, y) in map is inside the region."""
+        distance = math.hypot(x_m, y_m)
+        bearing = math.atan2(y_m, x_m)
+        return (self.range_min_m <= distance <= self.range_max_m
+                and self.bearing_min_rad <= bearing <= self.bearing_max_rad)
+
+
+@dataclass(frozen=True)
+class FlipEvent:
+    """One reported mirrored pose (a row of flips.csv).
+
+    Attributes:
+        stamp_ns: message stamp, ns.
+        tag_id: the tag.
+        region_index: which FlipRegion caused it.
+        range_m: true camera-to-tag distance, m.
+        branch_angle_deg: rotation between the true and the mirrored branch, deg.
+        camera_error_m: error of the camera position implied by this tag alone, m.
+    """
+
+    stamp_ns: int
+    tag_id: int
+    region_index: int
+    range_m: float
+    branch_angle_deg: float
+    camera_error_m: float
+
+
+@dataclass(frozen=True)
+class AlvarReport:
+    """One /ar_pose_marker message: the tags reported at a stamp."""
+
+    stamp_ns: int
+    detections: tuple[TagPoseDetection, ...]
+
+
+def _rear_tag(world: WorldConfig) -> TagSpec:
+    """Return the tag nearest the centre of the dock's back wall (the thesis's "rear tag")."""
+    back = np.array([world.dock.back_x_m, 0.0])
+    return min(world.tags, key=lambda spec: float(np.linalg.norm(
+        np.asarray(spec.T_map_tag.translation())[:2] - back)))
+
+
+def make_flip_regions(world: WorldConfig, rng: np.random.Generator, extra_regions: int = 3
+                      ) -> tuple[FlipRegion, ...]:
+    """Draw the flip regions of a world for one seed.
+
+    The first region is the thesis's signature case: the rear tag flipping over a band at
+    a fixed distance from the dock, across the approach. The others pick random tags,
+    distance bands and bearing sectors in the pool side of the map.
+
+    Args:
+        world: the pool and tag layout.
+        rng: the flip-region generator.
+        extra_regions: how many random regions to add after the rear-tag band.
+    """
+    rear = _rear_tag(world)
+    centre_range = float(rng.uniform(1.0, 1.5))
+    width = float(rng.uniform(0.3, 0.45))
+    regions = [FlipRegion(rear.tag_id, centre_range - 0.5 * width, centre_range + 0.5 * width,
+                          math.radians(-50.0), math.radians(50.0),
+                          float(rng.uniform(1.5, 3.0)))]
+    tag_ids = sorted(spec.tag_id for spec in world.tags)
+    for _ in range(extra_regions):
+        tag_id = int(tag_ids[int(rng.integers(len(tag_ids)))])
+        r0 = float(rng.uniform(0.6, 2.2))
+        w = float(rng.uniform(0.2, 0.4))
+        b0 = float(rng.uniform(math.radians(-70.0), math.radians(70.0)))
+        half = 0.5 * float(rng.uniform(math.radians(20.0), math.radians(45.0)))
+        regions.append(FlipRegion(tag_id, r0, r0 + w, b0 - half, b0 + half,
+                                  float(rng.uniform(1.0, 3.0))))
+    return tuple(regions)
+
+
+def _rotation_angle_rad(R_a: FloatArray, R_b: FloatArray) -> float:
+    cos = (float(np.trace(np.asarray(R_a).T @ np.asarray(R_b))) - 1.0) / 2.0
+    return math.acos(min(1.0, max(-1.0, cos)))
+
+
+def mirrored_pose(T_cam_tag: Pose3, spec: TagSpec, camera: CameraModel) -> Pose3 | None:
+    """Return the other IPPE branch for a tag seen at T_cam_tag, or None if there is none.
+
+    Projects the tag's corners through the lens without noise, solves IPPE, and returns
+    the solution whose rotation is farthest from the truth (the one that is not it).
+    """
+    corners = np.array([T_cam_tag.transformFrom(p)
+                        for p in tag_corners_in_tag_frame(spec.size_m)])
+    pixels = camera.project(corners)
+    if not np.all(np.isfinite(pixels)):
+        return None
+    solutions = solve_tag_ippe(pixels, spec.size_m, camera)
+    if len(solutions) < 2:
+        return None
+    R_true = T_cam_tag.rotation().matrix()
+    other = max(solutions, key=lambda s: _rotation_angle_rad(R_true, s.T_cam_tag.rotation()
+                                                             .matrix()))
+    return other.T_cam_tag
+
+
+def visible_tags(T_map_cam: Pose3, world: WorldConfig, camera: CameraModel,
+                 noise: AlvarNoise) -> list[tuple[TagSpec, Pose3]]:
+    """Return the tags a detector would find from a camera pose, with their true T_cam_tag.
+
+    A tag counts when all four corners fall inside the image (2 px margin), it faces the
+    camera within `max_view_angle_rad`, it is within `max_range_m`, and its shortest
+    projected side is at least `min_side_px`. Occlusion is not modelled here (the dock's
+    fingers hide little from the pool side).
+    """
+    T_cam_map = T_map_cam.inverse()
+    width, height = camera.size
+    out = []
+    for spec in sorted(world.tags, key=lambda s: s.tag_id):
+        T_cam_tag = T_cam_map.compose(spec.T_map_tag)
+        t = np.asarray(T_cam_tag.translation())
+        distance = float(np.linalg.norm(t))
+        if t[2] <= 0.05 or distance > noise.max_range_m:
+            continue
+        normal = np.asarray(T_cam_tag.rotation().matrix())[:, 2]
+        if float(normal @ (-t / distance)) < math.cos(noise.max_view_angle_rad):
+            continue
+        local = tag_corners_in_tag_frame(spec.size_m)
+        corners = np.array([T_cam_tag.transformFrom(p) for p in local])
+        pixels = camera.project(corners)
+        if not np.all(np.isfinite(pixels)):
+            continue
+        if (np.any(pixels < 2.0) or np.any(pixels[:, 0] > width - 3.0)
+                or np.any(pixels[:, 1] > height - 3.0)):
+            continue
+        sides = np.linalg.norm(pixels - np.roll(pixels, 1, axis=0), axis=1)
+        if float(sides.min()) < noise.min_side_px:
+            continue
+        out.append((spec, T_cam_tag))
+    return out
+
+
+def _perturb(T: Pose3, position_std_m: float, rotation_std_rad: float,
+             rng: np.random.Generator) -> Pose3:
+    dtheta = rng.normal(0.0, rotation_std_rad, 3)
+    dt = rng.normal(0.0, position_std_m, 3)
+    R = T.rotation().compose(gtsam.Rot3.Expmap(dtheta))
+    return gtsam.Pose3(R, np.asarray(T.translation()) + dt)
+
+
+def simulate_alvar(stamps_ns: Sequence[int], T_map_cams: Sequence[Pose3], world: WorldConfig,
+                   camera: CameraModel, regions: Sequence[FlipRegion], noise: AlvarNoise,
+                   rng: np.random.Generator) -> tuple[list[AlvarReport], list[FlipEvent]]:
+    """Emulate ar_track_alvar's /ar_pose_marker on a sequence of true camera poses.
+
+    Args:
+        stamps_ns: message stamps, ns (5 Hz on the rig).
+        T_map_cams: true camera optical frame in map at each stamp.
+        world: tags and layout.
+        camera: the lens (and resolution) the detector ran on.
+        regions: flip regions (`make_flip_regions`).
+        noise: noise and detectability.
+        rng: the alvar generator.
+
+    Returns:
+        (one report per stamp, the flips that were reported).
+    """
+    reports: list[AlvarReport] = []
+    events: list[FlipEvent] = []
+    # tag_id -> (region index, stamp_ns the flip started).
+    active: dict[int, tuple[int, int]] = {}
+    for stamp, T_map_cam in zip(stamps_ns, T_map_cams):
+        cam_xy = np.asarray(T_map_cam.translation())[:2]
+        seen = visible_tags(T_map_cam, world, camera, noise)
+        seen_ids = {spec.tag_id for spec, _ in seen}
+        for tag_id in list(active):
+            if tag_id not in seen_ids:
+                del active[tag_id]
+        detections = []
+        for spec, T_cam_tag in seen:
+            region_index = next((i for i, region in enumerate(regions)
+                                 if region.tag_id == spec.tag_id
+                                 and region.contains(float(cam_xy[0]), float(cam_xy[1]))), None)
+            if region_index is not None and spec.tag_id not in active:
+                active[spec.tag_id] = (region_index, int(stamp))
+            elif region_index is None and spec.tag_id in active:
+                held_index, started_ns = active[spec.tag_id]
+                if (int(stamp) - started_ns) * 1e-9 > regions[held_index].hold_s:
+                    del active[spec.tag_id]
+            reported = T_cam_tag
+            distance = float(np.linalg.norm(T_cam_tag.translation()))
+            if spec.tag_id in active:
+                mirrored = mirrored_pose(T_cam_tag, spec, camera)
+                if mirrored is not None:
+                    reported = mirrored
+                    # The camera the mirrored branch implies: T_map_tag T_tag_cam.
+                    implied = spec.T_map_tag.compose(mirrored.inverse())
+                    error = float(np.linalg.norm(np.asarray(implied.translation())
+                                                 - np.asarray(T_map_cam.translation())))
+                    angle = math.degrees(_rotation_angle_rad(
+                        T_cam_tag.rotation().matrix(), mirrored.rotation().matrix()))
+                    events.append(FlipEvent(int(stamp), spec.tag_id, active[spec.tag_id][0],
+                                            distance, angle, error))
+            position_std, rotation_std = noise.stds(distance)
+            reported = _perturb(reported, position_std, rotation_std, rng)
+            detections.append(TagPoseDetection(spec.tag_id, reported, 0.0))
+        reports.append(AlvarReport(int(stamp), tuple(detections)))
+    return reports, events
+
+
+def write_flips_csv(path: str, events: Sequence[FlipEvent],
+                    regions: Sequence[FlipRegion]) -> None:
+    """Write flips.csv: one row per reported mirrored pose, regions in the header comments."""
+    lines = ["# mirrored (flipped) ar_track_alvar poses; regions: annular sectors around the"
+             " map origin"]
+    for i, r in enumerate(regions):
+        lines.append(f"# region {i}: tag {r.tag_id} range [{r.range_min_m:.3f}, "
+                     f"{r.range_max_m:.3f}] m bearing [{math.degrees(r.bearing_min_rad):.1f}, "
+                     f"{math.degrees(r.bearing_max_rad):.1f}] deg hold {r.hold_s:.2f} s")
+    lines.append("stamp_ns,tag_id,region,range_m,branch_angle_deg,camera_error_m")
+    for e in events:
+        lines.append(f"{e.stamp_ns},{e.tag_id},{e.region_index},{e.range_m:.4f},"
+                     f"{e.branch_angle_deg:.3f},{e.camera_error_m:.4f}")
+    atomic_write_text(path, "\n".join(lines) + "\n")

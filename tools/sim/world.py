@@ -1,0 +1,180 @@
+"""World simulation: the scenario's path, controller and disturbances through the 3-DOF model.
+
+The planar truth comes from `control.simulate.simulate_closed_loop` (the thesis's boat
+model with its motors, dead zone and battery sag). What this module adds is the *world*:
+where the boat starts (seeded, anywhere the APF planner can reach the dock from), the
+water current / wind drift the thesis saw (up to 0.2 m/s with the thrusters off; we
+default to a few cm/s), and a seeded extra mismatch of the right motor on top of
+boat.yaml's nominal asymmetry (the thesis's "commonly observed initial rotation").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from control.boat import BoatConfig
+from control.controllers import make_controller
+from control.simulate import SimResult, simulate_closed_loop
+from control.state import PlanarState
+from planning.errors import PlanningError
+from planning.path import Path, circle_path, straight_path
+from planning.planners import plan_path
+from planning.world import WorldConfig
+from tools.errors import ToolError
+from tools.sim.config import Scenario, SimConfig, Subsystem
+
+__all__ = ["CIRCLE_WRENCH", "TABLE3_K2_K3", "ConstantWrench", "PlanarRun", "simulate_world"]
+
+TABLE3_K2_K3 = (2.0, 0.1)
+"""K2, K3 of the thesis's straight-line runs (Figure 20: K1 = 5, K2 = 2, K3 = 0.1)."""
+
+CIRCLE_WRENCH = (0.5, 0.03)
+"""(F N, T N m) of the circular step input: a circle of about 0.6 m radius."""
+
+_START_MARGIN_M = 0.4
+_MAX_START_DRAWS = 200
+
+
+@dataclass(frozen=True)
+class ConstantWrench:
+    """An open-loop 'controller' that applies a fixed surge force and yaw torque (step input).
+
+    Attributes:
+        force_n: surge force, N.
+        torque_nm: CCW yaw torque, N m.
+    """
+
+    force_n: float
+    torque_nm: float
+    name: str = "step-input"
+
+    def compute(self, state: PlanarState, path: Path) -> tuple[float, float]:
+        """Return the constant (F N, T N m), whatever the state."""
+        del state, path
+        return self.force_n, self.torque_nm
+
+
+@dataclass(frozen=True)
+class PlanarRun:
+    """The planar truth of a run and how it was set up.
+
+    Attributes:
+        result: the per-step simulation (base_link pose and body rates in map).
+        path: the path the controller followed (the nominal circle for open loop).
+        start_xy_heading: start pose (x m, y m, heading rad).
+        gains: controller gains (K1, K2, K3), or () for the open-loop circle.
+        current_mps: the water current, map (x, y), m/s.
+        boat: the *true* boat simulated (with the drawn motor mismatch).
+    """
+
+    result: SimResult
+    path: Path
+    start_xy_heading: tuple[float, float, float]
+    gains: tuple[float, ...]
+    current_mps: tuple[float, float]
+    boat: BoatConfig
+
+
+def _random_docking_start(world: WorldConfig, rng: np.random.Generator
+                          ) -> tuple[tuple[float, float, float], Path]:
+    """Draw starts over the pool until the APF planner reaches the dock from one."""
+    pool = world.pool
+    last_error: Exception | None = None
+    for _ in range(_MAX_START_DRAWS):
+        x = float(rng.uniform(0.6, pool.x_max_m - _START_MARGIN_M))
+        y = float(rng.uniform(pool.y_min_m + _START_MARGIN_M, pool.y_max_m - _START_MARGIN_M))
+        heading = float(rng.uniform(-math.pi, math.pi))
+        try:
+            return (x, y, heading), plan_path(world, (x, y, heading))
+        except PlanningError as exc:  # a local minimum or a start inside an obstacle
+            last_error = exc
+    raise ToolError(f"no start among {_MAX_START_DRAWS} draws reaches the dock "
+                    f"(last: {last_error})")
+
+
+def _straight_end(world: WorldConfig, start: tuple[float, float, float]) -> tuple[float, float]:
+    """Return where a straight run from `start` along its heading meets the pool margin."""
+    pool, (x, y, heading) = world.pool, start
+    c, s = math.cos(heading), math.sin(heading)
+    lo_x, hi_x = pool.x_min_m + _START_MARGIN_M, pool.x_max_m - _START_MARGIN_M
+    lo_y, hi_y = pool.y_min_m + _START_MARGIN_M, pool.y_max_m - _START_MARGIN_M
+    limits = []
+    if abs(c) > 1e-9:
+        limits.append(((hi_x if c > 0 else lo_x) - x) / c)
+    if abs(s) > 1e-9:
+        limits.append(((hi_y if s > 0 else lo_y) - y) / s)
+    length = min(limits) if limits else 0.0
+    if length < 0.5:
+        raise ToolError(f"a straight run from ({x:.2f}, {y:.2f}) heading {heading:.2f} rad "
+                        "leaves the pool within 0.5 m")
+    return x + length * c, y + length * s
+
+
+def _true_boat(boat: BoatConfig, mismatch_std: float, rng: np.random.Generator) -> BoatConfig:
+    """Return the boat with the right motor's gains scaled by a seeded factor."""
+    factor = float(np.clip(1.0 + rng.normal(0.0, mismatch_std), 0.8, 1.2))
+    motor = dataclasses.replace(boat.motor, right_gain=boat.motor.right_gain * factor,
+                                right_gain_low=boat.motor.right_gain_low * factor)
+    return dataclasses.replace(boat, motor=motor)
+
+
+def simulate_world(config: SimConfig, boat: BoatConfig, world: WorldConfig,
+                   rngs: dict[Subsystem, np.random.Generator]) -> PlanarRun:
+    """Run the scenario's planar simulation for the whole duration.
+
+    The run does not stop at docking: the controller keeps the boat in the berth for the
+    rest of the duration, as a recording would continue.
+
+    Args:
+        config: scenario, duration, gains, start and disturbances.
+        boat: the nominal boat (boat.yaml).
+        world: pool, dock and planner obstacles.
+        rngs: the run's generators (`subsystem_rngs`).
+
+    Returns:
+        The planar run.
+
+    Raises:
+        ToolError: no valid start, or a start the scenario cannot use.
+    """
+    angle = float(rngs[Subsystem.CURRENT].uniform(-math.pi, math.pi))
+    speed = float(rngs[Subsystem.CURRENT].uniform(0.0, config.current_max_mps))
+    current = (speed * math.cos(angle), speed * math.sin(angle))
+    true_boat = _true_boat(boat, config.motor_mismatch_std, rngs[Subsystem.MOTOR])
+    gains: tuple[float, ...]
+    if config.scenario is Scenario.DOCKING:
+        if config.start_xy_heading is None:
+            start, path = _random_docking_start(world, rngs[Subsystem.START])
+        else:
+            start = config.start_xy_heading
+            try:
+                path = plan_path(world, start)
+            except PlanningError as exc:
+                raise ToolError(f"cannot plan a docking path from {start}: {exc}") from exc
+        gains = config.gains if config.gains is not None else (5.0, 2.0, 0.1)
+        controller = make_controller("path-following", gains)
+    elif config.scenario is Scenario.STRAIGHT:
+        pool = world.pool
+        start = config.start_xy_heading or (
+            pool.x_max_m - 0.45, pool.y_min_m + _START_MARGIN_M, 0.5 * math.pi)
+        path = straight_path(start[:2], _straight_end(world, start))
+        gains = config.gains if config.gains is not None else (5.0, *TABLE3_K2_K3)
+        controller = make_controller("path-following", gains)
+    else:
+        pool = world.pool
+        centre_x = 0.5 * (0.3 + pool.x_max_m)
+        start = config.start_xy_heading or (centre_x, -0.6, 0.0)
+        path = circle_path((start[0], start[1] + 0.6), 0.6, -0.5 * math.pi)
+        gains = ()
+        force, torque = CIRCLE_WRENCH
+        controller = ConstantWrench(force, torque)
+    result = simulate_closed_loop(
+        true_boat, path, controller, start, config.duration_s, dt_s=0.005,
+        current_mps=current, rng=rngs[Subsystem.THRUST_NOISE],
+        controller_rate_hz=config.controller_rate_hz, stop_when_docked=False)
+    return PlanarRun(result, path, (float(start[0]), float(start[1]), float(start[2])),
+                     tuple(float(g) for g in gains), current, true_boat)
