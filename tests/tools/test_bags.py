@@ -60,8 +60,10 @@ def test_inventory_lists_topics_types_counts_and_duration(realdata: Path) -> Non
     assert info.duration_s == pytest.approx(61.2, abs=0.05)
     assert "/imu/data" in info.describe()
     assert info.as_dict()["topics"][0] == {
-        "topic": "/imu/data", "type": "sensor_msgs/msg/Imu", "count": 3061,
+        "topic": "/imu/data", "type": "sensor_msgs/msg/Imu", "count": 3061, "kind": "imu",
     }
+    # Wheel odometry is read only when asked for as an estimate.
+    assert [t.kind for t in info.topics] == [TopicKind.IMU, TopicKind.ESTIMATE]
 
 
 def test_aruco_bag_compressed_image_decodes_to_1280x960_bgr(realdata: Path) -> None:

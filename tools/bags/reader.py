@@ -42,7 +42,7 @@ from tags.types import CameraInfo
 from tools.bags import convert
 from tools.bags.errors import ImageDecodeError
 from tools.bags.records import BagRecord, Record, TopicKind
-from tools.bags.topics import DEFAULT_KINDS, IMAGE_COMPRESSED, resolve_topics
+from tools.bags.topics import DEFAULT_KINDS, IMAGE_COMPRESSED, kind_of_type, resolve_topics
 from tools.errors import BagError
 
 __all__ = [
@@ -140,11 +140,16 @@ def _open(path: Path) -> Iterator[AnyReader]:
 
 @dataclass(frozen=True)
 class TopicSummary:
-    """One topic of a bag: name, message type, message count."""
+    """One topic of a bag: name, message type, message count, and the kind it reads as.
+
+    `kind` is the kind whose discovery types include `msgtype`, None for types berth
+    does not read (nav_msgs/Odometry shows as `estimate`, read only when asked for).
+    """
 
     topic: str
     msgtype: str
     count: int
+    kind: TopicKind | None = None
 
 
 @dataclass(frozen=True)
@@ -182,7 +187,13 @@ class BagInventory:
             "duration_s": self.duration_s,
             "message_count": self.message_count,
             "topics": [
-                {"topic": t.topic, "type": t.msgtype, "count": t.count} for t in self.topics
+                {
+                    "topic": t.topic,
+                    "type": t.msgtype,
+                    "count": t.count,
+                    "kind": t.kind.value if t.kind else None,
+                }
+                for t in self.topics
             ],
         }
 
@@ -193,7 +204,12 @@ class BagInventory:
             f"{self.duration_s:.3f} s"
         ]
         width = max((len(t.topic) for t in self.topics), default=0)
-        lines += [f"  {t.topic:<{width}}  {t.msgtype}  {t.count}" for t in self.topics]
+        type_width = max((len(t.msgtype) for t in self.topics), default=0)
+        lines += [
+            f"  {t.topic:<{width}}  {t.msgtype:<{type_width}}  {t.count:>7}"
+            f"  {t.kind.value if t.kind else '-'}"
+            for t in self.topics
+        ]
         return "\n".join(lines)
 
 
@@ -226,7 +242,9 @@ def inventory(paths: BagPaths) -> BagInventory:
                 # rosbags' end_time is one past the last message.
                 ends.append(reader.end_time - 1)
             total += reader.message_count
-    topics = tuple(TopicSummary(t, types[t], counts[t]) for t in sorted(types))
+    topics = tuple(
+        TopicSummary(t, types[t], counts[t], kind_of_type(types[t])) for t in sorted(types)
+    )
     return BagInventory(
         tuple(bag_paths), topics, min(starts, default=0), max(ends, default=0), total
     )

@@ -30,6 +30,7 @@ __all__ = [
     "DEFAULT_KINDS",
     "DISCOVERED_TYPES",
     "describe_topics",
+    "kind_of_type",
     "resolve_topics",
 ]
 
@@ -82,6 +83,15 @@ def describe_topics(topic_types: Mapping[str, str]) -> str:
     if not topic_types:
         return "no topics"
     return ", ".join(f"{topic} ({msgtype})" for topic, msgtype in sorted(topic_types.items()))
+
+
+def kind_of_type(msgtype: str) -> TopicKind | None:
+    """Return the kind a message type is discovered as, or None if berth reads it not.
+
+    Args:
+        msgtype: a type in rosbags' `pkg/msg/Type` form.
+    """
+    return next((kind for kind, types in DISCOVERED_TYPES.items() if msgtype in types), None)
 
 
 def _namespace(topic: str) -> str:
