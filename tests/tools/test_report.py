@@ -189,7 +189,7 @@ def test_health_csv_with_relative_times_is_put_on_the_estimate_clock(tmp_path: P
 
 
 def test_a_folder_without_estimate_tum_is_a_one_line_error(tmp_path: Path) -> None:
-    with pytest.raises(ReportError, match="no estimate.tum"):
+    with pytest.raises(ReportError, match=r"no estimate\.tum"):
         read_run_dir(tmp_path)
 
 
