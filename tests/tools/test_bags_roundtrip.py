@@ -10,6 +10,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tags.frames import pose2d_to_pose3, pose3_from_tq
 from tags.types import (
@@ -400,5 +402,46 @@ def test_unwritable_values_raise_a_bag_error_naming_the_output(tmp_path: Path) -
             bag.write_image("/cam", T0, np.zeros((4, 4, 2), dtype=np.uint8), "cam")
         with pytest.raises(BagError, match="negative stamp"):
             bag.write_imu("/imu", ImuSample(-1, np.ones(3), np.ones(3)), "imu")
+        with pytest.raises(BagError, match="past the last ROS time"):
+            bag.write_imu("/imu", ImuSample(3 * 10**18, np.ones(3), np.ones(3)), "imu")
+        with pytest.raises(BagError, match="cannot write"):
+            bag.write_alvar_markers("/ar", T0, [TagPoseDetection(-1, T_CAM_TAG)], "cam")
         bag.write_imu("/imu", ImuSample(T0, np.ones(3), np.ones(3)), "imu")
     assert inventory(path).message_count == 1
+
+
+_unit = st.floats(-1.0, 1.0, allow_nan=False)
+_quaternions = st.tuples(_unit, _unit, _unit, _unit).filter(
+    lambda q: float(np.linalg.norm(q)) > 0.1
+)
+_translations = st.tuples(*(st.floats(-1e3, 1e3, allow_nan=False),) * 3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(q=_quaternions, t=_translations, seed=st.integers(0, 2**32 - 1))
+def test_covariance_conversion_inverts_for_any_pose(
+    q: tuple[float, ...], t: tuple[float, ...], seed: int
+) -> None:
+    T = pose3_from_tq(np.array(t), np.array(q))
+    A = np.random.default_rng(seed).normal(size=(6, 6))
+    covariance = A @ A.T
+    ros = covariance_ros_from_gtsam(covariance, T)
+    np.testing.assert_allclose(ros, ros.T, atol=1e-9)
+    np.testing.assert_allclose(covariance_gtsam_from_ros(ros, T), covariance, atol=1e-9)
+
+
+@settings(max_examples=12, deadline=None)
+@given(q=_quaternions, t=_translations, stamp_ns=st.integers(0, (2**31 - 1) * 10**9))
+def test_any_pose_and_stamp_survive_a_ros1_and_an_mcap_round_trip(
+    tmp_path_factory: pytest.TempPathFactory,
+    q: tuple[float, ...], t: tuple[float, ...], stamp_ns: int,
+) -> None:
+    T = pose3_from_tq(np.array(t), np.array(q))
+    folder = tmp_path_factory.mktemp("pose")
+    for name in ("pose.bag", "pose.mcap"):
+        with BagWriter(folder / name) as bag:
+            bag.write_pose_stamped("/drone/pose", stamp_ns, T, "map")
+        (item,) = list(BagSource(folder / name, stamp_source=StampSource.HEADER))
+        assert item.stamp_ns == stamp_ns
+        assert isinstance(item.record, TruthPose)
+        assert _poses_equal(item.record.T_map_base, T)

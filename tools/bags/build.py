@@ -35,6 +35,8 @@ Transform = tuple[str, str, Pose3]
 Msg = Any
 """A message instance of the builder's typestore."""
 
+_MAX_SEC = 2**31 - 1
+
 # Raw layouts BagWriter.write_image accepts: (ndim, dtype) -> ROS encoding.
 _RAW_LAYOUTS = {(2, "uint8"): "mono8", (2, "uint16"): "mono16", (3, "uint8"): "bgr8"}
 
@@ -67,11 +69,14 @@ class MessageBuilder:
         """Return a builtin_interfaces/Time.
 
         Raises:
-            ValueError: a negative stamp (ROS time is unsigned).
+            ValueError: a negative stamp, or one past 2038-01-19 (ROS2 `sec` is an int32,
+                and rosbags writes ROS1 time the same way).
         """
         if stamp_ns < 0:
             raise ValueError(f"negative stamp {stamp_ns} ns")
         sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        if sec > _MAX_SEC:
+            raise ValueError(f"stamp {stamp_ns} ns is past the last ROS time (2038-01-19)")
         return self.msg("builtin_interfaces/msg/Time", sec=sec, nanosec=nanosec)
 
     def header(self, topic: str, stamp_ns: int, frame_id: str) -> Msg:

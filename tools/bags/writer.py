@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import struct
 import uuid
 from collections.abc import Callable, Sequence
 from contextlib import suppress
@@ -57,7 +58,10 @@ _LATCHED_QOS = Qos(
     QosTime(0, 0), QosTime(0, 0), QosLiveliness.AUTOMATIC, QosTime(0, 0), False,
 )
 
-_WRITE_ERRORS = (Rosbag1WriterError, Rosbag2WriterError, SerdeError, OSError, ValueError)
+# struct.error: a field value out of its wire type's range (a uint32 id of -1, say).
+_WRITE_ERRORS = (
+    Rosbag1WriterError, Rosbag2WriterError, SerdeError, OSError, ValueError, struct.error,
+)
 
 
 def bag_format_for(path: str | Path) -> BagFormat:
