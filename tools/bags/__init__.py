@@ -11,7 +11,7 @@ from tools.bags.images import decode_image
 from tools.bags.msgdefs import BagFormat
 from tools.bags.reader import BagInventory, BagSource, StampSource, TopicSummary, inventory
 from tools.bags.records import BagRecord, StampedPath, TopicKind, TransformRecord
-from tools.bags.writer import BagWriter
+from tools.bags.writer import BagWriter, Transform
 
 __all__ = [
     "BagFormat",
@@ -24,6 +24,7 @@ __all__ = [
     "StampedPath",
     "TopicKind",
     "TopicSummary",
+    "Transform",
     "TransformRecord",
     "decode_image",
     "inventory",
