@@ -35,6 +35,10 @@ __all__ = [
 
 F32Array = npt.NDArray[np.float32]
 
+# Shadow bands are cast by things near their tag (a post, a railing): they reach this far
+# from the band's origin within the wall plane, m.
+_SHADOW_REACH_M = 1.0
+
 # 12-bit linear -> 8-bit display LUT (sRGB-like gamma 1/2.2), built once.
 _LUT_BITS = 12
 _TONE_LUT = np.round(255.0 * np.linspace(0.0, 1.0, 1 << _LUT_BITS) ** (1.0 / 2.2)).astype(np.uint8)
@@ -183,26 +187,36 @@ def shadow_factor(points_map: F32Array, normals_map: F32Array,
                   shadows: tuple[ShadowStrip, ...]) -> F32Array:
     """Return the fraction of light reaching each point (1 = unshadowed).
 
-    A band darkens points within 2 cm of its surface plane whose normal faces the same
-    way; its edges ramp linearly over the penumbra.
+    A band darkens points within 2 cm of its surface plane (and 1 m of its origin) whose
+    normal faces the same way; its edges ramp linearly over the penumbra.
 
     Args:
-        points_map: (N, 3) surface points, m.
-        normals_map: (N, 3) unit surface normals.
+        points_map: (3, N) surface points, one row per component, m.
+        normals_map: (3, N) unit surface normals, one row per component.
         shadows: the bands.
     """
-    light = np.ones(points_map.shape[0], dtype=np.float32)
+    light = np.ones(points_map.shape[1], dtype=np.float32)
     for strip in shadows:
-        offset = points_map - strip.origin_map.astype(np.float32)
-        on_plane = (np.abs(offset @ strip.normal_map.astype(np.float32)) < 0.02) & (
-            normals_map @ strip.normal_map.astype(np.float32) > 0.9)
-        rows = np.nonzero(on_plane)[0]
+        normal = strip.normal_map.astype(np.float32)
+        origin = strip.origin_map.astype(np.float32)
+        # Cheap pre-filter on the plane's dominant axis (exact for walls along x or y):
+        # a point within 2 cm of the plane and 1 m of the band's origin differs from it
+        # by at most this much along that axis.
+        axis = int(np.argmax(np.abs(normal)))
+        n_axis = float(abs(normal[axis]))
+        reach = (0.02 + _SHADOW_REACH_M * math.sqrt(max(0.0, 1.0 - n_axis**2))) / n_axis
+        rows = np.nonzero(np.abs(points_map[axis] - origin[axis]) < reach)[0]
         if rows.size == 0:
             continue
-        across = np.abs(offset[rows] @ strip.across_map.astype(np.float32))
+        offset = points_map[:, rows] - origin[:, None]
+        along_map = np.cross(normal, strip.across_map.astype(np.float32))
+        keep = ((np.abs(normal @ offset) < 0.02) & (normal @ normals_map[:, rows] > 0.9)
+                & (np.abs(along_map @ offset) < _SHADOW_REACH_M))
+        rows, offset = rows[keep], offset[:, keep]
+        across = np.abs(strip.across_map.astype(np.float32) @ offset)
         # Coverage 1 inside, 0 outside, linear across a penumbra centred on the edge.
         coverage = np.clip((strip.half_width_m - across) / strip.penumbra_m + 0.5, 0.0, 1.0)
-        light[rows] *= 1.0 - strip.depth * coverage
+        light[rows] *= (1.0 - strip.depth * coverage).astype(np.float32)
     return light
 
 
@@ -248,7 +262,11 @@ def add_sensor_noise(image: F32Array, rng: np.random.Generator,
         return image
     variance = np.maximum(image, 0.0) * np.float32(1.0 / config.full_well_e)
     variance += np.float32((config.read_noise_e / config.full_well_e) ** 2)
-    noise = rng.standard_normal(image.shape, dtype=np.float32)
+    # OpenCV's generator, seeded from `rng`, draws normals 3x faster than numpy's; seeding
+    # it right before use keeps the frame a pure function of `rng`.
+    noise = np.empty(image.shape, dtype=np.float32)
+    cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
+    cv2.randn(noise.reshape(noise.shape[0], -1), 0.0, 1.0)
     noise *= np.sqrt(variance)
     noise += image
     return noise

@@ -19,6 +19,7 @@ import math
 import sys
 import time
 
+import cv2
 import gtsam
 import numpy as np
 import numpy.typing as npt
@@ -45,7 +46,7 @@ __all__ = ["Renderer", "TagTruth", "main"]
 F32Array = npt.NDArray[np.float32]
 BoolArray = npt.NDArray[np.bool_]
 
-# 4x4 stratified sub-pixel offsets, px: a box filter over the pixel's area.
+# Samples per side of a pixel on a tag edge (4x4 = 17 coverage levels).
 _SUPERSAMPLE = 4
 # Shadow rays start this far off the surface so they do not re-hit it, m.
 _SHADOW_BIAS_M = 2e-3
@@ -69,6 +70,13 @@ class TagTruth:
     T_cam_tag: Pose3
     distance_m: float
     view_angle_rad: float
+
+
+def _subpixel_offsets(count: int) -> tuple[F32Array, F32Array]:
+    # count x count stratified offsets in (-0.5, 0.5) px: a box filter over the pixel.
+    offsets = (np.arange(count, dtype=np.float32) + 0.5) / count - 0.5
+    du, dv = np.meshgrid(offsets, offsets)
+    return du.reshape(-1), dv.reshape(-1)
 
 
 class Renderer:
@@ -112,21 +120,24 @@ class Renderer:
         static_rng = np.random.default_rng([self.seed, 0x5CE])
         self._textures = make_textures(static_rng)
         self._shadows = make_tag_shadows(world.tags, static_rng, self.photometric)
-        self._rays_cam, self._valid, self._drays_du, self._drays_dv = self._pixel_rays()
+        # Rays of the pixels inside the image circle only ("valid" pixels), stored as
+        # (3, N) component rows so per-pixel maths runs on contiguous arrays.
+        self._valid_index, self._rays_cam, self._drays_du, self._drays_dv = self._pixel_rays()
         # Natural fisheye falloff, strongest at the rim of the field.
-        theta = np.arccos(np.clip(self._rays_cam[:, 2], -1.0, 1.0))
+        theta = np.arccos(np.clip(self._rays_cam[2], -1.0, 1.0))
         falloff = 1.0 - self.photometric.vignetting * (theta / self.field.max_theta_rad) ** 2
-        self._vignette = (np.clip(falloff, 0.0, 1.0) * self._valid).astype(np.float32)
-        offsets = (np.arange(_SUPERSAMPLE, dtype=np.float32) + 0.5) / _SUPERSAMPLE - 0.5
-        du, dv = np.meshgrid(offsets, offsets)
-        self._sub_du, self._sub_dv = du.reshape(-1), dv.reshape(-1)
+        self._vignette = np.clip(falloff, 0.0, 1.0).astype(np.float32)
+        self._sub_fine = _subpixel_offsets(_SUPERSAMPLE)
+        self._sub_coarse = _subpixel_offsets(2)
 
     # -- rays ------------------------------------------------------------------------
 
-    def _pixel_rays(self) -> tuple[F32Array, BoolArray, F32Array, F32Array]:
+    def _pixel_rays(self) -> tuple[npt.NDArray[np.int64], F32Array, F32Array, F32Array]:
         width, height = self.camera.size
         pixels = pixel_grid(width, height).reshape(-1, 2).astype(np.float64)
         rays, valid = unproject_pixels(self.camera, pixels, self.field)
+        index = np.nonzero(valid)[0]
+        pixels = pixels[index]
         # Sub-pixel rays come from a first-order expansion about the pixel centre; the
         # lens' second derivative over a quarter pixel moves a ray by < 1e-3 px.
         derivatives = []
@@ -135,8 +146,14 @@ class Renderer:
             minus, ok_minus = unproject_pixels(self.camera, pixels - step, self.field)
             derivative = plus - minus
             derivative[~(ok_plus & ok_minus)] = 0.0
-            derivatives.append(derivative.astype(np.float32))
-        return rays.astype(np.float32), valid, derivatives[0], derivatives[1]
+            derivatives.append(np.ascontiguousarray(derivative.T, dtype=np.float32))
+        rays_valid = np.ascontiguousarray(rays[index].T, dtype=np.float32)
+        return index, rays_valid, derivatives[0], derivatives[1]
+
+    @staticmethod
+    def _rotate(R: F32Array, v: F32Array) -> F32Array:
+        # R v for (3, N) component rows: nine fused row operations, no (N, 3) matmul.
+        return np.stack([R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2] for i in range(3)])
 
     def _T_map_cam(self, T_map_base: Pose3) -> tuple[F32Array, F32Array]:
         T = T_map_base.compose(self.T_base_cam)
@@ -145,23 +162,59 @@ class Renderer:
 
     # -- rendering -------------------------------------------------------------------
 
-    def _shade_rays(self, origin_map: F32Array, dirs_map: F32Array, stamp_ns: int
+    def _shade_rays(self, origin_map: F32Array, dirs_map: F32Array, stamp_ns: int,
+                    tag_candidates: npt.NDArray[np.int64] | None = None
                     ) -> tuple[F32Array, Hits]:
-        hits = self.scene.cast(origin_map, dirs_map)
+        hits = self.scene.cast(origin_map, dirs_map, tag_candidates)
         sun_visible = None
         if self.lighting.sun_shadows:
             sun = self.lighting.sun_direction_map
-            lit = (hits.material != Material.NONE) & (hits.normal_map @ sun > 0)
-            rows = np.nonzero(lit)[0]
-            sun_visible = np.ones(dirs_map.shape[0], dtype=bool)
+            # Either side of a face may be lit; the occlusion ray settles it.
+            rows = np.nonzero(hits.material != Material.NONE)[0]
+            sun_visible = np.ones(dirs_map.shape[1], dtype=bool)
             if rows.size:
-                points = origin_map + hits.t_m[rows, None] * dirs_map[rows]
-                points += _SHADOW_BIAS_M * hits.normal_map[rows]
-                blocked = self.scene.cast(points, np.broadcast_to(sun, points.shape))
-                sun_visible[rows] = ~np.isfinite(blocked.t_m)
+                points = origin_map + hits.t_m[rows, None] * dirs_map[:, rows].T
+                side = np.sign(hits.normal_map[rows] @ sun)[:, None]
+                points += _SHADOW_BIAS_M * side * hits.normal_map[rows]
+                sun_visible[rows] = ~self.scene.occluded(points, np.broadcast_to(sun, points.shape))
         radiance = shade(hits, origin_map, dirs_map, stamp_ns, self.lighting, self._textures,
                          self._shadows, sun_visible)
         return radiance, hits
+
+    def _tag_candidate_mask(self, T_map_base: Pose3) -> BoolArray:
+        # Pixels that may see a tag: the bounding boxes of each tag's projected quad
+        # (sampled on a 9x9 grid, grown by the largest gap between samples).
+        width, height = self.camera.size
+        T_cam_map = T_map_base.compose(self.T_base_cam).inverse()
+        R = np.asarray(T_cam_map.rotation().matrix())
+        t = np.asarray(T_cam_map.translation())
+        mask = np.zeros((height, width), dtype=bool)
+        grid = np.linspace(-1.0, 1.0, 9)
+        gx, gy = np.meshgrid(grid, grid)
+        for quad in self.scene.mesh.tags:
+            h = quad.half_extent_m
+            local = np.column_stack([gx.ravel() * h, gy.ravel() * h, np.zeros(gx.size)])
+            points_map = local @ quad.T_map_tag[:3, :3].T + quad.T_map_tag[:3, 3]
+            points_cam = points_map @ R.T + t
+            theta = np.arctan2(np.hypot(points_cam[:, 0], points_cam[:, 1]), points_cam[:, 2])
+            seen = theta < self.field.max_theta_rad + 0.1
+            if not np.any(seen):
+                continue
+            pixels = project_rays(self.camera, points_cam).reshape(9, 9, 2)
+            step = max(float(np.max(np.linalg.norm(np.diff(pixels, axis=0), axis=-1))),
+                       float(np.max(np.linalg.norm(np.diff(pixels, axis=1), axis=-1))))
+            inside = pixels.reshape(-1, 2)[seen]
+            lo = np.floor(inside.min(axis=0) - step - 2.0).astype(int)
+            hi = np.ceil(inside.max(axis=0) + step + 2.0).astype(int)
+            if not np.all(np.isfinite(pixels)) or np.any(~seen):
+                # Part of the quad is beyond the field: grow to the image edge it faces.
+                lo = np.minimum(lo, 0) if np.any(~seen) else lo
+                hi = np.maximum(hi, (width, height)) if np.any(~seen) else hi
+            x0, y0 = max(lo[0], 0), max(lo[1], 0)
+            x1, y1 = min(hi[0], width - 1), min(hi[1], height - 1)
+            if x0 <= x1 and y0 <= y1:
+                mask[y0: y1 + 1, x0: x1 + 1] = True
+        return mask.reshape(-1)
 
     def radiance(self, T_map_base: Pose3, stamp_ns: int) -> F32Array:
         """Return the antialiased scene radiance (H, W, 3) BGR, linear, before the sensor.
@@ -172,29 +225,45 @@ class Renderer:
         """
         width, height = self.camera.size
         R, origin = self._T_map_cam(T_map_base)
-        dirs = self._rays_cam @ R.T
-        radiance, hits = self._shade_rays(origin, dirs, stamp_ns)
-        edges = np.nonzero(self._edge_mask(hits).reshape(-1) & self._valid)[0]
-        if edges.size:
-            k = self._sub_du.size
-            # Sub-ray r(du, dv) = r + du dr/du + dv dr/dv, normalised, in map.
-            sub = (self._rays_cam[edges, None, :]
-                   + self._sub_du[None, :, None] * self._drays_du[edges, None, :]
-                   + self._sub_dv[None, :, None] * self._drays_dv[edges, None, :])
-            sub = sub.reshape(-1, 3)
-            sub /= np.linalg.norm(sub, axis=1, keepdims=True)
-            sub_radiance, _ = self._shade_rays(origin, sub @ R.T, stamp_ns)
-            radiance[edges] = sub_radiance.reshape(edges.size, k, 3).mean(axis=1)
-        radiance *= self._vignette[:, None]
-        return radiance.reshape(height, width, 3)
+        dirs = self._rotate(R, self._rays_cam)
+        candidates = np.nonzero(self._tag_candidate_mask(T_map_base)[self._valid_index])[0]
+        radiance, hits = self._shade_rays(origin, dirs, stamp_ns, candidates)
+        tag_edges, other_edges = self._edge_pixels(hits)
+        # Tag cells get 4x4 samples (corner accuracy); silhouettes 2x2 (looks only).
+        no_tags = np.zeros(0, dtype=np.int64)
+        for edges, (sub_du, sub_dv), tag_rays in ((tag_edges, self._sub_fine, None),
+                                                  (other_edges, self._sub_coarse, no_tags)):
+            if edges.size == 0:
+                continue
+            k = sub_du.size
+            # Sub-ray r(du, dv) = r + du dr/du + dv dr/dv, normalised, then into map.
+            sub = (self._rays_cam[:, edges, None]
+                   + sub_du[None, None, :] * self._drays_du[:, edges, None]
+                   + sub_dv[None, None, :] * self._drays_dv[:, edges, None]).reshape(3, -1)
+            sub /= np.sqrt(sub[0] * sub[0] + sub[1] * sub[1] + sub[2] * sub[2])
+            # Silhouette pixels have no tag within a pixel: skip the tag scene for them.
+            sub_radiance, _ = self._shade_rays(origin, self._rotate(R, sub), stamp_ns,
+                                               tag_rays)
+            radiance[:, edges] = sub_radiance.reshape(3, edges.size, k).mean(axis=2)
+        radiance *= self._vignette[None, :]
+        planes = np.zeros((3, height * width), dtype=np.float32)
+        planes[:, self._valid_index] = radiance
+        image = cv2.merge([plane.reshape(height, width) for plane in planes])
+        return np.asarray(image, dtype=np.float32)
 
-    def _edge_mask(self, hits: Hits) -> BoolArray:
+    def _edge_pixels(self, hits: Hits) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+        # Returns (tag edges, other edges) as indices into the valid pixels.
         width, height = self.camera.size
-        # Label = what the pixel centre sees; a pixel whose 8-neighbourhood sees
-        # anything else straddles an edge and gets supersampled.
-        label = np.where(hits.tag_index >= 0, 16 + 2 * hits.tag_index + hits.white,
-                         hits.material.astype(np.int32)).reshape(height, width)
+        # Label = what the pixel centre sees; a pixel whose 8-neighbourhood sees anything
+        # else straddles an edge and gets supersampled. Outside the image circle: -1.
+        flat = np.full(width * height, -1, dtype=np.int32)
+        flat[self._valid_index] = np.where(hits.tag_index >= 0,
+                                           16 + 2 * hits.tag_index + hits.white,
+                                           hits.material.astype(np.int32))
+        label = flat.reshape(height, width)
+        is_tag = label >= 16
         edge = np.zeros((height, width), dtype=bool)
+        near_tag = np.zeros((height, width), dtype=bool)
         for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
             # Compare each pixel (y, x) with (y + dy, x + dx); mark both on a change.
             rows_a, rows_b = slice(0, height - dy), slice(dy, height)
@@ -203,7 +272,12 @@ class Renderer:
             differ = label[rows_a, cols_a] != label[rows_b, cols_b]
             edge[rows_a, cols_a] |= differ
             edge[rows_b, cols_b] |= differ
-        return edge
+            tagged = differ & (is_tag[rows_a, cols_a] | is_tag[rows_b, cols_b])
+            near_tag[rows_a, cols_a] |= tagged
+            near_tag[rows_b, cols_b] |= tagged
+        flat_edge = edge.reshape(-1)[self._valid_index]
+        flat_tag = near_tag.reshape(-1)[self._valid_index]
+        return np.nonzero(flat_edge & flat_tag)[0], np.nonzero(flat_edge & ~flat_tag)[0]
 
     def render(self, T_map_base: Pose3, stamp_ns: int, yaw_rate_radps: float = 0.0,
                exposure: float = 1.0) -> Image:
@@ -276,7 +350,7 @@ class Renderer:
                 continue
             dirs = points_map - origin
             dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-            hits = self.scene.cast(origin.astype(np.float32), dirs.astype(np.float32))
+            hits = self.scene.cast(origin.astype(np.float32), dirs.T.astype(np.float32))
             if not np.all(hits.tag_index == index):
                 continue
             out.append(TagTruth(quad.tag_id, pixels, T_cam_tag, distance,

@@ -207,10 +207,10 @@ class Hits:
     Attributes:
         t_m: (N,) distance along the (unit) ray, m; inf on a miss.
         material: (N,) uint8 `Material`.
-        normal_map: (N, 3) unit surface normal in map, facing the ray's origin.
+        normal_map: (N, 3) unit surface normal in map (either side: shading flips it
+            toward the viewer).
         tag_index: (N,) index into `SceneMesh.tags`, -1 where no tag was hit.
         white: (N,) True where a tag hit lands on a white cell.
-        tag_xy_m: (N, 2) hit point in the tag frame (zero where no tag was hit), m.
     """
 
     t_m: F32Array
@@ -218,7 +218,6 @@ class Hits:
     normal_map: F32Array
     tag_index: I32Array
     white: BoolArray
-    tag_xy_m: F32Array
 
 
 class RaycastScene:
@@ -259,64 +258,86 @@ class RaycastScene:
             self._cells = np.array([q.white_cells.shape[0] for q in mesh.tags], dtype=np.int32)
             self._cell_m = np.array([q.cell_m for q in mesh.tags], dtype=np.float32)
 
-    def cast(self, origins_map: F32Array, directions_map: F32Array) -> Hits:
-        """Cast rays and return what each hits first.
+    def cast(self, origin_map: F32Array, directions_map: F32Array,
+             tag_candidates: npt.NDArray[np.int64] | None = None) -> Hits:
+        """Cast rays from one origin and return what each hits first.
 
         Args:
-            origins_map: (N, 3) or (3,) ray origins in map, m.
-            directions_map: (N, 3) unit ray directions in map.
+            origin_map: (3,) the common ray origin (a camera centre) in map, m.
+            directions_map: (3, N) unit ray directions in map, one row per component
+                (planar layout: the renderer's per-pixel maths runs on contiguous rows).
+            tag_candidates: indices of the rays that may hit a tag (the others are not
+                cast against the tags); None casts all.
 
         Returns:
             The hits, one per ray.
 
         Raises:
-            ToolError: on mismatched shapes.
+            ToolError: on a malformed origin or directions array.
         """
-        directions = np.ascontiguousarray(directions_map, dtype=np.float32).reshape(-1, 3)
-        n = directions.shape[0]
-        origins = np.broadcast_to(np.asarray(origins_map, dtype=np.float32), (n, 3))
-        if origins.shape != (n, 3):
-            raise ToolError(f"origins {origins.shape} do not match directions {directions.shape}")
+        origin = np.asarray(origin_map, dtype=np.float32).reshape(-1)
+        directions = np.asarray(directions_map, dtype=np.float32)
+        if origin.shape != (3,) or directions.ndim != 2 or directions.shape[0] != 3:
+            raise ToolError(f"need a (3,) origin and (3, N) directions, got {origin.shape} "
+                            f"and {directions.shape}")
+        n = directions.shape[1]
         rays = np.empty((n, 6), dtype=np.float32)
-        rays[:, :3] = origins
-        rays[:, 3:] = directions
-        tensor = o3d.core.Tensor(rays)
-        env = self._env.cast_rays(tensor, nthreads=self._nthreads)
+        rays[:, :3] = origin
+        rays[:, 3:] = directions.T
+        env = self._env.cast_rays(o3d.core.Tensor(rays), nthreads=self._nthreads)
         t_env = env["t_hit"].numpy()
-        geometry = env["geometry_ids"].numpy().astype(np.int64)
-        # open3d marks a miss with the invalid id (2^32 - 1); shift so a miss indexes 0.
-        index = np.where(np.isfinite(t_env), geometry + 1, 0)
-        material = self._material_of[index]
+        # open3d marks a miss with the invalid id (2^32 - 1); +1 wraps it to index 0.
+        geometry = env["geometry_ids"].numpy() + np.uint32(1)
+        material = self._material_of[geometry]
         normal = env["primitive_normals"].numpy()
         tag_index = np.full(n, -1, dtype=np.int32)
         white = np.zeros(n, dtype=bool)
-        tag_xy = np.zeros((n, 2), dtype=np.float32)
         if self.mesh.tags:
-            tag = self._tags.cast_rays(tensor, nthreads=self._nthreads)
-            t_tag = tag["t_hit"].numpy()
-            rows = np.nonzero(np.isfinite(t_tag))[0]
-            if rows.size:
-                ids = tag["geometry_ids"].numpy()[rows].astype(np.int64)
-                normal_tag = self._R_map_tag[ids, :, 2]
-                # The along-ray gap between a tag and its wall grows as 1/cos(incidence).
-                cos_in = np.abs(np.einsum("ij,ij->i", normal_tag, directions[rows]))
-                slack = _MOUNT_TOLERANCE_M / np.maximum(cos_in, 0.05)
-                wins = t_tag[rows] <= t_env[rows] + slack
-                rows, ids, normal_tag = rows[wins], ids[wins], normal_tag[wins]
-                t_env[rows] = t_tag[rows]
-                material[rows] = Material.TAG
-                normal[rows] = normal_tag
-                tag_index[rows] = ids
-                points = origins[rows] + t_tag[rows, None] * directions[rows]
-                # p_tag = R_map_tag^T (p_map - t_map_tag); only x, y matter on the quad.
-                local = np.einsum("nji,nj->ni", self._R_map_tag[ids],
-                                  points - self._t_map_tag[ids])[:, :2]
-                tag_xy[rows] = local
-                white[rows] = self._white_at(ids, local)
-        # Shade both sides of every face alike: flip normals toward the ray origin.
-        flip = np.einsum("ij,ij->i", normal, directions) > 0
-        normal[flip] *= -1.0
-        return Hits(t_env, material, normal, tag_index, white, tag_xy)
+            self._cast_tags(rays, tag_candidates, t_env, material, normal, tag_index, white)
+        return Hits(t_env, material, normal, tag_index, white)
+
+    def occluded(self, origins_map: F32Array, directions_map: F32Array) -> BoolArray:
+        """Return (N,) True where a ray from the origin hits any environment surface.
+
+        Tags are left out: paper 1 mm proud casts no shadow worth a ray.
+        """
+        directions = np.ascontiguousarray(directions_map, dtype=np.float32).reshape(-1, 3)
+        rays = np.empty((directions.shape[0], 6), dtype=np.float32)
+        rays[:, :3] = origins_map
+        rays[:, 3:] = directions
+        result = self._env.test_occlusions(o3d.core.Tensor(rays), nthreads=self._nthreads)
+        return np.asarray(result.numpy(), dtype=bool)
+
+    def _cast_tags(self, rays: F32Array, candidates: npt.NDArray[np.int64] | None,
+                   t_env: F32Array, material: U8Array, normal: F32Array, tag_index: I32Array,
+                   white: BoolArray) -> None:
+        subset = rays if candidates is None else rays[candidates]
+        if subset.shape[0] == 0:
+            return
+        tag = self._tags.cast_rays(o3d.core.Tensor(np.ascontiguousarray(subset)),
+                                   nthreads=self._nthreads)
+        t_tag = tag["t_hit"].numpy()
+        hit = np.nonzero(np.isfinite(t_tag))[0]
+        if hit.size == 0:
+            return
+        rows = hit if candidates is None else candidates[hit]
+        ids = tag["geometry_ids"].numpy()[hit].astype(np.int64)
+        t_tag = t_tag[hit]
+        directions = rays[rows, 3:]
+        normal_tag = self._R_map_tag[ids, :, 2]
+        # The along-ray gap between a tag and its wall grows as 1/cos(incidence).
+        cos_in = np.abs(np.einsum("ij,ij->i", normal_tag, directions))
+        wins = t_tag <= t_env[rows] + _MOUNT_TOLERANCE_M / np.maximum(cos_in, 0.05)
+        rows, ids, t_tag, normal_tag = rows[wins], ids[wins], t_tag[wins], normal_tag[wins]
+        t_env[rows] = t_tag
+        material[rows] = Material.TAG
+        normal[rows] = normal_tag
+        tag_index[rows] = ids
+        points = rays[rows, :3] + t_tag[:, None] * rays[rows, 3:]
+        # p_tag = R_map_tag^T (p_map - t_map_tag); only x, y matter on the quad.
+        local = np.einsum("nji,nj->ni", self._R_map_tag[ids][:, :, :2],
+                          points - self._t_map_tag[ids])
+        white[rows] = self._white_at(ids, local)
 
     def _white_at(self, ids: npt.NDArray[np.int64], local_xy: F32Array) -> BoolArray:
         # Cell (row, col) of a tag-frame point: columns run with +x, rows down from +y.

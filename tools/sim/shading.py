@@ -45,7 +45,8 @@ class LightingConfig:
         gradient_azimuth_rad: direction in which illumination grows, rad.
         ripple_slope: RMS slope of the water's ripples (sets how much glints spread).
         sun_glint: strength of the sun's specular highlight on the water.
-        sun_shadows: cast a shadow ray per lit pixel (walls and dock shade the water).
+        sun_shadows: cast a shadow ray per lit pixel so walls and dock shade the water
+            (costs about a third more per frame).
     """
 
     sun_azimuth_rad: float = 2.2
@@ -56,7 +57,7 @@ class LightingConfig:
     gradient_azimuth_rad: float = 0.6
     ripple_slope: float = 0.06
     sun_glint: float = 6.0
-    sun_shadows: bool = True
+    sun_shadows: bool = False
 
     @property
     def sun_direction_map(self) -> F32Array:
@@ -92,39 +93,45 @@ def make_textures(rng: np.random.Generator, size: int = 1024) -> SurfaceTextures
         pad = size // cells
         noise += up[pad: pad + size, pad: pad + size] * (0.6 ** octave)
     noise /= float(noise.std())
-    k = rng.uniform(8.0, 25.0, size=5)
-    heading = rng.uniform(0.0, 2 * math.pi, size=5)
+    k = rng.uniform(8.0, 25.0, size=3)
+    heading = rng.uniform(0.0, 2 * math.pi, size=3)
     # Deep-water capillary-gravity dispersion: omega^2 = g k + (sigma/rho) k^3.
     omega = np.sqrt(9.81 * k + 7.3e-5 * k**3)
     waves = np.column_stack([k * np.cos(heading), k * np.sin(heading), omega,
-                             rng.uniform(0, 2 * math.pi, size=5)]).astype(np.float32)
+                             rng.uniform(0, 2 * math.pi, size=3)]).astype(np.float32)
     return SurfaceTextures(noise, 200.0, waves)
 
 
-def _sample(textures: SurfaceTextures, a_m: F32Array, b_m: F32Array, stretch: float = 1.0
-            ) -> F32Array:
-    size = textures.noise.shape[0]
-    i = (a_m * textures.texels_per_m).astype(np.int64) % size
-    j = (b_m * (textures.texels_per_m / stretch)).astype(np.int64) % size
+def _sample(textures: SurfaceTextures, a_m: F32Array, b_m: F32Array) -> F32Array:
+    # Nearest texel; the texture is a power of two wide so wrapping is a bit mask.
+    mask = textures.noise.shape[0] - 1
+    i = (a_m * np.float32(textures.texels_per_m)).astype(np.int32) & mask
+    j = (b_m * np.float32(textures.texels_per_m)).astype(np.int32) & mask
     return textures.noise[j, i]
 
 
-def _planar_coords(points: F32Array, normals: F32Array) -> tuple[F32Array, F32Array]:
-    # Texture coordinates from the two map axes spanning the face (dominant normal axis).
-    axis = np.argmax(np.abs(normals), axis=1)
-    a = np.where(axis == 0, points[:, 1], points[:, 0])
-    b = np.where(axis == 2, points[:, 1], points[:, 2])
-    return a, b
+def _sky_level(up: F32Array) -> F32Array:
+    # Brighter toward the zenith; below the horizon (only seen in reflections) dimmer.
+    level = np.clip(up, -0.2, 1.0)
+    level *= np.float32(0.45)
+    level += np.float32(0.75)
+    return level
 
 
-def _sky(directions: F32Array) -> F32Array:
-    up = np.clip(directions[:, 2], -0.2, 1.0)
-    return _SKY_BGR[None, :] * (0.75 + 0.45 * up)[:, None]
+# Palette rows for solid surfaces (index = _SOLID_CODE[material] + white for tags).
+_PALETTE = np.stack([_WALL_BGR, _DECK_BGR, _DOCK_BGR, _INK_BLACK, _PAPER_WHITE], axis=1)
+_SOLID_CODE = np.zeros(len(Material), dtype=np.int8)
+_SOLID_CODE[[Material.WALL, Material.DECK, Material.DOCK, Material.TAG]] = [0, 1, 2, 3]
+# Texture contrast and the stretch of the texture's second axis (wood grain) per material.
+_CONTRAST = np.zeros(len(Material), dtype=np.float32)
+_CONTRAST[[Material.WALL, Material.DECK, Material.DOCK]] = [0.07, 0.10, 0.15]
+_STRETCH = np.ones(len(Material), dtype=np.float32)
+_STRETCH[Material.DOCK] = 1.0 / 25.0
 
 
 def shade(
     hits: Hits,
-    origins_map: F32Array,
+    origin_map: F32Array,
     directions_map: F32Array,
     stamp_ns: int,
     lighting: LightingConfig,
@@ -132,87 +139,109 @@ def shade(
     shadows: tuple[ShadowStrip, ...],
     sun_visible: npt.NDArray[np.bool_] | None = None,
 ) -> F32Array:
-    """Return the radiance (N, 3) BGR linear reaching each ray's origin.
+    """Return the radiance reaching the camera along each ray, (3, N) BGR linear.
 
     Args:
         hits: what each ray hit.
-        origins_map: (N, 3) or (3,) ray origins, m.
-        directions_map: (N, 3) unit ray directions.
+        origin_map: (3,) the common ray origin (the camera centre), m.
+        directions_map: (3, N) unit ray directions, one row per component.
         stamp_ns: time, ns (the water ripples move).
         lighting: sun and sky.
         textures: surface textures and waves.
         shadows: soft shadow bands on tag surfaces.
         sun_visible: optional (N,) False where a shadow ray found the sun blocked.
     """
-    n = directions_map.shape[0]
-    out = np.empty((n, 3), dtype=np.float32)
-    miss = hits.material == Material.NONE
-    out[miss] = _sky(directions_map[miss])
-    rows = np.nonzero(~miss)[0]
-    if rows.size == 0:
-        return out
-    origins = np.broadcast_to(origins_map, (n, 3))[rows]
-    dirs = directions_map[rows]
-    points = origins + hits.t_m[rows, None] * dirs
-    normals = hits.normal_map[rows]
-    material = hits.material[rows]
+    material = hits.material
+    out = np.empty((3, material.size), dtype=np.float32)
+    ox, oy, oz = (np.float32(v) for v in np.asarray(origin_map).reshape(3))
+    dx, dy, dz = directions_map
     sun = lighting.sun_direction_map
-    cos_sun = np.maximum(normals @ sun, 0.0)
+    gx = np.float32(lighting.gradient_per_m * math.cos(lighting.gradient_azimuth_rad))
+    gy = np.float32(lighting.gradient_per_m * math.sin(lighting.gradient_azimuth_rad))
+    miss = np.nonzero(material == Material.NONE)[0]
+    if miss.size:
+        out[:, miss] = _sky_level(dz[miss])[None, :] * _SKY_BGR[:, None]
+    water = np.nonzero(material == Material.WATER)[0]
+    if water.size:
+        t = hits.t_m[water]
+        wx, wy, wz = dx[water], dy[water], dz[water]
+        px, py = ox + t * wx, oy + t * wy
+        # Illumination grows along one map direction (sun from one side, far trees, ...).
+        gradient = np.clip(1.0 + gx * px + gy * py, 0.4, 1.8)
+        sunlit = np.ones(water.size, dtype=bool) if sun_visible is None else sun_visible[water]
+        irradiance = gradient * (lighting.sky_irradiance
+                                 + np.float32(lighting.sun_irradiance * float(sun[2])) * sunlit)
+        out[:, water] = _water(px, py, wx, wy, wz, stamp_ns, lighting, textures,
+                               irradiance.astype(np.float32), sunlit)
+    solid = np.nonzero(material > Material.WATER)[0]
+    if solid.size == 0:
+        return out
+    t = hits.t_m[solid]
+    sx, sy, sz = dx[solid], dy[solid], dz[solid]
+    points = np.stack([ox + t * sx, oy + t * sy, oz + t * sz])
+    normals = np.stack([hits.normal_map[solid, 0], hits.normal_map[solid, 1],
+                        hits.normal_map[solid, 2]])
+    # Light both sides of a face alike: turn its normal toward the viewer.
+    toward = sx * normals[0] + sy * normals[1] + sz * normals[2]
+    normals *= np.where(toward > 0, np.float32(-1.0), np.float32(1.0))[None, :]
+    kind = material[solid]
+    cos_sun = np.maximum(sun[0] * normals[0] + sun[1] * normals[1] + sun[2] * normals[2], 0.0)
     if sun_visible is not None:
-        cos_sun = cos_sun * sun_visible[rows]
-    # Illumination grows along one map direction (sun from one side, far trees, ...).
-    g_dir = np.array([math.cos(lighting.gradient_azimuth_rad),
-                      math.sin(lighting.gradient_azimuth_rad)], dtype=np.float32)
-    gradient = np.clip(1.0 + lighting.gradient_per_m * (points[:, :2] @ g_dir), 0.4, 1.8)
+        cos_sun *= sun_visible[solid]
+    gradient = np.clip(1.0 + gx * points[0] + gy * points[1], 0.4, 1.8)
     irradiance = (lighting.sky_irradiance + lighting.sun_irradiance * cos_sun) * gradient
     if shadows:
         irradiance *= shadow_factor(points, normals, shadows)
-    albedo = np.empty((rows.size, 3), dtype=np.float32)
-    a, b = _planar_coords(points, normals)
-    for mat, base, contrast, stretch in ((Material.WALL, _WALL_BGR, 0.07, 1.0),
-                                         (Material.DECK, _DECK_BGR, 0.10, 1.0),
-                                         (Material.DOCK, _DOCK_BGR, 0.15, 25.0)):
-        sel = material == mat
-        if np.any(sel):
-            tex = _sample(textures, a[sel], b[sel], stretch)
-            albedo[sel] = base[None, :] * (1.0 + contrast * tex)[:, None]
-    tag = material == Material.TAG
-    if np.any(tag):
-        albedo[tag] = np.where(hits.white[rows[tag], None], _PAPER_WHITE, _INK_BLACK)
-    water = material == Material.WATER
-    radiance = albedo * irradiance[:, None]
-    if np.any(water):
-        radiance[water] = _water(points[water], dirs[water], stamp_ns, lighting, textures,
-                                 irradiance[water], cos_sun[water] > 0)
-    out[rows] = radiance
+    # Texture coordinates from the two map axes spanning the face (its normal's
+    # dominant axis): walls facing x use (y, z), walls facing y use (x, z), tops (x, y).
+    a = np.where(np.abs(normals[0]) > 0.7, points[1], points[0])
+    b = np.where(np.abs(normals[2]) > 0.7, points[1], points[2])
+    b *= _STRETCH[kind]
+    texture = _sample(textures, a, b)
+    texture *= _CONTRAST[kind]
+    texture += np.float32(1.0)
+    texture *= irradiance
+    code = _SOLID_CODE[kind] + hits.white[solid]
+    out[:, solid] = _PALETTE[:, code] * texture[None, :]
     return out
 
 
-def _water(points: F32Array, dirs: F32Array, stamp_ns: int, lighting: LightingConfig,
-           textures: SurfaceTextures, irradiance: F32Array,
-           sunlit: npt.NDArray[np.bool_]) -> F32Array:
-    t_s = np.float32((stamp_ns % 3_600_000_000_000) * 1e-9)
-    waves = textures.waves
+def _water(px: F32Array, py: F32Array, dx: F32Array, dy: F32Array, dz: F32Array,
+           stamp_ns: int, lighting: LightingConfig, textures: SurfaceTextures,
+           irradiance: F32Array, sunlit: npt.NDArray[np.bool_]) -> F32Array:
+    t_s = (stamp_ns % 3_600_000_000_000) * 1e-9
     # Ripple height h = sum a_i sin(k_i . p - w_i t + phi_i) with a_i k_i = slope scale;
     # the surface normal is (-dh/dx, -dh/dy, 1) normalised.
-    slope = np.float32(lighting.ripple_slope / math.sqrt(0.5 * len(waves)))
-    hx = np.zeros(points.shape[0], dtype=np.float32)
+    slope = lighting.ripple_slope / math.sqrt(0.5 * len(textures.waves))
+    hx = np.zeros(px.size, dtype=np.float32)
     hy = np.zeros_like(hx)
-    for kx, ky, omega, phase in waves:
-        c = np.cos(kx * points[:, 0] + ky * points[:, 1] - omega * t_s + phase)
-        k = math.hypot(float(kx), float(ky))
-        hx += c * (slope * kx / k)
-        hy += c * (slope * ky / k)
-    normal = np.column_stack([-hx, -hy, np.ones_like(hx)])
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    cos_view = np.clip(-np.einsum("ij,ij->i", dirs, normal), 0.0, 1.0)
-    reflected = dirs + 2.0 * cos_view[:, None] * normal
+    for kx, ky, omega, phase in textures.waves.astype(float):
+        c = np.cos(np.float32(kx) * px + np.float32(ky) * py
+                   + np.float32((phase - omega * t_s) % (2 * math.pi)))
+        k = math.hypot(kx, ky)
+        hx += c * np.float32(slope * kx / k)
+        hy += c * np.float32(slope * ky / k)
+    nz = 1.0 / np.sqrt(1.0 + hx * hx + hy * hy)
+    nx, ny = -hx * nz, -hy * nz
+    cos_view = np.clip(-(dx * nx + dy * ny + dz * nz), 0.0, 1.0)
+    # Mirror direction r = d + 2 cos n; its height sets the sky brightness, its
+    # closeness to the sun the glint.
+    twice = 2.0 * cos_view
+    rz = dz + twice * nz
     # Schlick: F = F0 + (1 - F0)(1 - cos)^5.
-    fresnel = _WATER_F0 + (1.0 - _WATER_F0) * (1.0 - cos_view) ** 5
+    m = 1.0 - cos_view
+    m2 = m * m
+    fresnel = _WATER_F0 + (1.0 - _WATER_F0) * (m2 * m2 * m)
     # Low-frequency colour variation (depth, algae) over metres.
-    tint = 1.0 + 0.25 * _sample(textures, points[:, 0] * 0.05, points[:, 1] * 0.05)
-    body = _WATER_BGR[None, :] * (tint * irradiance)[:, None]
-    sky = _sky(reflected) * 0.8
-    glint = np.maximum(reflected @ lighting.sun_direction_map, 0.0) ** 300 * lighting.sun_glint
-    glint *= sunlit
-    return (1.0 - fresnel)[:, None] * body + fresnel[:, None] * (sky + glint[:, None])
+    tint = _sample(textures, px * np.float32(0.05), py * np.float32(0.05))
+    tint *= np.float32(0.25)
+    tint += np.float32(1.0)
+    body = tint * irradiance * (1.0 - fresnel)
+    sky = _sky_level(rz)
+    sky *= np.float32(0.8) * fresnel
+    sun = lighting.sun_direction_map
+    cos_glint = (dx + twice * nx) * sun[0] + (dy + twice * ny) * sun[1] + rz * sun[2]
+    near = np.nonzero((cos_glint > 0.97) & sunlit)[0]
+    if near.size:
+        sky[near] += cos_glint[near] ** 300 * (lighting.sun_glint * fresnel[near])
+    return _WATER_BGR[:, None] * body[None, :] + _SKY_BGR[:, None] * sky[None, :]
