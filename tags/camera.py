@@ -83,10 +83,13 @@ def kannala_brandt_undistort(
     if max_angle_rad is None:
         max_angle_rad = kannala_brandt_max_angle(k)
     theta_d = np.asarray(theta_d_rad, dtype=float)
-    theta = np.clip(theta_d, 0.0, max_angle_rad)
+    theta = np.minimum(np.maximum(theta_d, 0.0), max_angle_rad)
     for _ in range(_NEWTON_STEPS):
         step = (kannala_brandt_distort(theta, k) - theta_d) / _kb_derivative(theta, k)
-        theta = np.clip(theta - step, 0.0, max_angle_rad)
+        theta = np.minimum(np.maximum(theta - step, 0.0), max_angle_rad)
+        # Quadratic convergence: once the step is at float resolution we are done.
+        if not np.any(np.abs(step) > 1e-13):
+            break
     limit = float(kannala_brandt_distort(np.array(max_angle_rad), k))
     return np.where(theta_d <= limit * (1 + 1e-12), theta, np.nan)
 

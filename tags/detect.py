@@ -298,14 +298,20 @@ class TagDetector:
                     candidates += self._run_view(gray, view, (0, 0, *view.size))
         else:
             raw_boxes, view_boxes = self._predicted_boxes(T_map_cam_predicted)
-            for box in raw_boxes:
+            for box, expected in raw_boxes:
                 self.stats["roi_passes"] += 1
-                candidates += self._run(gray, box, "raw")
-            for view, box in view_boxes:
-                candidates += self._run_view(gray, view, box)
+                candidates += self._run(gray, box, "raw", expected)
+            found_ids = {c.tag_id for c in candidates}
+            # Rectify only for off-axis tags the raw frame did not give.
+            for view, box, tag_id in view_boxes:
+                if tag_id not in found_ids:
+                    candidates += self._run_view(gray, view, box)
         return self._accept(gray, candidates)
 
-    def _run(self, gray: Image, box: Box, source: str) -> list[_Candidate]:
+    def _run(self, gray: Image, box: Box, source: str, expected: int | None = None
+             ) -> list[_Candidate]:
+        """Detect in a box; decode OpenCV's rejected quads unless `expected` tags (the
+        number predicted in the box) were all decoded already."""
         x0, y0, x1, y1 = box
         crop = gray if (x0, y0, x1, y1) == (0, 0, gray.shape[1], gray.shape[0]) else \
             np.ascontiguousarray(gray[y0:y1, x0:x1])
@@ -313,7 +319,12 @@ class TagDetector:
         offset = np.array([x0, y0], dtype=float)
         for detector in self._detectors:
             corners, ids, rejected = detector.detectMarkers(crop)
-            if self.config.decode_rejected and self._official:
+            for tag_corners, tag_id in zip(corners, np.asarray(ids).ravel()):
+                pts = to_official_corners(np.asarray(tag_corners, dtype=float).reshape(4, 2),
+                                          self.config.family)
+                found.append(_Candidate(int(tag_id), pts + offset, 0, float("nan"), source))
+            if (self.config.decode_rejected and self._official
+                    and (expected is None or len(found) < expected)):
                 for quad in rejected:
                     decoded = decode_quad(crop, np.asarray(quad, dtype=float).reshape(4, 2),
                                           self.config.family, self.config.max_hamming)
@@ -322,12 +333,6 @@ class TagDetector:
                         found.append(_Candidate(decoded.tag_id, decoded.corners_px + offset,
                                                 decoded.hamming, decoded.decision_margin,
                                                 source))
-            if ids is None:
-                continue
-            for tag_corners, tag_id in zip(corners, np.asarray(ids).ravel()):
-                pts = to_official_corners(np.asarray(tag_corners, dtype=float).reshape(4, 2),
-                                          self.config.family)
-                found.append(_Candidate(int(tag_id), pts + offset, 0, float("nan"), source))
         return found
 
     def _run_view(self, gray: Image, view: PerspectiveView, box: Box) -> list[_Candidate]:
@@ -345,6 +350,11 @@ class TagDetector:
     def _accept(self, gray: Image, candidates: list[_Candidate]) -> list[TagCornerDetection]:
         best: dict[int, TagCornerDetection] = {}
         for cand in candidates:
+            if cand.tag_id in best:
+                # Candidates come best source first (OpenCV-decoded on the raw frame,
+                # then berth-decoded, then rectified views): one refinement per tag.
+                self.stats["duplicates"] += 1
+                continue
             side_px = float(np.min(np.linalg.norm(
                 cand.corners_px - np.roll(cand.corners_px, 1, axis=0), axis=1)))
             if side_px < self.config.min_side_px:
@@ -381,15 +391,17 @@ class TagDetector:
     # ------------------------------------------------------------------- ROI
     def _predicted_boxes(
         self, T_map_cam: Pose3
-    ) -> tuple[list[Box], list[tuple[PerspectiveView, Box]]]:
+    ) -> tuple[list[tuple[Box, int]], list[tuple[PerspectiveView, Box, int]]]:
+        """Return raw ROIs (with the number of tags predicted in each) and view ROIs
+        (with the off-axis tag each is for)."""
         assert self.layout is not None  # guaranteed by the caller's `full` test
         w, h = self.camera.size
         T_cam_map = T_map_cam.inverse()
         R = np.asarray(T_cam_map.rotation().matrix())
         t = np.asarray(T_cam_map.translation())
         cells = family_size_cells(self.config.family)
-        raw_boxes: list[Box] = []
-        view_boxes: list[tuple[PerspectiveView, Box]] = []
+        raw_boxes: list[tuple[Box, int]] = []
+        view_boxes: list[tuple[PerspectiveView, Box, int]] = []
         rectify = self.camera.fisheye and self.config.rectified_views is not RectifiedViews.NONE
         for spec in self.layout:
             # The quiet zone is part of what the detector must see.
@@ -409,13 +421,13 @@ class TagDetector:
             box = (max(int(x0), 0), max(int(y0), 0), min(int(x1), w), min(int(y1), h))
             if box[2] - box[0] < 8 or box[3] - box[1] < 8:
                 continue
-            raw_boxes.append(box)
+            raw_boxes.append((box, 1))
             off_axis = math.degrees(math.acos(
                 float(np.clip(centre_cam[2] / np.linalg.norm(centre_cam), -1.0, 1.0))))
             if rectify and off_axis > self.config.off_axis_rectify_deg:
                 vbox = self._view_box(grown, pad)
                 if vbox is not None:
-                    view_boxes.append(vbox)
+                    view_boxes.append((*vbox, spec.tag_id))
         return _merge_boxes(raw_boxes), view_boxes
 
     def _view_box(
@@ -438,23 +450,23 @@ class TagDetector:
         return view, box
 
 
-def _merge_boxes(boxes: list[Box]) -> list[Box]:
-    """Merge overlapping boxes so a region is never searched twice."""
+def _merge_boxes(boxes: list[tuple[Box, int]]) -> list[tuple[Box, int]]:
+    """Merge overlapping boxes (summing their tag counts) so no region is searched twice."""
     merged = list(boxes)
     changed = True
     while changed:
         changed = False
-        out: list[Box] = []
+        out: list[tuple[Box, int]] = []
         while merged:
-            a = merged.pop()
-            for i, b in enumerate(merged):
+            a, count_a = merged.pop()
+            for i, (b, count_b) in enumerate(merged):
                 if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]:
-                    merged[i] = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]),
-                                 max(a[3], b[3]))
+                    merged[i] = ((min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]),
+                                  max(a[3], b[3])), count_a + count_b)
                     changed = True
                     break
             else:
-                out.append(a)
+                out.append((a, count_a))
         merged = out
     return merged
 

@@ -59,7 +59,7 @@ def _intersect(a: tuple[FloatArray, FloatArray], b: tuple[FloatArray, FloatArray
 
 def refine_corners_on_edges(
     image: Image, corners_px: Corners, camera: CameraModel, cells: int = 8,
-    iterations: int = 2,
+    iterations: int = 3, converged_px: float = 0.1,
 ) -> Corners | None:
     """Refine a tag's four corners from sub-pixel edge points (straight-line fits).
 
@@ -69,7 +69,8 @@ def refine_corners_on_edges(
             good to about a third of a cell.
         camera: the lens, so that edges are fitted where they are straight.
         cells: black-square side in cells (8 for tag36h11).
-        iterations: refinement passes (the second uses the first's corners).
+        iterations: most refinement passes (each starts from the last one's corners).
+        converged_px: stop once no corner moves more than this, px.
 
     Returns:
         4x2 refined raw corners, or None if an edge could not be measured (the caller
@@ -81,7 +82,10 @@ def refine_corners_on_edges(
         refined = _refine_once(gray, corners, camera, cells)
         if refined is None:
             return None
+        moved_px = float(np.max(np.linalg.norm(refined - corners, axis=1)))
         corners = refined
+        if moved_px < converged_px:
+            break
     return corners
 
 
@@ -92,39 +96,38 @@ def _refine_once(gray: Image, corners: Corners, camera: CameraModel, cells: int
         return None
     side_raw = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
     cell_raw = side_raw / cells
-    samples_per_edge = int(np.clip(side_raw / 1.5, 6, 40))
+    n = int(np.clip(side_raw / 1.5, 6, 40))
     # Stay a cell away from the corners: the perpendicular there meets the other edge.
-    t = np.linspace(1.0 / cells, 1.0 - 1.0 / cells, samples_per_edge)
-    centre = ideal.mean(axis=0)
+    t = np.linspace(1.0 / cells, 1.0 - 1.0 / cells, n)
+    starts, ends = ideal, np.roll(ideal, -1, axis=0)
+    along_ideal = starts[:, None, :] + t[None, :, None] * (ends - starts)[:, None, :]
+    # Edge points in raw pixels (all four edges in one call), plus the tag centre.
+    mapped = _to_raw(camera, np.vstack([along_ideal.reshape(-1, 2), ideal.mean(axis=0)]))
+    if not np.all(np.isfinite(mapped)):
+        return None
+    along_raw = mapped[:-1].reshape(4, n, 2)
+    centre_raw = mapped[-1]
+    tangent = np.asarray(np.gradient(along_raw, axis=1))
+    normal = np.stack([tangent[..., 1], -tangent[..., 0]], axis=-1)
+    normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
+    # Orient normals outward (black border inside, white quiet zone outside).
+    normal *= np.sign(np.sum(normal * (along_raw - centre_raw), axis=-1, keepdims=True))
+    half = max(_PROFILE_HALF_CELLS * cell_raw, 1.0)
+    offsets = np.linspace(-half, half, _PROFILE_STEPS)
+    pts = along_raw[..., None, :] + offsets[:, None] * normal[..., None, :]  # 4 x n x S x 2
+    flat = pts.reshape(-1, _PROFILE_STEPS, 2).astype(np.float32)
+    profile = np.asarray(cv2.remap(gray, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR,
+                                   borderMode=cv2.BORDER_REPLICATE), dtype=float)
+    edge = _step_positions(profile, offsets).reshape(4, n)
+    good = np.isfinite(edge)
+    if np.any(np.count_nonzero(good, axis=1) < max(3, n // 3)):
+        return None
+    edge_raw = along_raw + np.where(good, edge, 0.0)[..., None] * normal
+    edge_ideal = _to_ideal(camera, edge_raw.reshape(-1, 2)).reshape(4, n, 2)
     lines = []
     for i in range(4):
-        a, b = ideal[i], ideal[(i + 1) % 4]
-        along_ideal = a + np.outer(t, b - a)
-        # Points on the edge in raw pixels; the local raw normal from neighbours.
-        along_raw = _to_raw(camera, along_ideal)
-        if not np.all(np.isfinite(along_raw)):
-            return None
-        tangent = np.gradient(along_raw, axis=0)
-        normal = np.column_stack([tangent[:, 1], -tangent[:, 0]])
-        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
-        # Orient normals outward (black inside, white quiet zone outside).
-        outward = along_raw - _to_raw(camera, centre[None, :])
-        normal *= np.sign(np.sum(normal * outward, axis=1, keepdims=True))
-        half = max(_PROFILE_HALF_CELLS * cell_raw, 1.0)
-        offsets = np.linspace(-half, half, _PROFILE_STEPS)
-        pts = along_raw[:, None, :] + offsets[None, :, None] * normal[:, None, :]
-        xs = pts[..., 0].astype(np.float32)
-        ys = pts[..., 1].astype(np.float32)
-        profile = np.asarray(cv2.remap(gray, xs, ys, cv2.INTER_LINEAR,
-                                       borderMode=cv2.BORDER_REPLICATE), dtype=float)
-        edge = _step_positions(profile, offsets)
-        good = np.isfinite(edge)
-        if np.count_nonzero(good) < max(3, samples_per_edge // 3):
-            return None
-        edge_raw = along_raw[good] + edge[good, None] * normal[good]
-        edge_ideal = _to_ideal(camera, edge_raw)
-        edge_ideal = edge_ideal[np.all(np.isfinite(edge_ideal), axis=1)]
-        line = _fit_line(edge_ideal)
+        keep = good[i] & np.all(np.isfinite(edge_ideal[i]), axis=1)
+        line = _fit_line(edge_ideal[i][keep])
         if line is None:
             return None
         lines.append(line)
@@ -146,28 +149,22 @@ def _refine_once(gray: Image, corners: Corners, camera: CameraModel, cells: int
 
 def _step_positions(profile: FloatArray, offsets: FloatArray) -> FloatArray:
     """Return the sub-pixel offset of the dark-to-bright step in each profile row (NaN if
-    the row has no clear step)."""
+    the row has no single clear step)."""
     n = profile.shape[1]
     third = max(n // 3, 1)
     dark = profile[:, :third].mean(axis=1)
     bright = profile[:, -third:].mean(axis=1)
-    contrast = bright - dark
     mid = 0.5 * (dark + bright)
     above = profile > mid[:, None]
-    out = np.full(profile.shape[0], np.nan)
-    for row in range(profile.shape[0]):
-        if contrast[row] < 10.0:
-            continue
-        # The last dark-side sample before the first bright one: linear interpolation
-        # of the mid-level crossing.
-        idx = np.nonzero(above[row])[0]
-        if idx.size == 0 or idx[0] == 0:
-            continue
-        j = int(idx[0])
-        # A clean step crosses once; more crossings mean noise or a neighbour edge.
-        if np.count_nonzero(np.diff(above[row].astype(int)) != 0) > 1:
-            continue
-        v0, v1 = profile[row, j - 1], profile[row, j]
-        frac = (mid[row] - v0) / (v1 - v0)
-        out[row] = offsets[j - 1] + frac * (offsets[j] - offsets[j - 1])
-    return out
+    # A clean step crosses the mid level once; more crossings mean noise or a neighbour.
+    crossings = np.count_nonzero(np.diff(above.astype(np.int8), axis=1), axis=1)
+    j = np.argmax(above, axis=1)
+    ok = (bright - dark >= 10.0) & (crossings == 1) & (j > 0) & above[:, -1]
+    j = np.clip(j, 1, n - 1)
+    rows = np.arange(profile.shape[0])
+    v0, v1 = profile[rows, j - 1], profile[rows, j]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = (mid - v0) / (v1 - v0)
+    # Linear interpolation of the mid-level crossing between the two samples.
+    position = offsets[j - 1] + frac * (offsets[1] - offsets[0])
+    return np.where(ok, position, np.nan)
