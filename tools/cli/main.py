@@ -13,6 +13,8 @@ from collections.abc import Sequence
 
 # name -> (module, one-line summary). Keep alphabetical.
 VERBS: dict[str, tuple[str, str]] = {
+    "evaluate": ("tools.cli.evaluate", "score a trajectory against truth: APE, RPE, evo's stats"),
+    "report": ("tools.cli.report", "HTML report comparing replay runs with ground truth"),
     "sim": ("tools.cli.sim", "simulate a pool run: camera, IMU, GPS, drone truth as a ROS bag"),
 }
 

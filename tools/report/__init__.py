@@ -5,7 +5,7 @@
 reads a TUM file or a bag topic for `berth evaluate`.
 """
 
-from tools.report.build import ScoredRun, build_report, score_run
+from tools.report.build import ScoredRun, build_report, score_run, score_runs, write_report
 from tools.report.errors import ReportError
 from tools.report.rundir import Health, RunDir, read_run_dir, write_run_dir
 from tools.report.screenshot import screenshot_html
@@ -20,6 +20,8 @@ __all__ = [
     "load_trajectory",
     "read_run_dir",
     "score_run",
+    "score_runs",
     "screenshot_html",
+    "write_report",
     "write_run_dir",
 ]

@@ -29,7 +29,8 @@ from tools.report.errors import ReportError
 from tools.report.figures import RunSeries, estimator_colour
 from tools.report.rundir import RunDir, read_run_dir
 
-__all__ = ["ScoredRun", "build_report", "max_yaw_rate_radps", "score_run"]
+__all__ = ["ScoredRun", "build_report", "max_yaw_rate_radps", "score_run", "score_runs",
+           "write_report"]
 
 METRICS_TOLERANCE_M = 1e-6
 """Largest accepted gap between metrics.json's APE RMSE and the recomputed one, m."""
@@ -154,28 +155,31 @@ def _png_data_uri(path: Path) -> str:
     return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
 
 
-def build_report(run_dirs: Sequence[str | Path], out_html: str | Path) -> Path:
-    """Write the comparison report for one or more replay output directories.
-
-    Args:
-        run_dirs: replay output directories (see `tools.report.rundir` for the format);
-            several runs or estimators appear side by side, in the order given.
-        out_html: the HTML file to write; the PNGs go beside it as `<stem>_<figure>.png`.
-
-    Returns:
-        The HTML path.
+def score_runs(run_dirs: Sequence[str | Path]) -> list[ScoredRun]:
+    """Read and re-score replay output directories, labels made unique.
 
     Raises:
         ReportError: if no directory is given or one cannot be read.
         TrajectoryError: if a trajectory file is malformed.
     """
-    from tools.report import figures
-
     if not run_dirs:
         raise ReportError("no run directories given")
+    return _unique_labels([score_run(read_run_dir(d), k) for k, d in enumerate(run_dirs)])
+
+
+def write_report(scored: Sequence[ScoredRun], out_html: str | Path) -> Path:
+    """Draw the figures and write the HTML page for already scored runs.
+
+    Args:
+        scored: the runs, in display order (see `score_runs`).
+        out_html: the HTML file; the PNGs go beside it as `<stem>_<figure>.png`.
+
+    Returns:
+        The HTML path.
+    """
+    from tools.report import figures
+
     out = Path(out_html)
-    scored = [score_run(read_run_dir(d), k) for k, d in enumerate(run_dirs)]
-    scored = _unique_labels(scored)
     world, world_notes = _load_world(scored)
     series = [s.series() for s in scored]
     stem = out.stem
@@ -199,6 +203,24 @@ def build_report(run_dirs: Sequence[str | Path], out_html: str | Path) -> Path:
     # The temp file behind the atomic write is private (0600); a report is for sharing.
     out.chmod(0o644)
     return out
+
+
+def build_report(run_dirs: Sequence[str | Path], out_html: str | Path) -> Path:
+    """Write the comparison report for one or more replay output directories.
+
+    Args:
+        run_dirs: replay output directories (see `tools.report.rundir` for the format);
+            several runs or estimators appear side by side, in the order given.
+        out_html: the HTML file to write; the PNGs go beside it as `<stem>_<figure>.png`.
+
+    Returns:
+        The HTML path.
+
+    Raises:
+        ReportError: if no directory is given or one cannot be read.
+        TrajectoryError: if a trajectory file is malformed.
+    """
+    return write_report(score_runs(run_dirs), out_html)
 
 
 def _unique_labels(runs: list[ScoredRun]) -> list[ScoredRun]:

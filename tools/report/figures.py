@@ -400,7 +400,7 @@ def evaluation_figure(run: RunSeries, world: WorldConfig | None = None) -> Figur
         timeline.plot(_seconds(run.ape.stamps_ns, run.t0_ns), run.ape.translation_m * 100.0,
                       color=run.colour, linewidth=0.9)
     _set_plan_limits(plan, world, [run.estimate] + ([run.truth] if run.truth else []))
-    plan.legend(loc="upper right", fontsize=7)
+    plan.legend(loc="lower right", fontsize=7)
     plan.set_title(run.label)
     timeline.set_xlabel("time since the start of the truth (s)")
     timeline.set_ylabel("APE translation (cm)")
