@@ -105,7 +105,7 @@ class FactorGraphEstimator:
         self._P = np.eye(6) * 0.01
         self._landmark_t_s: dict[int, float] = {}
         self._last_accept_ns: int | None = None
-        self._truth: deque[TruthPose] = deque(maxlen=200)
+        self._truth: deque[TruthPose] = deque()
         self._gps: deque[GpsFix] = deque(maxlen=50)
         self._fused_truth_ns: list[int] = []
         self._history = EstimatorHistory()
