@@ -19,9 +19,10 @@ on the straight extension of the final heading (see `Path.look_ahead`).
 The thesis says nothing about stopping at the dock, where F would still be 0.75/2 N and
 the boat, with only quadratic drag to slow it, coasts on for a metre. Berth's addition
 (`approach_slowdown_m`, 0 turns it off): over the last metres of path F becomes a speed
-regulator, u_ref = u_cruise * remaining / approach_slowdown_m with u_cruise = sqrt(F/D1)
-and F = D1 |u_ref| u_ref + k_speed (u_ref - u), clipped to +-F; "remaining" is the signed
-along-path distance to the end (negative once past it), so an overshoot is backed out.
+regulator: u_ref = max(u_creep, u_cruise * remaining / approach_slowdown_m) with
+u_cruise = sqrt(F/D1) while the end is ahead, u_ref = 0 once it is passed, and
+F = D1 |u_ref| u_ref + k_speed (u_ref - u), clipped to +-F ("remaining" is the signed
+along-path distance to the end).
 
 The forward-angle controller works in the body frame on the target (the path's last
 point): F = k_p d_x, T = k_psi atan2(d_y, d_x), (d_x, d_y) the target in base_link.
@@ -111,6 +112,7 @@ class PathFollowingController:
         approach_slowdown_m: length of the final speed-regulated approach, m (0: off).
         surge_drag_d1: D1 the approach regulator's feedforward assumes, N s^2/m^2.
         speed_gain: k_speed of the approach regulator, N s/m.
+        creep_speed_mps: the regulator's lowest speed before the end is reached, m/s.
     """
 
     k1: float = 0.5
@@ -122,7 +124,13 @@ class PathFollowingController:
     approach_slowdown_m: float = 0.5
     surge_drag_d1: float = 4.17
     speed_gain: float = 3.0
+    creep_speed_mps: float = 0.04
     name: str = "path-following"
+
+    @property
+    def gains(self) -> tuple[float, float, float]:
+        """(K1, K2, K3)."""
+        return self.k1, self.k2, self.k3
 
     def compute(self, state: PlanarState, path: Path) -> tuple[float, float]:
         """Return (F N, T N m) for the boat at `state` following `path`."""
@@ -134,7 +142,11 @@ class PathFollowingController:
         force = self.force_n / (self.force_offset_m + terms.distance_m)
         if self.approach_slowdown_m > 0 and terms.remaining_m < self.approach_slowdown_m:
             cruise_mps = math.sqrt(force / self.surge_drag_d1)
-            speed_ref = cruise_mps * terms.remaining_m / self.approach_slowdown_m
+            # Creep (not stop) until the end is passed so the heading terms can still
+            # remove a lateral offset; past the end, brake to a stop.
+            speed_ref = (max(self.creep_speed_mps,
+                             cruise_mps * terms.remaining_m / self.approach_slowdown_m)
+                         if terms.remaining_m > 0 else 0.0)
             # Feedforward holds u_ref against quadratic drag; feedback brakes the excess.
             wanted = (self.surge_drag_d1 * abs(speed_ref) * speed_ref
                       + self.speed_gain * (speed_ref - state.u_mps))
@@ -156,6 +168,11 @@ class ForwardAngleController:
     k_psi: float = 0.3
     max_force_n: float = 0.75
     name: str = "forward-angle"
+
+    @property
+    def gains(self) -> tuple[float, float]:
+        """(k_p, k_psi)."""
+        return self.k_p, self.k_psi
 
     def compute(self, state: PlanarState, path: Path) -> tuple[float, float]:
         """Return (F N, T N m) steering base_link to the path's last point."""

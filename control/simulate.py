@@ -228,7 +228,8 @@ def simulate_closed_loop(boat: BoatConfig, path: Path, controller: Controller,
         state_cg = step(state_cg, wrench, boat, dt_s, current_mps)
     data = rows[:count]
     columns = {name: np.ascontiguousarray(data[:, i]) for i, name in enumerate(_COLUMNS)}
-    return SimResult(**columns, path_length_m=path.length_m, docked=not math.isnan(docked_at), docked_at_s=docked_at)
+    return SimResult(**columns, path_length_m=path.length_m,
+                     docked=not math.isnan(docked_at), docked_at_s=docked_at)
 
 
 def compute_metrics(result: SimResult, on_path_only: bool = False) -> SimMetrics:

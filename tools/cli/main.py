@@ -13,7 +13,9 @@ from collections.abc import Sequence
 
 # name -> (module, one-line summary). Keep alphabetical.
 VERBS: dict[str, tuple[str, str]] = {
+    "dock-sim": ("tools.cli.dock_sim", "simulate docking: plan, follow, write TUM + metrics"),
     "evaluate": ("tools.cli.evaluate", "score a trajectory against truth: APE, RPE, evo's stats"),
+    "plan": ("tools.cli.plan", "plan a docking path (artificial potential field) from a start"),
     "report": ("tools.cli.report", "HTML report comparing replay runs with ground truth"),
     "sim": ("tools.cli.sim", "simulate a pool run: camera, IMU, GPS, drone truth as a ROS bag"),
 }
