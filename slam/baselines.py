@@ -34,9 +34,9 @@ from tags.types import (
 __all__ = ["EkfEstimator", "PnpEstimator", "ekf_predict", "ekf_update_pose", "skew"]
 
 _GRAVITY_MAP = np.array([0.0, 0.0, -GRAVITY_MPS2])
-# PnP pose noise the EKF assumes (thesis: 0.5-3 cm), m and rad.
-_PNP_SIGMA_M = 0.03
-_PNP_SIGMA_RAD = 0.03
+# PnP pose noise the EKF assumes (multi-tag PnP on synthetic 0.5 px corners: ~1 cm), m, rad.
+_PNP_SIGMA_M = 0.01
+_PNP_SIGMA_RAD = 0.01
 
 
 def skew(v: FloatArray) -> Mat3:
