@@ -10,6 +10,7 @@ any re-rendering of part of it give identical images.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 import math
 
 import cv2
@@ -29,6 +30,7 @@ __all__ = [
     "exposure_at",
     "make_tag_shadows",
     "motion_blur",
+    "optical_blur",
     "shadow_factor",
     "to_uint8",
 ]
@@ -39,9 +41,15 @@ F32Array = npt.NDArray[np.float32]
 # from the band's origin within the wall plane, m.
 _SHADOW_REACH_M = 1.0
 
-# 12-bit linear -> 8-bit display LUT (sRGB-like gamma 1/2.2), built once.
+# Linear values are quantized to 12 bits before the 8-bit tone curve (a sensor's ADC).
 _LUT_BITS = 12
-_TONE_LUT = np.round(255.0 * np.linspace(0.0, 1.0, 1 << _LUT_BITS) ** (1.0 / 2.2)).astype(np.uint8)
+
+
+@cache
+def _tone_lut(gamma: float) -> npt.NDArray[np.uint8]:
+    # 12-bit linear -> 8-bit encoded: v = 255 x^(1/gamma).
+    return np.round(255.0 * np.linspace(0.0, 1.0, 1 << _LUT_BITS) ** (1.0 / gamma)).astype(
+        np.uint8)
 
 
 @dataclass(frozen=True)
@@ -58,9 +66,12 @@ class PhotometricConfig:
         full_well_e: electrons collected at linear value 1.0 (sets the shot noise).
         read_noise_e: read noise, electrons RMS.
         vignetting: relative light loss at the edge of the lens field (cos^4-like).
+        optical_blur_px: standard deviation of the lens' point-spread function, px.
         shadow_fraction: fraction of tags with a soft shadow edge across them.
         shadow_depth: (min, max) fraction of light a shadow removes.
         shadow_penumbra_m: (min, max) width of the shadow's soft edge, m.
+        tone_gamma: the sensor's output gamma (2.2: sRGB-like, as a CSI camera's ISP
+            delivers; 1.0: linear). Gamma shifts blurred edges toward the bright side.
         jpeg_quality: quality the bag's CompressedImage frames are encoded with (0-100).
     """
 
@@ -72,9 +83,11 @@ class PhotometricConfig:
     full_well_e: float = 5000.0
     read_noise_e: float = 6.0
     vignetting: float = 0.35
+    optical_blur_px: float = 0.5
     shadow_fraction: float = 0.35
     shadow_depth: tuple[float, float] = (0.35, 0.65)
     shadow_penumbra_m: tuple[float, float] = (0.004, 0.025)
+    tone_gamma: float = 2.2
     jpeg_quality: int = 85
 
     def __post_init__(self) -> None:
@@ -82,6 +95,8 @@ class PhotometricConfig:
             raise ToolError("exposure time, full well and read noise must be non-negative")
         if not 0 <= self.jpeg_quality <= 100:
             raise ToolError(f"jpeg_quality must be in [0, 100], got {self.jpeg_quality}")
+        if self.tone_gamma <= 0:
+            raise ToolError(f"tone_gamma must be positive, got {self.tone_gamma}")
         if not 0.0 <= self.shadow_fraction <= 1.0:
             raise ToolError(f"shadow_fraction must be in [0, 1], got {self.shadow_fraction}")
 
@@ -92,7 +107,8 @@ class PhotometricConfig:
         Shot noise cannot vanish in electrons; a huge full well makes it negligible.
         """
         return cls(exposure_time_s=0.0, exposure_drift=0.0, exposure_step_rate_hz=0.0,
-                   full_well_e=1e12, read_noise_e=0.0, vignetting=0.0, shadow_fraction=0.0)
+                   full_well_e=1e12, read_noise_e=0.0, vignetting=0.0, optical_blur_px=0.0,
+                   shadow_fraction=0.0)
 
 
 @dataclass(frozen=True)
@@ -220,6 +236,17 @@ def shadow_factor(points_map: F32Array, normals_map: F32Array,
     return light
 
 
+def optical_blur(image: F32Array, sigma_px: float) -> F32Array:
+    """Blur by the lens' point-spread function, a Gaussian of `sigma_px` (0: none).
+
+    Symmetric, so it moves no edge in linear light; the tone curve applied afterwards
+    then shifts edges toward the bright side, as in a real camera.
+    """
+    if sigma_px <= 0:
+        return image
+    return np.asarray(cv2.GaussianBlur(image, (0, 0), sigma_px), dtype=np.float32)
+
+
 def motion_blur(image: F32Array, yaw_rate_radps: float, exposure_time_s: float,
                 focal_px: float) -> F32Array:
     """Blur horizontally by the image motion a yaw rate causes during the exposure.
@@ -272,11 +299,11 @@ def add_sensor_noise(image: F32Array, rng: np.random.Generator,
     return noise
 
 
-def to_uint8(image: F32Array) -> Image:
-    """Apply the sensor's tone curve (gamma 1/2.2) and quantize to 8 bits, clipping."""
+def to_uint8(image: F32Array, gamma: float = 2.2) -> Image:
+    """Apply the sensor's tone curve (x^(1/gamma)) and quantize to 8 bits, clipping."""
     scale = np.float32((1 << _LUT_BITS) - 1)
     index = np.clip(image * scale + 0.5, 0, scale).astype(np.uint16)
-    return _TONE_LUT[index]
+    return _tone_lut(float(gamma))[index]
 
 
 def encode_jpeg(image: Image, quality: int = 85) -> bytes:

@@ -35,6 +35,7 @@ from tools.sim.photometric import (
     exposure_at,
     make_tag_shadows,
     motion_blur,
+    optical_blur,
     to_uint8,
 )
 from tools.sim.rays import LensField, lens_field, pixel_grid, project_rays, unproject_pixels
@@ -46,7 +47,8 @@ __all__ = ["Renderer", "TagTruth", "main"]
 F32Array = npt.NDArray[np.float32]
 BoolArray = npt.NDArray[np.bool_]
 
-# Samples per side of a pixel on a tag edge (4x4 = 17 coverage levels).
+# Samples per side of a pixel on a tag edge (4x4, multi-jittered: 17 coverage levels
+# for any edge, 1/16 px steps for edges along the pixel grid).
 _SUPERSAMPLE = 4
 # Shadow rays start this far off the surface so they do not re-hit it, m.
 _SHADOW_BIAS_M = 2e-3
@@ -73,10 +75,13 @@ class TagTruth:
 
 
 def _subpixel_offsets(count: int) -> tuple[F32Array, F32Array]:
-    # count x count stratified offsets in (-0.5, 0.5) px: a box filter over the pixel.
-    offsets = (np.arange(count, dtype=np.float32) + 0.5) / count - 0.5
-    du, dv = np.meshgrid(offsets, offsets)
-    return du.reshape(-1), dv.reshape(-1)
+    # count x count multi-jittered offsets in (-0.5, 0.5) px (Chiu, Shirley, Wang 1994):
+    # stratified in the coarse grid, and every sample in its own one of count^2 columns
+    # and rows, so edges along the pixel grid resolve to 1/count^2 px, not 1/count.
+    i, j = np.meshgrid(np.arange(count), np.arange(count), indexing="ij")
+    du = (i + (j + 0.5) / count) / count - 0.5
+    dv = (j + (i + 0.5) / count) / count - 0.5
+    return du.reshape(-1).astype(np.float32), dv.reshape(-1).astype(np.float32)
 
 
 class Renderer:
@@ -284,7 +289,7 @@ class Renderer:
         """Render one camera frame.
 
         The sensor applies the seeded exposure schedule (drift and steps) times
-        `exposure`, the lens vignetting, motion blur from the yaw rate, shot and read
+        `exposure`, the lens vignetting and point-spread blur, motion blur from the yaw rate, shot and read
         noise (seeded by (seed, stamp_ns): re-rendering a frame gives the same pixels),
         and the tone curve. JPEG compression is left to `photometric.encode_jpeg`.
 
@@ -305,11 +310,12 @@ class Renderer:
         config = self.photometric
         image = self.radiance(T_map_base, stamp_ns)
         image *= np.float32(exposure * exposure_at(stamp_ns, config, self.seed))
+        image = optical_blur(image, config.optical_blur_px)
         image = motion_blur(image, yaw_rate_radps, config.exposure_time_s,
                             float(self.camera.K[0, 0]))
         rng = np.random.default_rng([self.seed, int(stamp_ns) & 0xFFFFFFFFFFFFFFFF])
         image = add_sensor_noise(image, rng, config)
-        return to_uint8(image)
+        return to_uint8(image, config.tone_gamma)
 
     # -- truth -----------------------------------------------------------------------
 
