@@ -22,7 +22,8 @@ from tags.family import family_size_cells, official_tag_image
 from tags.frames import tag_corners_in_tag_frame
 from tags.types import Corners, FloatArray, Image, Pose3
 
-__all__ = ["SyntheticTag", "random_tag_scene", "render_tags", "textured_background"]
+__all__ = ["SyntheticTag", "random_tag_scene", "render_checkerboard", "render_tags",
+           "textured_background"]
 
 
 @dataclass(frozen=True)
@@ -104,39 +105,14 @@ def render_tags(
     image = np.array(background, dtype=np.float64, copy=True)
     truth: dict[int, Corners] = {}
     w, h = camera.size
-    offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
     for tag in tags:
         cells_black = family_size_cells(family)
         tag_image = official_tag_image(tag.tag_id, family).astype(np.float64)
-        cells_total = tag_image.shape[0]
         cell_m = tag.size_m / cells_black
-        half_total = 0.5 * cells_total * cell_m
-        box = _outline_bbox(camera, tag.T_cam_tag, half_total)
-        if box is None:
-            continue
-        x0, y0, x1, y1 = box
-        us, vs = np.meshgrid(np.arange(x0, x1, dtype=float), np.arange(y0, y1, dtype=float))
-        ou, ov = np.meshgrid(offsets, offsets)
-        u = (us[..., None] + ou.ravel()).ravel()
-        v = (vs[..., None] + ov.ravel()).ravel()
-        rays = camera.unproject(np.column_stack([u, v]))
-        R = np.asarray(tag.T_cam_tag.rotation().matrix())
-        t = np.asarray(tag.T_cam_tag.translation())
-        normal = R[:, 2]
-        denom = rays @ normal
-        with np.errstate(divide="ignore", invalid="ignore"):
-            depth = (normal @ t) / denom
-        hit = np.isfinite(depth) & (depth > 0)
-        local = (rays * depth[:, None] - t) @ R
+        half_total = 0.5 * tag_image.shape[0] * cell_m
         # Tag x right, y up; image columns right, rows down, origin at the top-left.
-        col = np.floor((local[:, 0] + half_total) / cell_m)
-        row = np.floor((half_total - local[:, 1]) / cell_m)
-        inside = hit & (col >= 0) & (col < cells_total) & (row >= 0) & (row < cells_total)
-        n_sub = supersample * supersample
-        patch = image[y0:y1, x0:x1]
-        values = np.repeat(patch.reshape(-1), n_sub)
-        values[inside] = tag_image[row[inside].astype(int), col[inside].astype(int)]
-        image[y0:y1, x0:x1] = values.reshape(-1, n_sub).mean(axis=1).reshape(patch.shape)
+        _render_plane(image, camera, tag.T_cam_tag, tag_image, cell_m,
+                      (-half_total, half_total), False, supersample)
         corners = camera.project(_corners_cam(tag))
         if np.all(np.isfinite(corners)) and np.all(corners >= 0) and np.all(
                 corners[:, 0] <= w - 1) and np.all(corners[:, 1] <= h - 1):
@@ -222,3 +198,95 @@ def _rot_axis(axis: FloatArray, angle_rad: float) -> FloatArray:
     K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
     # Rodrigues: R = I + sin(t) K + (1 - cos(t)) K^2
     return np.asarray(np.eye(3) + np.sin(angle_rad) * K + (1 - np.cos(angle_rad)) * K @ K)
+
+
+def _render_plane(
+    canvas: npt.NDArray[np.float64], camera: CameraModel, T_cam_plane: Pose3,
+    texture: npt.NDArray[np.float64], cell_m: float, origin_m: tuple[float, float],
+    rows_along_y: bool, supersample: int,
+) -> None:
+    """Trace the pixels around a planar texture and paint it into `canvas` in place.
+
+    Texture cell (row, col) covers plane x in origin_x + [col, col + 1) * cell_m and y in
+    origin_y -/+ [row, row + 1) * cell_m (+ when `rows_along_y`, else - : y up).
+    """
+    rows, cols = texture.shape
+    corners = np.array([[0.0, 0.0], [cols, 0.0], [cols, rows], [0.0, rows]]) * cell_m
+    sign = 1.0 if rows_along_y else -1.0
+    outline = np.column_stack([origin_m[0] + corners[:, 0], origin_m[1] + sign * corners[:, 1]])
+    box = _plane_bbox(camera, T_cam_plane, outline)
+    if box is None:
+        return
+    x0, y0, x1, y1 = box
+    offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
+    us, vs = np.meshgrid(np.arange(x0, x1, dtype=float), np.arange(y0, y1, dtype=float))
+    ou, ov = np.meshgrid(offsets, offsets)
+    u = (us[..., None] + ou.ravel()).ravel()
+    v = (vs[..., None] + ov.ravel()).ravel()
+    rays = camera.unproject(np.column_stack([u, v]))
+    R = np.asarray(T_cam_plane.rotation().matrix())
+    t = np.asarray(T_cam_plane.translation())
+    normal = R[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # Ray-plane intersection: depth s with n . (s d - t) = 0.
+        depth = (normal @ t) / (rays @ normal)
+    hit = np.isfinite(depth) & (depth > 0)
+    local = (rays * np.where(hit, depth, 0.0)[:, None] - t) @ R
+    col = np.floor((local[:, 0] - origin_m[0]) / cell_m)
+    row = np.floor(sign * (local[:, 1] - origin_m[1]) / cell_m)
+    inside = hit & (col >= 0) & (col < cols) & (row >= 0) & (row < rows)
+    n_sub = supersample * supersample
+    patch = canvas[y0:y1, x0:x1]
+    values = np.repeat(patch.reshape(-1), n_sub)
+    values[inside] = texture[row[inside].astype(int), col[inside].astype(int)]
+    canvas[y0:y1, x0:x1] = values.reshape(-1, n_sub).mean(axis=1).reshape(patch.shape)
+
+
+def _plane_bbox(
+    camera: CameraModel, T_cam_plane: Pose3, outline_xy_m: FloatArray
+) -> tuple[int, int, int, int] | None:
+    # Sample the outline densely: fisheye-curved edges bulge past the corners.
+    s = np.linspace(0.0, 1.0, 25)[:, None]
+    ring = np.concatenate([outline_xy_m[i] + s * (outline_xy_m[(i + 1) % 4] - outline_xy_m[i])
+                           for i in range(4)])
+    R = np.asarray(T_cam_plane.rotation().matrix())
+    t = np.asarray(T_cam_plane.translation())
+    px = camera.project(np.column_stack([ring, np.zeros(len(ring))]) @ R.T + t)
+    if not np.all(np.isfinite(px)):
+        return None
+    w, h = camera.size
+    x0, y0 = np.floor(px.min(axis=0)).astype(int) - 2
+    x1, y1 = np.ceil(px.max(axis=0)).astype(int) + 3
+    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return int(x0), int(y0), int(x1), int(y1)
+
+
+def render_checkerboard(
+    camera: CameraModel, T_cam_board: Pose3, cols: int, rows: int, square_m: float,
+    background: npt.NDArray[np.float64], supersample: int = 3, noise_std: float = 0.0,
+    rng: np.random.Generator | None = None,
+) -> tuple[Image, FloatArray]:
+    """Render a checkerboard (with a one-square white margin) through the lens.
+
+    The board frame is OpenCV's: inner corner (i, j) at (i * square, j * square, 0),
+    i along the `cols` inner corners, j along the `rows`.
+
+    Returns:
+        (mono uint8 image, the inner corners' true pixels, (cols * rows) x 2, row-major).
+    """
+    texture = np.full((rows + 3, cols + 3), 255.0)
+    r, c = np.mgrid[1:rows + 2, 1:cols + 2]
+    texture[1:rows + 2, 1:cols + 2] = np.where((r + c) % 2 == 0, 0.0, 255.0)
+    image = np.array(background, dtype=np.float64, copy=True)
+    _render_plane(image, camera, T_cam_board, texture, square_m,
+                  (-2.0 * square_m, -2.0 * square_m), True, supersample)
+    grid = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * square_m
+    R = np.asarray(T_cam_board.rotation().matrix())
+    t = np.asarray(T_cam_board.translation())
+    truth = camera.project(np.column_stack([grid, np.zeros(len(grid))]) @ R.T + t)
+    if noise_std > 0:
+        generator = rng if rng is not None else np.random.default_rng(0)
+        image = image + generator.normal(0.0, noise_std, image.shape)
+    return np.clip(np.rint(image), 0, 255).astype(np.uint8), truth
