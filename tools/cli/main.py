@@ -13,6 +13,9 @@ from collections.abc import Sequence
 
 # name -> (module, one-line summary). Keep alphabetical.
 VERBS: dict[str, tuple[str, str]] = {
+    "bench": ("tools.cli.bench", "run a benchmark and print JSON: `berth bench tags`"),
+    "calibrate": ("tools.cli.calibrate", "fit camera intrinsics from checkerboard images"),
+    "detect": ("tools.cli.detect", "find AprilTags in images or a bag; poses, JSON, drawings"),
     "dock-sim": ("tools.cli.dock_sim", "simulate docking: plan, follow, write TUM + metrics"),
     "evaluate": ("tools.cli.evaluate", "score a trajectory against truth: APE, RPE, evo's stats"),
     "plan": ("tools.cli.plan", "plan a docking path (artificial potential field) from a start"),

@@ -180,6 +180,29 @@ class SimConfig:
             "current_max_mps": self.current_max_mps, "start_stamp_ns": self.start_stamp_ns,
         }
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SimConfig:
+        """Rebuild a config from `to_dict` output (sim.json's "config"), to regenerate a run.
+
+        Raises:
+            ToolError: if a field is missing or invalid.
+        """
+        try:
+            return cls(
+                scenario=Scenario(data["scenario"]), seed=int(data["seed"]),
+                duration_s=float(data["duration_s"]), fps=float(data["fps"]),
+                resolution=(int(data["resolution"][0]), int(data["resolution"][1])),
+                alvar=bool(data["alvar"]), images=bool(data["images"]),
+                bag_format=BagFormat(data["format"]), overhead=bool(data["overhead"]),
+                gains=tuple(data["gains"]) if data.get("gains") else None,
+                start_xy_heading=tuple(data["start"]) if data.get("start") else None,
+                jpeg_quality=int(data["jpeg_quality"]),
+                controller_rate_hz=float(data["controller_rate_hz"]),
+                current_max_mps=float(data["current_max_mps"]),
+                start_stamp_ns=int(data["start_stamp_ns"]))
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise ToolError(f"not a sim config: {exc}") from exc
+
 
 @dataclass(frozen=True)
 class SimSummary:
