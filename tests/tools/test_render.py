@@ -1,0 +1,191 @@
+"""The simulated bow camera agrees with berth's conventions: lens, frames, pixels, truth."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from planning.world import WorldConfig, load_world
+from tags.camera import CameraModel
+from tags.camera_yaml import load_camera_info
+from tags.family import aruco_dictionary, to_official_corners
+from tags.frames import pose2d_to_pose3
+from tags.pose import observe_tag, solve_multi_tag_pnp
+from tags.refine import refine_corners_on_edges
+from tags.rig import RigConfig, load_rig
+from tags.types import TagObservation
+from tools.errors import ToolError
+from tools.sim.photometric import PhotometricConfig, decode_jpeg, encode_jpeg
+from tools.sim.rays import lens_field, pixel_grid, project_rays, unproject_pixels
+from tools.sim.render import Renderer
+from tools.sim.shading import LightingConfig
+
+DATASET = "datasets/pool"
+
+# Poses (x, y, heading) from which several tags closer than 2 m are in view.
+POSES = [(1.0, 0.1, math.pi + 0.1), (0.8, -0.6, math.pi - 0.35), (1.1, 1.5, 0.5 * math.pi)]
+
+
+@pytest.fixture(scope="module")
+def world() -> WorldConfig:
+    return load_world(f"{DATASET}/world.yaml")
+
+
+@pytest.fixture(scope="module")
+def camera() -> CameraModel:
+    return CameraModel(load_camera_info(f"{DATASET}/camera.yaml"))
+
+
+@pytest.fixture(scope="module")
+def rig() -> RigConfig:
+    return load_rig(f"{DATASET}/boat.yaml")
+
+
+@pytest.fixture(scope="module")
+def realistic(world: WorldConfig, camera: CameraModel, rig: RigConfig) -> Renderer:
+    return Renderer(world, camera, rig.T_base_cam, seed=3)
+
+
+@pytest.fixture(scope="module")
+def clean(world: WorldConfig, camera: CameraModel, rig: RigConfig) -> Renderer:
+    # No noise, blur, shadows or gradient, and a linear tone curve: what is left of a
+    # corner error is geometry.
+    photometric = PhotometricConfig(
+        exposure_time_s=0.0, exposure_drift=0.0, exposure_step_rate_hz=0.0, full_well_e=1e12,
+        read_noise_e=0.0, vignetting=0.0, optical_blur_px=0.0, shadow_fraction=0.0,
+        tone_gamma=1.0)
+    return Renderer(world, camera, rig.T_base_cam, seed=3, photometric=photometric,
+                    lighting=LightingConfig(gradient_per_m=0.0))
+
+
+def _detect(image: np.ndarray) -> dict[int, np.ndarray]:
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    params.cornerRefinementWinSize = 3
+    params.cornerRefinementMinAccuracy = 0.01
+    detector = cv2.aruco.ArucoDetector(aruco_dictionary("tag36h11"), params)
+    corners, ids, _ = detector.detectMarkers(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
+    if ids is None:
+        return {}
+    return {int(i): to_official_corners(c.reshape(4, 2)) for c, i in zip(corners, ids.ravel())}
+
+
+def test_pixel_rays_round_trip_through_the_lens_beyond_90_degrees(camera: CameraModel) -> None:
+    field = lens_field(camera, math.radians(100.0))
+    pixels = pixel_grid(*camera.size).reshape(-1, 2)[::97].astype(np.float64)
+    pixels = np.vstack([pixels, [[0.0, 0.0], [1279.0, 719.0], [639.5, 359.5]]])
+    rays, valid = unproject_pixels(camera, pixels, field)
+    assert np.any(rays[valid, 2] < 0.0), "the image corners lie beyond 90 deg off-axis"
+    np.testing.assert_allclose(np.linalg.norm(rays, axis=1), 1.0, atol=1e-12)
+    back = project_rays(camera, rays[valid])
+    np.testing.assert_allclose(back, pixels[valid], atol=1e-6)
+
+
+def test_pixel_rays_agree_with_the_camera_model_in_front_of_the_lens(
+        camera: CameraModel) -> None:
+    field = lens_field(camera, math.radians(80.0))
+    pixels = pixel_grid(*camera.size).reshape(-1, 2)[::131].astype(np.float64)
+    rays, valid = unproject_pixels(camera, pixels, field)
+    np.testing.assert_allclose(camera.project(rays[valid]), pixels[valid], atol=1e-6)
+    np.testing.assert_allclose(project_rays(camera, rays[valid]),
+                               camera.project(rays[valid]), atol=1e-6)
+
+
+def test_pixels_beyond_the_lens_field_are_black(realistic: Renderer) -> None:
+    image = realistic.render(pose2d_to_pose3(1.0, 0.0, math.pi), 0)
+    assert image.shape == (720, 1280, 3) and image.dtype == np.uint8
+    # Only read noise is left there (amplified by the tone curve near black).
+    for v, u in ((0, 0), (0, 1260), (700, 0), (700, 1260)):
+        assert image[v: v + 20, u: u + 20].mean() < 12, "corners are outside the 160 deg field"
+    assert image[360, 640].max() > 20
+
+
+def test_pnp_on_detected_rendered_tags_recovers_the_true_camera_pose(
+        realistic: Renderer, world: WorldConfig, camera: CameraModel, rig: RigConfig) -> None:
+    errors_m = []
+    for i, (x, y, heading) in enumerate(POSES):
+        T_map_base = pose2d_to_pose3(x, y, heading)
+        # What an estimator sees: noise, blur, shadows, exposure, and the bag's JPEG.
+        image = decode_jpeg(encode_jpeg(realistic.render(T_map_base, i * 66_666_667, 0.2), 85))
+        truth = {t.tag_id: t for t in realistic.visible_tags(T_map_base)}
+        observations: list[TagObservation] = []
+        for tag_id, corners in _detect(image).items():
+            if tag_id in truth and truth[tag_id].distance_m < 2.0:
+                observation = observe_tag(0, tag_id, corners, world.tags.tags[tag_id].size_m,
+                                          camera)
+                if observation is not None:
+                    observations.append(observation)
+        assert len(observations) >= 2, f"pose {i}: too few tags detected"
+        solved = solve_multi_tag_pnp(observations, world.tags, camera)
+        assert solved is not None
+        T_map_cam = T_map_base.compose(rig.T_base_cam)
+        errors_m.append(float(np.linalg.norm(solved[0].translation() - T_map_cam.translation())))
+        rotation_deg = math.degrees(np.linalg.norm(
+            T_map_cam.rotation().localCoordinates(solved[0].rotation())))
+        assert rotation_deg < 1.0
+    assert max(errors_m) < 0.02
+    assert float(np.median(errors_m)) < 0.01
+
+
+def test_true_corner_pixels_match_detected_corners_without_a_half_pixel_offset(
+        clean: Renderer, camera: CameraModel) -> None:
+    offsets = []
+    for i, (x, y, heading) in enumerate(POSES):
+        T_map_base = pose2d_to_pose3(x, y, heading)
+        image = clean.render(T_map_base, i)
+        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        truth = {t.tag_id: t for t in clean.visible_tags(T_map_base)}
+        for tag_id, corners in _detect(image).items():
+            if tag_id in truth and truth[tag_id].distance_m < 2.0:
+                # Edge fits (the tags package's refinement) rather than OpenCV's corner
+                # windows, which drift by a pixel on small tags.
+                refined = refine_corners_on_edges(gray, corners, camera)
+                if refined is not None:
+                    offsets.append(refined - truth[tag_id].corners_px)
+    assert len(offsets) >= 5
+    diff = np.concatenate(offsets)
+    assert float(np.max(np.linalg.norm(diff, axis=1))) < 0.5
+    # A convention slip (pixel centre vs corner) would show as a common 0.5 px shift.
+    assert np.all(np.abs(diff.mean(axis=0)) < 0.1)
+
+
+def test_a_tag_behind_the_dock_is_not_in_the_visible_set(
+        realistic: Renderer, camera: CameraModel, rig: RigConfig) -> None:
+    # Tag 3 faces -y from the inside of the +y finger; from out in the pool on the -y
+    # side the -y dock block stands between it and the camera.
+    T_map_base = pose2d_to_pose3(0.3, -2.0, math.radians(110.0))
+    spec = realistic.world.tags.tags[3]
+    T_cam_map = T_map_base.compose(rig.T_base_cam).inverse()
+    corners_cam = np.array([T_cam_map.transformFrom(p) for p in spec.corners_map()])
+    pixels = project_rays(camera, corners_cam)
+    width, height = camera.size
+    assert np.all(corners_cam[:, 2] > 0)
+    assert np.all((pixels >= 0) & (pixels <= [width - 1, height - 1])), "tag 3 is in the image"
+    to_camera = np.asarray(T_map_base.compose(rig.T_base_cam).translation()) - np.asarray(
+        spec.T_map_tag.translation())
+    assert np.asarray(spec.T_map_tag.rotation().matrix())[:, 2] @ to_camera > 0, "and faces it"
+    visible = {t.tag_id for t in realistic.visible_tags(T_map_base)}
+    assert 3 not in visible
+    assert visible, "other tags are still seen from there"
+
+
+def test_frames_are_deterministic_per_seed_and_independent_of_render_order(
+        world: WorldConfig, camera: CameraModel, rig: RigConfig) -> None:
+    small = camera.scaled(320, 180)
+    T_map_base = pose2d_to_pose3(1.0, 0.2, math.pi)
+    first = Renderer(world, small, rig.T_base_cam, seed=11)
+    second = Renderer(world, small, rig.T_base_cam, seed=11)
+    other = Renderer(world, small, rig.T_base_cam, seed=12)
+    frame_a = first.render(T_map_base, 5_000_000_000, 0.5)
+    second.render(T_map_base, 1_000_000_000)  # an earlier frame first must not matter
+    assert np.array_equal(frame_a, second.render(T_map_base, 5_000_000_000, 0.5))
+    assert not np.array_equal(frame_a, other.render(T_map_base, 5_000_000_000, 0.5))
+    assert not np.array_equal(frame_a, first.render(T_map_base, 5_066_666_667, 0.5))
+
+
+def test_renderer_rejects_a_non_positive_exposure(realistic: Renderer) -> None:
+    with pytest.raises(ToolError):
+        realistic.render(pose2d_to_pose3(1.0, 0.0, math.pi), 0, exposure=0.0)
