@@ -108,6 +108,7 @@ class FactorGraphEstimator:
         self._truth: deque[TruthPose] = deque()
         self._gps: deque[GpsFix] = deque(maxlen=50)
         self._fused_truth_ns: list[int] = []
+        self._last_segment = -1
         self._history = EstimatorHistory()
         self._online_ns: list[int] = []
         self._online_poses: list[Pose3] = []
@@ -150,6 +151,24 @@ class FactorGraphEstimator:
     def fused_truth_stamps_ns(self) -> list[int]:
         """Keyframe stamps at which a truth prior was fused (score the others)."""
         return list(self._fused_truth_ns)
+
+    @property
+    def fused_truth_intervals_ns(self) -> list[tuple[int, int]]:
+        """Closed [first, last] stamp intervals of fused truth, one per fused segment.
+
+        Pass them to `slam.metrics.held_out_mask` to score only the held-out poses.
+        """
+        intervals: list[tuple[int, int]] = []
+        segment_s = self._config.truth_fusion_segments_s
+        for stamp in self._fused_truth_ns:
+            segment = -1 if segment_s is None or self._t0_ns is None else \
+                int((stamp - self._t0_ns) * 1e-9 // segment_s)
+            if intervals and (segment_s is None or self._last_segment == segment):
+                intervals[-1] = (intervals[-1][0], stamp)
+            else:
+                intervals.append((stamp, stamp))
+            self._last_segment = segment
+        return intervals
 
     # ---- camera frames ------------------------------------------------------------------
 

@@ -57,17 +57,11 @@ class RunErrors:
         """Heading RMSE, deg."""
         return float(np.sqrt(np.mean(self.heading_deg**2)))
 
-    def max_window_mean_m(self, window_s: float = 1.0) -> float:
-        """Largest mean position error over any window of `window_s`, m."""
-        t = self.stamps_ns * 1e-9
-        best = 0.0
-        j = 0
-        csum = np.concatenate([[0.0], np.cumsum(self.translation_m)])
-        for i in range(len(t)):
-            while t[i] - t[j] > window_s:
-                j += 1
-            best = max(best, (csum[i + 1] - csum[j]) / (i + 1 - j))
-        return float(best)
+    def max_window_rms_m(self, window_s: float = 1.0) -> float:
+        """Largest RMS position error over any window of `window_s` (slam.metrics), m."""
+        from slam.metrics import max_window_rms
+
+        return max_window_rms(self.stamps_ns.astype(np.int64), self.translation_m, window_s)
 
 
 def score_against_truth(trajectory: Trajectory, run: SyntheticRun,
