@@ -18,7 +18,9 @@ VERBS: dict[str, tuple[str, str]] = {
     "detect": ("tools.cli.detect", "find AprilTags in images or a bag; poses, JSON, drawings"),
     "dock-sim": ("tools.cli.dock_sim", "simulate docking: plan, follow, write TUM + metrics"),
     "evaluate": ("tools.cli.evaluate", "score a trajectory against truth: APE, RPE, evo's stats"),
+    "map": ("tools.cli.map", "survey tag poses from a recording, anchored by known tags"),
     "plan": ("tools.cli.plan", "plan a docking path (artificial potential field) from a start"),
+    "replay": ("tools.cli.replay", "replay bags through detection and an estimator; score"),
     "report": ("tools.cli.report", "HTML report comparing replay runs with ground truth"),
     "sim": ("tools.cli.sim", "simulate a pool run: camera, IMU, GPS, drone truth as a ROS bag"),
 }
