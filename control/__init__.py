@@ -1,1 +1,21 @@
-"""control"""
+"""control: the boat's 3-DOF model, motors, docking controllers and closed-loop simulation.
+
+Modules:
+    boat         BoatConfig / MotorModel from boat.yaml
+    dynamics     the thesis's model in FLU (derivatives, RK4 step, allocation, cg <-> base)
+    motor        throttle <-> thrust (dead zone, right-motor asymmetry, battery sag)
+    state        PlanarState, the record controllers consume
+    controllers  path-following and forward-angle controllers, CONTROLLERS registry
+    simulate     simulate_closed_loop, SimResult, SimMetrics
+    docking      run_docking: plan + controller + simulation in one call
+"""
+
+from control.controllers import CONTROLLERS, Controller, make_controller
+from control.docking import DockingRun, run_docking
+from control.errors import ControlError
+from control.simulate import SimMetrics, SimResult, compute_metrics, simulate_closed_loop
+from control.state import PlanarState
+
+__all__ = ["CONTROLLERS", "ControlError", "Controller", "DockingRun", "PlanarState",
+           "SimMetrics", "SimResult", "compute_metrics", "make_controller", "run_docking",
+           "simulate_closed_loop"]
