@@ -13,11 +13,11 @@ Run `python -m tools.sim.ambiguity --frames 200` for the table.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 import json
 import math
 import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -106,7 +106,7 @@ def random_poses(world: WorldConfig, count: int, rng: np.random.Generator) -> li
         rng: randomness.
     """
     pool = world.pool
-    poses = []
+    poses: list[Pose3] = []
     while len(poses) < count:
         x = rng.uniform(max(pool.x_min_m, 0.0) + 0.25, pool.x_max_m - 0.25)
         y = rng.uniform(pool.y_min_m + 0.25, pool.y_max_m - 0.25)

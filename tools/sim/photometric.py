@@ -9,9 +9,9 @@ any re-rendering of part of it give identical images.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cache
-import math
 
 import cv2
 import numpy as np
@@ -149,11 +149,9 @@ def exposure_at(stamp_ns: int, config: PhotometricConfig, seed: int) -> float:
     rng = np.random.default_rng([seed, 0xE4])
     phase = float(rng.uniform(0.0, 2.0 * math.pi))
     # Two incommensurate sines so the wander does not look periodic.
-    stops = config.exposure_drift * (0.7 * math.sin(2 * math.pi * t_s / config.exposure_drift_period_s
-                                                    + phase)
-                                     + 0.3 * math.sin(2 * math.pi * t_s
-                                                      / (0.37 * config.exposure_drift_period_s)
-                                                      + 2.0 * phase))
+    cycle = 2.0 * math.pi * t_s / config.exposure_drift_period_s
+    stops = config.exposure_drift * (0.7 * math.sin(cycle + phase)
+                                     + 0.3 * math.sin(cycle / 0.37 + 2.0 * phase))
     if config.exposure_step_rate_hz > 0:
         # Steps form a Poisson process; each later partly decays back (auto exposure).
         clock = float(rng.exponential(1.0 / config.exposure_step_rate_hz))
@@ -161,7 +159,7 @@ def exposure_at(stamp_ns: int, config: PhotometricConfig, seed: int) -> float:
             size = float(rng.normal(0.0, config.exposure_step_stops))
             stops += size * math.exp(-(t_s - clock) / 8.0)
             clock += float(rng.exponential(1.0 / config.exposure_step_rate_hz))
-    return 2.0**stops
+    return float(2.0**stops)
 
 
 def make_tag_shadows(
@@ -263,7 +261,7 @@ def motion_blur(image: F32Array, yaw_rate_radps: float, exposure_time_s: float,
     length_px = abs(yaw_rate_radps) * exposure_time_s * focal_px
     if length_px < 0.25:
         return image
-    taps = int(math.ceil(length_px)) | 1  # odd, so the blur stays centred
+    taps = math.ceil(length_px) | 1  # odd, so the blur stays centred
     kernel = np.ones(taps, dtype=np.float32)
     # Trim both end taps so the kernel's total length is exactly length_px.
     end = 0.5 * (length_px - (taps - 2)) if taps > 1 else 1.0
@@ -291,9 +289,11 @@ def add_sensor_noise(image: F32Array, rng: np.random.Generator,
     variance += np.float32((config.read_noise_e / config.full_well_e) ** 2)
     # OpenCV's generator, seeded from `rng`, draws normals 3x faster than numpy's; seeding
     # it right before use keeps the frame a pure function of `rng`.
-    noise = np.empty(image.shape, dtype=np.float32)
+    flat = np.empty(image.size, dtype=np.float32)
     cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
-    cv2.randn(noise.reshape(noise.shape[0], -1), 0.0, 1.0)
+    # One row per image row: OpenCV treats a 3-channel array's scalar std per channel.
+    cv2.randn(flat.reshape(image.shape[0], -1), 0.0, 1.0)
+    noise = flat.reshape(image.shape)
     noise *= np.sqrt(variance)
     noise += image
     return noise
@@ -303,7 +303,7 @@ def to_uint8(image: F32Array, gamma: float = 2.2) -> Image:
     """Apply the sensor's tone curve (x^(1/gamma)) and quantize to 8 bits, clipping."""
     scale = np.float32((1 << _LUT_BITS) - 1)
     index = np.clip(image * scale + 0.5, 0, scale).astype(np.uint16)
-    return _tone_lut(float(gamma))[index]
+    return np.asarray(_tone_lut(float(gamma))[index], dtype=np.uint8)
 
 
 def encode_jpeg(image: Image, quality: int = 85) -> bytes:

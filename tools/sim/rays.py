@@ -46,13 +46,13 @@ class LensField:
 def _theta_d(theta: FloatArray, D: FloatArray) -> FloatArray:
     # Kannala-Brandt (OpenCV fisheye): theta_d = theta (1 + k1 t^2 + k2 t^4 + k3 t^6 + k4 t^8).
     t2 = theta * theta
-    return theta * (1.0 + t2 * (D[0] + t2 * (D[1] + t2 * (D[2] + t2 * D[3]))))
+    return np.asarray(theta * (1.0 + t2 * (D[0] + t2 * (D[1] + t2 * (D[2] + t2 * D[3])))))
 
 
 def _dtheta_d(theta: FloatArray, D: FloatArray) -> FloatArray:
     # d theta_d / d theta = 1 + 3 k1 t^2 + 5 k2 t^4 + 7 k3 t^6 + 9 k4 t^8.
     t2 = theta * theta
-    return 1.0 + t2 * (3 * D[0] + t2 * (5 * D[1] + t2 * (7 * D[2] + t2 * 9 * D[3])))
+    return np.asarray(1.0 + t2 * (3 * D[0] + t2 * (5 * D[1] + t2 * (7 * D[2] + t2 * 9 * D[3]))))
 
 
 def lens_field(camera: CameraModel, max_field_angle_rad: float) -> LensField:

@@ -12,12 +12,12 @@ Run `python -m tools.sim.render --bench` for frames/s at 1280x720 and 1920x1080.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
-from dataclasses import dataclass
 import json
 import math
 import sys
 import time
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import cv2
 import gtsam
@@ -289,9 +289,9 @@ class Renderer:
         """Render one camera frame.
 
         The sensor applies the seeded exposure schedule (drift and steps) times
-        `exposure`, the lens vignetting and point-spread blur, motion blur from the yaw rate, shot and read
-        noise (seeded by (seed, stamp_ns): re-rendering a frame gives the same pixels),
-        and the tone curve. JPEG compression is left to `photometric.encode_jpeg`.
+        `exposure`, the lens vignetting and point-spread blur, motion blur from the yaw
+        rate, shot and read noise (seeded by (seed, stamp_ns): re-rendering a frame gives
+        the same pixels), and the tone curve. JPEG compression is left to `photometric.encode_jpeg`.
 
         Args:
             T_map_base: boat pose at mid-exposure.

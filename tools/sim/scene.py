@@ -12,9 +12,10 @@ wall renders without z-fighting instead of needing a fudge offset.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from enum import IntEnum
-import os
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -92,7 +93,7 @@ class TagQuad:
     @property
     def half_extent_m(self) -> float:
         """Half the side of the printed square including its quiet zone, m."""
-        return 0.5 * self.cell_m * self.white_cells.shape[0]
+        return float(0.5 * self.cell_m * self.white_cells.shape[0])
 
 
 @dataclass(frozen=True)
@@ -220,6 +221,11 @@ class Hits:
     white: BoolArray
 
 
+def _tensor(array: Any) -> Any:
+    # Zero-copy hand-over to open3d (whose stubs type the constructor too narrowly).
+    return o3d.core.Tensor.from_numpy(np.ascontiguousarray(array))
+
+
 class RaycastScene:
     """The mesh loaded into open3d; casts batches of rays.
 
@@ -235,8 +241,7 @@ class RaycastScene:
         self._env = o3d.t.geometry.RaycastingScene()
         materials = [Material.NONE]
         for surface in mesh.surfaces:
-            self._env.add_triangles(o3d.core.Tensor(surface.vertices_map),
-                                    o3d.core.Tensor(surface.triangles))
+            self._env.add_triangles(_tensor(surface.vertices_map), _tensor(surface.triangles))
             materials.append(surface.material)
         # geometry id g -> material at index g + 1; open3d's invalid id maps to index 0.
         self._material_of = np.array(materials, dtype=np.uint8)
@@ -246,7 +251,7 @@ class RaycastScene:
             local = np.array([[-h, -h, 0.0, 1.0], [h, -h, 0.0, 1.0], [h, h, 0.0, 1.0],
                               [-h, h, 0.0, 1.0]])
             vertices, triangles = _quad((local @ quad.T_map_tag.T)[:, :3])
-            self._tags.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(triangles))
+            self._tags.add_triangles(_tensor(vertices), _tensor(triangles))
         if mesh.tags:
             self._R_map_tag = np.stack([q.T_map_tag[:3, :3] for q in mesh.tags]).astype(np.float32)
             self._t_map_tag = np.stack([q.T_map_tag[:3, 3] for q in mesh.tags]).astype(np.float32)
@@ -284,7 +289,7 @@ class RaycastScene:
         rays = np.empty((n, 6), dtype=np.float32)
         rays[:, :3] = origin
         rays[:, 3:] = directions.T
-        env = self._env.cast_rays(o3d.core.Tensor(rays), nthreads=self._nthreads)
+        env = self._env.cast_rays(_tensor(rays), nthreads=self._nthreads)
         t_env = env["t_hit"].numpy()
         # open3d marks a miss with the invalid id (2^32 - 1); +1 wraps it to index 0.
         geometry = env["geometry_ids"].numpy() + np.uint32(1)
@@ -305,7 +310,7 @@ class RaycastScene:
         rays = np.empty((directions.shape[0], 6), dtype=np.float32)
         rays[:, :3] = origins_map
         rays[:, 3:] = directions
-        result = self._env.test_occlusions(o3d.core.Tensor(rays), nthreads=self._nthreads)
+        result = self._env.test_occlusions(_tensor(rays), nthreads=self._nthreads)
         return np.asarray(result.numpy(), dtype=bool)
 
     def _cast_tags(self, rays: F32Array, candidates: npt.NDArray[np.int64] | None,
@@ -314,8 +319,7 @@ class RaycastScene:
         subset = rays if candidates is None else rays[candidates]
         if subset.shape[0] == 0:
             return
-        tag = self._tags.cast_rays(o3d.core.Tensor(np.ascontiguousarray(subset)),
-                                   nthreads=self._nthreads)
+        tag = self._tags.cast_rays(_tensor(subset), nthreads=self._nthreads)
         t_tag = tag["t_hit"].numpy()
         hit = np.nonzero(np.isfinite(t_tag))[0]
         if hit.size == 0:
@@ -347,4 +351,4 @@ class RaycastScene:
         row = np.floor((half - local_xy[:, 1]) / self._cell_m[ids]).astype(np.int64)
         np.clip(col, 0, cells - 1, out=col)
         np.clip(row, 0, cells - 1, out=row)
-        return self._bitmaps[ids, row, col]
+        return np.asarray(self._bitmaps[ids, row, col], dtype=bool)

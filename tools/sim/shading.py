@@ -6,8 +6,9 @@ about 1.0 at nominal exposure; the photometric module turns it into pixels.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
+from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -107,12 +108,12 @@ def _sample(textures: SurfaceTextures, a_m: F32Array, b_m: F32Array) -> F32Array
     mask = textures.noise.shape[0] - 1
     i = (a_m * np.float32(textures.texels_per_m)).astype(np.int32) & mask
     j = (b_m * np.float32(textures.texels_per_m)).astype(np.int32) & mask
-    return textures.noise[j, i]
+    return np.asarray(textures.noise[j, i], dtype=np.float32)
 
 
-def _sky_level(up: F32Array) -> F32Array:
+def _sky_level(up: npt.NDArray[np.floating[Any]]) -> F32Array:
     # Brighter toward the zenith; below the horizon (only seen in reflections) dimmer.
-    level = np.clip(up, -0.2, 1.0)
+    level: F32Array = np.clip(up, -0.2, 1.0).astype(np.float32, copy=False)
     level *= np.float32(0.45)
     level += np.float32(0.75)
     return level
