@@ -194,6 +194,8 @@ class TagDetector:
         self._detectors = [self._make_detector(w) for w in self.config.threshold_windows_px]
         self._views: list[PerspectiveView] | None = None
         self._frame_index = 0
+        # Tags whose edges could not be refined, kept in case no better view finds them.
+        self._unrefined: dict[int, TagCornerDetection] = {}
         self.stats: Counter[str] = Counter()
 
     def _make_detector(self, window_px: int) -> cv2.aruco.ArucoDetector:
@@ -289,24 +291,30 @@ class TagDetector:
         full = (T_map_cam_predicted is None or self.layout is None
                 or self._frame_index % self.config.full_frame_every_n == 0)
         self._frame_index += 1
-        candidates: list[_Candidate] = []
+        accepted: dict[int, TagCornerDetection] = {}
         if full:
             self.stats["full_frame_passes"] += 1
-            candidates += self._run(gray, (0, 0, w, h), "raw")
+            self._accept(gray, self._run(gray, (0, 0, w, h), "raw"), accepted)
             if self.config.rectified_views is RectifiedViews.FIXED:
                 for view in self.views:
-                    candidates += self._run_view(gray, view, (0, 0, *view.size))
+                    self._accept(gray, self._run_view(gray, view, (0, 0, *view.size)),
+                                 accepted)
         else:
             raw_boxes, view_boxes = self._predicted_boxes(T_map_cam_predicted)
             for box, expected in raw_boxes:
                 self.stats["roi_passes"] += 1
-                candidates += self._run(gray, box, "raw", expected)
-            found_ids = {c.tag_id for c in candidates}
-            # Rectify only for off-axis tags the raw frame did not give.
+                self._accept(gray, self._run(gray, box, "raw", expected), accepted)
+            # Rectify only for the off-axis tags the raw frame did not give.
             for view, box, tag_id in view_boxes:
-                if tag_id not in found_ids:
-                    candidates += self._run_view(gray, view, box)
-        return self._accept(gray, candidates)
+                if tag_id not in accepted:
+                    self._accept(gray, self._run_view(gray, view, box), accepted)
+        for tag_id, det in self._unrefined.items():
+            if tag_id not in accepted:
+                self.stats["accepted_unrefined"] += 1
+                accepted[tag_id] = det
+        self._unrefined = {}
+        self.stats["detections"] += len(accepted)
+        return [accepted[k] for k in sorted(accepted)]
 
     def _run(self, gray: Image, box: Box, source: str, expected: int | None = None
              ) -> list[_Candidate]:
@@ -347,12 +355,16 @@ class TagDetector:
                 found.append(_Candidate(cand.tag_id, raw, 0, float("nan"), view.name))
         return found
 
-    def _accept(self, gray: Image, candidates: list[_Candidate]) -> list[TagCornerDetection]:
-        best: dict[int, TagCornerDetection] = {}
+    def _accept(self, gray: Image, candidates: list[_Candidate],
+                accepted: dict[int, TagCornerDetection]) -> None:
+        """Refine and check candidates, adding the first good one per id to `accepted`.
+
+        Candidates come best source first (OpenCV-decoded, then berth-decoded quads);
+        a candidate whose edges cannot be refined gives way to the next candidate for its
+        id (or a rectified view) and is used, unrefined, only if none succeeds.
+        """
         for cand in candidates:
-            if cand.tag_id in best:
-                # Candidates come best source first (OpenCV-decoded on the raw frame,
-                # then berth-decoded, then rectified views): one refinement per tag.
+            if cand.tag_id in accepted:
                 self.stats["duplicates"] += 1
                 continue
             side_px = float(np.min(np.linalg.norm(
@@ -360,15 +372,17 @@ class TagDetector:
             if side_px < self.config.min_side_px:
                 self.stats["rejected_small"] += 1
                 continue
+            corners = cand.corners_px
+            refined_ok = True
             if self.config.edge_refinement:
-                refined = refine_corners_on_edges(gray, cand.corners_px, self.camera,
-                                                  self._cells)
+                refined = refine_corners_on_edges(gray, corners, self.camera, self._cells)
                 if refined is None:
                     self.stats["edge_refinement_failed"] += 1
+                    refined_ok = False
                 else:
-                    cand = _Candidate(cand.tag_id, refined, 0, float("nan"), cand.source)
+                    corners = refined
             if self._official:
-                hamming, margin = read_tag_bits(gray, cand.corners_px, self.config.family,
+                hamming, margin = read_tag_bits(gray, corners, self.config.family,
                                                 cand.tag_id)
                 if hamming > self.config.max_hamming:
                     self.stats["rejected_hamming"] += 1
@@ -378,15 +392,11 @@ class TagDetector:
                     continue
             else:
                 hamming, margin = 0, float("nan")
-            det = TagCornerDetection(cand.tag_id, cand.corners_px, self.config.family,
-                                     hamming, margin)
-            previous = best.get(cand.tag_id)
-            # The same tag seen twice (raw and a view, or overlapping ROIs): keep the
-            # clearer reading.
-            if previous is None or margin > previous.decision_margin:
-                best[cand.tag_id] = det
-        self.stats["detections"] += len(best)
-        return [best[k] for k in sorted(best)]
+            det = TagCornerDetection(cand.tag_id, corners, self.config.family, hamming, margin)
+            if refined_ok:
+                accepted[cand.tag_id] = det
+            else:
+                self._unrefined.setdefault(cand.tag_id, det)
 
     # ------------------------------------------------------------------- ROI
     def _predicted_boxes(
