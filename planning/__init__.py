@@ -4,6 +4,7 @@ Modules:
     world     WorldConfig from world.yaml; default_dataset_dir
     path      Path (arc length, curvature, closest point, look-ahead), CSV, straight/circle
     apf       the thesis's artificial potential field planner ("apf")
+    grid      least-cost grid search over the same field, no local minima ("grid")
     planners  Planner protocol, PLANNERS registry, plan_path
 """
 

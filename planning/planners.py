@@ -7,6 +7,7 @@ from typing import Protocol
 
 from planning.apf import ApfPlanner
 from planning.errors import PlanningError
+from planning.grid import GridPlanner
 from planning.path import Path
 from planning.world import WorldConfig
 
@@ -29,6 +30,7 @@ class Planner(Protocol):
 
 PLANNERS: dict[str, Callable[[WorldConfig], Planner]] = {
     "apf": ApfPlanner,
+    "grid": GridPlanner,
 }
 """Planner factories by name; each takes the world."""
 

@@ -138,3 +138,11 @@ def test_simulation_rejects_bad_durations(world: WorldConfig, boat: BoatConfig) 
     with pytest.raises(ControlError):
         simulate_closed_loop(boat, path, make_controller("forward-angle"), (1, 0, 0), 1.0,
                              controller_rate_hz=0.0)
+
+
+def test_grid_planner_lets_the_boat_dock_from_the_thesis_trap_start(world: WorldConfig,
+                                                                    boat: BoatConfig) -> None:
+    run = run_docking(world, boat, (0.0, 2.5, -math.pi / 2), planner="grid",
+                      duration_s=40.0, ideal_actuators=True)
+    assert run.metrics.docked
+    assert run.metrics.cross_track_max_m < 0.1
