@@ -7,7 +7,8 @@ path with the path's heading, using the thesis's simulation force law 0.75 / (1 
 Path error is the cross-track distance to the path while following it (until the boat
 first reaches the path's end; afterwards it is station keeping). Each gain set runs with
 ideal actuators (what the thesis's MATLAB model did: tau applied directly) and with
-berth's motor model (dead zone, right motor weaker, battery sag, +-1.5 N saturation).
+berth's motor model (dead zone, right motor weaker, battery sag, +-1.5 N saturation), and
+with the motor model and the controller held at the boat's 5 Hz localization rate.
 
 Table 5: straight 20 m path, ideal actuators, K2 = 2, K3 = 0.1, started 0.3 rad off the
 path heading; the oscillation frequency is the peak of the yaw-rate spectrum, and
@@ -62,6 +63,9 @@ class Table4Row:
     motors_rms_m: float
     motors_max_m: float
     motors_docked: bool
+    motors_5hz_rms_m: float
+    motors_5hz_max_m: float
+    motors_5hz_docked: bool
 
 
 def table4(world: WorldConfig, boat: BoatConfig, duration_s: float = 40.0) -> list[Table4Row]:
@@ -70,16 +74,15 @@ def table4(world: WorldConfig, boat: BoatConfig, duration_s: float = 40.0) -> li
     start = (*TABLE4_START, float(path.heading_rad[0]))
     rows = []
     for scenario, gains, thesis_rms, thesis_max in TABLE4_GAINS:
-        out: dict[bool, Any] = {}
-        for ideal in (True, False):
+        cells: list[float | bool] = []
+        # (ideal actuators, controller rate): MATLAB-like, motors, motors at the boat's 5 Hz.
+        for ideal, rate_hz in ((True, None), (False, None), (False, 5.0)):
             controller = make_controller("path-following", gains, simulation_force=True)
             result = simulate_closed_loop(boat, path, controller, start, duration_s,
-                                          ideal_actuators=ideal)
-            out[ideal] = compute_metrics(result, on_path_only=True)
-        rows.append(Table4Row(scenario, *gains, thesis_rms, thesis_max,
-                              out[True].cross_track_rmse_m, out[True].cross_track_max_m,
-                              out[True].docked, out[False].cross_track_rmse_m,
-                              out[False].cross_track_max_m, out[False].docked))
+                                          ideal_actuators=ideal, controller_rate_hz=rate_hz)
+            m = compute_metrics(result, on_path_only=True)
+            cells += [m.cross_track_rmse_m, m.cross_track_max_m, m.docked]
+        rows.append(Table4Row(scenario, *gains, thesis_rms, thesis_max, *cells))  # type: ignore[arg-type]
     return rows
 
 
@@ -129,11 +132,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps(report))
         return 0
     print(f"{'scenario':<14} {'K1,K2,K3':<13} {'thesis rms/max':>15} {'ideal rms/max':>15} "
-          f"{'motors rms/max':>15}")
+          f"{'motors rms/max':>15} {'motors 5Hz':>15}")
     for r in rows:
         print(f"{r.scenario:<14} {f'{r.k1:g},{r.k2:g},{r.k3:g}':<13} "
               f"{r.thesis_rms_m:>7.3f}/{r.thesis_max_m:<7.3f} {r.ideal_rms_m:>7.3f}/"
-              f"{r.ideal_max_m:<7.3f} {r.motors_rms_m:>7.3f}/{r.motors_max_m:<7.3f}")
+              f"{r.ideal_max_m:<7.3f} {r.motors_rms_m:>7.3f}/{r.motors_max_m:<7.3f} "
+              f"{r.motors_5hz_rms_m:>7.3f}/{r.motors_5hz_max_m:<7.3f}")
     if "table5" in report:
         t5 = report["table5"]
         for k1, ours, theirs in zip(t5["k1"], t5["omega_radps"], t5["thesis_omega_radps"]):
