@@ -81,19 +81,30 @@ _WORKER: dict[str, Any] = {}
 
 def _init_renderer(dataset_dir: str, info: CameraInfo, T_base_cam_matrix: FloatArray,
                    seed: int, quality: int) -> None:
-    """Build this process's renderer (each worker owns one; they share nothing)."""
-    from tools.sim.render import Renderer
+    """Build this process's renderer (each worker owns one; they share nothing).
 
-    world = load_world(Path(dataset_dir) / "world.yaml")
-    _WORKER["renderer"] = Renderer(world, CameraModel(info), gtsam.Pose3(T_base_cam_matrix),
-                                   seed)
+    A failure is kept and raised by the first render: an initializer that raises makes
+    multiprocessing respawn the worker forever.
+    """
+    _WORKER.clear()
     _WORKER["quality"] = quality
+    try:
+        from tools.sim.render import Renderer
+
+        world = load_world(Path(dataset_dir) / "world.yaml")
+        _WORKER["renderer"] = Renderer(world, CameraModel(info),
+                                       gtsam.Pose3(T_base_cam_matrix), seed)
+    except Exception as exc:  # re-raised, chained, in _render_jpeg
+        _WORKER["error"] = exc
 
 
 def _render_jpeg(job: tuple[FloatArray, int, float]) -> bytes:
     """Render and JPEG-encode one frame: (T_map_base 4x4, stamp_ns, yaw rate rad/s)."""
     from tools.sim.photometric import encode_jpeg
 
+    if "error" in _WORKER:
+        error = _WORKER["error"]
+        raise ToolError(f"the renderer could not be built: {error}") from error
     matrix, stamp_ns, yaw_rate = job
     image = _WORKER["renderer"].render(gtsam.Pose3(matrix), int(stamp_ns),
                                        yaw_rate_radps=float(yaw_rate))
