@@ -1,0 +1,455 @@
+"""`berth replay`: stream recorded runs through detection and estimators, score, write.
+
+Library function `replay(config) -> ReplayResult`; the CLI verb only builds the config.
+Outputs per estimator (DESIGN.md, "Stable outputs"): `estimate.tum`, `metrics.json`,
+`truth.tum` (the reference used), `health.csv` (one row per camera frame) and
+`estimate.mcap` (PoseWithCovarianceStamped, Odometry, /tf, Path and the tag detections,
+for Foxglove).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import resource
+import sys
+import time
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from planning.world import default_dataset_dir
+from slam import EstimatorConfig, Mode, RejectReason, RobustKernel, TagFactorKind, make_estimator
+from slam.alignment import Alignment
+from slam.metrics import evaluate
+from slam.trajectory import Trajectory, read_tum
+from tags.camera import CameraModel
+from tags.camera_yaml import load_camera_info
+from tags.layout import TagLayout, load_tag_layout
+from tags.rig import RigConfig, load_rig
+from tags.types import CameraInfo, FloatArray, ImageFrame, ImuSample, StateEstimate, TagDetections
+from tools.bags import BagSource, BagWriter, TopicKind, decode_image
+from tools.errors import ToolError
+from tools.replay.pipeline import FrameResult, LocalizationPipeline
+
+__all__ = ["DetectionSource", "EstimatorRun", "ReplayConfig", "ReplayResult", "replay"]
+
+class DetectionSource(enum.Enum):
+    """Where tag observations come from."""
+
+    AUTO = "auto"  # precomputed detections if the bag carries them, else images
+    IMAGES = "images"  # detect in the bag's images
+    PRECOMPUTED = "precomputed"  # apriltag_msgs / ar_track_alvar_msgs in the bag
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """What to replay and how.
+
+    Attributes:
+        bags: the recording(s), merged by time.
+        out_dir: output directory; with several estimators each gets `out_dir/NAME`.
+        estimators: names from `slam.ESTIMATORS` (the first steers ROI detection).
+        world, camera, boat: files; None looks beside the first bag, then datasets/pool
+            (the camera falls back to the bag's CameraInfo before datasets/pool).
+        mode: online (causal) or smoother (best full-run estimate).
+        tag_factor, robust_kernel: factor-graph settings.
+        use_imu: fuse the IMU (False: camera-only motion prior).
+        detections: where tag observations come from.
+        truth_tum: reference trajectory file; None uses `truth.tum` beside the bag, then
+            the bag's truth topic.
+        truth_topic: a PoseStamped/Odometry topic in the bag to score against.
+        topics: topic overrides per kind (image, imu, camera_info, tags, gps, truth).
+        alignment: alignment before scoring (none: the tags define the map).
+        fuse_truth_segments_s: fuse truth in alternating segments of this length and
+            score only the others (held-out scoring); None fuses no truth.
+        corner_offset_px: subtracted from precomputed apriltag_msgs corners.
+        max_duration_s: stop after this much bag time (None: whole bag).
+        write_mcap: write estimate.mcap.
+        progress: show a progress bar on stderr.
+    """
+
+    bags: tuple[Path, ...]
+    out_dir: Path | None = None
+    estimators: tuple[str, ...] = ("fg",)
+    world: Path | None = None
+    camera: Path | None = None
+    boat: Path | None = None
+    mode: Mode = Mode.ONLINE
+    tag_factor: TagFactorKind = TagFactorKind.CORNERS
+    robust_kernel: RobustKernel = RobustKernel.CAUCHY
+    use_imu: bool = True
+    detections: DetectionSource = DetectionSource.AUTO
+    truth_tum: Path | None = None
+    truth_topic: str | None = None
+    topics: Mapping[str, str] = field(default_factory=dict)
+    alignment: Alignment = Alignment.NONE
+    fuse_truth_segments_s: float | None = None
+    corner_offset_px: float = 0.5
+    max_duration_s: float | None = None
+    write_mcap: bool = True
+    progress: bool = True
+
+
+@dataclass
+class EstimatorRun:
+    """One estimator's results from a replay."""
+
+    name: str
+    trajectory: Trajectory
+    metrics: dict[str, Any]
+    out_dir: Path | None
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """All estimators' results, plus what was read."""
+
+    runs: tuple[EstimatorRun, ...]
+    counts: Mapping[str, int]
+    wall_s: float
+    duration_s: float
+
+
+def _beside_or_default(explicit: Path | None, bag: Path, name: str) -> Path:
+    if explicit is not None:
+        return explicit
+    beside = (bag if bag.is_dir() else bag.parent) / name
+    return beside if beside.exists() else default_dataset_dir() / name
+
+
+def _camera(config: ReplayConfig, source: BagSource) -> tuple[CameraModel, str]:
+    bag = config.bags[0]
+    if config.camera is not None:
+        return CameraModel(load_camera_info(config.camera)), str(config.camera)
+    info: CameraInfo | None = source.first_camera_info()
+    if info is not None:
+        return CameraModel(info), f"{bag}:{source.topic(TopicKind.CAMERA_INFO)}"
+    path = _beside_or_default(None, bag, "camera.yaml")
+    return CameraModel(load_camera_info(path)), str(path)
+
+
+def _truth(config: ReplayConfig, source: BagSource) -> tuple[Trajectory | None, str]:
+    if config.truth_tum is not None:
+        return read_tum(config.truth_tum), str(config.truth_tum)
+    bag = config.bags[0]
+    beside = (bag if bag.is_dir() else bag.parent) / "truth.tum"
+    if config.truth_topic is None and beside.exists():
+        return read_tum(beside), str(beside)
+    if source.topic(TopicKind.TRUTH) is None:
+        return None, ""
+    stamps: list[int] = []
+    poses = []
+    for item in source.records(only=(TopicKind.TRUTH,)):
+        stamps.append(item.stamp_ns)
+        poses.append(item.record.T_map_base)  # type: ignore[union-attr]
+    if not stamps:
+        return None, ""
+    return Trajectory.from_poses(stamps, poses), f"{bag}:{source.topic(TopicKind.TRUTH)}"
+
+
+def _fused_intervals(start_ns: int, end_ns: int, segment_s: float) -> list[tuple[int, int]]:
+    # Even segments are fused, odd ones held out: the estimator uses the same rule.
+    seg_ns = int(segment_s * 1e9)
+    return [(t, min(t + seg_ns, end_ns)) for t in range(start_ns, end_ns, 2 * seg_ns)]
+
+
+def _stats(values: Sequence[float]) -> dict[str, float]:
+    if not values:
+        return {"median": math.nan, "p99": math.nan, "max": math.nan}
+    arr = np.asarray(values, dtype=float)
+    return {"median": float(np.median(arr)), "p99": float(np.percentile(arr, 99)),
+            "max": float(np.max(arr))}
+
+
+class _Progress:
+    """A tqdm bar over bag seconds, with the realtime factor; silent when disabled."""
+
+    def __init__(self, enabled: bool, duration_s: float, start_ns: int) -> None:
+        self.bar = None
+        self.start_ns = start_ns
+        self.wall0 = time.perf_counter()
+        self.done_s = 0.0
+        if enabled:
+            from tqdm import tqdm
+
+            # disable=None: tqdm stays quiet when stderr is not a terminal (CI, pipes).
+            self.bar = tqdm(total=round(duration_s, 1), unit="s", desc="replay",
+                            file=sys.stderr, leave=False, disable=None,
+                            bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s of bag "
+                            "[{elapsed}<{remaining}{postfix}]")
+
+    def update(self, stamp_ns: int) -> None:
+        if self.bar is None:
+            return
+        t_s = (stamp_ns - self.start_ns) * 1e-9
+        if t_s - self.done_s >= 0.5:
+            self.bar.update(t_s - self.done_s)
+            self.done_s = t_s
+            wall = time.perf_counter() - self.wall0
+            self.bar.set_postfix_str(f"{t_s / max(wall, 1e-9):.1f}x realtime")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def replay(config: ReplayConfig) -> ReplayResult:
+    """Replay bags through detection and the configured estimators; score and write.
+
+    Returns:
+        Each estimator's trajectory and metrics.
+
+    Raises:
+        BagError, ConfigError, TrajectoryError, ToolError: one-line user errors.
+    """
+    if not config.bags:
+        raise ToolError("no bag given")
+    bag = config.bags[0]
+    kinds = {TopicKind.IMAGE, TopicKind.CAMERA_INFO, TopicKind.IMU, TopicKind.TAGS,
+             TopicKind.GPS, TopicKind.TRUTH}
+    source = BagSource(config.bags, topics=dict(config.topics), kinds=kinds)
+    world_path = _beside_or_default(config.world, bag, "world.yaml")
+    layout: TagLayout = load_tag_layout(world_path)
+    boat_path = _beside_or_default(config.boat, bag, "boat.yaml")
+    rig: RigConfig = load_rig(boat_path)
+    camera, camera_from = _camera(config, source)
+    truth, truth_from = _truth(config, source)
+
+    has_tags = source.topic(TopicKind.TAGS) is not None
+    has_images = source.topic(TopicKind.IMAGE) is not None
+    use_precomputed = {DetectionSource.AUTO: has_tags, DetectionSource.PRECOMPUTED: True,
+                       DetectionSource.IMAGES: False}[config.detections]
+    if use_precomputed and not has_tags:
+        raise ToolError(f"{bag}: no precomputed tag detections (apriltag_msgs or "
+                        "ar_track_alvar_msgs) in the bag")
+    if not use_precomputed and not has_images:
+        raise ToolError(f"{bag}: no image topic and no tag detections to replay")
+    use_imu = config.use_imu and source.topic(TopicKind.IMU) is not None
+
+    fused: list[tuple[int, int]] | None = None
+    estimator_config = EstimatorConfig(
+        layout=layout, camera=camera, rig=rig, mode=config.mode, tag_factor=config.tag_factor,
+        robust_kernel=config.robust_kernel, use_imu=use_imu,
+        fuse_truth=config.fuse_truth_segments_s is not None,
+        truth_fusion_segments_s=config.fuse_truth_segments_s)
+    estimators = {name: make_estimator(name, estimator_config) for name in config.estimators}
+
+    detector = None
+    if not use_precomputed:
+        from tags.detect import TagDetector
+
+        detector = TagDetector(camera, layout)
+    image_topic = source.topic(TopicKind.IMAGE) or ""
+    pipeline = LocalizationPipeline(
+        estimators, camera, layout, rig.T_base_cam, detector,
+        decode=lambda frame: decode_image(frame, topic=image_topic),
+        fuse_truth=config.fuse_truth_segments_s is not None,
+        corner_offset_px=config.corner_offset_px)
+
+    out_dirs = _out_dirs(config)
+    writers = _open_writers(config, out_dirs)
+    start_ns = source.inventory.start_ns
+    stop_ns = (start_ns + int(config.max_duration_s * 1e9)
+               if config.max_duration_s is not None else None)
+    duration_s = source.inventory.duration_s if stop_ns is None else min(
+        source.inventory.duration_s, config.max_duration_s or 0.0)
+    progress = _Progress(config.progress, duration_s, start_ns)
+    frames: list[_SlimFrame] = []
+    first_ns = last_ns = None
+    wall0 = time.perf_counter()
+    try:
+        for item in source.records():
+            if stop_ns is not None and item.stamp_ns > stop_ns:
+                break
+            first_ns = item.stamp_ns if first_ns is None else first_ns
+            last_ns = item.stamp_ns
+            record = item.record
+            result: FrameResult | None = None
+            if isinstance(record, ImuSample):
+                pipeline.on_imu(record)
+            elif isinstance(record, ImageFrame):
+                if not use_precomputed:
+                    result = pipeline.on_image(record)
+            elif isinstance(record, TagDetections):
+                if use_precomputed:
+                    result = pipeline.on_detections(record)
+            elif item.kind is TopicKind.TRUTH:
+                pipeline.on_truth(record)  # type: ignore[arg-type]
+            elif item.kind is TopicKind.GPS:
+                pipeline.on_gps(record)  # type: ignore[arg-type]
+            if result is not None:
+                frames.append(_slim(result))
+                for name, writer in writers.items():
+                    _write_frame(writer, result, name)
+            progress.update(item.stamp_ns)
+    finally:
+        progress.close()
+    wall_s = time.perf_counter() - wall0
+    counts = Counter(pipeline.counts)
+    for key, value in source.stats.items():
+        if not key.startswith(("read:", "yielded:")):
+            counts[key] += value
+    if detector is not None:
+        for key, value in detector.stats.items():
+            counts[f"detector:{key}"] += value
+    bag_duration_s = ((last_ns - first_ns) * 1e-9) if first_ns is not None and last_ns else 0.0
+    if config.fuse_truth_segments_s is not None and first_ns is not None and last_ns:
+        fused = _fused_intervals(first_ns, last_ns, config.fuse_truth_segments_s)
+
+    runs = []
+    for name, estimator in estimators.items():
+        trajectory = estimator.finish()
+        if len(trajectory) == 0:
+            raise ToolError(f"{bag}: estimator {name} produced no pose "
+                            f"({counts['tag_observations']} tag observations in "
+                            f"{counts['frames']} frames)")
+        metrics = _metrics(name, config, estimator, frames, counts, wall_s, bag_duration_s,
+                           trajectory, truth, fused)
+        metrics.update(world=str(world_path), bag=[str(b) for b in config.bags],
+                       truth=truth_from, camera=camera_from, boat=str(boat_path),
+                       detections="precomputed" if use_precomputed else "images",
+                       use_imu=use_imu)
+        out = out_dirs.get(name)
+        if out is not None:
+            _write_outputs(out, name, trajectory, metrics, truth, estimator, writers.get(name))
+        runs.append(EstimatorRun(name, trajectory, metrics, out))
+    for writer in writers.values():
+        writer.__exit__(None, None, None)
+    return ReplayResult(tuple(runs), dict(counts), wall_s, bag_duration_s)
+
+
+@dataclass(frozen=True)
+class _SlimFrame:
+    stamp_ns: int
+    observations: int
+    detect_ms: float
+    update_ms: Mapping[str, float]
+
+
+def _slim(result: FrameResult) -> _SlimFrame:
+    # Keep per-frame numbers only: observations and images would grow without bound.
+    return _SlimFrame(result.stamp_ns, len(result.observations), result.detect_ms,
+                      dict(result.update_ms))
+
+
+def _out_dirs(config: ReplayConfig) -> dict[str, Path]:
+    if config.out_dir is None:
+        return {}
+    if len(config.estimators) == 1:
+        return {config.estimators[0]: config.out_dir}
+    return {name: config.out_dir / name for name in config.estimators}
+
+
+def _open_writers(config: ReplayConfig, out_dirs: Mapping[str, Path]) -> dict[str, BagWriter]:
+    writers: dict[str, BagWriter] = {}
+    if not config.write_mcap:
+        return writers
+    for name, out in out_dirs.items():
+        out.mkdir(parents=True, exist_ok=True)
+        writer = BagWriter(out / "estimate.mcap", overwrite=True)
+        writer.__enter__()
+        writers[name] = writer
+    return writers
+
+
+def _write_frame(writer: BagWriter, result: FrameResult, name: str) -> None:
+    from tags.types import TagCornerDetection
+
+    report: Any = result.reports.get(name)
+    estimate: StateEstimate | None = getattr(report, "estimate", None)
+    if estimate is not None:
+        writer.write_pose_with_covariance("/berth/pose", estimate)
+        writer.write_odometry("/berth/odom", estimate)
+        writer.write_tf(estimate.stamp_ns, [("map", "base_link", estimate.T_map_base)])
+    if result.observations:
+        corners = tuple(TagCornerDetection(o.tag_id, o.corners_px, hamming=o.hamming,
+                                           decision_margin=o.decision_margin)
+                        for o in result.observations if o.corners_measured)
+        if corners:
+            writer.write_apriltag_detections(
+                "/berth/tag_detections", TagDetections(result.stamp_ns, corners=corners,
+                                                       frame_id="csi_cam_0_optical"))
+
+
+def _metrics(
+    name: str, config: ReplayConfig, estimator: Any, frames: Sequence[_SlimFrame],
+    counts: Mapping[str, int], wall_s: float, duration_s: float, trajectory: Trajectory,
+    truth: Trajectory | None, fused: list[tuple[int, int]] | None,
+) -> dict[str, Any]:
+    history = estimator.history
+    rejected = history.rejected_counts()
+    metrics: dict[str, Any] = {
+        "estimator": name,
+        "mode": config.mode.value,
+        "tag_factor": config.tag_factor.value if name == "fg" else None,
+        "robust_kernel": config.robust_kernel.value if name == "fg" else None,
+        "frames": int(counts.get("frames", 0)),
+        "imu_samples": int(counts.get("imu_samples", 0)),
+        "tag_observations": int(counts.get("tag_observations", 0)),
+        "observations_accepted": int(history.accepted_total()),
+        "observations_rejected": int(sum(rejected.values())),
+        "rejected_by_reason": rejected,
+        "lost_fraction": float(history.lost_fraction()),
+        "duration_s": duration_s,
+        "wall_s": wall_s,
+        "realtime_factor": duration_s / wall_s if wall_s > 0 else math.inf,
+        "update_ms": _stats([f.update_ms[name] for f in frames]),
+        "detect_ms": _stats([f.detect_ms for f in frames if f.detect_ms > 0]),
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "skipped": {k: v for k, v in counts.items()
+                    if k not in ("frames", "imu_samples", "tag_observations")},
+    }
+    if truth is None:
+        metrics["matched_poses"] = 0
+        return metrics
+    evaluation = evaluate(trajectory, truth, alignment=config.alignment,
+                          fused_intervals_ns=fused)
+    metrics.update(evaluation.as_dict())
+    metrics["duration_s"] = duration_s
+    metrics["heading_error_deg"] = _heading_stats(evaluation)
+    return metrics
+
+
+def _heading_stats(evaluation: Any) -> dict[str, float]:
+    from slam.metrics import ErrorStats
+    from tags.frames import wrap_angle
+
+    est = evaluation.aligned_estimate.orientations_quat_xyzw
+    ref = evaluation.association.reference.orientations_quat_xyzw
+
+    # Heading = atan2 of the body x axis in map: R[1,0], R[0,0] from the quaternion.
+    def heading(q: FloatArray) -> FloatArray:
+        x, y, z, w = q.T
+        return np.asarray(np.arctan2(2 * (x * y + z * w), 1 - 2 * (y * y + z * z)), dtype=float)
+
+    errors = np.degrees(np.abs(wrap_angle(heading(est) - heading(ref))))
+    return ErrorStats.from_errors(errors).as_dict()
+
+
+def _write_outputs(out: Path, name: str, trajectory: Trajectory, metrics: Mapping[str, Any],
+                   truth: Trajectory | None, estimator: Any, writer: BagWriter | None) -> None:
+    from tools.report.rundir import Health, write_run_dir
+
+    history = list(estimator.history)
+    stamps = np.array([r.stamp_ns for r in history], dtype=np.int64)
+    health = Health(
+        t_s=np.asarray(stamps, dtype=np.float64) * 1e-9,
+        accepted=np.array([r.accepted for r in history], dtype=np.int64),
+        rejected=np.array([r.rejected_total for r in history], dtype=np.int64),
+        rejected_flip=np.array([dict(r.rejected).get(RejectReason.FLIP_BRANCH, 0)
+                                for r in history], dtype=np.int64),
+        lost=np.array([r.lost for r in history], dtype=bool),
+        update_ms=np.array([r.update_ms for r in history], dtype=float),
+    )
+    if writer is not None:
+        step = max(1, len(trajectory) // 2000)
+        poses = [(int(trajectory.stamps_ns[i]), trajectory.pose(i))
+                 for i in range(0, len(trajectory), step)]
+        writer.write_path("/berth/path", int(trajectory.stamps_ns[-1]), poses)
+    write_run_dir(out, trajectory, metrics, truth=truth, health=health)
+    del name
