@@ -16,6 +16,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "bench": ("tools.cli.bench", "run a benchmark and print JSON: `berth bench tags`"),
     "calibrate": ("tools.cli.calibrate", "fit camera intrinsics from checkerboard images"),
     "detect": ("tools.cli.detect", "find AprilTags in images or a bag; poses, JSON, drawings"),
+    "demo": ("tools.cli.demo", "replay the embedded docking run with fg, ekf, pnp; report"),
     "dock-sim": ("tools.cli.dock_sim", "simulate docking: plan, follow, write TUM + metrics"),
     "evaluate": ("tools.cli.evaluate", "score a trajectory against truth: APE, RPE, evo's stats"),
     "map": ("tools.cli.map", "survey tag poses from a recording, anchored by known tags"),
@@ -33,7 +34,8 @@ verbs:
 {verbs}
 
 example:
-  berth dock-sim --start 2.0,1.0,3.14 --out out/dock
+  berth demo                                     # the embedded run, with a report
+  berth replay run.bag --estimator fg --out out/replay
 """
 
 
