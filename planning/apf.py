@@ -38,7 +38,8 @@ from planning.world import Pool, SemicircleObstacle, WorldConfig
 from tags.types import FloatArray
 
 __all__ = ["DOCK_POSE", "ApfParams", "ApfPlanner", "apf_gradient", "apf_potential",
-           "distance_to_box", "distance_to_semicircle", "dock_boxes"]
+           "distance_to_box", "distance_to_semicircle", "dock_boxes", "repulsion_potential",
+           "smooth_polyline", "tangent_heading"]
 
 DOCK_POSE = (0.0, 0.0, math.pi)
 """The docked pose (x m, y m, heading rad) every plan ends at."""
@@ -120,7 +121,7 @@ def dock_boxes(world: WorldConfig) -> list[tuple[float, float, float, float]]:
             (d.back_x_m, 0.0, -d.face_half_width_m, -d.half_width_m)]
 
 
-def _repulsion(rho_m: float, gain: float, influence_m: float) -> tuple[float, float]:
+def repulsion_potential(rho_m: float, gain: float, influence_m: float) -> tuple[float, float]:
     """Return (potential, dU/drho) of eta/2 (1/rho - 1/rho0)^2 for rho < rho0."""
     if rho_m >= influence_m:
         return 0.0, 0.0
@@ -141,14 +142,14 @@ def apf_potential(x_m: float, y_m: float, world: WorldConfig, params: ApfParams)
     value = x_m * x_m + params.alignment_a * y_m * y_m
     for obstacle in world.obstacles:
         rho, _, _ = distance_to_semicircle(x_m, y_m, obstacle)
-        value += _repulsion(rho, params.obstacle_gain, params.obstacle_influence_m)[0]
+        value += repulsion_potential(rho, params.obstacle_gain, params.obstacle_influence_m)[0]
     for box in dock_boxes(world):
         rho, _, _ = distance_to_box(x_m, y_m, box)
-        value += _repulsion(rho, params.obstacle_gain, params.obstacle_influence_m)[0]
+        value += repulsion_potential(rho, params.obstacle_gain, params.obstacle_influence_m)[0]
     if world.pool.inflation_m > 0:
         for nx, ny, offset in _wall_terms(world.pool):
             rho = nx * x_m + ny * y_m - offset
-            value += _repulsion(rho, params.wall_gain, world.pool.inflation_m)[0]
+            value += repulsion_potential(rho, params.wall_gain, world.pool.inflation_m)[0]
     return value
 
 
@@ -159,16 +160,16 @@ def apf_gradient(x_m: float, y_m: float, world: WorldConfig, params: ApfParams
     gx, gy = 2.0 * x_m, 2.0 * params.alignment_a * y_m
     for obstacle in world.obstacles:
         rho, ux, uy = distance_to_semicircle(x_m, y_m, obstacle)
-        _, slope = _repulsion(rho, params.obstacle_gain, params.obstacle_influence_m)
+        _, slope = repulsion_potential(rho, params.obstacle_gain, params.obstacle_influence_m)
         gx, gy = gx + slope * ux, gy + slope * uy
     for box in dock_boxes(world):
         rho, ux, uy = distance_to_box(x_m, y_m, box)
-        _, slope = _repulsion(rho, params.obstacle_gain, params.obstacle_influence_m)
+        _, slope = repulsion_potential(rho, params.obstacle_gain, params.obstacle_influence_m)
         gx, gy = gx + slope * ux, gy + slope * uy
     if world.pool.inflation_m > 0:
         for nx, ny, offset in _wall_terms(world.pool):
             rho = nx * x_m + ny * y_m - offset
-            _, slope = _repulsion(rho, params.wall_gain, world.pool.inflation_m)
+            _, slope = repulsion_potential(rho, params.wall_gain, world.pool.inflation_m)
             gx, gy = gx + slope * nx, gy + slope * ny
     return gx, gy
 
@@ -253,21 +254,21 @@ class ApfPlanner:
         xy = xy[keep]
         if len(xy) < 2:
             xy = np.array([[goal_x + 2 * self.params.step_m, goal_y], [goal_x, goal_y]])
-        raw = Path(xy[:, 0], xy[:, 1], _tangent_heading(xy))
+        raw = Path(xy[:, 0], xy[:, 1], tangent_heading(xy))
         spacing = self.params.output_spacing_m
         uniform = raw.resampled(spacing)
         xy = np.column_stack([uniform.x_m, uniform.y_m])
         window = round(self.params.smoothing_m / spacing)
         if window >= 3 and len(xy) > 2 * window:
-            xy = _moving_average(xy, window)
+            xy = smooth_polyline(xy, window)
         keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-9])
         xy = xy[keep]
-        heading = _tangent_heading(xy)
+        heading = tangent_heading(xy)
         heading[-1] = goal_heading
         return Path(xy[:, 0], xy[:, 1], heading)
 
 
-def _moving_average(xy: FloatArray, window: int) -> FloatArray:
+def smooth_polyline(xy: FloatArray, window: int) -> FloatArray:
     """Return a centred moving average of a polyline that keeps both end points fixed."""
     half = window // 2
     # Odd reflection about the end points keeps the ends in place and the end tangents.
@@ -280,7 +281,7 @@ def _moving_average(xy: FloatArray, window: int) -> FloatArray:
     return out
 
 
-def _tangent_heading(xy: FloatArray) -> FloatArray:
+def tangent_heading(xy: FloatArray) -> FloatArray:
     """Return the tangent direction (rad) at each point of a polyline (central differences)."""
     dx = np.gradient(xy[:, 0])
     dy = np.gradient(xy[:, 1])

@@ -26,12 +26,12 @@ from scipy.sparse.csgraph import dijkstra
 from planning.apf import (
     DOCK_POSE,
     ApfParams,
-    _moving_average,
-    _repulsion,
-    _tangent_heading,
     distance_to_box,
     distance_to_semicircle,
     dock_boxes,
+    repulsion_potential,
+    smooth_polyline,
+    tangent_heading,
 )
 from planning.errors import PlanningError, PlanningFailedError
 from planning.path import Path
@@ -91,6 +91,7 @@ class GridPlanner:
     def _cost_field(self) -> tuple[FloatArray, np.ndarray]:
         """Return (cost density, blocked mask) on the (len(xs), len(ys)) grid."""
         p, f, world = self.params, self.field, self.world
+        gain, reach = f.obstacle_gain, f.obstacle_influence_m
         density = np.ones((len(self.xs), len(self.ys)))
         blocked = np.zeros_like(density, dtype=bool)
         pool = world.pool
@@ -100,15 +101,15 @@ class GridPlanner:
                 for obstacle in world.obstacles:
                     rho = distance_to_semicircle(x, y, obstacle)[0]
                     blocked[i, j] |= rho <= p.obstacle_margin_m
-                    repulsion += _repulsion(rho, f.obstacle_gain, f.obstacle_influence_m)[0]
+                    repulsion += repulsion_potential(rho, gain, reach)[0]
                 for box in dock_boxes(world):
                     rho = distance_to_box(x, y, box)[0]
                     blocked[i, j] |= rho <= p.obstacle_margin_m
-                    repulsion += _repulsion(rho, f.obstacle_gain, f.obstacle_influence_m)[0]
+                    repulsion += repulsion_potential(rho, gain, reach)[0]
                 if pool.inflation_m > 0:
                     for rho in (x - pool.x_min_m, pool.x_max_m - x, y - pool.y_min_m,
                                 pool.y_max_m - y):
-                        repulsion += _repulsion(rho, f.wall_gain, pool.inflation_m)[0]
+                        repulsion += repulsion_potential(rho, f.wall_gain, pool.inflation_m)[0]
                 if 0.0 <= x < p.funnel_length_m and abs(y) < 2 * p.funnel_half_width_m:
                     # Only the wedge about the dock axis is open in the final approach.
                     half = 0.02 + (p.funnel_half_width_m - 0.02) * x / p.funnel_length_m
@@ -181,15 +182,15 @@ class GridPlanner:
     def _publish(self, xy: FloatArray) -> Path:
         """Return the cell chain as a smoothed Path ending exactly at the dock."""
         keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-9])
-        raw = Path(xy[keep, 0], xy[keep, 1], _tangent_heading(xy[keep]))
+        raw = Path(xy[keep, 0], xy[keep, 1], tangent_heading(xy[keep]))
         spacing = 0.01
         uniform = raw.resampled(spacing)
         points = np.column_stack([uniform.x_m, uniform.y_m])
         window = round(self.params.smoothing_m / spacing)
         if window >= 3 and len(points) > 2 * window:
-            points = _moving_average(points, window)
+            points = smooth_polyline(points, window)
         keep = np.concatenate([[True], np.hypot(*np.diff(points, axis=0).T) > 1e-9])
         points = points[keep]
-        heading = _tangent_heading(points)
+        heading = tangent_heading(points)
         heading[-1] = DOCK_POSE[2]
         return Path(points[:, 0], points[:, 1], heading)

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from control.boat import BoatConfig
+from control.boat import BoatConfig, load_boat
 from control.dynamics import (
     allocate_thrust,
     base_to_cg,
@@ -21,7 +21,10 @@ from control.dynamics import (
     thrusts_to_wrench,
 )
 from control.errors import ControlError
+from planning.world import default_dataset_dir
 from tags.frames import ned_body_to_flu, thesis_J
+
+_BOAT = load_boat(default_dataset_dir() / "boat.yaml")
 
 
 def _thesis_ned_derivatives(state: np.ndarray, force_n: float, torque_ned_nm: float,
@@ -139,10 +142,7 @@ def test_saturated_allocation_keeps_torque_and_gives_up_surge(boat: BoatConfig) 
 @settings(max_examples=200, deadline=None)
 @given(st.floats(-5, 5), st.floats(-1, 1))
 def test_allocation_never_exceeds_either_motor_range(force: float, torque: float) -> None:
-    from control.boat import load_boat
-    from planning.world import default_dataset_dir
-
-    boat = load_boat(default_dataset_dir() / "boat.yaml")
+    boat = _BOAT
     left, right = allocate_thrust(force, torque, boat, (-0.9, 1.5), (-0.7, 1.3))
     assert -0.9 - 1e-9 <= left <= 1.5 + 1e-9
     assert -0.7 - 1e-9 <= right <= 1.3 + 1e-9
