@@ -25,6 +25,7 @@ __all__ = [
     "CalibrationResult",
     "Checkerboard",
     "calibrate_camera",
+    "calibrate_from_corners",
     "coverage_image",
     "find_checkerboard",
 ]
@@ -96,15 +97,19 @@ def find_checkerboard(image: Image, board: Checkerboard) -> FloatArray | None:
     """
     gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
     size = (board.cols, board.rows)
-    found, corners = cv2.findChessboardCornersSB(gray, size, flags=cv2.CALIB_CB_EXHAUSTIVE
-                                                 | cv2.CALIB_CB_ACCURACY)
-    if not found:
-        found, corners = cv2.findChessboardCorners(
-            gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
-        if not found:
-            return None
+    # The classic detector is ~50x faster than the sector-based one; SB is the fallback
+    # for the views (blur, uneven light) the classic one misses.
+    found, corners = cv2.findChessboardCorners(
+        gray, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+        | cv2.CALIB_CB_FAST_CHECK)
+    if found:
         criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
         corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), criteria)
+    else:
+        found, corners = cv2.findChessboardCornersSB(
+            gray, size, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
+        if not found:
+            return None
     return np.asarray(corners, dtype=float).reshape(-1, 2)
 
 
@@ -193,6 +198,29 @@ def calibrate_camera(
             corners[name] = found
     if size is None:
         raise CalibrationError("no images given")
+    return calibrate_from_corners(corners, size, board, model, max_view_rms_px, fit_k3,
+                                  fit_tangential, dropped)
+
+
+def calibrate_from_corners(
+    corners_px: dict[str, FloatArray], image_size: tuple[int, int], board: Checkerboard,
+    model: CalibrationModel, max_view_rms_px: float = 3.0, fit_k3: bool = False,
+    fit_tangential: bool = False, dropped: dict[str, str] | None = None,
+) -> CalibrationResult:
+    """Calibrate from already detected board corners (see `calibrate_camera`).
+
+    Args:
+        corners_px: per view name, the (cols * rows) x 2 inner corners, px.
+        image_size: (width, height), px.
+        board, model, max_view_rms_px, fit_k3, fit_tangential: as `calibrate_camera`.
+        dropped: views already left out (name -> reason), carried into the result.
+
+    Raises:
+        CalibrationError: if fewer than 3 usable views remain.
+    """
+    corners = dict(corners_px)
+    dropped = dict(dropped or {})
+    size = image_size
     obj = board.object_points()
     fit = _fisheye_fit if model is CalibrationModel.FISHEYE else _pinhole_fit
     while True:
