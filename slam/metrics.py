@@ -488,7 +488,9 @@ def evaluate(
         reference: the ground truth (interpolated at the estimate's stamps).
         alignment: transform fitted before the errors are taken (default none).
         t_offset_s: seconds added to the estimate stamps (t_ref = t_est + offset); None
-            searches for the offset that minimises the aligned APE translation RMSE.
+            searches for the offset that minimises the aligned APE translation RMSE (of
+            the held-out poses when `fused_intervals_ns` is given). Flip jumps weigh in
+            that RMSE too: search on a run whose errors are mostly noise, not outliers.
         t_offset_search_s: half width of that search, s.
         max_gap_s: the longest reference gap interpolated across, s.
         rpe_delta: RPE pair spacing, in `rpe_unit`.
@@ -506,8 +508,15 @@ def evaluate(
     estimated = t_offset_s is None
     if t_offset_s is None:
         def rmse_after_alignment(association: Association) -> float:
-            moved, _ = align(association.estimate, association.reference, alignment)
-            diff = moved.positions_xyz - association.reference.positions_xyz
+            est, ref = association.estimate, association.reference
+            if fused_intervals_ns is not None:
+                # Search on the held-out poses only, as they are the ones scored.
+                keep = held_out_mask(est.stamps_ns, fused_intervals_ns)
+                est, ref = est.slice(keep), ref.slice(keep)
+                if len(est) < 3:
+                    return math.inf
+            moved, _ = align(est, ref, alignment)
+            diff = moved.positions_xyz - ref.positions_xyz
             return math.sqrt(float(np.mean(np.sum(diff * diff, axis=1))))
 
         t_offset_s = estimate_time_offset(estimate, reference, rmse_after_alignment,

@@ -345,9 +345,13 @@ def states_time_figure(runs: Sequence[RunSeries]) -> Figure:
                      linewidth=0.9, label=run.label, alpha=0.9)
     axes[0].set_ylabel("x (m)")
     axes[1].set_ylabel("y (m)")
-    axes[2].set_ylabel("heading (deg)")
-    axes[2].set_ylim(centre - 185, centre + 185)
-    axes[2].set_yticks([centre + d for d in (-180, -90, 0, 90, 180)])
+    axes[2].set_ylabel("heading (deg, CCW from +x)")
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
+    # The axis runs continuously through +-180 deg; its labels are wrapped headings.
+    axes[2].yaxis.set_major_locator(MaxNLocator(nbins=7, steps=[1, 2, 4.5, 5, 9, 10]))
+    axes[2].yaxis.set_major_formatter(FuncFormatter(
+        lambda value, _: f"{(value + 180.0) % 360.0 - 180.0:.0f}"))
     axes[2].set_xlabel("time since the start of the truth (s)")
     for ax in axes:
         ax.grid(True, linewidth=0.3, alpha=0.5)

@@ -140,19 +140,37 @@ def _run_cell(row: RunRow) -> str:
             f"</span>{_esc(row.label)}</td>")
 
 
+def _best(values: Sequence[float]) -> int | None:
+    finite = [(v, k) for k, v in enumerate(values) if math.isfinite(v)]
+    return min(finite)[1] if len(finite) > 1 else None
+
+
 def _table3(rows: Sequence[RunRow]) -> str:
     head = ("<tr><th class='l'>Run</th><th>Max angular velocity (rad/s)</th>"
             "<th>Path error RMS (cm)</th><th>Path error max (cm)</th><th>Worst 1 s RMS (cm)</th>"
-            "<th>Heading error RMS (deg)</th><th>Matched poses</th><th>Flips rejected</th>"
+            "<th>Rotation error RMS (deg)</th><th>Matched poses</th><th>Flips rejected</th>"
             "<th class='l'>Alignment</th></tr>")
+    nan = math.nan
+    columns = {
+        "rms": [r.stats["APE translation (cm)"].rmse if "APE translation (cm)" in r.stats
+                else nan for r in rows],
+        "max": [r.stats["APE translation (cm)"].max if "APE translation (cm)" in r.stats
+                else nan for r in rows],
+        "window": [r.worst_window_cm for r in rows],
+        "rot": [r.stats["APE rotation (deg)"].rmse if "APE rotation (deg)" in r.stats
+                else nan for r in rows],
+    }
+    best = {name: _best(values) for name, values in columns.items()}
+
+    def cell(name: str, k: int) -> str:
+        text = _num(columns[name][k])
+        return f"<td><b>{text}</b></td>" if best[name] == k else f"<td>{text}</td>"
+
     body = []
-    for row in rows:
-        ape = row.stats.get("APE translation (cm)")
-        rot = row.stats.get("APE rotation (deg)")
+    for k, row in enumerate(rows):
         body.append(
             f"<tr>{_run_cell(row)}<td>{_num(row.max_yaw_rate_radps)}</td>"
-            f"<td>{_num(ape.rmse if ape else None)}</td><td>{_num(ape.max if ape else None)}</td>"
-            f"<td>{_num(row.worst_window_cm)}</td><td>{_num(rot.rmse if rot else None)}</td>"
+            f"{cell('rms', k)}{cell('max', k)}{cell('window', k)}{cell('rot', k)}"
             f"<td>{row.matched}</td><td>{_num(row.flips)}</td>"
             f"<td class='l'>{_esc(row.alignment)}</td></tr>")
     return f"<table id='table3'>{head}{''.join(body)}</table>"
@@ -168,7 +186,8 @@ def _stats_table(rows: Sequence[RunRow]) -> str:
             digits = 3
             body.append(f"<tr>{_run_cell(row)}<td class='l'>{_esc(name)}</td>" + "".join(
                 f"<td>{_num(values[k], digits)}</td>" for k in _STAT_KEYS) + "</tr>")
-    return f"<table id='stats'>{head}{''.join(body)}</table>"
+    return (f"<table id='stats'>{head}{''.join(body)}</table>"
+            "<p class='sub'>sse is in the unit squared (cm² or deg²).</p>")
 
 
 _DETAIL_KEYS = (("estimator", "estimator"), ("mode", "mode"), ("bag", "bag"),
@@ -245,6 +264,9 @@ def render_page(rows: Sequence[RunRow], images: Mapping[str, str], notes: Sequen
         "<p>In the style of the thesis's Table 3 (RMS and maximum position error against "
         "the drone truth, cm).</p>",
         _table3(rows),
+        "<p class='sub'>Bold: the best run in each column. For scale, the thesis's "
+        "ar_track_alvar localization reached 11.07 to 53.0 cm RMS path error (its Table 3, "
+        "controller gain K<sub>1</sub> from 2.5 to 100).</p>",
         _figure(images["plan"], "plan view",
                 "Plan view of the pool, dock and tags (tag ids beside them): truth in black, "
                 "estimates coloured by their APE translation on one shared scale."),

@@ -86,7 +86,9 @@ def load_trajectory(path: str | Path, *, topic: str | None = None,
             record = item.record
             if (getattr(record, "parent_frame", None) == parent
                     and getattr(record, "child_frame", None) == child):
-                samples.append((item.stamp_ns, record.T_parent_child))  # type: ignore[union-attr]
+                # The transform's own header stamp; the message's may be the bag time.
+                stamp_ns = int(getattr(record, "stamp_ns", 0)) or item.stamp_ns
+                samples.append((stamp_ns, record.T_parent_child))  # type: ignore[union-attr]
         what = f"{topic} ({parent} -> {child})"
     elif msgtype == "geometry_msgs/msg/PoseStamped":
         source = BagSource(p, topics={TopicKind.TRUTH: topic}, kinds=(TopicKind.TRUTH,))
