@@ -205,3 +205,25 @@ def test_report_verb_prints_the_summary_and_writes_the_page(
     assert summary["runs"][0]["estimator"] == "fg"
     assert set(summary["runs"][0]["ape_translation_m"]) == STATS
     assert (tmp_path / "r.html").exists()
+
+
+def test_evaluate_reads_a_real_tagslam_bag_as_odometry_and_as_tf(
+        realdata: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = realdata / "tagslam_test" / "test_16" / "reference.bag"
+    if not bag.exists():
+        pytest.skip(f"{bag} not found")
+    # TagSLAM publishes the same rig pose twice: as Odometry and as tf map -> cam_rig.
+    result = _json_run(capsys, str(bag), "--estimate-topic", "/tf", "--tf-frames",
+                       "map,cam_rig", "--truth", str(bag),
+                       "--truth-topic", "/tagslam/odom/body_cam_rig")
+    assert result["matched_poses"] == 297
+    assert result["ape_translation_m"]["max"] < 1e-9
+    assert result["ape_rotation_deg"]["max"] < 1e-6
+
+
+def test_evaluate_and_report_help_show_an_example(capsys: pytest.CaptureFixture[str]) -> None:
+    for verb in ("evaluate", "report"):
+        with pytest.raises(SystemExit) as exit_info:
+            berth([verb, "--help"])
+        assert exit_info.value.code == 0
+        assert f"berth {verb} " in capsys.readouterr().out

@@ -110,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
                                              "(0.5m) of path (default 1 frame)")
     parser.add_argument("--segments", type=_segments, default=[(10.0, True), (20.0, True),
                                                                 (50.0, True)],
-                        metavar="L,...", help="sub-trajectory lengths: % of the truth path "
+                        metavar="L,...", help="sub-trajectory lengths: %% of the truth path "
                                               "or metres (default 10%%,20%%,50%%)")
     parser.add_argument("--exclude", type=_interval, action="append", default=[],
                         metavar="START:END", help="score only outside this interval of "
