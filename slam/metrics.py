@@ -121,14 +121,21 @@ class PoseErrors:
         stamps_ns: (N,) stamp of each error (for RPE, the second pose of the pair), ns.
         translation_m: (N,) translation errors, m.
         rotation_deg: (N,) rotation errors, degrees.
+        heading_deg: (N,) heading errors |wrap(psi_est - psi_ref)|, degrees (APE only).
     """
 
     stamps_ns: npt.NDArray[np.int64]
     translation_m: FloatArray
     rotation_deg: FloatArray
+    heading_deg: FloatArray | None = None
 
     def __len__(self) -> int:
         return len(self.stamps_ns)
+
+    @property
+    def heading(self) -> ErrorStats | None:
+        """Statistics of the heading errors (APE only), degrees."""
+        return None if self.heading_deg is None else ErrorStats.from_errors(self.heading_deg)
 
     @property
     def translation(self) -> ErrorStats:
@@ -207,7 +214,8 @@ def absolute_pose_errors(estimate: Trajectory, reference: Trajectory) -> PoseErr
         reference: the reference at the same stamps.
 
     Returns:
-        Translation errors ||t_est - t_ref|| (m) and rotation angles of R_ref^T R_est (deg).
+        Translation errors ||t_est - t_ref|| (m), rotation angles of R_ref^T R_est (deg),
+        and heading errors (deg; the yaw part that matters for a boat).
 
     Raises:
         TrajectoryError: if the lengths differ or the trajectories are empty.
@@ -220,7 +228,11 @@ def absolute_pose_errors(estimate: Trajectory, reference: Trajectory) -> PoseErr
     # e_R = angle(R_ref^T R_est)
     R_err = np.einsum("nji,njk->nik", R_ref, R_est)
     rotation = np.degrees(rotation_angle_rad(R_err))
-    return PoseErrors(estimate.stamps_ns.copy(), translation, rotation)
+    # psi = atan2(R10, R00), the body x axis in the map plane; e_psi = |wrap(psi_e - psi_r)|
+    heading_est = np.arctan2(R_est[:, 1, 0], R_est[:, 0, 0])
+    heading_ref = np.arctan2(R_ref[:, 1, 0], R_ref[:, 0, 0])
+    heading = np.degrees(np.abs(np.mod(heading_est - heading_ref + np.pi, 2 * np.pi) - np.pi))
+    return PoseErrors(estimate.stamps_ns.copy(), translation, rotation, heading)
 
 
 def rpe_pairs(positions_xyz: FloatArray, delta: float, unit: DeltaUnit,
@@ -425,6 +437,7 @@ class Evaluation:
         segments: sub-trajectory errors per length.
         t_offset_estimated: True if the time offset was searched for.
         held_out: number of poses scored after removing fused intervals (None if not used).
+        fused_intervals_ns: the fused intervals removed (None if not used), ns.
     """
 
     association: Association
@@ -439,6 +452,7 @@ class Evaluation:
     segments: tuple[SegmentErrors, ...] = field(default_factory=tuple)
     t_offset_estimated: bool = False
     held_out: int | None = None
+    fused_intervals_ns: tuple[tuple[int, int], ...] | None = None
 
     @property
     def matched_poses(self) -> int:
@@ -457,6 +471,8 @@ class Evaluation:
             "duration_s": self.association.estimate.duration_s,
             "ape_translation_m": self.ape.translation.as_dict(),
             "ape_rotation_deg": self.ape.rotation.as_dict(),
+            "heading_error_deg": None if self.ape.heading is None
+            else self.ape.heading.as_dict(),
             "max_error_1s_window_m": self.max_error_1s_window_m,
             "rpe_delta": {"value": self.rpe_delta, "unit": self.rpe_unit.value},
             "rpe_translation_m": None if self.rpe is None else self.rpe.translation.as_dict(),
@@ -465,6 +481,8 @@ class Evaluation:
         }
         if self.held_out is not None:
             out["held_out_poses"] = self.held_out
+        if self.fused_intervals_ns is not None:
+            out["fused_intervals_ns"] = [[int(a), int(b)] for a, b in self.fused_intervals_ns]
         return out
 
 
@@ -544,7 +562,9 @@ def evaluate(
         transform=transform, ape=ape, rpe=rpe, rpe_delta=float(rpe_delta), rpe_unit=rpe_unit,
         max_error_1s_window_m=max_window_rms(ape.stamps_ns, ape.translation_m),
         segments=tuple(segment_errors(moved, ref, segment_lengths_m)),
-        t_offset_estimated=estimated, held_out=held_out)
+        t_offset_estimated=estimated, held_out=held_out,
+        fused_intervals_ns=None if fused_intervals_ns is None
+        else tuple((int(a), int(b)) for a, b in fused_intervals_ns))
 
 
 def _relative_errors_for_pairs(estimate: Trajectory, reference: Trajectory,

@@ -268,3 +268,30 @@ def test_association_with_no_overlap_is_a_one_line_error() -> None:
                       truth.orientations_quat_xyzw)
     with pytest.raises(TrajectoryError, match="no estimate pose lies within the reference"):
         associate(late, truth)
+
+
+def test_heading_error_is_the_wrapped_yaw_difference_and_ignores_roll() -> None:
+    truth = boat_truth(duration_s=2.0, wobble=False)
+    yawed = SimilarityTransform(rot_z(np.radians(179.0)), np.zeros(3)).apply(truth)
+    rolled_R = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(0.2), -np.sin(0.2)],
+                         [0.0, np.sin(0.2), np.cos(0.2)]])
+    rolled_q = np.array([quat_xyzw_from_rot(truth.pose(k).rotation().matrix() @ rolled_R)
+                         for k in range(len(truth))])
+    yaw_errors = absolute_pose_errors(
+        Trajectory(truth.stamps_ns, truth.positions_xyz, yawed.orientations_quat_xyzw), truth)
+    roll_errors = absolute_pose_errors(
+        Trajectory(truth.stamps_ns, truth.positions_xyz, rolled_q), truth)
+    assert yaw_errors.heading_deg is not None and roll_errors.heading_deg is not None
+    np.testing.assert_allclose(yaw_errors.heading_deg, 179.0, atol=1e-9)
+    assert roll_errors.heading_deg.max() < 1e-9
+    np.testing.assert_allclose(roll_errors.rotation_deg, np.degrees(0.2), atol=1e-9)
+
+
+def test_evaluation_records_the_fused_intervals_it_left_out() -> None:
+    truth = boat_truth(duration_s=6.0)
+    t0 = int(truth.stamps_ns[0])
+    fused = [(t0, t0 + 2_000_000_000)]
+    out = evaluate(noisy_copy(truth, np.random.default_rng(8)), truth,
+                   fused_intervals_ns=fused).as_dict()
+    assert out["fused_intervals_ns"] == [[t0, t0 + 2_000_000_000]]
+    assert out["held_out_poses"] == out["matched_poses"]

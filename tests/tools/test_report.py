@@ -221,3 +221,25 @@ def test_report_renders_in_headless_chromium_with_tables_and_figures(
     saturation = np.max(pixels, axis=2) - np.min(pixels, axis=2)
     assert ink > 0.05
     assert np.mean(saturation > 0.2) > 0.02
+
+
+def test_report_rescoring_reuses_the_held_out_intervals_of_metrics_json(tmp_path: Path) -> None:
+    truth = docking_truth(duration_s=10.0)
+    estimate, health = fake_estimate(truth, np.random.default_rng(3), 0.01, [(1.0, 0.5, 0.3)])
+    t0 = int(truth.stamps_ns[0])
+    fused = [(t0, t0 + 3_000_000_000)]  # the flip lies inside the fused interval
+    metrics = {"estimator": "fg", **evaluate(estimate, truth, fused_intervals_ns=fused).as_dict()}
+    write_run_dir(tmp_path / "fg", estimate, metrics, truth=truth, health=health)
+    scored = score_run(read_run_dir(tmp_path / "fg"))
+    assert scored.evaluation is not None
+    assert scored.evaluation.matched_poses == metrics["matched_poses"] < len(estimate)
+    assert not any("differs" in note for note in scored.notes)
+    assert scored.evaluation.ape.translation.max < 0.1
+
+
+def test_report_finds_the_world_beside_the_runs_when_metrics_json_names_none(
+        tmp_path: Path) -> None:
+    truth = docking_truth(duration_s=3.0)
+    write_run_dir(tmp_path / "fg", truth, {"estimator": "fg"}, truth=truth)
+    (tmp_path / "world.yaml").write_text(WORLD.read_text())
+    assert read_run_dir(tmp_path / "fg").world_path == tmp_path / "world.yaml"

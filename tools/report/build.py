@@ -86,8 +86,9 @@ def max_yaw_rate_radps(trajectory: Trajectory, step_s: float = 0.1) -> float:
 def score_run(run: RunDir, index: int = 0) -> ScoredRun:
     """Re-score one run against its truth and check metrics.json against the result.
 
-    The alignment and time offset recorded in metrics.json (`alignment`, `t_offset_s`)
-    are reused, so the recomputation is like for like; both default to none / 0.
+    The alignment, time offset and fused (truth-anchored) intervals recorded in
+    metrics.json (`alignment`, `t_offset_s`, `fused_intervals_ns`) are reused, so the
+    recomputation is like for like; they default to none / 0 / every pose scored.
 
     Args:
         run: the run directory.
@@ -108,13 +109,28 @@ def score_run(run: RunDir, index: int = 0) -> ScoredRun:
         try:
             evaluation = evaluate(run.estimate, run.truth, alignment=alignment,
                                   t_offset_s=float(offset) if offset is not None else 0.0,
-                                  segment_lengths_m=segment_lengths_from_fractions(run.truth))
+                                  segment_lengths_m=segment_lengths_from_fractions(run.truth),
+                                  fused_intervals_ns=_fused_intervals(run.metrics, notes))
         except TrajectoryError as exc:
             notes.append(f"cannot score against the truth: {exc}")
     if evaluation is not None:
         notes.extend(_disagreements(run.metrics, evaluation))
     return ScoredRun(run, run.label, estimator_colour(run.estimator, index), evaluation,
                      tuple(notes))
+
+
+def _fused_intervals(metrics: Any, notes: list[str]) -> list[tuple[int, int]] | None:
+    raw = metrics.get("fused_intervals_ns")
+    if raw is None:
+        return None
+    try:
+        intervals = [(int(a), int(b)) for a, b in raw]
+    except (TypeError, ValueError):
+        notes.append("metrics.json fused_intervals_ns is not a list of [start, end]; "
+                     "every pose scored")
+        return None
+    notes.append(f"held-out scoring: {len(intervals)} truth-fused intervals left out")
+    return intervals
 
 
 def _disagreements(metrics: Any, evaluation: Evaluation) -> list[str]:

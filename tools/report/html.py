@@ -41,6 +41,9 @@ alignment named in the table (berth's default is none: the tag map defines the f
 <li><b>Association</b>: the truth is interpolated (linear position, slerp rotation) at every
 estimate stamp, never across truth gaps longer than 0.2 s and never extrapolated
 (evo instead takes the nearest truth pose within 10 ms).</li>
+<li><b>Heading error</b>: |wrap(ψ<sub>est</sub> − ψ<sub>ref</sub>)| with ψ the heading of
+the body x axis in the map plane (the yaw part of the APE rotation, which also holds roll and
+pitch).</li>
 <li><b>RPE</b> (relative pose error), evo's convention: E = (Q<sub>i</sub><sup>−1</sup>
 Q<sub>j</sub>)<sup>−1</sup> (P<sub>i</sub><sup>−1</sup> P<sub>j</sub>) for consecutive frames.</li>
 <li><b>Statistics</b>: evo's seven: rmse, mean, median, std (population, ddof 0), min, max,
@@ -97,6 +100,8 @@ class RunRow:
         if ev is not None:
             stats["APE translation (cm)"] = ev.ape.translation.scaled(100.0)
             stats["APE rotation (deg)"] = ev.ape.rotation
+            if ev.ape.heading is not None:
+                stats["Heading error (deg)"] = ev.ape.heading
             if ev.rpe is not None:
                 stats["RPE translation (cm)"] = ev.rpe.translation.scaled(100.0)
                 stats["RPE rotation (deg)"] = ev.rpe.rotation
@@ -148,7 +153,7 @@ def _best(values: Sequence[float]) -> int | None:
 def _table3(rows: Sequence[RunRow]) -> str:
     head = ("<tr><th class='l'>Run</th><th>Max angular velocity (rad/s)</th>"
             "<th>Path error RMS (cm)</th><th>Path error max (cm)</th><th>Worst 1 s RMS (cm)</th>"
-            "<th>Rotation error RMS (deg)</th><th>Matched poses</th><th>Flips rejected</th>"
+            "<th>Heading error RMS (deg)</th><th>Matched poses</th><th>Flips rejected</th>"
             "<th class='l'>Alignment</th></tr>")
     nan = math.nan
     columns = {
@@ -157,7 +162,7 @@ def _table3(rows: Sequence[RunRow]) -> str:
         "max": [r.stats["APE translation (cm)"].max if "APE translation (cm)" in r.stats
                 else nan for r in rows],
         "window": [r.worst_window_cm for r in rows],
-        "rot": [r.stats["APE rotation (deg)"].rmse if "APE rotation (deg)" in r.stats
+        "rot": [r.stats["Heading error (deg)"].rmse if "Heading error (deg)" in r.stats
                 else nan for r in rows],
     }
     best = {name: _best(values) for name, values in columns.items()}

@@ -8,8 +8,10 @@ A run directory, as `berth replay --out DIR` writes it:
                    `duration_s`, `wall_s`, `realtime_factor`, `update_ms` {median, p99,
                    max}, `matched_poses`, `ape_translation_m` / `ape_rotation_deg` (evo's
                    seven statistics), `max_error_1s_window_m`, `world` (path to
-                   world.yaml), `bag`, `truth` (path to the truth TUM used), and if present
-                   `alignment` (none|se2|se3|sim3) and `t_offset_s`. Unknown keys are kept.
+                   world.yaml; else world.yaml in DIR, DIR/.. or beside the bag is used), `bag`,
+                   `truth` (path to the truth TUM used), and if present `alignment`
+                   (none|se2|se3|sim3), `t_offset_s` and `fused_intervals_ns` (held-out
+                   scoring), which the report reuses. Unknown keys are kept.
     truth.tum      a copy of the reference (else `metrics["truth"]` is tried).
     health.csv     header `t_s,accepted,rejected,rejected_flip,lost,update_ms`, one row per
                    camera frame. `t_s` is on the bag clock of estimate.tum; values below
@@ -212,10 +214,24 @@ def read_run_dir(path: str | Path) -> RunDir:
         health = read_health_csv(health_path, t0_s=float(estimate.stamps_s[0]))
     else:
         notes.append("no health.csv: rejected observations and flips not marked")
-    world_path = _resolve(root, str(metrics["world"])) if metrics.get("world") else None
-    if metrics.get("world") and world_path is None:
-        notes.append(f"world {metrics['world']} not found: plan view without pool and tags")
+    world_path = _find_world(root, metrics, notes)
     return RunDir(root, estimate, metrics, truth, health, world_path, tuple(notes))
+
+
+def _find_world(root: Path, metrics: Mapping[str, Any], notes: list[str]) -> Path | None:
+    # metrics.json `world` first; else a world.yaml in the run folder, its parent, or beside
+    # the bag (where `berth sim` writes one).
+    if metrics.get("world"):
+        found = _resolve(root, str(metrics["world"]))
+        if found is None:
+            notes.append(f"world {metrics['world']} not found: plan view without pool and tags")
+        return found
+    candidates = [root / "world.yaml", root.parent / "world.yaml"]
+    if metrics.get("bag"):
+        bag = _resolve(root, str(metrics["bag"]))
+        if bag is not None:
+            candidates.append((bag if bag.is_dir() else bag.parent) / "world.yaml")
+    return next((c for c in candidates if c.exists()), None)
 
 
 def _resolve(root: Path, name: str) -> Path | None:
