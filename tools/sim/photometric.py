@@ -39,7 +39,7 @@ F32Array = npt.NDArray[np.float32]
 
 # Shadow bands are cast by things near their tag (a post, a railing): they reach this far
 # from the band's origin within the wall plane, m.
-_SHADOW_REACH_M = 1.0
+_SHADOW_REACH_M = 0.6
 
 # Linear values are quantized to 12 bits before the 8-bit tone curve (a sensor's ADC).
 _LUT_BITS = 12
@@ -201,7 +201,7 @@ def shadow_factor(points_map: F32Array, normals_map: F32Array,
                   shadows: tuple[ShadowStrip, ...]) -> F32Array:
     """Return the fraction of light reaching each point (1 = unshadowed).
 
-    A band darkens points within 2 cm of its surface plane (and 1 m of its origin) whose
+    A band darkens points within 2 cm of its surface plane (and 0.6 m of its origin) whose
     normal faces the same way; its edges ramp linearly over the penumbra.
 
     Args:
@@ -213,13 +213,17 @@ def shadow_factor(points_map: F32Array, normals_map: F32Array,
     for strip in shadows:
         normal = strip.normal_map.astype(np.float32)
         origin = strip.origin_map.astype(np.float32)
-        # Cheap pre-filter on the plane's dominant axis (exact for walls along x or y):
-        # a point within 2 cm of the plane and 1 m of the band's origin differs from it
-        # by at most this much along that axis.
+        # Cheap pre-filter, a box round the band's reach: along the plane's dominant axis
+        # (exact for walls along x or y) a point within 2 cm of the plane and the reach
+        # of the origin differs from it by at most `depth`; along the others by `reach`.
         axis = int(np.argmax(np.abs(normal)))
         n_axis = float(abs(normal[axis]))
-        reach = (0.02 + _SHADOW_REACH_M * math.sqrt(max(0.0, 1.0 - n_axis**2))) / n_axis
-        rows = np.nonzero(np.abs(points_map[axis] - origin[axis]) < reach)[0]
+        reach = _SHADOW_REACH_M + 0.02
+        depth = (0.02 + reach * math.sqrt(max(0.0, 1.0 - n_axis**2))) / n_axis
+        inside = np.abs(points_map[axis] - origin[axis]) < depth
+        for other in {0, 1, 2} - {axis}:
+            inside &= np.abs(points_map[other] - origin[other]) < reach
+        rows = np.nonzero(inside)[0]
         if rows.size == 0:
             continue
         offset = points_map[:, rows] - origin[:, None]

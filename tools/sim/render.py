@@ -261,25 +261,17 @@ class Renderer:
         width, height = self.camera.size
         # Label = what the pixel centre sees; a pixel whose 8-neighbourhood sees anything
         # else straddles an edge and gets supersampled. Outside the image circle: -1.
+        # Labels stay below 2^15 (16 + 2 x tags), so int16 holds them.
         flat = np.full(width * height, -1, dtype=np.int32)
         flat[self._valid_index] = np.where(hits.tag_index >= 0,
                                            16 + 2 * hits.tag_index + hits.white,
                                            hits.material.astype(np.int32))
-        label = flat.reshape(height, width)
-        is_tag = label >= 16
-        edge = np.zeros((height, width), dtype=bool)
-        near_tag = np.zeros((height, width), dtype=bool)
-        for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
-            # Compare each pixel (y, x) with (y + dy, x + dx); mark both on a change.
-            rows_a, rows_b = slice(0, height - dy), slice(dy, height)
-            cols_a = slice(0, width - dx) if dx >= 0 else slice(-dx, width)
-            cols_b = slice(dx, width) if dx >= 0 else slice(0, width + dx)
-            differ = label[rows_a, cols_a] != label[rows_b, cols_b]
-            edge[rows_a, cols_a] |= differ
-            edge[rows_b, cols_b] |= differ
-            tagged = differ & (is_tag[rows_a, cols_a] | is_tag[rows_b, cols_b])
-            near_tag[rows_a, cols_a] |= tagged
-            near_tag[rows_b, cols_b] |= tagged
+        label = flat.reshape(height, width).astype(np.int16)
+        # A pixel is on an edge when its 3x3 neighbourhood's largest and smallest labels
+        # differ (OpenCV's morphology runs this in SIMD over the whole frame).
+        kernel = np.ones((3, 3), dtype=np.uint8)
+        edge = cv2.dilate(label, kernel) != cv2.erode(label, kernel)
+        near_tag = cv2.dilate((label >= 16).astype(np.uint8), kernel) > 0
         flat_edge = edge.reshape(-1)[self._valid_index]
         flat_tag = near_tag.reshape(-1)[self._valid_index]
         return np.nonzero(flat_edge & flat_tag)[0], np.nonzero(flat_edge & ~flat_tag)[0]
@@ -377,7 +369,8 @@ def benchmark(resolutions: Sequence[tuple[int, int]] = ((1280, 720), (1920, 1080
         seed: renderer seed.
 
     Returns:
-        {"WxH": {"fps", "ms_per_frame", "setup_s"}} per resolution.
+        {"WxH": {"fps", "ms_per_frame", "cpu_ms_per_frame", "setup_s"}} per resolution;
+        CPU time (all threads) tells the cost when other jobs share the machine.
     """
     from planning.world import default_dataset_dir, load_world
     from tags.camera_yaml import load_camera_info
@@ -397,13 +390,15 @@ def benchmark(resolutions: Sequence[tuple[int, int]] = ((1280, 720), (1920, 1080
         poses = [pose2d_to_pose3(1.2 - 0.04 * i, 0.3 * math.sin(0.2 * i), math.pi + 0.05 * i)
                  for i in range(frames + 1)]
         renderer.render(poses[0], 0)
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         for i, pose in enumerate(poses[1:]):
             stamp_ns = (i + 1) * 66_666_667
             encode_jpeg(renderer.render(pose, stamp_ns, yaw_rate_radps=0.3), 85)
         elapsed = time.perf_counter() - start
+        cpu_s = time.process_time() - cpu_start
         results[f"{width}x{height}"] = {"fps": frames / elapsed,
                                         "ms_per_frame": 1000.0 * elapsed / frames,
+                                        "cpu_ms_per_frame": 1000.0 * cpu_s / frames,
                                         "setup_s": setup_s}
     return results
 

@@ -97,11 +97,74 @@ class TagQuad:
 
 
 @dataclass(frozen=True)
+class OpenWater:
+    """What lets most rays skip the ray caster: the pool is a box with only the dock in it.
+
+    From a camera inside the walls and below their top, a ray that reaches the water
+    plane (going down) or the walls' top plane (going up) inside the pool, and whose path
+    there misses the dock, sees water or sky: nothing else is in the box. Tags are
+    covered because each lies within `_MOUNT_TOLERANCE_M` of a wall or a dock face (the
+    pool is shrunk and the dock grown by more than that); `build_scene` leaves this out
+    when some tag is elsewhere.
+
+    Attributes:
+        x_range_m, y_range_m: the pool shrunk by a margin, m.
+        wall_height_m: height of the walls' top, m.
+        dock_boxes_m: (B, 2, 3) boxes round the dock, (min corner, max corner), m.
+    """
+
+    x_range_m: tuple[float, float]
+    y_range_m: tuple[float, float]
+    wall_height_m: float
+    dock_boxes_m: FloatArray
+
+    def resolve(self, origin_map: FloatArray, directions_map: F32Array
+                ) -> tuple[BoolArray, BoolArray, F32Array] | None:
+        """Find the rays that provably hit the water or nothing.
+
+        Args:
+            origin_map: (3,) ray origin, m.
+            directions_map: (3, N) unit directions.
+
+        Returns:
+            (water, sky, t_water_m): masks of rays that see water / sky and the distance
+            to the water; None when the origin is outside the box (no shortcut then).
+        """
+        ox, oy, oz = (float(v) for v in origin_map)
+        (x0, x1), (y0, y1), h = self.x_range_m, self.y_range_m, self.wall_height_m
+        if not (x0 < ox < x1 and y0 < oy < y1 and 0.0 < oz < h):
+            return None
+        dx, dy, dz = directions_map
+        down = dz < -1e-6
+        up = dz > 1e-6
+        # Distance to the plane the ray leaves the box through: water (z = 0) or top.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv_z = np.float32(1.0) / dz
+        t = np.where(down, np.float32(-oz) * inv_z, np.float32(h - oz) * inv_z)
+        px, py = ox + t * dx, oy + t * dy
+        clear = (down | up) & (px > x0) & (px < x1) & (py > y0) & (py < y1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = (np.float32(1.0) / dx, np.float32(1.0) / dy, inv_z)
+        for lo, hi in self.dock_boxes_m:
+            # Slab test: the segment [0, t] enters every slab before it leaves any.
+            t_in = np.zeros_like(t)
+            t_out = t.copy()
+            for axis, o in enumerate((ox, oy, oz)):
+                a = (np.float32(lo[axis] - o)) * inv[axis]
+                b = (np.float32(hi[axis] - o)) * inv[axis]
+                np.maximum(t_in, np.minimum(a, b), out=t_in)
+                np.minimum(t_out, np.maximum(a, b), out=t_out)
+            clear &= ~(t_in <= t_out)
+        return clear & down, clear & up, t
+
+
+@dataclass(frozen=True)
 class SceneMesh:
-    """The static world: surfaces (environment) and tag quads."""
+    """The static world: surfaces (environment), tag quads, and the open-water shortcut."""
 
     surfaces: tuple[Surface, ...]
     tags: tuple[TagQuad, ...]
+    open_water: OpenWater | None = None
 
 
 def _quad(corners: FloatArray) -> tuple[F32Array, npt.NDArray[np.uint32]]:
@@ -179,7 +242,34 @@ def build_scene(world: WorldConfig, quiet_zone_cells: int = 1) -> SceneMesh:
         _surface("deck", Material.DECK, deck),
         _surface("dock", Material.DOCK, dock),
     )
-    return SceneMesh(surfaces, _tag_quads(world, quiet_zone_cells))
+    tags = _tag_quads(world, quiet_zone_cells)
+    return SceneMesh(surfaces, tags, _open_water(world, tags))
+
+
+def _open_water(world: WorldConfig, tags: tuple[TagQuad, ...]) -> OpenWater | None:
+    p, d = world.pool, world.dock
+    margin = 2.0 * _MOUNT_TOLERANCE_M
+    front = d.back_x_m + d.finger_length_m
+    # One box round the whole dock (slot included): half the slab tests of two blocks,
+    # and the few rays into the slot just go to the ray caster.
+    boxes = np.array([
+        [[d.back_x_m - margin, -d.face_half_width_m - margin, -_BELOW_WATER_M],
+         [front + margin, d.face_half_width_m + margin, d.height_m + margin]],
+    ])
+    shortcut = OpenWater((p.x_min_m + margin, p.x_max_m - margin),
+                         (p.y_min_m + margin, p.y_max_m - margin), p.wall_height_m, boxes)
+    for quad in tags:
+        h = quad.half_extent_m
+        corners = np.array([[sx * h, sy * h, 0.0, 1.0] for sx in (-1, 1) for sy in (-1, 1)])
+        points = (corners @ quad.T_map_tag.T)[:, :3]
+        near_wall = (np.all(points[:, 0] <= p.x_min_m + margin)
+                     or np.all(points[:, 0] >= p.x_max_m - margin)
+                     or np.all(points[:, 1] <= p.y_min_m + margin)
+                     or np.all(points[:, 1] >= p.y_max_m - margin))
+        in_dock = any(np.all((points >= lo) & (points <= hi)) for lo, hi in boxes)
+        if not (near_wall or in_dock) or np.any(points[:, 2] >= p.wall_height_m):
+            return None
+    return shortcut
 
 
 def _tag_quads(world: WorldConfig, quiet_zone_cells: int) -> tuple[TagQuad, ...]:
@@ -224,6 +314,14 @@ class Hits:
 def _tensor(array: Any) -> Any:
     # Zero-copy hand-over to open3d (whose stubs type the constructor too narrowly).
     return o3d.core.Tensor.from_numpy(np.ascontiguousarray(array))
+
+
+def _rays(origin: F32Array, directions: F32Array, rows: npt.NDArray[np.int64]) -> Any:
+    # open3d's (M, 6) ray layout: origin then direction, for the selected rays.
+    rays = np.empty((rows.size, 6), dtype=np.float32)
+    rays[:, :3] = origin
+    rays[:, 3:] = directions[:, rows].T
+    return _tensor(rays)
 
 
 class RaycastScene:
@@ -286,19 +384,38 @@ class RaycastScene:
             raise ToolError(f"need a (3,) origin and (3, N) directions, got {origin.shape} "
                             f"and {directions.shape}")
         n = directions.shape[1]
-        rays = np.empty((n, 6), dtype=np.float32)
-        rays[:, :3] = origin
-        rays[:, 3:] = directions.T
-        env = self._env.cast_rays(_tensor(rays), nthreads=self._nthreads)
-        t_env = env["t_hit"].numpy()
-        # open3d marks a miss with the invalid id (2^32 - 1); +1 wraps it to index 0.
-        geometry = env["geometry_ids"].numpy() + np.uint32(1)
-        material = self._material_of[geometry]
-        normal = env["primitive_normals"].numpy()
+        t_env = np.full(n, np.inf, dtype=np.float32)
+        material = np.zeros(n, dtype=np.uint8)
+        normal = np.zeros((n, 3), dtype=np.float32)
+        shortcut = (self.mesh.open_water.resolve(origin, directions)
+                    if self.mesh.open_water is not None else None)
+        if shortcut is None:
+            rest = np.arange(n)
+        else:
+            water, sky, t_water = shortcut
+            t_env[water] = t_water[water]
+            material[water] = Material.WATER
+            normal[water, 2] = 1.0
+            rest = np.nonzero(~(water | sky))[0]
+            if tag_candidates is None:
+                tag_candidates = rest
+            else:
+                # Rays resolved as open water or sky cannot reach a tag.
+                unresolved = np.zeros(n, dtype=bool)
+                unresolved[rest] = True
+                tag_candidates = tag_candidates[unresolved[tag_candidates]]
+        if rest.size:
+            env = self._env.cast_rays(_rays(origin, directions, rest), nthreads=self._nthreads)
+            t_env[rest] = env["t_hit"].numpy()
+            # open3d marks a miss with the invalid id (2^32 - 1); +1 wraps it to index 0.
+            material[rest] = self._material_of[env["geometry_ids"].numpy() + np.uint32(1)]
+            normal[rest] = env["primitive_normals"].numpy()
         tag_index = np.full(n, -1, dtype=np.int32)
         white = np.zeros(n, dtype=bool)
         if self.mesh.tags:
-            self._cast_tags(rays, tag_candidates, t_env, material, normal, tag_index, white)
+            candidates = np.arange(n) if tag_candidates is None else tag_candidates
+            self._cast_tags(origin, directions, candidates, t_env, material, normal, tag_index,
+                            white)
         return Hits(t_env, material, normal, tag_index, white)
 
     def occluded(self, origins_map: F32Array, directions_map: F32Array) -> BoolArray:
@@ -313,31 +430,31 @@ class RaycastScene:
         result = self._env.test_occlusions(_tensor(rays), nthreads=self._nthreads)
         return np.asarray(result.numpy(), dtype=bool)
 
-    def _cast_tags(self, rays: F32Array, candidates: npt.NDArray[np.int64] | None,
-                   t_env: F32Array, material: U8Array, normal: F32Array, tag_index: I32Array,
-                   white: BoolArray) -> None:
-        subset = rays if candidates is None else rays[candidates]
-        if subset.shape[0] == 0:
+    def _cast_tags(self, origin: F32Array, directions: F32Array,
+                   candidates: npt.NDArray[np.int64], t_env: F32Array, material: U8Array,
+                   normal: F32Array, tag_index: I32Array, white: BoolArray) -> None:
+        if candidates.size == 0:
             return
-        tag = self._tags.cast_rays(_tensor(subset), nthreads=self._nthreads)
+        tag = self._tags.cast_rays(_rays(origin, directions, candidates),
+                                   nthreads=self._nthreads)
         t_tag = tag["t_hit"].numpy()
         hit = np.nonzero(np.isfinite(t_tag))[0]
         if hit.size == 0:
             return
-        rows = hit if candidates is None else candidates[hit]
+        rows = candidates[hit]
         ids = tag["geometry_ids"].numpy()[hit].astype(np.int64)
         t_tag = t_tag[hit]
-        directions = rays[rows, 3:]
+        ray_dirs = directions[:, rows].T
         normal_tag = self._R_map_tag[ids, :, 2]
         # The along-ray gap between a tag and its wall grows as 1/cos(incidence).
-        cos_in = np.abs(np.einsum("ij,ij->i", normal_tag, directions))
+        cos_in = np.abs(np.einsum("ij,ij->i", normal_tag, ray_dirs))
         wins = t_tag <= t_env[rows] + _MOUNT_TOLERANCE_M / np.maximum(cos_in, 0.05)
         rows, ids, t_tag, normal_tag = rows[wins], ids[wins], t_tag[wins], normal_tag[wins]
         t_env[rows] = t_tag
         material[rows] = Material.TAG
         normal[rows] = normal_tag
         tag_index[rows] = ids
-        points = rays[rows, :3] + t_tag[:, None] * rays[rows, 3:]
+        points = origin + t_tag[:, None] * ray_dirs[wins]
         # p_tag = R_map_tag^T (p_map - t_map_tag); only x, y matter on the quad.
         local = np.einsum("nji,nj->ni", self._R_map_tag[ids][:, :, :2],
                           points - self._t_map_tag[ids])
