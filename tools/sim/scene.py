@@ -118,7 +118,7 @@ class OpenWater:
     wall_height_m: float
     dock_boxes_m: FloatArray
 
-    def resolve(self, origin_map: FloatArray, directions_map: F32Array
+    def resolve(self, origin_map: npt.NDArray[np.floating[Any]], directions_map: F32Array
                 ) -> tuple[BoolArray, BoolArray, F32Array] | None:
         """Find the rays that provably hit the water or nothing.
 
