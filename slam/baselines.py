@@ -87,6 +87,7 @@ class PnpEstimator:
     def add_tags(self, stamp_ns: int, observations: Sequence[TagObservation]) -> UpdateReport:
         """Solve the frame's multi-tag PnP and output it as the base pose."""
         start = time.perf_counter()
+        cpu_start = time.process_time()
         solved = pnp_base_pose(list(observations), self._config, require_unambiguous=False)
         rejected = _unknown_counts(observations, self._config)
         estimate = None
@@ -98,7 +99,8 @@ class PnpEstimator:
             accepted = len(observations) - sum(rejected.values())
             estimate = StateEstimate(stamp_ns, T_map_base, np.zeros(3), np.zeros(3))
         report = UpdateReport(stamp_ns, (time.perf_counter() - start) * 1e3, accepted,
-                              reasons_tuple(rejected), lost=solved is None, estimate=estimate)
+                              reasons_tuple(rejected), lost=solved is None, estimate=estimate,
+                              update_cpu_ms=(time.process_time() - cpu_start) * 1e3)
         self._history.append(report)
         return report
 
@@ -248,6 +250,7 @@ class EkfEstimator:
     def add_tags(self, stamp_ns: int, observations: Sequence[TagObservation]) -> UpdateReport:
         """Propagate to the frame and correct with its multi-tag PnP pose."""
         start = time.perf_counter()
+        cpu_start = time.process_time()
         config = self._config
         rejected = _unknown_counts(observations, config)
         solved = pnp_base_pose(list(observations), config, require_unambiguous=False)
@@ -278,7 +281,8 @@ class EkfEstimator:
         report = UpdateReport(
             stamp_ns, (time.perf_counter() - start) * 1e3, accepted, reasons_tuple(rejected),
             0, innovation, innovation, lost,
-            np.diag(estimate.covariance).copy() if estimate else np.full(6, np.nan), estimate)
+            np.diag(estimate.covariance).copy() if estimate else np.full(6, np.nan), estimate,
+            (time.process_time() - cpu_start) * 1e3)
         self._history.append(report)
         return report
 

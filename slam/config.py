@@ -84,7 +84,9 @@ class EstimatorConfig:
         base_height_m: base_link height above the waterline at rest, m.
         heave_sigma_m: water-surface prior z sigma, m.
         tilt_sigma_rad: water-surface prior roll and pitch sigma, rad.
-        random_walk_sigma_mps, random_walk_sigma_radps: camera-only motion prior, per s.
+        random_walk_sigma_mps, random_walk_sigma_radps: camera-only motion prior, per s
+            (loose: an identity-mean random walk biases a moving camera; on tagslam_test
+            0.5 m/s gave 6 mm RMS against TagSLAM, 2 m/s 2 mm).
         init_max_rms_px: initial multi-tag PnP must reproject better than this, px.
         gps_origin: map origin on the earth; None ignores GPS fixes.
         gps_sigma_m: GPS position noise when the fix carries none, m.
@@ -93,7 +95,8 @@ class EstimatorConfig:
         truth_max_dt_s: truth must be this close to a keyframe, s.
         truth_fusion_segments_s: fuse truth only in alternating segments of this length
             (even segments fused, odd ones held out for scoring); None fuses all.
-        extra_iterations: additional iSAM2 iterations per frame.
+        extra_iterations: additional iSAM2 iterations per frame (camera-only mode always
+            does at least one: its constant-velocity guess is far poorer than the IMU's).
         shared_landmarks: one landmark per tag corner for the whole window (True) or
             fresh pinned landmarks per frame (False, cheaper: they are leaves).
         covariance_every_frames: recompute the pose marginal covariance every N frames
@@ -130,8 +133,8 @@ class EstimatorConfig:
     base_height_m: float = 0.0
     heave_sigma_m: float = 0.01
     tilt_sigma_rad: float = math.radians(3.0)
-    random_walk_sigma_mps: float = 0.5
-    random_walk_sigma_radps: float = 1.0
+    random_walk_sigma_mps: float = 2.0
+    random_walk_sigma_radps: float = 4.0
     init_max_rms_px: float = 3.0
     gps_origin: GpsOrigin | None = None
     gps_sigma_m: float = 2.0

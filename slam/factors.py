@@ -21,9 +21,12 @@ from tags.types import FloatArray, Pose3, TagObservation, Vec3
 
 __all__ = [
     "BranchChoice",
+    "CornerCamera",
     "base_pose_from_tag",
     "calibration_of",
     "choose_branch",
+    "corner_camera",
+    "corner_gate_px",
     "corner_noise",
     "corner_projection_factor",
     "map_position_from_geodetic",
@@ -190,26 +193,88 @@ def corner_noise(sigma_px: float, kernel: RobustKernel, robust_k: float) -> Any:
     return robust_noise(gtsam.noiseModel.Isotropic.Sigma(2, sigma_px), kernel, robust_k)
 
 
-def corner_projection_factor(pixel: FloatArray, noise: Any, pose_key: int, point_key: int,
-                             calibration: Any, T_base_cam: Pose3) -> Any:
-    """Return the native reprojection factor of one tag corner seen from base pose X.
+@dataclass(frozen=True)
+class CornerCamera:
+    """The lens as the corner factors see it.
 
-    The camera offset enters as body_P_sensor, so the factor acts on T_map_base directly;
-    cheirality failures return a large constant error rather than throwing.
+    Attributes:
+        calibration: a gtsam Cal3Fisheye, Cal3DS2 or (with `undistort`) Cal3_S2.
+        undistort: measured corners are first undistorted and re-expressed as ideal
+            pinhole pixels K [x_n, y_n, 1] (for lenses gtsam cannot represent natively,
+            e.g. plumb_bob with k3); the factor is then a plain pinhole projection.
+        camera: the original lens.
+    """
+
+    calibration: Any
+    undistort: bool
+    camera: CameraModel
+
+    def measurement_px(self, corners_px: FloatArray) -> FloatArray:
+        """Return the Nx2 pixels the factors measure for raw corners."""
+        if not self.undistort:
+            return np.asarray(corners_px, dtype=float)
+        normalized = self.camera.undistort_points(corners_px)
+        K = self.camera.K
+        # u = fx x_n + s y_n + u0;  v = fy y_n + v0
+        return np.column_stack([K[0, 0] * normalized[:, 0] + K[0, 1] * normalized[:, 1]
+                                + K[0, 2], K[1, 1] * normalized[:, 1] + K[1, 2]])
+
+
+def corner_camera(camera: CameraModel) -> CornerCamera:
+    """Return the native corner-factor model of a lens (undistorting if needed)."""
+    try:
+        return CornerCamera(calibration_of(camera), False, camera)
+    except EstimatorError:
+        K = camera.K
+        return CornerCamera(gtsam.Cal3_S2(K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2]), True,
+                            camera)
+
+
+def corner_gate_px(floor_px: float, P_pred: FloatArray, range_m: float,
+                   focal_px: float) -> float:
+    """Return the corner-innovation gate of a tag: a floor, widened by the prediction.
+
+    A pose error of (dtheta, dt) moves a tag at range r by about f (dtheta + dt / r)
+    pixels; the gate is the floor plus three such sigmas.
 
     Args:
-        pixel: measured corner (raw pixels).
+        floor_px: the gate with a perfect prediction, px.
+        P_pred: 6x6 prediction covariance (rot, trans).
+        range_m: camera to tag, m.
+        focal_px: focal length, px.
+    """
+    sigma_rot = math.sqrt(float(np.max(np.diag(P_pred)[:3])))
+    sigma_trans = math.sqrt(float(np.max(np.diag(P_pred)[3:])))
+    # gate = floor + 3 f (s_rot + s_t / r)
+    return floor_px + 3.0 * focal_px * (sigma_rot + sigma_trans / max(range_m, 0.1))
+
+
+def corner_projection_factor(pixel: FloatArray, noise: Any, pose_key: int, point_key: int,
+                             calibration: Any, T_base_cam: Pose3 | None = None) -> Any:
+    """Return the native reprojection factor of one tag corner seen from pose X.
+
+    With `T_base_cam` the camera offset enters as body_P_sensor, so the factor acts on
+    T_map_base directly; without it X is T_map_cam. Cheirality failures return a large
+    constant error rather than throwing.
+
+    Args:
+        pixel: measured corner, in the calibration's pixels (see CornerCamera).
         noise: from `corner_noise`.
-        pose_key, point_key: keys of X (T_map_base) and of the corner landmark.
-        calibration: from `calibration_of`.
-        T_base_cam: camera optical frame in base_link.
+        pose_key, point_key: keys of X and of the corner landmark.
+        calibration: Cal3Fisheye, Cal3DS2 or Cal3_S2.
+        T_base_cam: camera optical frame in base_link, or None.
     """
     pixel_2 = np.asarray(pixel, dtype=float).reshape(2)
     if isinstance(calibration, gtsam.Cal3Fisheye):
-        return gtsam.GenericProjectionFactorCal3Fisheye(
-            pixel_2, noise, pose_key, point_key, calibration, False, False, T_base_cam)
-    return gtsam.GenericProjectionFactorCal3DS2(
-        pixel_2, noise, pose_key, point_key, calibration, False, False, T_base_cam)
+        factor_type: Any = gtsam.GenericProjectionFactorCal3Fisheye
+    elif isinstance(calibration, gtsam.Cal3DS2):
+        factor_type = gtsam.GenericProjectionFactorCal3DS2
+    else:
+        factor_type = gtsam.GenericProjectionFactorCal3_S2
+    if T_base_cam is None:
+        return factor_type(pixel_2, noise, pose_key, point_key, calibration, False, False)
+    return factor_type(pixel_2, noise, pose_key, point_key, calibration, False, False,
+                       T_base_cam)
 
 
 def water_surface_prior(pose_key: int, T_pred: Pose3, config: EstimatorConfig) -> Any:

@@ -12,6 +12,7 @@ import math
 import time
 from collections import Counter, deque
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import gtsam
@@ -21,8 +22,9 @@ from gtsam.symbol_shorthand import B, L, V, X
 from slam.config import EstimatorConfig, Mode, TagFactorKind
 from slam.errors import EstimatorError
 from slam.factors import (
-    calibration_of,
     choose_branch,
+    corner_camera,
+    corner_gate_px,
     corner_noise,
     corner_projection_factor,
     map_position_from_geodetic,
@@ -77,15 +79,20 @@ class FactorGraphEstimator:
         self._config = config
         self._corners = config.tag_factor in (TagFactorKind.CORNERS, TagFactorKind.BOTH)
         self._poses = config.tag_factor in (TagFactorKind.POSE, TagFactorKind.BOTH)
-        self._calibration = calibration_of(config.camera) if self._corners else None
+        self._corner_camera = corner_camera(config.camera) if self._corners else None
         self._T_base_cam = config.rig.T_base_cam
+        self._focal_px = float(config.camera.K[0, 0])
         self._corner_noise = corner_noise(config.corner_sigma_px, config.robust_kernel,
                                           config.robust_k)
         self._landmark_noise = gtsam.noiseModel.Isotropic.Sigma(3, _LANDMARK_SIGMA_M)
         self._corners_map = {spec.tag_id: spec.corners_map() for spec in config.layout}
         self._R_base_imu = np.asarray(config.rig.T_base_imu.rotation().matrix())
         isam_params = gtsam.ISAM2Params()
-        isam_params.setRelinearizeThreshold(config.relinearize_threshold)
+        # Camera-only guesses are poorer; relinearizing finer is what made tagslam_test
+        # agree with TagSLAM to 2 mm (with the IMU it costs 1.8x CPU for nothing).
+        isam_params.setRelinearizeThreshold(
+            config.relinearize_threshold if config.use_imu
+            else min(config.relinearize_threshold, 0.001))
         isam_params.relinearizeSkip = 1
         self._smoother = gtsam.IncrementalFixedLagSmoother(config.lag_s, isam_params)
         self._imu_params = imu_params(config) if config.use_imu else None
@@ -179,6 +186,7 @@ class FactorGraphEstimator:
             EstimatorError: if the smoother fails (indeterminate system).
         """
         start = time.perf_counter()
+        cpu_start = time.process_time()
         obs = list(observations)
         if self._k < 0:
             report = self._try_initialise(stamp_ns, obs, start)
@@ -186,6 +194,7 @@ class FactorGraphEstimator:
             report = UpdateReport(stamp_ns, 0.0, 0, ((RejectReason.NOT_INITIALISED, len(obs)),))
         else:
             report = self._update(stamp_ns, obs, start)
+        report = replace(report, update_cpu_ms=(time.process_time() - cpu_start) * 1e3)
         self._history.append(report)
         return report
 
@@ -293,11 +302,14 @@ class FactorGraphEstimator:
                 residual = predicted_px[o.tag_id] - o.corners_px
                 rms = float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))) \
                     if np.all(np.isfinite(residual)) else math.inf
-                if P_pred is not None and rms > config.corner_gate_px:
+                if P_pred is not None and rms > corner_gate_px(
+                        config.corner_gate_px, P_pred, o.range_m, self._focal_px):
                     rejected[RejectReason.REPROJECTION] += 1
                     innovations.append(rms / config.corner_sigma_px)
                     continue
                 innovations.append(rms / config.corner_sigma_px)
+                assert self._corner_camera is not None
+                measured_px = self._corner_camera.measurement_px(o.corners_px)
                 for c in range(4):
                     key = self._landmark_key(k, o.tag_id, c)
                     if not self._landmark_alive(key):
@@ -308,8 +320,8 @@ class FactorGraphEstimator:
                     self._landmark_t_s[key] = t_s
                     stamps[key] = t_s
                     graph.add(corner_projection_factor(
-                        o.corners_px[c], self._corner_noise, X(k), key, self._calibration,
-                        self._T_base_cam))
+                        measured_px[c], self._corner_noise, X(k), key,
+                        self._corner_camera.calibration, self._T_base_cam))
                 accepted += 1
                 if not self._poses:
                     continue
@@ -407,7 +419,9 @@ class FactorGraphEstimator:
             self._batch_values.insert(values)
         try:
             self._smoother.update(graph, values, key_stamps)
-            for _ in range(config.extra_iterations):
+            extra = config.extra_iterations if self._imu_params is not None \
+                else max(1, config.extra_iterations)
+            for _ in range(extra):
                 self._smoother.update()
             pose = self._smoother.calculateEstimatePose3(X(k))
             if initial or k % config.covariance_every_frames == 0:

@@ -41,6 +41,8 @@ class UpdateReport:
         lost: no tag accepted for longer than `lost_after_s`.
         covariance_diag: pose covariance diagonal (rot rad^2, trans m^2), NaN if unknown.
         estimate: the frame's estimate, None before initialisation.
+        update_cpu_ms: CPU time of the update (all threads of the process), ms; unlike
+            the wall time it is not inflated by other processes on a loaded machine.
     """
 
     stamp_ns: int
@@ -53,6 +55,7 @@ class UpdateReport:
     lost: bool = False
     covariance_diag: FloatArray = field(default_factory=lambda: np.full(6, np.nan))
     estimate: StateEstimate | None = None
+    update_cpu_ms: float = float("nan")
 
     @property
     def rejected_total(self) -> int:
@@ -87,6 +90,10 @@ class EstimatorHistory:
     def update_ms(self) -> FloatArray:
         """Return every frame's update time, ms."""
         return np.array([r.update_ms for r in self._reports], dtype=float)
+
+    def update_cpu_ms(self) -> FloatArray:
+        """Return every frame's update CPU time, ms."""
+        return np.array([r.update_cpu_ms for r in self._reports], dtype=float)
 
     def rejected_counts(self) -> dict[str, int]:
         """Return total rejections per reason name."""

@@ -22,7 +22,7 @@ from gtsam.symbol_shorthand import C, L
 
 from slam.config import RobustKernel
 from slam.errors import EstimatorError
-from slam.factors import calibration_of, corner_noise
+from slam.factors import corner_camera, corner_noise, corner_projection_factor
 from tags.camera import CameraModel
 from tags.frames import tag_corners_in_tag_frame
 from tags.layout import TagLayout, TagSpec
@@ -181,7 +181,7 @@ def survey_tags(frames: Sequence[tuple[int, Sequence[TagObservation]]], anchors:
         raise EstimatorError("no frame sees an anchor tag; check --anchor-tags and the layout")
     surveyed = sorted(set(known) - set(anchors.tags))
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-    calibration = calibration_of(camera)
+    lens = corner_camera(camera)
     noise = corner_noise(config.corner_sigma_px, config.robust_kernel, config.robust_k)
     pinned = gtsam.noiseModel.Isotropic.Sigma(3, config.anchor_sigma_m)
     square = gtsam.noiseModel.Isotropic.Sigma(1, config.square_sigma_m)
@@ -196,9 +196,10 @@ def survey_tags(frames: Sequence[tuple[int, Sequence[TagObservation]]], anchors:
             if o.tag_id not in known:
                 continue
             used_tags.add(o.tag_id)
+            measured_px = lens.measurement_px(o.corners_px)
             for c in range(4):
-                graph.add(_projection(o.corners_px[c], noise, C(i), _corner_key(o.tag_id, c),
-                                      calibration))
+                graph.add(corner_projection_factor(measured_px[c], noise, C(i),
+                                                   _corner_key(o.tag_id, c), lens.calibration))
     for tag_id in used_tags:
         spec = known[tag_id]
         corners = spec.corners_map()
@@ -228,21 +229,11 @@ def survey_tags(frames: Sequence[tuple[int, Sequence[TagObservation]]], anchors:
         specs[tag_id] = TagSpec(tag_id, known[tag_id].size_m, T_map_tag,
                                 _pose_covariance(marginals, tag_id, known[tag_id].size_m,
                                                  T_map_tag))
-    rms = _rms_px(graph, result, calibration)
+    rms = _rms_px(graph, result)
     poses = {stamp: result.atPose3(C(i)) for stamp, i in frame_index.items()}
     return SurveyResult(TagLayout(anchors.family, specs), tuple(t for t in surveyed
                                                                  if t in used_tags),
                         len(frame_index), rms, poses)
-
-
-def _projection(pixel: FloatArray, noise: Any, camera_key: int, point_key: int,
-                calibration: Any) -> Any:
-    pixel_2 = np.asarray(pixel, dtype=float).reshape(2)
-    if isinstance(calibration, gtsam.Cal3Fisheye):
-        return gtsam.GenericProjectionFactorCal3Fisheye(pixel_2, noise, camera_key, point_key,
-                                                        calibration, False, False)
-    return gtsam.GenericProjectionFactorCal3DS2(pixel_2, noise, camera_key, point_key,
-                                                calibration, False, False)
 
 
 def _pose_covariance(marginals: Any, tag_id: int, size_m: float, T_map_tag: Pose3) -> FloatArray:
@@ -259,11 +250,12 @@ def _pose_covariance(marginals: Any, tag_id: int, size_m: float, T_map_tag: Pose
     return cov
 
 
-def _rms_px(graph: Any, values: Any, calibration: Any) -> float:
+def _rms_px(graph: Any, values: Any) -> float:
     squares = []
+    kinds = (gtsam.GenericProjectionFactorCal3Fisheye, gtsam.GenericProjectionFactorCal3DS2,
+             gtsam.GenericProjectionFactorCal3_S2)
     for i in range(graph.size()):
         factor = graph.at(i)
-        if isinstance(factor, gtsam.GenericProjectionFactorCal3Fisheye |
-                      gtsam.GenericProjectionFactorCal3DS2):
+        if isinstance(factor, kinds):
             squares.append(float(np.sum(np.asarray(factor.unwhitenedError(values)) ** 2)))
     return math.sqrt(float(np.mean(squares))) if squares else float("nan")

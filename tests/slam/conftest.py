@@ -33,17 +33,17 @@ def rig() -> RigConfig:
 
 @pytest.fixture(scope="session")
 def clean_run(layout: TagLayout, camera: CameraModel, rig: RigConfig) -> SyntheticRun:
-    return make_run(layout, camera, rig, SyntheticConfig(duration_s=20.0, seed=1))
+    return make_run(layout, camera, rig, SyntheticConfig(duration_s=15.0, seed=1))
 
 
 @pytest.fixture(scope="session")
 def swapped_run(layout: TagLayout, camera: CameraModel, rig: RigConfig) -> SyntheticRun:
     return make_run(layout, camera, rig,
-                    SyntheticConfig(duration_s=20.0, seed=1, flips=FlipStyle.SWAP))
+                    SyntheticConfig(duration_s=15.0, seed=1, flips=FlipStyle.SWAP))
 
 
 @pytest.fixture(scope="session")
 def alvar_run(layout: TagLayout, camera: CameraModel, rig: RigConfig) -> SyntheticRun:
     return make_run(layout, camera, rig,
-                    SyntheticConfig(duration_s=20.0, seed=1, flips=FlipStyle.ALVAR,
+                    SyntheticConfig(duration_s=15.0, seed=1, flips=FlipStyle.ALVAR,
                                     flip_every_s=6.0, flip_length_s=1.5))

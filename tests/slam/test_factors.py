@@ -205,3 +205,21 @@ def test_truth_is_fused_in_alternate_segments() -> None:
     assert truth_fused_at(0, 0, 10.0) and truth_fused_at(9 * s, 0, 10.0)
     assert not truth_fused_at(11 * s, 0, 10.0) and truth_fused_at(21 * s, 0, 10.0)
     assert truth_fused_at(11 * s, 0, None)
+
+
+def test_lens_with_k3_uses_undistorted_pinhole_corners_that_project_consistently() -> None:
+    from slam.factors import corner_camera
+
+    info = CameraInfo(1280, 1024, np.array([[1506.9, 0, 641.2], [0, 1506.3, 524.5], [0, 0, 1]]),
+                      np.array([-0.233, 0.218, 1e-4, -1e-4, -0.0913]), "plumb_bob")
+    camera = CameraModel(info)
+    lens = corner_camera(camera)
+    assert lens.undistort
+    points = np.array([[0.3, -0.2, 1.0], [-0.35, 0.25, 1.0]])
+    measured = lens.measurement_px(camera.project(points))
+    factor = corner_projection_factor(measured[0], corner_noise(1.0, RobustKernel.NONE, 1.0),
+                                      X(0), L(0), lens.calibration)
+    values = gtsam.Values()
+    values.insert(X(0), gtsam.Pose3())
+    values.insert(L(0), points[0])
+    assert np.allclose(factor.unwhitenedError(values), 0.0, atol=1e-6)

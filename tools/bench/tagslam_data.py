@@ -1,0 +1,88 @@
+"""Read the tagslam_test recordings: TagSLAM's tagslam.yaml (fixed tags), camera_poses.yaml
+(T_rig_cam), the detections bag and TagSLAM's reference trajectory."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from slam.trajectory import Trajectory
+from tags.camera import CameraModel
+from tags.camera_yaml import load_camera_info
+from tags.layout import TagLayout, TagSpec
+from tags.types import Pose3, TagObservation
+from tags.yamlio import load_yaml
+
+__all__ = ["TagslamRecording", "load_recording", "pose_from_tagslam"]
+
+
+def pose_from_tagslam(node: Any) -> Pose3:
+    """Return a TagSLAM pose ({position: {x,y,z}, rotation: {x,y,z}} axis-angle, rad)."""
+    p = node["position"]
+    r = node["rotation"]
+    rotation = gtsam.Rot3.Expmap(np.array([float(r["x"]), float(r["y"]), float(r["z"])]))
+    return gtsam.Pose3(rotation, np.array([float(p["x"]), float(p["y"]), float(p["z"])]))
+
+
+@dataclass(frozen=True)
+class TagslamRecording:
+    """One tagslam_test example.
+
+    Attributes:
+        layout: the fixed tags, T_world_tag (body pose composed with the tag pose).
+        default_size_m: tag size for tags not listed.
+        camera: the lens.
+        T_rig_cam: camera in the rig body (base_link here).
+        frames: (stamp_ns, observations) of every frame; observations for all tags.
+        reference: TagSLAM's rig trajectory in world.
+    """
+
+    layout: TagLayout
+    default_size_m: float
+    camera: CameraModel
+    T_rig_cam: Pose3
+    frames: list[tuple[int, list[TagObservation]]]
+    reference: Trajectory
+
+
+def load_recording(folder: str | Path, corner_offset_px: float = 0.5) -> TagslamRecording:
+    """Load a tagslam_test example folder (test_16, ...)."""
+    from tags.pose import observe_tag
+    from tools.bags import BagSource, TopicKind
+    from tools.replay.precomputed import APRILTAG_MSG_TO_OFFICIAL
+
+    folder = Path(folder)
+    config = load_yaml(folder / "tagslam.yaml")
+    specs: dict[int, TagSpec] = {}
+    default_size = 0.16
+    for body in config["bodies"]:
+        for _, item in body.items():
+            default_size = float(item.get("default_tag_size", default_size))
+            T_world_body = pose_from_tagslam(item["pose"]) if "pose" in item else gtsam.Pose3()
+            for tag in item.get("tags", []) or []:
+                size = float(tag.get("size", default_size))
+                specs[int(tag["id"])] = TagSpec(int(tag["id"]), size,
+                                                T_world_body.compose(pose_from_tagslam(tag["pose"])))
+    layout = TagLayout("tag36h11", specs)
+    camera = CameraModel(load_camera_info(folder / "cameras.yaml"))
+    T_rig_cam = pose_from_tagslam(load_yaml(folder / "camera_poses.yaml")["cam0"]["pose"])
+    frames: list[tuple[int, list[TagObservation]]] = []
+    for item in BagSource(folder / "tag_detections.bag", kinds=(TopicKind.TAGS,)).records():
+        observations = []
+        for det in item.record.corners:  # type: ignore[union-attr]
+            corners = det.corners_px[list(APRILTAG_MSG_TO_OFFICIAL)] - corner_offset_px
+            size = specs[det.tag_id].size_m if det.tag_id in specs else default_size
+            obs = observe_tag(item.stamp_ns, det.tag_id, corners, size, camera)
+            if obs is not None:
+                observations.append(obs)
+        frames.append((item.stamp_ns, observations))
+    stamps, poses = [], []
+    for item in BagSource(folder / "reference.bag", kinds=(TopicKind.ESTIMATE,)).records():
+        stamps.append(item.stamp_ns)
+        poses.append(item.record.T_map_base)  # type: ignore[union-attr]
+    return TagslamRecording(layout, default_size, camera, T_rig_cam, frames,
+                            Trajectory.from_poses(stamps, poses))
