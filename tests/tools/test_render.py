@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -21,6 +22,7 @@ from tools.errors import ToolError
 from tools.sim.photometric import PhotometricConfig, decode_jpeg, encode_jpeg
 from tools.sim.rays import lens_field, pixel_grid, project_rays, unproject_pixels
 from tools.sim.render import Renderer
+from tools.sim.scene import RaycastScene
 from tools.sim.shading import LightingConfig
 
 DATASET = "datasets/pool"
@@ -189,3 +191,22 @@ def test_frames_are_deterministic_per_seed_and_independent_of_render_order(
 def test_renderer_rejects_a_non_positive_exposure(realistic: Renderer) -> None:
     with pytest.raises(ToolError):
         realistic.render(pose2d_to_pose3(1.0, 0.0, math.pi), 0, exposure=0.0)
+
+
+def test_open_water_shortcut_agrees_with_the_ray_caster(
+        world: WorldConfig, camera: CameraModel, rig: RigConfig) -> None:
+    renderer = Renderer(world, camera.scaled(320, 180), rig.T_base_cam, seed=0)
+    scene = renderer.scene
+    assert scene.mesh.open_water is not None
+    full = RaycastScene(dataclasses.replace(scene.mesh, open_water=None))
+    for x, y, heading in [*POSES, (0.3, -2.0, math.radians(110.0)), (0.1, 0.0, 0.0)]:
+        T_map_cam = pose2d_to_pose3(x, y, heading, z_m=0.02).compose(rig.T_base_cam)
+        R = np.asarray(T_map_cam.rotation().matrix(), dtype=np.float32)
+        origin = np.asarray(T_map_cam.translation(), dtype=np.float32)
+        dirs = Renderer._rotate(R, renderer._rays_cam)
+        fast, slow = scene.cast(origin, dirs), full.cast(origin, dirs)
+        np.testing.assert_array_equal(fast.material, slow.material)
+        np.testing.assert_array_equal(fast.tag_index, slow.tag_index)
+        finite = np.isfinite(slow.t_m)
+        np.testing.assert_array_equal(np.isfinite(fast.t_m), finite)
+        np.testing.assert_allclose(fast.t_m[finite], slow.t_m[finite], rtol=1e-4, atol=1e-5)
