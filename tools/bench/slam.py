@@ -61,6 +61,7 @@ def _score(name: str, config: EstimatorConfig, run: SyntheticRun) -> dict[str, f
     wall_s = time.perf_counter() - start
     errors = score_against_truth(trajectory, run, skip_s=1.0)
     ms = estimator.history.update_ms()
+    cpu = estimator.history.update_cpu_ms()
     flipped = np.isin(errors.stamps_ns.astype(np.int64),
                       np.array(sorted(run.flipped_stamps_ns), dtype=np.int64))
     return {
@@ -71,6 +72,8 @@ def _score(name: str, config: EstimatorConfig, run: SyntheticRun) -> dict[str, f
         "max_during_flips_m": float(errors.translation_m[flipped].max()) if flipped.any()
         else float("nan"),
         "update_ms_median": float(np.median(ms)), "update_ms_p99": float(np.percentile(ms, 99)),
+        "update_cpu_ms_median": float(np.median(cpu)),
+        "update_cpu_ms_p99": float(np.percentile(cpu, 99)),
         "wall_s": wall_s, "matched": float(len(errors.stamps_ns)),
     }
 
@@ -80,7 +83,8 @@ def _mean_over_seeds(rows: list[dict[str, float]]) -> dict[str, float]:
     for key in rows[0]:
         values = np.array([r[key] for r in rows])
         out[key] = float(np.nanmean(values))
-        if key in ("max_m", "max_error_1s_window_m", "max_during_flips_m", "update_ms_p99"):
+        if key in ("max_m", "max_error_1s_window_m", "max_during_flips_m", "update_ms_p99",
+                   "update_cpu_ms_p99"):
             out[key + "_worst"] = float(np.nanmax(values))
     return out
 
@@ -100,7 +104,7 @@ def accuracy(base: EstimatorConfig, seeds: Sequence[int], duration_s: float,
             per_variant[label] = _mean_over_seeds([_score(name, config, r) for r in runs])
             print(f"  {style.value:6s} {label:28s} rmse {per_variant[label]['rmse_m']:.4f} m "
                   f"max {per_variant[label]['max_m']:.4f} m "
-                  f"med {per_variant[label]['update_ms_median']:.2f} ms", file=sys.stderr)
+                  f"cpu med {per_variant[label]['update_cpu_ms_median']:.2f} ms", file=sys.stderr)
         results[style.value] = per_variant
     return results
 
@@ -112,23 +116,74 @@ def long_run(base: EstimatorConfig, minutes: float, seed: int = 7) -> dict[str, 
     rss_before_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     out: dict[str, Any] = {"minutes": minutes, "frames": len(run.frames),
                            "rss_after_generation_mb": rss_before_mb}
-    for label, overrides in (("fg-corners", {}), ("fg-pose", {"tag_factor": TagFactorKind.POSE})):
+    long_variants: tuple[tuple[str, dict[str, Any]], ...] = (
+        ("fg-corners", {}), ("fg-pose", {"tag_factor": TagFactorKind.POSE}))
+    for label, overrides in long_variants:
         config = replace(base, **overrides)
         estimator = make_estimator("fg", config)
         errors = score_against_truth(feed_run(estimator, run), run, skip_s=1.0)
-        ms = estimator.history.update_ms()
-        n5 = 5 * 60 * 15
-        first, last = ms[:n5], ms[-n5:]
-        out[label] = {
-            "update_ms_median": float(np.median(ms)), "update_ms_p99": float(np.percentile(ms, 99)),
-            "update_ms_max": float(np.max(ms)),
-            "median_growth_last5_over_first5": float(np.median(last) / np.median(first)),
-            "p99_growth_last5_over_first5": float(np.percentile(last, 99) /
-                                                  np.percentile(first, 99)),
-            "rmse_m": errors.rmse_m(), "max_m": errors.max_m(),
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-        }
+        out[label] = {"rmse_m": errors.rmse_m(), "max_m": errors.max_m(),
+                      "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+        for clock, ms in (("wall", estimator.history.update_ms()),
+                          ("cpu", estimator.history.update_cpu_ms())):
+            n5 = 5 * 60 * 15
+            first, last = ms[:n5], ms[-n5:]
+            out[label][clock] = {
+                "median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)),
+                "max_ms": float(np.max(ms)),
+                "median_growth_last5_over_first5": float(np.median(last) / np.median(first)),
+                "p99_growth_last5_over_first5": float(np.percentile(last, 99)
+                                                      / np.percentile(first, 99)),
+            }
         print(f"  long {label}: {out[label]}", file=sys.stderr)
+    return out
+
+
+def tagslam(examples: Sequence[str] = ("test_16", "test_17")) -> dict[str, Any]:
+    """Survey + camera-only fg on tagslam_test against TagSLAM's reference (no alignment)."""
+    import gtsam
+
+    from slam.mapping import MappingConfig, survey_tags
+    from tags.rig import ImuNoise, RigConfig
+    from tools.bench.tagslam_data import load_recording
+
+    root = Path(__file__).resolve().parents[3] / "shared" / "realdata" / "tagslam_test"
+    out: dict[str, Any] = {}
+    for example in examples:
+        if not (root / example).exists():
+            continue
+        recording = load_recording(root / example)
+        start = time.perf_counter()
+        survey = survey_tags(recording.frames, recording.layout, recording.camera,
+                             MappingConfig(max_frames=None))
+        ref = {int(s): recording.reference.pose(i)
+               for i, s in enumerate(recording.reference.stamps_ns)}
+        survey_errors = np.array([
+            np.linalg.norm(T.compose(recording.T_rig_cam.inverse()).translation()
+                           - ref[s].translation()) for s, T in survey.T_map_cam.items()
+            if s in ref])
+        row: dict[str, Any] = {
+            "survey_s": time.perf_counter() - start, "surveyed": list(survey.surveyed_ids),
+            "survey_rms_px": survey.rms_px,
+            "survey_camera_rmse_m": float(np.sqrt(np.mean(survey_errors**2)))}
+        rig = RigConfig(recording.T_rig_cam, gtsam.Pose3(), ImuNoise())
+        for mode in (Mode.ONLINE, Mode.SMOOTHER):
+            config = EstimatorConfig(layout=survey.layout, camera=recording.camera, rig=rig,
+                                     use_imu=False, water_prior=False, mode=mode)
+            estimator = make_estimator("fg", config)
+            for stamp_ns, observations in recording.frames:
+                estimator.add_tags(stamp_ns, observations)
+            trajectory = estimator.finish()
+            errors = np.array([np.linalg.norm(trajectory.pose(i).translation()
+                                              - ref[int(s)].translation())
+                               for i, s in enumerate(trajectory.stamps_ns) if int(s) in ref])
+            row[mode.value] = {"rmse_m": float(np.sqrt(np.mean(errors**2))),
+                               "max_m": float(errors.max()), "matched": len(errors),
+                               "frames": len(recording.frames),
+                               "update_cpu_ms_median":
+                                   float(np.median(estimator.history.update_cpu_ms()))}
+        out[example] = row
+        print(f"  tagslam {example}: {row}", file=sys.stderr)
     return out
 
 
@@ -142,7 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--duration", type=float, default=30.0, help="run length, s")
     parser.add_argument("--flip-length", type=float, default=1.5, help="flip episode, s")
     parser.add_argument("--long-minutes", type=float, default=20.0)
-    parser.add_argument("--skip", nargs="*", default=[], choices=["accuracy", "choices", "long"])
+    parser.add_argument("--skip", nargs="*", default=[],
+                        choices=["accuracy", "choices", "long", "tagslam"])
     return parser
 
 
@@ -161,6 +217,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if "choices" not in args.skip:
         choices = {k: ("fg", v) for k, v in CHOICES.items()}
         result["choices"] = accuracy(base, seeds[:2], args.duration, choices, args.flip_length)
+    if "tagslam" not in args.skip:
+        result["tagslam"] = tagslam()
     if "long" not in args.skip:
         result["long_run"] = long_run(base, long_minutes)
     text = json.dumps(result, indent=None if args.json else 2)
