@@ -132,6 +132,19 @@ def _break_wraps(t: FloatArray, heading_deg: FloatArray) -> tuple[FloatArray, Fl
     return t_out, heading_out
 
 
+def _break_gaps(t_s: FloatArray, values: FloatArray, min_gap_s: float = 0.5
+                ) -> tuple[FloatArray, FloatArray]:
+    """Insert NaN where samples are further apart than max(min_gap_s, 5 x median step)."""
+    if len(t_s) < 3:
+        return t_s, values
+    steps = np.diff(t_s)
+    gap = max(min_gap_s, 5.0 * float(np.median(steps)))
+    cuts = np.flatnonzero(steps > gap) + 1
+    t_out: FloatArray = np.insert(np.asarray(t_s, dtype=float), cuts, np.nan)
+    v_out: FloatArray = np.insert(np.asarray(values, dtype=float), cuts, np.nan)
+    return t_out, v_out
+
+
 def _seconds(stamps_ns: Any, t0_ns: int) -> FloatArray:
     offset_ns = np.asarray(stamps_ns, dtype=np.int64) - np.int64(t0_ns)
     seconds: FloatArray = offset_ns.astype(np.float64) * 1e-9
@@ -170,8 +183,16 @@ def draw_world(ax: Axes, world: WorldConfig) -> None:
             zorder=4, label="docked pose")
 
 
-def _set_plan_limits(ax: Axes, world: WorldConfig | None, trajectories: Sequence[Trajectory]
-                     ) -> None:
+PlanLimits = tuple[float, float, float, float]
+
+
+def plan_limits(world: WorldConfig | None, trajectories: Sequence[Trajectory],
+                margin_m: float = 0.2) -> PlanLimits | None:
+    """Return (x_min, x_max, y_min, y_max) covering the pool and the given trajectories, m.
+
+    Pass the truth, not diverged estimates: an estimate 12 m away would shrink the pool to
+    a dot. Estimate poses outside are counted on the panel instead.
+    """
     xs: list[float] = []
     ys: list[float] = []
     if world is not None:
@@ -182,10 +203,24 @@ def _set_plan_limits(ax: Axes, world: WorldConfig | None, trajectories: Sequence
             p = trajectory.positions_xyz
             xs += [float(np.percentile(p[:, 0], 0.5)), float(np.percentile(p[:, 0], 99.5))]
             ys += [float(np.percentile(p[:, 1], 0.5)), float(np.percentile(p[:, 1], 99.5))]
-    if xs:
-        margin = 0.15
-        ax.set_xlim(min(xs) - margin, max(xs) + margin)
-        ax.set_ylim(min(ys) - margin, max(ys) + margin)
+    if not xs:
+        return None
+    return (min(xs) - margin_m, max(xs) + margin_m, min(ys) - margin_m, max(ys) + margin_m)
+
+
+def _apply_plan_limits(ax: Axes, limits: PlanLimits | None,
+                       estimate_xy: FloatArray | None = None) -> None:
+    if limits is not None:
+        ax.set_xlim(limits[0], limits[1])
+        ax.set_ylim(limits[2], limits[3])
+        if estimate_xy is not None and len(estimate_xy):
+            outside = int(np.count_nonzero(
+                (estimate_xy[:, 0] < limits[0]) | (estimate_xy[:, 0] > limits[1])
+                | (estimate_xy[:, 1] < limits[2]) | (estimate_xy[:, 1] > limits[3])))
+            if outside:
+                ax.text(0.02, 0.02, f"{outside} estimate poses beyond this view",
+                        transform=ax.transAxes, fontsize=8, color="#b00000",
+                        bbox={"facecolor": "white", "alpha": 0.8, "linewidth": 0})
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x, map (m)")
     ax.set_ylabel("y, map (m)")
@@ -222,6 +257,9 @@ def plan_view_figure(runs: Sequence[RunSeries], world: WorldConfig | None) -> Fi
     figure, axes = plt.subplots(rows, columns, figsize=(4.6 * columns + 0.8, 5.6 * rows),
                                 squeeze=False, constrained_layout=True)
     vmax = error_scale_cm(runs)
+    # One view for every panel (pool and truth), so that the panels compare at a glance.
+    limits = plan_limits(world, [r.truth for r in runs if r.truth is not None]
+                         or [r.estimate for r in runs])
     mappable = None
     for k, ax in enumerate(axes.ravel()):
         if k >= len(runs):
@@ -243,8 +281,7 @@ def plan_view_figure(runs: Sequence[RunSeries], world: WorldConfig | None) -> Fi
             ax.plot(p[:, 0], p[:, 1], color=run.colour, linewidth=1.0, label="estimate",
                     zorder=3)
         ax.set_title(run.label, color=run.colour, fontsize=11)
-        shown = [run.estimate] + ([run.truth] if run.truth is not None else [])
-        _set_plan_limits(ax, world, shown)
+        _apply_plan_limits(ax, limits, p[:, :2])
         if k == 0:
             ax.legend(loc="lower right", fontsize=7, framealpha=0.9)
     if mappable is not None:
@@ -292,8 +329,8 @@ def error_time_figure(runs: Sequence[RunSeries]) -> Figure:
         if run.ape is not None and len(run.ape):
             errors_cm = run.ape.translation_m * 100.0
             top = max(float(np.max(errors_cm)) * 1.15, 1.0)
-            ax.plot(_seconds(run.ape.stamps_ns, run.t0_ns), errors_cm, color=run.colour,
-                    linewidth=0.9, label=f"{run.label}: APE")
+            ax.plot(*_break_gaps(_seconds(run.ape.stamps_ns, run.t0_ns), errors_cm),
+                    color=run.colour, linewidth=0.9, label=f"{run.label}: APE")
         else:
             ax.text(0.5, 0.5, "no truth: no errors", transform=ax.transAxes, ha="center")
         if run.health is not None:
@@ -302,7 +339,7 @@ def error_time_figure(runs: Sequence[RunSeries]) -> Figure:
         ax.set_ylabel("APE (cm)")
         ax.grid(True, linewidth=0.3, alpha=0.5)
         if ax.get_legend_handles_labels()[0]:
-            ax.legend(loc="upper left", fontsize=7, ncol=3, framealpha=0.8)
+            ax.legend(loc="best", fontsize=7, ncol=3, framealpha=0.8)
     axes[-1, 0].set_xlabel("time since the start of the truth (s)")
     return figure
 
@@ -338,11 +375,19 @@ def states_time_figure(runs: Sequence[RunSeries]) -> Figure:
         t = _seconds(run.estimate.stamps_ns + np.int64(round(run.t_offset_s * 1e9)), run.t0_ns)
         for k, values in enumerate((run.estimate.positions_xyz[:, 0],
                                     run.estimate.positions_xyz[:, 1])):
-            axes[k].plot(t, values, color=run.colour, linewidth=0.9, label=run.label,
-                         alpha=0.9)
-        axes[2].plot(*_break_wraps(t, _centred_deg(_heading_deg(run.estimate), centre)),
+            axes[k].plot(*_break_gaps(t, values), color=run.colour, linewidth=0.9,
+                         label=run.label, alpha=0.9)
+        axes[2].plot(*_break_wraps(*_break_gaps(t, _centred_deg(_heading_deg(run.estimate),
+                                                                 centre))),
                      color=run.colour,
                      linewidth=0.9, label=run.label, alpha=0.9)
+    if first is not None and drawn:
+        # Scale x and y to the truth: a diverged estimate leaves the panel, not the truth.
+        for k in (0, 1):
+            values = first.positions_xyz[:, k]
+            span = max(float(np.ptp(values)), 0.5)
+            axes[k].set_ylim(float(values.min()) - 0.25 * span,
+                             float(values.max()) + 0.25 * span)
     axes[0].set_ylabel("x (m)")
     axes[1].set_ylabel("y (m)")
     axes[2].set_ylabel("heading (deg, CCW from +x)")
@@ -403,7 +448,8 @@ def evaluation_figure(run: RunSeries, world: WorldConfig | None = None) -> Figur
             "APE translation (cm)")
         timeline.plot(_seconds(run.ape.stamps_ns, run.t0_ns), run.ape.translation_m * 100.0,
                       color=run.colour, linewidth=0.9)
-    _set_plan_limits(plan, world, [run.estimate] + ([run.truth] if run.truth else []))
+    _apply_plan_limits(plan, plan_limits(world, [run.truth] if run.truth else [run.estimate]),
+                       run.estimate.positions_xyz[:, :2])
     plan.legend(loc="lower right", fontsize=7)
     plan.set_title(run.label)
     timeline.set_xlabel("time since the start of the truth (s)")

@@ -6,9 +6,11 @@ import html
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from slam.metrics import ErrorStats
+from tools.report.rundir import bag_names
 
 if TYPE_CHECKING:
     from tools.report.build import ScoredRun
@@ -211,6 +213,8 @@ def _details_table(rows: Sequence[RunRow]) -> str:
         cells = []
         for key, _ in _DETAIL_KEYS:
             value = row.metrics.get(key)
+            if key == "bag":
+                value = ", ".join(Path(name).name for name in bag_names(row.metrics)) or None
             cells.append(f"<td class='l'>{_esc(value)}</td>" if isinstance(value, str)
                          else f"<td>{_num(value)}</td>")
         update = row.metrics.get("update_ms")
@@ -251,7 +255,7 @@ def render_page(rows: Sequence[RunRow], images: Mapping[str, str], notes: Sequen
     Returns:
         The HTML document.
     """
-    bags = sorted({str(r.metrics.get("bag")) for r in rows if r.metrics.get("bag")})
+    bags = sorted({Path(name).name for r in rows for name in bag_names(r.metrics)})
     subtitle = (f"{len(rows)} run{'s' if len(rows) != 1 else ''}"
                 + (f" on {', '.join(_esc(b) for b in bags)}" if bags else "")
                 + f" · generated {_esc(generated)}")

@@ -8,7 +8,8 @@ A run directory, as `berth replay --out DIR` writes it:
                    `duration_s`, `wall_s`, `realtime_factor`, `update_ms` {median, p99,
                    max}, `matched_poses`, `ape_translation_m` / `ape_rotation_deg` (evo's
                    seven statistics), `max_error_1s_window_m`, `world` (path to
-                   world.yaml; else world.yaml in DIR, DIR/.. or beside the bag is used), `bag`,
+                   world.yaml; else world.yaml in DIR, DIR/.. or beside the bag is used), `bag`
+                   (a path or a list of paths),
                    `truth` (path to the truth TUM used), and if present `alignment`
                    (none|se2|se3|sim3), `t_offset_s` and `fused_intervals_ns` (held-out
                    scoring), which the report reuses. Unknown keys are kept.
@@ -40,7 +41,7 @@ from tags.types import FloatArray
 from tags.yamlio import atomic_write_text
 from tools.report.errors import ReportError
 
-__all__ = ["HEALTH_COLUMNS", "Health", "RunDir", "read_health_csv", "read_run_dir",
+__all__ = ["HEALTH_COLUMNS", "Health", "RunDir", "bag_names", "read_health_csv", "read_run_dir",
            "write_health_csv", "write_run_dir"]
 
 HEALTH_COLUMNS = ("t_s", "accepted", "rejected", "rejected_flip", "lost", "update_ms")
@@ -227,11 +228,19 @@ def _find_world(root: Path, metrics: Mapping[str, Any], notes: list[str]) -> Pat
             notes.append(f"world {metrics['world']} not found: plan view without pool and tags")
         return found
     candidates = [root / "world.yaml", root.parent / "world.yaml"]
-    if metrics.get("bag"):
-        bag = _resolve(root, str(metrics["bag"]))
+    for name in bag_names(metrics):
+        bag = _resolve(root, name)
         if bag is not None:
             candidates.append((bag if bag.is_dir() else bag.parent) / "world.yaml")
     return next((c for c in candidates if c.exists()), None)
+
+
+def bag_names(metrics: Mapping[str, Any]) -> list[str]:
+    """Return the bag path(s) of metrics.json `bag` (one string or a list of them)."""
+    raw = metrics.get("bag")
+    if not raw:
+        return []
+    return [str(b) for b in raw] if isinstance(raw, (list, tuple)) else [str(raw)]
 
 
 def _resolve(root: Path, name: str) -> Path | None:
