@@ -243,3 +243,26 @@ def test_report_finds_the_world_beside_the_runs_when_metrics_json_names_none(
     write_run_dir(tmp_path / "fg", truth, {"estimator": "fg"}, truth=truth)
     (tmp_path / "world.yaml").write_text(WORLD.read_text())
     assert read_run_dir(tmp_path / "fg").world_path == tmp_path / "world.yaml"
+
+
+def test_plan_view_is_framed_by_pool_and_truth_not_by_a_diverged_estimate() -> None:
+    from planning.world import load_world
+    from tools.report.figures import plan_limits
+
+    world = load_world(WORLD)
+    truth = docking_truth(duration_s=5.0)
+    limits = plan_limits(world, [truth])
+    assert limits is not None
+    x_min, x_max, y_min, y_max = limits
+    assert x_min <= world.pool.x_min_m and x_max >= world.pool.x_max_m
+    assert y_min <= world.pool.y_min_m and y_max >= world.pool.y_max_m
+    assert x_max - x_min < world.pool.x_max_m - world.pool.x_min_m + 1.0
+
+
+def test_health_csv_with_bag_clock_times_is_kept_as_is(tmp_path: Path) -> None:
+    path = tmp_path / "health.csv"
+    path.write_text("t_s,accepted,rejected,rejected_flip,lost,update_ms,extra\n"
+                    "1700000000.5,2,0,0,1,4.1,x\n")
+    health = read_health_csv(path, t0_s=1_700_000_000.0)
+    assert health.t_s.tolist() == [1_700_000_000.5]
+    assert health.lost.tolist() == [True]
