@@ -26,7 +26,7 @@ h1 { margin-bottom: 0.1em; } h2 { margin-top: 1.6em; border-bottom: 1px solid #d
 .sub { color: #666; margin-top: 0; }
 table { border-collapse: collapse; margin: 0.6em 0; font-size: 0.92em; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
-th { background: #f3f5f7; } td.l, th.l { text-align: left; }
+th { background: #f3f5f7; } td.l, th.l { text-align: left; white-space: nowrap; }
 .swatch { display: inline-block; width: 0.8em; height: 0.8em; border-radius: 2px;
           margin-right: 0.4em; vertical-align: middle; }
 figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #eee; }
