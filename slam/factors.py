@@ -29,6 +29,7 @@ __all__ = [
     "corner_gate_px",
     "corner_noise",
     "corner_projection_factor",
+    "imu_params",
     "map_position_from_geodetic",
     "pnp_base_pose",
     "pose_innovation",
@@ -65,6 +66,26 @@ def calibration_of(camera: CameraModel) -> Any:
     if abs(d[4]) > 1e-3:
         raise EstimatorError(f"plumb_bob k3 = {d[4]:.4g} is not representable by Cal3DS2")
     return gtsam.Cal3DS2(fx, fy, skew, u0, v0, d[0], d[1], d[2], d[3])
+
+
+def imu_params(config: EstimatorConfig) -> Any:
+    """Return PreintegrationCombinedParams from the rig (gravity 9.80665 m/s^2 along -z).
+
+    Noise densities are boat.yaml's continuous-time values; T_base_imu is body_P_sensor.
+    """
+    from tags.frames import GRAVITY_MPS2
+
+    noise = config.rig.imu
+    params = gtsam.PreintegrationCombinedParams.MakeSharedU(GRAVITY_MPS2)
+    eye = np.eye(3)
+    params.setAccelerometerCovariance(eye * noise.accel_noise_density**2)
+    params.setGyroscopeCovariance(eye * noise.gyro_noise_density**2)
+    # Integration error of the preintegration itself: tiny, keeps the covariance proper.
+    params.setIntegrationCovariance(eye * 1e-8)
+    params.setBiasAccCovariance(eye * noise.accel_random_walk**2)
+    params.setBiasOmegaCovariance(eye * noise.gyro_random_walk**2)
+    params.setBodyPSensor(config.rig.T_base_imu)
+    return params
 
 
 def robust_noise(base: Any, kernel: RobustKernel, k: float) -> Any:

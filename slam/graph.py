@@ -27,6 +27,7 @@ from slam.factors import (
     corner_gate_px,
     corner_noise,
     corner_projection_factor,
+    imu_params,
     map_position_from_geodetic,
     pnp_base_pose,
     robust_noise,
@@ -46,7 +47,7 @@ from tags.types import (
     TruthPose,
 )
 
-__all__ = ["FactorGraphEstimator", "imu_params"]
+__all__ = ["FactorGraphEstimator"]
 
 # Tight enough that the surveyed corners do not move, loose enough for iSAM2's conditioning.
 _LANDMARK_SIGMA_M = 1.0e-4
@@ -54,22 +55,6 @@ _LANDMARK_SIGMA_M = 1.0e-4
 _PREDICTION_GROWTH = np.array([0.05**2] * 3 + [0.05**2] * 3)
 # Landmark keys per frame when they are not shared (tag ids below 4096).
 _MAX_TAG_CORNERS = 4 * 4096
-
-
-def imu_params(config: EstimatorConfig) -> Any:
-    """Return PreintegrationCombinedParams from the rig (gravity 9.80665 m/s^2 along -z)."""
-    from tags.frames import GRAVITY_MPS2
-
-    noise = config.rig.imu
-    params = gtsam.PreintegrationCombinedParams.MakeSharedU(GRAVITY_MPS2)
-    eye = np.eye(3)
-    params.setAccelerometerCovariance(eye * noise.accel_noise_density**2)
-    params.setGyroscopeCovariance(eye * noise.gyro_noise_density**2)
-    params.setIntegrationCovariance(eye * 1e-8)
-    params.setBiasAccCovariance(eye * noise.accel_random_walk**2)
-    params.setBiasOmegaCovariance(eye * noise.gyro_random_walk**2)
-    params.setBodyPSensor(config.rig.T_base_imu)
-    return params
 
 
 class FactorGraphEstimator:
@@ -502,26 +487,12 @@ class FactorGraphEstimator:
         return Trajectory.from_poses([s for s, _ in items], [p for _, p in items])
 
     def _batch_solution(self) -> Trajectory:
-        assert self._batch_graph is not None and self._batch_values is not None
-        initial = gtsam.Values()
-        for i in range(self._k + 1):
-            initial.insert(X(i), self._online_poses[i])
-        for key in self._batch_values.keys():  # noqa: SIM118 (gtsam.Values)
-            if not initial.exists(key):
-                initial.insert(key, self._batch_values.atPose3(key)
-                               if gtsam.Symbol(key).chr() == ord("x") else
-                               self._value_of(key))
+        # Start the whole-run optimisation from the causal estimates, not the predictions.
+        initial = gtsam.Values(self._batch_values)
+        for i, pose in enumerate(self._online_poses):
+            initial.update(X(i), pose)
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(20)
         result = gtsam.LevenbergMarquardtOptimizer(self._batch_graph, initial, params).optimize()
         poses = [result.atPose3(X(i)) for i in range(self._k + 1)]
         return Trajectory.from_poses(self._online_ns, poses)
-
-    def _value_of(self, key: int) -> Any:
-        assert self._batch_values is not None
-        chr_ = chr(gtsam.Symbol(key).chr())
-        if chr_ == "v":
-            return self._batch_values.atVector(key)
-        if chr_ == "b":
-            return self._batch_values.atConstantBias(key)
-        return self._batch_values.atPoint3(key)

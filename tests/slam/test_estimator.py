@@ -187,3 +187,48 @@ def test_truth_priors_are_ignored_unless_fusion_is_enabled(layout, camera, rig,
             gtsam.Pose3(gtsam.Rot3(), np.array([1.0, 0.0, 0.0])))))
     errors = score_against_truth(feed_run(estimator, clean_run), clean_run, skip_s=1.0)
     assert errors.rmse_m() < 0.01
+
+
+def test_batch_smoother_refines_the_whole_run(layout, camera, rig, alvar_run) -> None:
+    online = _config(layout, camera, rig, tag_factor=TagFactorKind.POSE)
+    batch = replace(online, mode=Mode.SMOOTHER, smoother_batch=True)
+    e_online = score_against_truth(feed_run(make_estimator("fg", online), alvar_run),
+                                   alvar_run, skip_s=1.0)
+    e_batch = score_against_truth(feed_run(make_estimator("fg", batch), alvar_run),
+                                  alvar_run, skip_s=1.0)
+    assert e_batch.rmse_m() < e_online.rmse_m()
+    assert e_batch.max_m() < 0.05
+
+
+@pytest.mark.slow
+def test_gps_fixes_bound_the_drift_while_no_tag_is_seen(layout, camera, rig,
+                                                        clean_run) -> None:
+    import math
+
+    from slam import GpsOrigin
+    from tags.types import GpsFix
+
+    origin = GpsOrigin(48.0, -123.0, 0.0, map_x_bearing_deg=90.0)
+    radius = 6378137.0
+
+    def fix_at(truth) -> GpsFix:
+        x, y, z = truth.T_map_base.translation()
+        lat = origin.latitude_deg + math.degrees(y / radius)
+        lon = origin.longitude_deg + math.degrees(x / (radius * math.cos(math.radians(48.0))))
+        return GpsFix(truth.stamp_ns, lat, lon, z, np.eye(3) * 0.02**2)
+
+    blind_after = 5_000_000_000
+    results = {}
+    for with_gps in (False, True):
+        config = _config(layout, camera, rig, gps_origin=origin if with_gps else None)
+        estimator = make_estimator("fg", config)
+        truth_by_stamp = {t.stamp_ns: t for t in clean_run.truth}
+        for stamp_ns, event in clean_run.events():
+            if isinstance(event, tuple):
+                estimator.add_gps(fix_at(truth_by_stamp[stamp_ns]))
+                estimator.add_tags(stamp_ns, event if stamp_ns < blind_after else ())
+            else:
+                estimator.add_imu(event)
+        errors = score_against_truth(estimator.finish(), clean_run, skip_s=1.0)
+        results[with_gps] = errors.translation_m[errors.stamps_ns > 9e9].max()
+    assert results[True] < 0.05 < results[False]
