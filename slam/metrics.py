@@ -48,6 +48,7 @@ __all__ = [
     "max_window_rms",
     "relative_pose_errors",
     "rotation_angle_rad",
+    "rotation_matrices",
     "rpe_pairs",
     "segment_errors",
     "segment_lengths_from_fractions",
