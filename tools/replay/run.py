@@ -31,7 +31,7 @@ from tags.camera import CameraModel
 from tags.camera_yaml import load_camera_info
 from tags.layout import TagLayout, load_tag_layout
 from tags.rig import RigConfig, load_rig
-from tags.types import CameraInfo, FloatArray, ImageFrame, ImuSample, StateEstimate, TagDetections
+from tags.types import CameraInfo, ImageFrame, ImuSample, StateEstimate, TagDetections
 from tools.bags import BagSource, BagWriter, TopicKind, decode_image
 from tools.errors import ToolError
 from tools.replay.pipeline import FrameResult, LocalizationPipeline
@@ -411,24 +411,7 @@ def _metrics(
                           fused_intervals_ns=fused)
     metrics.update(evaluation.as_dict())
     metrics["duration_s"] = duration_s
-    metrics["heading_error_deg"] = _heading_stats(evaluation)
     return metrics
-
-
-def _heading_stats(evaluation: Any) -> dict[str, float]:
-    from slam.metrics import ErrorStats
-    from tags.frames import wrap_angle
-
-    est = evaluation.aligned_estimate.orientations_quat_xyzw
-    ref = evaluation.association.reference.orientations_quat_xyzw
-
-    # Heading = atan2 of the body x axis in map: R[1,0], R[0,0] from the quaternion.
-    def heading(q: FloatArray) -> FloatArray:
-        x, y, z, w = q.T
-        return np.asarray(np.arctan2(2 * (x * y + z * w), 1 - 2 * (y * y + z * z)), dtype=float)
-
-    errors = np.degrees(np.abs(wrap_angle(heading(est) - heading(ref))))
-    return ErrorStats.from_errors(errors).as_dict()
 
 
 def _write_outputs(out: Path, name: str, trajectory: Trajectory, metrics: Mapping[str, Any],
