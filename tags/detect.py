@@ -87,6 +87,11 @@ class DetectorConfig:
         corner_refinement: OpenCV's corner refinement (the starting point).
         edge_refinement: refine corners from sub-pixel edge fits in undistorted pixels
             (`tags.refine`); far more accurate than corner windows on small tags.
+        image_gamma: the camera's tone-curve gamma (2.2 for sRGB-like sensors, 1.0 for
+            linear images); edges are located in linear light.
+        search_gamma: exponent applied (as a lookup table) to the image the quad search
+            runs on; > 1 darkens mid-greys, which keeps blurred thin borders of small
+            tags dark, at the cost of contrast in dark scenes; 1.0 searches the image as is.
         max_hamming: largest number of corrected bits to accept.
         decode_rejected: decode the quads OpenCV rejects with berth's own bit reader
             (recovers blurred tags).
@@ -107,6 +112,8 @@ class DetectorConfig:
     threshold_windows_px: tuple[int, ...] = (13,)
     corner_refinement: CornerRefinement = CornerRefinement.SUBPIX
     edge_refinement: bool = True
+    image_gamma: float = 2.2
+    search_gamma: float = 1.3
     max_hamming: int = 2
     decode_rejected: bool = True
     min_decision_margin: float = 20.0
@@ -191,6 +198,9 @@ class TagDetector:
         self._dictionary = aruco_dictionary(family)
         self._official = family in official_families()
         self._cells = family_size_cells(family)
+        gamma = self.config.search_gamma
+        self._linear_lut = None if gamma == 1.0 else np.round(
+            255.0 * (np.arange(256) / 255.0) ** gamma).astype(np.uint8)
         self._detectors = [self._make_detector(w) for w in self.config.threshold_windows_px]
         self._views: list[PerspectiveView] | None = None
         self._frame_index = 0
@@ -325,8 +335,11 @@ class TagDetector:
             np.ascontiguousarray(gray[y0:y1, x0:x1])
         found: list[_Candidate] = []
         offset = np.array([x0, y0], dtype=float)
+        # Quads are searched in linear light: blur thins a small tag's dark border on a
+        # gamma-encoded image until the thresholded border breaks; linear, it holds.
+        search = cv2.LUT(crop, self._linear_lut) if self._linear_lut is not None else crop
         for detector in self._detectors:
-            corners, ids, rejected = detector.detectMarkers(crop)
+            corners, ids, rejected = detector.detectMarkers(search)
             for tag_corners, tag_id in zip(corners, np.asarray(ids).ravel()):
                 pts = to_official_corners(np.asarray(tag_corners, dtype=float).reshape(4, 2),
                                           self.config.family)
@@ -375,7 +388,8 @@ class TagDetector:
             corners = cand.corners_px
             refined_ok = True
             if self.config.edge_refinement:
-                refined = refine_corners_on_edges(gray, corners, self.camera, self._cells)
+                refined = refine_corners_on_edges(gray, corners, self.camera, self._cells,
+                                                  gamma=self.config.image_gamma)
                 if refined is None:
                     self.stats["edge_refinement_failed"] += 1
                     refined_ok = False

@@ -59,7 +59,7 @@ def _intersect(a: tuple[FloatArray, FloatArray], b: tuple[FloatArray, FloatArray
 
 def refine_corners_on_edges(
     image: Image, corners_px: Corners, camera: CameraModel, cells: int = 8,
-    iterations: int = 3, converged_px: float = 0.1,
+    iterations: int = 3, converged_px: float = 0.1, gamma: float = 2.2,
 ) -> Corners | None:
     """Refine a tag's four corners from sub-pixel edge points (straight-line fits).
 
@@ -71,6 +71,9 @@ def refine_corners_on_edges(
         cells: black-square side in cells (8 for tag36h11).
         iterations: most refinement passes (each starts from the last one's corners).
         converged_px: stop once no corner moves more than this, px.
+        gamma: the camera's tone curve (encoded = linear^(1/gamma)); edges are located
+            at the half-way level in linear light, since blur mixes light linearly (on
+            gamma-encoded values the half-way crossing shifts into the black square).
 
     Returns:
         4x2 refined raw corners, or None if an edge could not be measured (the caller
@@ -79,7 +82,7 @@ def refine_corners_on_edges(
     gray = np.asarray(image)
     corners = np.asarray(corners_px, dtype=float).reshape(4, 2)
     for _ in range(iterations):
-        refined = _refine_once(gray, corners, camera, cells)
+        refined = _refine_once(gray, corners, camera, cells, gamma)
         if refined is None:
             return None
         moved_px = float(np.max(np.linalg.norm(refined - corners, axis=1)))
@@ -89,8 +92,8 @@ def refine_corners_on_edges(
     return corners
 
 
-def _refine_once(gray: Image, corners: Corners, camera: CameraModel, cells: int
-                 ) -> Corners | None:
+def _refine_once(gray: Image, corners: Corners, camera: CameraModel, cells: int,
+                 gamma: float) -> Corners | None:
     ideal = _to_ideal(camera, corners)
     if not np.all(np.isfinite(ideal)):
         return None
@@ -118,6 +121,8 @@ def _refine_once(gray: Image, corners: Corners, camera: CameraModel, cells: int
     flat = pts.reshape(-1, _PROFILE_STEPS, 2).astype(np.float32)
     profile = np.asarray(cv2.remap(gray, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR,
                                    borderMode=cv2.BORDER_REPLICATE), dtype=float)
+    if gamma != 1.0:
+        profile = 255.0 * np.power(profile / 255.0, gamma)
     edge = _step_positions(profile, offsets).reshape(4, n)
     good = np.isfinite(edge)
     if np.any(np.count_nonzero(good, axis=1) < max(3, n // 3)):
@@ -159,7 +164,7 @@ def _step_positions(profile: FloatArray, offsets: FloatArray) -> FloatArray:
     # A clean step crosses the mid level once; more crossings mean noise or a neighbour.
     crossings = np.count_nonzero(np.diff(above.astype(np.int8), axis=1), axis=1)
     j = np.argmax(above, axis=1)
-    ok = (bright - dark >= 10.0) & (crossings == 1) & (j > 0) & above[:, -1]
+    ok = (bright - dark >= 4.0) & (crossings == 1) & (j > 0) & above[:, -1]
     j = np.clip(j, 1, n - 1)
     rows = np.arange(profile.shape[0])
     v0, v1 = profile[rows, j - 1], profile[rows, j]

@@ -85,6 +85,7 @@ def render_tags(
     noise_std: float = 0.0,
     rng: np.random.Generator | None = None,
     blur_sigma_px: float = 0.0,
+    gamma: float = 2.2,
 ) -> tuple[Image, dict[int, Corners]]:
     """Render official tag images (with their white quiet zone) into a frame.
 
@@ -96,13 +97,15 @@ def render_tags(
         supersample: sub-samples per pixel side (area anti-aliasing).
         noise_std: Gaussian pixel noise, grey levels.
         rng: random generator for the noise.
-        blur_sigma_px: optional Gaussian blur (defocus), px.
+        blur_sigma_px: optional Gaussian blur (defocus), px, applied in linear light.
+        gamma: output tone curve, encoded = linear^(1/gamma) (2.2 like a CSI camera's
+            ISP; 1.0 for linear output). Light is mixed (area sampling, blur) linearly.
 
     Returns:
         (mono uint8 image, truth corners per tag id: 4x2 raw pixels, official order,
         only for tags whose four corners are inside the image).
     """
-    image = np.array(background, dtype=np.float64, copy=True)
+    image = _to_linear(background, gamma)
     truth: dict[int, Corners] = {}
     w, h = camera.size
     for tag in tags:
@@ -119,10 +122,19 @@ def render_tags(
             truth[tag.tag_id] = corners
     if blur_sigma_px > 0:
         image = cv2.GaussianBlur(image, (0, 0), blur_sigma_px)
+    image = _to_encoded(image, gamma)
     if noise_std > 0:
         generator = rng if rng is not None else np.random.default_rng(0)
         image = image + generator.normal(0.0, noise_std, image.shape)
     return np.clip(np.rint(image), 0, 255).astype(np.uint8), truth
+
+
+def _to_linear(grey: npt.NDArray[np.float64], gamma: float) -> npt.NDArray[np.float64]:
+    return np.asarray(255.0 * np.power(np.clip(grey, 0.0, 255.0) / 255.0, gamma))
+
+
+def _to_encoded(linear: npt.NDArray[np.float64], gamma: float) -> npt.NDArray[np.float64]:
+    return np.asarray(255.0 * np.power(np.clip(linear, 0.0, 255.0) / 255.0, 1.0 / gamma))
 
 
 def _corners_cam(tag: SyntheticTag) -> FloatArray:
@@ -266,7 +278,7 @@ def _plane_bbox(
 def render_checkerboard(
     camera: CameraModel, T_cam_board: Pose3, cols: int, rows: int, square_m: float,
     background: npt.NDArray[np.float64], supersample: int = 3, noise_std: float = 0.0,
-    rng: np.random.Generator | None = None,
+    rng: np.random.Generator | None = None, gamma: float = 2.2,
 ) -> tuple[Image, FloatArray]:
     """Render a checkerboard (with a one-square white margin) through the lens.
 
@@ -279,13 +291,14 @@ def render_checkerboard(
     texture = np.full((rows + 3, cols + 3), 255.0)
     r, c = np.mgrid[1:rows + 2, 1:cols + 2]
     texture[1:rows + 2, 1:cols + 2] = np.where((r + c) % 2 == 0, 0.0, 255.0)
-    image = np.array(background, dtype=np.float64, copy=True)
+    image = _to_linear(background, gamma)
     _render_plane(image, camera, T_cam_board, texture, square_m,
                   (-2.0 * square_m, -2.0 * square_m), True, supersample)
     grid = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2) * square_m
     R = np.asarray(T_cam_board.rotation().matrix())
     t = np.asarray(T_cam_board.translation())
     truth = camera.project(np.column_stack([grid, np.zeros(len(grid))]) @ R.T + t)
+    image = _to_encoded(image, gamma)
     if noise_std > 0:
         generator = rng if rng is not None else np.random.default_rng(0)
         image = image + generator.normal(0.0, noise_std, image.shape)

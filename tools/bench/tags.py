@@ -1,0 +1,394 @@
+"""Benchmark tags/: detection accuracy on rendered frames with truth, the real photos,
+calibration against references, and ms/frame against plain OpenCV and AprilTag 3.
+
+    berth bench tags --json            # the full run (a few minutes)
+    berth bench tags --json --quick    # fewer frames
+
+Timing is single-threaded for every detector (`cv2.setNumThreads(1)`, pupil-apriltags
+`nthreads=1`): the boat's computer gives the detector one core. All detectors run on the
+same frames in the same process, interleaved frame by frame, so machine load hits them
+alike; medians are reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import sys
+import time
+from collections import defaultdict
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import cv2
+import gtsam
+import numpy as np
+
+from tags.calibrate import CalibrationModel, Checkerboard, calibrate_camera
+from tags.camera import CameraModel
+from tags.camera_yaml import load_camera_info
+from tags.detect import TagDetector, load_image_gray
+from tags.family import aruco_dictionary
+from tags.layout import TagLayout, TagSpec
+from tags.synthetic import (
+    random_tag_scene,
+    render_checkerboard,
+    render_tags,
+    textured_background,
+)
+from tags.types import CameraInfo, Corners, Image, Pose3, TagObservation
+
+ROOT = Path(__file__).resolve().parents[2]
+POOL = ROOT / "datasets" / "pool"
+PHOTOS = ROOT / ".." / "shared" / "realdata" / "swatbotics_apriltag" / "mapping_feb_2014"
+AUTHOR_INTRINSICS = {"fx": 765.00, "fy": 764.18, "cx": 393.72, "cy": 304.66}
+RANGE_BINS_M = (0.0, 1.0, 2.0, 3.0, 5.0)
+MIN_SIDE_PX = 20.0
+RESOLUTIONS = ((1280, 720), (1920, 1080))
+
+
+class Frame:
+    """One benchmark frame: image, true corners per id, true poses, camera pose."""
+
+    def __init__(self, image: Image, corners: dict[int, Corners], T_cam_tag: dict[int, Pose3],
+                 T_map_cam: Pose3, source: str) -> None:
+        self.image = image
+        self.corners = corners
+        self.T_cam_tag = T_cam_tag
+        self.T_map_cam = T_map_cam
+        self.source = source
+
+
+def _side_px(corners: Corners) -> float:
+    return float(np.min(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
+
+
+def _docking_poses(count: int) -> list[Pose3]:
+    from tags.frames import pose2d_to_pose3
+
+    # An approach from the pool into the berth, weaving, ending nearly docked.
+    poses = []
+    for i in range(count):
+        s = i / max(count - 1, 1)
+        x = 2.0 - 1.85 * s
+        y = 0.35 * math.sin(3.0 * s) * (1.0 - s)
+        heading = math.pi + 0.35 * math.sin(5.0 * s) * (1.0 - 0.7 * s)
+        poses.append(pose2d_to_pose3(x, y, heading))
+    return poses
+
+
+def sim_frames(width: int, height: int, count: int, seed: int) -> tuple[list[Frame], Any]:
+    """Render frames of the default pool with tools.sim (truth from the renderer)."""
+    from planning.world import load_world
+    from tags.rig import load_rig
+    from tools.sim.render import Renderer
+
+    world = load_world(POOL / "world.yaml")
+    camera = CameraModel(load_camera_info(POOL / "camera.yaml")).scaled(width, height)
+    rig = load_rig(POOL / "boat.yaml")
+    renderer = Renderer(world, camera, rig.T_base_cam, seed=seed)
+    frames = []
+    for index, T_map_base in enumerate(_docking_poses(count)):
+        image = renderer.render(T_map_base, index * 66_666_667)
+        truth = renderer.visible_tags(T_map_base)
+        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+        frames.append(Frame(gray, {t.tag_id: t.corners_px for t in truth},
+                            {t.tag_id: t.T_cam_tag for t in truth},
+                            T_map_base.compose(rig.T_base_cam), f"sim seed {seed}"))
+    return frames, (camera, world.tags)
+
+
+def synthetic_frames(camera: CameraModel, count: int, seed: int
+                     ) -> tuple[list[Frame], TagLayout]:
+    """Random tag scenes rendered with tags.synthetic (map frame = camera frame)."""
+    frames = []
+    specs: dict[int, TagSpec] = {}
+    for index in range(count):
+        rng = np.random.default_rng([seed, index])
+        w, h = camera.size
+        tags = random_tag_scene(camera, rng, 10, max_off_axis_deg=78.0,
+                                ids=[index * 10 + k for k in range(10)])
+        image, truth = render_tags(camera, tags, textured_background(w, h, rng),
+                                   noise_std=2.0, rng=rng, blur_sigma_px=0.5)
+        for t in tags:
+            specs[t.tag_id] = TagSpec(t.tag_id, t.size_m, t.T_cam_tag)
+        frames.append(Frame(image, truth, {t.tag_id: t.T_cam_tag for t in tags},
+                            gtsam.Pose3(), "synthetic"))
+    return frames, TagLayout("tag36h11", specs)
+
+
+def _rotation_error_rad(a: Pose3, b: Pose3) -> float:
+    return float(np.linalg.norm(gtsam.Rot3.Logmap(a.rotation().between(b.rotation()))))
+
+
+def accuracy(frames: Sequence[Frame], detector: TagDetector, use_layout_only: bool = True
+             ) -> dict[str, Any]:
+    """Recall of tags >= 20 px, corner RMSE, wrong-branch rate per range bin.
+
+    A detection is on the wrong branch when its best IPPE solution is further (in
+    rotation) from the true pose than its second one.
+    """
+    expected = found = false_ids = 0
+    errors: list[np.ndarray] = []
+    branch: dict[str, list[int]] = defaultdict(lambda: [0, 0])
+    for frame in frames:
+        observations = {o.tag_id: o for o in detector.detect(frame.image, 0)}
+        false_ids += len(set(observations) - set(frame.corners))
+        for tag_id, corners in frame.corners.items():
+            if _side_px(corners) < MIN_SIDE_PX:
+                continue
+            expected += 1
+            obs = observations.get(tag_id)
+            if obs is None:
+                continue
+            found += 1
+            errors.append(np.linalg.norm(obs.corners_px - corners, axis=1))
+            _count_branch(obs, frame.T_cam_tag[tag_id], branch)
+    all_errors = np.concatenate(errors) if errors else np.zeros(0)
+    return {
+        "tags_ge_20px": expected,
+        "found": found,
+        "recall": found / expected if expected else float("nan"),
+        "false_ids": false_ids,
+        "corner_rmse_px": float(np.sqrt(np.mean(all_errors**2))) if errors else float("nan"),
+        "corner_p95_px": float(np.percentile(all_errors, 95)) if errors else float("nan"),
+        "wrong_branch": {k: {"detections": v[1], "wrong": v[0],
+                             "rate": v[0] / v[1] if v[1] else None}
+                         for k, v in sorted(branch.items())},
+    }
+
+
+def _count_branch(obs: TagObservation, T_true: Pose3, branch: dict[str, list[int]]) -> None:
+    distance = float(np.linalg.norm(np.asarray(T_true.translation())))
+    label = "beyond"
+    for lo, hi in itertools.pairwise(RANGE_BINS_M):
+        if lo <= distance < hi:
+            label = f"{lo:.0f}-{hi:.0f}m"
+    errors = [_rotation_error_rad(s.T_cam_tag, T_true) for s in obs.solutions]
+    branch[label][1] += 1
+    if len(errors) > 1 and errors[0] > errors[1]:
+        branch[label][0] += 1
+
+
+def _merge_branch(*parts: dict[str, Any]) -> dict[str, Any]:
+    merged: dict[str, list[int]] = defaultdict(lambda: [0, 0])
+    for part in parts:
+        for label, row in part.items():
+            merged[label][0] += row["wrong"]
+            merged[label][1] += row["detections"]
+    return {k: {"detections": v[1], "wrong": v[0], "rate": v[0] / v[1] if v[1] else None}
+            for k, v in sorted(merged.items())}
+
+
+def photos() -> dict[str, Any]:
+    """Count the real photos whose detected id set equals the hand-labelled one."""
+    if not PHOTOS.is_dir():
+        return {"error": f"{PHOTOS} not found"}
+    labels = {}
+    for line in (PHOTOS / "groundtruth.txt").read_text().splitlines():
+        if line.strip():
+            name, *ids = line.split()
+            labels[name] = {int(v) for v in ids}
+    K = np.array([[765.0, 0.0, 393.72], [0.0, 764.18, 304.66], [0.0, 0.0, 1.0]])
+    camera = CameraModel(CameraInfo(816, 612, K, np.zeros(5), "plumb_bob"))
+    berth = TagDetector(camera, None, default_size_m=0.1)
+    plain = cv2.aruco.ArucoDetector(aruco_dictionary("tag36h11"))
+    exact = {"berth": 0, "opencv_plain": 0}
+    misses: dict[str, list[str]] = {"berth": [], "opencv_plain": []}
+    for name, wanted in sorted(labels.items()):
+        image = load_image_gray(PHOTOS / name)
+        got = {d.tag_id for d in berth.detect_corners(image)}
+        ids = plain.detectMarkers(image)[1]
+        got_plain = set() if ids is None else {int(v) for v in np.asarray(ids).ravel()}
+        for key, ids_found in (("berth", got), ("opencv_plain", got_plain)):
+            if ids_found == wanted:
+                exact[key] += 1
+            else:
+                misses[key].append(f"{name}: missing {sorted(wanted - ids_found)} "
+                                   f"extra {sorted(ids_found - wanted)}")
+    try:
+        import pupil_apriltags
+
+        at3 = pupil_apriltags.Detector(families="tag36h11", nthreads=1)
+        exact["apriltag3"] = sum(
+            {int(d.tag_id) for d in at3.detect(load_image_gray(PHOTOS / n))} == w
+            for n, w in labels.items())
+    except ImportError:
+        pass
+    return {"photos": len(labels), "exact": exact["berth"], "by_detector": exact,
+            "berth_misses": misses["berth"]}
+
+
+def calibration(quick: bool) -> dict[str, Any]:
+    """Calibrate the real checkerboard set and rendered fisheye boards; compare."""
+    out: dict[str, Any] = {}
+    folder = PHOTOS / "calibration"
+    if folder.is_dir():
+        views = [(p.name, load_image_gray(p)) for p in sorted(folder.glob("IMG_*.JPG"))]
+        result = calibrate_camera(views, Checkerboard(7, 5, 0.03), CalibrationModel.PINHOLE)
+        K = result.camera_info.K
+        ours = {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]}
+        out["real_checkerboard"] = {
+            "views_used": len(result.per_image_rms_px), "dropped": result.dropped,
+            "rms_px": result.rms_px,
+            **{k: float(v) for k, v in ours.items()},
+            "rel_error_pct": {k: 100.0 * (float(ours[k]) - ref) / ref
+                              for k, ref in AUTHOR_INTRINSICS.items()},
+        }
+    camera = CameraModel(load_camera_info(POOL / "camera.yaml")).scaled(960, 540)
+    board = Checkerboard(9, 6, 0.05)
+    rng = np.random.default_rng(11)
+    views = []
+    for index in range(6 if quick else 12):
+        views.append((f"view{index}", _fisheye_board_view(camera, board, rng)))
+    result = calibrate_camera(views, board, CalibrationModel.FISHEYE)
+    fitted = CameraModel(result.camera_info)
+    rays = np.array([[math.sin(a), 0.0, math.cos(a)] for a in np.radians(np.arange(0, 80, 5))])
+    out["rendered_fisheye"] = {
+        "views_used": len(result.per_image_rms_px), "dropped": result.dropped,
+        "rms_px": result.rms_px,
+        "true": {"K": camera.K.tolist(), "D": camera.D.tolist()},
+        "recovered": {"K": result.camera_info.K.tolist(), "D": result.camera_info.D.tolist()},
+        "focal_rel_error_pct": float(100.0 * (result.camera_info.K[0, 0] - camera.K[0, 0])
+                                     / camera.K[0, 0]),
+        "max_projection_diff_px_0_75deg": float(
+            np.abs(fitted.project(rays) - camera.project(rays)).max()),
+    }
+    return out
+
+
+def _fisheye_board_view(camera: CameraModel, board: Checkerboard,
+                        rng: np.random.Generator) -> Image:
+    ang = math.radians(rng.uniform(0.0, 55.0))
+    az = rng.uniform(-math.pi, math.pi)
+    d = np.array([math.sin(ang) * math.cos(az), 0.6 * math.sin(ang) * math.sin(az),
+                  math.cos(ang)])
+    d /= np.linalg.norm(d)
+    z = -d
+    x = np.cross([0.0, -1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    R = np.column_stack([x, -np.cross(z, x), -z])
+    R = R @ gtsam.Rot3.Rx(rng.uniform(-0.5, 0.5)).matrix() @ gtsam.Rot3.Ry(
+        rng.uniform(-0.5, 0.5)).matrix()
+    half = R @ np.array([(board.cols - 1) * board.square_m / 2,
+                         (board.rows - 1) * board.square_m / 2, 0.0])
+    T = gtsam.Pose3(gtsam.Rot3(R), d * rng.uniform(0.45, 0.8) - half)
+    w, h = camera.size
+    image, _ = render_checkerboard(camera, T, board.cols, board.rows, board.square_m,
+                                   textured_background(w, h, rng, 160.0), supersample=2,
+                                   noise_std=1.5, rng=rng)
+    return image
+
+
+def _median_ms(samples: list[float]) -> float:
+    return float(np.median(samples)) * 1000.0 if samples else float("nan")
+
+
+def timing(frames: Sequence[Frame], camera: CameraModel, layout: TagLayout,
+           roi_repeats: int) -> dict[str, float]:
+    """Time every detector on the same frames, interleaved; return median ms/frame."""
+    detectors: dict[str, Callable[[Frame], object]] = {}
+    berth = TagDetector(camera, layout)
+    detectors["berth"] = lambda f: berth.detect(f.image, 0)
+    roi = TagDetector(camera, layout)
+    detectors["berth_roi"] = lambda f: roi.detect(f.image, 0, f.T_map_cam)
+    plain = cv2.aruco.ArucoDetector(aruco_dictionary("tag36h11"))
+    detectors["opencv_plain"] = lambda f: plain.detectMarkers(f.image)
+    try:
+        import pupil_apriltags
+
+        at3 = pupil_apriltags.Detector(families="tag36h11", nthreads=1, quad_decimate=1.0)
+        at3_d2 = pupil_apriltags.Detector(families="tag36h11", nthreads=1, quad_decimate=2.0)
+        detectors["apriltag3"] = lambda f: at3.detect(f.image)
+        detectors["apriltag3_decimate2"] = lambda f: at3_d2.detect(f.image)
+    except ImportError:
+        pass
+    samples: dict[str, list[float]] = defaultdict(list)
+    for warm_up in detectors.values():
+        warm_up(frames[0])  # lazy tables, views: lazy tables, views
+    for repeat in range(roi_repeats):
+        for frame in frames:
+            for name, detect in detectors.items():
+                if repeat > 0 and name != "berth_roi":
+                    continue  # the others are timed once per frame
+                start = time.perf_counter()
+                detect(frame)
+                samples[name].append(time.perf_counter() - start)
+    out = {name: _median_ms(values) for name, values in samples.items()}
+    out["berth_roi_full_frame_passes"] = float(roi.stats["full_frame_passes"])
+    out["berth_roi_frames"] = float(roi.stats["frames"])
+    return out
+
+
+def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
+    """Run the whole benchmark and return the JSON-ready result."""
+    cv2.setNumThreads(1)
+    started = time.perf_counter()
+    count = 6 if quick else 14
+    sim, (sim_camera, sim_layout) = sim_frames(1280, 720, count, seed)
+    synthetic_camera = CameraModel(load_camera_info(POOL / "camera.yaml"))
+    synth, synth_layout = synthetic_frames(synthetic_camera, 4 if quick else 10, seed)
+    sim_acc = accuracy(sim, TagDetector(sim_camera, sim_layout))
+    synth_acc = accuracy(synth, TagDetector(synthetic_camera, synth_layout))
+    total = sim_acc["tags_ge_20px"] + synth_acc["tags_ge_20px"]
+    found = sim_acc["found"] + synth_acc["found"]
+    sq = (sim_acc["corner_rmse_px"] ** 2 * sim_acc["found"]
+          + synth_acc["corner_rmse_px"] ** 2 * synth_acc["found"])
+    ms: dict[str, Any] = {}
+    for width, height in RESOLUTIONS:
+        if (width, height) == (1280, 720):
+            frames, camera, layout = sim, sim_camera, sim_layout
+        else:
+            frames, (camera, layout) = sim_frames(width, height, 4 if quick else 8, seed)
+        ms[f"{width}x{height}"] = timing(frames, camera, layout, roi_repeats=2 if quick else 4)
+    ms_per_frame = {key: {res: ms[res][key] for res in ms if key in ms[res]}
+                    for key in ("berth", "berth_roi", "opencv_plain", "apriltag3",
+                                "apriltag3_decimate2")}
+    return {
+        "recall": found / total if total else float("nan"),
+        "corner_rmse_px": math.sqrt(sq / found) if found else float("nan"),
+        "wrong_branch_rate_by_range": {
+            k: v["rate"] for k, v in _merge_branch(sim_acc["wrong_branch"],
+                                                   synth_acc["wrong_branch"]).items()},
+        "photos_exact_id_sets": photos(),
+        "calibration": calibration(quick),
+        "ms_per_frame": ms_per_frame,
+        "details": {
+            "sim_1280x720": sim_acc, "synthetic_1280x720": synth_acc,
+            "timing": ms, "threads": 1, "quick": quick,
+            "wall_s": time.perf_counter() - started,
+            "targets": {"recall": 0.98, "corner_rmse_px": 0.3, "photos_exact": 68,
+                        "intrinsics_rel_error_pct": 1.0,
+                        "berth_1920x1080_over_apriltag3_decimate2": 0.5,
+                        "berth_roi_ms": 3.0},
+        },
+    }
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the `berth bench tags` argument parser."""
+    parser = argparse.ArgumentParser(prog="berth bench tags", description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quick", action="store_true", help="fewer frames and views")
+    parser.add_argument("--seed", type=int, default=1, help="simulator seed")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run `berth bench tags`."""
+    args = build_parser().parse_args(argv)
+    result = run(quick=args.quick, seed=args.seed)
+    if args.json:
+        json.dump(result, sys.stdout, default=float)
+        sys.stdout.write("\n")
+    else:
+        json.dump(result, sys.stdout, indent=2, default=float)
+        sys.stdout.write("\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
