@@ -238,7 +238,8 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
     clock = time.perf_counter()
     if config.images and len(frame_keep):
         seed = int(rngs[Subsystem.RENDER].integers(0, 2**31 - 1))
-        jobs = [(np.asarray(_pose_of(frame_motion, i).matrix()), int(frame_keep[i] + t0),
+        # The renderer takes time from the start of the run (its exposure schedule).
+        jobs = [(np.asarray(_pose_of(frame_motion, i).matrix()), int(frame_keep[i]),
                  float(frame_motion.omega_base_radps[i, 2])) for i in range(len(frame_keep))]
         init_args = (str(inputs.dataset_dir), camera.info,
                      np.asarray(rig.T_base_cam.matrix()), seed, config.jpeg_quality)
