@@ -13,11 +13,10 @@ from planning.world import WorldConfig, load_world
 from tags.camera import CameraModel
 from tags.camera_yaml import load_camera_info
 from tags.family import aruco_dictionary, to_official_corners
-from tags.frames import pose2d_to_pose3
+from tags.frames import pose2d_to_pose3, tag_corners_in_tag_frame
 from tags.pose import observe_tag, solve_multi_tag_pnp
-from tags.refine import refine_corners_on_edges
 from tags.rig import RigConfig, load_rig
-from tags.types import TagObservation
+from tags.types import Pose3, TagObservation
 from tools.errors import ToolError
 from tools.sim.photometric import PhotometricConfig, decode_jpeg, encode_jpeg
 from tools.sim.rays import lens_field, pixel_grid, project_rays, unproject_pixels
@@ -132,26 +131,77 @@ def test_pnp_on_detected_rendered_tags_recovers_the_true_camera_pose(
     assert float(np.median(errors_m)) < 0.01
 
 
-def test_true_corner_pixels_match_detected_corners_without_a_half_pixel_offset(
-        clean: Renderer, camera: CameraModel) -> None:
+def _edge_offsets_px(renderer: Renderer, T_map_base: Pose3, gray: np.ndarray,
+                     max_distance_m: float) -> list[float]:
+    # Walk across each black-square edge of every visible tag, from half a cell inside
+    # (black border) to half a cell outside (white quiet zone), find where the linear
+    # intensity crosses 50 %, and return its signed distance (px, outward) from where
+    # the truth projects that edge point. No corner detector involved.
+    T_cam_map = T_map_base.compose(renderer.T_base_cam).inverse()
+    image = gray.astype(np.float32)
     offsets = []
+    for truth in renderer.visible_tags(T_map_base):
+        if truth.distance_m > max_distance_m:
+            continue
+        spec = renderer.world.tags.tags[truth.tag_id]
+        corners = tag_corners_in_tag_frame(spec.size_m)
+        cell = spec.size_m / 8.0
+        for k in range(4):
+            start, end = corners[k], corners[(k + 1) % 4]
+            outward = 0.5 * (start + end)
+            outward /= np.linalg.norm(outward)
+            for s in np.linspace(0.2, 0.8, 13):
+                on_edge = start + s * (end - start)
+                half_cell = 0.5 * cell * outward
+                points_tag = [on_edge - half_cell, on_edge, on_edge + half_cell]
+                points_cam = np.array([T_cam_map.transformFrom(spec.T_map_tag.transformFrom(p))
+                                       for p in points_tag])
+                inner, edge, outer = project_rays(renderer.camera, points_cam)
+                steps = np.linspace(0.0, 1.0, 81)
+                line = inner[None, :] + steps[:, None] * (outer - inner)[None, :]
+                profile = cv2.remap(image, line[:, 0:1].astype(np.float32),
+                                    line[:, 1:2].astype(np.float32), cv2.INTER_LINEAR).ravel()
+                black, white = profile[:8].mean(), profile[-8:].mean()
+                level = (profile - black) / (white - black)
+                j = int(np.argmax(level >= 0.5))
+                t = steps[j - 1] + (0.5 - level[j - 1]) / (level[j] - level[j - 1]) * (
+                    steps[j] - steps[j - 1])
+                crossing = inner + t * (outer - inner)
+                direction = (outer - inner) / np.linalg.norm(outer - inner)
+                offsets.append(float((crossing - edge) @ direction))
+    return offsets
+
+
+def test_true_tag_edges_lie_on_the_rendered_edges_without_a_half_pixel_offset(
+        clean: Renderer) -> None:
+    offsets: list[float] = []
     for i, (x, y, heading) in enumerate(POSES):
         T_map_base = pose2d_to_pose3(x, y, heading)
-        image = clean.render(T_map_base, i)
-        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        gray = cv2.cvtColor(clean.render(T_map_base, i), cv2.COLOR_BGR2GRAY)
+        offsets += _edge_offsets_px(clean, T_map_base, gray, max_distance_m=2.0)
+    assert len(offsets) > 300
+    error = np.abs(np.asarray(offsets))
+    # A convention slip (pixel centre vs corner) would show as a 0.5 px offset.
+    # 4x4 multi-jittered coverage resolves 1/16 px; the 8-bit image and the bilinear
+    # profile add a few hundredths.
+    assert float(np.median(error)) < 0.1
+    assert float(np.percentile(error, 99)) < 0.3
+    assert abs(float(np.mean(offsets))) < 0.03
+
+
+def test_true_corner_pixels_match_detected_corners(clean: Renderer) -> None:
+    # OpenCV's corner windows on the black square: coarse (they drift on small tags),
+    # but a frame or corner-order mistake would put them many pixels off.
+    errors = []
+    for i, (x, y, heading) in enumerate(POSES):
+        T_map_base = pose2d_to_pose3(x, y, heading)
         truth = {t.tag_id: t for t in clean.visible_tags(T_map_base)}
-        for tag_id, corners in _detect(image).items():
+        for tag_id, corners in _detect(clean.render(T_map_base, i)).items():
             if tag_id in truth and truth[tag_id].distance_m < 2.0:
-                # Edge fits (the tags package's refinement) rather than OpenCV's corner
-                # windows, which drift by a pixel on small tags.
-                refined = refine_corners_on_edges(gray, corners, camera)
-                if refined is not None:
-                    offsets.append(refined - truth[tag_id].corners_px)
-    assert len(offsets) >= 5
-    diff = np.concatenate(offsets)
-    assert float(np.max(np.linalg.norm(diff, axis=1))) < 0.5
-    # A convention slip (pixel centre vs corner) would show as a common 0.5 px shift.
-    assert np.all(np.abs(diff.mean(axis=0)) < 0.1)
+                errors.append(np.linalg.norm(corners - truth[tag_id].corners_px, axis=1))
+    assert len(errors) >= 8
+    assert float(np.median(np.concatenate(errors))) < 0.5
+    assert float(np.max(np.concatenate(errors))) < 2.5
 
 
 def test_a_tag_behind_the_dock_is_not_in_the_visible_set(
