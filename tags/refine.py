@@ -25,11 +25,31 @@ _PROFILE_HALF_CELLS = 0.7
 _PROFILE_STEPS = 15
 
 
-def _to_ideal(camera: CameraModel, raw_px: FloatArray) -> FloatArray:
+# Largest edge bow (raw px) for which the edges are fitted as straight lines in raw
+# pixels, skipping the lens round trips (most tags that are small or near the axis).
+_MAX_SAGITTA_PX = 0.02
+
+
+def _edges_bend(camera: CameraModel, corners: Corners) -> bool:
+    """True when the lens bows the tag's edges by more than `_MAX_SAGITTA_PX`."""
+    ideal = camera.undistort_corners(corners)
+    if not np.all(np.isfinite(ideal)):
+        return True
+    mid_ideal = 0.5 * (ideal + np.roll(ideal, -1, axis=0))
+    mid_raw = _to_raw(camera, mid_ideal)
+    chord_mid = 0.5 * (corners + np.roll(corners, -1, axis=0))
+    return bool(np.max(np.linalg.norm(mid_raw - chord_mid, axis=1)) > _MAX_SAGITTA_PX)
+
+
+def _to_ideal(camera: CameraModel | None, raw_px: FloatArray) -> FloatArray:
+    if camera is None:
+        return np.asarray(raw_px, dtype=float).reshape(np.shape(raw_px))
     return camera.undistort_corners(raw_px)
 
 
-def _to_raw(camera: CameraModel, ideal_px: FloatArray) -> FloatArray:
+def _to_raw(camera: CameraModel | None, ideal_px: FloatArray) -> FloatArray:
+    if camera is None:
+        return np.asarray(ideal_px, dtype=float).reshape(-1, 2)
     K = camera.K
     pts = np.asarray(ideal_px, dtype=float).reshape(-1, 2)
     y = (pts[:, 1] - K[1, 2]) / K[1, 1]
@@ -81,8 +101,9 @@ def refine_corners_on_edges(
     """
     gray = np.asarray(image)
     corners = np.asarray(corners_px, dtype=float).reshape(4, 2)
+    lens: CameraModel | None = camera if _edges_bend(camera, corners) else None
     for _ in range(iterations):
-        refined = _refine_once(gray, corners, camera, cells, gamma)
+        refined = _refine_once(gray, corners, lens, cells, gamma)
         if refined is None:
             return None
         moved_px = float(np.max(np.linalg.norm(refined - corners, axis=1)))
@@ -92,8 +113,9 @@ def refine_corners_on_edges(
     return corners
 
 
-def _refine_once(gray: Image, corners: Corners, camera: CameraModel, cells: int,
+def _refine_once(gray: Image, corners: Corners, camera: CameraModel | None, cells: int,
                  gamma: float) -> Corners | None:
+    """One pass; `camera` None fits lines in raw pixels (edges straight enough)."""
     ideal = _to_ideal(camera, corners)
     if not np.all(np.isfinite(ideal)):
         return None
