@@ -210,9 +210,7 @@ def photos() -> dict[str, Any]:
                 misses[key].append(f"{name}: missing {sorted(wanted - ids_found)} "
                                    f"extra {sorted(ids_found - wanted)}")
     try:
-        import pupil_apriltags
-
-        at3 = pupil_apriltags.Detector(families="tag36h11", nthreads=1)
+        at3 = _apriltag3(1.0)
         exact["apriltag3"] = sum(
             {int(d.tag_id) for d in at3.detect(load_image_gray(PHOTOS / n))} == w
             for n, w in labels.items())
@@ -254,7 +252,7 @@ def calibration(quick: bool) -> dict[str, Any]:
         "recovered": {"K": result.camera_info.K.tolist(), "D": result.camera_info.D.tolist()},
         "focal_rel_error_pct": float(100.0 * (result.camera_info.K[0, 0] - camera.K[0, 0])
                                      / camera.K[0, 0]),
-        "max_projection_diff_px_0_75deg": float(
+        "max_projection_diff_px_0_60deg": float(
             np.abs(fitted.project(rays) - camera.project(rays)).max()),
     }
     return out
@@ -283,6 +281,29 @@ def _fisheye_board_view(camera: CameraModel, board: Checkerboard,
     return image
 
 
+def _apriltag3(quad_decimate: float) -> Any:
+    """Return a pupil-apriltags detector (single thread) that is never destroyed.
+
+    pupil-apriltags frees the tag families before the detector that still points at
+    them, which segfaults (pupil-labs/apriltags#65); the benchmark leaks its two
+    detectors instead of crashing at their `__del__`.
+    """
+    import pupil_apriltags
+
+    detector = pupil_apriltags.Detector(families="tag36h11", nthreads=1,
+                                        quad_decimate=quad_decimate)
+    _KEEP_ALIVE.append(detector)
+    return detector
+
+
+_KEEP_ALIVE: list[Any] = []
+
+
+def _release_apriltag3() -> None:
+    for detector in _KEEP_ALIVE:
+        detector.tag_detector_ptr = None  # skip the crashing destructor (see above)
+
+
 def _median_ms(samples: list[float]) -> float:
     return float(np.median(samples)) * 1000.0 if samples else float("nan")
 
@@ -298,10 +319,8 @@ def timing(frames: Sequence[Frame], camera: CameraModel, layout: TagLayout,
     plain = cv2.aruco.ArucoDetector(aruco_dictionary("tag36h11"))
     detectors["opencv_plain"] = lambda f: plain.detectMarkers(f.image)
     try:
-        import pupil_apriltags
-
-        at3 = pupil_apriltags.Detector(families="tag36h11", nthreads=1, quad_decimate=1.0)
-        at3_d2 = pupil_apriltags.Detector(families="tag36h11", nthreads=1, quad_decimate=2.0)
+        at3 = _apriltag3(1.0)
+        at3_d2 = _apriltag3(2.0)
         detectors["apriltag3"] = lambda f: at3.detect(f.image)
         detectors["apriltag3_decimate2"] = lambda f: at3_d2.detect(f.image)
     except ImportError:
@@ -380,7 +399,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth bench tags`."""
     args = build_parser().parse_args(argv)
-    result = run(quick=args.quick, seed=args.seed)
+    try:
+        result = run(quick=args.quick, seed=args.seed)
+    finally:
+        _release_apriltag3()
     if args.json:
         json.dump(result, sys.stdout, default=float)
         sys.stdout.write("\n")
