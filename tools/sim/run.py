@@ -15,6 +15,7 @@ worker processes keeps frame order, so a seed always gives the same bytes.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import multiprocessing
@@ -141,6 +142,8 @@ def _load_inputs(config: SimConfig) -> _Inputs:
     boat = load_boat(dataset_dir / "boat.yaml")
     width, height = config.resolution
     camera = CameraModel(load_camera_info(dataset_dir / "camera.yaml")).scaled(width, height)
+    # The rig's optical frame name, whatever camera_name the calibration file carries.
+    camera = CameraModel(dataclasses.replace(camera.info, frame_id=FRAME_IDS["camera"]))
     return _Inputs(dataset_dir, world, boat, camera)
 
 

@@ -1,0 +1,129 @@
+"""ar_track_alvar emulation: noise, and flips that are the mirrored IPPE branch."""
+
+from __future__ import annotations
+
+import math
+
+import gtsam
+import numpy as np
+import pytest
+
+from planning.world import default_dataset_dir, load_world
+from tags.camera import CameraModel
+from tags.camera_yaml import load_camera_info
+from tags.frames import pose2d_to_pose3, tag_corners_in_tag_frame
+from tags.pose import solve_tag_ippe
+from tags.rig import load_rig
+from tools.sim.alvar import (
+    AlvarNoise,
+    FlipRegion,
+    make_flip_regions,
+    mirrored_pose,
+    simulate_alvar,
+    visible_tags,
+)
+
+DATASET = default_dataset_dir()
+
+
+@pytest.fixture(scope="module")
+def setup() -> tuple:
+    world = load_world(DATASET / "world.yaml")
+    camera = CameraModel(load_camera_info(DATASET / "camera.yaml"))
+    rig = load_rig(DATASET / "boat.yaml")
+    return world, camera, rig
+
+
+def test_flipped_reports_are_the_mirrored_ippe_branch_with_tens_of_centimetres_of_error(
+        setup: tuple) -> None:
+    world, camera, rig = setup
+    # Approaching the dock 1.3 m out and a little off the centre line, as in Figure 19.
+    T_map_cam = pose2d_to_pose3(1.3, 0.3, math.pi).compose(rig.T_base_cam)
+    rear = min(world.tags, key=lambda s: float(np.hypot(*(np.asarray(
+        s.T_map_tag.translation())[:2] - [world.dock.back_x_m, 0.0]))))
+    region = FlipRegion(rear.tag_id, 0.0, 5.0, -math.pi, math.pi, 2.0)
+    quiet = AlvarNoise(near_std_m=1e-9, far_std_m=1e-9, near_rot_std_rad=1e-9,
+                       far_rot_std_rad=1e-9)
+    reports, events = simulate_alvar([0, 200_000_000], [T_map_cam, T_map_cam], world, camera,
+                                     [region], quiet, np.random.default_rng(0))
+    assert len(events) == 2 and all(e.tag_id == rear.tag_id for e in events)
+    reported = next(d for d in reports[0].detections if d.tag_id == rear.tag_id)
+    # The report is the IPPE solution that is not the truth, on the true corners.
+    true_T = T_map_cam.inverse().compose(rear.T_map_tag)
+    corners = camera.project(np.array([true_T.transformFrom(p)
+                                       for p in tag_corners_in_tag_frame(rear.size_m)]))
+    branches = solve_tag_ippe(corners, rear.size_m, camera)
+    assert len(branches) == 2
+    distances = [np.linalg.norm(gtsam.Rot3.Logmap(
+        b.T_cam_tag.rotation().between(true_T.rotation()))) for b in branches]
+    mirrored = branches[int(np.argmax(distances))].T_cam_tag
+    assert reported.T_cam_tag.equals(mirrored, 1e-6)
+    # The camera this tag implies has moved by tens of centimetres, rotated about the tag.
+    implied = rear.T_map_tag.compose(reported.T_cam_tag.inverse())
+    error_m = float(np.linalg.norm(implied.translation() - T_map_cam.translation()))
+    assert 0.1 < error_m < 2.0
+    assert events[0].camera_error_m == pytest.approx(error_m, abs=1e-6)
+    range_true = np.linalg.norm(true_T.translation())
+    range_implied = np.linalg.norm(implied.translation() - rear.T_map_tag.translation())
+    assert range_implied == pytest.approx(range_true, rel=0.02)
+    # Other tags are reported unflipped.
+    others = [d for d in reports[0].detections if d.tag_id != rear.tag_id]
+    assert others and all(
+        d.T_cam_tag.equals(T_map_cam.inverse().compose(world.tags.tags[d.tag_id].T_map_tag),
+                           1e-6) for d in others)
+
+
+def test_mirrored_pose_of_a_frontal_tag_barely_differs_from_the_truth(setup: tuple) -> None:
+    world, camera, _ = setup
+    spec = world.tags.tags[0]
+    # The camera 1.5 m straight in front of the tag, looking at it.
+    T_cam_tag = gtsam.Pose3(gtsam.Rot3(), np.array([0.0, 0.0, 1.5]))
+    mirrored = mirrored_pose(T_cam_tag, spec, camera)
+    if mirrored is not None:
+        assert np.linalg.norm(mirrored.translation() - T_cam_tag.translation()) < 0.02
+
+
+def test_flips_last_seconds_and_recur_at_the_same_place(setup: tuple) -> None:
+    world, camera, rig = setup
+    regions = make_flip_regions(world, np.random.default_rng(4))
+    rear_region = regions[0]
+    centre = 0.5 * (rear_region.range_min_m + rear_region.range_max_m)
+    # Drive straight at the dock along y = 0.2 twice, at 0.2 m/s, sampled at 5 Hz.
+    xs = np.arange(2.0, 0.6, -0.04)
+    poses = [pose2d_to_pose3(float(x), 0.2, math.pi).compose(rig.T_base_cam) for x in xs]
+    stamps = [int(i * 200_000_000) for i in range(len(xs))]
+    first = simulate_alvar(stamps, poses, world, camera, regions, AlvarNoise(),
+                           np.random.default_rng(1))[1]
+    second = simulate_alvar(stamps, poses, world, camera, regions, AlvarNoise(),
+                            np.random.default_rng(2))[1]
+    rear_flips = [e for e in first if e.region_index == 0]
+    assert len(rear_flips) >= 5  # >= 1 s of 5 Hz reports
+    assert [(e.stamp_ns, e.tag_id) for e in first] == [(e.stamp_ns, e.tag_id) for e in second]
+    assert 0.6 < centre < 1.8
+
+
+def test_the_same_seed_and_world_give_the_same_flip_regions(setup: tuple) -> None:
+    world = setup[0]
+    first = make_flip_regions(world, np.random.default_rng(9))
+    assert first == make_flip_regions(world, np.random.default_rng(9))
+    assert first != make_flip_regions(world, np.random.default_rng(10))
+
+
+def test_alvar_noise_grows_from_half_a_centimetre_to_three_with_distance(
+        setup: tuple) -> None:
+    world, camera, rig = setup
+    noise = AlvarNoise()
+    assert noise.stds(0.2)[0] == pytest.approx(0.005)
+    assert noise.stds(3.5)[0] == pytest.approx(0.03)
+    T_map_cam = pose2d_to_pose3(1.0, -0.4, math.pi - 0.2).compose(rig.T_base_cam)
+    seen = visible_tags(T_map_cam, world, camera, noise)
+    assert len(seen) >= 2
+    reports, _ = simulate_alvar(list(range(0, 400 * 200_000_000, 200_000_000)),
+                                [T_map_cam] * 400, world, camera, [], noise,
+                                np.random.default_rng(3))
+    for spec, true_T in seen:
+        t = np.array([next(d for d in r.detections if d.tag_id == spec.tag_id)
+                      .T_cam_tag.translation() for r in reports])
+        std = float(np.std(t - true_T.translation()))
+        assert std == pytest.approx(noise.stds(float(np.linalg.norm(true_T.translation())))[0],
+                                    rel=0.15)
