@@ -12,11 +12,15 @@ Run `python -m tools.sim.render --bench` for frames/s at 1280x720 and 1920x1080.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import itertools
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -96,6 +100,7 @@ class Renderer:
             clean frames).
         lighting: sun, sky and gradient.
         max_field_angle_rad: the lens' half field of view; pixels beyond are black.
+        threads: worker threads for the primary pass (capped at the CPU count).
 
     Raises:
         ToolError: for a camera without pixels or an invalid field angle.
@@ -110,6 +115,7 @@ class Renderer:
         photometric: PhotometricConfig | None = None,
         lighting: LightingConfig | None = None,
         max_field_angle_rad: float = math.radians(80.0),
+        threads: int = 2,
     ) -> None:
         width, height = camera.size
         if width <= 0 or height <= 0:
@@ -132,6 +138,8 @@ class Renderer:
         theta = np.arccos(np.clip(self._rays_cam[2], -1.0, 1.0))
         falloff = 1.0 - self.photometric.vignetting * (theta / self.field.max_theta_rad) ** 2
         self._vignette = np.clip(falloff, 0.0, 1.0).astype(np.float32)
+        self._threads = max(1, min(threads, os.cpu_count() or 1))
+        self._pool = ThreadPoolExecutor(self._threads) if self._threads > 1 else None
         self._sub_fine = _subpixel_offsets(_SUPERSAMPLE)
         self._sub_coarse = _subpixel_offsets(2)
 
@@ -221,6 +229,25 @@ class Renderer:
                 mask[y0: y1 + 1, x0: x1 + 1] = True
         return mask.reshape(-1)
 
+    def _shade_parallel(self, origin_map: F32Array, dirs_map: F32Array, stamp_ns: int,
+                        tag_candidates: npt.NDArray[np.int64]) -> tuple[F32Array, Hits]:
+        # numpy and open3d release the GIL on big arrays: shading the top and bottom of
+        # the frame on two threads keeps both cores busy through the numpy passes.
+        if self._pool is None:
+            return self._shade_rays(origin_map, dirs_map, stamp_ns, tag_candidates)
+        n = dirs_map.shape[1]
+        cuts = np.linspace(0, n, self._threads + 1).astype(int)
+        jobs = []
+        for lo, hi in itertools.pairwise(cuts):
+            part = tag_candidates[(tag_candidates >= lo) & (tag_candidates < hi)] - lo
+            jobs.append(self._pool.submit(self._shade_rays, origin_map, dirs_map[:, lo:hi],
+                                          stamp_ns, part))
+        results = [job.result() for job in jobs]
+        radiance = np.concatenate([r for r, _ in results], axis=1)
+        hits = Hits(*(np.concatenate([getattr(h, f.name) for _, h in results])
+                      for f in dataclasses.fields(Hits)))
+        return radiance, hits
+
     def radiance(self, T_map_base: Pose3, stamp_ns: int) -> F32Array:
         """Return the antialiased scene radiance (H, W, 3) BGR, linear, before the sensor.
 
@@ -232,7 +259,7 @@ class Renderer:
         R, origin = self._T_map_cam(T_map_base)
         dirs = self._rotate(R, self._rays_cam)
         candidates = np.nonzero(self._tag_candidate_mask(T_map_base)[self._valid_index])[0]
-        radiance, hits = self._shade_rays(origin, dirs, stamp_ns, candidates)
+        radiance, hits = self._shade_parallel(origin, dirs, stamp_ns, candidates)
         tag_edges, other_edges = self._edge_pixels(hits)
         # Tag cells get 4x4 samples (corner accuracy); silhouettes 2x2 (looks only).
         no_tags = np.zeros(0, dtype=np.int64)
