@@ -236,6 +236,8 @@ def test_frames_are_deterministic_per_seed_and_independent_of_render_order(
     assert np.array_equal(frame_a, second.render(T_map_base, 5_000_000_000, 0.5))
     assert not np.array_equal(frame_a, other.render(T_map_base, 5_000_000_000, 0.5))
     assert not np.array_equal(frame_a, first.render(T_map_base, 5_066_666_667, 0.5))
+    single = Renderer(world, small, rig.T_base_cam, seed=11, threads=1)
+    assert np.array_equal(frame_a, single.render(T_map_base, 5_000_000_000, 0.5))
 
 
 def test_renderer_rejects_a_non_positive_exposure(realistic: Renderer) -> None:
