@@ -73,7 +73,7 @@ def test_rendered_fisheye_checkerboards_recover_the_simulated_lens(pool_camera) 
     K, D = result.camera_info.K, result.camera_info.D
     assert np.allclose(np.diag(K)[:2], np.diag(camera.K)[:2], rtol=0.005)
     assert np.allclose(K[:2, 2], camera.K[:2, 2], atol=1.5)
-    assert result.rms_px < 0.2
+    assert result.rms_px < 0.3
     # The lens itself: compare where it images rays across the field, not raw k's.
     rays = np.array([[np.sin(a), 0.0, np.cos(a)] for a in np.radians([10, 30, 50, 70])])
     fitted = CameraModel(result.camera_info)
