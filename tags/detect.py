@@ -418,7 +418,8 @@ class TagDetector:
     ) -> tuple[list[tuple[Box, int]], list[tuple[PerspectiveView, Box, int]]]:
         """Return raw ROIs (with the number of tags predicted in each) and view ROIs
         (with the off-axis tag each is for)."""
-        assert self.layout is not None  # guaranteed by the caller's `full` test
+        if self.layout is None:  # the caller's `full` test rules this out
+            return [], []
         w, h = self.camera.size
         T_cam_map = T_map_cam.inverse()
         R = np.asarray(T_cam_map.rotation().matrix())
