@@ -69,6 +69,9 @@ class EstimatorConfig:
         use_imu: False for camera-only recordings (random-walk pose motion prior).
         lag_s: fixed-lag smoother window, s.
         lost_after_s: declare `lost` when no tag was accepted for this long, s.
+        lost_speed_sigma_mps: while lost, a zero-velocity prior of this sigma bounds the
+            IMU's dead-reckoning drift (a pool boat cannot outrun ~0.5 m/s; without it
+            20 s of docking with no tag in view drifted 12 m); None disables it.
         corner_sigma_px: corner reprojection noise, px.
         corner_gate_px: reject a tag whose predicted corners are further than this, px.
         pose_sigma_rot_rad: IPPE pose rotation noise floor, rad.
@@ -120,6 +123,7 @@ class EstimatorConfig:
     use_imu: bool = True
     lag_s: float = 3.0
     lost_after_s: float = 1.0
+    lost_speed_sigma_mps: float | None = 0.2
     corner_sigma_px: float = 1.0
     corner_gate_px: float = 40.0
     pose_sigma_rot_rad: float = 0.005

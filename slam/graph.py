@@ -362,6 +362,11 @@ class FactorGraphEstimator:
         config = self._config
         if config.water_prior:
             graph.add(water_surface_prior(X(k), T_pred, config))
+        if (self._imu_params is not None and config.lost_speed_sigma_mps is not None
+                and k > 0 and self._lost_at(stamp_ns)):
+            # Blind for a while: keep the IMU from running away; released on re-acquisition.
+            graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(
+                3, config.lost_speed_sigma_mps)))
         while self._gps and config.gps_origin is not None:
             fix = self._gps.popleft()
             if abs(fix.stamp_ns - stamp_ns) * 1e-9 > 0.1:

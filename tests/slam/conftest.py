@@ -45,5 +45,5 @@ def swapped_run(layout: TagLayout, camera: CameraModel, rig: RigConfig) -> Synth
 @pytest.fixture(scope="session")
 def alvar_run(layout: TagLayout, camera: CameraModel, rig: RigConfig) -> SyntheticRun:
     return make_run(layout, camera, rig,
-                    SyntheticConfig(duration_s=15.0, seed=1, flips=FlipStyle.ALVAR,
+                    SyntheticConfig(duration_s=20.0, seed=1, flips=FlipStyle.ALVAR,
                                     flip_every_s=6.0, flip_length_s=1.5))
