@@ -103,7 +103,8 @@ class SimConfig:
         dataset_dir: folder holding world.yaml, camera.yaml and boat.yaml.
         jpeg_quality: JPEG quality of the images, 1-100.
         workers: processes rendering frames (1: in this process).
-        controller_rate_hz: controller update rate (the rig's localisation ran at 5 Hz).
+        controller_rate_hz: controller update rate, Hz; None: every 5 ms step (the thesis's
+            gains oscillate out of the pool when held for 0.2 s, the rig's 5 Hz).
         current_max_mps: bound on the seeded water current / wind drift, m/s.
         motor_mismatch_std: extra seeded spread of the right motor's gain (fraction).
         imu_rate_hz, gps_rate_hz, truth_rate_hz, alvar_rate_hz: sensor rates, Hz.
@@ -125,7 +126,7 @@ class SimConfig:
     dataset_dir: Path | None = None
     jpeg_quality: int = 80
     workers: int = 2
-    controller_rate_hz: float = 5.0
+    controller_rate_hz: float | None = None
     current_max_mps: float = 0.03
     motor_mismatch_std: float = 0.03
     imu_rate_hz: float = 200.0
@@ -158,8 +159,9 @@ class SimConfig:
             raise ToolError(f"gains must be three finite numbers K1,K2,K3, got {self.gains}")
         if self.bag_format not in (BagFormat.ROS1, BagFormat.MCAP):
             raise ToolError(f"bag format must be ros1 or mcap, got {self.bag_format.value}")
-        for name in ("imu_rate_hz", "gps_rate_hz", "truth_rate_hz", "alvar_rate_hz",
-                     "controller_rate_hz"):
+        if self.controller_rate_hz is not None and not self.controller_rate_hz > 0:
+            raise ToolError("controller_rate_hz must be > 0 (or None)")
+        for name in ("imu_rate_hz", "gps_rate_hz", "truth_rate_hz", "alvar_rate_hz"):
             if not getattr(self, name) > 0:
                 raise ToolError(f"{name} must be > 0")
 
@@ -197,7 +199,8 @@ class SimConfig:
                 gains=tuple(data["gains"]) if data.get("gains") else None,
                 start_xy_heading=tuple(data["start"]) if data.get("start") else None,
                 jpeg_quality=int(data["jpeg_quality"]),
-                controller_rate_hz=float(data["controller_rate_hz"]),
+                controller_rate_hz=(None if data.get("controller_rate_hz") is None
+                                    else float(data["controller_rate_hz"])),
                 current_max_mps=float(data["current_max_mps"]),
                 start_stamp_ns=int(data["start_stamp_ns"]))
         except (KeyError, TypeError, ValueError, IndexError) as exc:
@@ -248,8 +251,9 @@ class SimSummary:
             return None if not math.isfinite(value) else round(value, 6)
 
         return {
-            "out_dir": str(self.out_dir), "bag": str(self.bag_path),
-            "files": {k: str(v) for k, v in self.files.items()},
+            "out_dir": str(self.out_dir), "bag": self.bag_path.name,
+            # Names relative to out_dir, so a committed run's sim.json is machine-free.
+            "files": {k: v.name for k, v in self.files.items()},
             "start": [round(v, 6) for v in self.start_xy_heading],
             "gains": list(self.gains), "current_mps": [round(v, 6) for v in self.current_mps],
             "docked": self.docked, "docked_at_s": clean(self.docked_at_s),

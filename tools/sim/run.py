@@ -308,8 +308,10 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
         max_yaw_rate_radps=float(np.max(np.abs(result.r_radps))),
         counts=counts, flips=flip_count, bag_bytes=_size_of(bag_path), wall_s=wall,
         render_fps=render_fps)
+    recorded = summary.to_dict()
+    del recorded["out_dir"]  # machine-specific; the file sits in it
     atomic_write_text(files["summary"], json.dumps(
-        {"config": config.to_dict(), "summary": summary.to_dict()}, indent=2) + "\n")
+        {"config": config.to_dict(), "summary": recorded}, indent=2) + "\n")
     return summary
 
 

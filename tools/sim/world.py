@@ -35,6 +35,9 @@ TABLE3_K2_K3 = (2.0, 0.1)
 CIRCLE_WRENCH = (0.5, 0.03)
 """(F N, T N m) of the circular step input: a circle of about 0.6 m radius."""
 
+STRAIGHT_START_OFFSET = (0.2, -0.5)
+"""Default straight-run start relative to the line: (lateral m, heading rad)."""
+
 _START_MARGIN_M = 0.4
 _MAX_START_DRAWS = 200
 
@@ -155,13 +158,21 @@ def simulate_world(config: SimConfig, boat: BoatConfig, world: WorldConfig,
                 path = plan_path(world, start)
             except PlanningError as exc:
                 raise ToolError(f"cannot plan a docking path from {start}: {exc}") from exc
-        gains = config.gains if config.gains is not None else (5.0, 2.0, 0.1)
-        controller = make_controller("path-following", gains)
+        controller = make_controller("path-following", config.gains)
+        gains = tuple(getattr(controller, name) for name in ("k1", "k2", "k3"))
     elif config.scenario is Scenario.STRAIGHT:
         pool = world.pool
-        start = config.start_xy_heading or (
-            pool.x_max_m - 0.45, pool.y_min_m + _START_MARGIN_M, 0.5 * math.pi)
-        path = straight_path(start[:2], _straight_end(world, start))
+        if config.start_xy_heading is None:
+            # The line runs up the pool's far side; the boat starts beside it and turned
+            # off it, so the heading loop is excited as in the thesis's step tests.
+            line_x = pool.x_max_m - 0.6
+            line_start = (line_x, pool.y_min_m + _START_MARGIN_M, 0.5 * math.pi)
+            path = straight_path(line_start[:2], _straight_end(world, line_start))
+            start = (line_x + STRAIGHT_START_OFFSET[0], line_start[1],
+                     0.5 * math.pi + STRAIGHT_START_OFFSET[1])
+        else:
+            start = config.start_xy_heading
+            path = straight_path(start[:2], _straight_end(world, start))
         gains = config.gains if config.gains is not None else (5.0, *TABLE3_K2_K3)
         controller = make_controller("path-following", gains)
     else:
