@@ -217,8 +217,9 @@ def render_overhead(view: DroneView, world: WorldConfig, boat_xy_heading: tuple[
 @functools.lru_cache(maxsize=2)
 def _vignette(width: int, height: int) -> np.ndarray:
     yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
-    return (1.0 - 0.25 * (((xx - width / 2) / (width / 2)) ** 2
-                          + ((yy - height / 2) / (height / 2)) ** 2)).astype(np.float32)
+    out: np.ndarray = (1.0 - 0.25 * (((xx - width / 2) / (width / 2)) ** 2
+                                     + ((yy - height / 2) / (height / 2)) ** 2))
+    return out.astype(np.float32)
 
 
 @functools.lru_cache(maxsize=2)
