@@ -37,6 +37,10 @@ __all__ = [
 
 F32Array = npt.NDArray[np.float32]
 
+# Exposure steps are drawn per block of this length and decay with this time constant, s.
+_STEP_BLOCK_S = 60.0
+_STEP_DECAY_S = 8.0
+
 # Shadow bands are cast by things near their tag (a post, a railing): they reach this far
 # from the band's origin within the wall plane, m.
 _SHADOW_REACH_M = 0.6
@@ -91,6 +95,8 @@ class PhotometricConfig:
     jpeg_quality: int = 85
 
     def __post_init__(self) -> None:
+        if self.exposure_drift_period_s <= 0:
+            raise ToolError("exposure_drift_period_s must be positive")
         if self.exposure_time_s < 0 or self.full_well_e <= 0 or self.read_noise_e < 0:
             raise ToolError("exposure time, full well and read noise must be non-negative")
         if not 0 <= self.jpeg_quality <= 100:
@@ -135,7 +141,8 @@ class ShadowStrip:
 def exposure_at(stamp_ns: int, config: PhotometricConfig, seed: int) -> float:
     """Return the camera's exposure gain at a time: slow drift times occasional steps.
 
-    A pure function of (stamp_ns, seed): frames may be rendered in any order.
+    A pure function of (stamp_ns, seed): frames may be rendered in any order, and the
+    cost is the same at any time (stamps from the start of the run or from the epoch).
 
     Args:
         stamp_ns: frame time, ns (from the start of the run).
@@ -153,12 +160,17 @@ def exposure_at(stamp_ns: int, config: PhotometricConfig, seed: int) -> float:
     stops = config.exposure_drift * (0.7 * math.sin(cycle + phase)
                                      + 0.3 * math.sin(cycle / 0.37 + 2.0 * phase))
     if config.exposure_step_rate_hz > 0:
-        # Steps form a Poisson process; each later partly decays back (auto exposure).
-        clock = float(rng.exponential(1.0 / config.exposure_step_rate_hz))
-        while clock <= t_s:
-            size = float(rng.normal(0.0, config.exposure_step_stops))
-            stops += size * math.exp(-(t_s - clock) / 8.0)
-            clock += float(rng.exponential(1.0 / config.exposure_step_rate_hz))
+        # Steps form a Poisson process, drawn per fixed block of time from (seed, block)
+        # so the cost does not grow with t; each step decays back as auto exposure
+        # catches up, so steps older than two blocks no longer matter (e^-7).
+        block = math.floor(t_s / _STEP_BLOCK_S)
+        for b in (block - 1, block):
+            block_rng = np.random.default_rng([seed, 0xE4, b & 0xFFFFFFFFFFFFFFFF])
+            count = int(block_rng.poisson(config.exposure_step_rate_hz * _STEP_BLOCK_S))
+            times = (b + block_rng.uniform(size=count)) * _STEP_BLOCK_S
+            sizes = block_rng.normal(0.0, config.exposure_step_stops, size=count)
+            past = times <= t_s
+            stops += float(np.sum(sizes[past] * np.exp(-(t_s - times[past]) / _STEP_DECAY_S)))
     return float(2.0**stops)
 
 
