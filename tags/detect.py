@@ -109,7 +109,7 @@ class DetectorConfig:
     """
 
     family: str = "tag36h11"
-    threshold_windows_px: tuple[int, ...] = (13,)
+    threshold_windows_px: tuple[int, ...] = (7, 23)
     corner_refinement: CornerRefinement = CornerRefinement.SUBPIX
     edge_refinement: bool = True
     image_gamma: float = 2.2

@@ -79,7 +79,7 @@ def _intersect(a: tuple[FloatArray, FloatArray], b: tuple[FloatArray, FloatArray
 
 def refine_corners_on_edges(
     image: Image, corners_px: Corners, camera: CameraModel, cells: int = 8,
-    iterations: int = 3, converged_px: float = 0.1, gamma: float = 2.2,
+    iterations: int = 2, converged_px: float = 0.2, gamma: float = 2.2,
 ) -> Corners | None:
     """Refine a tag's four corners from sub-pixel edge points (straight-line fits).
 

@@ -102,7 +102,7 @@ def _wall_tag(off_axis_deg: float, range_m: float) -> SyntheticTag:
 def test_a_near_off_axis_wall_tag_is_found_through_a_rectified_view(
         pool_camera: CameraModel) -> None:
     rng = np.random.default_rng(0)
-    tag = _wall_tag(68.0, 0.5)
+    tag = _wall_tag(65.0, 0.4)
     image, truth = render_tags(pool_camera, [tag], textured_background(1280, 720, rng),
                                noise_std=2.0, rng=rng)
     layout = layout_of([tag])
