@@ -81,6 +81,8 @@ class EstimatorConfig:
             into position by the range on top of it).
         pose_sigma_angle_gain: noise multiplier growth with sin(viewing angle).
         max_ambiguity_ratio: IPPE best/second error ratio above which a tag is ambiguous.
+        pose_only_mirror_branch: for pose-only (ar_track_alvar) tags, re-solve IPPE on
+            the synthesized corners and offer the mirrored branch to the gate too.
         mahalanobis_gate: chi-square(6) gate on pose innovations (22.46 = 99.9 %).
         max_viewing_angle_rad: reject tags seen more obliquely than this, rad.
         water_prior: add the soft water-surface prior on every keyframe.
@@ -131,6 +133,7 @@ class EstimatorConfig:
     pose_sigma_trans_m: float = 0.005
     pose_sigma_angle_gain: float = 0.5
     max_ambiguity_ratio: float = 0.3
+    pose_only_mirror_branch: bool = True
     mahalanobis_gate: float = 22.46
     max_viewing_angle_rad: float = math.radians(80.0)
     water_prior: bool = True

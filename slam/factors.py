@@ -17,7 +17,7 @@ import numpy as np
 from slam.config import EstimatorConfig, GpsOrigin, RobustKernel
 from slam.errors import EstimatorError
 from tags.camera import CameraModel
-from tags.types import FloatArray, Pose3, TagObservation, Vec3
+from tags.types import FloatArray, Pose3, TagObservation, TagPoseSolution, Vec3
 
 __all__ = [
     "BranchChoice",
@@ -38,6 +38,7 @@ __all__ = [
     "tilt_from_specific_force",
     "truth_fused_at",
     "water_surface_prior",
+    "with_mirror_branch",
 ]
 
 _EARTH_RADIUS_M = 6378137.0
@@ -372,3 +373,30 @@ def tilt_from_specific_force(accel_base_mps2: Vec3) -> tuple[float, float]:
     fx, fy, fz = (float(v) for v in accel_base_mps2)
     # roll = atan2(fy, fz); pitch = atan2(-fx, sqrt(fy^2 + fz^2))
     return math.atan2(fy, fz), math.atan2(-fx, math.hypot(fy, fz))
+
+
+def with_mirror_branch(observation: TagObservation, camera: CameraModel) -> TagObservation:
+    """Return a pose-only observation with the other IPPE branch added as second solution.
+
+    ar_track_alvar reports one pose per tag, sometimes the mirrored (flipped) branch.
+    Its corners, synthesized from that pose, are nearly the true corners precisely when
+    the flip is the planar ambiguity, so IPPE on them recovers the other branch as a
+    candidate; the gate then picks whichever agrees with the prediction. The
+    reprojection errors are set equal (ratio 1), as the synthesized corners cannot
+    tell the branches apart: only the prediction may choose.
+    """
+    from dataclasses import replace
+
+    from tags.pose import solve_tag_ippe
+
+    if observation.corners_measured or len(observation.solutions) != 1:
+        return observation
+    reported = observation.solutions[0]
+    for solution in solve_tag_ippe(observation.corners_px, observation.size_m, camera):
+        # The branch that is not the reported pose (rotations differ by the mirror).
+        angle = np.linalg.norm(gtsam.Rot3.Logmap(
+            reported.T_cam_tag.rotation().between(solution.T_cam_tag.rotation())))
+        if angle > 0.05:
+            mirror = TagPoseSolution(solution.T_cam_tag, reported.reprojection_rms_px)
+            return replace(observation, solutions=(reported, mirror))
+    return observation

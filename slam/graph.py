@@ -34,6 +34,7 @@ from slam.factors import (
     tilt_from_specific_force,
     truth_fused_at,
     water_surface_prior,
+    with_mirror_branch,
 )
 from slam.health import EstimatorHistory, RejectReason, UpdateReport, reasons_tuple
 from slam.trajectory import Trajectory
@@ -311,6 +312,9 @@ class FactorGraphEstimator:
                 if not self._poses:
                     continue
             if self._poses or not o.corners_measured:
+                if not o.corners_measured and config.pose_only_mirror_branch \
+                        and P_pred is not None:
+                    o = with_mirror_branch(o, config.camera)
                 choice = choose_branch(o, spec.T_map_tag, self._T_base_cam,
                                        T_pred if P_pred is not None else None, P_pred, config)
                 if choice.mahalanobis_sq:

@@ -75,13 +75,15 @@ def test_pose_only_flipped_poses_do_not_move_the_estimate_but_move_ekf_and_pnp(
     fg, flipped, estimator = _flipped_errors("fg", config, alvar_run)
     ekf, ekf_flipped, _ = _flipped_errors("ekf", config, alvar_run)
     pnp, pnp_flipped, _ = _flipped_errors("pnp", config, alvar_run)
-    # Every tag flipped for 1.5 s leaves only the IMU: cm of dead-reckoning drift (the
-    # rig's accelerometer noise, 0.05 m/s^2/sqrt(Hz), allows ~10 cm), never the jump.
-    assert fg.translation_m[flipped].max() < 0.12
-    assert fg.rmse_m() < 0.04
+    # Every tag flipped for 1.5 s: the mirrored branch recovered from the synthesized
+    # corners is taken instead, or the tag is rejected; never the jump.
+    assert fg.translation_m[flipped].max() < 0.06
+    assert fg.rmse_m() < 0.03
     assert ekf.translation_m[ekf_flipped].max() > 3 * fg.translation_m[flipped].max()
     assert pnp.translation_m[pnp_flipped].max() > 10 * fg.translation_m[flipped].max()
-    assert estimator.history.rejected_counts().get(RejectReason.FLIP_BRANCH.value, 0) > 50
+    corrected = sum(r.flips_corrected for r in estimator.history)
+    rejected = estimator.history.rejected_counts().get(RejectReason.FLIP_BRANCH.value, 0)
+    assert corrected > 50 and rejected > 0
 
 
 def test_smoother_mode_is_at_least_as_good_as_online(layout, camera, rig, alvar_run) -> None:

@@ -223,3 +223,34 @@ def test_lens_with_k3_uses_undistorted_pinhole_corners_that_project_consistently
     values.insert(X(0), gtsam.Pose3())
     values.insert(L(0), points[0])
     assert np.allclose(factor.unwhitenedError(values), 0.0, atol=1e-6)
+
+
+def test_mirror_branch_of_a_flipped_pose_only_tag_recovers_the_true_pose(
+        layout, camera, rig) -> None:
+    from dataclasses import replace
+
+    from slam.factors import with_mirror_branch
+    from tags.frames import tag_corners_in_tag_frame
+
+    T_map_base = boat_pose_at(6.5)
+    rng = np.random.default_rng(3)
+    checked = 0
+    for obs in observe_frame(0, T_map_base, layout, camera, rig, rng, 0.3):
+        if len(obs.solutions) < 2:
+            continue
+        spec = layout.tags[obs.tag_id]
+        errors = [np.linalg.norm(pose_innovation(T_map_base, base_pose_from_tag(
+            spec.T_map_tag, s.T_cam_tag, rig.T_base_cam))[3:]) for s in obs.solutions]
+        if not (min(errors) < 0.05 and max(errors) > 0.2):
+            continue
+        wrong = obs.solutions[int(np.argmax(errors))]
+        corners = camera.project(np.array([wrong.T_cam_tag.transformFrom(p)
+                                           for p in tag_corners_in_tag_frame(obs.size_m)]))
+        alvar = replace(obs, corners_px=corners, corners_measured=False,
+                        solutions=(TagPoseSolution(wrong.T_cam_tag, 0.0),))
+        both = with_mirror_branch(alvar, camera)
+        assert len(both.solutions) == 2 and both.ambiguity_ratio == pytest.approx(1.0)
+        mirror = base_pose_from_tag(spec.T_map_tag, both.solutions[1].T_cam_tag, rig.T_base_cam)
+        assert np.linalg.norm(pose_innovation(T_map_base, mirror)[3:]) < 0.1
+        checked += 1
+    assert checked > 0
