@@ -101,6 +101,8 @@ class DetectorConfig:
         full_frame_every_n: with a prediction, search the whole frame every N frames.
         roi_margin: ROI padding as a fraction of the predicted tag side.
         roi_min_margin_px: smallest ROI padding, px.
+        roi_max_view_angle_deg: tags predicted more edge-on than this (angle between the
+            tag normal and the line of sight) get no ROI: they cannot be decoded, deg.
         rectified_views: when to search perspective views (wide-angle lenses only).
         off_axis_rectify_deg: tags whose centre is predicted further off-axis than this
             are searched in a rectified view as well as on the raw frame, deg.
@@ -121,6 +123,7 @@ class DetectorConfig:
     full_frame_every_n: int = 15
     roi_margin: float = 0.6
     roi_min_margin_px: int = 16
+    roi_max_view_angle_deg: float = 78.0
     rectified_views: RectifiedViews = RectifiedViews.PREDICTED
     off_axis_rectify_deg: float = 55.0
     side_view_yaw_deg: float = 60.0
@@ -198,6 +201,7 @@ class TagDetector:
         self._dictionary = aruco_dictionary(family)
         self._official = family in official_families()
         self._cells = family_size_cells(family)
+        self._cos_max_view = math.cos(math.radians(self.config.roi_max_view_angle_deg))
         gamma = self.config.search_gamma
         self._linear_lut = None if gamma == 1.0 else np.round(
             255.0 * (np.arange(256) / 255.0) ** gamma).astype(np.uint8)
@@ -206,6 +210,7 @@ class TagDetector:
         self._frame_index = 0
         # Tags whose edges could not be refined, kept in case no better view finds them.
         self._unrefined: dict[int, TagCornerDetection] = {}
+        self._view_misses: dict[int, int] = {}
         self.stats: Counter[str] = Counter()
 
     def _make_detector(self, window_px: int) -> cv2.aruco.ArucoDetector:
@@ -314,10 +319,16 @@ class TagDetector:
             for box, expected in raw_boxes:
                 self.stats["roi_passes"] += 1
                 self._accept(gray, self._run(gray, box, "raw", expected), accepted)
-            # Rectify only for the off-axis tags the raw frame did not give.
+            # Rectify only for the off-axis tags the raw frame did not give; a tag the
+            # views keep missing (too small, too oblique) is retried only now and then.
             for view, box, tag_id in view_boxes:
-                if tag_id not in accepted:
-                    self._accept(gray, self._run_view(gray, view, box), accepted)
+                if tag_id in accepted:
+                    continue
+                misses = self._view_misses.get(tag_id, 0)
+                if misses >= 2 and self._frame_index % self.config.full_frame_every_n:
+                    continue
+                self._accept(gray, self._run_view(gray, view, box), accepted)
+                self._view_misses[tag_id] = 0 if tag_id in accepted else misses + 1
         for tag_id, det in self._unrefined.items():
             if tag_id not in accepted:
                 self.stats["accepted_unrefined"] += 1
@@ -339,6 +350,8 @@ class TagDetector:
         # gamma-encoded image until the thresholded border breaks; linear, it holds.
         search = cv2.LUT(crop, self._linear_lut) if self._linear_lut is not None else crop
         for detector in self._detectors:
+            if expected is not None and len(found) >= expected:
+                break  # an ROI's predicted tags are all in: skip the other scales
             corners, ids, rejected = detector.detectMarkers(search)
             for tag_corners, tag_id in zip(corners, np.asarray(ids).ravel()):
                 pts = to_official_corners(np.asarray(tag_corners, dtype=float).reshape(4, 2),
@@ -433,8 +446,9 @@ class TagDetector:
             corners_cam = spec.corners_map() @ R.T + t
             centre_cam = corners_cam.mean(axis=0)
             normal_cam = R @ np.asarray(spec.T_map_tag.rotation().matrix())[:, 2]
-            if float(normal_cam @ -centre_cam) <= 0.0:
-                continue  # seen from behind
+            cos_view = float(normal_cam @ -centre_cam) / float(np.linalg.norm(centre_cam))
+            if cos_view <= self._cos_max_view:
+                continue  # seen from behind, or too edge-on to decode: not worth a pass
             grown = centre_cam + (corners_cam - centre_cam) * ((cells + 2) / cells)
             px = self.camera.project(grown)
             if not np.all(np.isfinite(px)):
@@ -475,8 +489,16 @@ class TagDetector:
         return view, box
 
 
+_MERGE_AREA_RATIO = 1.5
+
+
+def _area(box: Box) -> int:
+    return max(box[2] - box[0], 0) * max(box[3] - box[1], 0)
+
+
 def _merge_boxes(boxes: list[tuple[Box, int]]) -> list[tuple[Box, int]]:
-    """Merge overlapping boxes (summing their tag counts) so no region is searched twice."""
+    """Merge overlapping or nearby boxes (summing their tag counts): no region is searched
+    twice and few detector calls are made."""
     merged = list(boxes)
     changed = True
     while changed:
@@ -485,9 +507,13 @@ def _merge_boxes(boxes: list[tuple[Box, int]]) -> list[tuple[Box, int]]:
         while merged:
             a, count_a = merged.pop()
             for i, (b, count_b) in enumerate(merged):
-                if a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]:
-                    merged[i] = ((min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]),
-                                  max(a[3], b[3])), count_a + count_b)
+                union = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+                overlap = a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+                # Each detector call has a fixed cost: join near boxes when the union
+                # adds little area (tags along one wall share a band of the image).
+                cheap = _area(union) <= _MERGE_AREA_RATIO * (_area(a) + _area(b))
+                if overlap or cheap:
+                    merged[i] = (union, count_a + count_b)
                     changed = True
                     break
             else:
