@@ -16,6 +16,7 @@ import argparse
 import itertools
 import json
 import math
+import os
 import sys
 import time
 from collections import defaultdict
@@ -346,6 +347,7 @@ def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
     """Run the whole benchmark and return the JSON-ready result."""
     cv2.setNumThreads(1)
     started = time.perf_counter()
+    load_before = os.getloadavg()
     count = 6 if quick else 14
     sim, (sim_camera, sim_layout) = sim_frames(1280, 720, count, seed)
     synthetic_camera = CameraModel(load_camera_info(POOL / "camera.yaml"))
@@ -379,6 +381,9 @@ def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
             "sim_1280x720": sim_acc, "synthetic_1280x720": synth_acc,
             "timing": ms, "threads": 1, "quick": quick,
             "wall_s": time.perf_counter() - started,
+            # Timings are only comparable within one run: record how busy the machine was.
+            "load_average_1min": {"start": load_before[0], "end": os.getloadavg()[0]},
+            "cpu_count": os.cpu_count(),
             "targets": {"recall": 0.98, "corner_rmse_px": 0.3, "photos_exact": 68,
                         "intrinsics_rel_error_pct": 1.0,
                         "berth_1920x1080_over_apriltag3_decimate2": 0.5,
