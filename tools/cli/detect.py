@@ -51,7 +51,7 @@ def _frames_from_bag(path: Path, topic: str | None) -> tuple[Iterator[tuple[str,
     from tags.types import ImageFrame
     from tools.bags import BagSource, TopicKind, decode_image
 
-    topics = {TopicKind.IMAGE: topic} if topic else None
+    topics: dict[TopicKind | str, str] | None = {TopicKind.IMAGE: topic} if topic else None
     source = BagSource(path, topics=topics, kinds=(TopicKind.IMAGE, TopicKind.CAMERA_INFO),
                        required=(TopicKind.IMAGE,))
     info = source.first_camera_info()
