@@ -257,7 +257,10 @@ class EkfEstimator:
         accepted = 0
         innovation = float("nan")
         if not self._initialised:
-            if solved is not None and solved[1] <= config.init_max_rms_px:
+            pose_only = bool(observations) and not any(o.corners_measured
+                                                       for o in observations)
+            limit_px = config.init_max_rms_px * (4.0 if pose_only else 1.0)
+            if solved is not None and solved[1] <= limit_px:
                 self._initialise(stamp_ns, solved[0])
                 accepted = len(observations) - sum(rejected.values())
         else:

@@ -54,6 +54,8 @@ __all__ = ["FactorGraphEstimator"]
 _LANDMARK_SIGMA_M = 1.0e-4
 # Growth of the pose covariance per second between solutions, for gating (rot, trans).
 _PREDICTION_GROWTH = np.array([0.05**2] * 3 + [0.05**2] * 3)
+# Multiplier of init_max_rms_px when a frame holds only pose-only (alvar) tags.
+_POSE_ONLY_INIT_FACTOR = 4.0
 # Landmark keys per frame when they are not shared (tag ids below 4096).
 _MAX_TAG_CORNERS = 4 * 4096
 
@@ -188,7 +190,11 @@ class FactorGraphEstimator:
                         start: float) -> UpdateReport:
         config = self._config
         solved = pnp_base_pose(obs, config)
-        if solved is None or solved[1] > config.init_max_rms_px:
+        # Pose-only tags' synthesized corners disagree by the detector's pose noise (a
+        # few px on ar_track_alvar), so their PnP is judged more leniently.
+        pose_only = bool(obs) and not any(o.corners_measured for o in obs)
+        limit_px = config.init_max_rms_px * (_POSE_ONLY_INIT_FACTOR if pose_only else 1.0)
+        if solved is None or solved[1] > limit_px:
             ms = (time.perf_counter() - start) * 1e3
             return UpdateReport(stamp_ns, ms, 0, ((RejectReason.NOT_INITIALISED, len(obs)),)
                                 if obs else (), lost=True)
@@ -412,6 +418,8 @@ class FactorGraphEstimator:
             self._batch_graph.push_back(graph)
             self._batch_values.insert(values)
         try:
+            if config.mode is Mode.SMOOTHER and not initial:
+                self._write_out_leaving(t_s)
             self._smoother.update(graph, values, key_stamps)
             extra = config.extra_iterations if self._imu_params is not None \
                 else max(1, config.extra_iterations)
@@ -443,7 +451,7 @@ class FactorGraphEstimator:
         self._online_ns.append(stamp_ns)
         self._online_poses.append(pose)
         if config.mode is Mode.SMOOTHER:
-            self._record_leaving(k, stamp_ns, t_s)
+            self._window.append((k, stamp_ns, t_s))
         lost = self._lost_at(stamp_ns)
         estimate = StateEstimate(stamp_ns, pose, velocity, self._body_rate(), P, lost)
         ms = (time.perf_counter() - start) * 1e3
@@ -453,11 +461,10 @@ class FactorGraphEstimator:
             float(np.max(innovations)) if innovations else float("nan"),
             lost, np.diag(P).copy(), estimate)
 
-    def _record_leaving(self, k: int, stamp_ns: int, t_s: float) -> None:
-        # Write out each state as it is about to leave the window: its smoothed value.
-        self._window.append((k, stamp_ns, t_s))
-        margin = 0.2
-        while self._window and self._window[0][2] < t_s - self._config.lag_s + margin:
+    def _write_out_leaving(self, t_s: float) -> None:
+        # Before an update at t_s, the smoother will marginalize every key older than
+        # t_s - lag: write those out now, smoothed by everything seen so far.
+        while self._window and self._window[0][2] < t_s - self._config.lag_s + 1e-6:
             key_index, key_ns, _ = self._window.popleft()
             self._smoothed[key_index] = (key_ns, self._smoother.calculateEstimatePose3(
                 X(key_index)))

@@ -234,3 +234,22 @@ def test_gps_fixes_bound_the_drift_while_no_tag_is_seen(layout, camera, rig,
         errors = score_against_truth(estimator.finish(), clean_run, skip_s=1.0)
         results[with_gps] = errors.translation_m[errors.stamps_ns > 9e9].max()
     assert results[True] < 0.05 < results[False]
+
+
+def test_smoother_mode_survives_gaps_between_frames(layout, camera, rig, clean_run) -> None:
+    config = _config(layout, camera, rig, mode=Mode.SMOOTHER, lag_s=1.0)
+    estimator = make_estimator("fg", config)
+    fed = 0
+    for stamp_ns, event in clean_run.events():
+        if isinstance(event, tuple):
+            # Every third frame, and nothing at all from 5 s to 8 s.
+            if 5e9 <= stamp_ns < 8e9 or (stamp_ns // 66_666_667) % 3:
+                continue
+            estimator.add_tags(stamp_ns, event)
+            fed += 1
+        else:
+            estimator.add_imu(event)
+    trajectory = estimator.finish()
+    assert len(trajectory) == fed
+    errors = score_against_truth(trajectory, clean_run, skip_s=1.0)
+    assert errors.rmse_m() < 0.05
