@@ -68,7 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="start pose X,Y,HEADING (m, m, rad)")
     parser.add_argument("--dataset", type=Path, help="folder with world/camera/boat.yaml")
     parser.add_argument("--jpeg-quality", type=int, default=80, help="JPEG quality 1-100")
-    parser.add_argument("--workers", type=int, default=2, help="render processes")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="render processes (same pixels for any count; default 1)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     return parser
 

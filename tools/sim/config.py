@@ -102,7 +102,9 @@ class SimConfig:
             (docking: seeded random).
         dataset_dir: folder holding world.yaml, camera.yaml and boat.yaml.
         jpeg_quality: JPEG quality of the images, 1-100.
-        workers: processes rendering frames (1: in this process).
+        workers: processes rendering frames (1: in this process). On this 2-core box the
+            renderer already runs two threads, and 2 processes measured slower (1280x720:
+            3.5 vs 2.9 frames/s), so 1 is the default; pixels are identical either way.
         controller_rate_hz: controller update rate, Hz; None: every 5 ms step (the thesis's
             gains oscillate out of the pool when held for 0.2 s, the rig's 5 Hz).
         current_max_mps: bound on the seeded water current / wind drift, m/s.
@@ -125,7 +127,7 @@ class SimConfig:
     start_xy_heading: tuple[float, float, float] | None = None
     dataset_dir: Path | None = None
     jpeg_quality: int = 80
-    workers: int = 2
+    workers: int = 1
     controller_rate_hz: float | None = None
     current_max_mps: float = 0.03
     motor_mismatch_std: float = 0.03
