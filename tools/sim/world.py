@@ -32,8 +32,12 @@ __all__ = ["CIRCLE_WRENCH", "TABLE3_K2_K3", "ConstantWrench", "PlanarRun", "simu
 TABLE3_K2_K3 = (2.0, 0.1)
 """K2, K3 of the thesis's straight-line runs (Figure 20: K1 = 5, K2 = 2, K3 = 0.1)."""
 
-CIRCLE_WRENCH = (0.5, 0.03)
-"""(F N, T N m) of the circular step input: a circle of about 0.6 m radius."""
+CIRCLE_WRENCH = (0.4, 0.1)
+"""(F N, T N m) of the circular step input: through the motors (dead zone, mismatch),
+a circle of about 0.45 m radius at 0.2 m/s, inside the pool."""
+
+CIRCLE_RADIUS_M = 0.45
+"""Radius of the nominal circle the step input traces (for the cross-track figure)."""
 
 STRAIGHT_START_OFFSET = (0.2, -0.5)
 """Default straight-run start relative to the line: (lateral m, heading rad)."""
@@ -177,9 +181,12 @@ def simulate_world(config: SimConfig, boat: BoatConfig, world: WorldConfig,
         controller = make_controller("path-following", gains)
     else:
         pool = world.pool
-        centre_x = 0.5 * (0.3 + pool.x_max_m)
-        start = config.start_xy_heading or (centre_x, -0.6, 0.0)
-        path = circle_path((start[0], start[1] + 0.6), 0.6, -0.5 * math.pi)
+        centre_x = 0.5 * (0.5 + pool.x_max_m)
+        start = config.start_xy_heading or (centre_x, -CIRCLE_RADIUS_M, 0.0)
+        # The nominal circle: CCW from the start, centred to its left.
+        path = circle_path((start[0] - CIRCLE_RADIUS_M * math.sin(start[2]),
+                            start[1] + CIRCLE_RADIUS_M * math.cos(start[2])),
+                           CIRCLE_RADIUS_M, start[2] - 0.5 * math.pi)
         gains = ()
         force, torque = CIRCLE_WRENCH
         controller = ConstantWrench(force, torque)
