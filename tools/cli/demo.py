@@ -10,7 +10,7 @@ from pathlib import Path
 
 EXAMPLE = """\
 example:
-  berth demo                   # writes out/demo/{fg,ekf,pnp}/ and out/demo/report.html
+  berth demo           # out/demo/{images,alvar}/{fg,ekf,pnp}/ and out/demo/report.html
   berth demo --out /tmp/demo --json
 """
 
@@ -33,13 +33,16 @@ def main(argv: Sequence[str]) -> int:
 
     result = run_demo(args.out, args.bag, progress=not args.json)
     if args.json:
-        payload = {run.name: run.metrics for run in result.replay.runs}
-        payload["report"] = str(result.report_html)  # type: ignore[assignment]
+        payload: dict[str, object] = {
+            label: {run.name: run.metrics for run in replay.runs}
+            for label, replay in result.replays}
+        payload["report"] = str(result.report_html)
         json.dump(payload, sys.stdout, default=str)
         sys.stdout.write("\n")
         return 0
-    print(f"berth demo: {result.replay.duration_s:.1f} s of docking replayed in "
-          f"{result.replay.wall_s:.1f} s ({result.replay.counts.get('frames', 0)} frames)")
-    print(summary_table(result.replay))
+    for label, replay in result.replays:
+        print(f"berth demo ({label}): {replay.duration_s:.1f} s of docking replayed in "
+              f"{replay.wall_s:.1f} s ({replay.counts.get('frames', 0)} frames)")
+    print(summary_table(result.replays))
     print(f"report: {result.report_html}")
     return 0

@@ -55,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--no-imu", action="store_true", help="camera-only estimation")
     parser.add_argument("--detections", choices=[d.value for d in DetectionSource],
                         default="auto",
-                        help="auto: the bag's precomputed detections if any, else images")
+                        help="auto (default): detect in the images if the bag has them, "
+                        "else use its apriltag_msgs / ar_track_alvar detections")
     parser.add_argument("--truth", type=Path, metavar="FILE.tum", help="reference trajectory")
     parser.add_argument("--truth-topic", help="reference pose topic in the bag")
     parser.add_argument("--topic", type=_topic_override, action="append", default=[],

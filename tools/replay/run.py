@@ -41,7 +41,7 @@ __all__ = ["DetectionSource", "EstimatorRun", "ReplayConfig", "ReplayResult", "r
 class DetectionSource(enum.Enum):
     """Where tag observations come from."""
 
-    AUTO = "auto"  # precomputed detections if the bag carries them, else images
+    AUTO = "auto"  # berth's detector on the images if the bag has them, else precomputed
     IMAGES = "images"  # detect in the bag's images
     PRECOMPUTED = "precomputed"  # apriltag_msgs / ar_track_alvar_msgs in the bag
 
@@ -71,6 +71,7 @@ class ReplayConfig:
         max_duration_s: stop after this much bag time (None: whole bag).
         write_mcap: write estimate.mcap.
         progress: show a progress bar on stderr.
+        label: added to each run's label in metrics.json (e.g. "alvar").
     """
 
     bags: tuple[Path, ...]
@@ -93,6 +94,7 @@ class ReplayConfig:
     max_duration_s: float | None = None
     write_mcap: bool = True
     progress: bool = True
+    label: str = ""
 
 
 @dataclass
@@ -222,7 +224,7 @@ def replay(config: ReplayConfig) -> ReplayResult:
 
     has_tags = source.topic(TopicKind.TAGS) is not None
     has_images = source.topic(TopicKind.IMAGE) is not None
-    use_precomputed = {DetectionSource.AUTO: has_tags, DetectionSource.PRECOMPUTED: True,
+    use_precomputed = {DetectionSource.AUTO: not has_images, DetectionSource.PRECOMPUTED: True,
                        DetectionSource.IMAGES: False}[config.detections]
     if use_precomputed and not has_tags:
         raise ToolError(f"{bag}: no precomputed tag detections (apriltag_msgs or "
@@ -313,7 +315,9 @@ def replay(config: ReplayConfig) -> ReplayResult:
         metrics.update(world=str(world_path), bag=[str(b) for b in config.bags],
                        truth=truth_from, camera=camera_from, boat=str(boat_path),
                        detections="precomputed" if use_precomputed else "images",
-                       use_imu=use_imu)
+                       use_imu=use_imu,
+                       label=f"{name} ({config.mode.value}"
+                             f"{', ' + config.label if config.label else ''})")
         out = out_dirs.get(name)
         if out is not None:
             _write_outputs(out, name, trajectory, metrics, truth, estimator, writers.get(name))

@@ -108,7 +108,9 @@ class RunDir:
 
     @property
     def label(self) -> str:
-        """A short label: estimator (mode) and the directory name when it adds anything."""
+        """A short label: metrics.json `label`, else estimator (mode) and the directory name."""
+        if self.metrics.get("label"):
+            return str(self.metrics["label"])
         base = self.estimator + (f" ({self.mode})" if self.mode else "")
         return base if self.path.name in (self.estimator, "") else f"{base} — {self.path.name}"
 
