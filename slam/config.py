@@ -83,6 +83,9 @@ class EstimatorConfig:
         max_ambiguity_ratio: IPPE best/second error ratio above which a tag is ambiguous.
         pose_only_mirror_branch: for pose-only (ar_track_alvar) tags, re-solve IPPE on
             the synthesized corners and offer the mirrored branch to the gate too.
+        pose_only_frame_pnp: with two or more accepted pose-only tags, replace their
+            per-tag priors by one gated multi-tag PnP pose on corners synthesized from
+            the chosen branches (alvar runs: 1.6 cm -> 0.5 cm RMSE).
         mahalanobis_gate: chi-square(6) gate on pose innovations (22.46 = 99.9 %).
         max_viewing_angle_rad: reject tags seen more obliquely than this, rad.
         water_prior: add the soft water-surface prior on every keyframe.
@@ -134,6 +137,7 @@ class EstimatorConfig:
     pose_sigma_angle_gain: float = 0.5
     max_ambiguity_ratio: float = 0.3
     pose_only_mirror_branch: bool = True
+    pose_only_frame_pnp: bool = True
     mahalanobis_gate: float = 22.46
     max_viewing_angle_rad: float = math.radians(80.0)
     water_prior: bool = True

@@ -29,6 +29,7 @@ __all__ = [
     "corner_gate_px",
     "corner_noise",
     "corner_projection_factor",
+    "frame_pose_from_branches",
     "imu_params",
     "map_position_from_geodetic",
     "pnp_base_pose",
@@ -400,3 +401,36 @@ def with_mirror_branch(observation: TagObservation, camera: CameraModel) -> TagO
             mirror = TagPoseSolution(solution.T_cam_tag, reported.reprojection_rms_px)
             return replace(observation, solutions=(reported, mirror))
     return observation
+
+
+def frame_pose_from_branches(chosen: list[tuple[TagObservation, Pose3]],
+                             config: EstimatorConfig) -> Pose3 | None:
+    """Return T_map_base from a multi-tag PnP on corners synthesized from chosen poses.
+
+    Args:
+        chosen: (observation, T_cam_tag of its chosen branch) per tag, in the layout.
+        config: layout, camera and rig.
+
+    Returns:
+        T_map_base, or None if PnP fails.
+    """
+    from dataclasses import replace
+
+    from tags.frames import tag_corners_in_tag_frame
+    from tags.pose import solve_multi_tag_pnp
+
+    synthesized = []
+    for obs, T_cam_tag in chosen:
+        corners_cam = np.array([T_cam_tag.transformFrom(p)
+                                for p in tag_corners_in_tag_frame(obs.size_m)])
+        pixels = config.camera.project(corners_cam)
+        if not np.all(np.isfinite(pixels)):
+            continue
+        synthesized.append(replace(obs, corners_px=pixels,
+                                   solutions=(TagPoseSolution(T_cam_tag, 0.0),)))
+    if len(synthesized) < 2:
+        return None
+    solved = solve_multi_tag_pnp(synthesized, config.layout, config.camera)
+    if solved is None:
+        return None
+    return solved[0].compose(config.rig.T_base_cam.inverse())

@@ -27,9 +27,11 @@ from slam.factors import (
     corner_gate_px,
     corner_noise,
     corner_projection_factor,
+    frame_pose_from_branches,
     imu_params,
     map_position_from_geodetic,
     pnp_base_pose,
+    pose_innovation,
     robust_noise,
     tilt_from_specific_force,
     truth_fused_at,
@@ -54,6 +56,9 @@ __all__ = ["FactorGraphEstimator"]
 _LANDMARK_SIGMA_M = 1.0e-4
 # Growth of the pose covariance per second between solutions, for gating (rot, trans).
 _PREDICTION_GROWTH = np.array([0.05**2] * 3 + [0.05**2] * 3)
+# Noise of the frame pose from a multi-tag PnP on pose-only tags (rad, m).
+_FRAME_PNP_SIGMA_RAD = 0.01
+_FRAME_PNP_SIGMA_M = 0.01
 # Multiplier of init_max_rms_px when a frame holds only pose-only (alvar) tags.
 _POSE_ONLY_INIT_FACTOR = 4.0
 # Landmark keys per frame when they are not shared (tag ids below 4096).
@@ -279,6 +284,7 @@ class FactorGraphEstimator:
         rejected: Counter[RejectReason] = Counter()
         accepted = flips = 0
         innovations: list[float] = []
+        pose_only: list[tuple[TagObservation, Pose3, Any]] = []
         T_map_cam_pred = T_pred.compose(self._T_base_cam)
         predicted_px = self._predict_corners_px(obs, T_map_cam_pred) if self._corners else {}
         for o in obs:
@@ -337,10 +343,39 @@ class FactorGraphEstimator:
                     flips += 1
                 noise = robust_noise(gtsam.noiseModel.Diagonal.Sigmas(choice.sigmas),
                                      config.robust_kernel, config.robust_k)
-                graph.add(gtsam.PriorFactorPose3(X(k), choice.T_map_base, noise))
+                factor = gtsam.PriorFactorPose3(X(k), choice.T_map_base, noise)
+                if not o.corners_measured:
+                    pose_only.append((o, o.solutions[choice.index].T_cam_tag, factor))
+                else:
+                    graph.add(factor)
                 if not (self._corners and o.corners_measured):
                     accepted += 1
+        self._add_pose_only_factors(k, pose_only, T_pred, P_pred, graph)
         return accepted, rejected, flips, innovations
+
+    def _add_pose_only_factors(self, k: int,
+                               pose_only: list[tuple[TagObservation, Pose3, Any]],
+                               T_pred: Pose3, P_pred: FloatArray | None, graph: Any) -> None:
+        # Several accepted pose-only tags: one multi-tag PnP on corners synthesized from
+        # the chosen branches constrains the frame far better than per-tag IPPE poses
+        # (each tag's rotation noise barely moves its corners). Gated like a tag pose;
+        # the per-tag priors are the fallback.
+        config = self._config
+        if config.pose_only_frame_pnp and len(pose_only) >= 2 \
+                and P_pred is not None:
+            frame = frame_pose_from_branches([(o, T) for o, T, _ in pose_only], config)
+            if frame is not None:
+                sigmas = np.array([_FRAME_PNP_SIGMA_RAD] * 3 + [_FRAME_PNP_SIGMA_M] * 3)
+                e = pose_innovation(T_pred, frame)
+                # d^2 = e^T (P_pred + R)^-1 e
+                d2 = float(e @ np.linalg.solve(P_pred + np.diag(sigmas**2), e))
+                if d2 <= config.mahalanobis_gate:
+                    noise = robust_noise(gtsam.noiseModel.Diagonal.Sigmas(sigmas),
+                                         config.robust_kernel, config.robust_k)
+                    graph.add(gtsam.PriorFactorPose3(X(k), frame, noise))
+                    return
+        for _, _, factor in pose_only:
+            graph.add(factor)
 
     def _predict_corners_px(self, obs: list[TagObservation],
                             T_map_cam: Pose3) -> dict[int, FloatArray]:

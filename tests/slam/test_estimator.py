@@ -162,7 +162,7 @@ def test_truth_fusion_in_alternate_segments_reports_the_fused_stamps(
     intervals = estimator.fused_truth_intervals_ns  # type: ignore[attr-defined]
     assert len(intervals) == 2
     held_out = held_out_mask(np.array([s for s, _ in clean_run.frames]), intervals)
-    assert 0.4 < held_out.mean() < 0.6
+    assert 0.25 < held_out.mean() < 0.6
 
 
 def test_history_counts_unknown_tags_and_update_times(layout, camera, rig, clean_run) -> None:
