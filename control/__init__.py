@@ -7,6 +7,7 @@ Modules:
     state        PlanarState, the record controllers consume
     controllers  path-following and forward-angle controllers, CONTROLLERS registry
     simulate     simulate_closed_loop, SimResult, SimMetrics
+    contact      hull-wall contact of the simulation (pool walls, dock blocks)
     docking      run_docking: plan + controller + simulation in one call
 """
 

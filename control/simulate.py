@@ -7,7 +7,8 @@ Signal chain per controller tick (zero-order hold between ticks):
     base_link PlanarState -> controller (F, T) -> allocate_thrust, limited to each motor's
     range at nominal voltage -> thrust_to_throttle (dead-zone compensation, nominal
     voltage) -> throttle_to_thrust_n at the *sagging* battery voltage (the plant) ->
-    thrusts_to_wrench -> RK4 of the cg model with the water current.
+    thrusts_to_wrench -> RK4 of the cg model with the water current -> (optional) hull-wall
+    contact (`control.contact`: inelastic, with friction; untouched when clear of walls).
 With `ideal_actuators=True` the controller's (F, T) is applied directly (no dead zone, no
 saturation, no sag), which is what the thesis's MATLAB simulations appear to have done.
 """
@@ -18,8 +19,10 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from control.boat import BoatConfig
+from control.contact import Walls, resolve_wall_contact
 from control.controllers import Controller
 from control.dynamics import (
     allocate_thrust,
@@ -80,6 +83,7 @@ class SimResult:
         path_s_m: arc length of the closest path point, m (the path's length once the
             boat has reached or passed its end).
         path_length_m: length of the path followed, m.
+        wall_contact: per row, whether the hull hit a wall in the step that ended there.
         docked: whether the docked condition was met.
         docked_at_s: first time it was met, s (NaN if never).
     """
@@ -102,6 +106,7 @@ class SimResult:
     torque_cmd_nm: FloatArray
     cross_track_m: FloatArray
     path_s_m: FloatArray
+    wall_contact: npt.NDArray[np.bool_]
     path_length_m: float
     docked: bool
     docked_at_s: float
@@ -145,7 +150,8 @@ def simulate_closed_loop(boat: BoatConfig, path: Path, controller: Controller,
                          rng: np.random.Generator | None = None,
                          controller_rate_hz: float | None = None,
                          stop_when_docked: bool = True,
-                         ideal_actuators: bool = False) -> SimResult:
+                         ideal_actuators: bool = False,
+                         walls: Walls | None = None) -> SimResult:
     """Simulate the boat docking along `path` under `controller`.
 
     Args:
@@ -161,6 +167,9 @@ def simulate_closed_loop(boat: BoatConfig, path: Path, controller: Controller,
             localization); None runs it every step.
         stop_when_docked: end the run at the first docked step.
         ideal_actuators: apply (F, T) directly, bypassing allocation and motors.
+        walls: if given, the hull (boat.yaml length x beam) stops at them
+            (`control.contact.resolve_wall_contact` after every step); None: open water,
+            as the thesis's simulations had.
 
     Returns:
         The per-step SimResult.
@@ -186,6 +195,7 @@ def simulate_closed_loop(boat: BoatConfig, path: Path, controller: Controller,
     throttles = (0.0, 0.0)
     docked_at = math.nan
     count = steps
+    contact = np.zeros(steps, dtype=bool)
     for k in range(steps):
         t = k * dt_s
         base = cg_to_base(state_cg, boat)
@@ -226,9 +236,13 @@ def simulate_closed_loop(boat: BoatConfig, path: Path, controller: Controller,
                 count = k + 1
                 break
         state_cg = step(state_cg, wrench, boat, dt_s, current_mps)
+        if walls is not None:
+            state_cg, touched = resolve_wall_contact(state_cg, boat, walls)
+            if touched and k + 1 < steps:
+                contact[k + 1] = True
     data = rows[:count]
     columns = {name: np.ascontiguousarray(data[:, i]) for i, name in enumerate(_COLUMNS)}
-    return SimResult(**columns, path_length_m=path.length_m,
+    return SimResult(**columns, wall_contact=contact[:count], path_length_m=path.length_m,
                      docked=not math.isnan(docked_at), docked_at_s=docked_at)
 
 

@@ -5,7 +5,9 @@ model with its motors, dead zone and battery sag). What this module adds is the 
 where the boat starts (seeded, anywhere the APF planner can reach the dock from), the
 water current / wind drift the thesis saw (up to 0.2 m/s with the thrusters off; we
 default to a few cm/s), and a seeded extra mismatch of the right motor on top of
-boat.yaml's nominal asymmetry (the thesis's "commonly observed initial rotation").
+boat.yaml's nominal asymmetry (the thesis's "commonly observed initial rotation"), and
+the walls: the hull stops at the pool walls and the dock (`control.contact`) instead of
+sailing through them.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from control.boat import BoatConfig
+from control.contact import walls_from_world
 from control.controllers import make_controller
 from control.simulate import SimResult, simulate_closed_loop
 from control.state import PlanarState
@@ -193,6 +196,7 @@ def simulate_world(config: SimConfig, boat: BoatConfig, world: WorldConfig,
     result = simulate_closed_loop(
         true_boat, path, controller, start, config.duration_s, dt_s=0.005,
         current_mps=current, rng=rngs[Subsystem.THRUST_NOISE],
-        controller_rate_hz=config.controller_rate_hz, stop_when_docked=False)
+        controller_rate_hz=config.controller_rate_hz, stop_when_docked=False,
+        walls=walls_from_world(world))
     return PlanarRun(result, path, (float(start[0]), float(start[1]), float(start[2])),
                      tuple(float(g) for g in gains), current, true_boat)
