@@ -171,9 +171,9 @@ def _stats(values: Sequence[float]) -> dict[str, float]:
 class _Progress:
     """A tqdm bar over bag seconds, with the realtime factor; silent when disabled."""
 
-    def __init__(self, enabled: bool, duration_s: float, start_ns: int) -> None:
+    def __init__(self, enabled: bool, duration_s: float) -> None:
         self.bar = None
-        self.start_ns = start_ns
+        self.start_ns: int | None = None
         self.wall0 = time.perf_counter()
         self.done_s = 0.0
         if enabled:
@@ -188,6 +188,8 @@ class _Progress:
     def update(self, stamp_ns: int) -> None:
         if self.bar is None:
             return
+        if self.start_ns is None:
+            self.start_ns = stamp_ns
         t_s = (stamp_ns - self.start_ns) * 1e-9
         if t_s - self.done_s >= 0.5:
             self.bar.update(t_s - self.done_s)
@@ -226,11 +228,14 @@ def replay(config: ReplayConfig) -> ReplayResult:
     has_images = source.topic(TopicKind.IMAGE) is not None
     use_precomputed = {DetectionSource.AUTO: not has_images, DetectionSource.PRECOMPUTED: True,
                        DetectionSource.IMAGES: False}[config.detections]
+    if not has_tags and not has_images:
+        raise ToolError(f"{bag}: no image topic and no tag detections to replay "
+                        f"(topics: {', '.join(source.inventory.topic_types()) or 'none'})")
     if use_precomputed and not has_tags:
         raise ToolError(f"{bag}: no precomputed tag detections (apriltag_msgs or "
                         "ar_track_alvar_msgs) in the bag")
     if not use_precomputed and not has_images:
-        raise ToolError(f"{bag}: no image topic and no tag detections to replay")
+        raise ToolError(f"{bag}: no image topic to detect tags in")
     use_imu = config.use_imu and source.topic(TopicKind.IMU) is not None
 
     fused: list[tuple[int, int]] | None = None
@@ -255,20 +260,23 @@ def replay(config: ReplayConfig) -> ReplayResult:
 
     out_dirs = _out_dirs(config)
     writers = _open_writers(config, out_dirs)
-    start_ns = source.inventory.start_ns
-    stop_ns = (start_ns + int(config.max_duration_s * 1e9)
-               if config.max_duration_s is not None else None)
-    duration_s = source.inventory.duration_s if stop_ns is None else min(
-        source.inventory.duration_s, config.max_duration_s or 0.0)
-    progress = _Progress(config.progress, duration_s, start_ns)
+    duration_s = source.inventory.duration_s
+    if config.max_duration_s is not None:
+        duration_s = min(duration_s, config.max_duration_s)
+    progress = _Progress(config.progress, duration_s)
+    stop_ns: int | None = None
     frames: list[_SlimFrame] = []
     first_ns = last_ns = None
     wall0 = time.perf_counter()
     try:
         for item in source.records():
+            if first_ns is None:
+                # Bag stamps, not the bag's index times, define the replay window.
+                first_ns = item.stamp_ns
+                if config.max_duration_s is not None:
+                    stop_ns = first_ns + int(config.max_duration_s * 1e9)
             if stop_ns is not None and item.stamp_ns > stop_ns:
                 break
-            first_ns = item.stamp_ns if first_ns is None else first_ns
             last_ns = item.stamp_ns
             record = item.record
             result: FrameResult | None = None
