@@ -83,9 +83,10 @@ class EstimatorConfig:
         max_ambiguity_ratio: IPPE best/second error ratio above which a tag is ambiguous.
         pose_only_mirror_branch: for pose-only (ar_track_alvar) tags, re-solve IPPE on
             the synthesized corners and offer the mirrored branch to the gate too.
-        pose_only_frame_pnp: with two or more accepted pose-only tags, replace their
-            per-tag priors by one gated multi-tag PnP pose on corners synthesized from
-            the chosen branches (alvar runs: 1.6 cm -> 0.5 cm RMSE).
+        pose_only_frame_pnp: with two or more tags accepted on the pose path, replace
+            their per-tag priors by one gated multi-tag PnP pose on their corners
+            (pose-only tags: synthesized from the chosen branches; alvar runs: 1.6 cm ->
+            0.5 cm RMSE).
         mahalanobis_gate: chi-square(6) gate on pose innovations (22.46 = 99.9 %).
         max_viewing_angle_rad: reject tags seen more obliquely than this, rad.
         water_prior: add the soft water-surface prior on every keyframe.

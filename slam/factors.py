@@ -405,7 +405,10 @@ def with_mirror_branch(observation: TagObservation, camera: CameraModel) -> TagO
 
 def frame_pose_from_branches(chosen: list[tuple[TagObservation, Pose3]],
                              config: EstimatorConfig) -> Pose3 | None:
-    """Return T_map_base from a multi-tag PnP on corners synthesized from chosen poses.
+    """Return T_map_base from a multi-tag PnP on the chosen tags' corners.
+
+    Measured corners are used as they are; pose-only tags' corners are synthesized from
+    their chosen branch.
 
     Args:
         chosen: (observation, T_cam_tag of its chosen branch) per tag, in the layout.
@@ -421,6 +424,9 @@ def frame_pose_from_branches(chosen: list[tuple[TagObservation, Pose3]],
 
     synthesized = []
     for obs, T_cam_tag in chosen:
+        if obs.corners_measured:
+            synthesized.append(replace(obs, solutions=(TagPoseSolution(T_cam_tag, 0.0),)))
+            continue
         corners_cam = np.array([T_cam_tag.transformFrom(p)
                                 for p in tag_corners_in_tag_frame(obs.size_m)])
         pixels = config.camera.project(corners_cam)

@@ -344,7 +344,7 @@ class FactorGraphEstimator:
                 noise = robust_noise(gtsam.noiseModel.Diagonal.Sigmas(choice.sigmas),
                                      config.robust_kernel, config.robust_k)
                 factor = gtsam.PriorFactorPose3(X(k), choice.T_map_base, noise)
-                if not o.corners_measured:
+                if not (self._corners and o.corners_measured):
                     pose_only.append((o, o.solutions[choice.index].T_cam_tag, factor))
                 else:
                     graph.add(factor)
@@ -356,10 +356,11 @@ class FactorGraphEstimator:
     def _add_pose_only_factors(self, k: int,
                                pose_only: list[tuple[TagObservation, Pose3, Any]],
                                T_pred: Pose3, P_pred: FloatArray | None, graph: Any) -> None:
-        # Several accepted pose-only tags: one multi-tag PnP on corners synthesized from
-        # the chosen branches constrains the frame far better than per-tag IPPE poses
-        # (each tag's rotation noise barely moves its corners). Gated like a tag pose;
-        # the per-tag priors are the fallback.
+        # Several accepted tags on the pose path: one multi-tag PnP on their corners
+        # (measured, or synthesized from the chosen branches of pose-only tags)
+        # constrains the frame far better than per-tag IPPE poses (a tag's rotation
+        # noise barely moves its corners). Gated like a tag pose; the per-tag priors
+        # are the fallback.
         config = self._config
         if config.pose_only_frame_pnp and len(pose_only) >= 2 \
                 and P_pred is not None:
