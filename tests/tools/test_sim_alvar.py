@@ -3,20 +3,27 @@
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import gtsam
 import numpy as np
 import pytest
 
-from planning.world import default_dataset_dir, load_world
+from planning.world import WorldConfig, default_dataset_dir, load_world
 from tags.camera import CameraModel
 from tags.camera_yaml import load_camera_info
 from tags.frames import pose2d_to_pose3, tag_corners_in_tag_frame
-from tags.pose import solve_tag_ippe
-from tags.rig import load_rig
+from tags.pose import solve_multi_tag_pnp, solve_tag_ippe
+from tags.rig import RigConfig, load_rig
+from tags.types import TagDetections
+from tools.replay.precomputed import observations_from_detections
 from tools.sim.alvar import (
+    BUNDLE_MIN_JUMP_M,
+    AlvarMode,
     AlvarNoise,
+    AlvarReport,
     FlipRegion,
+    make_bundle_flip_regions,
     make_flip_regions,
     mirrored_pose,
     simulate_alvar,
@@ -127,3 +134,89 @@ def test_alvar_noise_grows_from_half_a_centimetre_to_three_with_distance(
         std = float(np.std(t - true_T.translation()))
         assert std == pytest.approx(noise.stds(float(np.linalg.norm(true_T.translation())))[0],
                                     rel=0.15)
+
+
+def _approach(rig: RigConfig, y_m: float = 0.3) -> tuple[list[int], list[gtsam.Pose3]]:
+    """Camera poses of a boat heading straight at the dock along y, 0.2 m/s, 5 Hz."""
+    xs = np.arange(2.0, 0.5, -0.04)
+    poses = [pose2d_to_pose3(float(x), y_m, math.pi).compose(rig.T_base_cam) for x in xs]
+    return [int(i * 200_000_000) for i in range(len(xs))], poses
+
+
+def _pnp_errors_m(reports: list[AlvarReport], poses: list[gtsam.Pose3], world: WorldConfig,
+                  camera: CameraModel) -> list[float]:
+    """Per report, the camera-position error of a multi-tag PnP on the reported poses."""
+    errors = []
+    for report, T_map_cam in zip(reports, poses):
+        observations = observations_from_detections(
+            TagDetections(report.stamp_ns, poses=report.detections), world.tags, camera, 0.0,
+            Counter())
+        solved = solve_multi_tag_pnp(observations, world.tags, camera)
+        assert solved is not None
+        errors.append(float(np.linalg.norm(solved[0].translation() - T_map_cam.translation())))
+    return errors
+
+
+def test_in_bundle_mode_a_flip_moves_the_multi_tag_solution_by_tens_of_centimetres(
+        setup: tuple) -> None:
+    world, camera, rig = setup
+    stamps, poses = _approach(rig)
+    rear = min(world.tags, key=lambda s: float(np.hypot(*(np.asarray(
+        s.T_map_tag.translation())[:2] - [world.dock.back_x_m, 0.0]))))
+    region = FlipRegion(rear.tag_id, 1.0, 1.5, -math.pi, math.pi, 1.0)
+    reports, events = simulate_alvar(stamps, poses, world, camera, [region], AlvarNoise(),
+                                     np.random.default_rng(5), mode=AlvarMode.BUNDLE)
+    flipped = {e.stamp_ns for e in events}
+    assert len(flipped) >= 5 and all(e.tag_id == rear.tag_id for e in events)
+    errors = _pnp_errors_m(reports, poses, world, camera)
+    during = [err for r, err in zip(reports, errors) if r.stamp_ns in flipped]
+    outside = [err for r, err in zip(reports, errors) if r.stamp_ns not in flipped]
+    # Several tags are reported while jumped, and they all agree with the wrong camera.
+    assert all(len(r.detections) >= 2 for r in reports if r.stamp_ns in flipped)
+    assert min(during) >= 0.1
+    # Outside flips the bundle's camera is right to its 0.5-3 cm noise.
+    assert outside and float(np.sqrt(np.mean(np.square(outside)))) <= 0.03
+    assert max(outside) < 0.06
+    for event, err in zip(events, during):
+        assert err == pytest.approx(event.camera_error_m, abs=0.05)
+
+
+def test_in_bundle_mode_all_tags_imply_the_same_jumped_camera(setup: tuple) -> None:
+    world, camera, rig = setup
+    stamps, poses = _approach(rig)
+    region = FlipRegion(0, 1.0, 1.5, -math.pi, math.pi, 1.0)
+    quiet = AlvarNoise(near_std_m=1e-9, far_std_m=1e-9, near_rot_std_rad=1e-9,
+                       far_rot_std_rad=1e-9)
+    reports, events = simulate_alvar(stamps, poses, world, camera, [region], quiet,
+                                     np.random.default_rng(0), mode=AlvarMode.BUNDLE)
+    report = next(r for r in reports if r.stamp_ns == events[0].stamp_ns)
+    implied = [world.tags.tags[d.tag_id].T_map_tag.compose(d.T_cam_tag.inverse())
+               for d in report.detections]
+    assert len(implied) >= 2
+    for T_map_cam in implied[1:]:
+        assert T_map_cam.equals(implied[0], 1e-6)
+    truth = poses[stamps.index(report.stamp_ns)]
+    jump_m = float(np.linalg.norm(implied[0].translation() - truth.translation()))
+    assert jump_m >= BUNDLE_MIN_JUMP_M
+    assert jump_m == pytest.approx(events[0].camera_error_m, abs=1e-6)
+
+
+def test_independent_mode_is_the_default_and_a_multi_tag_solve_outvotes_its_flips(
+        setup: tuple) -> None:
+    world, camera, rig = setup
+    stamps, poses = _approach(rig)
+    region = FlipRegion(0, 1.0, 1.5, -math.pi, math.pi, 1.0)
+    reports, events = simulate_alvar(stamps, poses, world, camera, [region], AlvarNoise(),
+                                     np.random.default_rng(5))
+    assert events
+    # Only the rotation noise of single markers is left (a few cm), no flip.
+    assert max(_pnp_errors_m(reports, poses, world, camera)) < 0.08
+
+
+def test_bundle_flip_regions_are_drawn_per_seed_around_the_rear_tag(setup: tuple) -> None:
+    world = setup[0]
+    first = make_bundle_flip_regions(world, np.random.default_rng(9))
+    assert first == make_bundle_flip_regions(world, np.random.default_rng(9))
+    assert first != make_bundle_flip_regions(world, np.random.default_rng(10))
+    assert {region.tag_id for region in first} == {0}
+    assert all(region.hold_s >= 1.5 for region in first)

@@ -9,6 +9,19 @@ region's tag is the *mirrored* IPPE solution (`tags.pose.solve_tag_ippe` on the 
 noise-free projected corners: the branch that is not the truth). Once started, a flip
 holds for a drawn number of seconds while the tag stays in view, so jumps last seconds
 as in the thesis. Outside flips, poses carry 0.5-3 cm of noise growing with range.
+
+Two modes (`AlvarMode`):
+
+- `independent` (the default, and what datasets/pool_docking was made with): each region's
+  tag flips on its own while the others stay right, so any multi-tag solve outvotes it.
+- `bundle`: the rig ran ar_track_alvar with tag *bundles*, which solve one camera pose
+  from all visible markers; when a singularity hit, the whole reported pose jumped ("a
+  rotation around the rear AR tag", Figure 19). During an episode the camera pose is the
+  one the reference (rear) tag's mirrored IPPE branch implies,
+  T_map_cam' = T_map_tag_ref * T_cam_tag_ref_mirrored^-1, and *every* visible tag is
+  reported from it, T_cam'_tag = T_map_cam'^-1 * T_map_tag: consistent with one wrong
+  camera, tens of centimetres off, so no per-frame solve can outvote it. The noise is
+  the bundle's too: one camera-pose error per frame (0.5-3 cm), not one per marker.
 """
 
 from __future__ import annotations
@@ -16,6 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from enum import Enum
 
 import gtsam
 import numpy as np
@@ -29,16 +43,45 @@ from tags.types import FloatArray, Pose3, TagPoseDetection
 from tags.yamlio import atomic_write_text
 
 __all__ = [
+    "BUNDLE_MAX_JUMP_M",
+    "BUNDLE_MIN_JUMP_M",
+    "AlvarMode",
     "AlvarNoise",
     "AlvarReport",
     "FlipEvent",
     "FlipRegion",
+    "make_bundle_flip_regions",
     "make_flip_regions",
     "mirrored_pose",
     "simulate_alvar",
     "visible_tags",
     "write_flips_csv",
 ]
+
+
+BUNDLE_MIN_JUMP_M = 0.1
+"""Bundle mode reports an episode's wrong camera only when it is at least this far from
+the truth, m: where the two IPPE branches of the reference tag nearly agree (close,
+frontal views) the "jump" is within the ordinary 0.5-3 cm noise and the thesis's
+singularities ("tens of centimetres") are not what happens there."""
+
+
+BUNDLE_MAX_JUMP_M = 1.0
+"""...and at most this far, m. A bundle solve fits every visible marker, so it only
+settles in the reference tag's mirrored branch when that branch is still a local minimum
+of the whole bundle's cost, i.e. near the truth; far branches (metres off for the small
+rear tag seen from across the pool) reproject the other markers grossly wrong and are not
+where the optimiser stops. This keeps jumps at the thesis's "tens of centimetres"."""
+
+
+class AlvarMode(Enum):
+    """How flips reach the reported poses."""
+
+    INDEPENDENT = "independent"
+    """Each region's tag flips alone; the other tags stay right (single-marker mode)."""
+    BUNDLE = "bundle"
+    """The whole camera pose jumps to the reference tag's mirrored branch; every visible
+    tag is reported consistently with that wrong camera (ar_track_alvar bundles)."""
 
 
 @dataclass(frozen=True)
@@ -164,6 +207,37 @@ def make_flip_regions(world: WorldConfig, rng: np.random.Generator, extra_region
     return tuple(regions)
 
 
+def make_bundle_flip_regions(world: WorldConfig, rng: np.random.Generator,
+                             extra_regions: int = 8) -> tuple[FlipRegion, ...]:
+    """Draw the flip regions of a world for one seed in bundle mode.
+
+    Every region's reference is the rear tag (the thesis's "rotation around the rear AR
+    tag"): the signature band across the approach at a fixed distance, as in
+    `make_flip_regions`, then `extra_regions` wider annular sectors on the pool side, so
+    that a run spends several seconds (10-25 % of the time the rear tag is seen on the
+    approach) inside jump episodes.
+
+    Args:
+        world: the pool and tag layout.
+        rng: the flip-region generator.
+        extra_regions: how many random sectors to add after the signature band.
+    """
+    rear = _rear_tag(world)
+    centre_range = float(rng.uniform(1.0, 1.5))
+    width = float(rng.uniform(0.3, 0.45))
+    regions = [FlipRegion(rear.tag_id, centre_range - 0.5 * width, centre_range + 0.5 * width,
+                          math.radians(-50.0), math.radians(50.0),
+                          float(rng.uniform(1.5, 3.0)))]
+    for _ in range(extra_regions):
+        r0 = float(rng.uniform(0.3, 1.9))
+        w = float(rng.uniform(0.3, 0.6))
+        b0 = float(rng.uniform(math.radians(-60.0), math.radians(60.0)))
+        half = 0.5 * float(rng.uniform(math.radians(40.0), math.radians(80.0)))
+        regions.append(FlipRegion(rear.tag_id, r0, r0 + w, b0 - half, b0 + half,
+                                  float(rng.uniform(2.0, 4.0))))
+    return tuple(regions)
+
+
 def _rotation_angle_rad(R_a: FloatArray, R_b: FloatArray) -> float:
     cos = (float(np.trace(np.asarray(R_a).T @ np.asarray(R_b))) - 1.0) / 2.0
     return math.acos(min(1.0, max(-1.0, cos)))
@@ -235,7 +309,10 @@ def _perturb(T: Pose3, position_std_m: float, rotation_std_rad: float,
 
 def simulate_alvar(stamps_ns: Sequence[int], T_map_cams: Sequence[Pose3], world: WorldConfig,
                    camera: CameraModel, regions: Sequence[FlipRegion], noise: AlvarNoise,
-                   rng: np.random.Generator) -> tuple[list[AlvarReport], list[FlipEvent]]:
+                   rng: np.random.Generator, mode: AlvarMode = AlvarMode.INDEPENDENT,
+                   min_bundle_jump_m: float = BUNDLE_MIN_JUMP_M,
+                   max_bundle_jump_m: float = BUNDLE_MAX_JUMP_M,
+                   ) -> tuple[list[AlvarReport], list[FlipEvent]]:
     """Emulate ar_track_alvar's /ar_pose_marker on a sequence of true camera poses.
 
     Args:
@@ -243,13 +320,21 @@ def simulate_alvar(stamps_ns: Sequence[int], T_map_cams: Sequence[Pose3], world:
         T_map_cams: true camera optical frame in map at each stamp.
         world: tags and layout.
         camera: the lens (and resolution) the detector ran on.
-        regions: flip regions (`make_flip_regions`).
+        regions: flip regions (`make_flip_regions`, or `make_bundle_flip_regions` for
+            bundle mode; a region's tag is the one that flips, or the bundle's reference).
         noise: noise and detectability.
         rng: the alvar generator.
+        mode: single tags flip on their own, or the whole bundle's camera jumps.
+        min_bundle_jump_m, max_bundle_jump_m: bundle mode only: the camera jumps reported
+            (`BUNDLE_MIN_JUMP_M`, `BUNDLE_MAX_JUMP_M`), m.
 
     Returns:
-        (one report per stamp, the flips that were reported).
+        (one report per stamp, the flips that were reported: in bundle mode one event per
+        jumped report, for the reference tag, with the bundle camera's error).
     """
+    if mode is AlvarMode.BUNDLE:
+        return _simulate_bundle(stamps_ns, T_map_cams, world, camera, regions, noise, rng,
+                                (min_bundle_jump_m, max_bundle_jump_m))
     reports: list[AlvarReport] = []
     events: list[FlipEvent] = []
     # tag_id -> (region index, stamp_ns the flip started).
@@ -288,6 +373,67 @@ def simulate_alvar(stamps_ns: Sequence[int], T_map_cams: Sequence[Pose3], world:
                                             distance, angle, error))
             position_std, rotation_std = noise.stds(distance)
             reported = _perturb(reported, position_std, rotation_std, rng)
+            detections.append(TagPoseDetection(spec.tag_id, reported, 0.0))
+        reports.append(AlvarReport(int(stamp), tuple(detections)))
+    return reports, events
+
+
+def _simulate_bundle(stamps_ns: Sequence[int], T_map_cams: Sequence[Pose3],
+                     world: WorldConfig, camera: CameraModel, regions: Sequence[FlipRegion],
+                     noise: AlvarNoise, rng: np.random.Generator,
+                     jump_range_m: tuple[float, float],
+                     ) -> tuple[list[AlvarReport], list[FlipEvent]]:
+    """Bundle mode of `simulate_alvar`: one camera pose, right or jumped, for all tags."""
+    reports: list[AlvarReport] = []
+    events: list[FlipEvent] = []
+    # One episode at a time, as a bundle has one pose: (region index, stamp_ns started).
+    episode: tuple[int, int] | None = None
+    for stamp, T_map_cam in zip(stamps_ns, T_map_cams):
+        cam_xy = np.asarray(T_map_cam.translation())[:2]
+        seen = visible_tags(T_map_cam, world, camera, noise)
+        by_id = {spec.tag_id: (spec, T_cam_tag) for spec, T_cam_tag in seen}
+        if episode is not None and regions[episode[0]].tag_id not in by_id:
+            episode = None  # the reference left the view: the bundle re-solves
+        region_index = next((i for i, region in enumerate(regions)
+                             if region.tag_id in by_id
+                             and region.contains(float(cam_xy[0]), float(cam_xy[1]))), None)
+        if episode is None and region_index is not None:
+            episode = (region_index, int(stamp))
+        elif (episode is not None and region_index is None
+              and (int(stamp) - episode[1]) * 1e-9 > regions[episode[0]].hold_s):
+            episode = None
+        reported_from = T_map_cam
+        if episode is not None:
+            spec, T_cam_ref = by_id[regions[episode[0]].tag_id]
+            mirrored = mirrored_pose(T_cam_ref, spec, camera)
+            if mirrored is not None:
+                # The camera the reference tag's mirrored branch implies.
+                T_map_cam_jumped = spec.T_map_tag.compose(mirrored.inverse())
+                jump_m = float(np.linalg.norm(np.asarray(T_map_cam_jumped.translation())
+                                              - np.asarray(T_map_cam.translation())))
+                if jump_range_m[0] <= jump_m <= jump_range_m[1]:
+                    reported_from = T_map_cam_jumped
+                    angle = math.degrees(_rotation_angle_rad(
+                        T_cam_ref.rotation().matrix(), mirrored.rotation().matrix()))
+                    events.append(FlipEvent(int(stamp), spec.tag_id, episode[0],
+                                            float(np.linalg.norm(T_cam_ref.translation())),
+                                            angle, jump_m))
+        if seen:
+            # A bundle reports one camera pose; its markers' poses are tied to it, so the
+            # noise is one camera error per frame, 0.5-3 cm by the range of the nearest
+            # marker (which dominates the solve), with a rotation that moves the markers
+            # by about as much as the position error does.
+            nearest_m = min(float(np.linalg.norm(T.translation())) for _, T in seen)
+            position_std, _ = noise.stds(nearest_m)
+            reported_from = _perturb(reported_from, position_std,
+                                     position_std / max(nearest_m, noise.near_m), rng)
+        T_cam_map = reported_from.inverse()
+        detections = []
+        for spec, _ in seen:
+            reported = T_cam_map.compose(spec.T_map_tag)
+            # A tag the jumped camera would have behind it cannot be reported in front.
+            if float(reported.translation()[2]) <= 0.05:
+                continue
             detections.append(TagPoseDetection(spec.tag_id, reported, 0.0))
         reports.append(AlvarReport(int(stamp), tuple(detections)))
     return reports, events

@@ -12,7 +12,7 @@ import numpy as np
 
 from tools.bags.msgdefs import BagFormat
 from tools.errors import ToolError
-from tools.sim.alvar import AlvarNoise
+from tools.sim.alvar import AlvarMode, AlvarNoise
 from tools.sim.motion import WaveSettings
 from tools.sim.overhead import OverheadSettings
 from tools.sim.sensors import DroneNoise, GpsNoise, ImuTurnOn
@@ -20,6 +20,7 @@ from tools.sim.sensors import DroneNoise, GpsNoise, ImuTurnOn
 __all__ = [
     "THESIS_TABLE3_K1",
     "TOPICS",
+    "AlvarMode",
     "BagFormat",
     "Scenario",
     "SimConfig",
@@ -94,6 +95,8 @@ class SimConfig:
         fps: camera frame rate, Hz.
         resolution: (width, height) of the camera images, px.
         alvar: also write ar_track_alvar's /ar_pose_marker with flips (and flips.csv).
+        alvar_mode: single tags flip on their own (independent, the embedded dataset's), or
+            the whole camera pose jumps with every tag consistent with it (bundle).
         images: render and write camera images (False: everything else only).
         bag_format: ROS1 .bag or ROS2 .mcap.
         overhead: also write the overhead drone video (overhead.mp4, overhead.csv).
@@ -120,6 +123,7 @@ class SimConfig:
     fps: float = 15.0
     resolution: tuple[int, int] = (1280, 720)
     alvar: bool = False
+    alvar_mode: AlvarMode = AlvarMode.INDEPENDENT
     images: bool = True
     bag_format: BagFormat = BagFormat.ROS1
     overhead: bool = False
@@ -154,6 +158,10 @@ class SimConfig:
             raise ToolError(f"resolution {width}x{height} is out of range")
         if not 1 <= self.jpeg_quality <= 100:
             raise ToolError(f"JPEG quality must be in 1..100, got {self.jpeg_quality}")
+        if not isinstance(self.alvar_mode, AlvarMode):
+            raise ToolError(f"alvar_mode must be an AlvarMode, got {self.alvar_mode!r}")
+        if self.alvar_mode is not AlvarMode.INDEPENDENT and not self.alvar:
+            raise ToolError(f"alvar mode {self.alvar_mode.value} needs the alvar stream on")
         if self.workers < 1:
             raise ToolError(f"workers must be >= 1, got {self.workers}")
         if self.gains is not None and (len(self.gains) != 3
@@ -177,6 +185,7 @@ class SimConfig:
         return {
             "scenario": self.scenario.value, "seed": self.seed, "duration_s": self.duration_s,
             "fps": self.fps, "resolution": list(self.resolution), "alvar": self.alvar,
+            "alvar_mode": self.alvar_mode.value,
             "images": self.images, "format": self.bag_format.value, "overhead": self.overhead,
             "gains": list(self.gains) if self.gains else None,
             "start": list(self.start_xy_heading) if self.start_xy_heading else None,
@@ -196,7 +205,10 @@ class SimConfig:
                 scenario=Scenario(data["scenario"]), seed=int(data["seed"]),
                 duration_s=float(data["duration_s"]), fps=float(data["fps"]),
                 resolution=(int(data["resolution"][0]), int(data["resolution"][1])),
-                alvar=bool(data["alvar"]), images=bool(data["images"]),
+                alvar=bool(data["alvar"]),
+                # Runs recorded before bundle mode existed had independent flips.
+                alvar_mode=AlvarMode(data.get("alvar_mode", AlvarMode.INDEPENDENT.value)),
+                images=bool(data["images"]),
                 bag_format=BagFormat(data["format"]), overhead=bool(data["overhead"]),
                 gains=tuple(data["gains"]) if data.get("gains") else None,
                 start_xy_heading=tuple(data["start"]) if data.get("start") else None,

@@ -40,7 +40,14 @@ from tags.types import CameraInfo, FloatArray, GpsFix, ImuSample, Pose3, TruthPo
 from tags.yamlio import atomic_write_text
 from tools.bags import BagWriter
 from tools.errors import ToolError
-from tools.sim.alvar import AlvarReport, make_flip_regions, simulate_alvar, write_flips_csv
+from tools.sim.alvar import (
+    AlvarMode,
+    AlvarReport,
+    make_bundle_flip_regions,
+    make_flip_regions,
+    simulate_alvar,
+    write_flips_csv,
+)
 from tools.sim.config import TOPICS, SimConfig, SimSummary, Subsystem, subsystem_rngs
 from tools.sim.motion import BodyMotion, MotionModel, make_bobbing
 from tools.sim.overhead import drone_views, render_overhead, write_overhead_video
@@ -205,7 +212,9 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
     alvar_reports: list[AlvarReport] = []
     flip_count = 0
     if config.alvar:
-        regions = make_flip_regions(world, rngs[Subsystem.FLIP_REGIONS])
+        make_regions = (make_bundle_flip_regions if config.alvar_mode is AlvarMode.BUNDLE
+                        else make_flip_regions)
+        regions = make_regions(world, rngs[Subsystem.FLIP_REGIONS])
         fps_multiple = abs(config.fps / config.alvar_rate_hz - round(config.fps
                                                                       / config.alvar_rate_hz))
         # ar_track_alvar ran on camera frames: reuse their stamps when the rates divide.
@@ -219,7 +228,7 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
                       for i in range(len(alvar_rel))]
         alvar_reports, events = simulate_alvar(list(alvar_rel + t0), T_map_cams, world, camera,
                                                regions, config.alvar_noise,
-                                               rngs[Subsystem.ALVAR])
+                                               rngs[Subsystem.ALVAR], mode=config.alvar_mode)
         if limit_ns is not None:
             events = [e for e in events if e.stamp_ns - t0 < limit_ns]
         flip_count = len(events)
