@@ -83,10 +83,12 @@ class EstimatorConfig:
         max_ambiguity_ratio: IPPE best/second error ratio above which a tag is ambiguous.
         pose_only_mirror_branch: for pose-only (ar_track_alvar) tags, re-solve IPPE on
             the synthesized corners and offer the mirrored branch to the gate too.
-        pose_only_frame_pnp: with two or more tags accepted on the pose path, replace
-            their per-tag priors by one gated multi-tag PnP pose on their corners
-            (pose-only tags: synthesized from the chosen branches; alvar runs: 1.6 cm ->
-            0.5 cm RMSE).
+        pose_only_frame_pnp: tags accepted on the pose path with measured corners (the
+            POSE kind) always enter as one gated multi-tag PnP prior per frame (1.6 cm ->
+            0.5 cm RMSE); this also does it for pose-only tags, on corners synthesized
+            from their chosen branches. Off by default: it wins on berth's synthetic
+            alvar runs (1.6 -> 0.55 cm) but loses on tools.sim's alvar bags (2.3 -> 4.3
+            cm over the first 10 s of a docking run), whose pose noise is not IPPE's.
         mahalanobis_gate: chi-square(6) gate on pose innovations (22.46 = 99.9 %).
         max_viewing_angle_rad: reject tags seen more obliquely than this, rad.
         water_prior: add the soft water-surface prior on every keyframe.
@@ -138,7 +140,7 @@ class EstimatorConfig:
     pose_sigma_angle_gain: float = 0.5
     max_ambiguity_ratio: float = 0.3
     pose_only_mirror_branch: bool = True
-    pose_only_frame_pnp: bool = True
+    pose_only_frame_pnp: bool = False
     mahalanobis_gate: float = 22.46
     max_viewing_angle_rad: float = math.radians(80.0)
     water_prior: bool = True

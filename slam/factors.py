@@ -404,7 +404,7 @@ def with_mirror_branch(observation: TagObservation, camera: CameraModel) -> TagO
 
 
 def frame_pose_from_branches(chosen: list[tuple[TagObservation, Pose3]],
-                             config: EstimatorConfig) -> Pose3 | None:
+                             config: EstimatorConfig) -> tuple[Pose3, float] | None:
     """Return T_map_base from a multi-tag PnP on the chosen tags' corners.
 
     Measured corners are used as they are; pose-only tags' corners are synthesized from
@@ -415,7 +415,7 @@ def frame_pose_from_branches(chosen: list[tuple[TagObservation, Pose3]],
         config: layout, camera and rig.
 
     Returns:
-        T_map_base, or None if PnP fails.
+        (T_map_base, RMS corner reprojection px), or None if PnP fails.
     """
     from dataclasses import replace
 
@@ -439,4 +439,4 @@ def frame_pose_from_branches(chosen: list[tuple[TagObservation, Pose3]],
     solved = solve_multi_tag_pnp(synthesized, config.layout, config.camera)
     if solved is None:
         return None
-    return solved[0].compose(config.rig.T_base_cam.inverse())
+    return solved[0].compose(config.rig.T_base_cam.inverse()), solved[1]

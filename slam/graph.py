@@ -59,6 +59,8 @@ _PREDICTION_GROWTH = np.array([0.05**2] * 3 + [0.05**2] * 3)
 # Noise of the frame pose from a multi-tag PnP on pose-only tags (rad, m).
 _FRAME_PNP_SIGMA_RAD = 0.01
 _FRAME_PNP_SIGMA_M = 0.01
+# PnP RMS error up to which those sigmas hold; beyond, they grow in proportion, px.
+_FRAME_PNP_REFERENCE_PX = 1.0
 # Multiplier of init_max_rms_px when a frame holds only pose-only (alvar) tags.
 _POSE_ONLY_INIT_FACTOR = 4.0
 # Landmark keys per frame when they are not shared (tag ids below 4096).
@@ -362,11 +364,15 @@ class FactorGraphEstimator:
         # noise barely moves its corners). Gated like a tag pose; the per-tag priors
         # are the fallback.
         config = self._config
-        if config.pose_only_frame_pnp and len(pose_only) >= 2 \
+        all_measured = all(o.corners_measured for o, _, _ in pose_only)
+        if (config.pose_only_frame_pnp or all_measured) and len(pose_only) >= 2 \
                 and P_pred is not None:
-            frame = frame_pose_from_branches([(o, T) for o, T, _ in pose_only], config)
-            if frame is not None:
-                sigmas = np.array([_FRAME_PNP_SIGMA_RAD] * 3 + [_FRAME_PNP_SIGMA_M] * 3)
+            solved = frame_pose_from_branches([(o, T) for o, T, _ in pose_only], config)
+            if solved is not None:
+                frame, rms_px = solved
+                # Corners that disagree (noisy detector poses) earn a looser prior.
+                scale = max(1.0, rms_px / _FRAME_PNP_REFERENCE_PX)
+                sigmas = np.array([_FRAME_PNP_SIGMA_RAD] * 3 + [_FRAME_PNP_SIGMA_M] * 3) * scale
                 e = pose_innovation(T_pred, frame)
                 # d^2 = e^T (P_pred + R)^-1 e
                 d2 = float(e @ np.linalg.solve(P_pred + np.diag(sigmas**2), e))
