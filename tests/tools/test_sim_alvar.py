@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import math
 from collections import Counter
+from pathlib import Path
 
 import gtsam
 import numpy as np
@@ -220,3 +222,18 @@ def test_bundle_flip_regions_are_drawn_per_seed_around_the_rear_tag(setup: tuple
     assert first != make_bundle_flip_regions(world, np.random.default_rng(10))
     assert {region.tag_id for region in first} == {0}
     assert all(region.hold_s >= 1.5 for region in first)
+
+
+def test_a_bundle_mode_run_records_its_jumps_and_its_mode(tmp_path: Path) -> None:
+    from tools.sim.config import SimConfig
+    from tools.sim.run import run_simulation
+
+    config = SimConfig(seed=11, duration_s=12.0, alvar=True, alvar_mode=AlvarMode.BUNDLE,
+                       images=False, progress=False)
+    summary = run_simulation(config, tmp_path)
+    flips_csv = (tmp_path / "flips.csv").read_text()
+    rows = [line for line in flips_csv.splitlines() if line[:1].isdigit()]
+    assert summary.flips == len(rows) >= 5  # >= 1 s of 5 Hz jumped reports
+    assert "bundle mode" in flips_csv
+    assert all(0.1 <= float(row.split(",")[-1]) <= 1.0 for row in rows)
+    assert json.loads((tmp_path / "sim.json").read_text())["config"]["alvar_mode"] == "bundle"

@@ -440,10 +440,22 @@ def _simulate_bundle(stamps_ns: Sequence[int], T_map_cams: Sequence[Pose3],
 
 
 def write_flips_csv(path: str, events: Sequence[FlipEvent],
-                    regions: Sequence[FlipRegion]) -> None:
-    """Write flips.csv: one row per reported mirrored pose, regions in the header comments."""
+                    regions: Sequence[FlipRegion],
+                    mode: AlvarMode = AlvarMode.INDEPENDENT) -> None:
+    """Write flips.csv: one row per reported mirrored pose, regions in the header comments.
+
+    Args:
+        path: the file to write.
+        events: the flips `simulate_alvar` reported.
+        regions: the flip regions they came from.
+        mode: bundle mode adds a comment line saying what a row means there.
+    """
     lines = ["# mirrored (flipped) ar_track_alvar poses; regions: annular sectors around the"
              " map origin"]
+    if mode is AlvarMode.BUNDLE:
+        lines.append("# bundle mode: one row per jumped report; every visible tag was reported"
+                     " from the camera the row's tag's mirrored branch implies"
+                     " (camera_error_m)")
     for i, r in enumerate(regions):
         lines.append(f"# region {i}: tag {r.tag_id} range [{r.range_min_m:.3f}, "
                      f"{r.range_max_m:.3f}] m bearing [{math.degrees(r.bearing_min_rad):.1f}, "

@@ -232,7 +232,7 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
         if limit_ns is not None:
             events = [e for e in events if e.stamp_ns - t0 < limit_ns]
         flip_count = len(events)
-        write_flips_csv(str(flips_path), events, regions)
+        write_flips_csv(str(flips_path), events, regions, config.alvar_mode)
     wall["sensors"] = time.perf_counter() - clock
 
     # Truth beside the bag: noise-free base_link at the IMU rate.
