@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import gtsam
 import numpy as np
 
 from slam.estimator import Estimator
@@ -68,24 +67,25 @@ def score_against_truth(trajectory: Trajectory, run: SyntheticRun,
                         skip_s: float = 0.0) -> RunErrors:
     """Compare a trajectory with the run's truth at identical stamps (no alignment).
 
+    The errors are `slam.metrics.absolute_pose_errors` (evo's definitions); only the
+    poses whose stamps the truth has exactly are scored.
+
     Args:
         trajectory: estimated base_link in map.
         run: the synthetic run it came from.
         skip_s: ignore the first seconds (initial convergence), s.
     """
+    from slam.metrics import absolute_pose_errors
+
     truth = {t.stamp_ns: t.T_map_base for t in run.truth}
     t0 = run.truth[0].stamp_ns
-    stamps, trans, rot, heading = [], [], [], []
-    for i, stamp in enumerate(trajectory.stamps_ns):
-        T_true = truth.get(int(stamp))
-        if T_true is None or (stamp - t0) * 1e-9 < skip_s:
-            continue
-        T = trajectory.pose(i)
-        stamps.append(float(stamp))
-        trans.append(float(np.linalg.norm(T.translation() - T_true.translation())))
-        rot.append(float(np.degrees(np.linalg.norm(
-            gtsam.Rot3.Logmap(T.rotation().between(T_true.rotation()))))))
-        d_heading = np.arctan2(np.sin(T.rotation().yaw() - T_true.rotation().yaw()),
-                               np.cos(T.rotation().yaw() - T_true.rotation().yaw()))
-        heading.append(float(abs(np.degrees(d_heading))))
-    return RunErrors(np.array(stamps), np.array(trans), np.array(rot), np.array(heading))
+    keep = np.array([int(stamp) in truth and (stamp - t0) * 1e-9 >= skip_s
+                     for stamp in trajectory.stamps_ns], dtype=bool)
+    matched = trajectory.slice(keep)
+    reference = Trajectory.from_poses(matched.stamps_ns,
+                                      [truth[int(s)] for s in matched.stamps_ns])
+    errors = absolute_pose_errors(matched, reference)
+    heading = errors.heading_deg if errors.heading_deg is not None else np.full(len(errors),
+                                                                                np.nan)
+    return RunErrors(errors.stamps_ns.astype(np.float64), errors.translation_m,
+                     errors.rotation_deg, heading)
