@@ -1,4 +1,4 @@
-"""Shared fixtures: the default boat and world from datasets/pool."""
+"""Fixtures shared by every test package: the default boat and world from datasets/pool."""
 
 from __future__ import annotations
 
