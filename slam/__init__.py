@@ -17,6 +17,8 @@ native factors on the per-frame path:
   IMU prediction, noise from range / tag size and obliquity; an ambiguous tag whose two
   branches both pass is dropped; pose-only (ar_track_alvar) tags also get the mirrored
   branch re-solved from their synthesized corners, so a flip is corrected, not dropped;
+  an ar_track_alvar bundle jump (most tags rejected, all agreeing on one wrong pose) is
+  tracked as a second hypothesis and tags that fit it are held back while it lasts;
 - all tag factors in a robust kernel (Cauchy by default);
 - a water-surface prior (z, roll, pitch), optional GPS, optional drone-truth priors in
   alternating segments (held-out scoring), a zero-velocity prior only while lost.

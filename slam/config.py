@@ -90,6 +90,12 @@ class EstimatorConfig:
             alvar runs (1.6 -> 0.55 cm) but loses on tools.sim's alvar bags (2.3 -> 4.3
             cm over the first 10 s of a docking run), whose pose noise is not IPPE's.
         mahalanobis_gate: chi-square(6) gate on pose innovations (22.46 = 99.9 %).
+        bundle_jump_max_s: track an ar_track_alvar bundle jump (several pose-path tags
+            rejected in one frame, all agreeing on one wrong pose) as a second
+            hypothesis and hold back every tag that fits it better than the prediction,
+            for at most this long, s (then it is believed). Per-tag gates alone let the
+            jump in as its offset shrinks and the prediction's covariance grows (30 cm
+            errors 1.5 s into a 3 s jump); None disables it.
         max_viewing_angle_rad: reject tags seen more obliquely than this, rad.
         water_prior: add the soft water-surface prior on every keyframe.
         base_height_m: base_link height above the waterline at rest, m.
@@ -142,6 +148,7 @@ class EstimatorConfig:
     pose_only_mirror_branch: bool = True
     pose_only_frame_pnp: bool = False
     mahalanobis_gate: float = 22.46
+    bundle_jump_max_s: float | None = 5.0
     max_viewing_angle_rad: float = math.radians(80.0)
     water_prior: bool = True
     base_height_m: float = 0.0

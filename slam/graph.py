@@ -12,7 +12,7 @@ import math
 import time
 from collections import Counter, deque
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import gtsam
@@ -22,6 +22,7 @@ from gtsam.symbol_shorthand import B, L, V, X
 from slam.config import EstimatorConfig, Mode, TagFactorKind
 from slam.errors import EstimatorError
 from slam.factors import (
+    base_pose_from_tag,
     choose_branch,
     corner_camera,
     corner_gate_px,
@@ -32,6 +33,7 @@ from slam.factors import (
     map_position_from_geodetic,
     pnp_base_pose,
     pose_innovation,
+    pose_measurement_sigmas,
     robust_noise,
     tilt_from_specific_force,
     truth_fused_at,
@@ -63,8 +65,46 @@ _FRAME_PNP_SIGMA_M = 0.01
 _FRAME_PNP_REFERENCE_PX = 1.0
 # Multiplier of init_max_rms_px when a frame holds only pose-only (alvar) tags.
 _POSE_ONLY_INIT_FACTOR = 4.0
+# How far a bundle jump's offset may move between frames (rot rad^2, trans m^2): the
+# mirrored camera slides with the boat (tools.sim: 10 cm and 3 deg per 0.2 s at most).
+_JUMP_DRIFT = np.array([0.05**2] * 3 + [0.1**2] * 3)
+# chi2(6) 99.9 %: the onset's rejected tags must all agree on one offset.
+_JUMP_AGREE_GATE = 22.46
 # Landmark keys per frame when they are not shared (tag ids below 4096).
 _MAX_TAG_CORNERS = 4 * 4096
+
+
+@dataclass(frozen=True)
+class _PoseTag:
+    """A pose-path tag branch: accepted (with its factor) or a bundle jump's evidence."""
+
+    observation: TagObservation
+    T_cam_tag: Pose3  # the chosen branch
+    factor: Any  # its robust PriorFactorPose3 (None for a rejected tag)
+    innovation: FloatArray  # pose_innovation(T_pred, its T_map_base)
+    sigmas: FloatArray  # its 6 measurement sigmas
+
+
+def _fuse(tags: list[_PoseTag]) -> tuple[FloatArray, FloatArray] | None:
+    """Return the information-weighted mean of tags' innovations and its covariance."""
+    if not tags:
+        return None
+    info = [np.diag(1.0 / t.sigmas**2) for t in tags]
+    cov: FloatArray = np.asarray(np.linalg.inv(sum(info)), dtype=float)
+    # e = (sum R_i^-1)^-1 sum R_i^-1 e_i
+    return cov @ sum(w @ t.innovation for w, t in zip(info, tags, strict=True)), cov
+
+
+def _fits(tag: _PoseTag, mean: FloatArray, cov: FloatArray) -> bool:
+    """Return True if a tag's innovation is within the chi2(6) gate of (mean, cov)."""
+    r = tag.innovation - mean
+    return float(r @ np.linalg.solve(cov + np.diag(tag.sigmas**2), r)) <= _JUMP_AGREE_GATE
+
+
+def _agree(tags: list[_PoseTag], mean: FloatArray) -> bool:
+    """Return True if every tag's innovation is within the chi2(6) gate of `mean`."""
+    return all(float(((t.innovation - mean) / t.sigmas) @ ((t.innovation - mean) / t.sigmas))
+               <= _JUMP_AGREE_GATE for t in tags)
 
 
 class FactorGraphEstimator:
@@ -107,6 +147,8 @@ class FactorGraphEstimator:
         self._P = np.eye(6) * 0.01
         self._landmark_t_s: dict[int, float] = {}
         self._last_accept_ns: int | None = None
+        # A tracked bundle jump: (offset from the prediction, its covariance, onset s).
+        self._jump: tuple[FloatArray, FloatArray, float] | None = None
         self._truth: deque[TruthPose] = deque()
         self._gps: deque[GpsFix] = deque(maxlen=50)
         self._fused_truth_ns: list[int] = []
@@ -286,7 +328,12 @@ class FactorGraphEstimator:
         rejected: Counter[RejectReason] = Counter()
         accepted = flips = 0
         innovations: list[float] = []
-        pose_only: list[tuple[TagObservation, Pose3, Any]] = []
+        pose_only: list[_PoseTag] = []
+        # Reported poses of rejected tags, and branches held back as a tracked bundle
+        # jump's: the evidence for starting and following one (_track_bundle_jump).
+        outliers: list[_PoseTag] = []
+        jumped: list[_PoseTag] = []
+        jump = self._current_jump(t_s)
         T_map_cam_pred = T_pred.compose(self._T_base_cam)
         predicted_px = self._predict_corners_px(obs, T_map_cam_pred) if self._corners else {}
         for o in obs:
@@ -329,6 +376,13 @@ class FactorGraphEstimator:
                 if not o.corners_measured and config.pose_only_mirror_branch \
                         and P_pred is not None:
                     o = with_mirror_branch(o, config.camera)
+                if jump is not None and P_pred is not None:
+                    o, held = self._without_jump_branches(o, spec.T_map_tag, T_pred, P_pred,
+                                                          jump)
+                    jumped.extend(held)
+                    if not o.solutions:
+                        rejected[RejectReason.BUNDLE_JUMP] += 1
+                        continue
                 choice = choose_branch(o, spec.T_map_tag, self._T_base_cam,
                                        T_pred if P_pred is not None else None, P_pred, config)
                 if choice.mahalanobis_sq:
@@ -340,6 +394,14 @@ class FactorGraphEstimator:
                         rejected[RejectReason.FLIP_BRANCH] += 1
                     else:
                         rejected[RejectReason.MAHALANOBIS] += 1
+                    if P_pred is not None:
+                        # The reported pose (a jump's candidate), for _track_bundle_jump.
+                        outliers.append(_PoseTag(
+                            o, o.solutions[0].T_cam_tag, None, pose_innovation(
+                                T_pred, base_pose_from_tag(spec.T_map_tag,
+                                                           o.solutions[0].T_cam_tag,
+                                                           self._T_base_cam)),
+                            choice.sigmas))
                     continue
                 if choice.index > 0:
                     flips += 1
@@ -347,16 +409,84 @@ class FactorGraphEstimator:
                                      config.robust_kernel, config.robust_k)
                 factor = gtsam.PriorFactorPose3(X(k), choice.T_map_base, noise)
                 if not (self._corners and o.corners_measured):
-                    pose_only.append((o, o.solutions[choice.index].T_cam_tag, factor))
+                    pose_only.append(_PoseTag(o, o.solutions[choice.index].T_cam_tag, factor,
+                                              pose_innovation(T_pred, choice.T_map_base)
+                                              if P_pred is not None else np.zeros(6),
+                                              choice.sigmas))
                 else:
                     graph.add(factor)
-                if not (self._corners and o.corners_measured):
-                    accepted += 1
+        self._track_bundle_jump(t_s, jump, jumped, outliers,
+                                len(pose_only) + len(outliers), P_pred)
+        accepted += len(pose_only)
         self._add_pose_only_factors(k, pose_only, T_pred, P_pred, graph)
         return accepted, rejected, flips, innovations
 
+    # ar_track_alvar's bundle jump reports every visible tag from one wrong camera pose
+    # (the mirrored branch of one tag) for seconds. Its onset is clear (several tags
+    # rejected, all agreeing on one offset from the prediction), but the offset then
+    # shrinks while the prediction's covariance grows, so its tags soon pass their own
+    # gates one by one and drag the estimate 30 cm away. So the jump is tracked as a
+    # second hypothesis, its offset from the prediction, and any tag branch that fits it
+    # better than the prediction is held back, until none does, the offset is no longer
+    # significant, or it lasted longer than any singularity (then it is believed).
+
+    def _current_jump(self, t_s: float) -> tuple[FloatArray, FloatArray] | None:
+        limit = self._config.bundle_jump_max_s
+        if self._jump is None or limit is None or t_s - self._jump[2] > limit:
+            self._jump = None
+            return None
+        # The offset drifts as the mirrored camera slides with the boat.
+        return self._jump[0], self._jump[1] + np.diag(_JUMP_DRIFT)
+
+    def _without_jump_branches(self, o: TagObservation, T_map_tag: Pose3, T_pred: Pose3,
+                               P_pred: FloatArray, jump: tuple[FloatArray, FloatArray]
+                               ) -> tuple[TagObservation, list[_PoseTag]]:
+        sigmas = pose_measurement_sigmas(o.range_m, o.size_m, o.viewing_angle_rad,
+                                         self._config)
+        R = np.diag(sigmas**2)
+        S_jump, S_pred = jump[1] + R, P_pred + R
+        # -2 log of the Gaussian likelihood ratio's normalisers (the jump's is wider)
+        log_det = float(np.linalg.slogdet(S_jump)[1] - np.linalg.slogdet(S_pred)[1])
+        keep, held = [], []
+        for solution in o.solutions:
+            e = pose_innovation(T_pred, base_pose_from_tag(T_map_tag, solution.T_cam_tag,
+                                                           self._T_base_cam))
+            r = e - jump[0]
+            d2_jump = float(r @ np.linalg.solve(S_jump, r))
+            # within the jump's gate and likelier under it than under the prediction:
+            # r^T S_J^-1 r + log|S_J| < e^T S_P^-1 e + log|S_P|
+            if d2_jump < _JUMP_AGREE_GATE and d2_jump + log_det < float(
+                    e @ np.linalg.solve(S_pred, e)):
+                held.append(_PoseTag(o, solution.T_cam_tag, None, e, sigmas))
+            else:
+                keep.append(solution)
+        return replace(o, solutions=tuple(keep)), held
+
+    def _track_bundle_jump(self, t_s: float, jump: tuple[FloatArray, FloatArray] | None,
+                           jumped: list[_PoseTag], outliers: list[_PoseTag],
+                           frame_tags: int, P_pred: FloatArray | None) -> None:
+        config = self._config
+        if config.bundle_jump_max_s is None or P_pred is None:
+            self._jump = None
+            return
+        if jump is None:
+            # Onset: most of the frame's pose-path tags rejected, agreeing on one offset
+            # (a few noisy far tags failing their gates at once is not a jump).
+            members = outliers if len(outliers) >= max(2, frame_tags / 2) else []
+            onset = t_s
+        else:
+            members = jumped + [t for t in outliers if _fits(t, jump[0], jump[1])]
+            onset = self._jump[2] if self._jump is not None else t_s
+        fused = _fuse(members)
+        if fused is None or (jump is None and not _agree(members, fused[0])) or \
+                float(fused[0] @ np.linalg.solve(P_pred + fused[1], fused[0])) \
+                <= config.mahalanobis_gate:
+            self._jump = None
+            return
+        self._jump = (fused[0], fused[1], onset)
+
     def _add_pose_only_factors(self, k: int,
-                               pose_only: list[tuple[TagObservation, Pose3, Any]],
+                               pose_only: list[_PoseTag],
                                T_pred: Pose3, P_pred: FloatArray | None, graph: Any) -> None:
         # Several accepted tags on the pose path: one multi-tag PnP on their corners
         # (measured, or synthesized from the chosen branches of pose-only tags)
@@ -364,10 +494,11 @@ class FactorGraphEstimator:
         # noise barely moves its corners). Gated like a tag pose; the per-tag priors
         # are the fallback.
         config = self._config
-        all_measured = all(o.corners_measured for o, _, _ in pose_only)
+        all_measured = all(t.observation.corners_measured for t in pose_only)
         if (config.pose_only_frame_pnp or all_measured) and len(pose_only) >= 2 \
                 and P_pred is not None:
-            solved = frame_pose_from_branches([(o, T) for o, T, _ in pose_only], config)
+            solved = frame_pose_from_branches(
+                [(t.observation, t.T_cam_tag) for t in pose_only], config)
             if solved is not None:
                 frame, rms_px = solved
                 # Corners that disagree (noisy detector poses) earn a looser prior.
@@ -381,8 +512,8 @@ class FactorGraphEstimator:
                                          config.robust_kernel, config.robust_k)
                     graph.add(gtsam.PriorFactorPose3(X(k), frame, noise))
                     return
-        for _, _, factor in pose_only:
-            graph.add(factor)
+        for tag in pose_only:
+            graph.add(tag.factor)
 
     def _predict_corners_px(self, obs: list[TagObservation],
                             T_map_cam: Pose3) -> dict[int, FloatArray]:

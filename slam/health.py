@@ -22,6 +22,7 @@ class RejectReason(enum.Enum):
     AMBIGUOUS = "ambiguous"  # both IPPE branches fit the prediction
     FLIP_BRANCH = "flip_branch"  # the only solution offered is the branch the prediction rules out
     MAHALANOBIS = "mahalanobis"  # innovation outside the chi-square gate
+    BUNDLE_JUMP = "bundle_jump"  # fits a tracked ar_track_alvar bundle jump, not the prediction
     REPROJECTION = "reprojection"  # predicted corners too far from the measured ones
     NOT_INITIALISED = "not_initialised"  # arrived before the estimator started
 
