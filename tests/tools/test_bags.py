@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -76,6 +77,11 @@ def test_aruco_bag_compressed_image_decodes_to_1280x960_bgr(realdata: Path) -> N
     pixels = decode_image(frame, topic=item.topic)
     assert pixels.shape == (960, 1280, 3)
     assert pixels.dtype == np.uint8
+    # Straight-to-mono decoding (what detection uses) matches converting the colour image.
+    mono = decode_image(frame, topic=item.topic, grayscale=True)
+    assert mono.shape == (960, 1280)
+    converted = cv2.cvtColor(pixels, cv2.COLOR_BGR2GRAY).astype(int)
+    assert np.mean(np.abs(mono.astype(int) - converted)) < 1.0
 
 
 def test_aruco_bag_late_image_keeps_its_header_stamp_and_sorts_first(realdata: Path) -> None:

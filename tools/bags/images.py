@@ -85,7 +85,8 @@ def decode_raw_image(
     return np.ascontiguousarray(shaped)
 
 
-def decode_image(frame: ImageFrame, *, topic: str = "") -> npt.NDArray[Any]:
+def decode_image(frame: ImageFrame, *, topic: str = "", grayscale: bool = False
+                 ) -> npt.NDArray[Any]:
     """Return a frame's pixels, decoding its compressed bytes if needed.
 
     Colour JPEG/PNG become HxWx3 BGR, mono stay HxW, 16-bit PNG (compressedDepth too)
@@ -95,6 +96,8 @@ def decode_image(frame: ImageFrame, *, topic: str = "") -> npt.NDArray[Any]:
     Args:
         frame: an ImageFrame from a bag (decoded `image` or compressed `encoded`).
         topic: the bag topic, for the error message.
+        grayscale: decode compressed colour images straight to 8-bit mono (the JPEG
+            decoder then skips chroma: about half the time; detectors only need luma).
 
     Returns:
         The pixels.
@@ -111,8 +114,9 @@ def decode_image(frame: ImageFrame, *, topic: str = "") -> npt.NDArray[Any]:
         raise ImageDecodeError(f"image {where}: no pixels and no encoded bytes")
     if data[_COMPRESSED_DEPTH_HEADER:_COMPRESSED_DEPTH_HEADER + 4] == _PNG_MAGIC:
         data = data[_COMPRESSED_DEPTH_HEADER:]
+    flag = cv2.IMREAD_GRAYSCALE if grayscale else cv2.IMREAD_UNCHANGED
     try:
-        pixels = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+        pixels = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flag)
     except cv2.error as err:
         raise ImageDecodeError(f"image {where}: cannot decode {len(data)} bytes") from err
     if pixels is None:

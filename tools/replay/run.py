@@ -254,7 +254,7 @@ def replay(config: ReplayConfig) -> ReplayResult:
     image_topic = source.topic(TopicKind.IMAGE) or ""
     pipeline = LocalizationPipeline(
         estimators, camera, layout, rig.T_base_cam, detector,
-        decode=lambda frame: decode_image(frame, topic=image_topic),
+        decode=lambda frame: decode_image(frame, topic=image_topic, grayscale=True),
         fuse_truth=config.fuse_truth_segments_s is not None,
         corner_offset_px=config.corner_offset_px)
 
