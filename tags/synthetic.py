@@ -22,8 +22,8 @@ from tags.family import family_size_cells, official_tag_image
 from tags.frames import tag_corners_in_tag_frame
 from tags.types import Corners, FloatArray, Image, Pose3
 
-__all__ = ["SyntheticTag", "random_tag_scene", "render_checkerboard", "render_tags",
-           "textured_background"]
+__all__ = ["SyntheticTag", "random_board_pose", "random_tag_scene", "render_checkerboard",
+           "render_tags", "textured_background"]
 
 
 @dataclass(frozen=True)
@@ -53,27 +53,8 @@ def textured_background(
 def _outline_bbox(
     camera: CameraModel, T_cam_tag: Pose3, half_extent_m: float
 ) -> tuple[int, int, int, int] | None:
-    # Sample the outline densely: fisheye-curved edges can bulge past the corners.
-    s = np.linspace(-half_extent_m, half_extent_m, 25)
-    edge = np.concatenate([
-        np.column_stack([s, np.full_like(s, half_extent_m)]),
-        np.column_stack([s, np.full_like(s, -half_extent_m)]),
-        np.column_stack([np.full_like(s, half_extent_m), s]),
-        np.column_stack([np.full_like(s, -half_extent_m), s]),
-    ])
-    pts_tag = np.column_stack([edge, np.zeros(len(edge))])
-    R = np.asarray(T_cam_tag.rotation().matrix())
-    t = np.asarray(T_cam_tag.translation())
-    px = camera.project(pts_tag @ R.T + t)
-    if not np.all(np.isfinite(px)):
-        return None
-    w, h = camera.size
-    x0, y0 = np.floor(px.min(axis=0)).astype(int) - 2
-    x1, y1 = np.ceil(px.max(axis=0)).astype(int) + 3
-    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
-    if x1 <= x0 or y1 <= y0:
-        return None
-    return int(x0), int(y0), int(x1), int(y1)
+    h = half_extent_m
+    return _plane_bbox(camera, T_cam_tag, np.array([[-h, -h], [h, -h], [h, h], [-h, h]]))
 
 
 def render_tags(
@@ -303,3 +284,37 @@ def render_checkerboard(
         generator = rng if rng is not None else np.random.default_rng(0)
         image = image + generator.normal(0.0, noise_std, image.shape)
     return np.clip(np.rint(image), 0, 255).astype(np.uint8), truth
+
+
+def random_board_pose(
+    rng: np.random.Generator, cols: int, rows: int, square_m: float,
+    max_off_axis_deg: float, range_m: tuple[float, float],
+) -> Pose3:
+    """Draw a checkerboard pose in front of a camera for synthetic calibration views.
+
+    The board centre lies up to `max_off_axis_deg` off the optical axis (vertical spread
+    0.6 of horizontal, as a landscape sensor sees), at a range drawn from `range_m`, tilted
+    up to 0.5 rad about x and y.
+
+    Args:
+        rng: the random generator (consumed in a fixed order: reproducible views).
+        cols, rows: inner corners of the board.
+        square_m: square side, m.
+        max_off_axis_deg: largest angle of the board centre from the axis, deg.
+        range_m: (min, max) distance of the board centre, m.
+
+    Returns:
+        T_cam_board in OpenCV's board frame (z into the board, y down the rows).
+    """
+    ang = np.radians(rng.uniform(0.0, max_off_axis_deg))
+    az = rng.uniform(-np.pi, np.pi)
+    d = np.array([np.sin(ang) * np.cos(az), 0.6 * np.sin(ang) * np.sin(az), np.cos(ang)])
+    d /= np.linalg.norm(d)
+    z = -d
+    x = np.cross([0.0, -1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    R = np.column_stack([x, -np.cross(z, x), -z])
+    R = R @ gtsam.Rot3.Rx(rng.uniform(-0.5, 0.5)).matrix() @ gtsam.Rot3.Ry(
+        rng.uniform(-0.5, 0.5)).matrix()
+    half = R @ np.array([(cols - 1) * square_m / 2, (rows - 1) * square_m / 2, 0.0])
+    return gtsam.Pose3(gtsam.Rot3(R), d * rng.uniform(*range_m) - half)

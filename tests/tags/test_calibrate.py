@@ -16,7 +16,7 @@ from tags.calibrate import (
 from tags.camera import CameraModel
 from tags.detect import load_image_gray
 from tags.errors import CalibrationError
-from tags.synthetic import render_checkerboard, textured_background
+from tags.synthetic import random_board_pose, render_checkerboard, textured_background
 from tests.tags.conftest import PHOTOS
 
 CALIBRATION = PHOTOS / "calibration"
@@ -25,20 +25,8 @@ AUTHOR_FX_FY_CX_CY = np.array([765.00, 764.18, 393.72, 304.66])
 
 def _board_pose(rng: np.random.Generator, board: Checkerboard, max_off_axis_deg: float,
                 range_m: tuple[float, float]) -> gtsam.Pose3:
-    ang = np.radians(rng.uniform(0.0, max_off_axis_deg))
-    az = rng.uniform(-np.pi, np.pi)
-    d = np.array([np.sin(ang) * np.cos(az), 0.6 * np.sin(ang) * np.sin(az), np.cos(ang)])
-    d /= np.linalg.norm(d)
-    z = -d
-    x = np.cross([0.0, -1.0, 0.0], z)
-    x /= np.linalg.norm(x)
-    # OpenCV's board frame: z into the board (away from the camera), y down the rows.
-    R = np.column_stack([x, -np.cross(z, x), -z])
-    R = R @ gtsam.Rot3.Rx(rng.uniform(-0.5, 0.5)).matrix() @ gtsam.Rot3.Ry(
-        rng.uniform(-0.5, 0.5)).matrix()
-    half = R @ np.array([(board.cols - 1) * board.square_m / 2,
-                         (board.rows - 1) * board.square_m / 2, 0.0])
-    return gtsam.Pose3(gtsam.Rot3(R), d * rng.uniform(*range_m) - half)
+    return random_board_pose(rng, board.cols, board.rows, board.square_m, max_off_axis_deg,
+                             range_m)
 
 
 @pytest.mark.skipif(not CALIBRATION.is_dir(), reason="../shared/realdata not present")

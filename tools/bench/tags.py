@@ -35,6 +35,7 @@ from tags.detect import TagDetector, load_image_gray
 from tags.family import aruco_dictionary
 from tags.layout import TagLayout, TagSpec
 from tags.synthetic import (
+    random_board_pose,
     random_tag_scene,
     render_checkerboard,
     render_tags,
@@ -261,20 +262,7 @@ def calibration(quick: bool) -> dict[str, Any]:
 
 def _fisheye_board_view(camera: CameraModel, board: Checkerboard,
                         rng: np.random.Generator) -> Image:
-    ang = math.radians(rng.uniform(0.0, 55.0))
-    az = rng.uniform(-math.pi, math.pi)
-    d = np.array([math.sin(ang) * math.cos(az), 0.6 * math.sin(ang) * math.sin(az),
-                  math.cos(ang)])
-    d /= np.linalg.norm(d)
-    z = -d
-    x = np.cross([0.0, -1.0, 0.0], z)
-    x /= np.linalg.norm(x)
-    R = np.column_stack([x, -np.cross(z, x), -z])
-    R = R @ gtsam.Rot3.Rx(rng.uniform(-0.5, 0.5)).matrix() @ gtsam.Rot3.Ry(
-        rng.uniform(-0.5, 0.5)).matrix()
-    half = R @ np.array([(board.cols - 1) * board.square_m / 2,
-                         (board.rows - 1) * board.square_m / 2, 0.0])
-    T = gtsam.Pose3(gtsam.Rot3(R), d * rng.uniform(0.45, 0.8) - half)
+    T = random_board_pose(rng, board.cols, board.rows, board.square_m, 55.0, (0.45, 0.8))
     w, h = camera.size
     image, _ = render_checkerboard(camera, T, board.cols, board.rows, board.square_m,
                                    textured_background(w, h, rng, 160.0), supersample=2,
