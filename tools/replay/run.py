@@ -31,12 +31,20 @@ from tags.camera import CameraModel
 from tags.camera_yaml import load_camera_info
 from tags.layout import TagLayout, load_tag_layout
 from tags.rig import RigConfig, load_rig
-from tags.types import CameraInfo, ImageFrame, ImuSample, StateEstimate, TagDetections
+from tags.types import (
+    CameraInfo,
+    ImageFrame,
+    ImuSample,
+    StateEstimate,
+    TagCornerDetection,
+    TagDetections,
+)
 from tools.bags import BagSource, BagWriter, TopicKind, decode_image
 from tools.errors import ToolError
 from tools.replay.pipeline import FrameResult, LocalizationPipeline
 
 __all__ = ["DetectionSource", "EstimatorRun", "ReplayConfig", "ReplayResult", "replay"]
+
 
 class DetectionSource(enum.Enum):
     """Where tag observations come from."""
@@ -370,8 +378,6 @@ def _open_writers(config: ReplayConfig, out_dirs: Mapping[str, Path]) -> dict[st
 
 
 def _write_frame(writer: BagWriter, result: FrameResult, name: str) -> None:
-    from tags.types import TagCornerDetection
-
     report: Any = result.reports.get(name)
     estimate: StateEstimate | None = getattr(report, "estimate", None)
     if estimate is not None:
