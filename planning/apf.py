@@ -254,18 +254,33 @@ class ApfPlanner:
         xy = xy[keep]
         if len(xy) < 2:
             xy = np.array([[goal_x + 2 * self.params.step_m, goal_y], [goal_x, goal_y]])
-        raw = Path(xy[:, 0], xy[:, 1], tangent_heading(xy))
-        spacing = self.params.output_spacing_m
-        uniform = raw.resampled(spacing)
-        xy = np.column_stack([uniform.x_m, uniform.y_m])
-        window = round(self.params.smoothing_m / spacing)
-        if window >= 3 and len(xy) > 2 * window:
-            xy = smooth_polyline(xy, window)
-        keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-9])
-        xy = xy[keep]
-        heading = tangent_heading(xy)
-        heading[-1] = goal_heading
-        return Path(xy[:, 0], xy[:, 1], heading)
+        return smoothed_path(xy, self.params.output_spacing_m, self.params.smoothing_m,
+                             goal_heading)
+
+
+def smoothed_path(xy: FloatArray, spacing_m: float, smoothing_m: float,
+                  goal_heading_rad: float) -> Path:
+    """Resample a polyline evenly, smooth it over `smoothing_m` and give it tangent headings.
+
+    Both end points stay where they are; the last heading is `goal_heading_rad` (the
+    docked heading), since a tangent at the very end is only a one-sided difference.
+
+    Args:
+        xy: (N, 2) polyline, m (collapsed consecutive samples are dropped).
+        spacing_m: output sample spacing, m.
+        smoothing_m: length of the moving-average window, m (< 3 samples: no smoothing).
+        goal_heading_rad: heading at the last sample, rad.
+    """
+    xy = xy[np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-9])]
+    uniform = Path(xy[:, 0], xy[:, 1], tangent_heading(xy)).resampled(spacing_m)
+    points = np.column_stack([uniform.x_m, uniform.y_m])
+    window = round(smoothing_m / spacing_m)
+    if window >= 3 and len(points) > 2 * window:
+        points = smooth_polyline(points, window)
+    points = points[np.concatenate([[True], np.hypot(*np.diff(points, axis=0).T) > 1e-9])]
+    heading = tangent_heading(points)
+    heading[-1] = goal_heading_rad
+    return Path(points[:, 0], points[:, 1], heading)
 
 
 def smooth_polyline(xy: FloatArray, window: int) -> FloatArray:

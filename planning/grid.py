@@ -30,8 +30,7 @@ from planning.apf import (
     distance_to_semicircle,
     dock_boxes,
     repulsion_potential,
-    smooth_polyline,
-    tangent_heading,
+    smoothed_path,
 )
 from planning.errors import PlanningError, PlanningFailedError
 from planning.path import Path
@@ -181,16 +180,4 @@ class GridPlanner:
 
     def _publish(self, xy: FloatArray) -> Path:
         """Return the cell chain as a smoothed Path ending exactly at the dock."""
-        keep = np.concatenate([[True], np.hypot(*np.diff(xy, axis=0).T) > 1e-9])
-        raw = Path(xy[keep, 0], xy[keep, 1], tangent_heading(xy[keep]))
-        spacing = 0.01
-        uniform = raw.resampled(spacing)
-        points = np.column_stack([uniform.x_m, uniform.y_m])
-        window = round(self.params.smoothing_m / spacing)
-        if window >= 3 and len(points) > 2 * window:
-            points = smooth_polyline(points, window)
-        keep = np.concatenate([[True], np.hypot(*np.diff(points, axis=0).T) > 1e-9])
-        points = points[keep]
-        heading = tangent_heading(points)
-        heading[-1] = DOCK_POSE[2]
-        return Path(points[:, 0], points[:, 1], heading)
+        return smoothed_path(xy, 0.01, self.params.smoothing_m, DOCK_POSE[2])
