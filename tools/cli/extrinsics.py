@@ -50,15 +50,6 @@ class BagCalibration:
     wall_s: float
 
 
-def _beside_or_default(explicit: Path | None, bag: Path, name: str) -> Path:
-    from planning.world import default_dataset_dir
-
-    if explicit is not None:
-        return explicit
-    beside = (bag if bag.is_dir() else bag.parent) / name
-    return beside if beside.exists() else default_dataset_dir() / name
-
-
 def camera_fixes_from_bag(
     bag: Path, *, world: Path | None = None, camera: Path | None = None, every: int = 1,
     max_duration_s: float | None = None,
@@ -79,14 +70,13 @@ def camera_fixes_from_bag(
         BagError, ConfigError, ToolError: one-line user errors.
     """
     from slam.extrinsics import CameraFix
-    from tags.camera import CameraModel
-    from tags.camera_yaml import load_camera_info
     from tags.detect import TagDetector
     from tags.layout import load_tag_layout
     from tags.pose import solve_multi_tag_pnp
     from tags.types import ImageFrame
     from tools.bags import BagSource, TopicKind, decode_image
     from tools.errors import ToolError
+    from tools.replay.inputs import camera_for_bag, input_file
 
     if every < 1:
         raise ToolError(f"--every must be at least 1 (got {every})")
@@ -94,11 +84,8 @@ def camera_fixes_from_bag(
     image_topic = source.topic(TopicKind.IMAGE)
     if image_topic is None:
         raise ToolError(f"{bag}: no image topic to detect tags in")
-    layout = load_tag_layout(_beside_or_default(world, bag, "world.yaml"))
-    info = None if camera is not None else source.first_camera_info()
-    if info is None:
-        info = load_camera_info(_beside_or_default(camera, bag, "camera.yaml"))
-    model = CameraModel(info)
+    layout = load_tag_layout(input_file(world, bag, "world.yaml"))
+    model, _ = camera_for_bag(source, bag, camera)
     detector = TagDetector(model, layout)
     fixes: list[CameraFix] = []
     decoded = 0
@@ -142,13 +129,14 @@ def calibrate_from_bag(
     from slam.trajectory import read_tum
     from tags.rig import load_rig
     from tools.errors import ToolError
+    from tools.replay.inputs import input_file
 
     wall0 = time.perf_counter()
     truth_path = truth if truth is not None else (bag.parent / "truth.tum")
     if not truth_path.exists():
         raise ToolError(f"{truth_path}: truth file not found (give --truth FILE.tum)")
     reference = read_tum(truth_path)
-    boat_path = _beside_or_default(boat, bag, "boat.yaml")
+    boat_path = input_file(boat, bag, "boat.yaml")
     rig = load_rig(boat_path)
     fixes, decoded = camera_fixes_from_bag(bag, world=world, camera=camera, every=every,
                                            max_duration_s=max_duration_s)

@@ -22,17 +22,13 @@ from typing import Any
 
 import numpy as np
 
-from planning.world import default_dataset_dir
 from slam import EstimatorConfig, Mode, RejectReason, RobustKernel, TagFactorKind, make_estimator
 from slam.alignment import Alignment
 from slam.metrics import evaluate
 from slam.trajectory import Trajectory, read_tum
-from tags.camera import CameraModel
-from tags.camera_yaml import load_camera_info
 from tags.layout import TagLayout, load_tag_layout
 from tags.rig import RigConfig, load_rig
 from tags.types import (
-    CameraInfo,
     ImageFrame,
     ImuSample,
     StateEstimate,
@@ -41,6 +37,7 @@ from tags.types import (
 )
 from tools.bags import BagSource, BagWriter, TopicKind, decode_image
 from tools.errors import ToolError
+from tools.replay.inputs import camera_for_bag, input_file
 from tools.replay.pipeline import FrameResult, LocalizationPipeline
 
 __all__ = ["DetectionSource", "EstimatorRun", "ReplayConfig", "ReplayResult", "replay"]
@@ -125,24 +122,6 @@ class ReplayResult:
     duration_s: float
 
 
-def _beside_or_default(explicit: Path | None, bag: Path, name: str) -> Path:
-    if explicit is not None:
-        return explicit
-    beside = (bag if bag.is_dir() else bag.parent) / name
-    return beside if beside.exists() else default_dataset_dir() / name
-
-
-def _camera(config: ReplayConfig, source: BagSource) -> tuple[CameraModel, str]:
-    bag = config.bags[0]
-    if config.camera is not None:
-        return CameraModel(load_camera_info(config.camera)), str(config.camera)
-    info: CameraInfo | None = source.first_camera_info()
-    if info is not None:
-        return CameraModel(info), f"{bag}:{source.topic(TopicKind.CAMERA_INFO)}"
-    path = _beside_or_default(None, bag, "camera.yaml")
-    return CameraModel(load_camera_info(path)), str(path)
-
-
 def _truth(config: ReplayConfig, source: BagSource) -> tuple[Trajectory | None, str]:
     if config.truth_tum is not None:
         return read_tum(config.truth_tum), str(config.truth_tum)
@@ -225,11 +204,11 @@ def replay(config: ReplayConfig) -> ReplayResult:
     kinds = {TopicKind.IMAGE, TopicKind.CAMERA_INFO, TopicKind.IMU, TopicKind.TAGS,
              TopicKind.GPS, TopicKind.TRUTH}
     source = BagSource(config.bags, topics=dict(config.topics), kinds=kinds)
-    world_path = _beside_or_default(config.world, bag, "world.yaml")
+    world_path = input_file(config.world, bag, "world.yaml")
     layout: TagLayout = load_tag_layout(world_path)
-    boat_path = _beside_or_default(config.boat, bag, "boat.yaml")
+    boat_path = input_file(config.boat, bag, "boat.yaml")
     rig: RigConfig = load_rig(boat_path)
-    camera, camera_from = _camera(config, source)
+    camera, camera_from = camera_for_bag(source, bag, config.camera)
     truth, truth_from = _truth(config, source)
 
     has_tags = source.topic(TopicKind.TAGS) is not None
