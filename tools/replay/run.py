@@ -16,6 +16,7 @@ import sys
 import time
 from collections import Counter
 from collections.abc import Mapping, Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -141,12 +142,6 @@ def _truth(config: ReplayConfig, source: BagSource) -> tuple[Trajectory | None, 
     return Trajectory.from_poses(stamps, poses), f"{bag}:{source.topic(TopicKind.TRUTH)}"
 
 
-def _fused_intervals(start_ns: int, end_ns: int, segment_s: float) -> list[tuple[int, int]]:
-    # Even segments are fused, odd ones held out: the estimator uses the same rule.
-    seg_ns = int(segment_s * 1e9)
-    return [(t, min(t + seg_ns, end_ns)) for t in range(start_ns, end_ns, 2 * seg_ns)]
-
-
 def _stats(values: Sequence[float]) -> dict[str, float]:
     if not values:
         return {"median": math.nan, "p99": math.nan, "max": math.nan}
@@ -225,7 +220,6 @@ def replay(config: ReplayConfig) -> ReplayResult:
         raise ToolError(f"{bag}: no image topic to detect tags in")
     use_imu = config.use_imu and source.topic(TopicKind.IMU) is not None
 
-    fused: list[tuple[int, int]] | None = None
     estimator_config = EstimatorConfig(
         layout=layout, camera=camera, rig=rig, mode=config.mode, tag_factor=config.tag_factor,
         robust_kernel=config.robust_kernel, use_imu=use_imu,
@@ -246,7 +240,23 @@ def replay(config: ReplayConfig) -> ReplayResult:
         corner_offset_px=config.corner_offset_px)
 
     out_dirs = _out_dirs(config)
-    writers = _open_writers(config, out_dirs)
+    with ExitStack() as stack:
+        # Each writer is atomic: on an error it removes its partial file.
+        writers = _open_writers(config, out_dirs, stack)
+        return _run(config, source, pipeline, estimators, detector, writers, out_dirs, truth,
+                    use_precomputed, use_imu,
+                    {"world": str(world_path), "truth": truth_from, "camera": camera_from,
+                     "boat": str(boat_path)})
+
+
+def _run(
+    config: ReplayConfig, source: BagSource, pipeline: LocalizationPipeline,
+    estimators: Mapping[str, Any], detector: Any, writers: Mapping[str, BagWriter],
+    out_dirs: Mapping[str, Path], truth: Trajectory | None, use_precomputed: bool,
+    use_imu: bool, inputs: Mapping[str, str],
+) -> ReplayResult:
+    """Stream the records, then score and write each estimator (see `replay`)."""
+    bag = config.bags[0]
     duration_s = source.inventory.duration_s
     if config.max_duration_s is not None:
         duration_s = min(duration_s, config.max_duration_s)
@@ -295,8 +305,6 @@ def replay(config: ReplayConfig) -> ReplayResult:
         for key, value in detector.stats.items():
             counts[f"detector:{key}"] += value
     bag_duration_s = ((last_ns - first_ns) * 1e-9) if first_ns is not None and last_ns else 0.0
-    if config.fuse_truth_segments_s is not None and first_ns is not None and last_ns:
-        fused = _fused_intervals(first_ns, last_ns, config.fuse_truth_segments_s)
 
     runs = []
     for name, estimator in estimators.items():
@@ -305,10 +313,13 @@ def replay(config: ReplayConfig) -> ReplayResult:
             raise ToolError(f"{bag}: estimator {name} produced no pose "
                             f"({counts['tag_observations']} tag observations in "
                             f"{counts['frames']} frames)")
+        # A run that fused truth is scored only where it did not (held-out scoring); the
+        # estimator knows which stamps it fused.
+        fused = (getattr(estimator, "fused_truth_intervals_ns", None)
+                 if config.fuse_truth_segments_s is not None else None)
         metrics = _metrics(name, config, estimator, frames, counts, wall_s, bag_duration_s,
                            trajectory, truth, fused)
-        metrics.update(world=str(world_path), bag=[str(b) for b in config.bags],
-                       truth=truth_from, camera=camera_from, boat=str(boat_path),
+        metrics.update(inputs, bag=[str(b) for b in config.bags],
                        detections="precomputed" if use_precomputed else "images",
                        use_imu=use_imu,
                        label=f"{name} ({config.mode.value}"
@@ -317,8 +328,6 @@ def replay(config: ReplayConfig) -> ReplayResult:
         if out is not None:
             _write_outputs(out, name, trajectory, metrics, truth, estimator, writers.get(name))
         runs.append(EstimatorRun(name, trajectory, metrics, out))
-    for writer in writers.values():
-        writer.__exit__(None, None, None)
     return ReplayResult(tuple(runs), dict(counts), wall_s, bag_duration_s)
 
 
@@ -344,15 +353,14 @@ def _out_dirs(config: ReplayConfig) -> dict[str, Path]:
     return {name: config.out_dir / name for name in config.estimators}
 
 
-def _open_writers(config: ReplayConfig, out_dirs: Mapping[str, Path]) -> dict[str, BagWriter]:
+def _open_writers(config: ReplayConfig, out_dirs: Mapping[str, Path],
+                  stack: ExitStack) -> dict[str, BagWriter]:
     writers: dict[str, BagWriter] = {}
     if not config.write_mcap:
         return writers
     for name, out in out_dirs.items():
         out.mkdir(parents=True, exist_ok=True)
-        writer = BagWriter(out / "estimate.mcap", overwrite=True)
-        writer.__enter__()
-        writers[name] = writer
+        writers[name] = stack.enter_context(BagWriter(out / "estimate.mcap", overwrite=True))
     return writers
 
 
