@@ -141,11 +141,9 @@ def long_run(base: EstimatorConfig, minutes: float, seed: int = 7) -> dict[str, 
 
 def tagslam(examples: Sequence[str] = ("test_16", "test_17")) -> dict[str, Any]:
     """Survey + camera-only fg on tagslam_test against TagSLAM's reference (no alignment)."""
-    import gtsam
 
     from slam.mapping import MappingConfig, survey_tags
-    from tags.rig import ImuNoise, RigConfig
-    from tools.bench.tagslam_data import load_recording
+    from tools.bench.tagslam_data import camera_only_fg, errors_vs_reference, load_recording
 
     root = Path(__file__).resolve().parents[3] / "shared" / "realdata" / "tagslam_test"
     out: dict[str, Any] = {}
@@ -166,17 +164,9 @@ def tagslam(examples: Sequence[str] = ("test_16", "test_17")) -> dict[str, Any]:
             "survey_s": time.perf_counter() - start, "surveyed": list(survey.surveyed_ids),
             "survey_rms_px": survey.rms_px,
             "survey_camera_rmse_m": float(np.sqrt(np.mean(survey_errors**2)))}
-        rig = RigConfig(recording.T_rig_cam, gtsam.Pose3(), ImuNoise())
         for mode in (Mode.ONLINE, Mode.SMOOTHER):
-            config = EstimatorConfig(layout=survey.layout, camera=recording.camera, rig=rig,
-                                     use_imu=False, water_prior=False, mode=mode)
-            estimator = make_estimator("fg", config)
-            for stamp_ns, observations in recording.frames:
-                estimator.add_tags(stamp_ns, observations)
-            trajectory = estimator.finish()
-            errors = np.array([np.linalg.norm(trajectory.pose(i).translation()
-                                              - ref[int(s)].translation())
-                               for i, s in enumerate(trajectory.stamps_ns) if int(s) in ref])
+            estimator = camera_only_fg(recording, survey.layout, mode)
+            errors = errors_vs_reference(estimator.finish(), recording.reference)
             row[mode.value] = {"rmse_m": float(np.sqrt(np.mean(errors**2))),
                                "max_m": float(errors.max()), "matched": len(errors),
                                "frames": len(recording.frames),

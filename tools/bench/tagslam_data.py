@@ -17,7 +17,8 @@ from tags.layout import TagLayout, TagSpec
 from tags.types import Pose3, TagObservation
 from tags.yamlio import load_yaml
 
-__all__ = ["TagslamRecording", "load_recording", "pose_from_tagslam"]
+__all__ = ["TagslamRecording", "camera_only_fg", "errors_vs_reference", "load_recording",
+           "pose_from_tagslam"]
 
 
 def pose_from_tagslam(node: Any) -> Pose3:
@@ -86,3 +87,30 @@ def load_recording(folder: str | Path, corner_offset_px: float = 0.5) -> Tagslam
         poses.append(item.record.T_map_base)  # type: ignore[union-attr]
     return TagslamRecording(layout, default_size, camera, T_rig_cam, frames,
                             Trajectory.from_poses(stamps, poses))
+
+
+def camera_only_fg(recording: TagslamRecording, layout: TagLayout, mode: Any) -> Any:
+    """Run camera-only fg (no IMU, no water prior) over a recording; return the estimator.
+
+    Args:
+        recording: the tagslam_test example.
+        layout: the tag layout to localise against (usually the surveyed one).
+        mode: `slam.Mode` (online or smoother).
+    """
+    from slam import EstimatorConfig, make_estimator
+    from tags.rig import ImuNoise, RigConfig
+
+    rig = RigConfig(recording.T_rig_cam, gtsam.Pose3(), ImuNoise())
+    config = EstimatorConfig(layout=layout, camera=recording.camera, rig=rig,
+                             use_imu=False, water_prior=False, mode=mode)
+    estimator = make_estimator("fg", config)
+    for stamp_ns, observations in recording.frames:
+        estimator.add_tags(stamp_ns, observations)
+    return estimator
+
+
+def errors_vs_reference(trajectory: Trajectory, reference: Trajectory) -> np.ndarray:
+    """Return position errors (m) at the stamps the reference has exactly (no alignment)."""
+    ref = {int(s): reference.pose(i) for i, s in enumerate(reference.stamps_ns)}
+    return np.array([np.linalg.norm(trajectory.pose(i).translation() - ref[int(s)].translation())
+                     for i, s in enumerate(trajectory.stamps_ns) if int(s) in ref])
