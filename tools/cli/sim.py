@@ -15,6 +15,7 @@ examples:
   berth sim --scenario docking --seed 7 --duration 45 --out out/dock7
   berth sim --scenario straight --k1 20 --alvar --no-images --out out/table3_k20
   berth sim --seed 11 --alvar --alvar-mode bundle --no-images --out out/jump11
+  berth sim --seed 1001 --alvar --alvar-flips pnp --no-images --out out/pnp1001
   berth sim --scenario circle --format mcap --resolution 640x360 --overhead --out out/circle
 
 writes DIR/run.bag (or run.mcap), truth.tum, world.yaml, camera.yaml, boat.yaml, sim.json,
@@ -42,7 +43,7 @@ def _resolution(text: str) -> tuple[int, int]:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the `berth sim` argument parser."""
-    from tools.sim.config import AlvarMode, Scenario
+    from tools.sim.config import AlvarMode, FlipSource, Scenario
 
     parser = argparse.ArgumentParser(
         prog="berth sim", description=__doc__, epilog=EXAMPLE,
@@ -61,6 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
                         default=AlvarMode.INDEPENDENT.value,
                         help="independent: single tags flip on their own (default); bundle: "
                              "the whole camera pose jumps, every tag consistent with it")
+    parser.add_argument("--alvar-flips", choices=[f.value for f in FlipSource],
+                        default=FlipSource.MIRROR.value,
+                        help="mirror: the mirrored IPPE branch in drawn regions (default); "
+                             "pnp: OpenCV iterative PnP on noisy corners, flips where the "
+                             "noise makes them")
     parser.add_argument("--no-images", action="store_true", help="do not render images")
     parser.add_argument("--format", choices=["ros1", "mcap"], default="ros1",
                         help="bag format (default ros1)")
@@ -83,7 +89,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth sim`; return the exit code."""
     args = build_parser().parse_args(argv)
     from tools.bags.msgdefs import BagFormat
-    from tools.sim.config import AlvarMode, Scenario, SimConfig
+    from tools.sim.config import AlvarMode, FlipSource, Scenario, SimConfig
     from tools.sim.run import run_simulation
     from tools.sim.world import TABLE3_K2_K3
 
@@ -97,7 +103,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     config = SimConfig(
         scenario=scenario, seed=args.seed, duration_s=args.duration, fps=args.fps,
         resolution=args.resolution, alvar=args.alvar,
-        alvar_mode=AlvarMode(args.alvar_mode), images=not args.no_images,
+        alvar_mode=AlvarMode(args.alvar_mode), alvar_flips=FlipSource(args.alvar_flips),
+        images=not args.no_images,
         bag_format=BagFormat(args.format), overhead=args.overhead, gains=gains,
         start_xy_heading=args.start, dataset_dir=args.dataset,
         jpeg_quality=args.jpeg_quality, workers=args.workers, progress=True)

@@ -12,7 +12,7 @@ import numpy as np
 
 from tools.bags.msgdefs import BagFormat
 from tools.errors import ToolError
-from tools.sim.alvar import AlvarMode, AlvarNoise
+from tools.sim.alvar import AlvarMode, AlvarNoise, FlipSource
 from tools.sim.motion import WaveSettings
 from tools.sim.overhead import OverheadSettings
 from tools.sim.sensors import DroneNoise, GpsNoise, ImuTurnOn
@@ -22,6 +22,7 @@ __all__ = [
     "TOPICS",
     "AlvarMode",
     "BagFormat",
+    "FlipSource",
     "Scenario",
     "SimConfig",
     "SimSummary",
@@ -97,6 +98,9 @@ class SimConfig:
         alvar: also write ar_track_alvar's /ar_pose_marker with flips (and flips.csv).
         alvar_mode: single tags flip on their own (independent, the embedded dataset's), or
             the whole camera pose jumps with every tag consistent with it (bundle).
+        alvar_flips: what makes the wrong reports: the mirrored IPPE branch in drawn
+            regions (mirror, the embedded dataset's), or iterative PnP on noisy corners
+            (pnp, `tools.sim.alvar_pnp`).
         images: render and write camera images (False: everything else only).
         bag_format: ROS1 .bag or ROS2 .mcap.
         overhead: also write the overhead drone video (overhead.mp4, overhead.csv).
@@ -124,6 +128,7 @@ class SimConfig:
     resolution: tuple[int, int] = (1280, 720)
     alvar: bool = False
     alvar_mode: AlvarMode = AlvarMode.INDEPENDENT
+    alvar_flips: FlipSource = FlipSource.MIRROR
     images: bool = True
     bag_format: BagFormat = BagFormat.ROS1
     overhead: bool = False
@@ -162,6 +167,10 @@ class SimConfig:
             raise ToolError(f"alvar_mode must be an AlvarMode, got {self.alvar_mode!r}")
         if self.alvar_mode is not AlvarMode.INDEPENDENT and not self.alvar:
             raise ToolError(f"alvar mode {self.alvar_mode.value} needs the alvar stream on")
+        if not isinstance(self.alvar_flips, FlipSource):
+            raise ToolError(f"alvar_flips must be a FlipSource, got {self.alvar_flips!r}")
+        if self.alvar_flips is not FlipSource.MIRROR and not self.alvar:
+            raise ToolError(f"alvar flips {self.alvar_flips.value} need the alvar stream on")
         if self.workers < 1:
             raise ToolError(f"workers must be >= 1, got {self.workers}")
         if self.gains is not None and (len(self.gains) != 3
@@ -182,7 +191,7 @@ class SimConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Return the settings that define the run, JSON-ready (for sim.json)."""
-        return {
+        data: dict[str, Any] = {
             "scenario": self.scenario.value, "seed": self.seed, "duration_s": self.duration_s,
             "fps": self.fps, "resolution": list(self.resolution), "alvar": self.alvar,
             "alvar_mode": self.alvar_mode.value,
@@ -192,6 +201,10 @@ class SimConfig:
             "jpeg_quality": self.jpeg_quality, "controller_rate_hz": self.controller_rate_hz,
             "current_max_mps": self.current_max_mps, "start_stamp_ns": self.start_stamp_ns,
         }
+        # Only when not the default, so runs made before the PnP source read the same.
+        if self.alvar_flips is not FlipSource.MIRROR:
+            data["alvar_flips"] = self.alvar_flips.value
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SimConfig:
@@ -208,6 +221,7 @@ class SimConfig:
                 alvar=bool(data["alvar"]),
                 # Runs recorded before bundle mode existed had independent flips.
                 alvar_mode=AlvarMode(data.get("alvar_mode", AlvarMode.INDEPENDENT.value)),
+                alvar_flips=FlipSource(data.get("alvar_flips", FlipSource.MIRROR.value)),
                 images=bool(data["images"]),
                 bag_format=BagFormat(data["format"]), overhead=bool(data["overhead"]),
                 gains=tuple(data["gains"]) if data.get("gains") else None,

@@ -5,7 +5,7 @@
     run.bag | run.mcap   the rig's topics (tools.sim.config.TOPICS), in bag-time order
     truth.tum            noise-free base_link in map at the IMU rate (200 Hz)
     world.yaml, boat.yaml, camera.yaml (scaled to the rendered resolution)
-    flips.csv            (--alvar) every mirrored pose reported
+    flips.csv            (--alvar) every wrong (flipped) alvar report
     overhead.mp4, overhead.csv   (--overhead) the drone video and its per-frame pose
     sim.json             the config and the summary
 
@@ -43,11 +43,14 @@ from tools.errors import ToolError
 from tools.sim.alvar import (
     AlvarMode,
     AlvarReport,
+    FlipRegion,
+    FlipSource,
     make_bundle_flip_regions,
     make_flip_regions,
     simulate_alvar,
     write_flips_csv,
 )
+from tools.sim.alvar_pnp import simulate_alvar_pnp
 from tools.sim.config import TOPICS, SimConfig, SimSummary, Subsystem, subsystem_rngs
 from tools.sim.motion import BodyMotion, MotionModel, make_bobbing
 from tools.sim.overhead import drone_views, render_overhead, write_overhead_video
@@ -212,9 +215,10 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
     alvar_reports: list[AlvarReport] = []
     flip_count = 0
     if config.alvar:
+        # Regions are drawn for both sources so the other streams' draws never depend on it.
         make_regions = (make_bundle_flip_regions if config.alvar_mode is AlvarMode.BUNDLE
                         else make_flip_regions)
-        regions = make_regions(world, rngs[Subsystem.FLIP_REGIONS])
+        regions: tuple[FlipRegion, ...] = make_regions(world, rngs[Subsystem.FLIP_REGIONS])
         fps_multiple = abs(config.fps / config.alvar_rate_hz - round(config.fps
                                                                       / config.alvar_rate_hz))
         # ar_track_alvar ran on camera frames: reuse their stamps when the rates divide.
@@ -226,13 +230,22 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
         alvar_motion = model.evaluate(alvar_rel * 1e-9)
         T_map_cams = [_pose_of(alvar_motion, i).compose(rig.T_base_cam)
                       for i in range(len(alvar_rel))]
-        alvar_reports, events = simulate_alvar(list(alvar_rel + t0), T_map_cams, world, camera,
-                                               regions, config.alvar_noise,
-                                               rngs[Subsystem.ALVAR], mode=config.alvar_mode)
+        if config.alvar_flips is FlipSource.PNP:
+            regions = ()
+            alvar_reports, events = simulate_alvar_pnp(
+                list(alvar_rel + t0), T_map_cams, list(alvar_motion.omega_base_radps[:, 2]),
+                world, camera, config.alvar_noise, rngs[Subsystem.ALVAR],
+                mode=config.alvar_mode)
+        else:
+            alvar_reports, events = simulate_alvar(list(alvar_rel + t0), T_map_cams, world,
+                                                   camera, regions, config.alvar_noise,
+                                                   rngs[Subsystem.ALVAR],
+                                                   mode=config.alvar_mode)
         if limit_ns is not None:
             events = [e for e in events if e.stamp_ns - t0 < limit_ns]
         flip_count = len(events)
-        write_flips_csv(str(flips_path), events, regions, config.alvar_mode)
+        write_flips_csv(str(flips_path), events, regions, config.alvar_mode,
+                        config.alvar_flips)
     wall["sensors"] = time.perf_counter() - clock
 
     # Truth beside the bag: noise-free base_link at the IMU rate.
