@@ -47,8 +47,9 @@ typecheck: $(DEV_STAMP)
 
 check: lint typecheck
 
+# Every benchmark on its held-out inputs -> bench/results.json, then BENCHMARKS.md from it.
 bench: $(STAMP)
-	$(BIN)/berth bench tags --json
+	$(BIN)/berth bench all --render
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache

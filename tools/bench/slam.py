@@ -1,14 +1,16 @@
 """Benchmark the estimators on synthetic runs: accuracy with and without flips, the cost
 of each design choice, and update time over a long run.
 
-    python -m tools.bench.slam --json                 # full: 5 seeds, 20 min long run
-    python -m tools.bench.slam --json --quick         # 2 seeds, 3 min long run
+    berth bench slam --json                     # benchmark seeds 1000-1004, 8 min long run
+    berth bench slam --quick                    # 1 seed, short runs
+    python -m tools.bench.slam --choices --json # design-choice ablations (dev seeds)
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import sys
 import time
@@ -22,10 +24,12 @@ import numpy as np
 from slam import EstimatorConfig, Mode, RobustKernel, TagFactorKind, make_estimator
 from slam.runner import feed_run, score_against_truth
 from slam.synthetic import FlipStyle, SyntheticConfig, SyntheticRun, make_run
+from slam.trajectory import Trajectory
 from tags.camera import CameraModel
 from tags.camera_yaml import load_camera_info
 from tags.layout import load_tag_layout
 from tags.rig import load_rig
+from tools.bench.seeds import benchmark_seeds
 
 POOL = Path(__file__).resolve().parents[2] / "datasets" / "pool"
 
@@ -91,10 +95,11 @@ def _mean_over_seeds(rows: list[dict[str, float]]) -> dict[str, float]:
 
 def accuracy(base: EstimatorConfig, seeds: Sequence[int], duration_s: float,
              variants: dict[str, tuple[str, dict[str, Any]]],
-             flip_length_s: float) -> dict[str, Any]:
-    """Score every variant on every flip style, averaged over seeds."""
+             flip_length_s: float, styles: Sequence[FlipStyle] = tuple(FlipStyle)
+             ) -> dict[str, Any]:
+    """Score every variant on each flip style: means over seeds, and the worst seed."""
     results: dict[str, Any] = {}
-    for style in FlipStyle:
+    for style in styles:
         runs = [make_run(base.layout, base.camera, base.rig,
                          SyntheticConfig(duration_s=duration_s, seed=seed, flips=style,
                                          flip_length_s=flip_length_s)) for seed in seeds]
@@ -109,7 +114,7 @@ def accuracy(base: EstimatorConfig, seeds: Sequence[int], duration_s: float,
     return results
 
 
-def long_run(base: EstimatorConfig, minutes: float, seed: int = 7) -> dict[str, Any]:
+def long_run(base: EstimatorConfig, minutes: float, seed: int) -> dict[str, Any]:
     """Run fg (corners, online) over a long run: update-time growth and peak RSS."""
     run = make_run(base.layout, base.camera, base.rig,
                    SyntheticConfig(duration_s=minutes * 60.0, seed=seed, flips=FlipStyle.SWAP))
@@ -126,8 +131,9 @@ def long_run(base: EstimatorConfig, minutes: float, seed: int = 7) -> dict[str, 
                       "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
         for clock, ms in (("wall", estimator.history.update_ms()),
                           ("cpu", estimator.history.update_cpu_ms())):
-            n5 = 5 * 60 * 15
-            first, last = ms[:n5], ms[-n5:]
+            # First and last quarter (keys keep their 5-min names from 20 min runs).
+            quarter = max(1, len(ms) // 4)
+            first, last = ms[:quarter], ms[-quarter:]
             out[label][clock] = {
                 "median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)),
                 "max_ms": float(np.max(ms)),
@@ -140,8 +146,13 @@ def long_run(base: EstimatorConfig, minutes: float, seed: int = 7) -> dict[str, 
 
 
 def tagslam(examples: Sequence[str] = ("test_16", "test_17")) -> dict[str, Any]:
-    """Survey + camera-only fg on tagslam_test against TagSLAM's reference (no alignment)."""
+    """Camera-only fg on tagslam_test, scored against TagSLAM's estimate (not truth).
 
+    Held out in time: unknown tags are surveyed from the first half of the recording only
+    (anchored on TagSLAM's configured fixed tags, tagslam.yaml); fg then runs over the
+    whole recording on that map and is scored on the second half only, which the survey
+    never saw. No alignment.
+    """
     from slam.mapping import MappingConfig, survey_tags
     from tools.bench.tagslam_data import camera_only_fg, errors_vs_reference, load_recording
 
@@ -151,8 +162,11 @@ def tagslam(examples: Sequence[str] = ("test_16", "test_17")) -> dict[str, Any]:
         if not (root / example).exists():
             continue
         recording = load_recording(root / example)
+        frames = recording.frames
+        split_ns = (frames[0][0] + frames[-1][0]) // 2
+        first_half = [f for f in frames if f[0] <= split_ns]
         start = time.perf_counter()
-        survey = survey_tags(recording.frames, recording.layout, recording.camera,
+        survey = survey_tags(first_half, recording.layout, recording.camera,
                              MappingConfig(max_frames=None))
         ref = {int(s): recording.reference.pose(i)
                for i, s in enumerate(recording.reference.stamps_ns)}
@@ -160,16 +174,21 @@ def tagslam(examples: Sequence[str] = ("test_16", "test_17")) -> dict[str, Any]:
             np.linalg.norm(T.compose(recording.T_rig_cam.inverse()).translation()
                            - ref[s].translation()) for s, T in survey.T_map_cam.items()
             if s in ref])
+        second = recording.reference.stamps_ns > split_ns
+        held_out = Trajectory(recording.reference.stamps_ns[second],
+                              recording.reference.positions_xyz[second],
+                              recording.reference.orientations_quat_xyzw[second])
         row: dict[str, Any] = {
             "survey_s": time.perf_counter() - start, "surveyed": list(survey.surveyed_ids),
+            "survey_frames": len(first_half), "frames": len(frames),
             "survey_rms_px": survey.rms_px,
-            "survey_camera_rmse_m": float(np.sqrt(np.mean(survey_errors**2)))}
+            "survey_camera_rmse_m": float(np.sqrt(np.mean(survey_errors**2)))
+            if survey_errors.size else float("nan")}
         for mode in (Mode.ONLINE, Mode.SMOOTHER):
             estimator = camera_only_fg(recording, survey.layout, mode)
-            errors = errors_vs_reference(estimator.finish(), recording.reference)
+            errors = errors_vs_reference(estimator.finish(), held_out)
             row[mode.value] = {"rmse_m": float(np.sqrt(np.mean(errors**2))),
                                "max_m": float(errors.max()), "matched": len(errors),
-                               "frames": len(recording.frames),
                                "update_cpu_ms_median":
                                    float(np.median(estimator.history.update_cpu_ms()))}
         out[example] = row
@@ -177,42 +196,125 @@ def tagslam(examples: Sequence[str] = ("test_16", "test_17")) -> dict[str, Any]:
     return out
 
 
+BENCH_VARIANTS = ("fg-corners", "fg-pose", "fg-corners-smoother", "ekf", "ekf-median5", "pnp")
+"""The estimators `run` scores (the others are ablations: `--choices`)."""
+
+KERNEL_CHOICES = tuple(f"pose-{k.value}" for k in RobustKernel)
+"""Robust kernels on the pose path: the one ablation `run` reports."""
+
+
+def _base() -> EstimatorConfig:
+    return EstimatorConfig(layout=load_tag_layout(POOL / "world.yaml"),
+                           camera=CameraModel(load_camera_info(POOL / "camera.yaml")),
+                           rig=load_rig(POOL / "boat.yaml"))
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    """Run the slam benchmark on benchmark seeds (what `berth bench all` collects).
+
+    Full: 5 seeds x 30 s x three flip styles for the estimators in `BENCH_VARIANTS`, the
+    pose-path kernels on 2 seeds (alvar-style jumps), an 8 min update-time run, and
+    tagslam_test held out in time. Quick: 1 seed, 8 s, a 1 min long run, no tagslam.
+    """
+    seeds = list(benchmark_seeds(1 if quick else 5))
+    duration_s = 8.0 if quick else 30.0
+    flip_length_s = 1.5
+    base = _base()
+    loadavg_before = list(os.getloadavg())
+    result: dict[str, Any] = {"seeds": seeds, "duration_s": duration_s,
+                              "flip_length_s": flip_length_s}
+    result["accuracy"] = accuracy(base, seeds, duration_s,
+                                  {k: VARIANTS[k] for k in BENCH_VARIANTS}, flip_length_s)
+    kernels = {k: ("fg", CHOICES[k]) for k in KERNEL_CHOICES}
+    result["kernels"] = accuracy(base, seeds[:2], duration_s, kernels, flip_length_s,
+                                 styles=(FlipStyle.ALVAR,))
+    result["long_run"] = long_run(base, 1.0 if quick else 8.0, seed=seeds[0])
+    result["tagslam"] = {} if quick else tagslam()
+    result["loadavg_before"] = loadavg_before
+    result["loadavg_after"] = list(os.getloadavg())
+    return result
+
+
+def _mm(value: float) -> str:
+    return f"{1000.0 * value:.1f}"
+
+
+def render(result: dict[str, Any]) -> str:
+    """Return the markdown section for a `run` result."""
+    seeds = result["seeds"]
+    lines = [
+        "## slam: estimators on synthetic runs (benchmark seeds)",
+        "",
+        f"`berth bench slam` — seeds {', '.join(map(str, seeds))} (benchmark seeds), "
+        f"{result['duration_s']:g} s runs, flip episodes of {result['flip_length_s']:g} s "
+        f"every 6 s; load average {result['loadavg_before'][0]:.2f} -> "
+        f"{result['loadavg_after'][0]:.2f}. RMSE is the mean over seeds; max is the worst "
+        "seed's. CPU ms per update, median (mean over seeds).",
+        "",
+        "| flips | estimator | RMSE mm | max mm (worst seed) | worst 1 s mm (worst seed) |"
+        " CPU ms / update |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for style, per_variant in result["accuracy"].items():
+        for label, row in per_variant.items():
+            lines.append(f"| {style} | {label} | {_mm(row['rmse_m'])} | "
+                         f"{_mm(row['max_m_worst'])} | "
+                         f"{_mm(row['max_error_1s_window_m_worst'])} | "
+                         f"{row['update_cpu_ms_median']:.2f} |")
+    kernels = result["kernels"].get(FlipStyle.ALVAR.value, {})
+    if kernels:
+        lines += ["", f"Robust kernels on the pose path, alvar-style jumps, seeds "
+                  f"{', '.join(map(str, seeds[:2]))}: max error (worst seed) "
+                  + ", ".join(f"{k.removeprefix('pose-')} {_mm(v['max_m_worst'])} mm"
+                              for k, v in kernels.items()) + "."]
+    long = result["long_run"]
+    if long:
+        c = long["fg-corners"]["cpu"]
+        lines += ["", f"Update time over a {long['minutes']:g} min synthetic run (fg corners, "
+                  f"CPU): median {c['median_ms']:.2f} ms, p99 {c['p99_ms']:.2f} ms; last "
+                  f"quarter / first quarter: {c['median_growth_last5_over_first5']:.2f} "
+                  f"median, {c['p99_growth_last5_over_first5']:.2f} p99. Peak RSS "
+                  f"{long['fg-corners']['peak_rss_mb']:.0f} MB (the generated run included)."]
+    tagslam_rows = result.get("tagslam") or {}
+    if tagslam_rows:
+        lines += ["", "### tagslam_test (real data, camera-only)", "",
+                  "The reference is TagSLAM's own estimate (reference.bag), not truth. Unknown "
+                  "tags are surveyed from the **first half** of each recording only, anchored "
+                  "on the fixed tags TagSLAM's tagslam.yaml gives; fg then runs over the whole "
+                  "recording on that map and is scored on the **second half** only. No "
+                  "alignment.", "",
+                  "| recording | survey frames / all | online RMSE / max mm | smoother RMSE / "
+                  "max mm | scored poses |", "| --- | --- | --- | --- | --- |"]
+        for name, row in tagslam_rows.items():
+            on, sm = row["online"], row["smoother"]
+            lines.append(f"| {name} | {row['survey_frames']} / {row['frames']} | "
+                         f"{_mm(on['rmse_m'])} / {_mm(on['max_m'])} | "
+                         f"{_mm(sm['rmse_m'])} / {_mm(sm['max_m'])} | {on['matched']} |")
+    return "\n".join(lines) + "\n"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the command-line parser."""
     parser = argparse.ArgumentParser(prog="python -m tools.bench.slam", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    parser.add_argument("--quick", action="store_true", help="2 seeds, 3 min long run")
-    parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--duration", type=float, default=30.0, help="run length, s")
-    parser.add_argument("--flip-length", type=float, default=1.5, help="flip episode, s")
-    parser.add_argument("--long-minutes", type=float, default=20.0)
-    parser.add_argument("--skip", nargs="*", default=[],
-                        choices=["accuracy", "choices", "long", "tagslam"])
+    parser.add_argument("--quick", action="store_true", help="1 seed, short runs")
+    parser.add_argument("--choices", action="store_true",
+                        help="the design-choice ablations (development seeds 100-101) instead")
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the benchmark and print the results."""
+    """Run the benchmark (or the ablations) and print the results."""
     args = build_parser().parse_args(argv)
-    seeds = list(range(100, 100 + (2 if args.quick else args.seeds)))
-    long_minutes = 3.0 if args.quick else args.long_minutes
-    base = EstimatorConfig(layout=load_tag_layout(POOL / "world.yaml"),
-                           camera=CameraModel(load_camera_info(POOL / "camera.yaml")),
-                           rig=load_rig(POOL / "boat.yaml"))
-    result: dict[str, Any] = {"seeds": seeds, "duration_s": args.duration,
-                              "flip_length_s": args.flip_length}
-    if "accuracy" not in args.skip:
-        result["accuracy"] = accuracy(base, seeds, args.duration, VARIANTS, args.flip_length)
-    if "choices" not in args.skip:
+    if args.choices:
+        # Ablations guide development, so they run on development seeds.
         choices = {k: ("fg", v) for k, v in CHOICES.items()}
-        result["choices"] = accuracy(base, seeds[:2], args.duration, choices, args.flip_length)
-    if "tagslam" not in args.skip:
-        result["tagslam"] = tagslam()
-    if "long" not in args.skip:
-        result["long_run"] = long_run(base, long_minutes)
-    text = json.dumps(result, indent=None if args.json else 2)
-    print(text)
+        result: dict[str, Any] = {"seeds": [100, 101], "choices": accuracy(
+            _base(), [100, 101], 30.0, choices, 1.5)}
+    else:
+        result = run(quick=args.quick)
+    print(json.dumps(result) if args.json else render(result))
     return 0
 
 

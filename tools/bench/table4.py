@@ -1,6 +1,7 @@
 """Reproduce the thesis's Table 4 (path error vs gains) and Table 5 (K1 vs oscillation).
 
     python -m tools.bench.table4 --json
+    berth bench table4 --json
 
 Table 4: the path-following controller on the APF path from (1.5, 1.0), started on the
 path with the path's heading, using the thesis's simulation force law 0.75 / (1 + dist).
@@ -111,6 +112,60 @@ def table5(boat: BoatConfig) -> dict[str, Any]:
             "fit": {"slope": float(fit_ours[0]), "intercept": float(fit_ours[1])},
             "thesis_fit": {"slope": float(fit_thesis[0]), "intercept": float(fit_thesis[1])},
             "izz_from_intercept_kgm2": float(math.exp(-2.0 * fit_ours[1]))}
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    """Return Table 4 (and, unless quick, Table 5) as one JSON-able dict (deterministic)."""
+    import os
+
+    loadavg_before = list(os.getloadavg())
+    dataset = default_dataset_dir()
+    world, boat = load_world(dataset / "world.yaml"), load_boat(dataset / "boat.yaml")
+    rows = table4(world, boat, duration_s=15.0 if quick else 40.0)
+    report: dict[str, Any] = {"path": f"apf from {TABLE4_START}, start on the path heading",
+                              "force_law": "0.75/(1+dist)", "quick": quick,
+                              "table4": [asdict(row) for row in rows]}
+    if not quick:
+        report["table5"] = table5(boat)
+    report["loadavg_before"] = loadavg_before
+    report["loadavg_after"] = list(os.getloadavg())
+    return report
+
+
+def _ranking(rows: Sequence[dict[str, Any]], key: str) -> list[str]:
+    return [r["scenario"] for r in sorted(rows, key=lambda r: float(r[key]))]
+
+
+def render(result: dict[str, Any]) -> str:
+    """Return the markdown section for a `run` result; rankings are computed, not claimed."""
+    rows = result["table4"]
+    lines = ["## control: thesis Table 4 and Table 5", "",
+             "`berth bench table4` (`python -m tools.bench.table4`; deterministic, no seeds). "
+             f"Path: the APF path from {TABLE4_START}, starting on the path heading; force law "
+             "0.75/(1 + dist); error = cross-track distance while following.", "",
+             "| scenario | K1, K2, K3 | thesis RMS / max (m) | ideal actuators | motor model "
+             "| motor model, 5 Hz control |", "| --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['scenario']} | {r['k1']:g}, {r['k2']:g}, {r['k3']:g} | "
+                     f"{r['thesis_rms_m']:.3f} / {r['thesis_max_m']:.3f} | "
+                     f"{r['ideal_rms_m']:.3f} / {r['ideal_max_m']:.3f} | "
+                     f"{r['motors_rms_m']:.3f} / {r['motors_max_m']:.3f} | "
+                     f"{r['motors_5hz_rms_m']:.3f} / {r['motors_5hz_max_m']:.3f} |")
+    thesis = _ranking(rows, "thesis_rms_m")
+    ours = _ranking(rows, "ideal_rms_m")
+    verdict = ("the same as" if thesis == ours else "**not** the same as")
+    lines += ["", f"Ranking by RMS, best to worst: thesis {' < '.join(thesis)}; ours (ideal "
+              f"actuators) {' < '.join(ours)}: {verdict} the thesis's. Best: thesis "
+              f"{thesis[0]}, ours {ours[0]}; worst: thesis {thesis[-1]}, ours {ours[-1]}. "
+              "Our runs start on the path, which flatters Too High K3; the thesis gives "
+              "neither its path nor its start."]
+    t5 = result.get("table5")
+    if t5:
+        lines += ["", f"Table 5 (K1 vs yaw-oscillation frequency): fit log w = "
+                  f"{t5['fit']['slope']:.3f} log K1 + {t5['fit']['intercept']:.3f} (thesis "
+                  f"table fitted: slope {t5['thesis_fit']['slope']:.3f}, intercept "
+                  f"{t5['thesis_fit']['intercept']:.3f})."]
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -42,6 +42,7 @@ from tags.synthetic import (
     textured_background,
 )
 from tags.types import CameraInfo, Corners, Image, Pose3, TagObservation
+from tools.bench.seeds import FIRST_BENCHMARK_SEED
 
 ROOT = Path(__file__).resolve().parents[2]
 POOL = ROOT / "datasets" / "pool"
@@ -151,6 +152,7 @@ def accuracy(frames: Sequence[Frame], detector: TagDetector, use_layout_only: bo
             _count_branch(obs, frame.T_cam_tag[tag_id], branch)
     all_errors = np.concatenate(errors) if errors else np.zeros(0)
     return {
+        "frames": len(frames),
         "tags_ge_20px": expected,
         "found": found,
         "recall": found / expected if expected else float("nan"),
@@ -222,7 +224,7 @@ def photos() -> dict[str, Any]:
             "berth_misses": misses["berth"]}
 
 
-def calibration(quick: bool) -> dict[str, Any]:
+def calibration(quick: bool, seed: int = FIRST_BENCHMARK_SEED) -> dict[str, Any]:
     """Calibrate the real checkerboard set and rendered fisheye boards; compare."""
     out: dict[str, Any] = {}
     folder = PHOTOS / "calibration"
@@ -240,7 +242,7 @@ def calibration(quick: bool) -> dict[str, Any]:
         }
     camera = CameraModel(load_camera_info(POOL / "camera.yaml")).scaled(960, 540)
     board = Checkerboard(9, 6, 0.05)
-    rng = np.random.default_rng(11)
+    rng = np.random.default_rng(seed)
     views = []
     for index in range(6 if quick else 12):
         views.append((f"view{index}", _fisheye_board_view(camera, board, rng)))
@@ -331,8 +333,12 @@ def timing(frames: Sequence[Frame], camera: CameraModel, layout: TagLayout,
     return out
 
 
-def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
-    """Run the whole benchmark and return the JSON-ready result."""
+def run(quick: bool = False, seed: int = FIRST_BENCHMARK_SEED) -> dict[str, Any]:
+    """Run the whole benchmark and return the JSON-ready result.
+
+    Rendered and synthetic frames use a benchmark seed (>= 1000, never tuned on); the real
+    photos are in `tools.bench.photos` (development and held-out sets).
+    """
     cv2.setNumThreads(1)
     started = time.perf_counter()
     load_before = os.getloadavg()
@@ -362,8 +368,8 @@ def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
         "wrong_branch_rate_by_range": {
             k: v["rate"] for k, v in _merge_branch(sim_acc["wrong_branch"],
                                                    synth_acc["wrong_branch"]).items()},
-        "photos_exact_id_sets": photos(),
-        "calibration": calibration(quick),
+        "seed": seed,
+        "calibration": calibration(quick, seed),
         "ms_per_frame": ms_per_frame,
         "details": {
             "sim_1280x720": sim_acc, "synthetic_1280x720": synth_acc,
@@ -380,12 +386,56 @@ def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
     }
 
 
+def render(result: dict[str, Any]) -> str:
+    """Return the markdown section for a `run` result (speeds as ratios to peers)."""
+    d = result["details"]
+    load = d["load_average_1min"]
+    sim, synth = d["sim_1280x720"], d["synthetic_1280x720"]
+    lines = ["## tags: detection, calibration, speed", "",
+             f"`berth bench tags` — seed {result.get('seed', '?')} (benchmark seed): "
+             f"{sim['frames']} `tools.sim` renders of the pool + {synth['frames']} "
+             "`tags.synthetic` fisheye scenes at 1280x720; 1-min load average "
+             f"{load['start']:.2f} -> {load['end']:.2f}.", "",
+             "| metric | result |", "| --- | --- |",
+             f"| recall, tags >= 20 px | {result['recall']:.3f} |",
+             f"| corner RMSE | {result['corner_rmse_px']:.3f} px |"]
+    branch = ", ".join(f"{k} {100 * v:.1f} %" for k, v in
+                       result["wrong_branch_rate_by_range"].items()
+                       if v is not None and v == v)
+    lines.append(f"| wrong IPPE branch (best solution) by range | {branch} |")
+    cal = result["calibration"]
+    if "real_checkerboard" in cal:
+        c = cal["real_checkerboard"]
+        rel = ", ".join(f"{k} {v:+.2f} %" for k, v in c["rel_error_pct"].items())
+        lines.append(f"| real checkerboard ({c['views_used']} views) vs calib.txt | {rel}; "
+                     f"RMS {c['rms_px']:.2f} px |")
+    f = cal["rendered_fisheye"]
+    lines.append(f"| rendered fisheye boards ({f['views_used']} views) | f "
+                 f"{f['focal_rel_error_pct']:+.2f} %, RMS {f['rms_px']:.2f} px, projections "
+                 f"within {f['max_projection_diff_px_0_60deg']:.1f} px over 0-60 deg |")
+    ms = result["ms_per_frame"]
+    lines += ["", "ms/frame, median, one thread each, same frames interleaved in one "
+              "process (absolute ms depend on the load above; the ratios are the figure):", "",
+              "| detector | 1280x720 | 1920x1080 | / AprilTag 3 dec 2 at 1080p |",
+              "| --- | --- | --- | --- |"]
+    def fmt(value: Any) -> str:
+        return f"{value:.1f}" if isinstance(value, int | float) else "n/a"
+
+    ref = ms.get("apriltag3_decimate2", {}).get("1920x1080")
+    for name, per_res in ms.items():
+        mine = per_res.get("1920x1080")
+        ratio = f"{mine / ref:.2f}x" if ref and isinstance(mine, int | float) else "n/a"
+        lines.append(f"| {name} | {fmt(per_res.get('1280x720'))} | {fmt(mine)} | {ratio} |")
+    return "\n".join(lines) + "\n"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the `berth bench tags` argument parser."""
     parser = argparse.ArgumentParser(prog="berth bench tags", description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--quick", action="store_true", help="fewer frames and views")
-    parser.add_argument("--seed", type=int, default=1, help="simulator seed")
+    parser.add_argument("--seed", type=int, default=FIRST_BENCHMARK_SEED,
+                        help=f"simulator seed (default {FIRST_BENCHMARK_SEED}, a benchmark seed)")
     return parser
 
 

@@ -55,7 +55,7 @@ from tools.sim.config import TOPICS, SimConfig, SimSummary, Subsystem, subsystem
 from tools.sim.motion import BodyMotion, MotionModel, make_bobbing
 from tools.sim.overhead import drone_views, render_overhead, write_overhead_video
 from tools.sim.sensors import drone_truth, gps_fixes, imu_samples, simulate_imu_errors
-from tools.sim.world import simulate_world
+from tools.sim.world import PlanarRun, simulate_world
 
 __all__ = ["FRAME_IDS", "LATENCY_NS", "run_simulation", "sample_stamps_ns"]
 
@@ -157,6 +157,29 @@ def _load_inputs(config: SimConfig) -> _Inputs:
     return _Inputs(dataset_dir, world, boat, camera)
 
 
+# The planar simulation is most of a no-image run's cost and does not depend on the
+# sensor settings, so runs of one seed with different alvar settings (the flip benchmark)
+# share it. Keyed on everything else; the generators it uses (current, motor, start,
+# thrust noise) serve nothing after it, so a cached result matches a fresh one exactly.
+_PLANAR_CACHE: dict[tuple[SimConfig, str], PlanarRun] = {}
+_PLANAR_CACHE_SIZE = 2
+
+
+def _planar_run(config: SimConfig, inputs: _Inputs,
+                rngs: dict[Subsystem, np.random.Generator]) -> PlanarRun:
+    """Return `simulate_world` for the config, reusing the last runs' when they match."""
+    key = (dataclasses.replace(config, alvar=False, alvar_mode=AlvarMode.INDEPENDENT,
+                               alvar_flips=FlipSource.MIRROR, images=False, overhead=False,
+                               progress=False, workers=1), str(inputs.dataset_dir))
+    planar = _PLANAR_CACHE.get(key)
+    if planar is None:
+        planar = simulate_world(config, inputs.boat, inputs.world, rngs)
+        while len(_PLANAR_CACHE) >= _PLANAR_CACHE_SIZE:
+            del _PLANAR_CACHE[next(iter(_PLANAR_CACHE))]
+        _PLANAR_CACHE[key] = planar
+    return planar
+
+
 def run_simulation(config: SimConfig, out_dir: str | Path,
                    write_until_s: float | None = None) -> SimSummary:
     """Simulate one run and write its bag and side files into `out_dir`.
@@ -187,7 +210,7 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
         return stamps if limit_ns is None else stamps[stamps < limit_ns]
 
     clock = time.perf_counter()
-    planar = simulate_world(config, inputs.boat, world, rngs)
+    planar = _planar_run(config, inputs, rngs)
     result = planar.result
     model = MotionModel(result.t_s, result.x_m, result.y_m, result.psi_rad,
                         make_bobbing(config.waves, rngs[Subsystem.WAVES]))

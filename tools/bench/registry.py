@@ -1,0 +1,148 @@
+"""Every benchmark berth reports, by name, and the run that collects them into one JSON.
+
+A benchmark is a module exposing `run(quick: bool = False) -> dict` (JSON-able; it records
+its own inputs, seeds and `os.getloadavg()`) and `render(result: dict) -> str` (a markdown
+section that states the command). Register one with a line in `BENCHES`;
+`berth bench all` runs them in this order and `tools.bench.render` turns the JSON into
+BENCHMARKS.md.
+"""
+
+from __future__ import annotations
+
+import datetime
+import importlib
+import json
+import math
+import os
+import platform
+import subprocess
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, Protocol, cast
+
+from tags.yamlio import atomic_write_text
+from tools.errors import ToolError
+
+__all__ = ["BENCHES", "ROOT", "BenchModule", "finite", "load", "machine", "run_benches",
+           "write_results"]
+
+ROOT = Path(__file__).resolve().parents[2]
+
+# name -> (module, wall-time budget on a quiet 2-core machine, s). One line per benchmark.
+BENCHES: dict[str, tuple[str, float]] = {
+    "table4": ("tools.bench.table4", 60.0),
+    "tags": ("tools.bench.tags", 120.0),
+    "photos": ("tools.bench.photos", 60.0),
+    "slam": ("tools.bench.slam", 150.0),
+    "flips": ("tools.bench.flips", 330.0),
+}
+
+
+class BenchModule(Protocol):
+    """What a registered benchmark module provides."""
+
+    def run(self, quick: bool = False) -> dict[str, Any]: ...
+
+    def render(self, result: dict[str, Any]) -> str: ...
+
+
+def load(name: str) -> BenchModule:
+    """Import a registered benchmark.
+
+    Raises:
+        ToolError: the name is not registered, or the module lacks run/render.
+    """
+    if name not in BENCHES:
+        raise ToolError(f"unknown benchmark {name!r}; one of {', '.join(BENCHES)}")
+    module = importlib.import_module(BENCHES[name][0])
+    if not (callable(getattr(module, "run", None)) and callable(getattr(module, "render", None))):
+        raise ToolError(f"{BENCHES[name][0]} has no run(quick) and render(result)")
+    return cast(BenchModule, module)
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine() -> dict[str, Any]:
+    """Return the machine a run was measured on: cpu model, cores, python, platform."""
+    return {"cpu_model": _cpu_model(), "cores": os.cpu_count(),
+            "platform": platform.platform(), "python": platform.python_version()}
+
+
+def _commit() -> dict[str, Any]:
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True,
+                              text=True, check=False).stdout.strip()
+
+    return {"sha": git("rev-parse", "HEAD") or "unknown",
+            "dirty": bool(git("status", "--porcelain", "--untracked-files=no"))}
+
+
+def _loadavg() -> list[float]:
+    return [round(v, 2) for v in os.getloadavg()]
+
+
+def finite(value: Any) -> Any:
+    """Replace NaN/inf by None, recursively, so the JSON is strict."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite(v) for v in value]
+    return value
+
+
+def run_benches(names: Sequence[str], quick: bool = False,
+                log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run benchmarks in order and return the results document (bench/results.json).
+
+    A benchmark that raises is recorded with its error; the others still run.
+
+    Args:
+        names: registered names, in run order.
+        quick: each benchmark's smoke-test size.
+        log: called with one line per benchmark started and finished (None: silent).
+    """
+    for name in names:
+        load(name)  # fail before hours of work on a typo
+    started = time.perf_counter()
+    doc: dict[str, Any] = {
+        "commit": _commit(), "date": datetime.datetime.now(datetime.UTC).isoformat(
+            timespec="seconds"),
+        "machine": machine(), "quick": quick, "loadavg_before": _loadavg(), "benches": {}}
+    for name in names:
+        if log:
+            log(f"bench {name}: running (budget {BENCHES[name][1]:.0f} s)")
+        entry: dict[str, Any] = {"module": BENCHES[name][0], "budget_s": BENCHES[name][1],
+                                 "loadavg_before": _loadavg()}
+        clock = time.perf_counter()
+        try:
+            entry["result"] = load(name).run(quick=quick)
+            entry["error"] = None
+        except Exception as exc:  # recorded; one failing bench must not lose the others
+            entry["result"] = None
+            entry["error"] = f"{type(exc).__name__}: {exc}"
+        entry["wall_s"] = round(time.perf_counter() - clock, 1)
+        entry["loadavg_after"] = _loadavg()
+        doc["benches"][name] = finite(entry)
+        if log:
+            status = "failed: " + entry["error"] if entry["error"] else "done"
+            log(f"bench {name}: {status} in {entry['wall_s']:.0f} s")
+    doc["wall_s"] = round(time.perf_counter() - started, 1)
+    doc["loadavg_after"] = _loadavg()
+    return doc
+
+
+def write_results(path: Path, doc: dict[str, Any]) -> None:
+    """Write the results document atomically (temp file, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(str(path), json.dumps(finite(doc), indent=1, allow_nan=False) + "\n")
