@@ -105,3 +105,22 @@ def test_a_pnp_flip_run_writes_its_source_and_rows_and_reads_back(tmp_path: Path
     recorded = json.loads((tmp_path / "sim.json").read_text())["config"]
     assert recorded["alvar_flips"] == "pnp"
     assert SimConfig.from_dict(recorded).alvar_flips is FlipSource.PNP
+
+
+def test_runs_that_share_the_planar_simulation_match_fresh_runs(tmp_path: Path) -> None:
+    from tools.sim import run as sim_run
+    from tools.sim.config import SimConfig
+
+    base = SimConfig(seed=12, duration_s=6.0, alvar=True, alvar_mode=AlvarMode.BUNDLE,
+                     images=False, progress=False)
+    pnp = SimConfig(seed=12, duration_s=6.0, alvar=True, alvar_mode=AlvarMode.BUNDLE,
+                    alvar_flips=FlipSource.PNP, images=False, progress=False)
+    sim_run._PLANAR_CACHE.clear()
+    sim_run.run_simulation(base, tmp_path / "mirror")
+    sim_run.run_simulation(pnp, tmp_path / "shared")  # reuses the mirror run's planar sim
+    assert len(sim_run._PLANAR_CACHE) == 1
+    sim_run._PLANAR_CACHE.clear()
+    sim_run.run_simulation(pnp, tmp_path / "fresh")
+    for name in ("truth.tum", "flips.csv", "run.bag"):
+        assert (tmp_path / "shared" / name).read_bytes() == (tmp_path / "fresh" / name
+                                                              ).read_bytes(), name

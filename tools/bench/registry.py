@@ -34,6 +34,7 @@ BENCHES: dict[str, tuple[str, float]] = {
     "table4": ("tools.bench.table4", 60.0),
     "tags": ("tools.bench.tags", 120.0),
     "photos": ("tools.bench.photos", 60.0),
+    "sim": ("tools.bench.sim", 60.0),
     "slam": ("tools.bench.slam", 150.0),
     "flips": ("tools.bench.flips", 330.0),
 }
