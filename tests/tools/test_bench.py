@@ -139,3 +139,15 @@ def test_the_flip_summary_compares_each_estimator_with_fg_per_seed() -> None:
                    "command": "berth sim ...", "rows": rows,
                    "summary": _summary(rows)})
     assert "1000-1002" in text and "| pnp-bundle | 6 (3) | fg | 2.0 (5.0)" in text
+
+
+@pytest.mark.slow
+def test_the_flip_benchmark_runs_end_to_end_on_a_development_seed() -> None:
+    from tools.bench.flips import render, run
+
+    result = run(quick=True, seeds=[5], workers=1)  # a development seed: tests never use >= 1000
+    assert result["seeds"] == [5] and len(result["rows"]) == 2
+    for row in result["rows"]:
+        for name in ("fg", "ekf", "pnp"):
+            assert 0.0 < row[name]["rmse_m"] <= row[name]["max_m"]
+    assert "mirror-bundle" in render(result)

@@ -86,10 +86,11 @@ def _mean_over_seeds(rows: list[dict[str, float]]) -> dict[str, float]:
     out: dict[str, float] = {}
     for key in rows[0]:
         values = np.array([r[key] for r in rows])
-        out[key] = float(np.nanmean(values))
+        finite = values[np.isfinite(values)]  # NaN: e.g. no flips in a run without flips
+        out[key] = float(finite.mean()) if finite.size else float("nan")
         if key in ("max_m", "max_error_1s_window_m", "max_during_flips_m", "update_ms_p99",
                    "update_cpu_ms_p99"):
-            out[key + "_worst"] = float(np.nanmax(values))
+            out[key + "_worst"] = float(finite.max()) if finite.size else float("nan")
     return out
 
 
