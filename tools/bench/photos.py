@@ -92,8 +92,8 @@ def development(detectors: _Detectors) -> dict[str, Any]:
     labels = {}
     for line in (MAPPING / "groundtruth.txt").read_text().splitlines():
         if line.strip():
-            name, *ids = line.split()
-            labels[name] = {int(v) for v in ids}
+            name, *label_ids = line.split()
+            labels[name] = {int(v) for v in label_ids}
     exact = {"berth": 0, "opencv_plain": 0, "apriltag3": 0}
     extra_ids = {"berth": 0, "opencv_plain": 0, "apriltag3": 0}
     for name, wanted in sorted(labels.items()):

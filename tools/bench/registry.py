@@ -117,7 +117,7 @@ def run_benches(names: Sequence[str], quick: bool = False,
         load(name)  # fail before hours of work on a typo
     started = time.perf_counter()
     doc: dict[str, Any] = {
-        "commit": _commit(), "date": datetime.datetime.now(datetime.UTC).isoformat(
+        "commit": _commit(), "date": datetime.datetime.now(datetime.timezone.utc).isoformat(
             timespec="seconds"),
         "machine": machine(), "quick": quick, "loadavg_before": _loadavg(), "benches": {}}
     for name in names:
