@@ -15,6 +15,7 @@ import json
 import math
 import os
 import platform
+import resource
 import subprocess
 import time
 from collections.abc import Callable, Sequence
@@ -87,6 +88,13 @@ def _commit() -> dict[str, Any]:
             "dirty": bool(git("status", "--porcelain", "--untracked-files=no"))}
 
 
+def _cpu_s() -> float:
+    """CPU seconds used so far by this process and its finished children (user + system)."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def _loadavg() -> list[float]:
     return [round(v, 2) for v in os.getloadavg()]
 
@@ -126,6 +134,7 @@ def run_benches(names: Sequence[str], quick: bool = False,
         entry: dict[str, Any] = {"module": BENCHES[name][0], "budget_s": BENCHES[name][1],
                                  "loadavg_before": _loadavg()}
         clock = time.perf_counter()
+        cpu = _cpu_s()
         try:
             entry["result"] = load(name).run(quick=quick)
             entry["error"] = None
@@ -133,6 +142,9 @@ def run_benches(names: Sequence[str], quick: bool = False,
             entry["result"] = None
             entry["error"] = f"{type(exc).__name__}: {exc}"
         entry["wall_s"] = round(time.perf_counter() - clock, 1)
+        # CPU time, workers included: on a loaded machine a better guide than wall time to
+        # what the part costs on a quiet one.
+        entry["cpu_s"] = round(_cpu_s() - cpu, 1)
         entry["loadavg_after"] = _loadavg()
         doc["benches"][name] = finite(entry)
         if log:

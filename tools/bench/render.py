@@ -52,8 +52,8 @@ def _header(doc: dict[str, Any]) -> list[str]:
         "simulated figure here uses benchmark seeds >= 1000, which no test or tuning uses. "
         "Real data named development data was tuned on; held-out data was not.",
         "",
-        "| benchmark | wall s | budget s | load before -> after | status |",
-        "| --- | --- | --- | --- | --- |",
+        "| benchmark | wall s | CPU s | budget s (quiet) | load before -> after | status |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
 
 
@@ -69,7 +69,8 @@ def render_markdown(doc: dict[str, Any]) -> str:
         status = "error" if entry.get("error") else "ok"
         if entry.get("wall_s", 0) > entry.get("budget_s", float("inf")):
             status += ", over budget"
-        lines.append(f"| {name} | {entry.get('wall_s', '?')} | {entry.get('budget_s', '?')} | "
+        lines.append(f"| {name} | {entry.get('wall_s', '?')} | {entry.get('cpu_s', '?')} | "
+                     f"{entry.get('budget_s', '?')} | "
                      f"{_loads(entry.get('loadavg_before') or [])} -> "
                      f"{_loads(entry.get('loadavg_after') or [])} | {status} |")
     missing = [name for name in BENCHES if name not in benches]

@@ -22,6 +22,9 @@ Two modes (`AlvarMode`):
   reported from it, T_cam'_tag = T_map_cam'^-1 * T_map_tag: consistent with one wrong
   camera, tens of centimetres off, so no per-frame solve can outvote it. The noise is
   the bundle's too: one camera-pose error per frame (0.5-3 cm), not one per marker.
+
+This is the `mirror` flip source; `tools.sim.alvar_pnp` is the `pnp` one (iterative PnP
+on noisy corners, flips that no formula makes), selected by `FlipSource`.
 """
 
 from __future__ import annotations
