@@ -49,7 +49,8 @@ def test_bench_all_writes_strict_json_with_commit_machine_and_load(
     from tools.cli.bench import main
 
     out = tmp_path / "results.json"
-    assert main(["all", "--only", "fake_ok", "--quick", "--json", "--out", str(out)]) == 0
+    assert main(["all", "--only", "fake_ok", "--quick", "--json", "--in-process",
+                 "--out", str(out)]) == 0
     printed = json.loads(capsys.readouterr().out)
     doc = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
     assert printed == doc
@@ -69,7 +70,7 @@ def test_a_failing_bench_is_recorded_and_the_command_fails(fake_benches: None,
     from tools.cli.main import main
 
     out = tmp_path / "results.json"
-    assert main(["bench", "all", "--json", "--out", str(out)]) == 1
+    assert main(["bench", "all", "--json", "--in-process", "--out", str(out)]) == 1
     doc = json.loads(out.read_text())
     assert doc["benches"]["fake_ok"]["result"]["value"] == 3.5
     assert doc["benches"]["fake_bad"]["error"] == "RuntimeError: planted failure"
@@ -80,7 +81,7 @@ def test_render_writes_every_section_and_the_run_header(fake_benches: None,
                                                         tmp_path: Path) -> None:
     from tools.bench.render import main as render_main
 
-    doc = registry.run_benches(["fake_ok", "fake_bad"], quick=False)
+    doc = registry.run_benches(["fake_ok", "fake_bad"], quick=False, isolate=False)
     results = tmp_path / "results.json"
     registry.write_results(results, doc)
     markdown = tmp_path / "BENCHMARKS.md"
@@ -90,6 +91,15 @@ def test_render_writes_every_section_and_the_run_header(fake_benches: None,
     assert "`berth bench fake_ok`: value 3.5" in text
     assert "planted failure" in text and "No figures are shown" in text
     assert f"{doc['machine']['cores']} cores" in text
+
+
+def test_a_benchmark_runs_in_its_own_process_by_default(tmp_path: Path) -> None:
+    # The real registry: the child process cannot see a monkeypatched one, so an unknown
+    # name must come back as that part's error, not crash the run.
+    doc = registry.run_benches([], quick=True)
+    assert doc["isolated"] is True and doc["benches"] == {}
+    with pytest.raises(Exception, match="exited 1: berth: error: unknown benchmark"):
+        registry._run_isolated("no-such-bench", quick=True)
 
 
 def test_every_registered_benchmark_has_run_and_render() -> None:

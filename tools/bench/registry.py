@@ -17,6 +17,7 @@ import os
 import platform
 import resource
 import subprocess
+import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -110,8 +111,33 @@ def finite(value: Any) -> Any:
     return value
 
 
+def _run_isolated(name: str, quick: bool) -> dict[str, Any]:
+    """Run one benchmark in a fresh interpreter (`berth bench NAME --json`); return its dict.
+
+    A fresh process per part keeps one part's memory (peak RSS figures) and native crashes
+    out of the others.
+
+    Raises:
+        ToolError: the child failed or printed no JSON.
+    """
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH")) if p)
+    command = [sys.executable, "-m", "tools.cli.main", "bench", name, "--json"]
+    proc = subprocess.run(command + (["--quick"] if quick else []), cwd=ROOT, env=env,
+                          capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        raise ToolError(f"`berth bench {name}` exited {proc.returncode}: {tail}")
+    try:
+        result: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
+    except (ValueError, IndexError) as exc:
+        raise ToolError(f"`berth bench {name}` printed no JSON") from exc
+    return result
+
+
 def run_benches(names: Sequence[str], quick: bool = False,
-                log: Callable[[str], None] | None = None) -> dict[str, Any]:
+                log: Callable[[str], None] | None = None,
+                isolate: bool = True) -> dict[str, Any]:
     """Run benchmarks in order and return the results document (bench/results.json).
 
     A benchmark that raises is recorded with its error; the others still run.
@@ -120,6 +146,7 @@ def run_benches(names: Sequence[str], quick: bool = False,
         names: registered names, in run order.
         quick: each benchmark's smoke-test size.
         log: called with one line per benchmark started and finished (None: silent).
+        isolate: run each benchmark in a fresh process (False: in this one).
     """
     for name in names:
         load(name)  # fail before hours of work on a typo
@@ -127,7 +154,8 @@ def run_benches(names: Sequence[str], quick: bool = False,
     doc: dict[str, Any] = {
         "commit": _commit(), "date": datetime.datetime.now(datetime.timezone.utc).isoformat(
             timespec="seconds"),
-        "machine": machine(), "quick": quick, "loadavg_before": _loadavg(), "benches": {}}
+        "machine": machine(), "quick": quick, "isolated": isolate,
+        "loadavg_before": _loadavg(), "benches": {}}
     for name in names:
         if log:
             log(f"bench {name}: running (budget {BENCHES[name][1]:.0f} s)")
@@ -136,7 +164,8 @@ def run_benches(names: Sequence[str], quick: bool = False,
         clock = time.perf_counter()
         cpu = _cpu_s()
         try:
-            entry["result"] = load(name).run(quick=quick)
+            entry["result"] = (_run_isolated(name, quick) if isolate
+                               else load(name).run(quick=quick))
             entry["error"] = None
         except Exception as exc:  # recorded; one failing bench must not lose the others
             entry["result"] = None

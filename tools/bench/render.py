@@ -51,6 +51,7 @@ def _header(doc: dict[str, Any]) -> list[str]:
         "- Inputs: simulated seeds < 1000 are development seeds (tests, tuning); every "
         "simulated figure here uses benchmark seeds >= 1000, which no test or tuning uses. "
         "Real data named development data was tuned on; held-out data was not.",
+        *([f"- Note: {doc['note']}"] if doc.get("note") else []),
         "",
         "| benchmark | wall s | CPU s | budget s (quiet) | load before -> after | status |",
         "| --- | --- | --- | --- | --- | --- |",

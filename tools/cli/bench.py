@@ -42,6 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "render: markdown file (default BENCHMARKS.md, - for stdout)")
     parser.add_argument("--results", type=Path,
                         help="render: results JSON (default bench/results.json)")
+    parser.add_argument("--in-process", action="store_true",
+                        help="all: run every benchmark in this process (default: a fresh "
+                             "process each, so memory and crashes stay apart)")
     parser.add_argument("--render", action="store_true",
                         help="all: also render BENCHMARKS.md from the new results")
     return parser
@@ -81,7 +84,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         out = args.out or registry.ROOT / "bench" / "results.json"
         # Progress lines go to stderr unless --json keeps the terminal for the result.
         doc = registry.run_benches(names, quick=args.quick,
-                                   log=_log(not args.json and sys.stderr.isatty()))
+                                   log=_log(not args.json and sys.stderr.isatty()),
+                                   isolate=not args.in_process)
         registry.write_results(out, doc)
         if args.render:
             from tools.bench import render
