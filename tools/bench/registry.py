@@ -32,13 +32,14 @@ __all__ = ["BENCHES", "ROOT", "BenchModule", "finite", "load", "machine", "run_b
 ROOT = Path(__file__).resolve().parents[2]
 
 # name -> (module, wall-time budget on a quiet 2-core machine, s). One line per benchmark.
+# Budgets are estimates from CPU time measured under load (see cpu_s in results.json).
 BENCHES: dict[str, tuple[str, float]] = {
-    "table4": ("tools.bench.table4", 60.0),
-    "tags": ("tools.bench.tags", 120.0),
-    "photos": ("tools.bench.photos", 60.0),
-    "sim": ("tools.bench.sim", 60.0),
-    "slam": ("tools.bench.slam", 150.0),
-    "flips": ("tools.bench.flips", 330.0),
+    "table4": ("tools.bench.table4", 40.0),
+    "tags": ("tools.bench.tags", 90.0),
+    "photos": ("tools.bench.photos", 45.0),
+    "sim": ("tools.bench.sim", 45.0),
+    "slam": ("tools.bench.slam", 200.0),
+    "flips": ("tools.bench.flips", 300.0),
 }
 
 

@@ -1,7 +1,7 @@
 """Benchmark the estimators on synthetic runs: accuracy with and without flips, the cost
 of each design choice, and update time over a long run.
 
-    berth bench slam --json                     # benchmark seeds 1000-1004, 8 min long run
+    berth bench slam --json                     # benchmark seeds 1000-1004, 5 min long run
     berth bench slam --quick                    # 1 seed, short runs
     python -m tools.bench.slam --choices --json # design-choice ablations (dev seeds)
 """
@@ -197,7 +197,7 @@ def tagslam(examples: Sequence[str] = ("test_16", "test_17")) -> dict[str, Any]:
     return out
 
 
-BENCH_VARIANTS = ("fg-corners", "fg-pose", "fg-corners-smoother", "ekf", "ekf-median5", "pnp")
+BENCH_VARIANTS = ("fg-corners", "fg-pose", "fg-corners-smoother", "ekf", "pnp")
 """The estimators `run` scores (the others are ablations: `--choices`)."""
 
 KERNEL_CHOICES = tuple(f"pose-{k.value}" for k in RobustKernel)
@@ -214,7 +214,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     """Run the slam benchmark on benchmark seeds (what `berth bench all` collects).
 
     Full: 5 seeds x 30 s x three flip styles for the estimators in `BENCH_VARIANTS`, the
-    pose-path kernels on 2 seeds (alvar-style jumps), an 8 min update-time run, and
+    pose-path kernels on 2 seeds (alvar-style jumps), a 5 min update-time run, and
     tagslam_test held out in time. Quick: 1 seed, 8 s, a 1 min long run, no tagslam.
     """
     seeds = list(benchmark_seeds(1 if quick else 5))
@@ -229,7 +229,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     kernels = {k: ("fg", CHOICES[k]) for k in KERNEL_CHOICES}
     result["kernels"] = accuracy(base, seeds[:2], duration_s, kernels, flip_length_s,
                                  styles=(FlipStyle.ALVAR,))
-    result["long_run"] = long_run(base, 1.0 if quick else 8.0, seed=seeds[0])
+    result["long_run"] = long_run(base, 1.0 if quick else 5.0, seed=seeds[0])
     result["tagslam"] = {} if quick else tagslam()
     result["loadavg_before"] = loadavg_before
     result["loadavg_after"] = list(os.getloadavg())
