@@ -147,11 +147,16 @@ def run(quick: bool = False) -> dict[str, Any]:
     """Run both photo sets (quick: the held-out set only)."""
     cv2.setNumThreads(1)
     loadavg_before = list(os.getloadavg())
+    from tools.bench.tags import _release_apriltag3
+
     detectors = _Detectors()
-    return {"development": {} if quick else development(detectors),
-            "held_out": held_out(detectors),
-            "apriltag3_available": detectors.apriltag3 is not None,
-            "loadavg_before": loadavg_before, "loadavg_after": list(os.getloadavg())}
+    try:
+        return {"development": {} if quick else development(detectors),
+                "held_out": held_out(detectors),
+                "apriltag3_available": detectors.apriltag3 is not None,
+                "loadavg_before": loadavg_before, "loadavg_after": list(os.getloadavg())}
+    finally:
+        _release_apriltag3()  # else the process aborts at exit (tools.bench.tags)
 
 
 def _xy(held: dict[str, Any]) -> str:

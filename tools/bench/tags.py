@@ -334,6 +334,14 @@ def timing(frames: Sequence[Frame], camera: CameraModel, layout: TagLayout,
 
 
 def run(quick: bool = False, seed: int = FIRST_BENCHMARK_SEED) -> dict[str, Any]:
+    """Run the whole benchmark and return the JSON-ready result (see `_run`)."""
+    try:
+        return _run(quick, seed)
+    finally:
+        _release_apriltag3()  # else the process aborts at exit (see `_apriltag3`)
+
+
+def _run(quick: bool, seed: int) -> dict[str, Any]:
     """Run the whole benchmark and return the JSON-ready result.
 
     Rendered and synthetic frames use a benchmark seed (>= 1000, never tuned on); the real
