@@ -58,6 +58,10 @@ def _header(doc: dict[str, Any]) -> list[str]:
     ]
 
 
+def _num(value: Any) -> str:
+    return "?" if value is None else f"{float(value):.0f}"
+
+
 def _loads(values: Sequence[Any]) -> str:
     return " / ".join(f"{float(v):.2f}" for v in values) if values else "?"
 
@@ -68,10 +72,11 @@ def render_markdown(doc: dict[str, Any]) -> str:
     benches: dict[str, Any] = doc.get("benches", {})
     for name, entry in benches.items():
         status = "error" if entry.get("error") else "ok"
-        if entry.get("wall_s", 0) > entry.get("budget_s", float("inf")):
+        wall_s, budget_s = entry.get("wall_s"), entry.get("budget_s")
+        if wall_s is not None and budget_s is not None and wall_s > budget_s:
             status += ", over budget"
-        lines.append(f"| {name} | {entry.get('wall_s', '?')} | {entry.get('cpu_s', '?')} | "
-                     f"{entry.get('budget_s', '?')} | "
+        lines.append(f"| {name} | {_num(wall_s)} | {_num(entry.get('cpu_s'))} | "
+                     f"{_num(budget_s)} | "
                      f"{_loads(entry.get('loadavg_before') or [])} -> "
                      f"{_loads(entry.get('loadavg_after') or [])} | {status} |")
     missing = [name for name in BENCHES if name not in benches]
@@ -87,6 +92,10 @@ def render_markdown(doc: dict[str, Any]) -> str:
             section = load(name).render(entry["result"]).strip()
         except ToolError:
             section = f"## {name}\n\n(not registered any more; its result is in the JSON)"
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            # A result from an older version of the benchmark: say so, keep the others.
+            section = (f"## {name}\n\nThis result does not match the current renderer "
+                       f"({type(exc).__name__}: {exc}); re-run `berth bench {name}`.")
         lines.append(section)
     return "\n".join(lines) + "\n"
 
