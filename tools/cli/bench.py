@@ -31,7 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="berth bench", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("name", help=f"all, render, or one of: {', '.join(_names())}")
+    parser.add_argument("name", choices=["all", "render", *_names()], metavar="NAME",
+                        help=f"all, render, or one of: {', '.join(_names())}")
     parser.add_argument("--quick", action="store_true",
                         help="smoke-test sizes (figures are not the benchmark's)")
     parser.add_argument("--json", action="store_true",
@@ -60,7 +61,10 @@ def _log(enabled: bool) -> Callable[[str], None] | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth bench`; return the exit code."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # --help (0) and usage errors (2) as return codes
+        return int(exc.code or 0)
     from tools.bench import registry
 
     if args.name == "render":
