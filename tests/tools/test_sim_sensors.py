@@ -7,6 +7,7 @@ import math
 import gtsam
 import numpy as np
 import pytest
+import scipy.stats
 
 from control.boat import load_boat
 from planning.world import default_dataset_dir, load_world
@@ -44,8 +45,9 @@ def docking_motion() -> MotionModel:
                        make_bobbing(config.waves, rngs[Subsystem.WAVES]))
 
 
-def _drift_after_5_s(model: MotionModel, errors_seed: int | None, turn_on: ImuTurnOn,
-                     noise: ImuNoise) -> float:
+def _error_after_5_s(model: MotionModel, errors_seed: int | None, turn_on: ImuTurnOn,
+                     noise: ImuNoise) -> tuple[np.ndarray, float]:
+    """Return the dead-reckoned IMU position error (3,) in map, m, and the span, s."""
     stamps = sample_stamps_ns(200.0, 5.0)
     motion = model.evaluate(1.0 + stamps * 1e-9)
     errors = None if errors_seed is None else simulate_imu_errors(
@@ -55,25 +57,53 @@ def _drift_after_5_s(model: MotionModel, errors_seed: int | None, turn_on: ImuTu
     position, velocity, _ = motion.point_kinematics(T_BASE_IMU.translation())
     estimate = dead_reckon(samples, motion.R_map_base[0] @ R_base_imu, position[0],
                            velocity[0])
-    return float(np.linalg.norm(estimate[-1] - position[-1]))
+    return estimate[-1] - position[-1], float(stamps[-1] - stamps[0]) * 1e-9
+
+
+def _predicted_position_variance_m2(noise: ImuNoise, t_s: float) -> np.ndarray:
+    """Return the per-axis (x, y, z in map) variance of dead-reckoned position after t_s.
+
+    Double integration of white accel noise gives sigma_a^2 t^3 / 3 and of the accel bias
+    random walk sigma_ab^2 t^5 / 20 on every axis. Gyro white noise makes the tilt a random
+    walk, through which gravity leaks into x and y only: g^2 sigma_g^2 t^5 / 20, and the
+    gyro bias random walk g^2 sigma_gb^2 t^7 / 252 (yaw error barely couples: the boat's
+    accelerations are << g).
+    """
+    g = GRAVITY_MPS2
+    common = (noise.accel_noise_density**2 * t_s**3 / 3
+              + noise.accel_random_walk**2 * t_s**5 / 20)
+    tilt = g**2 * (noise.gyro_noise_density**2 * t_s**5 / 20
+                   + noise.gyro_random_walk**2 * t_s**7 / 252)
+    return np.array([common + tilt, common + tilt, common])
 
 
 def test_integrating_the_simulated_imu_from_the_true_initial_state_tracks_the_truth_over_5_s(
         docking_motion: MotionModel) -> None:
+    """Dead-reckoning drift matches what boat.yaml's noise densities predict, per axis.
+
+    Each axis' error over its predicted sigma is a standard normal, so the sum of squares
+    over 64 seeds is chi-square with 128 (horizontal) and 64 (vertical) degrees of freedom;
+    the accepted window is its central 99.98 %: 0.60-1.53x the predicted variance on x, y
+    (0.77-1.24x on the drift's scale) and 0.47-1.79x on z (0.69-1.34x). Predicted after
+    5 s: 0.69 m on x and y, 0.32 m on z (1 sigma).
+    """
     noise = ImuNoise()
-    clean = _drift_after_5_s(docking_motion, None, ImuTurnOn(), noise)
+    clean, t_s = _error_after_5_s(docking_motion, None, ImuTurnOn(), noise)
     # Noise-free: only the integrator's second-order error remains (millimetres).
-    assert clean < 0.005
-    # With boat.yaml's white noise and random walk (no turn-on bias) the drift is what the
-    # densities predict: accel sigma_c t^1.5/sqrt(3) plus gravity leaking through the gyro
-    # error, g sigma_g t^2.5/sqrt(20), about 0.3 + 0.6 m (1 sigma, per axis) after 5 s.
+    assert float(np.linalg.norm(clean)) < 0.005
     no_bias = ImuTurnOn(0.0, 0.0)
-    drifts = [_drift_after_5_s(docking_motion, seed, no_bias, noise) for seed in range(8)]
-    predicted = math.hypot(0.05 * 5**1.5 / math.sqrt(3),
-                           GRAVITY_MPS2 * 0.005 * 5**2.5 / math.sqrt(20))
-    assert 0.2 * predicted < float(np.median(drifts)) < 3.0 * predicted
-    print(f"IMU 5 s drift: noise-free {clean * 1000:.2f} mm, with noise median "
-          f"{np.median(drifts):.2f} m (predicted 1-sigma/axis {predicted:.2f} m)")
+    seeds = range(64)
+    variance = _predicted_position_variance_m2(noise, t_s)
+    z2 = np.array([_error_after_5_s(docking_motion, seed, no_bias, noise)[0] ** 2 / variance
+                   for seed in seeds])
+    for name, statistic, dof in (("horizontal", z2[:, :2].sum(), 2 * len(seeds)),
+                                 ("vertical", z2[:, 2].sum(), len(seeds))):
+        lo, hi = scipy.stats.chi2.ppf([1e-4, 1 - 1e-4], dof)
+        print(f"IMU 5 s drift {name}: measured/predicted variance {statistic / dof:.2f} "
+              f"(accepted {lo / dof:.2f}-{hi / dof:.2f})")
+        assert lo < statistic < hi, name
+    print(f"IMU 5 s drift: noise-free {float(np.linalg.norm(clean)) * 1000:.2f} mm, "
+          f"predicted 1 sigma {np.sqrt(variance).round(2)} m (x, y, z)")
 
 
 def test_an_imu_at_rest_reads_g_up_and_no_rotation() -> None:
