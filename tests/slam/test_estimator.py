@@ -10,7 +10,9 @@ import pytest
 from slam import ESTIMATORS, EstimatorConfig, Mode, RejectReason, TagFactorKind, make_estimator
 from slam.errors import EstimatorError
 from slam.runner import feed_run, score_against_truth
-from slam.synthetic import SyntheticConfig, make_run
+from slam.synthetic import SyntheticConfig, SyntheticRun, make_run
+from tags.camera import CameraModel
+from tags.frames import tag_corners_in_tag_frame
 from tags.types import TruthPose
 
 
@@ -54,16 +56,55 @@ def test_pose_factors_track_synthetic_truth_within_three_centimetres(
     assert errors.heading_rmse_deg() < 1.0
 
 
+def _wrong_branch_corners_and_a_duplicated_id(run: SyntheticRun,
+                                               camera: CameraModel) -> SyntheticRun:
+    """Return the swapped run with what the corner path consumes corrupted in flip episodes.
+
+    Every tag's corners are re-projected from the wrong IPPE branch (what a detector
+    reports for the mirror image of the tag: 0.7 px median, 3.3 px worst), and the first
+    tag of each frame is misdecoded as the frame's second tag (a duplicated id, its corners
+    tens to hundreds of pixels from where that id's corners are).
+    """
+    frames = []
+    for stamp_ns, observations in run.frames:
+        if stamp_ns in run.flipped_stamps_ns:
+            observations = tuple(
+                replace(o, corners_px=camera.project(np.array(
+                    [o.best.T_cam_tag.transformFrom(p)
+                     for p in tag_corners_in_tag_frame(o.size_m)])))
+                if len(o.solutions) == 2 else o for o in observations)
+            if len(observations) >= 2:
+                observations = (replace(observations[0], tag_id=observations[1].tag_id),
+                                *observations[1:])
+        frames.append((stamp_ns, observations))
+    return replace(run, frames=tuple(frames))
+
+
 @pytest.mark.parametrize("kind", [
     TagFactorKind.CORNERS, TagFactorKind.POSE,
     pytest.param(TagFactorKind.BOTH, marks=pytest.mark.slow)])
 def test_flipped_tag_solution_does_not_move_the_estimate(
         layout, camera, rig, clean_run, swapped_run, kind: TagFactorKind) -> None:
+    """A flipped tag (wrong branch best; for corners, wrong-branch corners and a
+    duplicated id) neither moves the estimate nor is accepted as a tag it is not."""
     config = _config(layout, camera, rig, tag_factor=kind)
     clean = score_against_truth(feed_run(make_estimator("fg", config), clean_run),
                                 clean_run, skip_s=1.0)
-    errors, flipped, _ = _flipped_errors("fg", config, swapped_run)
+    # Swapping the IPPE order leaves corners untouched: on the corner path it would be
+    # the clean run again, so that path gets corrupted corners and ids instead.
+    run = (_wrong_branch_corners_and_a_duplicated_id(swapped_run, camera)
+           if kind is TagFactorKind.CORNERS else swapped_run)
+    errors, flipped, estimator = _flipped_errors("fg", config, run)
     assert flipped.sum() > 30
+    if kind is TagFactorKind.CORNERS:
+        # Clean: 4.4 mm worst, 1.9 mm RMSE; without the robust kernel 10 cm worst.
+        assert errors.translation_m[flipped].max() < 0.012
+        assert errors.rmse_m() < clean.rmse_m() + 0.002
+        # 41 of the 60 duplicated ids fall outside the corner gate (the rest are close
+        # enough to the tag they claim to be that the robust kernel absorbs them).
+        rejected = estimator.history.rejected_counts()
+        assert rejected.get(RejectReason.REPROJECTION.value, 0) >= 30
+        return
     # The wrong branch reported as best for seconds at a time changes nothing.
     assert errors.translation_m[flipped].max() < 0.03
     assert errors.rmse_m() < clean.rmse_m() + 0.01
