@@ -34,8 +34,17 @@ def test_ekf_error_state_transition_matches_numerical_derivative() -> None:
                                  dt, q)
         return (p, v, R, x[3], x[4])
 
-    _, _, _, F_cov = ekf_predict(x0[0], x0[1], x0[2], np.eye(15), accel, gyro, x0[3], x0[4],
-                                 dt, q)
+    # P -> F P F^T + Q is all ekf_predict exposes of F. With q = 0 and P = e_j e_j^T it
+    # returns f_j f_j^T (f_j the j-th column of F), which gives f_j up to its sign; F is
+    # I + A dt, so F_jj > 0 fixes the sign. F itself then meets the numerical Jacobian,
+    # where F F^T alone would hide a sign error in any off-diagonal block.
+    F = np.zeros((15, 15))
+    for j in range(15):
+        P = np.zeros((15, 15))
+        P[j, j] = 1.0
+        _, _, _, column_outer = ekf_predict(x0[0], x0[1], x0[2], P, accel, gyro, x0[3],
+                                            x0[4], dt, q)
+        F[:, j] = column_outer[:, j] / np.sqrt(column_outer[j, j])
     y0 = step(x0)
     numerical = np.zeros((15, 15))
     h = 1e-6
@@ -45,8 +54,12 @@ def test_ekf_error_state_transition_matches_numerical_derivative() -> None:
         plus = _state_minus(y0, step(_state_plus(x0, d)))
         minus = _state_minus(y0, step(_state_plus(x0, -d)))
         numerical[:, j] = (plus - minus) / (2 * h)
-    # P = F I F^T: recover F from the covariance via its Cholesky-free form (F F^T).
-    assert np.allclose(F_cov, numerical @ numerical.T, atol=1e-5)
+    # The filter's F is first order in dt: it leaves out the dt^2 / 2 terms of the
+    # position (|R [f]x| dt^2 / 2 ~ 5e-6 here) that the numerical Jacobian contains.
+    np.testing.assert_allclose(F, numerical, atol=1e-5)
+    # Every block the filter couples is exercised: attitude into velocity is about
+    # |f| dt = 1e-2, far above the tolerance.
+    assert np.abs(F[3:6, 6:9]).max() > 100 * 1e-5
 
 
 def test_ekf_update_moves_toward_the_measurement_and_shrinks_covariance() -> None:
