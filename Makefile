@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEV_STAMP := $(VENV)/.installed-dev
 
-.PHONY: demo test test-slow check lint typecheck sysdeps clean bench
+.PHONY: demo test test-slow test-all check lint typecheck sysdeps sysdeps-test clean bench
 
 # open3d's wheel links libusb-1.0 and libgomp; install them when we can, else say how.
 sysdeps:
@@ -14,6 +14,18 @@ sysdeps:
 	    echo "installing libusb-1.0-0 (open3d needs it)"; \
 	    (apt-get install -y -qq libusb-1.0-0 >/dev/null 2>&1 || (apt-get update -qq && apt-get install -y -qq libusb-1.0-0 >/dev/null)); \
 	  else echo "berth needs libusb-1.0 for open3d: run  sudo apt-get install libusb-1.0-0"; exit 1; fi; \
+	fi
+
+# The report test renders in headless Chromium: install Debian's when root, else say why
+# that test will skip (it is a test-only need, so `make demo` does not pull it in).
+sysdeps-test:
+	@if ! command -v chromium >/dev/null && ! command -v chromium-browser >/dev/null; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing chromium (the report test renders in it)"; \
+	    (apt-get install -y -qq --no-install-recommends chromium >/dev/null 2>&1 || \
+	     (apt-get update -qq && apt-get install -y -qq --no-install-recommends chromium >/dev/null 2>&1)) || \
+	    echo "could not install chromium: the headless report test will skip"; \
+	  else echo "chromium not installed and not root: the headless report test will skip (sudo apt-get install chromium)"; fi; \
 	fi
 
 $(BIN)/python:
@@ -26,7 +38,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $@
 
 $(DEV_STAMP): pyproject.toml | $(BIN)/python
-	$(MAKE) sysdeps
+	$(MAKE) sysdeps sysdeps-test
 	$(BIN)/pip install -q -e '.[opencv,dev]'
 	touch $@ $(STAMP)
 

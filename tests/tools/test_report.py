@@ -209,8 +209,8 @@ def test_report_renders_in_headless_chromium_with_tables_and_figures(
     from tools.report.screenshot import find_chromium, screenshot_html
 
     if find_chromium() is None:
-        pytest.skip("chromium is not installed (apt-get install chromium); the Makefile "
-                    "does not install it")
+        pytest.skip("chromium is not installed: `make test` installs Debian's when run as "
+                    "root (else: sudo apt-get install chromium)")
     _, page = report
     png = screenshot_html(page, tmp_path / "screenshot.png", 1400, 2000)
     pixels = imread(png)[..., :3]
