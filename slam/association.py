@@ -6,12 +6,17 @@ instead interpolates the reference at every estimate stamp (positions linearly, 
 by slerp), but only inside reference gaps no longer than `max_gap_s`: interpolating across
 a drop-out of the truth would invent a reference the drone never measured.
 
+`associate_nearest` pairs poses as evo's `sync.associate_trajectories` does (nearest stamp
+within a maximum difference, driven by the shorter trajectory), for statistics that equal
+`evo_ape`'s on the same files; interpolation stays berth's default.
+
 Time convention: `t_offset_s` is added to the estimate's stamps to put them on the
 reference clock (evo's `offset_2` for `evo_ape ref est`), t_ref = t_est + t_offset.
 """
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -25,9 +30,13 @@ from slam.trajectory import Trajectory
 from tags.types import FloatArray
 
 __all__ = [
+    "DEFAULT_MAX_DIFF_S",
     "DEFAULT_MAX_GAP_S",
     "Association",
+    "AssociationMethod",
     "associate",
+    "associate_by",
+    "associate_nearest",
     "estimate_time_offset",
     "interpolate_trajectory",
     "slerp_xyzw",
@@ -36,7 +45,17 @@ __all__ = [
 DEFAULT_MAX_GAP_S = 0.2
 """Longest reference gap interpolated across, s (a 30 Hz truth misses 5 frames)."""
 
+DEFAULT_MAX_DIFF_S = 0.01
+"""evo's default largest stamp difference for nearest matching, s."""
+
 BoolArray = npt.NDArray[np.bool_]
+
+
+class AssociationMethod(enum.Enum):
+    """How estimate poses are paired with reference poses."""
+
+    INTERPOLATE = "interpolate"  # the reference interpolated at every estimate stamp
+    NEAREST = "nearest"  # evo's nearest stamp within a maximum difference
 
 
 @dataclass(frozen=True)
@@ -178,6 +197,95 @@ def associate(
                        int(len(valid) - np.count_nonzero(valid)))
 
 
+def _nearest_indices(short_ns: npt.NDArray[np.int64], long_ns: npt.NDArray[np.int64],
+                     max_diff_ns: int) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
+    # evo's matching_time_indices, vectorised: for each short stamp the nearest long stamp
+    # (the upper one only when strictly nearer), kept when within max_diff.
+    n = len(long_ns)
+    upper = np.clip(np.searchsorted(long_ns, short_ns, side="right"), 0, n - 1)
+    diff_ub = (long_ns[upper] - short_ns).astype(np.float64)
+    diff_lb = np.where(upper > 0, (short_ns - long_ns[np.maximum(upper - 1, 0)]), np.inf)
+    take_ub = (diff_ub <= max_diff_ns) & (diff_ub < diff_lb)
+    take_lb = ~take_ub & (diff_lb <= max_diff_ns) & (diff_lb <= diff_ub)
+    inside = ((short_ns >= long_ns[0] - max_diff_ns) & (short_ns <= long_ns[-1] + max_diff_ns))
+    keep = inside & (take_ub | take_lb)
+    best = np.where(take_ub, upper, upper - 1)
+    return np.flatnonzero(keep).astype(np.int64), best[keep].astype(np.int64)
+
+
+def associate_nearest(
+    estimate: Trajectory,
+    reference: Trajectory,
+    *,
+    t_offset_s: float = 0.0,
+    max_diff_s: float = DEFAULT_MAX_DIFF_S,
+) -> Association:
+    """Pair poses by nearest stamp within `max_diff_s`, exactly as evo does.
+
+    As evo's `sync.associate_trajectories(reference, estimate, max_diff, offset_2)`: the
+    trajectory with fewer poses (the estimate on a tie) is walked, each of its poses paired
+    with the other's nearest pose when at most `max_diff_s` away (stamps compared in ns
+    here, in float seconds in evo). The matched reference poses are not interpolated; they
+    carry the estimate's stamps (on the reference clock) so that both trajectories of the
+    association share stamps.
+
+    Args:
+        estimate: the trajectory to score.
+        reference: the ground truth.
+        t_offset_s: added to the estimate stamps to put them on the reference clock, s.
+        max_diff_s: the largest stamp difference of a pair, s.
+
+    Returns:
+        The association.
+
+    Raises:
+        TrajectoryError: if no pair matches, or one estimate pose would be paired twice.
+    """
+    est_ns = estimate.stamps_ns + np.int64(round(t_offset_s * 1e9))
+    ref_ns = reference.stamps_ns
+    max_diff_ns = round(max_diff_s * 1e9)
+    if len(est_ns) == 0 or len(ref_ns) == 0:
+        raise TrajectoryError("nothing to associate: a trajectory is empty")
+    if len(ref_ns) > len(est_ns):
+        est_idx, ref_idx = _nearest_indices(est_ns, ref_ns, max_diff_ns)
+    else:
+        ref_idx, est_idx = _nearest_indices(ref_ns, est_ns, max_diff_ns)
+    if len(est_idx) == 0:
+        raise TrajectoryError(
+            f"no estimate pose lies within {max_diff_s} s of a reference pose (estimate "
+            f"{_span(estimate)}, reference {_span(reference)}, offset {t_offset_s:+.3f} s)")
+    if np.any(np.diff(est_idx) <= 0):
+        raise TrajectoryError(
+            "nearest matching pairs one estimate pose with two reference poses; use a "
+            "smaller --t-max-diff or interpolated association")
+    stamps = est_ns[est_idx]
+    est = Trajectory(stamps, estimate.positions_xyz[est_idx],
+                     estimate.orientations_quat_xyzw[est_idx])
+    ref = Trajectory(stamps.copy(), reference.positions_xyz[ref_idx],
+                     reference.orientations_quat_xyzw[ref_idx])
+    return Association(est, ref, est_idx, t_offset_s, int(len(est_ns) - len(est_idx)))
+
+
+def associate_by(
+    method: AssociationMethod,
+    estimate: Trajectory,
+    reference: Trajectory,
+    *,
+    t_offset_s: float = 0.0,
+    max_gap_s: float = DEFAULT_MAX_GAP_S,
+    max_diff_s: float = DEFAULT_MAX_DIFF_S,
+) -> Association:
+    """Associate with `associate` (interpolation) or `associate_nearest` (evo's).
+
+    Raises:
+        TrajectoryError: if nothing matches.
+    """
+    if method is AssociationMethod.NEAREST:
+        return associate_nearest(estimate, reference, t_offset_s=t_offset_s,
+                                 max_diff_s=max_diff_s)
+    return associate(estimate, reference, t_offset_s=t_offset_s, max_gap_s=max_gap_s)
+
+
 def estimate_time_offset(
     estimate: Trajectory,
     reference: Trajectory,
@@ -187,6 +295,8 @@ def estimate_time_offset(
     step_s: float = 0.01,
     max_gap_s: float = DEFAULT_MAX_GAP_S,
     min_match_fraction: float = 0.5,
+    method: AssociationMethod = AssociationMethod.INTERPOLATE,
+    max_diff_s: float = DEFAULT_MAX_DIFF_S,
 ) -> float:
     """Find the time offset that minimises a cost of the association (e.g. RMS APE).
 
@@ -204,6 +314,8 @@ def estimate_time_offset(
         step_s: grid step, s.
         max_gap_s: the longest reference gap to interpolate across, s.
         min_match_fraction: the smallest acceptable fraction of matched poses.
+        method: the association to score each offset with.
+        max_diff_s: the largest stamp difference of a pair with nearest matching, s.
 
     Returns:
         The offset t_ref - t_est, s.
@@ -215,8 +327,8 @@ def estimate_time_offset(
 
     def objective(offset_s: float) -> float:
         try:
-            association = associate(estimate, reference, t_offset_s=offset_s,
-                                    max_gap_s=max_gap_s)
+            association = associate_by(method, estimate, reference, t_offset_s=offset_s,
+                                       max_gap_s=max_gap_s, max_diff_s=max_diff_s)
         except TrajectoryError:
             return math.inf
         if association.matched < need:

@@ -31,7 +31,14 @@ import numpy as np
 import numpy.typing as npt
 
 from slam.alignment import Alignment, SimilarityTransform, align
-from slam.association import DEFAULT_MAX_GAP_S, Association, associate, estimate_time_offset
+from slam.association import (
+    DEFAULT_MAX_DIFF_S,
+    DEFAULT_MAX_GAP_S,
+    Association,
+    AssociationMethod,
+    associate_by,
+    estimate_time_offset,
+)
 from slam.errors import TrajectoryError
 from slam.trajectory import Trajectory
 from tags.types import FloatArray
@@ -499,6 +506,8 @@ def evaluate(
     rpe_unit: DeltaUnit = DeltaUnit.FRAMES,
     segment_lengths_m: Sequence[float] = (),
     fused_intervals_ns: Sequence[tuple[int, int]] | None = None,
+    association_method: AssociationMethod = AssociationMethod.INTERPOLATE,
+    max_diff_s: float = DEFAULT_MAX_DIFF_S,
 ) -> Evaluation:
     """Associate, align and score an estimate against a reference.
 
@@ -517,6 +526,9 @@ def evaluate(
         segment_lengths_m: sub-trajectory lengths for `segment_errors`, m.
         fused_intervals_ns: if given, score only the poses outside these intervals of the
             reference clock (held-out scoring), ns.
+        association_method: interpolate the reference at the estimate stamps (default),
+            or pair nearest stamps within `max_diff_s` as evo does.
+        max_diff_s: the largest stamp difference of a nearest pair, s.
 
     Returns:
         The evaluation.
@@ -539,8 +551,11 @@ def evaluate(
             return math.sqrt(float(np.mean(np.sum(diff * diff, axis=1))))
 
         t_offset_s = estimate_time_offset(estimate, reference, rmse_after_alignment,
-                                          search_s=t_offset_search_s, max_gap_s=max_gap_s)
-    association = associate(estimate, reference, t_offset_s=t_offset_s, max_gap_s=max_gap_s)
+                                          search_s=t_offset_search_s, max_gap_s=max_gap_s,
+                                          method=association_method, max_diff_s=max_diff_s)
+    association = associate_by(association_method, estimate, reference,
+                               t_offset_s=t_offset_s, max_gap_s=max_gap_s,
+                               max_diff_s=max_diff_s)
     held_out: int | None = None
     if fused_intervals_ns is not None:
         keep = held_out_mask(association.estimate.stamps_ns, fused_intervals_ns)

@@ -1,8 +1,10 @@
 """`berth evaluate`: score a trajectory against ground truth (APE, RPE, evo's statistics).
 
-berth's answer to `evo_ape` / `evo_rpe`, for trajectories berth did not make too: the truth
-is interpolated at every estimate stamp (never across gaps longer than --max-gap), the
-alignment defaults to none (the tags define the map), and the time offset can be searched.
+berth's answer to `evo_ape` / `evo_rpe`, for trajectories berth did not make too: by
+default the truth is interpolated at every estimate stamp (never across gaps longer than
+--max-gap); `--association nearest --t-max-diff S` pairs nearest stamps exactly as evo does
+(its statistics then equal evo_ape's on the same files). The alignment defaults to none
+(the tags define the map), and the time offset can be searched.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ EXAMPLE = """\
 examples:
   berth evaluate out/run/estimate.tum --truth out/run/truth.tum
   berth evaluate estimate.tum --truth run.bag --truth-topic /drone/pose --align se2 --json
+  berth evaluate est.tum --truth ref.tum --association nearest --t-max-diff 0.01
+      (the pairs and APE statistics of `evo_ape tum ref.tum est.tum --t_max_diff 0.01`)
   berth evaluate odom.bag --estimate-topic /odometry/filtered --truth truth.tum \\
       --t-offset auto --rpe-delta 0.5m --segments 10%,20%,50% --plot out/eval.png
 
@@ -41,6 +45,16 @@ def _t_offset(text: str) -> float | None:
         raise argparse.ArgumentTypeError("expected `auto` or seconds, e.g. 0.05") from exc
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError("the offset must be finite")
+    return value
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError("expected seconds, e.g. 0.01") from exc
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError("expected a finite, non-negative number of seconds")
     return value
 
 
@@ -103,8 +117,17 @@ def build_parser() -> argparse.ArgumentParser:
                              "offset minimising the APE translation RMSE (default 0)")
     parser.add_argument("--t-offset-search", type=float, default=1.0, metavar="S",
                         help="half width of the --t-offset auto search, s (default 1)")
+    parser.add_argument("--association", choices=["interpolate", "nearest"],
+                        default="interpolate",
+                        help="interpolate (default): the truth interpolated at every "
+                             "estimate stamp; nearest: evo's nearest stamp within "
+                             "--t-max-diff, no interpolation")
+    parser.add_argument("--t-max-diff", type=_positive_seconds, default=0.01, metavar="S",
+                        help="largest stamp difference of a nearest pair, s (default 0.01, "
+                             "as evo; only with --association nearest)")
     parser.add_argument("--max-gap", type=float, default=0.2, metavar="S",
-                        help="longest truth gap to interpolate across, s (default 0.2)")
+                        help="longest truth gap to interpolate across, s (default 0.2; "
+                             "interpolated association only)")
     parser.add_argument("--rpe-delta", type=_rpe_delta, default=(1.0, "frames"),
                         metavar="N|Xm", help="RPE pair spacing: frames (10) or metres "
                                              "(0.5m) of path (default 1 frame)")
@@ -168,6 +191,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth evaluate`; return the exit code."""
     args = build_parser().parse_args(argv)
     from slam.alignment import Alignment
+    from slam.association import AssociationMethod
     from slam.metrics import DeltaUnit, evaluate, segment_lengths_from_fractions
     from tools.report.trajectories import load_trajectory
 
@@ -184,8 +208,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         estimate, truth, alignment=Alignment(args.align), t_offset_s=args.t_offset,
         t_offset_search_s=args.t_offset_search, max_gap_s=args.max_gap, rpe_delta=delta,
         rpe_unit=DeltaUnit.METRES if unit == "m" else DeltaUnit.FRAMES,
-        segment_lengths_m=sorted(lengths), fused_intervals_ns=fused)
+        segment_lengths_m=sorted(lengths), fused_intervals_ns=fused,
+        association_method=AssociationMethod(args.association), max_diff_s=args.t_max_diff)
     result = evaluation.as_dict()
+    result["association"] = args.association
+    if args.association == "nearest":
+        result["t_max_diff_s"] = args.t_max_diff
     result["estimate"] = str(args.estimate)
     result["truth"] = str(args.truth)
     if args.plot is not None:
