@@ -45,11 +45,15 @@ $(DEV_STAMP): pyproject.toml | $(BIN)/python
 demo: $(STAMP)
 	$(BIN)/berth demo
 
+# -rs: a skipped test prints its reason (e.g. no chromium), never passes silently.
 test: $(DEV_STAMP) check
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -rs
 
+# The tests marked slow (about 4 min on 2 busy cores); CI runs both (.ci/run).
 test-slow: $(DEV_STAMP)
-	$(BIN)/pytest -q -m slow
+	$(BIN)/pytest -q -rs -m slow
+
+test-all: test test-slow
 
 lint: $(DEV_STAMP)
 	$(BIN)/ruff check slam tags control planning tools tests
