@@ -192,6 +192,11 @@ class FactorGraphEstimator:
         return self._history
 
     @property
+    def truth_segments_start_ns(self) -> int | None:
+        """Stamp the truth-fusion segments are counted from (the first keyframe), ns."""
+        return self._t0_ns
+
+    @property
     def fused_truth_stamps_ns(self) -> list[int]:
         """Keyframe stamps at which a truth prior was fused (score the others)."""
         return list(self._fused_truth_ns)

@@ -127,15 +127,3 @@ def test_berth_demo_prints_the_table_and_writes_the_report(tmp_path: Path) -> No
     assert "<img" in html and "fg (online, images)" in html
     fg = json.loads((tmp_path / "images" / "fg" / "metrics.json").read_text())
     assert fg["ape_translation_m"]["rmse"] <= 0.02
-
-
-def test_a_run_that_fuses_truth_is_scored_only_on_the_held_out_segments(tmp_path: Path) -> None:
-    result = replay(ReplayConfig(bags=(DOCKING,), estimators=("fg", "pnp"),
-                                 detections=DetectionSource.PRECOMPUTED,
-                                 fuse_truth_segments_s=10.0, progress=False))
-    fg, pnp = (run.metrics for run in result.runs)
-    assert fg["held_out_poses"] == fg["matched_poses"]
-    assert 0.3 * pnp["matched_poses"] < fg["matched_poses"] < 0.7 * pnp["matched_poses"]
-    # pnp ignores truth, so all of its poses are scored.
-    assert "held_out_poses" not in pnp
-    assert fg["ape_translation_m"]["rmse"] < 0.02

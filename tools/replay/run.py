@@ -38,6 +38,12 @@ from tags.types import (
 )
 from tools.bags import BagSource, BagWriter, TopicKind, decode_image
 from tools.errors import ToolError
+from tools.replay.held_out import (
+    check_no_truth_fused_near,
+    excluded_intervals_ns,
+    held_out_intervals_ns,
+    refuse_smoother,
+)
 from tools.replay.inputs import camera_for_bag, input_file
 from tools.replay.pipeline import FrameResult, LocalizationPipeline
 
@@ -195,6 +201,7 @@ def replay(config: ReplayConfig) -> ReplayResult:
     """
     if not config.bags:
         raise ToolError("no bag given")
+    refuse_smoother(config.mode, config.fuse_truth_segments_s)
     bag = config.bags[0]
     kinds = {TopicKind.IMAGE, TopicKind.CAMERA_INFO, TopicKind.IMU, TopicKind.TAGS,
              TopicKind.GPS, TopicKind.TRUTH}
@@ -246,14 +253,14 @@ def replay(config: ReplayConfig) -> ReplayResult:
         return _run(config, source, pipeline, estimators, detector, writers, out_dirs, truth,
                     use_precomputed, use_imu,
                     {"world": str(world_path), "truth": truth_from, "camera": camera_from,
-                     "boat": str(boat_path)})
+                     "boat": str(boat_path)}, estimator_config.lag_s)
 
 
 def _run(
     config: ReplayConfig, source: BagSource, pipeline: LocalizationPipeline,
     estimators: Mapping[str, Any], detector: Any, writers: Mapping[str, BagWriter],
     out_dirs: Mapping[str, Path], truth: Trajectory | None, use_precomputed: bool,
-    use_imu: bool, inputs: Mapping[str, str],
+    use_imu: bool, inputs: Mapping[str, str], lag_s: float,
 ) -> ReplayResult:
     """Stream the records, then score and write each estimator (see `replay`)."""
     bag = config.bags[0]
@@ -306,19 +313,24 @@ def _run(
             counts[f"detector:{key}"] += value
     bag_duration_s = ((last_ns - first_ns) * 1e-9) if first_ns is not None and last_ns else 0.0
 
-    runs = []
+    trajectories = {}
     for name, estimator in estimators.items():
         trajectory = estimator.finish()
         if len(trajectory) == 0:
             raise ToolError(f"{bag}: estimator {name} produced no pose "
                             f"({counts['tag_observations']} tag observations in "
                             f"{counts['frames']} frames)")
-        # A run that fused truth is scored only where it did not (held-out scoring); the
-        # estimator knows which stamps it fused.
-        fused = (getattr(estimator, "fused_truth_intervals_ns", None)
-                 if config.fuse_truth_segments_s is not None else None)
+        trajectories[name] = trajectory
+    # A run that fused truth is scored, every estimator alike (fg's ROI steers the others'
+    # detections), only inside the held-out segments (tools.replay.held_out).
+    excluded = (_held_out_exclusions(config.fuse_truth_segments_s, lag_s, estimators,
+                                     trajectories)
+                if config.fuse_truth_segments_s is not None else None)
+    runs = []
+    for name, estimator in estimators.items():
+        trajectory = trajectories[name]
         metrics = _metrics(name, config, estimator, frames, counts, wall_s, bag_duration_s,
-                           trajectory, truth, fused)
+                           trajectory, truth, excluded)
         metrics.update(inputs, bag=[str(b) for b in config.bags],
                        detections="precomputed" if use_precomputed else "images",
                        use_imu=use_imu,
@@ -329,6 +341,21 @@ def _run(
             _write_outputs(out, name, trajectory, metrics, truth, estimator, writers.get(name))
         runs.append(EstimatorRun(name, trajectory, metrics, out))
     return ReplayResult(tuple(runs), dict(counts), wall_s, bag_duration_s)
+
+
+def _held_out_exclusions(segment_s: float, lag_s: float, estimators: Mapping[str, Any],
+                         trajectories: Mapping[str, Trajectory]) -> list[tuple[int, int]]:
+    """Return the stamp intervals not scored; check no estimator fused truth in the rest."""
+    starts = [s for e in estimators.values()
+              if (s := getattr(e, "truth_segments_start_ns", None)) is not None]
+    first_ns = min(int(t.stamps_ns[0]) for t in trajectories.values())
+    last_ns = max(int(t.stamps_ns[-1]) for t in trajectories.values())
+    start_ns = min(starts) if starts else first_ns
+    scored = held_out_intervals_ns(start_ns, last_ns, segment_s, lag_s)
+    for estimator in estimators.values():
+        check_no_truth_fused_near(getattr(estimator, "fused_truth_stamps_ns", ()), scored,
+                                  lag_s)
+    return excluded_intervals_ns(scored, min(first_ns, start_ns), last_ns)
 
 
 @dataclass(frozen=True)
