@@ -15,6 +15,8 @@ from typing import Protocol
 
 import numpy as np
 
+from slam.estimator import Estimator
+from slam.health import UpdateReport
 from tags.camera import CameraModel
 from tags.errors import BerthError
 from tags.layout import TagLayout
@@ -24,24 +26,13 @@ from tags.types import (
     ImageFrame,
     ImuSample,
     Pose3,
-    StateEstimate,
     TagDetections,
     TagObservation,
     TruthPose,
 )
 from tools.replay.precomputed import observations_from_detections
 
-__all__ = ["Detector", "FrameResult", "LocalizationPipeline", "PipelineEstimator"]
-
-
-class PipelineEstimator(Protocol):
-    """What the pipeline needs of an estimator (slam's estimators all provide it)."""
-
-    def add_imu(self, sample: ImuSample) -> None: ...
-    def add_tags(self, stamp_ns: int, observations: Sequence[TagObservation]) -> object: ...
-    def add_gps(self, fix: GpsFix) -> None: ...
-    def add_truth(self, truth: TruthPose) -> None: ...
-    def latest(self) -> StateEstimate | None: ...
+__all__ = ["Detector", "FrameResult", "LocalizationPipeline"]
 
 
 class Detector(Protocol):
@@ -60,14 +51,14 @@ class FrameResult:
         observations: tags observed in the frame.
         detect_ms: wall time of decoding and detection, ms (0 for precomputed detections).
         update_ms: wall time of each estimator's update, ms, by estimator name.
-        reports: what each estimator's `add_tags` returned (its UpdateReport), by name.
+        reports: each estimator's UpdateReport for the frame, by name.
     """
 
     stamp_ns: int
     observations: tuple[TagObservation, ...]
     detect_ms: float
     update_ms: Mapping[str, float]
-    reports: Mapping[str, object]
+    reports: Mapping[str, UpdateReport]
 
 
 class LocalizationPipeline:
@@ -77,8 +68,7 @@ class LocalizationPipeline:
     fg, ekf and pnp in one pass); the first one's prediction steers ROI detection.
 
     Args:
-        estimators: name -> anything with the slam Estimator interface (add_imu,
-            add_tags, add_gps, add_truth, latest); the first is the primary.
+        estimators: name -> a `slam.Estimator`; the first is the primary.
         camera: the lens model for detection and precomputed detections.
         layout: the known tags.
         T_base_cam: camera optical frame in base_link (for ROI prediction).
@@ -91,7 +81,7 @@ class LocalizationPipeline:
     """
 
     def __init__(
-        self, estimators: Mapping[str, PipelineEstimator], camera: CameraModel, layout: TagLayout,
+        self, estimators: Mapping[str, Estimator], camera: CameraModel, layout: TagLayout,
         T_base_cam: Pose3, detector: Detector | None,
         decode: Callable[[ImageFrame], Image] | None = None,
         fuse_truth: bool = False, fuse_gps: bool = False, corner_offset_px: float = 0.5,
@@ -171,7 +161,7 @@ class LocalizationPipeline:
         self.counts["frames"] += 1
         self.counts["tag_observations"] += len(observations)
         update_ms: dict[str, float] = {}
-        reports: dict[str, object] = {}
+        reports: dict[str, UpdateReport] = {}
         for name, estimator in self.estimators.items():
             start = time.perf_counter()
             reports[name] = estimator.add_tags(stamp_ns, observations)

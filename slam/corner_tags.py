@@ -1,0 +1,109 @@
+"""The corner path of the tag factors: predicted corners, the reprojection gate, and the
+projection factors on pinned corner landmarks.
+
+The landmark bookkeeping (which corner keys are still inside the smoother's window) is
+the only state, held by `CornerLandmarks`; the rest are pure functions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import L, X
+
+from slam.config import EstimatorConfig
+from slam.factors import CornerCamera, corner_noise, corner_projection_factor
+from tags.camera import CameraModel
+from tags.types import FloatArray, Pose3, TagObservation
+
+__all__ = ["CornerLandmarks", "corner_rms_px", "predict_corners_px"]
+
+# Tight enough that the surveyed corners do not move, loose enough for iSAM2's conditioning.
+_LANDMARK_SIGMA_M = 1.0e-4
+# Landmark keys per frame when they are not shared (tag ids below 4096).
+_MAX_TAG_CORNERS = 4 * 4096
+
+
+def predict_corners_px(observations: list[TagObservation], corners_map: dict[int, FloatArray],
+                       T_map_cam: Pose3, camera: CameraModel) -> dict[int, FloatArray]:
+    """Return each known tag's 4x2 predicted corners, px, from one camera pose.
+
+    One vectorized projection for every known tag of the frame.
+    """
+    ids = [o.tag_id for o in observations if o.tag_id in corners_map]
+    if not ids:
+        return {}
+    points_map = np.concatenate([corners_map[i] for i in ids])
+    R_map_cam = np.asarray(T_map_cam.rotation().matrix())
+    # p_cam = R_map_cam^T (p_map - t_map_cam)
+    points_cam = (points_map - np.asarray(T_map_cam.translation())) @ R_map_cam
+    pixels = camera.project(points_cam)
+    return {tag_id: pixels[4 * i: 4 * i + 4] for i, tag_id in enumerate(ids)}
+
+
+def corner_rms_px(predicted_px: FloatArray, measured_px: FloatArray) -> float:
+    """Return the RMS distance of measured corners from predicted ones, px (inf if none)."""
+    residual = predicted_px - measured_px
+    if not np.all(np.isfinite(residual)):
+        return math.inf
+    return float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))
+
+
+class CornerLandmarks:
+    """Adds a tag's corner projection factors on landmarks pinned at the survey.
+
+    Args:
+        config: layout, noise and `shared_landmarks`, `lag_s`.
+        camera: the corner-factor lens model.
+        T_base_cam: camera optical frame in base_link (body_P_sensor).
+    """
+
+    def __init__(self, config: EstimatorConfig, camera: CornerCamera,
+                 T_base_cam: Pose3) -> None:
+        self._config = config
+        self._camera = camera
+        self._T_base_cam = T_base_cam
+        self._noise = corner_noise(config.corner_sigma_px, config.robust_kernel,
+                                   config.robust_k)
+        self._landmark_noise = gtsam.noiseModel.Isotropic.Sigma(3, _LANDMARK_SIGMA_M)
+        self.corners_map = {spec.tag_id: spec.corners_map() for spec in config.layout}
+        self._last_seen_s: dict[int, float] = {}
+
+    def add(self, k: int, t_s: float, prev_t_s: float, observation: TagObservation,
+            graph: Any, values: Any, stamps: dict[int, float]) -> None:
+        """Add the tag's four projection factors (and landmarks no longer in the window).
+
+        Args:
+            k: keyframe index (key X(k)).
+            t_s: this keyframe's time, s.
+            prev_t_s: the previous keyframe's time (the smoother's last update), s.
+            observation: a tag with measured corners, in the layout.
+            graph, values, stamps: the frame's new factors, values and key times.
+        """
+        corners_map = self.corners_map[observation.tag_id]
+        measured_px = self._camera.measurement_px(observation.corners_px)
+        for c in range(4):
+            key = self._key(k, observation.tag_id, c)
+            if not self._alive(key, prev_t_s):
+                values.insert(key, corners_map[c])
+                graph.add(gtsam.PriorFactorPoint3(key, corners_map[c], self._landmark_noise))
+            self._last_seen_s[key] = t_s
+            stamps[key] = t_s
+            graph.add(corner_projection_factor(measured_px[c], self._noise, X(k), key,
+                                               self._camera.calibration, self._T_base_cam))
+
+    def _key(self, k: int, tag_id: int, corner: int) -> int:
+        # Shared keys tie every pose in the window to one landmark (denser Bayes tree);
+        # per-frame keys are leaves eliminated at once. Both are pinned by a tight prior.
+        if self._config.shared_landmarks:
+            return int(L(tag_id * 4 + corner))
+        return int(L(k * _MAX_TAG_CORNERS + tag_id * 4 + corner))
+
+    def _alive(self, key: int, prev_t_s: float) -> bool:
+        # The smoother drops keys whose timestamp fell behind (latest - lag) at the last
+        # update; a landmark seen since then is still in the window.
+        last = self._last_seen_s.get(key)
+        return last is not None and last >= prev_t_s - self._config.lag_s + 1e-6
