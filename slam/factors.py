@@ -17,6 +17,7 @@ import numpy as np
 from slam.config import EstimatorConfig, GpsOrigin, RobustKernel
 from slam.errors import EstimatorError
 from tags.camera import CameraModel
+from tags.errors import CameraModelError
 from tags.types import FloatArray, Pose3, TagObservation, TagPoseSolution, Vec3
 
 __all__ = [
@@ -46,28 +47,19 @@ _EARTH_RADIUS_M = 6378137.0
 
 
 def calibration_of(camera: CameraModel) -> Any:
-    """Return the gtsam calibration equivalent to a CameraModel.
+    """Return the gtsam calibration equivalent to a CameraModel (`CameraModel.to_gtsam`).
 
     Equidistant maps to `Cal3Fisheye` (same Kannala-Brandt polynomial as OpenCV);
-    plumb_bob to `Cal3DS2` (k1, k2, p1, p2; a k3 term is not representable).
+    plumb_bob to `Cal3DS2` (k1, k2, p1, p2). Any non-zero term Cal3DS2 lacks (k3, the
+    rational k4..k6) is refused, however small: `corner_camera` then undistorts instead.
 
     Raises:
         EstimatorError: for lenses gtsam's native factors cannot represent.
     """
-    K, D = camera.K, camera.D
-    fx, fy, skew, u0, v0 = K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2]
-    if camera.fisheye:
-        d = np.zeros(4)
-        d[: min(4, len(D))] = D[:4]
-        return gtsam.Cal3Fisheye(fx, fy, skew, u0, v0, *d)
-    d = np.zeros(5)
-    d[: min(5, len(D))] = D[:5]
-    if camera.info.distortion_model == "rational_polynomial" and np.any(np.abs(D[5:]) > 1e-6):
-        raise EstimatorError("corner factors need plumb_bob or equidistant lenses; "
-                             "use --tag-factor pose for rational_polynomial")
-    if abs(d[4]) > 1e-3:
-        raise EstimatorError(f"plumb_bob k3 = {d[4]:.4g} is not representable by Cal3DS2")
-    return gtsam.Cal3DS2(fx, fy, skew, u0, v0, d[0], d[1], d[2], d[3])
+    try:
+        return camera.to_gtsam()
+    except CameraModelError as err:
+        raise EstimatorError(str(err)) from err
 
 
 def imu_params(config: EstimatorConfig) -> Any:
@@ -419,17 +411,14 @@ def frame_pose_from_branches(chosen: list[tuple[TagObservation, Pose3]],
     """
     from dataclasses import replace
 
-    from tags.frames import tag_corners_in_tag_frame
-    from tags.pose import solve_multi_tag_pnp
+    from tags.pose import project_tag_corners, solve_multi_tag_pnp
 
     synthesized = []
     for obs, T_cam_tag in chosen:
         if obs.corners_measured:
             synthesized.append(replace(obs, solutions=(TagPoseSolution(T_cam_tag, 0.0),)))
             continue
-        corners_cam = np.array([T_cam_tag.transformFrom(p)
-                                for p in tag_corners_in_tag_frame(obs.size_m)])
-        pixels = config.camera.project(corners_cam)
+        pixels = project_tag_corners(config.camera, T_cam_tag, obs.size_m)
         if not np.all(np.isfinite(pixels)):
             continue
         synthesized.append(replace(obs, corners_px=pixels,

@@ -265,12 +265,16 @@ class CameraModel:
             CameraModelError: if the lens uses terms gtsam's Cal3DS2 lacks (k3 and the
                 rational k4..k6): silently dropping them would bias every factor.
         """
-        K, D = self.K, self.D
+        K = self.K
         fx, fy, skew, u0, v0 = K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2]
         if self.fisheye:
-            return gtsam.Cal3Fisheye(fx, fy, skew, u0, v0, *D[:4])
+            return gtsam.Cal3Fisheye(fx, fy, skew, u0, v0, *self.D[:4])
+        # A short plumb_bob list means the missing terms are zero.
+        D = np.zeros(max(5, self.D.size))
+        D[: self.D.size] = self.D
         extra = D[4:]
-        if np.any(np.abs(extra) > 0.0):
+        # Exactly zero or refused: a dropped k3 of 1e-4 still moves image-edge corners.
+        if np.any(extra != 0.0):
             raise CameraModelError(
                 f"{self.info.distortion_model} with k3..k6 = {extra.tolist()} has no gtsam "
                 "Cal3DS2 equivalent (Cal3DS2 models k1, k2, p1, p2 only)"
