@@ -26,7 +26,7 @@ from slam.factors import corner_camera, corner_noise, corner_projection_factor
 from tags.camera import CameraModel
 from tags.frames import tag_corners_in_tag_frame
 from tags.layout import TagLayout, TagSpec
-from tags.pose import solve_multi_tag_pnp
+from tags.pose import project_tag_corners, solve_multi_tag_pnp
 from tags.types import FloatArray, Pose3, TagObservation
 
 __all__ = ["MappingConfig", "SurveyResult", "fit_pose_to_corners", "survey_tags"]
@@ -142,10 +142,9 @@ def _best_candidate(tag_id: int, seen: list[tuple[float, Pose3, TagObservation]]
     checks = seen[:: max(1, len(seen) // 30)]
     best, best_cost = None, math.inf
     for T_map_tag in candidates:
-        corners = TagSpec(tag_id, size_m, T_map_tag).corners_map()
         cost = 0.0
         for _, T_map_cam, o in checks:
-            px = camera.project(np.array([T_map_cam.transformTo(p) for p in corners]))
+            px = project_tag_corners(camera, T_map_cam.between(T_map_tag), size_m)
             d = px - o.corners_px
             cost += float(np.sum(np.minimum(np.sum(d**2, axis=1), 100.0))) \
                 if np.all(np.isfinite(d)) else 400.0

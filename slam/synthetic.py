@@ -169,16 +169,14 @@ def observe_frame(stamp_ns: int, T_map_base: Pose3, layout: TagLayout, camera: C
 def _flip(obs: TagObservation, style: FlipStyle, camera: CameraModel) -> TagObservation:
     from dataclasses import replace
 
-    from tags.frames import tag_corners_in_tag_frame
+    from tags.pose import project_tag_corners
 
     if len(obs.solutions) < 2:
         return obs
     wrong = obs.solutions[1]
     if style is FlipStyle.SWAP:
         return replace(obs, solutions=(wrong, obs.solutions[0]))
-    corners_tag = tag_corners_in_tag_frame(obs.size_m)
-    pts = np.array([wrong.T_cam_tag.transformFrom(p) for p in corners_tag])
-    return replace(obs, corners_px=camera.project(pts),
+    return replace(obs, corners_px=project_tag_corners(camera, wrong.T_cam_tag, obs.size_m),
                    solutions=(TagPoseSolution(wrong.T_cam_tag, 0.0),), corners_measured=False)
 
 
@@ -186,12 +184,10 @@ def _alvar(obs: TagObservation, camera: CameraModel) -> TagObservation:
     # Pose-only: keep the best branch, corners re-synthesized from it.
     from dataclasses import replace
 
-    from tags.frames import tag_corners_in_tag_frame
+    from tags.pose import project_tag_corners
 
     best = obs.solutions[0]
-    pts = np.array([best.T_cam_tag.transformFrom(p)
-                    for p in tag_corners_in_tag_frame(obs.size_m)])
-    return replace(obs, corners_px=camera.project(pts),
+    return replace(obs, corners_px=project_tag_corners(camera, best.T_cam_tag, obs.size_m),
                    solutions=(TagPoseSolution(best.T_cam_tag, 0.0),), corners_measured=False)
 
 

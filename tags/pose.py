@@ -18,8 +18,8 @@ from tags.frames import tag_corners_in_tag_frame
 from tags.layout import TagLayout
 from tags.types import Corners, FloatArray, Pose3, TagObservation, TagPoseSolution
 
-__all__ = ["observe_tag", "pose_from_rvec_tvec", "reprojection_rms_px", "solve_multi_tag_pnp",
-           "solve_tag_ippe"]
+__all__ = ["observe_tag", "pose_from_rvec_tvec", "project_points", "project_tag_corners",
+           "reprojection_rms_px", "solve_multi_tag_pnp", "solve_tag_ippe"]
 
 _EYE3 = np.eye(3)
 
@@ -30,12 +30,40 @@ def pose_from_rvec_tvec(rvec: FloatArray, tvec: FloatArray) -> Pose3:
     return gtsam.Pose3(gtsam.Rot3(R), np.asarray(tvec, dtype=float).reshape(3))
 
 
+def project_points(camera: CameraModel, T_cam_obj: Pose3, points_obj: FloatArray) -> FloatArray:
+    """Return the Nx2 pixels of Nx3 points given in an object frame (NaN where not imaged).
+
+    Args:
+        camera: the lens.
+        T_cam_obj: the object frame in the camera optical frame.
+        points_obj: points, m, object frame.
+
+    Returns:
+        Pixels, OpenCV convention (see `CameraModel.project` for the NaN rows).
+    """
+    R_cam_obj = np.asarray(T_cam_obj.rotation().matrix())
+    # p_cam = R_cam_obj p_obj + t_cam_obj, for every row at once.
+    points_cam = np.asarray(points_obj, dtype=float).reshape(-1, 3) @ R_cam_obj.T + np.asarray(
+        T_cam_obj.translation())
+    return camera.project(points_cam)
+
+
+def project_tag_corners(camera: CameraModel, T_cam_tag: Pose3, size_m: float) -> Corners:
+    """Return the 4x2 pixels of a tag's corners, official order (NaN where not imaged).
+
+    Args:
+        camera: the lens.
+        T_cam_tag: the tag in the camera optical frame.
+        size_m: black-square side, m.
+    """
+    return project_points(camera, T_cam_tag, tag_corners_in_tag_frame(size_m))
+
+
 def reprojection_rms_px(
     camera: CameraModel, T_cam_obj: Pose3, points_obj: FloatArray, pixels: FloatArray
 ) -> float:
     """Return the RMS pixel distance between projected object points and observed pixels."""
-    pts_cam = np.array([T_cam_obj.transformFrom(p) for p in np.asarray(points_obj)])
-    proj = camera.project(pts_cam)
+    proj = project_points(camera, T_cam_obj, points_obj)
     diff = proj - np.asarray(pixels, dtype=float).reshape(-1, 2)
     if not np.all(np.isfinite(diff)):
         return float("inf")

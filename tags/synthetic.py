@@ -19,7 +19,7 @@ import numpy.typing as npt
 
 from tags.camera import CameraModel
 from tags.family import family_size_cells, official_tag_image
-from tags.frames import tag_corners_in_tag_frame
+from tags.pose import project_tag_corners
 from tags.types import Corners, FloatArray, Image, Pose3
 
 __all__ = ["SyntheticTag", "random_board_pose", "random_tag_scene", "render_checkerboard",
@@ -97,7 +97,7 @@ def render_tags(
         # Tag x right, y up; image columns right, rows down, origin at the top-left.
         _render_plane(image, camera, tag.T_cam_tag, tag_image, cell_m,
                       (-half_total, half_total), False, supersample)
-        corners = camera.project(_corners_cam(tag))
+        corners = project_tag_corners(camera, tag.T_cam_tag, tag.size_m)
         if np.all(np.isfinite(corners)) and np.all(corners >= 0) and np.all(
                 corners[:, 0] <= w - 1) and np.all(corners[:, 1] <= h - 1):
             truth[tag.tag_id] = corners
@@ -116,12 +116,6 @@ def _to_linear(grey: npt.NDArray[np.float64], gamma: float) -> npt.NDArray[np.fl
 
 def _to_encoded(linear: npt.NDArray[np.float64], gamma: float) -> npt.NDArray[np.float64]:
     return np.asarray(255.0 * np.power(np.clip(linear, 0.0, 255.0) / 255.0, 1.0 / gamma))
-
-
-def _corners_cam(tag: SyntheticTag) -> FloatArray:
-    R = np.asarray(tag.T_cam_tag.rotation().matrix())
-    t = np.asarray(tag.T_cam_tag.translation())
-    return np.asarray(tag_corners_in_tag_frame(tag.size_m) @ R.T + t)
 
 
 def random_tag_scene(
