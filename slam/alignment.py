@@ -13,10 +13,10 @@ from enum import Enum
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from slam.errors import TrajectoryError
 from slam.trajectory import Trajectory
-from tags.frames import quat_xyzw_from_rot
 from tags.types import FloatArray, Mat3, Vec3
 
 __all__ = ["Alignment", "SimilarityTransform", "align", "umeyama_alignment", "yaw_alignment"]
@@ -77,8 +77,9 @@ class SimilarityTransform:
         if np.array_equal(self.rotation, np.eye(3)):
             quats = trajectory.orientations_quat_xyzw
         else:
-            q_align = quat_xyzw_from_rot(self.rotation)
-            quats = _quat_multiply_xyzw(q_align, trajectory.orientations_quat_xyzw)
+            rotated = Rotation.from_matrix(self.rotation) * Rotation.from_quat(
+                trajectory.orientations_quat_xyzw)
+            quats = rotated.as_quat()
         return Trajectory(trajectory.stamps_ns, positions, quats)
 
     def as_dict(self) -> dict[str, Any]:
@@ -187,17 +188,3 @@ def align(estimate: Trajectory, reference: Trajectory,
                                       with_scale=alignment is Alignment.SIM3)
     return transform.apply(estimate), transform
 
-
-def _quat_multiply_xyzw(a_xyzw: FloatArray, b_xyzw: FloatArray) -> FloatArray:
-    """Hamilton product a * b for a (4,) and (N, 4) quaternions in xyzw order."""
-    ax, ay, az, aw = np.asarray(a_xyzw, dtype=np.float64)
-    b = np.asarray(b_xyzw, dtype=np.float64)
-    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
-    # (a_w b_v + b_w a_v + a_v x b_v, a_w b_w - a_v . b_v)
-    out = np.stack([
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    ], axis=1)
-    return out / np.linalg.norm(out, axis=1, keepdims=True)

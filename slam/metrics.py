@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from scipy.spatial.transform import Rotation
 
 from slam.alignment import Alignment, SimilarityTransform, align
 from slam.association import DEFAULT_MAX_GAP_S, Association, associate, estimate_time_offset
@@ -177,20 +178,10 @@ class SegmentErrors:
 
 def rotation_matrices(quats_xyzw: FloatArray) -> FloatArray:
     """Return the (N, 3, 3) rotation matrices of (N, 4) quaternions (qx, qy, qz, qw)."""
-    q = np.asarray(quats_xyzw, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    out = np.empty((len(q), 3, 3))
-    out[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    out[:, 0, 1] = 2 * (x * y - z * w)
-    out[:, 0, 2] = 2 * (x * z + y * w)
-    out[:, 1, 0] = 2 * (x * y + z * w)
-    out[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    out[:, 1, 2] = 2 * (y * z - x * w)
-    out[:, 2, 0] = 2 * (x * z - y * w)
-    out[:, 2, 1] = 2 * (y * z + x * w)
-    out[:, 2, 2] = 1 - 2 * (x * x + y * y)
-    return out
+    # scipy normalises each quaternion first, as evo's conversion does.
+    matrices: FloatArray = Rotation.from_quat(np.asarray(quats_xyzw, dtype=np.float64)
+                                              .reshape(-1, 4)).as_matrix()
+    return matrices
 
 
 def rotation_angle_rad(R: FloatArray) -> FloatArray:
