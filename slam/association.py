@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import minimize_scalar
+from scipy.spatial.transform import Rotation
 
 from slam.errors import TrajectoryError
 from slam.trajectory import Trajectory
@@ -76,24 +77,17 @@ def slerp_xyzw(q0_xyzw: FloatArray, q1_xyzw: FloatArray, fraction: FloatArray) -
     Returns:
         (N, 4) unit quaternions; rows with fraction 0 or 1 are the inputs, bit for bit.
     """
-    q0 = np.asarray(q0_xyzw, dtype=np.float64)
-    q1 = np.array(q1_xyzw, dtype=np.float64)
-    f = np.asarray(fraction, dtype=np.float64)[:, None]
-    dot = np.sum(q0 * q1, axis=1, keepdims=True)
-    # q and -q are the same rotation: flip q1 onto q0's hemisphere for the short arc.
-    q1 = np.where(dot < 0.0, -q1, q1)
-    dot = np.abs(dot)
-    # theta = acos(q0 . q1); slerp = (sin((1-f) theta) q0 + sin(f theta) q1) / sin(theta)
-    theta = np.arccos(np.clip(dot, -1.0, 1.0))
-    sin_theta = np.sin(theta)
-    small = sin_theta < 1e-9
-    safe_sin = np.where(small, 1.0, sin_theta)
-    w0 = np.where(small, 1.0 - f, np.sin((1.0 - f) * theta) / safe_sin)
-    w1 = np.where(small, f, np.sin(f * theta) / safe_sin)
-    out = w0 * q0 + w1 * q1
-    out /= np.linalg.norm(out, axis=1, keepdims=True)
-    out = np.where(f == 0.0, q0, out)
-    return np.where(f == 1.0, np.asarray(q1_xyzw, dtype=np.float64), out)
+    q0 = np.asarray(q0_xyzw, dtype=np.float64).reshape(-1, 4)
+    q1 = np.asarray(q1_xyzw, dtype=np.float64).reshape(-1, 4)
+    f = np.asarray(fraction, dtype=np.float64).reshape(-1)
+    r0 = Rotation.from_quat(q0)
+    # slerp(f) = R0 Exp(f Log(R0^-1 R1)); the rotation vector's angle is <= pi: short arc.
+    step = (r0.inv() * Rotation.from_quat(q1)).as_rotvec()
+    out = (r0 * Rotation.from_rotvec(step * f[:, None])).as_quat()
+    # Keep q0's sign convention (q and -q are the same rotation).
+    out = np.where(np.sum(out * q0, axis=1, keepdims=True) < 0.0, -out, out)
+    out = np.where(f[:, None] == 0.0, q0, out)
+    return np.where(f[:, None] == 1.0, q1, out)
 
 
 def interpolate_trajectory(
