@@ -24,8 +24,8 @@ def test_map_verb_surveys_tags_from_a_bag_and_writes_the_world(
             t = i / 4.0
             stamp = int(t * 1e9)
             obs = observe_frame(stamp, boat_pose_at(t), layout, camera, rig, rng, 0.4)
-            # apriltag_msgs order (BL, BR, TR, TL) and AprilRobotics' +0.5 px centres.
-            corners = tuple(TagCornerDetection(o.tag_id, o.corners_px[::-1] + 0.5) for o in obs)
+            # berth's convention; the writer stores apriltag_ros's (BL, BR, TR, TL, +0.5 px).
+            corners = tuple(TagCornerDetection(o.tag_id, o.corners_px) for o in obs)
             writer.write_apriltag_detections("/tags", TagDetections(stamp, corners,
                                                                     frame_id="cam"))
     out = tmp_path / "surveyed.yaml"

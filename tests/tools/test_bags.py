@@ -118,8 +118,8 @@ def test_tagslam_detections_read_297_frames_of_four_corners_with_ids(realdata: P
     assert {tag.tag_id for tag in detections} <= {0, 1, 2, 3, 4}
     assert len({tag.tag_id for tag in detections}) == 5
     first = frames[0].corners[0]  # type: ignore[union-attr]
-    # Raw values as the detector published them (no +0.5 px shift applied).
-    np.testing.assert_allclose(first.corners_px[0], [526.064208984375, 392.17669677734375])
+    # The message's first corner (BL) is berth's last, 0.5 px back in OpenCV's convention.
+    np.testing.assert_allclose(first.corners_px[3], [525.564208984375, 391.67669677734375])
     assert first.family == "mit"
 
 

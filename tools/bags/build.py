@@ -24,7 +24,7 @@ from tags.types import (
     TagDetections,
     TagPoseDetection,
 )
-from tools.bags.convert import covariance_ros_from_gtsam
+from tools.bags.convert import apriltag_msg_corners_from_official, covariance_ros_from_gtsam
 from tools.bags.msgdefs import ALVAR_MARKERS, APRILTAG_ARRAY
 
 __all__ = ["MessageBuilder", "Transform"]
@@ -263,11 +263,17 @@ class MessageBuilder:
         )
 
     def apriltag_array(self, topic: str, detections: TagDetections) -> Msg:
-        """Return an apriltag_msgs/ApriltagArrayStamped; corners as given, centre their mean."""
+        """Return an apriltag_msgs/ApriltagArrayStamped in apriltag_ros's convention.
+
+        Corners go from berth's (official order, OpenCV pixels) to the message's (BL, BR,
+        TR, TL, +0.5 px) through `convert.apriltag_msg_corners_from_official`, so the
+        reader's `detections_from_apriltag` gives back what was written; the centre is
+        their mean.
+        """
         point = "geometry_msgs/msg/Point"
         tags = []
         for tag in detections.corners:
-            corners = np.asarray(tag.corners_px, dtype=float).reshape(4, 2)
+            corners = apriltag_msg_corners_from_official(tag.corners_px)
             centre = corners.mean(axis=0)
             tags.append(
                 self.msg(

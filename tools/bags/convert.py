@@ -29,8 +29,11 @@ from tools.bags.images import decode_raw_image
 from tools.bags.records import StampedPath, TransformRecord
 
 __all__ = [
+    "APRILTAG_MSG_CORNER_OFFSET_PX",
+    "APRILTAG_MSG_TO_OFFICIAL",
     "UnusableMessageError",
     "alvar_stamp_and_frame",
+    "apriltag_msg_corners_from_official",
     "camera_info_from_msg",
     "covariance_gtsam_from_ros",
     "covariance_ros_from_gtsam",
@@ -40,6 +43,7 @@ __all__ = [
     "gps_from_navsatfix",
     "image_from_msg",
     "imu_from_msg",
+    "official_corners_from_apriltag_msg",
     "path_from_msg",
     "pose3_from_msg",
     "stamp_ns_of",
@@ -49,6 +53,19 @@ __all__ = [
 
 Msg = Any
 """A message instance from a rosbags typestore (generated dataclasses, no stubs)."""
+
+APRILTAG_MSG_TO_OFFICIAL = (3, 2, 1, 0)
+"""Index into apriltag_msgs corners for berth's official TL, TR, BR, BL.
+
+apriltag_ros (the MIT detector TagSLAM uses) publishes corners counter-clockwise in the
+image from the tag's bottom-left: BL, BR, TR, TL (checked on tagslam_test).
+"""
+
+_OFFICIAL_TO_APRILTAG_MSG = tuple(int(i) for i in np.argsort(APRILTAG_MSG_TO_OFFICIAL))
+
+APRILTAG_MSG_CORNER_OFFSET_PX = 0.5
+"""apriltag_msgs pixel minus OpenCV pixel: AprilRobotics-based detectors (the apriltag
+library, OpenCV's CORNER_REFINE_APRILTAG) put the top-left pixel's centre at (0.5, 0.5)."""
 
 # NavSatStatus.STATUS_NO_FIX: the receiver has no position, whatever the fields say.
 _STATUS_NO_FIX = -1
@@ -339,31 +356,68 @@ def transforms_from_tf(msg: Msg, is_static: bool) -> list[TransformRecord]:
     return records
 
 
-def detections_from_apriltag(msg: Msg, stamp_ns: int) -> TagDetections:
-    """Convert apriltag_msgs/ApriltagArrayStamped to corner detections, values as given.
+def official_corners_from_apriltag_msg(
+    corners_msg_px: FloatArray, corner_offset_px: float = APRILTAG_MSG_CORNER_OFFSET_PX
+) -> FloatArray:
+    """Return apriltag_msgs corners in berth's convention (official order, OpenCV pixels).
 
-    The corners are what the detector published. AprilRobotics-based detectors (the
-    apriltag library, OpenCV's CORNER_REFINE_APRILTAG) put pixel centres at +0.5 px
-    relative to OpenCV's convention, and their corner order is their own; converting to
-    berth's convention is the tags package's job, so nothing is shifted or reordered here.
-    A tag with a non-finite corner is dropped.
+    The one place (with its inverse below) that owns apriltag_msgs' corner order and
+    pixel offset; DESIGN.md, "Pixels".
+
+    Args:
+        corners_msg_px: (4, 2) corners as the message carries them (BL, BR, TR, TL).
+        corner_offset_px: the detector's pixel-centre offset, subtracted (0.5 for
+            AprilRobotics-based detectors, 0 for detectors in OpenCV's convention).
+
+    Returns:
+        (4, 2) corners TL, TR, BR, BL, OpenCV pixels.
+    """
+    corners = np.asarray(corners_msg_px, dtype=float).reshape(4, 2)
+    return np.asarray(corners[list(APRILTAG_MSG_TO_OFFICIAL)] - corner_offset_px)
+
+
+def apriltag_msg_corners_from_official(
+    corners_px: FloatArray, corner_offset_px: float = APRILTAG_MSG_CORNER_OFFSET_PX
+) -> FloatArray:
+    """Return berth corners as apriltag_msgs carries them: the inverse of the reader's map.
+
+    Args:
+        corners_px: (4, 2) corners TL, TR, BR, BL, OpenCV pixels.
+        corner_offset_px: the pixel-centre offset to add (berth writes 0.5, so that its
+            output reads like apriltag_ros's and back the way it was written).
+
+    Returns:
+        (4, 2) corners BL, BR, TR, TL in the detector's pixel convention.
+    """
+    corners = np.asarray(corners_px, dtype=float).reshape(4, 2)
+    return np.asarray(corners[list(_OFFICIAL_TO_APRILTAG_MSG)] + corner_offset_px)
+
+
+def detections_from_apriltag(
+    msg: Msg, stamp_ns: int, corner_offset_px: float = APRILTAG_MSG_CORNER_OFFSET_PX
+) -> TagDetections:
+    """Convert apriltag_msgs/ApriltagArrayStamped to corner detections in berth's convention.
+
+    Corners are reordered to the official order and shifted by `corner_offset_px` (see
+    `official_corners_from_apriltag_msg`). A tag with a non-finite corner is dropped.
 
     Args:
         msg: the ApriltagArrayStamped message.
         stamp_ns: the stamp chosen for it, ns.
+        corner_offset_px: the publishing detector's pixel-centre offset, px.
 
     Returns:
-        One TagCornerDetection per tag: corners (4, 2) px in the detector's order.
+        One TagCornerDetection per tag: corners (4, 2) px, official order, OpenCV pixels.
     """
     corners = []
     for tag in msg.apriltags:
-        corners_px = np.array([[p.x, p.y] for p in tag.corners], dtype=float)
-        if corners_px.shape != (4, 2) or not np.all(np.isfinite(corners_px)):
+        corners_msg_px = np.array([[p.x, p.y] for p in tag.corners], dtype=float)
+        if corners_msg_px.shape != (4, 2) or not np.all(np.isfinite(corners_msg_px)):
             continue
         corners.append(
             TagCornerDetection(
                 tag_id=int(tag.id),
-                corners_px=corners_px,
+                corners_px=official_corners_from_apriltag_msg(corners_msg_px, corner_offset_px),
                 family=str(tag.family),
                 hamming=int(tag.hamming),
             )

@@ -268,8 +268,9 @@ class BagSource:
 
     Topics are found by message type (see tools.bags.topics for the rules); the bags
     are opened once here to check them, and again for each pass over the records.
-    Values are passed on as recorded: apriltag corners keep the detector's pixel
-    convention (see `convert.detections_from_apriltag`), IMU orientation is dropped.
+    Values are passed on as recorded, except apriltag corners, which come out in berth's
+    convention (official order, OpenCV pixels: see `convert.detections_from_apriltag`);
+    IMU orientation is dropped.
     """
 
     def __init__(
@@ -281,6 +282,8 @@ class BagSource:
         required: Collection[TopicKind] = (),
         stamp_source: StampSource = StampSource.AUTO,
         max_clock_skew_s: float = 2.0,
+        stamp_skew_warn_s: float | None = None,
+        apriltag_corner_offset_px: float = convert.APRILTAG_MSG_CORNER_OFFSET_PX,
     ) -> None:
         """Open the bags, check them and choose the topics.
 
@@ -294,6 +297,12 @@ class BagSource:
             stamp_source: which clock orders the records (see the module docstring).
             max_clock_skew_s: largest accepted |header - bag time|, s; also the length
                 of the reorder buffer.
+            stamp_skew_warn_s: count (`stamp_skew:<topic>`, warned once) each message
+                whose non-zero header stamp is further than this from its bag time, s;
+                None counts nothing.
+            apriltag_corner_offset_px: pixel-centre offset of the detector that published
+                apriltag_msgs corners (0.5 for AprilRobotics-based ones and berth's own
+                output, 0 for detectors in OpenCV's convention).
 
         Raises:
             BagError: a bag is missing or unreadable, an override names a missing topic,
@@ -304,6 +313,9 @@ class BagSource:
             raise BagError("no bag paths given")
         self.stamp_source = stamp_source
         self.max_clock_skew_ns = int(max_clock_skew_s * 1e9)
+        self.apriltag_corner_offset_px = apriltag_corner_offset_px
+        self.stamp_skew_warn_ns = (None if stamp_skew_warn_s is None
+                                   else int(stamp_skew_warn_s * 1e9))
         self.inventory = inventory(self.paths)
         where = ", ".join(str(p) for p in self.paths)
         self.topics: dict[TopicKind, tuple[str, ...]] = resolve_topics(
@@ -356,6 +368,15 @@ class BagSource:
         self._stats[key] += 1
 
     def _choose_stamp(self, header_ns: int, bag_ns: int, topic: str, quiet: bool = False) -> int:
+        if (self.stamp_skew_warn_ns is not None and header_ns > 0 and not quiet
+                and abs(header_ns - bag_ns) > self.stamp_skew_warn_ns):
+            key = f"stamp_skew:{topic}"
+            if self._stats[key] == 0:
+                _LOG.warning("%s: header stamp %.3f s and bag time %.3f s differ by %.1f s; "
+                             "ordering by %s time (counted in stats[%r])", topic,
+                             header_ns * 1e-9, bag_ns * 1e-9, (header_ns - bag_ns) * 1e-9,
+                             self.stamp_source.value, key)
+            self._stats[key] += 1
         # Static transforms are often stamped 0 on purpose: that fallback is not news.
         if self.stamp_source is StampSource.BAG or header_ns <= 0:
             if self.stamp_source is not StampSource.BAG and not quiet:
@@ -400,7 +421,8 @@ class BagSource:
         elif kind is TopicKind.TAGS and msgtype.endswith("/AlvarMarkers"):
             record = convert.detections_from_alvar(msg, stamp_ns, frame_id)
         elif kind is TopicKind.TAGS:
-            record = convert.detections_from_apriltag(msg, stamp_ns)
+            record = convert.detections_from_apriltag(msg, stamp_ns,
+                                                      self.apriltag_corner_offset_px)
         elif kind is TopicKind.ESTIMATE:
             record = convert.estimate_from_msg(msg, msgtype, stamp_ns)
         else:

@@ -445,8 +445,10 @@ class BagWriter:
     ) -> None:
         """Write an apriltag_msgs/ApriltagArrayStamped of corner detections.
 
-        Corners are written as given (no +0.5 px shift, no reordering); the centre is
-        their mean, `border` 1 and `bits` from the family name (tag36h11 -> 6).
+        Corners are given in berth's convention (official order, OpenCV pixels) and
+        written in apriltag_ros's (BL, BR, TR, TL, +0.5 px), so that `BagSource` reads
+        back what was written; the centre is their mean, `border` 1 and `bits` from the
+        family name (tag36h11 -> 6).
 
         Args:
             topic: e.g. `/detector/tags`.

@@ -54,7 +54,6 @@ def load_recording(folder: str | Path, corner_offset_px: float = 0.5) -> Tagslam
     """Load a tagslam_test example folder (test_16, ...)."""
     from tags.pose import observe_tag
     from tools.bags import BagSource, TopicKind
-    from tools.replay.precomputed import APRILTAG_MSG_TO_OFFICIAL
 
     folder = Path(folder)
     config = load_yaml(folder / "tagslam.yaml")
@@ -72,12 +71,12 @@ def load_recording(folder: str | Path, corner_offset_px: float = 0.5) -> Tagslam
     camera = CameraModel(load_camera_info(folder / "cameras.yaml"))
     T_rig_cam = pose_from_tagslam(load_yaml(folder / "camera_poses.yaml")["cam0"]["pose"])
     frames: list[tuple[int, list[TagObservation]]] = []
-    for item in BagSource(folder / "tag_detections.bag", kinds=(TopicKind.TAGS,)).records():
+    for item in BagSource(folder / "tag_detections.bag", kinds=(TopicKind.TAGS,),
+                          apriltag_corner_offset_px=corner_offset_px).records():
         observations = []
         for det in item.record.corners:  # type: ignore[union-attr]
-            corners = det.corners_px[list(APRILTAG_MSG_TO_OFFICIAL)] - corner_offset_px
             size = specs[det.tag_id].size_m if det.tag_id in specs else default_size
-            obs = observe_tag(item.stamp_ns, det.tag_id, corners, size, camera)
+            obs = observe_tag(item.stamp_ns, det.tag_id, det.corners_px, size, camera)
             if obs is not None:
                 observations.append(obs)
         frames.append((item.stamp_ns, observations))

@@ -51,14 +51,14 @@ def _frames_from_bag(args: argparse.Namespace, camera: Any, sizes: dict[int, flo
     from tags.pose import observe_tag
     from tags.types import ImageFrame, TagDetections
     from tools.bags import BagSource, TopicKind, decode_image
-    from tools.replay.precomputed import APRILTAG_MSG_TO_OFFICIAL
 
     topics: dict[TopicKind | str, str] = {}
     if args.image_topic:
         topics[TopicKind.IMAGE] = args.image_topic
     if args.tags_topic:
         topics[TopicKind.TAGS] = args.tags_topic
-    source = BagSource(args.bags, topics=topics, kinds=(TopicKind.TAGS, TopicKind.IMAGE))
+    source = BagSource(args.bags, topics=topics, kinds=(TopicKind.TAGS, TopicKind.IMAGE),
+                       apriltag_corner_offset_px=args.corner_offset)
     use_tags = source.topic(TopicKind.TAGS) is not None
     detector = None
     if not use_tags:
@@ -72,8 +72,7 @@ def _frames_from_bag(args: argparse.Namespace, camera: Any, sizes: dict[int, flo
         record = item.record
         if isinstance(record, TagDetections):
             for det in record.corners:
-                corners = det.corners_px[list(APRILTAG_MSG_TO_OFFICIAL)] - args.corner_offset
-                obs = observe_tag(item.stamp_ns, det.tag_id, corners,
+                obs = observe_tag(item.stamp_ns, det.tag_id, det.corners_px,
                                   sizes.get(det.tag_id, default_size_m), camera)
                 if obs is not None:
                     observations.append(obs)

@@ -15,6 +15,7 @@ examples:
   berth replay run.bag --estimator ekf --mode online --truth truth.tum --json
   berth replay run.bag --estimator fg,ekf,pnp --out out/compare   # one folder each
   berth replay tag_detections.bag --camera cameras.yaml --world world.yaml --no-imu
+  berth replay out/replay/estimate.mcap --detections precomputed --camera camera.yaml
 
 Files default to world.yaml / camera.yaml / boat.yaml beside the bag, then datasets/pool
 (the camera to the bag's CameraInfo first). The truth defaults to truth.tum beside the
@@ -34,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of `berth replay`."""
     from slam import ESTIMATORS, Mode, RobustKernel, TagFactorKind
     from slam.alignment import Alignment
-    from tools.replay.run import DetectionSource
+    from tools.replay.run import DetectionSource, RoiSteering
 
     parser = argparse.ArgumentParser(
         prog="berth replay", description=__doc__, epilog=EXAMPLE,
@@ -67,7 +68,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--fuse-truth-segments", type=float, metavar="S",
                         help="fuse truth in alternating S-second segments, score the others")
     parser.add_argument("--corner-offset", type=float, default=0.5, metavar="PX",
-                        help="pixel offset of precomputed apriltag corners (default 0.5)")
+                        help="pixel-centre offset of precomputed apriltag_msgs corners: 0.5 "
+                        "(default) for apriltag_ros / AprilRobotics detectors and berth's "
+                        "own estimate.mcap, 0 for detectors in OpenCV's convention")
+    parser.add_argument("--stamps", choices=["header", "bag"], default="header",
+                        help="order records by header stamps (default) or by the time the "
+                        "bag recorded them; header and bag time more than 1 s apart are "
+                        "warned about and counted in metrics.json (stamp_skew_over_1s)")
+    parser.add_argument("--roi", choices=[r.value for r in RoiSteering], default="own",
+                        help="with several estimators: own (default) steers each one's ROI "
+                        "detection by its own prediction (one detection per estimator); "
+                        "none detects once per frame, unsteered, for all")
     parser.add_argument("--max-duration", type=float, metavar="S",
                         help="stop after S seconds of bag")
     parser.add_argument("--no-mcap", action="store_true", help="skip estimate.mcap")
@@ -93,8 +104,9 @@ def main(argv: Sequence[str]) -> int:
     args = build_parser().parse_args(argv)
     from slam import ESTIMATORS, Mode, RobustKernel, TagFactorKind
     from slam.alignment import Alignment
+    from tools.bags import StampSource
     from tools.errors import ToolError
-    from tools.replay.run import DetectionSource, ReplayConfig, replay
+    from tools.replay.run import DetectionSource, ReplayConfig, RoiSteering, replay
 
     names = tuple(n.strip() for n in args.estimator.split(",") if n.strip())
     unknown = [n for n in names if n not in ESTIMATORS]
@@ -108,7 +120,8 @@ def main(argv: Sequence[str]) -> int:
         use_imu=not args.no_imu, detections=DetectionSource(args.detections),
         truth_tum=args.truth, truth_topic=args.truth_topic, topics=dict(args.topic),
         alignment=Alignment(args.align), fuse_truth_segments_s=args.fuse_truth_segments,
-        corner_offset_px=args.corner_offset, max_duration_s=args.max_duration,
+        corner_offset_px=args.corner_offset, stamps=StampSource(args.stamps),
+        roi=RoiSteering(args.roi), max_duration_s=args.max_duration,
         write_mcap=not args.no_mcap, progress=not args.json)
     result = replay(config)
     if args.json:

@@ -57,44 +57,58 @@ class FrameResult:
 
     Attributes:
         stamp_ns: frame time, ns.
-        observations: tags observed in the frame.
-        detect_ms: wall time of decoding and detection, ms (0 for precomputed detections).
-        update_ms: wall time of each estimator's update, ms, by estimator name.
+        observations_by_estimator: the tags each estimator was given, by estimator name
+            (they differ when each estimator's own prediction steers ROI detection).
+        detect_ms: wall time of decoding and every detection pass of the frame, ms (0 for
+            precomputed detections).
+        update_ms: each estimator's own update time (its UpdateReport's), ms, by name.
         reports: what each estimator's `add_tags` returned (its UpdateReport), by name.
     """
 
     stamp_ns: int
-    observations: tuple[TagObservation, ...]
+    observations_by_estimator: Mapping[str, tuple[TagObservation, ...]]
     detect_ms: float
     update_ms: Mapping[str, float]
     reports: Mapping[str, object]
 
+    @property
+    def observations(self) -> tuple[TagObservation, ...]:
+        """Return the primary (first) estimator's observations."""
+        return next(iter(self.observations_by_estimator.values()), ())
+
 
 class LocalizationPipeline:
-    """Feed sensor records to estimators, detecting tags in images once on the way.
+    """Feed sensor records to estimators, detecting tags in images on the way.
 
-    Several estimators can run side by side on the same detections (the demo compares
-    fg, ekf and pnp in one pass); the first one's prediction steers ROI detection.
+    Several estimators can run side by side (the demo compares fg, ekf and pnp in one
+    pass). For a fair comparison no estimator sees detections steered by another's
+    prediction: given one detector per estimator, each is steered by that estimator's
+    own prediction (the cost is one detection per estimator and frame); given a single
+    detector with several estimators, it runs once per frame unsteered and all get the
+    same observations. One estimator with one detector is steered by its prediction.
 
     Args:
         estimators: name -> anything with the slam Estimator interface (add_imu,
             add_tags, add_gps, add_truth, latest); the first is the primary.
-        camera: the lens model for detection and precomputed detections.
+        camera: the lens model for precomputed detections.
         layout: the known tags.
         T_base_cam: camera optical frame in base_link (for ROI prediction).
-        detector: object with `detect(image, stamp_ns, T_map_cam_predicted)`; None when
-            only precomputed detections will arrive.
+        detector: a detector (`detect(image, stamp_ns, T_map_cam_predicted)`), or one per
+            estimator name (each holds its own ROI state); None when only precomputed
+            detections will arrive.
         decode: image decoder (raises BerthError for undecodable data).
         fuse_truth: pass truth poses to the estimator (offline smoothing) or not.
         fuse_gps: pass GPS fixes to the estimator.
-        corner_offset_px: offset of precomputed apriltag_msgs corners (see precomputed).
+
+    Raises:
+        ValueError: no estimator, or a detector mapping that does not name each estimator.
     """
 
     def __init__(
         self, estimators: Mapping[str, PipelineEstimator], camera: CameraModel, layout: TagLayout,
-        T_base_cam: Pose3, detector: Detector | None,
+        T_base_cam: Pose3, detector: Detector | Mapping[str, Detector] | None,
         decode: Callable[[ImageFrame], Image] | None = None,
-        fuse_truth: bool = False, fuse_gps: bool = False, corner_offset_px: float = 0.5,
+        fuse_truth: bool = False, fuse_gps: bool = False,
     ) -> None:
         if not estimators:
             raise ValueError("the pipeline needs at least one estimator")
@@ -103,12 +117,26 @@ class LocalizationPipeline:
         self.camera = camera
         self.layout = layout
         self.T_base_cam = T_base_cam
-        self.detector = detector
+        self.detectors: dict[str, Detector] | None = None
+        self.shared_detector: Detector | None = None
+        if isinstance(detector, Mapping):
+            if set(detector) != set(self.estimators):
+                raise ValueError(f"detectors for {sorted(detector)}, estimators "
+                                 f"{sorted(self.estimators)}")
+            self.detectors = dict(detector)
+        else:
+            self.shared_detector = detector
         self.decode = decode
         self.fuse_truth = fuse_truth
         self.fuse_gps = fuse_gps
-        self.corner_offset_px = corner_offset_px
         self.counts: Counter[str] = Counter()
+        self.tag_observations: Counter[str] = Counter()
+        """Observations given to each estimator, by name."""
+
+    @property
+    def has_detector(self) -> bool:
+        """True when images can be detected in."""
+        return self.detectors is not None or self.shared_detector is not None
 
     def on_imu(self, sample: ImuSample) -> None:
         """Pass an IMU sample on, skipping non-finite ones."""
@@ -133,16 +161,17 @@ class LocalizationPipeline:
             for estimator in self.estimators.values():
                 estimator.add_truth(truth)
 
-    def predicted_T_map_cam(self) -> Pose3 | None:
-        """Return where the camera should be now, from the latest estimate (or None)."""
-        latest = self.primary.latest()
+    def predicted_T_map_cam(self, name: str | None = None) -> Pose3 | None:
+        """Return where an estimator (default: the primary) puts the camera now, or None."""
+        estimator = self.primary if name is None else self.estimators[name]
+        latest = estimator.latest()
         if latest is None or latest.lost:
             return None
         return latest.T_map_base.compose(self.T_base_cam)
 
     def on_image(self, frame: ImageFrame) -> FrameResult | None:
         """Decode, detect and update; None (counted) when the image cannot be decoded."""
-        if self.detector is None:
+        if not self.has_detector:
             self.counts["images_ignored"] += 1
             return None
         start = time.perf_counter()
@@ -151,29 +180,49 @@ class LocalizationPipeline:
         except BerthError:
             self.counts["images_undecodable"] += 1
             return None
-        observations = self.detector.detect(image, frame.stamp_ns, self.predicted_T_map_cam())
+        if self.detectors is not None:
+            # Each estimator's own prediction steers its own detector.
+            per_estimator = {
+                name: tuple(detector.detect(image, frame.stamp_ns, self.predicted_T_map_cam(name)))
+                for name, detector in self.detectors.items()}
+            self.counts["detect_passes"] += len(per_estimator)
+        else:
+            assert self.shared_detector is not None
+            # Steer only a lone estimator: with several, no one's prediction is privileged.
+            prediction = self.predicted_T_map_cam() if len(self.estimators) == 1 else None
+            shared = tuple(self.shared_detector.detect(image, frame.stamp_ns, prediction))
+            per_estimator = dict.fromkeys(self.estimators, shared)
+            self.counts["detect_passes"] += 1
         detect_ms = (time.perf_counter() - start) * 1e3
-        return self._update(frame.stamp_ns, observations, detect_ms)
+        return self._update(frame.stamp_ns, per_estimator, detect_ms)
 
     def on_detections(self, detections: TagDetections) -> FrameResult:
-        """Update from detections carried in the bag."""
-        observations = observations_from_detections(
-            detections, self.layout, self.camera, self.corner_offset_px, self.counts)
-        return self._update(detections.stamp_ns, observations, 0.0)
+        """Update from detections carried in the bag (the same for every estimator)."""
+        observations = tuple(observations_from_detections(
+            detections, self.layout, self.camera, self.counts))
+        return self._update(detections.stamp_ns, dict.fromkeys(self.estimators, observations),
+                            0.0)
 
     def _decode(self, frame: ImageFrame) -> Image:
         if self.decode is None:
             raise BerthError("no image decoder configured")
         return self.decode(frame)
 
-    def _update(self, stamp_ns: int, observations: Sequence[TagObservation],
+    def _update(self, stamp_ns: int,
+                observations: Mapping[str, tuple[TagObservation, ...]],
                 detect_ms: float) -> FrameResult:
         self.counts["frames"] += 1
-        self.counts["tag_observations"] += len(observations)
+        self.counts["tag_observations"] += len(next(iter(observations.values())))
         update_ms: dict[str, float] = {}
         reports: dict[str, object] = {}
         for name, estimator in self.estimators.items():
+            self.tag_observations[name] += len(observations[name])
             start = time.perf_counter()
-            reports[name] = estimator.add_tags(stamp_ns, observations)
-            update_ms[name] = (time.perf_counter() - start) * 1e3
-        return FrameResult(stamp_ns, tuple(observations), detect_ms, update_ms, reports)
+            report = estimator.add_tags(stamp_ns, observations[name])
+            wall_ms = (time.perf_counter() - start) * 1e3
+            reports[name] = report
+            # The estimator's own clock, which leaves out the pipeline's bookkeeping; the
+            # wall time around the call stands in for estimators that report none.
+            own_ms = getattr(report, "update_ms", None)
+            update_ms[name] = float(own_ms) if own_ms is not None else wall_ms
+        return FrameResult(stamp_ns, observations, detect_ms, update_ms, reports)

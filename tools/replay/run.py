@@ -4,7 +4,16 @@ Library function `replay(config) -> ReplayResult`; the CLI verb only builds the 
 Outputs per estimator (DESIGN.md, "Stable outputs"): `estimate.tum`, `metrics.json`,
 `truth.tum` (the reference used), `health.csv` (one row per camera frame) and
 `estimate.mcap` (PoseWithCovarianceStamped, Odometry, /tf, Path and the tag detections,
-for Foxglove).
+for Foxglove; the detections in apriltag_ros's convention, so that `berth replay
+estimate.mcap --detections precomputed` reads back the observations the run used).
+
+metrics.json migration note (stable keys kept): `update_ms` is now the estimator's own
+update time (its UpdateReport, as health.csv has it), no longer the wall time the
+pipeline measured around the call; `update_cpu_ms` is added. `wall_s`,
+`realtime_factor`, `peak_rss_mb` and `detect_ms` describe the whole replay process
+(every estimator run side by side and the detection), which `process_wide` lists and
+`process` repeats with the estimators that shared it. `tag_observations` counts what
+this estimator was given (with several estimators each steers its own ROI detection).
 """
 
 from __future__ import annotations
@@ -36,12 +45,19 @@ from tags.types import (
     TagCornerDetection,
     TagDetections,
 )
-from tools.bags import BagSource, BagWriter, TopicKind, decode_image
+from tools.bags import BagSource, BagWriter, StampSource, TopicKind, decode_image
 from tools.errors import ToolError
 from tools.replay.inputs import camera_for_bag, input_file
 from tools.replay.pipeline import FrameResult, LocalizationPipeline
 
-__all__ = ["DetectionSource", "EstimatorRun", "ReplayConfig", "ReplayResult", "replay"]
+__all__ = ["PROCESS_WIDE_KEYS", "DetectionSource", "EstimatorRun", "ReplayConfig",
+           "ReplayResult", "RoiSteering", "replay"]
+
+PROCESS_WIDE_KEYS = ("wall_s", "realtime_factor", "peak_rss_mb", "detect_ms")
+"""metrics.json keys measured over the whole replay process, not one estimator."""
+
+# Header and bag time further apart than this are counted (`stamp_skew:<topic>`), s.
+_STAMP_SKEW_WARN_S = 1.0
 
 
 class DetectionSource(enum.Enum):
@@ -52,6 +68,13 @@ class DetectionSource(enum.Enum):
     PRECOMPUTED = "precomputed"  # apriltag_msgs / ar_track_alvar_msgs in the bag
 
 
+class RoiSteering(enum.Enum):
+    """How ROI detection is steered when several estimators run side by side."""
+
+    OWN = "own"  # one detector per estimator, steered by that estimator's prediction
+    NONE = "none"  # one unsteered detection per frame, the same observations for all
+
+
 @dataclass(frozen=True)
 class ReplayConfig:
     """What to replay and how.
@@ -59,7 +82,7 @@ class ReplayConfig:
     Attributes:
         bags: the recording(s), merged by time.
         out_dir: output directory; with several estimators each gets `out_dir/NAME`.
-        estimators: names from `slam.ESTIMATORS` (the first steers ROI detection).
+        estimators: names from `slam.ESTIMATORS` (the first is the primary).
         world, camera, boat: files; None looks beside the first bag, then datasets/pool
             (the camera falls back to the bag's CameraInfo before datasets/pool).
         mode: online (causal) or smoother (best full-run estimate).
@@ -73,7 +96,11 @@ class ReplayConfig:
         alignment: alignment before scoring (none: the tags define the map).
         fuse_truth_segments_s: fuse truth in alternating segments of this length and
             score only the others (held-out scoring); None fuses no truth.
-        corner_offset_px: subtracted from precomputed apriltag_msgs corners.
+        corner_offset_px: pixel-centre offset of precomputed apriltag_msgs corners
+            (0.5: AprilRobotics-based detectors and berth's own estimate.mcap).
+        stamps: order records by header stamps (default) or by bag (receive) time;
+            either way, header and bag time more than 1 s apart are counted.
+        roi: ROI steering with several estimators (each its own, or none).
         max_duration_s: stop after this much bag time (None: whole bag).
         write_mcap: write estimate.mcap.
         progress: show a progress bar on stderr.
@@ -97,6 +124,8 @@ class ReplayConfig:
     alignment: Alignment = Alignment.NONE
     fuse_truth_segments_s: float | None = None
     corner_offset_px: float = 0.5
+    stamps: StampSource = StampSource.HEADER
+    roi: RoiSteering = RoiSteering.OWN
     max_duration_s: float | None = None
     write_mcap: bool = True
     progress: bool = True
@@ -198,7 +227,9 @@ def replay(config: ReplayConfig) -> ReplayResult:
     bag = config.bags[0]
     kinds = {TopicKind.IMAGE, TopicKind.CAMERA_INFO, TopicKind.IMU, TopicKind.TAGS,
              TopicKind.GPS, TopicKind.TRUTH}
-    source = BagSource(config.bags, topics=dict(config.topics), kinds=kinds)
+    source = BagSource(config.bags, topics=dict(config.topics), kinds=kinds,
+                       stamp_source=config.stamps, stamp_skew_warn_s=_STAMP_SKEW_WARN_S,
+                       apriltag_corner_offset_px=config.corner_offset_px)
     world_path = input_file(config.world, bag, "world.yaml")
     layout: TagLayout = load_tag_layout(world_path)
     boat_path = input_file(config.boat, bag, "boat.yaml")
@@ -227,23 +258,27 @@ def replay(config: ReplayConfig) -> ReplayResult:
         truth_fusion_segments_s=config.fuse_truth_segments_s)
     estimators = {name: make_estimator(name, estimator_config) for name in config.estimators}
 
-    detector = None
+    detectors: dict[str, Any] = {}
     if not use_precomputed:
         from tags.detect import TagDetector
 
-        detector = TagDetector(camera, layout)
+        # One detector per estimator: each holds the ROI state its own prediction steers.
+        own = config.roi is RoiSteering.OWN
+        detectors = ({name: TagDetector(camera, layout) for name in estimators} if own
+                     else dict.fromkeys(estimators, TagDetector(camera, layout)))
     image_topic = source.topic(TopicKind.IMAGE) or ""
     pipeline = LocalizationPipeline(
-        estimators, camera, layout, rig.T_base_cam, detector,
+        estimators, camera, layout, rig.T_base_cam,
+        (detectors if config.roi is RoiSteering.OWN else next(iter(detectors.values())))
+        if detectors else None,
         decode=lambda frame: decode_image(frame, topic=image_topic, grayscale=True),
-        fuse_truth=config.fuse_truth_segments_s is not None,
-        corner_offset_px=config.corner_offset_px)
+        fuse_truth=config.fuse_truth_segments_s is not None)
 
     out_dirs = _out_dirs(config)
     with ExitStack() as stack:
         # Each writer is atomic: on an error it removes its partial file.
         writers = _open_writers(config, out_dirs, stack)
-        return _run(config, source, pipeline, estimators, detector, writers, out_dirs, truth,
+        return _run(config, source, pipeline, estimators, detectors, writers, out_dirs, truth,
                     use_precomputed, use_imu,
                     {"world": str(world_path), "truth": truth_from, "camera": camera_from,
                      "boat": str(boat_path)})
@@ -251,7 +286,8 @@ def replay(config: ReplayConfig) -> ReplayResult:
 
 def _run(
     config: ReplayConfig, source: BagSource, pipeline: LocalizationPipeline,
-    estimators: Mapping[str, Any], detector: Any, writers: Mapping[str, BagWriter],
+    estimators: Mapping[str, Any], detectors: Mapping[str, Any],
+    writers: Mapping[str, BagWriter],
     out_dirs: Mapping[str, Path], truth: Trajectory | None, use_precomputed: bool,
     use_imu: bool, inputs: Mapping[str, str],
 ) -> ReplayResult:
@@ -301,9 +337,6 @@ def _run(
     for key, value in source.stats.items():
         if not key.startswith(("read:", "yielded:")):
             counts[key] += value
-    if detector is not None:
-        for key, value in detector.stats.items():
-            counts[f"detector:{key}"] += value
     bag_duration_s = ((last_ns - first_ns) * 1e-9) if first_ns is not None and last_ns else 0.0
 
     runs = []
@@ -317,11 +350,18 @@ def _run(
         # estimator knows which stamps it fused.
         fused = (getattr(estimator, "fused_truth_intervals_ns", None)
                  if config.fuse_truth_segments_s is not None else None)
-        metrics = _metrics(name, config, estimator, frames, counts, wall_s, bag_duration_s,
-                           trajectory, truth, fused)
+        estimator_counts = Counter(counts)
+        estimator_counts["tag_observations"] = pipeline.tag_observations[name]
+        detector = detectors.get(name)
+        if detector is not None:
+            for key, value in detector.stats.items():
+                estimator_counts[f"detector:{key}"] += value
+        metrics = _metrics(name, config, estimator, frames, estimator_counts, wall_s,
+                           bag_duration_s, trajectory, truth, fused)
         metrics.update(inputs, bag=[str(b) for b in config.bags],
                        detections="precomputed" if use_precomputed else "images",
-                       use_imu=use_imu,
+                       use_imu=use_imu, stamps=config.stamps.value,
+                       roi=config.roi.value if len(estimators) > 1 else "own",
                        label=f"{name} ({config.mode.value}"
                              f"{', ' + config.label if config.label else ''})")
         out = out_dirs.get(name)
@@ -334,15 +374,12 @@ def _run(
 @dataclass(frozen=True)
 class _SlimFrame:
     stamp_ns: int
-    observations: int
     detect_ms: float
-    update_ms: Mapping[str, float]
 
 
 def _slim(result: FrameResult) -> _SlimFrame:
     # Keep per-frame numbers only: observations and images would grow without bound.
-    return _SlimFrame(result.stamp_ns, len(result.observations), result.detect_ms,
-                      dict(result.update_ms))
+    return _SlimFrame(result.stamp_ns, result.detect_ms)
 
 
 def _out_dirs(config: ReplayConfig) -> dict[str, Path]:
@@ -371,10 +408,11 @@ def _write_frame(writer: BagWriter, result: FrameResult, name: str) -> None:
         writer.write_pose_with_covariance("/berth/pose", estimate)
         writer.write_odometry("/berth/odom", estimate)
         writer.write_tf(estimate.stamp_ns, [("map", "base_link", estimate.T_map_base)])
-    if result.observations:
+    observations = result.observations_by_estimator.get(name, ())
+    if observations:
         corners = tuple(TagCornerDetection(o.tag_id, o.corners_px, hamming=o.hamming,
                                            decision_margin=o.decision_margin)
-                        for o in result.observations if o.corners_measured)
+                        for o in observations if o.corners_measured)
         if corners:
             writer.write_apriltag_detections(
                 "/berth/tag_detections", TagDetections(result.stamp_ns, corners=corners,
@@ -388,6 +426,8 @@ def _metrics(
 ) -> dict[str, Any]:
     history = estimator.history
     rejected = history.rejected_counts()
+    realtime_factor = duration_s / wall_s if wall_s > 0 else math.inf
+    peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     metrics: dict[str, Any] = {
         "estimator": name,
         "mode": config.mode.value,
@@ -402,12 +442,21 @@ def _metrics(
         "lost_fraction": float(history.lost_fraction()),
         "duration_s": duration_s,
         "wall_s": wall_s,
-        "realtime_factor": duration_s / wall_s if wall_s > 0 else math.inf,
-        "update_ms": _stats([f.update_ms[name] for f in frames]),
+        "realtime_factor": realtime_factor,
+        # The estimator's own clock (its UpdateReport), not the pipeline's around it.
+        "update_ms": _stats(list(history.update_ms())),
+        "update_cpu_ms": _stats([v for v in history.update_cpu_ms() if math.isfinite(v)]),
         "detect_ms": _stats([f.detect_ms for f in frames if f.detect_ms > 0]),
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "peak_rss_mb": peak_rss_mb,
+        "process_wide": list(PROCESS_WIDE_KEYS),
+        "process": {"estimators": list(config.estimators), "wall_s": wall_s,
+                    "realtime_factor": realtime_factor, "peak_rss_mb": peak_rss_mb,
+                    "detect_passes": int(counts.get("detect_passes", 0))},
+        "stamp_skew_over_1s": {k.partition(":")[2]: v for k, v in counts.items()
+                               if k.startswith("stamp_skew:")},
         "skipped": {k: v for k, v in counts.items()
-                    if k not in ("frames", "imu_samples", "tag_observations")},
+                    if k not in ("frames", "imu_samples", "tag_observations", "detect_passes")
+                    and not k.startswith("stamp_skew:")},
     }
     if truth is None:
         metrics["matched_poses"] = 0
