@@ -168,6 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth evaluate`; return the exit code."""
     args = build_parser().parse_args(argv)
     from slam.alignment import Alignment
+    from slam.errors import TrajectoryError
     from slam.metrics import DeltaUnit, evaluate, segment_lengths_from_fractions
     from tools.report.trajectories import load_trajectory
 
@@ -180,11 +181,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     delta, unit = args.rpe_delta
     fused = ([(round(start * 1e9), round(end * 1e9)) for start, end in args.exclude]
              if args.exclude else None)
-    evaluation = evaluate(
-        estimate, truth, alignment=Alignment(args.align), t_offset_s=args.t_offset,
-        t_offset_search_s=args.t_offset_search, max_gap_s=args.max_gap, rpe_delta=delta,
-        rpe_unit=DeltaUnit.METRES if unit == "m" else DeltaUnit.FRAMES,
-        segment_lengths_m=sorted(lengths), fused_intervals_ns=fused)
+    try:
+        evaluation = evaluate(
+            estimate, truth, alignment=Alignment(args.align), t_offset_s=args.t_offset,
+            t_offset_search_s=args.t_offset_search, max_gap_s=args.max_gap, rpe_delta=delta,
+            rpe_unit=DeltaUnit.METRES if unit == "m" else DeltaUnit.FRAMES,
+            segment_lengths_m=sorted(lengths), fused_intervals_ns=fused)
+    except TrajectoryError as err:
+        hint = _t_offset_hint(estimate, truth, args.t_offset)
+        if hint is None:
+            raise
+        raise TrajectoryError(f"{err}; {hint}") from err
     result = evaluation.as_dict()
     result["estimate"] = str(args.estimate)
     result["truth"] = str(args.truth)
@@ -198,6 +205,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.plot is not None:
             sys.stdout.write(f"\nplot      {result['plot']}\n")
     return 0
+
+
+def _t_offset_hint(estimate: Any, truth: Any, t_offset_s: float | None) -> str | None:
+    """Suggest --t-offset when the time ranges miss each other but have the same length.
+
+    That is the signature of one clock shifted (e.g. detections re-recorded, so bag time
+    runs a day after the header stamps); the suggestion lines up the two ranges' middles.
+    """
+    if len(estimate) < 2 or len(truth) < 2:
+        return None
+    offset_ns = round((t_offset_s or 0.0) * 1e9)
+    est_start = int(estimate.stamps_ns[0]) + offset_ns
+    est_end = int(estimate.stamps_ns[-1]) + offset_ns
+    ref_start, ref_end = int(truth.stamps_ns[0]), int(truth.stamps_ns[-1])
+    if est_start <= ref_end and ref_start <= est_end:
+        return None
+    # The estimator may start a little late or stop early: lengths within 10 % or 2 s.
+    est_s, ref_s = estimate.duration_s, truth.duration_s
+    if abs(est_s - ref_s) > max(2.0, 0.1 * ref_s):
+        return None
+    suggested_s = (t_offset_s or 0.0) + 0.5 * ((ref_start + ref_end) - (est_start + est_end)) * 1e-9
+    return (f"the time ranges do not overlap but both last about {ref_s:.1f} s: one clock "
+            f"looks shifted; try --t-offset {suggested_s:.3f} (t_truth = t_estimate + offset)")
 
 
 def _json_default(value: Any) -> Any:
