@@ -38,8 +38,9 @@ def default_demo_bag() -> Path:
 def run_demo(out_dir: Path, bag: Path | None = None, progress: bool = True) -> DemoResult:
     """Replay the docking run with every estimator and build the report.
 
-    Each pass feeds fg, ekf and pnp the same observations: first berth's detector on the
-    images, then (if present) the bag's ar_track_alvar poses, flips included.
+    Two passes: berth's detector on the images (one detector per estimator, each steered
+    by that estimator's own prediction, so none is helped or hurt by another's), then (if
+    present) the bag's ar_track_alvar poses, flips included, the same for all three.
 
     Raises:
         ToolError: if the embedded dataset is missing.
