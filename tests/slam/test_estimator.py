@@ -12,7 +12,7 @@ from slam.errors import EstimatorError
 from slam.runner import feed_run, score_against_truth
 from slam.synthetic import SyntheticConfig, SyntheticRun, make_run
 from tags.camera import CameraModel
-from tags.frames import tag_corners_in_tag_frame
+from tags.pose import project_tag_corners
 from tags.types import TruthPose
 
 
@@ -69,9 +69,7 @@ def _wrong_branch_corners_and_a_duplicated_id(run: SyntheticRun,
     for stamp_ns, observations in run.frames:
         if stamp_ns in run.flipped_stamps_ns:
             observations = tuple(
-                replace(o, corners_px=camera.project(np.array(
-                    [o.best.T_cam_tag.transformFrom(p)
-                     for p in tag_corners_in_tag_frame(o.size_m)])))
+                replace(o, corners_px=project_tag_corners(camera, o.best.T_cam_tag, o.size_m))
                 if len(o.solutions) == 2 else o for o in observations)
             if len(observations) >= 2:
                 observations = (replace(observations[0], tag_id=observations[1].tag_id),
