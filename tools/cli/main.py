@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 # name -> (module, one-line summary). Keep alphabetical.
 VERBS: dict[str, tuple[str, str]] = {
+    "bag": ("tools.cli.bag", "look after recordings: `berth bag repair IN OUT` (cut-off bags)"),
     "bench": ("tools.cli.bench", "run a benchmark and print JSON: `berth bench tags`"),
     "calibrate": ("tools.cli.calibrate", "fit camera intrinsics from checkerboard images"),
     "detect": ("tools.cli.detect", "find AprilTags in images or a bag; poses, JSON, drawings"),

@@ -1,0 +1,328 @@
+"""Recover ROS1 bags cut off by a power loss or a killed recorder (what `rosbag reindex` does).
+
+A ROS1 bag keeps its index (connection and chunk-info records) at the end, and the file
+header points to it. A recorder that dies leaves the header pointing past the end of the
+file and the last chunk half written, so an indexed reader refuses the whole bag. The
+records themselves are self-delimiting, though: scanning them from the start finds every
+connection and every message up to the last complete one, also inside a partial chunk
+(uncompressed or bz2; an lz4 chunk counts only when complete).
+
+`scan_ros1` yields what a scan finds; `repair_ros1` writes it as a new indexed bag with
+rosbags' writer; `recovered_copy` keeps one repaired temporary copy per damaged file for
+`BagSource`, which then reads the bag as if it were whole (with one warning).
+"""
+
+from __future__ import annotations
+
+import bz2
+import logging
+import mmap
+import os
+import struct
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tools.errors import BagError
+
+__all__ = ["ROS1_MAGIC", "RecoveredConnection", "RepairReport", "is_ros1", "recovered_copy",
+           "repair_ros1", "scan_ros1"]
+
+_LOG = logging.getLogger(__name__)
+
+ROS1_MAGIC = b"#ROSBAG V2.0\n"
+
+# Record opcodes of the ROS1 bag format v2.0.
+_OP_MSG_DATA = 0x02
+_OP_CHUNK = 0x05
+_OP_CONNECTION = 0x07
+
+
+@dataclass(frozen=True)
+class RecoveredConnection:
+    """A connection record: the topic, its type and what the recorder stored with it."""
+
+    conn_id: int
+    topic: str
+    msgtype: str
+    md5sum: str
+    msgdef: str
+    callerid: str | None
+    latching: int | None
+
+
+@dataclass(frozen=True)
+class RepairReport:
+    """What a scan recovered.
+
+    Attributes:
+        messages: complete messages found.
+        connections: topics found.
+        bytes_scanned: bytes of the file that hold complete records, or complete messages
+            of a partial chunk.
+        file_bytes: the file's size.
+        first_ns, last_ns: earliest and latest message time recovered, ns (0 when none).
+        partial_chunk: the file ends inside a chunk (its complete messages were kept).
+    """
+
+    messages: int
+    connections: int
+    bytes_scanned: int
+    file_bytes: int
+    first_ns: int
+    last_ns: int
+    partial_chunk: bool
+
+    @property
+    def fraction(self) -> float:
+        """Return the share of the file that was recovered (0..1)."""
+        return self.bytes_scanned / self.file_bytes if self.file_bytes else 0.0
+
+    def describe(self, path: Path | str) -> str:
+        """Return one line saying how much of `path` was recovered."""
+        return (f"{path}: truncated or unindexed ROS1 bag; recovered {self.messages} messages "
+                f"on {self.connections} topics up to bag time {self.last_ns * 1e-9:.3f} s "
+                f"({self.bytes_scanned / 1e6:.1f} of {self.file_bytes / 1e6:.1f} MB)")
+
+
+def is_ros1(path: Path) -> bool:
+    """Return True when the file starts with the ROS1 bag v2.0 magic."""
+    try:
+        with path.open("rb") as stream:
+            return stream.read(len(ROS1_MAGIC)) == ROS1_MAGIC
+    except OSError:
+        return False
+
+
+def _fields(header: bytes) -> dict[str, bytes]:
+    """Split a record header (length-prefixed `name=value` fields) into a dict."""
+    fields: dict[str, bytes] = {}
+    i = 0
+    while i + 4 <= len(header):
+        (length,) = struct.unpack_from("<I", header, i)
+        i += 4
+        name, _, value = header[i:i + length].partition(b"=")
+        fields[name.decode("latin-1")] = value
+        i += length
+    return fields
+
+
+def _records(buffer: bytes | memoryview,
+             start: int = 0) -> Iterator[tuple[dict[str, bytes], memoryview, int]]:
+    """Yield (header fields, data, end offset) of each complete record from `start` on."""
+    view = memoryview(buffer)
+    pos = start
+    while pos + 4 <= len(view):
+        (header_len,) = struct.unpack_from("<I", view, pos)
+        data_at = pos + 4 + header_len
+        if data_at + 4 > len(view):
+            return
+        (data_len,) = struct.unpack_from("<I", view, data_at)
+        end = data_at + 4 + data_len
+        if end > len(view):
+            # The header is complete but the data is not: let the caller see the header.
+            yield _fields(bytes(view[pos + 4:data_at])), view[data_at + 4:], -1
+            return
+        yield _fields(bytes(view[pos + 4:data_at])), view[data_at + 4:end], end
+        pos = end
+
+
+def _connection(fields: dict[str, bytes], data: memoryview) -> RecoveredConnection:
+    info = _fields(bytes(data))
+    latching = info.get("latching")
+    return RecoveredConnection(
+        conn_id=struct.unpack("<I", fields["conn"])[0],
+        topic=fields.get("topic", info.get("topic", b"")).decode(),
+        msgtype=info["type"].decode(),
+        md5sum=info["md5sum"].decode(),
+        msgdef=info.get("message_definition", b"").decode(),
+        callerid=info["callerid"].decode() if "callerid" in info else None,
+        latching=int(latching.decode() or 0) if latching is not None else None,
+    )
+
+
+def _time_ns(value: bytes) -> int:
+    sec, nsec = struct.unpack("<II", value)
+    return int(sec) * 1_000_000_000 + int(nsec)
+
+
+def _chunk_payload(compression: bytes, data: memoryview, complete: bool) -> bytes:
+    """Return the (possibly partial) uncompressed content of a chunk."""
+    if compression == b"none":
+        return bytes(data)
+    if compression == b"bz2":
+        # A stream decompressor hands out what the available blocks hold.
+        decompressor = bz2.BZ2Decompressor()
+        try:
+            return decompressor.decompress(bytes(data))
+        except (OSError, EOFError, ValueError):
+            return b""
+    if compression == b"lz4" and complete:
+        import lz4.frame
+
+        return bytes(lz4.frame.decompress(bytes(data)))
+    return b""
+
+
+def scan_ros1(path: Path) -> Iterator[tuple[str, Any]]:
+    """Scan a ROS1 bag's records in file order, without its index.
+
+    Yields:
+        ("connection", RecoveredConnection) for each new connection, ("message",
+        (conn_id, time_ns, raw bytes)) for each complete message, and last
+        ("report", RepairReport).
+
+    Raises:
+        BagError: the file is not a ROS1 v2.0 bag or cannot be read.
+    """
+    if not is_ros1(path):
+        raise BagError(f"{path}: not a ROS1 bag (no '#ROSBAG V2.0' magic)")
+    try:
+        with path.open("rb") as stream, mmap.mmap(stream.fileno(), 0,
+                                                  access=mmap.ACCESS_READ) as mapped:
+            # The map pages the file in as the scan goes: a large bag is not loaded whole.
+            yield from _scan(memoryview(mapped))
+    except (OSError, ValueError) as err:
+        raise BagError(f"{path}: cannot read ({err})") from err
+
+
+def _scan(content: memoryview) -> Iterator[tuple[str, Any]]:
+    """Scan the records of a mapped ROS1 bag (see `scan_ros1`)."""
+    connections: dict[int, RecoveredConnection] = {}
+    messages = 0
+    first_ns = last_ns = 0
+    scanned = len(ROS1_MAGIC)
+    partial = False
+
+    def inner(payload: bytes, base: int) -> Iterator[tuple[str, Any]]:
+        nonlocal messages, first_ns, last_ns, scanned
+        for fields, data, end in _records(payload):
+            if end < 0:
+                return
+            op = fields.get("op", b"\x00")[0]
+            if op == _OP_CONNECTION:
+                conn = _connection(fields, data)
+                if conn.conn_id not in connections:
+                    connections[conn.conn_id] = conn
+                    yield "connection", conn
+            elif op == _OP_MSG_DATA:
+                conn_id = struct.unpack("<I", fields["conn"])[0]
+                if conn_id not in connections:
+                    continue
+                time_ns = _time_ns(fields["time"])
+                messages += 1
+                first_ns = time_ns if messages == 1 else min(first_ns, time_ns)
+                last_ns = max(last_ns, time_ns)
+                if base >= 0:
+                    scanned = base + end
+                yield "message", (conn_id, time_ns, bytes(data))
+
+    for fields, data, end in _records(content, len(ROS1_MAGIC)):
+        op = fields.get("op", b"\x00")[0]
+        complete = end >= 0
+        if op == _OP_CHUNK:
+            payload = _chunk_payload(fields.get("compression", b"none"), data, complete)
+            # Uncompressed partial chunks map bytes one to one: count what was recovered.
+            base = (len(content) - len(data)) if not complete and fields.get(
+                "compression") == b"none" else -1
+            yield from inner(payload, base)
+            if not complete:
+                partial = True
+                break
+            scanned = end
+        elif op == _OP_CONNECTION and complete:
+            conn = _connection(fields, data)
+            if conn.conn_id not in connections:
+                connections[conn.conn_id] = conn
+                yield "connection", conn
+            scanned = end
+        elif complete:
+            scanned = end
+        else:
+            break
+    yield "report", RepairReport(messages, len(connections), scanned, len(content), first_ns,
+                                 last_ns, partial)
+
+
+def repair_ros1(source: Path, target: Path) -> RepairReport:
+    """Write the messages a scan of `source` recovers as a new, indexed ROS1 bag.
+
+    The target is written beside itself under a temporary name and renamed when
+    complete, so a failure leaves no partial file.
+
+    Args:
+        source: the damaged (or whole) ROS1 bag.
+        target: the bag to write; must not exist.
+
+    Returns:
+        What was recovered.
+
+    Raises:
+        BagError: the source is not a ROS1 bag, holds no complete message, or the target
+            exists or cannot be written.
+    """
+    from rosbags.rosbag1 import Writer, WriterError
+    from rosbags.typesys.msg import normalize_msgtype
+
+    if target.exists():
+        raise BagError(f"{target}: already exists (choose another output)")
+    if target.resolve() == source.resolve():
+        raise BagError(f"{target}: the output must not be the input")
+    staging = target.with_name(f".{target.name}.partial.bag")
+    staging.unlink(missing_ok=True)
+    report: RepairReport | None = None
+    try:
+        writer = Writer(staging)
+        writer.open()
+        try:
+            out: dict[int, Any] = {}
+            for kind, item in scan_ros1(source):
+                if kind == "connection":
+                    out[item.conn_id] = writer.add_connection(
+                        item.topic, normalize_msgtype(item.msgtype), msgdef=item.msgdef,
+                        md5sum=item.md5sum, callerid=item.callerid, latching=item.latching)
+                elif kind == "message":
+                    conn_id, time_ns, data = item
+                    writer.write(out[conn_id], time_ns, data)
+                else:
+                    report = item
+        finally:
+            writer.close()
+        assert report is not None
+        if report.messages == 0:
+            raise BagError(f"{source}: no complete message to recover")
+        os.replace(staging, target)
+    except (OSError, WriterError) as err:
+        raise BagError(f"{target}: cannot write the repaired bag ({err})") from err
+    finally:
+        staging.unlink(missing_ok=True)
+    return report
+
+
+_COPIES: dict[tuple[str, int, int], tuple[Path, RepairReport]] = {}
+_COPY_DIR: tempfile.TemporaryDirectory[str] | None = None
+
+
+def recovered_copy(path: Path) -> tuple[Path, RepairReport]:
+    """Return a repaired temporary copy of a damaged ROS1 bag (made once per file version).
+
+    The first call per file logs one warning saying how much was recovered; the copies
+    live in one temporary directory removed when the process exits.
+
+    Raises:
+        BagError: as `repair_ros1`.
+    """
+    global _COPY_DIR
+    stat = path.stat()
+    key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
+    if key not in _COPIES:
+        if _COPY_DIR is None:
+            _COPY_DIR = tempfile.TemporaryDirectory(prefix="berth-recovered-")
+        target = Path(_COPY_DIR.name) / f"{len(_COPIES)}-{path.stem}.bag"
+        report = repair_ros1(path, target)
+        _LOG.warning("%s; reading what was recovered (`berth bag repair` writes a copy)",
+                     report.describe(path))
+        _COPIES[key] = (target, report)
+    return _COPIES[key]
