@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
+from slam.estimator import Estimator
+from slam.health import UpdateReport
 from tags.camera import CameraModel
 from tags.errors import BerthError
 from tags.layout import TagLayout
@@ -24,24 +26,13 @@ from tags.types import (
     ImageFrame,
     ImuSample,
     Pose3,
-    StateEstimate,
     TagDetections,
     TagObservation,
     TruthPose,
 )
 from tools.replay.precomputed import observations_from_detections
 
-__all__ = ["Detector", "FrameResult", "LocalizationPipeline", "PipelineEstimator"]
-
-
-class PipelineEstimator(Protocol):
-    """What the pipeline needs of an estimator (slam's estimators all provide it)."""
-
-    def add_imu(self, sample: ImuSample) -> None: ...
-    def add_tags(self, stamp_ns: int, observations: Sequence[TagObservation]) -> object: ...
-    def add_gps(self, fix: GpsFix) -> None: ...
-    def add_truth(self, truth: TruthPose) -> None: ...
-    def latest(self) -> StateEstimate | None: ...
+__all__ = ["Detector", "FrameResult", "LocalizationPipeline"]
 
 
 class Detector(Protocol):
@@ -69,7 +60,7 @@ class FrameResult:
     observations_by_estimator: Mapping[str, tuple[TagObservation, ...]]
     detect_ms: float
     update_ms: Mapping[str, float]
-    reports: Mapping[str, object]
+    reports: Mapping[str, UpdateReport]
 
     @property
     def observations(self) -> tuple[TagObservation, ...]:
@@ -88,8 +79,7 @@ class LocalizationPipeline:
     same observations. One estimator with one detector is steered by its prediction.
 
     Args:
-        estimators: name -> anything with the slam Estimator interface (add_imu,
-            add_tags, add_gps, add_truth, latest); the first is the primary.
+        estimators: name -> a `slam.Estimator`; the first is the primary.
         camera: the lens model for precomputed detections.
         layout: the known tags.
         T_base_cam: camera optical frame in base_link (for ROI prediction).
@@ -105,7 +95,7 @@ class LocalizationPipeline:
     """
 
     def __init__(
-        self, estimators: Mapping[str, PipelineEstimator], camera: CameraModel, layout: TagLayout,
+        self, estimators: Mapping[str, Estimator], camera: CameraModel, layout: TagLayout,
         T_base_cam: Pose3, detector: Detector | Mapping[str, Detector] | None,
         decode: Callable[[ImageFrame], Image] | None = None,
         fuse_truth: bool = False, fuse_gps: bool = False,
@@ -214,7 +204,7 @@ class LocalizationPipeline:
         self.counts["frames"] += 1
         self.counts["tag_observations"] += len(next(iter(observations.values())))
         update_ms: dict[str, float] = {}
-        reports: dict[str, object] = {}
+        reports: dict[str, UpdateReport] = {}
         for name, estimator in self.estimators.items():
             self.tag_observations[name] += len(observations[name])
             start = time.perf_counter()
