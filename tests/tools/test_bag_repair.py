@@ -116,3 +116,39 @@ def test_repair_refuses_an_existing_output_and_a_file_that_is_not_a_bag(
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 2 and all(line.startswith("berth: error: ") for line in err)
     assert not (tmp_path / "out.bag").exists()
+
+
+@pytest.fixture(scope="module")
+def imu_mcap(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[bytes]]:
+    """Return an MCAP of the embedded run's first 400 IMU samples and their raw bytes."""
+    from tools.bags import BagWriter
+
+    source = BagSource(DOCKING, kinds=[TopicKind.IMU])
+    path = tmp_path_factory.mktemp("mcap") / "imu.mcap"
+    with BagWriter(path) as writer:
+        for i, item in enumerate(source):
+            if i == 400:
+                break
+            writer.write_imu("/imu", item.record, "imu_link")  # type: ignore[arg-type]
+    with AnyReader([path]) as reader:
+        raw = [bytes(data) for _, _, data in reader.messages()]
+    return path, raw
+
+
+@pytest.mark.parametrize("fraction", CUTS)
+def test_a_cut_mcap_reads_back_every_message_that_ended_before_the_cut(
+        tmp_path: Path, fraction: float, imu_mcap: tuple[Path, list[bytes]]) -> None:
+    path, raw = imu_mcap
+    content = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(content[: int(len(content) * fraction)])
+    size = cut.stat().st_size
+    # A message record ends with its payload: find each one's end in the intact file.
+    ends = [content.find(data) + len(data) for data in raw]
+    assert all(end > len(data) for end, data in zip(ends, raw, strict=True))
+    expected = [data for end, data in zip(ends, raw, strict=True) if end <= size]
+    fixed = tmp_path / "fixed.mcap"
+    assert berth(["bag", "repair", str(cut), str(fixed)]) == 0
+    with AnyReader([fixed]) as reader:
+        got = [bytes(data) for _, _, data in reader.messages()]
+    assert got == expected and len(got) >= int(0.9 * fraction * len(raw))

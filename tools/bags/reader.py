@@ -15,8 +15,9 @@ with their reason (`nan`, `no_data`, `no_fix`, `undecodable` for raw images).
 `BagSource.stats` holds every count, and the first of each kind is logged as a warning.
 Compressed images stay encoded: `decode_image` decodes them when the consumer wants them.
 A ROS1 bag whose index is missing or unreadable (cut off by a power loss, or `rosbag
-record`'s *.bag.active) is read up to its last complete message, from a repaired
-temporary copy (`tools.bags.repair`), with one warning that says how much was recovered.
+record`'s *.bag.active), or an MCAP file cut off mid-chunk, is read up to its last
+complete message from a repaired temporary copy (`tools.bags.repair`), with one warning
+that says how much was recovered.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ from tags.types import CameraInfo
 from tools.bags import convert
 from tools.bags.errors import ImageDecodeError
 from tools.bags.records import BagRecord, Record, TopicKind
-from tools.bags.repair import is_ros1, recovered_copy
+from tools.bags.repair import is_mcap, is_ros1, recovered_copy
 from tools.bags.topics import DEFAULT_KINDS, IMAGE_COMPRESSED, kind_of_type, resolve_topics
 from tools.errors import BagError
 
@@ -135,10 +136,10 @@ def _open(path: Path) -> Iterator[AnyReader]:
         reader = AnyReader([path])
         reader.open()
     except _READ_ERRORS as err:
-        if not is_ros1(path):
+        if not (is_ros1(path) or is_mcap(path)):
             raise BagError(f"{path}: not a readable bag ({_one_line(err)}){_hint(path)}") from err
-        # A ROS1 bag without a usable index (cut off, or `rosbag record`'s *.bag.active):
-        # read what a scan of its records recovers, with one warning.
+        # A ROS1 bag without a usable index (cut off, or `rosbag record`'s *.bag.active)
+        # or an MCAP file cut off mid-chunk: read what a scan of its records recovers.
         try:
             recovered, _ = recovered_copy(path)
         except BagError as scan_err:

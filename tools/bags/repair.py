@@ -27,12 +27,17 @@ from typing import Any
 
 from tools.errors import BagError
 
-__all__ = ["ROS1_MAGIC", "RecoveredConnection", "RepairReport", "is_ros1", "recovered_copy",
-           "repair_ros1", "scan_ros1"]
+__all__ = ["MCAP_MAGIC", "ROS1_MAGIC", "RecoveredConnection", "RepairReport", "is_mcap",
+           "is_ros1", "recovered_copy", "repair_bag", "repair_mcap", "repair_ros1", "scan_ros1"]
 
 _LOG = logging.getLogger(__name__)
 
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+# MCAP opcodes: header, footer, schema, channel, message, chunk, data end.
+_MCAP_HEADER, _MCAP_FOOTER, _MCAP_CHUNK, _MCAP_DATA_END = 0x01, 0x02, 0x06, 0x0F
+_MCAP_INNER = (0x03, 0x04, 0x05)
 
 # Record opcodes of the ROS1 bag format v2.0.
 _OP_MSG_DATA = 0x02
@@ -82,18 +87,31 @@ class RepairReport:
 
     def describe(self, path: Path | str) -> str:
         """Return one line saying how much of `path` was recovered."""
-        return (f"{path}: truncated or unindexed ROS1 bag; recovered {self.messages} messages "
+        return (f"{path}: truncated or unindexed bag; recovered {self.messages} messages "
                 f"on {self.connections} topics up to bag time {self.last_ns * 1e-9:.3f} s "
-                f"({self.bytes_scanned / 1e6:.1f} of {self.file_bytes / 1e6:.1f} MB)")
+                f"({_size(self.bytes_scanned)} of {_size(self.file_bytes)})")
+
+
+def _size(count: int) -> str:
+    return f"{count / 1e6:.1f} MB" if count >= 1_000_000 else f"{count / 1e3:.1f} kB"
+
+
+def _starts_with(path: Path, magic: bytes) -> bool:
+    try:
+        with path.open("rb") as stream:
+            return stream.read(len(magic)) == magic
+    except OSError:
+        return False
 
 
 def is_ros1(path: Path) -> bool:
     """Return True when the file starts with the ROS1 bag v2.0 magic."""
-    try:
-        with path.open("rb") as stream:
-            return stream.read(len(ROS1_MAGIC)) == ROS1_MAGIC
-    except OSError:
-        return False
+    return path.is_file() and _starts_with(path, ROS1_MAGIC)
+
+
+def is_mcap(path: Path) -> bool:
+    """Return True when the file starts with the MCAP magic."""
+    return path.is_file() and _starts_with(path, MCAP_MAGIC)
 
 
 def _fields(header: bytes) -> dict[str, bytes]:
@@ -266,10 +284,7 @@ def repair_ros1(source: Path, target: Path) -> RepairReport:
     from rosbags.rosbag1 import Writer, WriterError
     from rosbags.typesys.msg import normalize_msgtype
 
-    if target.exists():
-        raise BagError(f"{target}: already exists (choose another output)")
-    if target.resolve() == source.resolve():
-        raise BagError(f"{target}: the output must not be the input")
+    _check_target(source, target)
     staging = target.with_name(f".{target.name}.partial.bag")
     staging.unlink(missing_ok=True)
     report: RepairReport | None = None
@@ -301,12 +316,134 @@ def repair_ros1(source: Path, target: Path) -> RepairReport:
     return report
 
 
+def _mcap_records(content: memoryview, pos: int) -> Iterator[tuple[int, int, int]]:
+    """Yield (opcode, start, end) of each MCAP record from `pos`; end -1 for a cut one."""
+    while pos + 9 <= len(content):
+        op = content[pos]
+        (length,) = struct.unpack_from("<Q", content, pos + 1)
+        end = pos + 9 + length
+        if end > len(content):
+            yield op, pos, -1
+            return
+        yield op, pos, end
+        pos = end
+
+
+def repair_mcap(source: Path, target: Path) -> RepairReport:
+    """Write the complete records of a cut-off MCAP file as a readable MCAP file.
+
+    Complete chunks are kept as they are; from a chunk cut off mid-way, the complete
+    schema, channel and message records are kept when it is uncompressed (a cut
+    compressed chunk cannot be decoded and is dropped). A data-end record and a footer
+    without a summary close the file, which readers then scan linearly.
+
+    Args:
+        source: the damaged MCAP file.
+        target: the file to write; must not exist.
+
+    Returns:
+        What was recovered (counted by reading the result back).
+
+    Raises:
+        BagError: the source is not MCAP, holds no complete message, or the target exists
+            or cannot be written.
+    """
+    if not is_mcap(source):
+        raise BagError(f"{source}: not an MCAP file (no MCAP magic)")
+    _check_target(source, target)
+    staging = target.with_name(f".{target.name}.partial.mcap")
+    kept = 0
+    partial = False
+    try:
+        with source.open("rb") as stream, mmap.mmap(stream.fileno(), 0,
+                                                    access=mmap.ACCESS_READ) as mapped:
+            content = memoryview(mapped)
+            try:
+                with staging.open("wb") as out:
+                    out.write(MCAP_MAGIC)
+                    for op, start, end in _mcap_records(content, len(MCAP_MAGIC)):
+                        if op in (_MCAP_DATA_END, _MCAP_FOOTER):
+                            break
+                        if end >= 0:
+                            out.write(content[start:end])
+                            kept = end
+                            continue
+                        if op == _MCAP_CHUNK:
+                            partial = True
+                            kept = max(kept, _salvage_chunk(content, start, out))
+                        break
+                    # Data end (crc 0: not computed) and a footer with no summary section.
+                    out.write(struct.pack("<BQI", _MCAP_DATA_END, 4, 0))
+                    out.write(struct.pack("<BQQQI", _MCAP_FOOTER, 20, 0, 0, 0))
+                    out.write(MCAP_MAGIC)
+            finally:
+                content.release()
+        from rosbags.highlevel import AnyReader
+
+        with AnyReader([staging]) as reader:
+            messages, last_ns = reader.message_count, max(reader.end_time - 1, 0)
+            first_ns, topics = reader.start_time, len(reader.topics)
+        if messages == 0:
+            raise BagError(f"{source}: no complete message to recover")
+        os.replace(staging, target)
+    except OSError as err:
+        raise BagError(f"{target}: cannot write the repaired file ({err})") from err
+    except BagError:
+        raise
+    except Exception as err:  # rosbags' reader errors: the salvage is not readable
+        raise BagError(f"{source}: the recovered records are not readable ({err})") from err
+    finally:
+        staging.unlink(missing_ok=True)
+    return RepairReport(messages, topics, kept, source.stat().st_size, first_ns, last_ns,
+                        partial)
+
+
+def _salvage_chunk(content: memoryview, start: int, out: Any) -> int:
+    """Write the complete inner records of a cut uncompressed chunk; return the end kept."""
+    # Chunk: start, end (u64), uncompressed size (u64), crc (u32), compression, records.
+    head = start + 9 + 8 + 8 + 8 + 4
+    if head + 4 > len(content):
+        return 0
+    (compression_len,) = struct.unpack_from("<I", content, head)
+    records_at = head + 4 + compression_len + 8
+    if records_at > len(content) or bytes(content[head + 4:records_at - 8]) != b"":
+        return 0
+    kept = 0
+    for op, inner_start, inner_end in _mcap_records(content, records_at):
+        if inner_end < 0:
+            break
+        if op in _MCAP_INNER:
+            out.write(content[inner_start:inner_end])
+            kept = inner_end
+    return kept
+
+
+def _check_target(source: Path, target: Path) -> None:
+    if target.exists():
+        raise BagError(f"{target}: already exists (choose another output)")
+    if target.resolve() == source.resolve():
+        raise BagError(f"{target}: the output must not be the input")
+
+
+def repair_bag(source: Path, target: Path) -> RepairReport:
+    """Repair a ROS1 bag or an MCAP file, whichever `source` is (see the two functions).
+
+    Raises:
+        BagError: the source is neither, or as `repair_ros1` / `repair_mcap`.
+    """
+    if is_mcap(source):
+        return repair_mcap(source, target)
+    if is_ros1(source):
+        return repair_ros1(source, target)
+    raise BagError(f"{source}: neither a ROS1 bag nor an MCAP file")
+
+
 _COPIES: dict[tuple[str, int, int], tuple[Path, RepairReport]] = {}
 _COPY_DIR: tempfile.TemporaryDirectory[str] | None = None
 
 
 def recovered_copy(path: Path) -> tuple[Path, RepairReport]:
-    """Return a repaired temporary copy of a damaged ROS1 bag (made once per file version).
+    """Return a repaired temporary copy of a damaged ROS1 or MCAP bag (once per file version).
 
     The first call per file logs one warning saying how much was recovered; the copies
     live in one temporary directory removed when the process exits.
@@ -320,8 +457,9 @@ def recovered_copy(path: Path) -> tuple[Path, RepairReport]:
     if key not in _COPIES:
         if _COPY_DIR is None:
             _COPY_DIR = tempfile.TemporaryDirectory(prefix="berth-recovered-")
-        target = Path(_COPY_DIR.name) / f"{len(_COPIES)}-{path.stem}.bag"
-        report = repair_ros1(path, target)
+        suffix = ".mcap" if is_mcap(path) else ".bag"
+        target = Path(_COPY_DIR.name) / f"{len(_COPIES)}-{path.stem}{suffix}"
+        report = repair_bag(path, target)
         _LOG.warning("%s; reading what was recovered (`berth bag repair` writes a copy)",
                      report.describe(path))
         _COPIES[key] = (target, report)
