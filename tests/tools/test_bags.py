@@ -141,8 +141,8 @@ def test_old_tf_tfmessage_reads_as_transforms(realdata: Path) -> None:
     assert {item.record.parent_frame for item in items} >= {"map"}  # type: ignore[union-attr]
 
 
-@pytest.mark.parametrize("keep_fraction", [0.0, 0.01, 0.5, 0.999])
-def test_truncated_bag_raises_a_one_line_bag_error_naming_the_file(
+@pytest.mark.parametrize("keep_fraction", [0.0, 0.00001, 0.01])
+def test_bag_cut_before_its_first_message_raises_a_one_line_bag_error_naming_the_file(
     realdata: Path, tmp_path: Path, keep_fraction: float
 ) -> None:
     data = (realdata / ROBOT_LOCALIZATION).read_bytes()
@@ -151,6 +151,19 @@ def test_truncated_bag_raises_a_one_line_bag_error_naming_the_file(
     with pytest.raises(BagError) as caught:
         BagSource(cut)
     _single_line_naming(caught.value, cut)
+
+
+@pytest.mark.parametrize("keep_fraction", [0.5, 0.999])
+def test_truncated_real_bag_reads_up_to_its_last_complete_message(
+    realdata: Path, tmp_path: Path, keep_fraction: float
+) -> None:
+    whole = sum(1 for _ in BagSource(realdata / ROBOT_LOCALIZATION))
+    data = (realdata / ROBOT_LOCALIZATION).read_bytes()
+    cut = tmp_path / "cut_test2.bag"
+    cut.write_bytes(data[: int(len(data) * keep_fraction)])
+    count = sum(1 for _ in BagSource(cut))
+    # test2's chunks are compressed: a cut chunk is lost whole; at 99.9 % only the index is.
+    assert 0.9 * keep_fraction * whole <= count <= whole
 
 
 def test_corrupt_chunk_raises_a_bag_error_naming_the_file_while_reading(
@@ -270,13 +283,15 @@ def test_raw_image_with_unknown_encoding_or_short_data_is_an_image_error() -> No
         decode_raw_image(b"\x00" * 8, 4, 4, "mono8", 4, where="/cam at 1.0 s")
 
 
-def test_ros1_bag_without_the_bag_suffix_gets_a_hint(realdata: Path, tmp_path: Path) -> None:
-    # `rosbag record` leaves an interrupted recording as NAME.bag.active.
+def test_ros1_bag_without_the_bag_suffix_reads_like_the_bag(
+        realdata: Path, tmp_path: Path) -> None:
+    # `rosbag record` leaves an interrupted recording as NAME.bag.active (unindexed).
     active = tmp_path / "test2.bag.active"
     active.write_bytes((realdata / ROBOT_LOCALIZATION).read_bytes())
-    with pytest.raises(BagError, match="it is a ROS1 bag: name it") as caught:
-        inventory(active)
-    _single_line_naming(caught.value, active)
+    expected = inventory(realdata / ROBOT_LOCALIZATION)
+    got = inventory(active)
+    assert got.message_count == expected.message_count
+    assert got.topic_types() == expected.topic_types()
 
 
 def test_mavros_poses_are_never_taken_for_truth_unless_named() -> None:

@@ -22,32 +22,34 @@ that says how much was recovered.
 
 from __future__ import annotations
 
-import errno
 import heapq
 import logging
-import os
-import struct
 from collections import Counter
-from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
-from contextlib import ExitStack, contextmanager, suppress
+from collections.abc import Callable, Collection, Iterator, Mapping
+from contextlib import ExitStack
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 from typing import Any
 
-from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
-from rosbags.rosbag1 import ReaderError as Rosbag1ReaderError
-from rosbags.rosbag2 import ReaderError as Rosbag2ReaderError
-from rosbags.serde import SerdeError
-from rosbags.typesys import TypesysError
 
 from tags.types import CameraInfo
 from tools.bags import convert
 from tools.bags.errors import ImageDecodeError
+from tools.bags.inventory import (
+    READ_ERRORS,
+    BagInventory,
+    BagPaths,
+    TopicSummary,
+    as_paths,
+    inventory,
+    one_line,
+    open_bag,
+)
 from tools.bags.records import BagRecord, Record, TopicKind
-from tools.bags.repair import is_mcap, is_ros1, recovered_copy
-from tools.bags.topics import DEFAULT_KINDS, IMAGE_COMPRESSED, kind_of_type, resolve_topics
+from tools.bags.topics import DEFAULT_KINDS, IMAGE_COMPRESSED, resolve_topics
 from tools.errors import BagError
 
 __all__ = [
@@ -61,31 +63,6 @@ __all__ = [
 
 _LOG = logging.getLogger(__name__)
 
-BagPaths = str | Path | Sequence[str | Path]
-"""One bag path (file or ROS2 directory) or several."""
-
-# What rosbags and the libraries under it raise for files that are not bags, are cut
-# short or hold garbage. rosbags guards some of its parsing with asserts, so a corrupt
-# chunk can surface as AssertionError.
-_READ_ERRORS: tuple[type[BaseException], ...] = (
-    AnyReaderError,
-    Rosbag1ReaderError,
-    Rosbag2ReaderError,
-    SerdeError,
-    TypesysError,
-    OSError,
-    EOFError,
-    struct.error,
-    ValueError,
-    KeyError,
-    IndexError,
-    AssertionError,
-    RuntimeError,
-)
-
-
-_ROS1_MAGIC = b"#ROSBAG V2.0"
-
 
 class StampSource(Enum):
     """Which clock orders the records."""
@@ -96,177 +73,6 @@ class StampSource(Enum):
     """Header stamp whenever the message has a non-zero one."""
     BAG = "bag"
     """The time the recorder received the message."""
-
-
-def _as_paths(paths: BagPaths) -> list[Path]:
-    if isinstance(paths, (str, Path)):
-        return [Path(paths)]
-    return [Path(p) for p in paths]
-
-
-def _one_line(err: BaseException) -> str:
-    text = " ".join(str(err).split())
-    return text or type(err).__name__
-
-
-def _hint(path: Path) -> str:
-    """Explain the one failure rosbags reports misleadingly: a ROS1 bag without `.bag`.
-
-    AnyReader picks ROS1 or ROS2 by suffix alone, and `rosbag record` leaves an
-    interrupted recording as `name.bag.active` (unindexed: `rosbag reindex` repairs it).
-    """
-    if path.suffix == ".bag" or not path.is_file():
-        return ""
-    with suppress(OSError), path.open("rb") as stream:
-        if stream.read(len(_ROS1_MAGIC)) == _ROS1_MAGIC:
-            return (
-                "; it is a ROS1 bag: name it *.bag "
-                "(an interrupted *.bag.active needs `rosbag reindex` first)"
-            )
-    return ""
-
-
-@contextmanager
-def _open(path: Path) -> Iterator[AnyReader]:
-    """Open one bag with AnyReader, turning every read failure into a one-line BagError."""
-    if not path.exists():
-        missing = FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), str(path))
-        raise BagError(f"{path}: no such file or directory") from missing
-    try:
-        reader = AnyReader([path])
-        reader.open()
-    except _READ_ERRORS as err:
-        if not (is_ros1(path) or is_mcap(path)):
-            raise BagError(f"{path}: not a readable bag ({_one_line(err)}){_hint(path)}") from err
-        # A ROS1 bag without a usable index (cut off, or `rosbag record`'s *.bag.active)
-        # or an MCAP file cut off mid-chunk: read what a scan of its records recovers.
-        try:
-            recovered, _ = recovered_copy(path)
-        except BagError as scan_err:
-            raise BagError(f"{path}: not a readable bag ({_one_line(err)}); recovery "
-                           f"failed: {scan_err}") from err
-        reader = AnyReader([recovered])
-        try:
-            reader.open()
-        except _READ_ERRORS as reopen_err:
-            raise BagError(f"{path}: not a readable bag ({_one_line(err)}); the recovered "
-                           f"copy is not readable either ({_one_line(reopen_err)})") from err
-    try:
-        yield reader
-    finally:
-        reader.close()
-
-
-@dataclass(frozen=True)
-class TopicSummary:
-    """One topic of a bag: name, message type, message count, and the kind it reads as.
-
-    `kind` is the kind whose discovery types include `msgtype`, None for types berth
-    does not read (nav_msgs/Odometry shows as `estimate`, read only when asked for).
-    """
-
-    topic: str
-    msgtype: str
-    count: int
-    kind: TopicKind | None = None
-
-
-@dataclass(frozen=True)
-class BagInventory:
-    """What a set of bags holds (for `berth info` and for error messages).
-
-    Attributes:
-        paths: the bags.
-        topics: one entry per topic, sorted by name (counts summed over the bags).
-        start_ns, end_ns: first and last bag time, ns (0, 0 when empty).
-        message_count: all messages.
-    """
-
-    paths: tuple[Path, ...]
-    topics: tuple[TopicSummary, ...]
-    start_ns: int
-    end_ns: int
-    message_count: int
-
-    @property
-    def duration_s(self) -> float:
-        """Return the time between the first and last message, s."""
-        return (self.end_ns - self.start_ns) * 1e-9
-
-    def topic_types(self) -> dict[str, str]:
-        """Return topic -> message type."""
-        return {t.topic: t.msgtype for t in self.topics}
-
-    def as_dict(self) -> dict[str, Any]:
-        """Return a JSON-ready dict (paths as strings, times in ns and s)."""
-        return {
-            "paths": [str(p) for p in self.paths],
-            "start_ns": self.start_ns,
-            "end_ns": self.end_ns,
-            "duration_s": self.duration_s,
-            "message_count": self.message_count,
-            "topics": [
-                {
-                    "topic": t.topic,
-                    "type": t.msgtype,
-                    "count": t.count,
-                    "kind": t.kind.value if t.kind else None,
-                }
-                for t in self.topics
-            ],
-        }
-
-    def describe(self) -> str:
-        """Return a human-readable table, one topic a line."""
-        lines = [
-            f"{', '.join(str(p) for p in self.paths)}: {self.message_count} messages, "
-            f"{self.duration_s:.3f} s"
-        ]
-        width = max((len(t.topic) for t in self.topics), default=0)
-        type_width = max((len(t.msgtype) for t in self.topics), default=0)
-        lines += [
-            f"  {t.topic:<{width}}  {t.msgtype:<{type_width}}  {t.count:>7}"
-            f"  {t.kind.value if t.kind else '-'}"
-            for t in self.topics
-        ]
-        return "\n".join(lines)
-
-
-def inventory(paths: BagPaths) -> BagInventory:
-    """List the topics, types, counts and time span of one or several bags.
-
-    Args:
-        paths: bag file(s) or ROS2 bag directory(ies).
-
-    Returns:
-        The inventory, counts summed per topic over the bags.
-
-    Raises:
-        BagError: a path is missing or not a readable bag (one line naming the file).
-    """
-    bag_paths = _as_paths(paths)
-    if not bag_paths:
-        raise BagError("no bag paths given")
-    counts: Counter[str] = Counter()
-    types: dict[str, str] = {}
-    starts, ends = [], []
-    total = 0
-    for path in bag_paths:
-        with _open(path) as reader:
-            for connection in reader.connections:
-                counts[connection.topic] += connection.msgcount
-                types.setdefault(connection.topic, connection.msgtype)
-            if reader.message_count:
-                starts.append(reader.start_time)
-                # rosbags' end_time is one past the last message.
-                ends.append(reader.end_time - 1)
-            total += reader.message_count
-    topics = tuple(
-        TopicSummary(t, types[t], counts[t], kind_of_type(types[t])) for t in sorted(types)
-    )
-    return BagInventory(
-        tuple(bag_paths), topics, min(starts, default=0), max(ends, default=0), total
-    )
 
 
 @dataclass(frozen=True)
@@ -327,7 +133,7 @@ class BagSource:
             BagError: a bag is missing or unreadable, an override names a missing topic,
                 a kind is ambiguous, or a required kind is absent (listing the topics).
         """
-        self.paths = _as_paths(paths)
+        self.paths = as_paths(paths)
         if not self.paths:
             raise BagError("no bag paths given")
         self.stamp_source = stamp_source
@@ -454,7 +260,7 @@ class BagSource:
         """Merge the chosen connections of every bag by bag time."""
         streams = []
         for index, path in enumerate(self.paths):
-            reader = stack.enter_context(_open(path))
+            reader = stack.enter_context(open_bag(path))
             connections = [c for c in reader.connections if c.topic in topics]
             if connections:
                 streams.append(_tagged(reader, connections, index, path))
@@ -504,10 +310,10 @@ class BagSource:
                     converted = []
                 except BagError:
                     raise
-                except _READ_ERRORS as err:
+                except READ_ERRORS as err:
                     raise BagError(
                         f"{path}: cannot read {topic} at bag time {bag_ns * 1e-9:.9f} s "
-                        f"({_one_line(err)})"
+                        f"({one_line(err)})"
                     ) from err
                 for record in converted:
                     if record.kind is not TopicKind.TF:
@@ -545,6 +351,6 @@ def _tagged(
         for connection, bag_ns, data in reader.messages(connections=connections):
             last_ns = bag_ns
             yield bag_ns, index, path, connection, data, reader.deserialize
-    except _READ_ERRORS as err:
+    except READ_ERRORS as err:
         after = "at the start" if last_ns is None else f"after bag time {last_ns * 1e-9:.9f} s"
-        raise BagError(f"{path}: cannot read {after} ({_one_line(err)})") from err
+        raise BagError(f"{path}: cannot read {after} ({one_line(err)})") from err
