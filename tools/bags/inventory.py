@@ -55,35 +55,17 @@ READ_ERRORS: tuple[type[BaseException], ...] = (
 )
 
 
-_ROS1_MAGIC = b"#ROSBAG V2.0"
-
-
 def as_paths(paths: BagPaths) -> list[Path]:
+    """Return one path or several as a list of Paths."""
     if isinstance(paths, (str, Path)):
         return [Path(paths)]
     return [Path(p) for p in paths]
 
 
 def one_line(err: BaseException) -> str:
+    """Return an exception's text on one line (its type name when it has none)."""
     text = " ".join(str(err).split())
     return text or type(err).__name__
-
-
-def _hint(path: Path) -> str:
-    """Explain the one failure rosbags reports misleadingly: a ROS1 bag without `.bag`.
-
-    AnyReader picks ROS1 or ROS2 by suffix alone, and `rosbag record` leaves an
-    interrupted recording as `name.bag.active` (unindexed: `rosbag reindex` repairs it).
-    """
-    if path.suffix == ".bag" or not path.is_file():
-        return ""
-    with suppress(OSError), path.open("rb") as stream:
-        if stream.read(len(_ROS1_MAGIC)) == _ROS1_MAGIC:
-            return (
-                "; it is a ROS1 bag: name it *.bag "
-                "(an interrupted *.bag.active needs `rosbag reindex` first)"
-            )
-    return ""
 
 
 @contextmanager
@@ -97,7 +79,7 @@ def open_bag(path: Path) -> Iterator[AnyReader]:
         reader.open()
     except READ_ERRORS as err:
         if not (is_ros1(path) or is_mcap(path)):
-            raise BagError(f"{path}: not a readable bag ({one_line(err)}){_hint(path)}") from err
+            raise BagError(f"{path}: not a readable bag ({one_line(err)})") from err
         # A ROS1 bag without a usable index (cut off, or `rosbag record`'s *.bag.active)
         # or an MCAP file cut off mid-chunk: read what a scan of its records recovers.
         try:
