@@ -18,6 +18,13 @@ import numpy as np
 from slam.config import EstimatorConfig
 from slam.factors import pnp_base_pose, tilt_from_specific_force
 from slam.health import EstimatorHistory, RejectReason, UpdateReport, reasons_tuple
+from slam.odometry import (
+    base_velocity,
+    blind_start_pose,
+    covariance_twist_gtsam_from_ros,
+    gps_position_map,
+    imu_attitude_map,
+)
 from slam.trajectory import Trajectory
 from tags.frames import GRAVITY_MPS2
 from tags.types import (
@@ -25,13 +32,24 @@ from tags.types import (
     GpsFix,
     ImuSample,
     Mat3,
+    OdometryMeasurement,
     Pose3,
     StateEstimate,
     TagObservation,
     TruthPose,
 )
 
-__all__ = ["EkfEstimator", "PnpEstimator", "ekf_predict", "ekf_update_pose", "skew"]
+__all__ = [
+    "EkfEstimator",
+    "PnpEstimator",
+    "ekf_predict",
+    "ekf_update",
+    "ekf_update_body_velocity",
+    "ekf_update_orientation",
+    "ekf_update_pose",
+    "ekf_update_position",
+    "skew",
+]
 
 _GRAVITY_MAP = np.array([0.0, 0.0, -GRAVITY_MPS2])
 # PnP pose noise the EKF assumes (multi-tag PnP on synthetic 0.5 px corners: ~1 cm), m, rad.
@@ -75,6 +93,9 @@ class PnpEstimator:
 
     def add_gps(self, fix: GpsFix) -> None:
         """Ignore GNSS fixes."""
+
+    def add_odometry(self, measurement: OdometryMeasurement) -> None:
+        """Ignore odometry."""
 
     def add_truth(self, truth: TruthPose) -> None:
         """Ignore truth."""
@@ -180,6 +201,85 @@ def ekf_update_pose(P: FloatArray, p: FloatArray, R: Mat3, p_meas: FloatArray, R
     return dx, 0.5 * (P_next + P_next.T), d2
 
 
+def ekf_update(P: FloatArray, r: FloatArray, H: FloatArray, noise: FloatArray,
+               gate: float | None) -> tuple[FloatArray | None, FloatArray, float]:
+    """Return the error-state correction for a linearised measurement, its covariance, d^2.
+
+    Args:
+        P: 15x15 error covariance.
+        r: residual z - h(x).
+        H: Jacobian of h in the error state (rows of r x 15).
+        noise: measurement covariance.
+        gate: chi-square gate on d^2 (None: off).
+
+    Returns:
+        (dx or None when gated out, P after the update, d^2).
+    """
+    S = H @ P @ H.T + noise
+    S_inv = np.linalg.inv(S)
+    d2 = float(r @ S_inv @ r)
+    if gate is not None and d2 > gate:
+        return None, P, d2
+    # K = P H^T S^-1;  dx = K r;  Joseph form P = (I - K H) P (I - K H)^T + K N K^T
+    K = P @ H.T @ S_inv
+    I_KH = np.eye(P.shape[0]) - K @ H
+    P_next = I_KH @ P @ I_KH.T + K @ noise @ K.T
+    return K @ r, 0.5 * (P_next + P_next.T), d2
+
+
+def ekf_update_body_velocity(P: FloatArray, v: FloatArray, R: Mat3, v_base_meas: FloatArray,
+                             covariance: FloatArray, gate: float | None = None
+                             ) -> tuple[FloatArray | None, FloatArray, float]:
+    """Correct with a base_link-frame velocity (wheel odometry, VIO twist).
+
+    Only rows whose variance is finite and below 1e3 (ROS's "not measured") are used.
+
+    Args:
+        P: 15x15 covariance; v: map velocity, m/s; R: R_map_base.
+        v_base_meas: measured velocity in base_link, m/s.
+        covariance: its 3x3 covariance, (m/s)^2.
+        gate: chi-square gate (None: off).
+    """
+    # h = R^T v;  with R <- R Exp(dtheta), v <- v + dv:  dh = R^T dv + [R^T v]x dtheta
+    v_base = R.T @ v
+    H = np.zeros((3, 15))
+    H[:, 3:6] = R.T
+    H[:, 6:9] = skew(v_base)
+    used = np.isfinite(np.diag(covariance)) & (np.diag(covariance) < 1.0e3)
+    if not np.any(used):
+        return None, P, 0.0
+    cov = np.asarray(covariance, dtype=float)[np.ix_(used, used)]
+    return ekf_update(P, (v_base_meas - v_base)[used], H[used], cov, gate)
+
+
+def ekf_update_orientation(P: FloatArray, R: Mat3, R_meas: Mat3, covariance_body: Mat3,
+                           gate: float | None = None
+                           ) -> tuple[FloatArray | None, FloatArray, float]:
+    """Correct with an absolute attitude (the IMU driver's orientation).
+
+    Args:
+        P: 15x15 covariance; R: R_map_base.
+        R_meas: measured R_map_base.
+        covariance_body: its 3x3 covariance in the body tangent, rad^2.
+        gate: chi-square gate (None: off).
+    """
+    # r = Log(R^T R_meas);  H = [0 0 I 0 0]
+    H = np.zeros((3, 15))
+    H[:, 6:9] = np.eye(3)
+    noise = np.asarray(covariance_body, dtype=float) + np.eye(3) * 1e-10
+    return ekf_update(P, _log_so3(R.T @ R_meas), H, noise, gate)
+
+
+def ekf_update_position(P: FloatArray, p: FloatArray, p_meas: FloatArray,
+                        sigmas_m: FloatArray, gate: float | None = None
+                        ) -> tuple[FloatArray | None, FloatArray, float]:
+    """Correct with a map position (a GNSS fix in map), per-axis sigmas in m."""
+    # r = p_meas - p;  H = [I 0 0 0 0]
+    H = np.zeros((3, 15))
+    H[:, 0:3] = np.eye(3)
+    return ekf_update(P, p_meas - p, H, np.diag(np.asarray(sigmas_m, dtype=float) ** 2), gate)
+
+
 class EkfEstimator:
     """IMU-propagated 15-state EKF corrected by per-frame PnP (implements slam.Estimator)."""
 
@@ -198,6 +298,8 @@ class EkfEstimator:
         self._stamp_ns: int | None = None
         self._last_imu: ImuSample | None = None
         self._accel_recent: deque[FloatArray] = deque(maxlen=100)
+        self._fixes: deque[GpsFix] = deque(maxlen=10)
+        self._attitude: tuple[Mat3, Mat3] | None = None
         window = max(1, config.ekf_median_window)
         self._median: deque[tuple[FloatArray, Mat3]] = deque(maxlen=window)
         self._initialised = False
@@ -212,7 +314,29 @@ class EkfEstimator:
         return self._history
 
     def add_gps(self, fix: GpsFix) -> None:
-        """Ignore GNSS fixes."""
+        """Correct with a GNSS fix (ignored without `gps_origin`)."""
+        origin = self._config.gps_origin
+        if origin is None:
+            return
+        self._fixes.append(fix)
+        if not self._initialised:
+            return
+        self._propagate_to(fix.stamp_ns)
+        position, sigmas = gps_position_map(fix, origin, self._config.gps_sigma_m)
+        if self._apply(ekf_update_position(self._P, self._p, position, sigmas)):
+            self._last_accept_ns = fix.stamp_ns
+
+    def add_odometry(self, measurement: OdometryMeasurement) -> None:
+        """Correct with an odometry twist's linear velocity (base_link via T_base_odom)."""
+        if not self._initialised:
+            return
+        self._propagate_to(measurement.stamp_ns)
+        v_base, cov = base_velocity(
+            measurement.angular_radps, measurement.linear_mps,
+            covariance_twist_gtsam_from_ros(measurement.twist_covariance_ros),
+            self._config.rig.T_base_odom)
+        if self._apply(ekf_update_body_velocity(self._P, self._v, self._R, v_base, cov)):
+            self._last_accept_ns = measurement.stamp_ns
 
     def add_truth(self, truth: TruthPose) -> None:
         """Ignore truth."""
@@ -226,6 +350,24 @@ class EkfEstimator:
         else:
             self._propagate_to(sample.stamp_ns)
         self._last_imu = sample
+        if self._config.fuse_imu_orientation:
+            self._attitude = imu_attitude_map(sample, self._R_base_imu)
+            if self._initialised and self._attitude is not None:
+                self._apply(ekf_update_orientation(self._P, self._R, *self._attitude))
+
+    def _apply(self, update: tuple[FloatArray | None, FloatArray, float]) -> bool:
+        """Apply an error-state correction (None: gated out); return whether it was."""
+        dx, P, _ = update
+        if dx is None:
+            return False
+        self._p = self._p + dx[0:3]
+        self._v = self._v + dx[3:6]
+        self._R = self._R @ _exp_so3(dx[6:9])
+        if self._config.use_imu:
+            self._ba = self._ba + dx[9:12]
+            self._bg = self._bg + dx[12:15]
+        self._P = P
+        return True
 
     def _propagate_to(self, stamp_ns: int) -> None:
         if self._stamp_ns is None or stamp_ns <= self._stamp_ns:
@@ -263,6 +405,9 @@ class EkfEstimator:
             if solved is not None and solved[1] <= limit_px:
                 self._initialise(stamp_ns, solved[0])
                 accepted = len(observations) - sum(rejected.values())
+            elif config.initialise_without_tags and (self._last_imu is not None
+                                                     or self._fixes):
+                self._initialise_blind(stamp_ns)
         else:
             self._propagate_to(stamp_ns)
             if solved is not None:
@@ -300,6 +445,18 @@ class EkfEstimator:
         self._P = np.diag([0.01] * 3 + [0.25] * 3 + [0.01] * 3 + [0.01] * 3 + [1e-4] * 3)
         self._stamp_ns = stamp_ns
         self._initialised = True
+
+    def _initialise_blind(self, stamp_ns: int) -> None:
+        # No tag defines map: the IMU's attitude (or gravity) and the first fix do.
+        accel = self._R_base_imu @ np.mean(np.array(self._accel_recent), axis=0) \
+            if self._accel_recent else None
+        T = blind_start_pose(stamp_ns, self._fixes, accel, self._attitude, self._config)
+        self._R = np.asarray(T.rotation().matrix())
+        self._p = np.asarray(T.translation(), dtype=float)
+        self._P = np.diag([0.01] * 3 + [0.25] * 3 + [0.01] * 3 + [0.01] * 3 + [1e-4] * 3)
+        self._stamp_ns = stamp_ns
+        self._initialised = True
+        self._last_accept_ns = stamp_ns
 
     def _correct(self, T_map_base: Pose3, n_obs: int,
                  rejected: Counter[RejectReason]) -> tuple[int, float]:

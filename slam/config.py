@@ -125,6 +125,12 @@ class EstimatorConfig:
         ekf_median_window: EKF baseline median filter on PnP poses (1 = off).
         ekf_gate: EKF baseline chi-square gate on PnP innovations (None = off, like
             robot_localization).
+        fuse_imu_orientation: fuse the IMU driver's own attitude (sensor_msgs/Imu
+            orientation) as an absolute attitude; its world becomes map, so only for runs
+            without tags.
+        initialise_without_tags: start at the first keyframe even with no tag in view
+            (attitude from the IMU, position from the first GPS fix or the origin): runs
+            aided by odometry / GPS / IMU alone.
     """
 
     layout: TagLayout
@@ -171,3 +177,5 @@ class EstimatorConfig:
     smoother_batch: bool = False
     ekf_median_window: int = 1
     ekf_gate: float | None = None
+    fuse_imu_orientation: bool = False
+    initialise_without_tags: bool = False

@@ -8,7 +8,14 @@ from typing import Protocol
 from slam.config import EstimatorConfig
 from slam.health import EstimatorHistory, UpdateReport
 from slam.trajectory import Trajectory
-from tags.types import GpsFix, ImuSample, StateEstimate, TagObservation, TruthPose
+from tags.types import (
+    GpsFix,
+    ImuSample,
+    OdometryMeasurement,
+    StateEstimate,
+    TagObservation,
+    TruthPose,
+)
 
 __all__ = ["ESTIMATORS", "Estimator", "make_estimator"]
 
@@ -27,6 +34,9 @@ class Estimator(Protocol):
 
     def add_truth(self, truth: TruthPose) -> None:
         """Add a drone ground-truth pose (offline smoothing; may be ignored)."""
+
+    def add_odometry(self, measurement: OdometryMeasurement) -> None:
+        """Add one odometry message (nav_msgs/Odometry; may be ignored)."""
 
     def latest(self) -> StateEstimate | None:
         """Return the IMU-rate estimate predicted from the latest solution."""

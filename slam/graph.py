@@ -30,7 +30,6 @@ from slam.factors import (
     corner_projection_factor,
     frame_pose_from_branches,
     imu_params,
-    map_position_from_geodetic,
     pnp_base_pose,
     pose_innovation,
     pose_measurement_sigmas,
@@ -41,11 +40,20 @@ from slam.factors import (
     with_mirror_branch,
 )
 from slam.health import EstimatorHistory, RejectReason, UpdateReport, reasons_tuple
+from slam.odometry import (
+    OdometryDelta,
+    advance_odometry,
+    aiding_factors,
+    blind_start_pose,
+    imu_attitude_map,
+    start_odometry,
+)
 from slam.trajectory import Trajectory
 from tags.types import (
     FloatArray,
     GpsFix,
     ImuSample,
+    OdometryMeasurement,
     Pose3,
     StateEstimate,
     TagObservation,
@@ -151,6 +159,8 @@ class FactorGraphEstimator:
         self._jump: tuple[FloatArray, FloatArray, float] | None = None
         self._truth: deque[TruthPose] = deque()
         self._gps: deque[GpsFix] = deque(maxlen=50)
+        self._odom: OdometryDelta | None = None
+        self._attitude: tuple[FloatArray, FloatArray] | None = None
         self._fused_truth_ns: list[int] = []
         self._last_segment = -1
         self._history = EstimatorHistory()
@@ -165,6 +175,8 @@ class FactorGraphEstimator:
 
     def add_imu(self, sample: ImuSample) -> None:
         """Add one IMU sample; integrate it into the current preintegration window."""
+        if self._config.fuse_imu_orientation:
+            self._attitude = imu_attitude_map(sample, self._R_base_imu)
         if self._imu_params is None:
             return
         if self._pim is None:
@@ -175,6 +187,11 @@ class FactorGraphEstimator:
                                            np.asarray(sample.gyro_radps, dtype=float), dt_s)
             self._imu_stamp_ns = sample.stamp_ns
         self._last_imu = sample
+
+    def add_odometry(self, measurement: OdometryMeasurement) -> None:
+        """Integrate one odometry message into the motion since the last keyframe."""
+        self._odom = advance_odometry(self._odom or start_odometry(measurement.stamp_ns),
+                                      measurement.stamp_ns, measurement)
 
     def add_gps(self, fix: GpsFix) -> None:
         """Queue a GNSS fix for the next keyframe (ignored without `gps_origin`)."""
@@ -243,12 +260,13 @@ class FactorGraphEstimator:
         # few px on ar_track_alvar), so their PnP is judged more leniently.
         pose_only = bool(obs) and not any(o.corners_measured for o in obs)
         limit_px = config.init_max_rms_px * (_POSE_ONLY_INIT_FACTOR if pose_only else 1.0)
-        if solved is None or solved[1] > limit_px:
+        blind = solved is None or solved[1] > limit_px
+        if blind and not (config.initialise_without_tags and self._aided()):
             ms = (time.perf_counter() - start) * 1e3
             return UpdateReport(stamp_ns, ms, 0, ((RejectReason.NOT_INITIALISED, len(obs)),)
                                 if obs else (), lost=True)
-        T_map_base, _ = solved
-        if self._imu_params is not None and self._accel_recent:
+        T_map_base = self._blind_start(stamp_ns) if blind or solved is None else solved[0]
+        if not blind and self._imu_params is not None and self._accel_recent:
             accel_base = self._R_base_imu @ np.mean(np.array(self._accel_recent), axis=0)
             roll, pitch = tilt_from_specific_force(accel_base)
             T_map_base = gtsam.Pose3(gtsam.Rot3.Ypr(T_map_base.rotation().yaw(), pitch, roll),
@@ -295,6 +313,10 @@ class FactorGraphEstimator:
             scale = dt_s / max(self._prev_t_s - self._prev2_t_s, 1e-3)
             T_pred = self._pose.compose(gtsam.Pose3.Expmap(gtsam.Pose3.Logmap(step) *
                                                            min(scale, 3.0)))
+            if self._odom is not None and self._odom.messages:
+                T_bc = config.rig.T_base_odom
+                T_pred = self._pose.compose(T_bc.compose(advance_odometry(
+                    self._odom, stamp_ns).T_start_now).compose(T_bc.inverse()))
             sigmas = np.array([config.random_walk_sigma_radps] * 3 +
                               [config.random_walk_sigma_mps] * 3) * max(dt_s, 1e-3)
             graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(),
@@ -541,8 +563,30 @@ class FactorGraphEstimator:
         last = self._landmark_t_s.get(key)
         return last is not None and last >= self._prev_t_s - self._config.lag_s + 1e-6
 
+    def _aided(self) -> bool:
+        return self._last_imu is not None or self._odom is not None or bool(self._gps)
+
+    def _blind_start(self, stamp_ns: int) -> Pose3:
+        accel = self._R_base_imu @ np.mean(np.array(self._accel_recent), axis=0) \
+            if self._accel_recent else None
+        return blind_start_pose(stamp_ns, self._gps, accel, self._attitude, self._config)
+
+    def _add_aiding_factors(self, k: int, stamp_ns: int, T_pred: Pose3, graph: Any) -> None:
+        # A keyframe that odometry or GNSS aids is not dead reckoning: accepted for `lost`.
+        velocity = None if self._imu_params is None else (V(k), np.asarray(
+            T_pred.rotation().matrix()))
+        factors, self._odom, aided = aiding_factors(
+            X(k - 1) if k > 0 else None, X(k), stamp_ns, self._odom, self._attitude,
+            self._gps, self._config, velocity)
+        self._attitude = None
+        for factor in factors:
+            graph.add(factor)
+        if aided:
+            self._last_accept_ns = stamp_ns
+
     def _add_boat_factors(self, k: int, stamp_ns: int, T_pred: Pose3, graph: Any) -> None:
         config = self._config
+        self._add_aiding_factors(k, stamp_ns, T_pred, graph)
         if config.water_prior:
             graph.add(water_surface_prior(X(k), T_pred, config))
         if (self._imu_params is not None and config.lost_speed_sigma_mps is not None
@@ -550,17 +594,6 @@ class FactorGraphEstimator:
             # Blind for a while: keep the IMU from running away; released on re-acquisition.
             graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(
                 3, config.lost_speed_sigma_mps)))
-        while self._gps and config.gps_origin is not None:
-            fix = self._gps.popleft()
-            if abs(fix.stamp_ns - stamp_ns) * 1e-9 > 0.1:
-                continue
-            position = map_position_from_geodetic(fix.latitude_deg, fix.longitude_deg,
-                                                  fix.altitude_m, config.gps_origin)
-            cov = np.asarray(fix.position_covariance_m2, dtype=float)
-            sigmas = np.sqrt(np.diag(cov)) if np.all(np.isfinite(np.diag(cov))) \
-                else np.full(3, config.gps_sigma_m)
-            graph.add(gtsam.GPSFactor(X(k), position, gtsam.noiseModel.Diagonal.Sigmas(
-                np.maximum(sigmas, 1e-3))))
         if config.fuse_truth and self._t0_ns is not None:
             while self._truth and self._truth[0].stamp_ns < stamp_ns - config.truth_max_dt_s * 1e9:
                 self._truth.popleft()

@@ -6,10 +6,11 @@ tools write them); the dynamics part of boat.yaml is `control.boat`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gtsam
 import numpy as np
 
 from tags.errors import ConfigError
@@ -39,11 +40,16 @@ class ImuNoise:
 
 @dataclass(frozen=True)
 class RigConfig:
-    """Sensor extrinsics: camera optical frame and IMU frame in base_link."""
+    """Sensor extrinsics: camera optical frame, IMU frame and odometry child frame in base_link.
+
+    `T_base_odom` (optional key, identity when absent) is the pose of the frame an
+    odometry source reports its twist in (its child_frame_id) in base_link.
+    """
 
     T_base_cam: Pose3
     T_base_imu: Pose3
     imu: ImuNoise
+    T_base_odom: Pose3 = field(default_factory=gtsam.Pose3)
 
 
 def _pose(fields: Fields, key: str) -> Pose3:
@@ -75,6 +81,8 @@ def rig_from_fields(fields: Fields) -> RigConfig:
             gyro_random_walk=imu.number("gyro_random_walk", positive=True),
             accel_random_walk=imu.number("accel_random_walk", positive=True),
         ),
+        T_base_odom=_pose(fields, "T_base_odom") if fields.has("T_base_odom")
+        else gtsam.Pose3(),
     )
 
 

@@ -35,11 +35,18 @@ class ImuSample:
         stamp_ns: time, ns.
         accel_mps2: specific force (includes gravity: +9.81 up when at rest), m/s^2.
         gyro_radps: angular rate, rad/s.
+        orientation_xyzw: R_world_imu as a unit quaternion (x, y, z, w), where the
+            driver's world is its own (gravity-aligned, often magnetic ENU); None if absent.
+        orientation_covariance_rad2: 3x3 covariance of that orientation (roll, pitch,
+            yaw about the world axes), rad^2; None if absent.
     """
 
     stamp_ns: int
     accel_mps2: Vec3
     gyro_radps: Vec3
+    # The driver's own attitude (sensor_msgs/Imu orientation), None when it publishes none.
+    orientation_xyzw: FloatArray | None = None
+    orientation_covariance_rad2: Mat3 | None = None
 
 
 @dataclass(frozen=True)
@@ -58,6 +65,30 @@ class GpsFix:
     longitude_deg: float
     altitude_m: float
     position_covariance_m2: Mat3
+
+
+@dataclass(frozen=True)
+class OdometryMeasurement:
+    """One nav_msgs/Odometry message: a pose in the odometry's own frame and a body twist.
+
+    Attributes:
+        stamp_ns: time, ns.
+        T_odom_child: pose of the child frame in the odometry frame (header.frame_id).
+        pose_covariance_ros: 6x6, ROS order (x, y, z, rot x, rot y, rot z), parent frame.
+        linear_mps: child-frame linear velocity, m/s.
+        angular_radps: child-frame angular velocity, rad/s.
+        twist_covariance_ros: 6x6, ROS order (vx, vy, vz, wx, wy, wz), child frame.
+        frame_id, child_frame_id: the message's frames.
+    """
+
+    stamp_ns: int
+    T_odom_child: Pose3
+    pose_covariance_ros: FloatArray
+    linear_mps: Vec3
+    angular_radps: Vec3
+    twist_covariance_ros: FloatArray
+    frame_id: str = "odom"
+    child_frame_id: str = "base_link"
 
 
 @dataclass(frozen=True)

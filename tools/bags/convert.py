@@ -18,6 +18,7 @@ from tags.types import (
     GpsFix,
     ImageFrame,
     ImuSample,
+    OdometryMeasurement,
     Pose3,
     StateEstimate,
     TagCornerDetection,
@@ -40,6 +41,7 @@ __all__ = [
     "gps_from_navsatfix",
     "image_from_msg",
     "imu_from_msg",
+    "odometry_from_msg",
     "path_from_msg",
     "pose3_from_msg",
     "stamp_ns_of",
@@ -152,7 +154,7 @@ def camera_info_from_msg(msg: Msg) -> CameraInfo:
 
 
 def imu_from_msg(msg: Msg, stamp_ns: int) -> ImuSample:
-    """Convert sensor_msgs/Imu (orientation is ignored: berth integrates the rates).
+    """Convert sensor_msgs/Imu (with the driver's orientation when it publishes one).
 
     Args:
         msg: the Imu message.
@@ -171,7 +173,43 @@ def imu_from_msg(msg: Msg, stamp_ns: int) -> ImuSample:
         raise UnusableMessageError("no_data")
     if not (np.all(np.isfinite(accel)) and np.all(np.isfinite(gyro))):
         raise UnusableMessageError("nan")
-    return ImuSample(stamp_ns, accel, gyro)
+    orientation, orientation_cov = _imu_orientation(msg)
+    return ImuSample(stamp_ns, accel, gyro, orientation, orientation_cov)
+
+
+def _imu_orientation(msg: Msg) -> tuple[FloatArray | None, FloatArray | None]:
+    # ROS marks "no orientation" with covariance[0] = -1; a zero quaternion is no
+    # orientation either (drivers that never fill it).
+    q = _quat_xyzw(msg.orientation)
+    cov = np.asarray(msg.orientation_covariance, dtype=float).reshape(3, 3)
+    if cov[0, 0] == -1 or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9 \
+            or not np.all(np.isfinite(cov)):
+        return None, None
+    return q / np.linalg.norm(q), cov
+
+
+def odometry_from_msg(msg: Msg, stamp_ns: int) -> OdometryMeasurement:
+    """Convert nav_msgs/Odometry to an odometry input (pose, body twist, covariances).
+
+    Args:
+        msg: the Odometry message.
+        stamp_ns: the stamp chosen for it, ns.
+
+    Returns:
+        The measurement, covariances kept in ROS order.
+
+    Raises:
+        UnusableMessageError: `nan` for a non-finite pose or twist.
+    """
+    T = pose3_from_msg(msg.pose.pose.position, msg.pose.pose.orientation)
+    linear = _vec3(msg.twist.twist.linear)
+    angular = _vec3(msg.twist.twist.angular)
+    if not (np.all(np.isfinite(linear)) and np.all(np.isfinite(angular))):
+        raise UnusableMessageError("nan")
+    return OdometryMeasurement(
+        stamp_ns, T, np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6).copy(),
+        linear, angular, np.asarray(msg.twist.covariance, dtype=float).reshape(6, 6).copy(),
+        str(msg.header.frame_id), str(msg.child_frame_id))
 
 
 def gps_from_navsatfix(msg: Msg, stamp_ns: int) -> GpsFix:

@@ -269,7 +269,7 @@ class BagSource:
     Topics are found by message type (see tools.bags.topics for the rules); the bags
     are opened once here to check them, and again for each pass over the records.
     Values are passed on as recorded: apriltag corners keep the detector's pixel
-    convention (see `convert.detections_from_apriltag`), IMU orientation is dropped.
+    convention (see `convert.detections_from_apriltag`), IMU orientation is kept when published.
     """
 
     def __init__(
@@ -401,6 +401,8 @@ class BagSource:
             record = convert.detections_from_alvar(msg, stamp_ns, frame_id)
         elif kind is TopicKind.TAGS:
             record = convert.detections_from_apriltag(msg, stamp_ns)
+        elif kind is TopicKind.ODOMETRY:
+            record = convert.odometry_from_msg(msg, stamp_ns)
         elif kind is TopicKind.ESTIMATE:
             record = convert.estimate_from_msg(msg, msgtype, stamp_ns)
         else:

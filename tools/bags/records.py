@@ -11,6 +11,7 @@ from tags.types import (
     GpsFix,
     ImageFrame,
     ImuSample,
+    OdometryMeasurement,
     Pose3,
     StateEstimate,
     TagDetections,
@@ -32,6 +33,7 @@ class TopicKind(str, Enum):
     TAGS = "tags"
     ESTIMATE = "estimate"
     PATH = "path"
+    ODOMETRY = "odom"  # nav_msgs/Odometry as an input (wheel odometry, VIO)
 
 
 @dataclass(frozen=True)
@@ -78,6 +80,7 @@ Record: TypeAlias = (
     | TagDetections
     | StateEstimate
     | StampedPath
+    | OdometryMeasurement
 )
 """Any record a bag yields."""
 

@@ -31,6 +31,7 @@ __all__ = [
     "DISCOVERED_TYPES",
     "describe_topics",
     "kind_of_type",
+    "odometry_candidates",
     "resolve_topics",
 ]
 
@@ -53,6 +54,9 @@ DISCOVERED_TYPES: Mapping[TopicKind, tuple[str, ...]] = {
     TopicKind.TAGS: (ALVAR_MARKERS, "ar_track_alvar/msg/AlvarMarkers", APRILTAG_ARRAY),
     TopicKind.ESTIMATE: (ODOMETRY, POSE_COV_STAMPED),
     TopicKind.PATH: ("nav_msgs/msg/Path",),
+    # Listed after ESTIMATE so that inventories keep calling Odometry topics `estimate`;
+    # read as an input only when asked for (see `odometry_candidates`).
+    TopicKind.ODOMETRY: (ODOMETRY,),
 }
 """Message types that make a topic a candidate for a kind when no override is given."""
 
@@ -92,6 +96,19 @@ def kind_of_type(msgtype: str) -> TopicKind | None:
         msgtype: a type in rosbags' `pkg/msg/Type` form.
     """
     return next((kind for kind, types in DISCOVERED_TYPES.items() if msgtype in types), None)
+
+
+def odometry_candidates(topic_types: Mapping[str, str]) -> list[str]:
+    """Return the nav_msgs/Odometry topics that may be an odometry input, sorted.
+
+    berth's own outputs (`/berth/...`) and the autopilot's fused estimate (`/mavros/`)
+    are estimates, not inputs to fuse again.
+
+    Args:
+        topic_types: topic name -> message type.
+    """
+    return sorted(t for t, m in topic_types.items() if m == ODOMETRY
+                  and not t.startswith((_AUTOPILOT_NAMESPACE, "/berth/")))
 
 
 def _namespace(topic: str) -> str:
@@ -154,6 +171,8 @@ def resolve_topics(
         candidates = sorted(t for t, m in topic_types.items() if m in DISCOVERED_TYPES[kind])
         if kind is TopicKind.TRUTH:
             candidates = [t for t in candidates if not t.startswith(_AUTOPILOT_NAMESPACE)]
+        if kind is TopicKind.ODOMETRY:
+            candidates = odometry_candidates(topic_types)
         if kind is TopicKind.TF or len(candidates) == 1:
             if candidates:
                 resolved[kind] = tuple(candidates)

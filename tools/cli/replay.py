@@ -14,7 +14,10 @@ examples:
   berth replay datasets/pool_docking/run.bag --out out/replay
   berth replay run.bag --estimator ekf --mode online --truth truth.tum --json
   berth replay run.bag --estimator fg,ekf,pnp --out out/compare   # one folder each
-  berth replay tag_detections.bag --camera cameras.yaml --world world.yaml --no-imu
+  berth replay tag_detections.bag --camera cameras.yaml --world world.yaml --no-imu \
+      --platform free                              # a hand-held camera: no water prior
+  berth replay test2.bag --estimator ekf,fg --fuse imu,odom --platform free --json
+      # IMU + wheel odometry, no tags: map is the start pose, attitude from the IMU
 
 Files default to world.yaml / camera.yaml / boat.yaml beside the bag, then datasets/pool
 (the camera to the bag's CameraInfo first). The truth defaults to truth.tum beside the
@@ -53,6 +56,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--kernel", choices=[k.value for k in RobustKernel], default="cauchy",
                         help="robust kernel on tag factors (default cauchy)")
     parser.add_argument("--no-imu", action="store_true", help="camera-only estimation")
+    parser.add_argument("--fuse", metavar="LIST",
+                        help="comma list of tags, imu, odom, gps (default: all the bag has); "
+                        "without tags, map starts at the first pose (or GPS fix)")
+    parser.add_argument("--platform", choices=["water", "ground", "free"], default="water",
+                        help="water (default): the water-surface prior holds base_link on "
+                        "the waterline; ground, free: no such prior (wheeled, hand-held)")
     parser.add_argument("--detections", choices=[d.value for d in DetectionSource],
                         default="auto",
                         help="auto (default): detect in the images if the bag has them, "
@@ -61,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--truth-topic", help="reference pose topic in the bag")
     parser.add_argument("--topic", type=_topic_override, action="append", default=[],
                         metavar="KIND=/topic",
-                        help="choose a topic: image, camera_info, imu, gps, truth, tags")
+                        help="choose a topic: image, camera_info, imu, gps, truth, tags, odom")
     parser.add_argument("--align", choices=[a.value for a in Alignment], default="none",
                         help="alignment before scoring (default none: tags define the map)")
     parser.add_argument("--fuse-truth-segments", type=float, metavar="S",
@@ -94,6 +103,7 @@ def main(argv: Sequence[str]) -> int:
     from slam import ESTIMATORS, Mode, RobustKernel, TagFactorKind
     from slam.alignment import Alignment
     from tools.errors import ToolError
+    from tools.replay.aiding import parse_fuse
     from tools.replay.run import DetectionSource, ReplayConfig, replay
 
     names = tuple(n.strip() for n in args.estimator.split(",") if n.strip())
@@ -109,7 +119,8 @@ def main(argv: Sequence[str]) -> int:
         truth_tum=args.truth, truth_topic=args.truth_topic, topics=dict(args.topic),
         alignment=Alignment(args.align), fuse_truth_segments_s=args.fuse_truth_segments,
         corner_offset_px=args.corner_offset, max_duration_s=args.max_duration,
-        write_mcap=not args.no_mcap, progress=not args.json)
+        write_mcap=not args.no_mcap, progress=not args.json, fuse=parse_fuse(args.fuse),
+        platform=args.platform)
     result = replay(config)
     if args.json:
         payload: dict[str, Any] = (result.runs[0].metrics if len(result.runs) == 1 else

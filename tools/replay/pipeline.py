@@ -23,6 +23,7 @@ from tags.types import (
     Image,
     ImageFrame,
     ImuSample,
+    OdometryMeasurement,
     Pose3,
     StateEstimate,
     TagDetections,
@@ -41,6 +42,7 @@ class PipelineEstimator(Protocol):
     def add_tags(self, stamp_ns: int, observations: Sequence[TagObservation]) -> object: ...
     def add_gps(self, fix: GpsFix) -> None: ...
     def add_truth(self, truth: TruthPose) -> None: ...
+    def add_odometry(self, measurement: OdometryMeasurement) -> None: ...
     def latest(self) -> StateEstimate | None: ...
 
 
@@ -88,6 +90,10 @@ class LocalizationPipeline:
         fuse_truth: pass truth poses to the estimator (offline smoothing) or not.
         fuse_gps: pass GPS fixes to the estimator.
         corner_offset_px: offset of precomputed apriltag_msgs corners (see precomputed).
+        fuse_odometry: pass odometry messages to the estimators.
+        keyframe_every_s: with no camera, make a keyframe (an update with no tags) at
+            least this often from the IMU / odometry / GPS stream, and at every fix;
+            None when camera frames make the keyframes.
     """
 
     def __init__(
@@ -95,6 +101,7 @@ class LocalizationPipeline:
         T_base_cam: Pose3, detector: Detector | None,
         decode: Callable[[ImageFrame], Image] | None = None,
         fuse_truth: bool = False, fuse_gps: bool = False, corner_offset_px: float = 0.5,
+        fuse_odometry: bool = False, keyframe_every_s: float | None = None,
     ) -> None:
         if not estimators:
             raise ValueError("the pipeline needs at least one estimator")
@@ -108,23 +115,57 @@ class LocalizationPipeline:
         self.fuse_truth = fuse_truth
         self.fuse_gps = fuse_gps
         self.corner_offset_px = corner_offset_px
+        self.fuse_odometry = fuse_odometry
+        self.keyframe_every_ns = None if keyframe_every_s is None else int(keyframe_every_s * 1e9)
+        self._keyframe_ns: int | None = None
+        self._sensor_ns: int | None = None
         self.counts: Counter[str] = Counter()
 
-    def on_imu(self, sample: ImuSample) -> None:
-        """Pass an IMU sample on, skipping non-finite ones."""
+    def on_imu(self, sample: ImuSample) -> FrameResult | None:
+        """Pass an IMU sample on, skipping non-finite ones (a keyframe when camera-less)."""
         if not (np.all(np.isfinite(sample.accel_mps2)) and np.all(np.isfinite(sample.gyro_radps))):
             self.counts["imu_nonfinite"] += 1
-            return
+            return None
         self.counts["imu_samples"] += 1
         for estimator in self.estimators.values():
             estimator.add_imu(sample)
+        return self._keyframe_if_due(sample.stamp_ns)
 
-    def on_gps(self, fix: GpsFix) -> None:
-        """Pass a GPS fix on when GPS fusion is enabled."""
+    def on_gps(self, fix: GpsFix) -> FrameResult | None:
+        """Pass a GPS fix on when GPS fusion is enabled (a keyframe when camera-less)."""
         self.counts["gps_fixes"] += 1
         if self.fuse_gps:
             for estimator in self.estimators.values():
                 estimator.add_gps(fix)
+            return self._keyframe_if_due(fix.stamp_ns, force=True)
+        return None
+
+    def on_odometry(self, measurement: OdometryMeasurement) -> FrameResult | None:
+        """Pass an odometry message on when odometry fusion is enabled."""
+        self.counts["odometry_messages"] += 1
+        if not self.fuse_odometry:
+            return None
+        for estimator in self.estimators.values():
+            estimator.add_odometry(measurement)
+        return self._keyframe_if_due(measurement.stamp_ns)
+
+    def finish(self) -> FrameResult | None:
+        """Make a last camera-less keyframe at the last sensor stamp, if one is due."""
+        if self._sensor_ns is None:
+            return None
+        return self._keyframe_if_due(self._sensor_ns, force=True)
+
+    def _keyframe_if_due(self, stamp_ns: int, force: bool = False) -> FrameResult | None:
+        # Without a camera, keyframes come from the sensor stream itself.
+        if self.keyframe_every_ns is None:
+            return None
+        self._sensor_ns = stamp_ns
+        last = self._keyframe_ns
+        if last is not None and (stamp_ns <= last or
+                                 (not force and stamp_ns - last < self.keyframe_every_ns)):
+            return None
+        self._keyframe_ns = stamp_ns
+        return self._update(stamp_ns, (), 0.0)
 
     def on_truth(self, truth: TruthPose) -> None:
         """Pass a truth pose on when truth fusion is enabled."""

@@ -32,12 +32,21 @@ from tags.rig import RigConfig, load_rig
 from tags.types import (
     ImageFrame,
     ImuSample,
+    OdometryMeasurement,
     StateEstimate,
     TagCornerDetection,
     TagDetections,
 )
 from tools.bags import BagSource, BagWriter, TopicKind, decode_image
 from tools.errors import ToolError
+from tools.replay.aiding import (
+    KEYFRAME_EVERY_S,
+    Fusion,
+    Sensor,
+    choose_fusion,
+    gps_origin_for,
+    odometry_topic,
+)
 from tools.replay.inputs import camera_for_bag, input_file
 from tools.replay.pipeline import FrameResult, LocalizationPipeline
 
@@ -78,6 +87,8 @@ class ReplayConfig:
         write_mcap: write estimate.mcap.
         progress: show a progress bar on stderr.
         label: added to each run's label in metrics.json (e.g. "alvar").
+        fuse: sensors to fuse (None: everything the recording has).
+        platform: `water` (the water-surface prior), `ground` or `free` (no prior).
     """
 
     bags: tuple[Path, ...]
@@ -101,6 +112,8 @@ class ReplayConfig:
     write_mcap: bool = True
     progress: bool = True
     label: str = ""
+    fuse: frozenset[Sensor] | None = None
+    platform: str = "water"
 
 
 @dataclass
@@ -198,37 +211,46 @@ def replay(config: ReplayConfig) -> ReplayResult:
     bag = config.bags[0]
     kinds = {TopicKind.IMAGE, TopicKind.CAMERA_INFO, TopicKind.IMU, TopicKind.TAGS,
              TopicKind.GPS, TopicKind.TRUTH}
+    topic_types = inventory_types(config.bags)
+    if odometry_topic(topic_types, config.topics,
+                      config.fuse is not None and Sensor.ODOM in config.fuse):
+        kinds.add(TopicKind.ODOMETRY)
     source = BagSource(config.bags, topics=dict(config.topics), kinds=kinds)
+    fusion = _fusion(config, source)
     world_path = input_file(config.world, bag, "world.yaml")
-    layout: TagLayout = load_tag_layout(world_path)
     boat_path = input_file(config.boat, bag, "boat.yaml")
     rig: RigConfig = load_rig(boat_path)
     camera, camera_from = camera_for_bag(source, bag, config.camera)
     truth, truth_from = _truth(config, source)
 
-    has_tags = source.topic(TopicKind.TAGS) is not None
     has_images = source.topic(TopicKind.IMAGE) is not None
     use_precomputed = {DetectionSource.AUTO: not has_images, DetectionSource.PRECOMPUTED: True,
                        DetectionSource.IMAGES: False}[config.detections]
-    if not has_tags and not has_images:
-        raise ToolError(f"{bag}: no image topic and no tag detections to replay "
-                        f"(topics: {', '.join(source.inventory.topic_types()) or 'none'})")
-    if use_precomputed and not has_tags:
-        raise ToolError(f"{bag}: no precomputed tag detections (apriltag_msgs or "
-                        "ar_track_alvar_msgs) in the bag")
-    if not use_precomputed and not has_images:
-        raise ToolError(f"{bag}: no image topic to detect tags in")
-    use_imu = config.use_imu and source.topic(TopicKind.IMU) is not None
+    if fusion.tags:
+        _check_tag_source(source, bag, config.detections, use_precomputed)
+        layout: TagLayout = load_tag_layout(world_path)
+    else:
+        layout = TagLayout("tag36h11", {})
+    use_imu = fusion.has(Sensor.IMU)
+    # A world file the user chose or that travels with the bag may tie map to the earth;
+    # the datasets/pool fallback belongs to another place.
+    own_world = config.world if config.world is not None else \
+        (world_path if world_path.parent == (bag if bag.is_dir() else bag.parent) else None)
+    gps_origin, gps_from = gps_origin_for(source, own_world, fusion.tags) \
+        if fusion.has(Sensor.GPS) else (None, "")
 
     estimator_config = EstimatorConfig(
         layout=layout, camera=camera, rig=rig, mode=config.mode, tag_factor=config.tag_factor,
         robust_kernel=config.robust_kernel, use_imu=use_imu,
         fuse_truth=config.fuse_truth_segments_s is not None,
-        truth_fusion_segments_s=config.fuse_truth_segments_s)
+        truth_fusion_segments_s=config.fuse_truth_segments_s,
+        water_prior=config.platform == "water", gps_origin=gps_origin,
+        fuse_imu_orientation=use_imu and not fusion.tags,
+        initialise_without_tags=not fusion.tags)
     estimators = {name: make_estimator(name, estimator_config) for name in config.estimators}
 
     detector = None
-    if not use_precomputed:
+    if fusion.tags and not use_precomputed:
         from tags.detect import TagDetector
 
         detector = TagDetector(camera, layout)
@@ -237,16 +259,56 @@ def replay(config: ReplayConfig) -> ReplayResult:
         estimators, camera, layout, rig.T_base_cam, detector,
         decode=lambda frame: decode_image(frame, topic=image_topic, grayscale=True),
         fuse_truth=config.fuse_truth_segments_s is not None,
-        corner_offset_px=config.corner_offset_px)
+        corner_offset_px=config.corner_offset_px, fuse_gps=gps_origin is not None,
+        fuse_odometry=fusion.has(Sensor.ODOM),
+        keyframe_every_s=None if fusion.tags else KEYFRAME_EVERY_S)
 
     out_dirs = _out_dirs(config)
     with ExitStack() as stack:
         # Each writer is atomic: on an error it removes its partial file.
         writers = _open_writers(config, out_dirs, stack)
         return _run(config, source, pipeline, estimators, detector, writers, out_dirs, truth,
-                    use_precomputed, use_imu,
-                    {"world": str(world_path), "truth": truth_from, "camera": camera_from,
-                     "boat": str(boat_path)})
+                    use_precomputed and fusion.tags, use_imu,
+                    {"world": str(world_path) if fusion.tags else "", "truth": truth_from,
+                     "camera": camera_from, "boat": str(boat_path), "gps_origin": gps_from,
+                     "fused": ",".join(sorted(s.value for s in fusion.sensors))})
+
+
+def inventory_types(bags: Sequence[Path]) -> dict[str, str]:
+    """Return topic -> message type over the bags."""
+    from tools.bags import inventory
+
+    return inventory(list(bags)).topic_types()
+
+
+def _fusion(config: ReplayConfig, source: BagSource) -> Fusion:
+    present = {sensor for sensor, kind in ((Sensor.IMU, TopicKind.IMU),
+                                           (Sensor.ODOM, TopicKind.ODOMETRY),
+                                           (Sensor.GPS, TopicKind.GPS))
+               if source.topic(kind) is not None}
+    if source.topic(TopicKind.TAGS) is not None or source.topic(TopicKind.IMAGE) is not None:
+        present.add(Sensor.TAGS)
+    if not config.use_imu:
+        present.discard(Sensor.IMU)
+    requested = config.fuse
+    if requested is not None and not config.use_imu:
+        requested = requested - {Sensor.IMU}
+    return choose_fusion(requested, present, str(config.bags[0]))
+
+
+def _check_tag_source(source: BagSource, bag: Path, detections: DetectionSource,
+                      use_precomputed: bool) -> None:
+    has_tags = source.topic(TopicKind.TAGS) is not None
+    has_images = source.topic(TopicKind.IMAGE) is not None
+    if not has_tags and not has_images:
+        raise ToolError(f"{bag}: no image topic and no tag detections to replay "
+                        f"(topics: {', '.join(source.inventory.topic_types()) or 'none'})")
+    if use_precomputed and not has_tags:
+        raise ToolError(f"{bag}: no precomputed tag detections (apriltag_msgs or "
+                        "ar_track_alvar_msgs) in the bag")
+    if not use_precomputed and not has_images:
+        raise ToolError(f"{bag}: no image topic to detect tags in")
+    del detections
 
 
 def _run(
@@ -278,7 +340,9 @@ def _run(
             record = item.record
             result: FrameResult | None = None
             if isinstance(record, ImuSample):
-                pipeline.on_imu(record)
+                result = pipeline.on_imu(record)
+            elif isinstance(record, OdometryMeasurement):
+                result = pipeline.on_odometry(record)
             elif isinstance(record, ImageFrame):
                 if not use_precomputed:
                     result = pipeline.on_image(record)
@@ -288,12 +352,13 @@ def _run(
             elif item.kind is TopicKind.TRUTH:
                 pipeline.on_truth(record)  # type: ignore[arg-type]
             elif item.kind is TopicKind.GPS:
-                pipeline.on_gps(record)  # type: ignore[arg-type]
+                result = pipeline.on_gps(record)  # type: ignore[arg-type]
             if result is not None:
-                frames.append(_slim(result))
-                for name, writer in writers.items():
-                    _write_frame(writer, result, name)
+                _record_frame(result, frames, writers)
             progress.update(item.stamp_ns)
+        last = pipeline.finish()
+        if last is not None:
+            _record_frame(last, frames, writers)
     finally:
         progress.close()
     wall_s = time.perf_counter() - wall0
@@ -329,6 +394,13 @@ def _run(
             _write_outputs(out, name, trajectory, metrics, truth, estimator, writers.get(name))
         runs.append(EstimatorRun(name, trajectory, metrics, out))
     return ReplayResult(tuple(runs), dict(counts), wall_s, bag_duration_s)
+
+
+def _record_frame(result: FrameResult, frames: list[_SlimFrame],
+                  writers: Mapping[str, BagWriter]) -> None:
+    frames.append(_slim(result))
+    for name, writer in writers.items():
+        _write_frame(writer, result, name)
 
 
 @dataclass(frozen=True)
