@@ -104,13 +104,15 @@ def test_a_corrupt_bag_is_one_line_naming_the_file_and_exit_code_1(
     assert not (tmp_path / "out" / "estimate.tum").exists()
 
 
-def test_a_bag_without_camera_or_detections_says_so(capsys: pytest.CaptureFixture[str]) -> None:
+def test_asking_for_tags_in_a_bag_without_camera_or_detections_says_so(
+        capsys: pytest.CaptureFixture[str]) -> None:
     imu_only = REALDATA / "robot_localization" / "test2.bag"
     if not imu_only.exists():
         pytest.skip("shared realdata not present")
-    assert berth(["replay", str(imu_only)]) == 1
+    assert berth(["replay", str(imu_only), "--fuse", "tags,imu"]) == 1
     err = capsys.readouterr().err
-    assert "no image topic and no tag detections" in err and "test2.bag" in err
+    assert "--fuse tags: not in the recording" in err and "test2.bag" in err
+    assert err.count("\n") == 1
 
 
 def test_unknown_estimator_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) -> None:
