@@ -16,17 +16,10 @@ from tags.camera_yaml import load_camera_info
 from tags.layout import TagLayout, TagSpec
 from tags.types import Pose3, TagObservation
 from tags.yamlio import load_yaml
+from tools.replay.tagslam import pose_from_tagslam
 
 __all__ = ["TagslamRecording", "camera_only_fg", "errors_vs_reference", "load_recording",
            "pose_from_tagslam"]
-
-
-def pose_from_tagslam(node: Any) -> Pose3:
-    """Return a TagSLAM pose ({position: {x,y,z}, rotation: {x,y,z}} axis-angle, rad)."""
-    p = node["position"]
-    r = node["rotation"]
-    rotation = gtsam.Rot3.Expmap(np.array([float(r["x"]), float(r["y"]), float(r["z"])]))
-    return gtsam.Pose3(rotation, np.array([float(p["x"]), float(p["y"]), float(p["z"])]))
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "dock-sim": ("tools.cli.dock_sim", "simulate docking: plan, follow, write TUM + metrics"),
     "evaluate": ("tools.cli.evaluate", "score a trajectory against truth: APE, RPE, evo's stats"),
     "extrinsics": ("tools.cli.extrinsics", "calibrate T_base_cam and the time offset from truth"),
+    "import": ("tools.cli.importer", "turn a TagSLAM example into world/camera/boat/truth files"),
     "map": ("tools.cli.map", "survey tag poses from a recording, anchored by known tags"),
     "plan": ("tools.cli.plan", "plan a docking path (artificial potential field) from a start"),
     "replay": ("tools.cli.replay", "replay bags through detection and an estimator; score"),

@@ -111,15 +111,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     from slam.mapping import MappingConfig, survey_tags
     from tags.camera import CameraModel
     from tags.camera_yaml import load_camera_info
-    from tags.layout import TagLayout
+    from tags.layout import TagLayout, layout_to_yaml, load_tag_layout
+    from tags.yamlio import dump_yaml, load_yaml
 
     world_path = args.world or default_dataset_dir() / "world.yaml"
-    world = load_world(world_path)
-    missing = [i for i in args.anchor_tags if i not in world.tags]
+    # A world.yaml without pool and dock (a hand-held or wheeled rig) is just its tags.
+    raw = dict(load_yaml(world_path))
+    world_tags = load_world(world_path).tags if "pool" in raw else load_tag_layout(world_path)
+    missing = [i for i in args.anchor_tags if i not in world_tags]
     if missing:
         raise EstimatorError(f"{world_path}: anchor tag(s) {missing} are not in the world")
-    anchors = TagLayout(world.tags.family, {i: world.tags.tags[i] for i in args.anchor_tags})
-    sizes = {spec.tag_id: spec.size_m for spec in world.tags}
+    anchors = TagLayout(world_tags.family, {i: world_tags.tags[i] for i in args.anchor_tags})
+    sizes = {spec.tag_id: spec.size_m for spec in world_tags}
     default_size = args.tag_size or float(np.median([anchors.tags[i].size_m
                                                       for i in args.anchor_tags]))
     if args.camera:
@@ -132,7 +135,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                              load_camera_info(default_dataset_dir() / "camera.yaml"))
     frames = _frames_from_bag(args, camera, sizes, default_size)
     result = survey_tags(frames, anchors, camera, MappingConfig(max_frames=args.max_frames))
-    save_world(args.out, replace(world, tags=result.layout))
+    if "pool" in raw:
+        save_world(args.out, replace(load_world(world_path), tags=result.layout))
+    else:
+        dump_yaml(args.out, {**raw, **layout_to_yaml(result.layout)})
     summary = {
         "out": str(args.out), "anchors": list(args.anchor_tags),
         "surveyed": list(result.surveyed_ids), "frames_used": result.frames_used,
