@@ -9,18 +9,28 @@ from __future__ import annotations
 
 import enum
 import logging
-from collections.abc import Collection, Mapping
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from slam.config import GpsOrigin
 from tags.types import GpsFix
 from tags.yamlio import Fields, load_yaml
-from tools.bags import BagSource, TopicKind
+from tools.bags import BagSource, TopicKind, inventory
 from tools.bags.topics import odometry_candidates
 from tools.errors import ToolError
 
-__all__ = ["Fusion", "Sensor", "choose_fusion", "gps_origin_for", "odometry_topic", "parse_fuse"]
+__all__ = [
+    "Fusion",
+    "Sensor",
+    "check_tag_source",
+    "choose_fusion",
+    "choose_fusion_for",
+    "gps_origin_for",
+    "odometry_topic",
+    "own_world",
+    "parse_fuse",
+]
 
 _LOG = logging.getLogger(__name__)
 
@@ -53,8 +63,7 @@ def parse_fuse(text: str | None) -> frozenset[Sensor] | None:
                         f"{', '.join(s.value for s in Sensor)}") from exc
 
 
-def odometry_topic(topic_types: Mapping[str, str], overrides: Mapping[str, str],
-                   wanted: bool) -> bool:
+def odometry_topic(bags: Sequence[Path], overrides: Mapping[str, str], wanted: bool) -> bool:
     """Return whether to read an odometry topic (one candidate, or an override).
 
     Several candidates without an override are an error only when odometry was asked
@@ -65,7 +74,7 @@ def odometry_topic(topic_types: Mapping[str, str], overrides: Mapping[str, str],
     """
     if TopicKind.ODOMETRY.value in overrides:
         return True
-    candidates = odometry_candidates(topic_types)
+    candidates = odometry_candidates(inventory(list(bags)).topic_types())
     if len(candidates) == 1:
         return True
     if wanted:
@@ -153,3 +162,50 @@ def gps_origin_for(source: BagSource, world: Path | None, tags: bool) -> tuple[G
             return (GpsOrigin(fix.latitude_deg, fix.longitude_deg, fix.altitude_m, 90.0),
                     f"first fix at {item.stamp_ns * 1e-9:.3f} s")
     return None, ""
+
+
+def choose_fusion_for(source: BagSource, requested: frozenset[Sensor] | None, use_imu: bool,
+                      where: str) -> Fusion:
+    """Resolve `--fuse` against the topics a bag source found (`--no-imu` drops the IMU).
+
+    Raises:
+        ToolError: a requested sensor is absent, or nothing is left to fuse.
+    """
+    present = {sensor for sensor, kind in ((Sensor.IMU, TopicKind.IMU),
+                                           (Sensor.ODOM, TopicKind.ODOMETRY),
+                                           (Sensor.GPS, TopicKind.GPS))
+               if source.topic(kind) is not None}
+    if source.topic(TopicKind.TAGS) is not None or source.topic(TopicKind.IMAGE) is not None:
+        present.add(Sensor.TAGS)
+    if not use_imu:
+        present.discard(Sensor.IMU)
+        requested = None if requested is None else requested - {Sensor.IMU}
+    return choose_fusion(requested, present, where)
+
+
+def check_tag_source(source: BagSource, bag: Path, use_precomputed: bool) -> None:
+    """Check that the bag has the tag source replay will use.
+
+    Raises:
+        ToolError: no images and no detections, or not the kind asked for.
+    """
+    has_tags = source.topic(TopicKind.TAGS) is not None
+    has_images = source.topic(TopicKind.IMAGE) is not None
+    if not has_tags and not has_images:
+        raise ToolError(f"{bag}: no image topic and no tag detections to replay "
+                        f"(topics: {', '.join(source.inventory.topic_types()) or 'none'})")
+    if use_precomputed and not has_tags:
+        raise ToolError(f"{bag}: no precomputed tag detections (apriltag_msgs or "
+                        "ar_track_alvar_msgs) in the bag")
+    if not use_precomputed and not has_images:
+        raise ToolError(f"{bag}: no image topic to detect tags in")
+
+
+def own_world(explicit: Path | None, world_path: Path, bag: Path) -> Path | None:
+    """Return the world file that may tie map to the earth: chosen, or beside the bag.
+
+    The datasets/pool fallback belongs to another place, so it never sets a GPS origin.
+    """
+    if explicit is not None:
+        return explicit
+    return world_path if world_path.parent == (bag if bag.is_dir() else bag.parent) else None

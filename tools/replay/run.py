@@ -4,7 +4,16 @@ Library function `replay(config) -> ReplayResult`; the CLI verb only builds the 
 Outputs per estimator (DESIGN.md, "Stable outputs"): `estimate.tum`, `metrics.json`,
 `truth.tum` (the reference used), `health.csv` (one row per camera frame) and
 `estimate.mcap` (PoseWithCovarianceStamped, Odometry, /tf, Path and the tag detections,
-for Foxglove).
+for Foxglove; the detections in apriltag_ros's convention, so that `berth replay
+estimate.mcap --detections precomputed` reads back the observations the run used).
+
+metrics.json migration note (stable keys kept): `update_ms` is now the estimator's own
+update time (its UpdateReport, as health.csv has it), no longer the wall time the
+pipeline measured around the call; `update_cpu_ms` is added. `wall_s`,
+`realtime_factor`, `peak_rss_mb` and `detect_ms` describe the whole replay process
+(every estimator run side by side and the detection), which `process_wide` lists and
+`process` repeats with the estimators that shared it. `tag_observations` counts what
+this estimator was given (with several estimators each steers its own ROI detection).
 """
 
 from __future__ import annotations
@@ -37,20 +46,28 @@ from tags.types import (
     TagCornerDetection,
     TagDetections,
 )
-from tools.bags import BagSource, BagWriter, TopicKind, decode_image
+from tools.bags import BagSource, BagWriter, StampSource, TopicKind, decode_image
 from tools.errors import ToolError
 from tools.replay.aiding import (
     KEYFRAME_EVERY_S,
-    Fusion,
     Sensor,
-    choose_fusion,
+    check_tag_source,
+    choose_fusion_for,
     gps_origin_for,
     odometry_topic,
+    own_world,
 )
 from tools.replay.inputs import camera_for_bag, input_file
 from tools.replay.pipeline import FrameResult, LocalizationPipeline
 
-__all__ = ["DetectionSource", "EstimatorRun", "ReplayConfig", "ReplayResult", "replay"]
+__all__ = ["PROCESS_WIDE_KEYS", "DetectionSource", "EstimatorRun", "ReplayConfig",
+           "ReplayResult", "RoiSteering", "replay"]
+
+PROCESS_WIDE_KEYS = ("wall_s", "realtime_factor", "peak_rss_mb", "detect_ms")
+"""metrics.json keys measured over the whole replay process, not one estimator."""
+
+# Header and bag time further apart than this are counted (`stamp_skew:<topic>`), s.
+_STAMP_SKEW_WARN_S = 1.0
 
 
 class DetectionSource(enum.Enum):
@@ -61,6 +78,13 @@ class DetectionSource(enum.Enum):
     PRECOMPUTED = "precomputed"  # apriltag_msgs / ar_track_alvar_msgs in the bag
 
 
+class RoiSteering(enum.Enum):
+    """How ROI detection is steered when several estimators run side by side."""
+
+    OWN = "own"  # one detector per estimator, steered by that estimator's prediction
+    NONE = "none"  # one unsteered detection per frame, the same observations for all
+
+
 @dataclass(frozen=True)
 class ReplayConfig:
     """What to replay and how.
@@ -68,7 +92,7 @@ class ReplayConfig:
     Attributes:
         bags: the recording(s), merged by time.
         out_dir: output directory; with several estimators each gets `out_dir/NAME`.
-        estimators: names from `slam.ESTIMATORS` (the first steers ROI detection).
+        estimators: names from `slam.ESTIMATORS` (the first is the primary).
         world, camera, boat: files; None looks beside the first bag, then datasets/pool
             (the camera falls back to the bag's CameraInfo before datasets/pool).
         mode: online (causal) or smoother (best full-run estimate).
@@ -82,7 +106,11 @@ class ReplayConfig:
         alignment: alignment before scoring (none: the tags define the map).
         fuse_truth_segments_s: fuse truth in alternating segments of this length and
             score only the others (held-out scoring); None fuses no truth.
-        corner_offset_px: subtracted from precomputed apriltag_msgs corners.
+        corner_offset_px: pixel-centre offset of precomputed apriltag_msgs corners
+            (0.5: AprilRobotics-based detectors and berth's own estimate.mcap).
+        stamps: order records by header stamps (default) or by bag (receive) time;
+            either way, header and bag time more than 1 s apart are counted.
+        roi: ROI steering with several estimators (each its own, or none).
         max_duration_s: stop after this much bag time (None: whole bag).
         write_mcap: write estimate.mcap.
         progress: show a progress bar on stderr.
@@ -108,6 +136,8 @@ class ReplayConfig:
     alignment: Alignment = Alignment.NONE
     fuse_truth_segments_s: float | None = None
     corner_offset_px: float = 0.5
+    stamps: StampSource = StampSource.HEADER
+    roi: RoiSteering = RoiSteering.OWN
     max_duration_s: float | None = None
     write_mcap: bool = True
     progress: bool = True
@@ -211,12 +241,13 @@ def replay(config: ReplayConfig) -> ReplayResult:
     bag = config.bags[0]
     kinds = {TopicKind.IMAGE, TopicKind.CAMERA_INFO, TopicKind.IMU, TopicKind.TAGS,
              TopicKind.GPS, TopicKind.TRUTH}
-    topic_types = inventory_types(config.bags)
-    if odometry_topic(topic_types, config.topics,
+    if odometry_topic(config.bags, config.topics,
                       config.fuse is not None and Sensor.ODOM in config.fuse):
         kinds.add(TopicKind.ODOMETRY)
-    source = BagSource(config.bags, topics=dict(config.topics), kinds=kinds)
-    fusion = _fusion(config, source)
+    source = BagSource(config.bags, topics=dict(config.topics), kinds=kinds,
+                       stamp_source=config.stamps, stamp_skew_warn_s=_STAMP_SKEW_WARN_S,
+                       apriltag_corner_offset_px=config.corner_offset_px)
+    fusion = choose_fusion_for(source, config.fuse, config.use_imu, str(bag))
     world_path = input_file(config.world, bag, "world.yaml")
     boat_path = input_file(config.boat, bag, "boat.yaml")
     rig: RigConfig = load_rig(boat_path)
@@ -226,17 +257,13 @@ def replay(config: ReplayConfig) -> ReplayResult:
     has_images = source.topic(TopicKind.IMAGE) is not None
     use_precomputed = {DetectionSource.AUTO: not has_images, DetectionSource.PRECOMPUTED: True,
                        DetectionSource.IMAGES: False}[config.detections]
+    layout = TagLayout("tag36h11", {})
     if fusion.tags:
-        _check_tag_source(source, bag, config.detections, use_precomputed)
-        layout: TagLayout = load_tag_layout(world_path)
-    else:
-        layout = TagLayout("tag36h11", {})
+        check_tag_source(source, bag, use_precomputed)
+        layout = load_tag_layout(world_path)
     use_imu = fusion.has(Sensor.IMU)
-    # A world file the user chose or that travels with the bag may tie map to the earth;
-    # the datasets/pool fallback belongs to another place.
-    own_world = config.world if config.world is not None else \
-        (world_path if world_path.parent == (bag if bag.is_dir() else bag.parent) else None)
-    gps_origin, gps_from = gps_origin_for(source, own_world, fusion.tags) \
+    gps_origin, gps_from = gps_origin_for(
+        source, own_world(config.world, world_path, bag), fusion.tags) \
         if fusion.has(Sensor.GPS) else (None, "")
 
     estimator_config = EstimatorConfig(
@@ -249,17 +276,22 @@ def replay(config: ReplayConfig) -> ReplayResult:
         initialise_without_tags=not fusion.tags)
     estimators = {name: make_estimator(name, estimator_config) for name in config.estimators}
 
-    detector = None
+    detectors: dict[str, Any] = {}
+    use_precomputed = use_precomputed and fusion.tags
     if fusion.tags and not use_precomputed:
         from tags.detect import TagDetector
 
-        detector = TagDetector(camera, layout)
+        # One detector per estimator: each holds the ROI state its own prediction steers.
+        own = config.roi is RoiSteering.OWN
+        detectors = ({name: TagDetector(camera, layout) for name in estimators} if own
+                     else dict.fromkeys(estimators, TagDetector(camera, layout)))
     image_topic = source.topic(TopicKind.IMAGE) or ""
     pipeline = LocalizationPipeline(
-        estimators, camera, layout, rig.T_base_cam, detector,
+        estimators, camera, layout, rig.T_base_cam,
+        (detectors if config.roi is RoiSteering.OWN else next(iter(detectors.values())))
+        if detectors else None,
         decode=lambda frame: decode_image(frame, topic=image_topic, grayscale=True),
-        fuse_truth=config.fuse_truth_segments_s is not None,
-        corner_offset_px=config.corner_offset_px, fuse_gps=gps_origin is not None,
+        fuse_truth=config.fuse_truth_segments_s is not None, fuse_gps=gps_origin is not None,
         fuse_odometry=fusion.has(Sensor.ODOM),
         keyframe_every_s=None if fusion.tags else KEYFRAME_EVERY_S)
 
@@ -267,53 +299,17 @@ def replay(config: ReplayConfig) -> ReplayResult:
     with ExitStack() as stack:
         # Each writer is atomic: on an error it removes its partial file.
         writers = _open_writers(config, out_dirs, stack)
-        return _run(config, source, pipeline, estimators, detector, writers, out_dirs, truth,
-                    use_precomputed and fusion.tags, use_imu,
+        return _run(config, source, pipeline, estimators, detectors, writers, out_dirs, truth,
+                    use_precomputed, use_imu,
                     {"world": str(world_path) if fusion.tags else "", "truth": truth_from,
                      "camera": camera_from, "boat": str(boat_path), "gps_origin": gps_from,
                      "fused": ",".join(sorted(s.value for s in fusion.sensors))})
 
 
-def inventory_types(bags: Sequence[Path]) -> dict[str, str]:
-    """Return topic -> message type over the bags."""
-    from tools.bags import inventory
-
-    return inventory(list(bags)).topic_types()
-
-
-def _fusion(config: ReplayConfig, source: BagSource) -> Fusion:
-    present = {sensor for sensor, kind in ((Sensor.IMU, TopicKind.IMU),
-                                           (Sensor.ODOM, TopicKind.ODOMETRY),
-                                           (Sensor.GPS, TopicKind.GPS))
-               if source.topic(kind) is not None}
-    if source.topic(TopicKind.TAGS) is not None or source.topic(TopicKind.IMAGE) is not None:
-        present.add(Sensor.TAGS)
-    if not config.use_imu:
-        present.discard(Sensor.IMU)
-    requested = config.fuse
-    if requested is not None and not config.use_imu:
-        requested = requested - {Sensor.IMU}
-    return choose_fusion(requested, present, str(config.bags[0]))
-
-
-def _check_tag_source(source: BagSource, bag: Path, detections: DetectionSource,
-                      use_precomputed: bool) -> None:
-    has_tags = source.topic(TopicKind.TAGS) is not None
-    has_images = source.topic(TopicKind.IMAGE) is not None
-    if not has_tags and not has_images:
-        raise ToolError(f"{bag}: no image topic and no tag detections to replay "
-                        f"(topics: {', '.join(source.inventory.topic_types()) or 'none'})")
-    if use_precomputed and not has_tags:
-        raise ToolError(f"{bag}: no precomputed tag detections (apriltag_msgs or "
-                        "ar_track_alvar_msgs) in the bag")
-    if not use_precomputed and not has_images:
-        raise ToolError(f"{bag}: no image topic to detect tags in")
-    del detections
-
-
 def _run(
     config: ReplayConfig, source: BagSource, pipeline: LocalizationPipeline,
-    estimators: Mapping[str, Any], detector: Any, writers: Mapping[str, BagWriter],
+    estimators: Mapping[str, Any], detectors: Mapping[str, Any],
+    writers: Mapping[str, BagWriter],
     out_dirs: Mapping[str, Path], truth: Trajectory | None, use_precomputed: bool,
     use_imu: bool, inputs: Mapping[str, str],
 ) -> ReplayResult:
@@ -366,9 +362,6 @@ def _run(
     for key, value in source.stats.items():
         if not key.startswith(("read:", "yielded:")):
             counts[key] += value
-    if detector is not None:
-        for key, value in detector.stats.items():
-            counts[f"detector:{key}"] += value
     bag_duration_s = ((last_ns - first_ns) * 1e-9) if first_ns is not None and last_ns else 0.0
 
     runs = []
@@ -382,11 +375,18 @@ def _run(
         # estimator knows which stamps it fused.
         fused = (getattr(estimator, "fused_truth_intervals_ns", None)
                  if config.fuse_truth_segments_s is not None else None)
-        metrics = _metrics(name, config, estimator, frames, counts, wall_s, bag_duration_s,
-                           trajectory, truth, fused)
+        estimator_counts = Counter(counts)
+        estimator_counts["tag_observations"] = pipeline.tag_observations[name]
+        detector = detectors.get(name)
+        if detector is not None:
+            for key, value in detector.stats.items():
+                estimator_counts[f"detector:{key}"] += value
+        metrics = _metrics(name, config, estimator, frames, estimator_counts, wall_s,
+                           bag_duration_s, trajectory, truth, fused)
         metrics.update(inputs, bag=[str(b) for b in config.bags],
                        detections="precomputed" if use_precomputed else "images",
-                       use_imu=use_imu,
+                       use_imu=use_imu, stamps=config.stamps.value,
+                       roi=config.roi.value if len(estimators) > 1 else "own",
                        label=f"{name} ({config.mode.value}"
                              f"{', ' + config.label if config.label else ''})")
         out = out_dirs.get(name)
@@ -406,15 +406,12 @@ def _record_frame(result: FrameResult, frames: list[_SlimFrame],
 @dataclass(frozen=True)
 class _SlimFrame:
     stamp_ns: int
-    observations: int
     detect_ms: float
-    update_ms: Mapping[str, float]
 
 
 def _slim(result: FrameResult) -> _SlimFrame:
     # Keep per-frame numbers only: observations and images would grow without bound.
-    return _SlimFrame(result.stamp_ns, len(result.observations), result.detect_ms,
-                      dict(result.update_ms))
+    return _SlimFrame(result.stamp_ns, result.detect_ms)
 
 
 def _out_dirs(config: ReplayConfig) -> dict[str, Path]:
@@ -443,10 +440,11 @@ def _write_frame(writer: BagWriter, result: FrameResult, name: str) -> None:
         writer.write_pose_with_covariance("/berth/pose", estimate)
         writer.write_odometry("/berth/odom", estimate)
         writer.write_tf(estimate.stamp_ns, [("map", "base_link", estimate.T_map_base)])
-    if result.observations:
+    observations = result.observations_by_estimator.get(name, ())
+    if observations:
         corners = tuple(TagCornerDetection(o.tag_id, o.corners_px, hamming=o.hamming,
                                            decision_margin=o.decision_margin)
-                        for o in result.observations if o.corners_measured)
+                        for o in observations if o.corners_measured)
         if corners:
             writer.write_apriltag_detections(
                 "/berth/tag_detections", TagDetections(result.stamp_ns, corners=corners,
@@ -460,6 +458,8 @@ def _metrics(
 ) -> dict[str, Any]:
     history = estimator.history
     rejected = history.rejected_counts()
+    realtime_factor = duration_s / wall_s if wall_s > 0 else math.inf
+    peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     metrics: dict[str, Any] = {
         "estimator": name,
         "mode": config.mode.value,
@@ -474,12 +474,21 @@ def _metrics(
         "lost_fraction": float(history.lost_fraction()),
         "duration_s": duration_s,
         "wall_s": wall_s,
-        "realtime_factor": duration_s / wall_s if wall_s > 0 else math.inf,
-        "update_ms": _stats([f.update_ms[name] for f in frames]),
+        "realtime_factor": realtime_factor,
+        # The estimator's own clock (its UpdateReport), not the pipeline's around it.
+        "update_ms": _stats(list(history.update_ms())),
+        "update_cpu_ms": _stats([v for v in history.update_cpu_ms() if math.isfinite(v)]),
         "detect_ms": _stats([f.detect_ms for f in frames if f.detect_ms > 0]),
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "peak_rss_mb": peak_rss_mb,
+        "process_wide": list(PROCESS_WIDE_KEYS),
+        "process": {"estimators": list(config.estimators), "wall_s": wall_s,
+                    "realtime_factor": realtime_factor, "peak_rss_mb": peak_rss_mb,
+                    "detect_passes": int(counts.get("detect_passes", 0))},
+        "stamp_skew_over_1s": {k.partition(":")[2]: v for k, v in counts.items()
+                               if k.startswith("stamp_skew:")},
         "skipped": {k: v for k, v in counts.items()
-                    if k not in ("frames", "imu_samples", "tag_observations")},
+                    if k not in ("frames", "imu_samples", "tag_observations", "detect_passes")
+                    and not k.startswith("stamp_skew:")},
     }
     if truth is None:
         metrics["matched_poses"] = 0
