@@ -34,9 +34,8 @@ def _final_position(out: Path) -> np.ndarray:
 
 @needs_test2
 @pytest.mark.slow
-def test_ekf_reproduces_robot_localizations_final_position_on_test2(tmp_path: Path,
-                                                                     capsys: pytest.CaptureFixture[str]
-                                                                     ) -> None:
+def test_ekf_reproduces_robot_localizations_final_position_on_test2(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "ekf"
     assert berth(["replay", str(TEST2), "--estimator", "ekf", "--platform", "free",
                   "--no-mcap", "--json", "--out", str(out)]) == 0
@@ -113,7 +112,7 @@ def ground_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     with BagWriter(folder / "run.bag") as writer:
         for i in range(int(duration_s * 100) + 1):
             t_s = i * 0.01
-            stamp_ns = 1_000_000_000 + int(round(t_s * 1e9))
+            stamp_ns = 1_000_000_000 + round(t_s * 1e9)
             # specific force: centripetal v w toward +y body, gravity up
             writer.write_imu("/imu/data", ImuSample(
                 stamp_ns, np.array([0.0, _SPEED_MPS * _YAW_RATE_RADPS, 9.80665])

@@ -14,8 +14,8 @@ examples:
   berth replay datasets/pool_docking/run.bag --out out/replay
   berth replay run.bag --estimator ekf --mode online --truth truth.tum --json
   berth replay run.bag --estimator fg,ekf,pnp --out out/compare   # one folder each
-  berth replay tag_detections.bag --camera cameras.yaml --world world.yaml --no-imu \
-      --platform free                              # a hand-held camera: no water prior
+  berth replay tag_detections.bag --camera cameras.yaml --world world.yaml --no-imu
+      --platform free                              # (one line) a hand-held camera
   berth replay out/replay/estimate.mcap --detections precomputed --camera camera.yaml
   berth replay test2.bag --estimator ekf,fg --fuse imu,odom --platform free --json
       # IMU + wheel odometry, no tags: map is the start pose, attitude from the IMU
