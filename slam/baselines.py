@@ -299,6 +299,8 @@ class EkfEstimator:
         self._last_imu: ImuSample | None = None
         self._accel_recent: deque[FloatArray] = deque(maxlen=100)
         self._fixes: deque[GpsFix] = deque(maxlen=10)
+        self._odometry_seen = False
+        self._odometry_ns: int | None = None
         self._attitude: tuple[Mat3, Mat3] | None = None
         window = max(1, config.ekf_median_window)
         self._median: deque[tuple[FloatArray, Mat3]] = deque(maxlen=window)
@@ -327,14 +329,28 @@ class EkfEstimator:
             self._last_accept_ns = fix.stamp_ns
 
     def add_odometry(self, measurement: OdometryMeasurement) -> None:
-        """Correct with an odometry twist's linear velocity (base_link via T_base_odom)."""
+        """Correct with an odometry twist's linear velocity (base_link via T_base_odom).
+
+        Without the IMU there is no gyro to turn the attitude: the odometry's own angular
+        rate does (dead reckoning, R <- R Exp(w dt) since the previous message).
+        """
+        self._odometry_seen = True
+        previous_ns, self._odometry_ns = self._odometry_ns, measurement.stamp_ns
         if not self._initialised:
             return
         self._propagate_to(measurement.stamp_ns)
-        v_base, cov = base_velocity(
-            measurement.angular_radps, measurement.linear_mps,
-            covariance_twist_gtsam_from_ros(measurement.twist_covariance_ros),
-            self._config.rig.T_base_odom)
+        twist_cov = covariance_twist_gtsam_from_ros(measurement.twist_covariance_ros)
+        v_base, cov = base_velocity(measurement.angular_radps, measurement.linear_mps,
+                                    twist_cov, self._config.rig.T_base_odom)
+        if not self._config.use_imu and previous_ns is not None:
+            R_bc = np.asarray(self._config.rig.T_base_odom.rotation().matrix())
+            dt_s = max(measurement.stamp_ns - previous_ns, 0) * 1e-9
+            step = _exp_so3(R_bc @ np.asarray(measurement.angular_radps) * dt_s)
+            # the velocity turns with the body (constant body velocity), else the lag of a
+            # fixed map velocity reads as an attitude error and holds the yaw back
+            self._v = self._R @ step @ self._R.T @ self._v
+            self._R = self._R @ step
+            self._P[6:9, 6:9] += R_bc @ twist_cov[:3, :3] @ R_bc.T * dt_s**2
         if self._apply(ekf_update_body_velocity(self._P, self._v, self._R, v_base, cov)):
             self._last_accept_ns = measurement.stamp_ns
 
@@ -386,7 +402,8 @@ class EkfEstimator:
             F[0:3, 3:6] = np.eye(3) * dt_s
             self._P = F @ self._P @ F.T
             self._P[3:6, 3:6] += np.eye(3) * self._config.random_walk_sigma_mps**2 * dt_s
-            self._P[6:9, 6:9] += np.eye(3) * self._config.random_walk_sigma_radps**2 * dt_s
+            if not self._odometry_seen:  # else the odometry's own rate turns the attitude
+                self._P[6:9, 6:9] += np.eye(3) * self._config.random_walk_sigma_radps**2 * dt_s
         self._stamp_ns = stamp_ns
 
     def add_tags(self, stamp_ns: int, observations: Sequence[TagObservation]) -> UpdateReport:
@@ -406,7 +423,7 @@ class EkfEstimator:
                 self._initialise(stamp_ns, solved[0])
                 accepted = len(observations) - sum(rejected.values())
             elif config.initialise_without_tags and (self._last_imu is not None
-                                                     or self._fixes):
+                                                     or self._fixes or self._odometry_seen):
                 self._initialise_blind(stamp_ns)
         else:
             self._propagate_to(stamp_ns)

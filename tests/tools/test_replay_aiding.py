@@ -174,3 +174,13 @@ def test_without_a_world_origin_map_is_enu_about_the_first_fix(
     assert metrics["gps_origin"].startswith("first fix at 1.000")
     start = np.asarray(read_tum(out / "estimate.tum").pose(0).translation())
     np.testing.assert_allclose(start, 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("estimator", ["ekf", "fg"])
+def test_odometry_alone_dead_reckons_the_circle_to_its_scale_error(
+        ground_run: Path, estimator: str, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    # No IMU: fg chains BetweenFactorPose3s of the integrated twist, the EKF turns with
+    # the odometry's yaw rate. The 5 % scale error alone leaves ~0.4 m RMS over 20 m.
+    rmse = _rmse(ground_run, estimator, "odom", tmp_path, capsys)
+    assert 0.2 < rmse < 0.6
