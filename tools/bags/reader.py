@@ -95,7 +95,7 @@ class BagSource:
     are opened once here to check them, and again for each pass over the records.
     Values are passed on as recorded, except apriltag corners, which come out in berth's
     convention (official order, OpenCV pixels: see `convert.detections_from_apriltag`);
-    IMU orientation is dropped.
+    IMU orientation is kept when the driver publishes one.
     """
 
     def __init__(
@@ -248,6 +248,8 @@ class BagSource:
         elif kind is TopicKind.TAGS:
             record = convert.detections_from_apriltag(msg, stamp_ns,
                                                       self.apriltag_corner_offset_px)
+        elif kind is TopicKind.ODOMETRY:
+            record = convert.odometry_from_msg(msg, stamp_ns)
         elif kind is TopicKind.ESTIMATE:
             record = convert.estimate_from_msg(msg, msgtype, stamp_ns)
         else:

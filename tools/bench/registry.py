@@ -40,6 +40,7 @@ BENCHES: dict[str, tuple[str, float]] = {
     "sim": ("tools.bench.sim", 45.0),
     "slam": ("tools.bench.slam", 200.0),
     "flips": ("tools.bench.flips", 300.0),
+    "rig": ("tools.bench.rig", 60.0),
 }
 
 
