@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 # name -> (module, one-line summary). Keep alphabetical.
 VERBS: dict[str, tuple[str, str]] = {
+    "bag": ("tools.cli.bag", "look after recordings: `berth bag repair IN OUT` (cut-off bags)"),
     "bench": ("tools.cli.bench", "run a benchmark and print JSON: `berth bench tags`"),
     "calibrate": ("tools.cli.calibrate", "fit camera intrinsics from checkerboard images"),
     "detect": ("tools.cli.detect", "find AprilTags in images or a bag; poses, JSON, drawings"),
@@ -20,6 +21,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "dock-sim": ("tools.cli.dock_sim", "simulate docking: plan, follow, write TUM + metrics"),
     "evaluate": ("tools.cli.evaluate", "score a trajectory against truth: APE, RPE, evo's stats"),
     "extrinsics": ("tools.cli.extrinsics", "calibrate T_base_cam and the time offset from truth"),
+    "import": ("tools.cli.importer", "turn a TagSLAM example into world/camera/boat/truth files"),
     "map": ("tools.cli.map", "survey tag poses from a recording, anchored by known tags"),
     "plan": ("tools.cli.plan", "plan a docking path (artificial potential field) from a start"),
     "replay": ("tools.cli.replay", "replay bags through detection and an estimator; score"),
