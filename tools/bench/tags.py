@@ -1,5 +1,6 @@
-"""Benchmark tags/: detection accuracy on rendered frames with truth, the real photos,
-calibration against references, and ms/frame against plain OpenCV and AprilTag 3.
+"""Benchmark tags/: detection accuracy on rendered frames with truth, calibration against
+references (the real tag photos are `tools.bench.photos`), and ms/frame against plain
+OpenCV and AprilTag 3.
 
     berth bench tags --json            # the full run (a few minutes)
     berth bench tags --json --quick    # fewer frames
@@ -41,7 +42,7 @@ from tags.synthetic import (
     render_tags,
     textured_background,
 )
-from tags.types import CameraInfo, Corners, Image, Pose3, TagObservation
+from tags.types import Corners, Image, Pose3, TagObservation
 from tools.bench.seeds import FIRST_BENCHMARK_SEED
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -185,43 +186,6 @@ def _merge_branch(*parts: dict[str, Any]) -> dict[str, Any]:
             merged[label][1] += row["detections"]
     return {k: {"detections": v[1], "wrong": v[0], "rate": v[0] / v[1] if v[1] else None}
             for k, v in sorted(merged.items())}
-
-
-def photos() -> dict[str, Any]:
-    """Count the real photos whose detected id set equals the hand-labelled one."""
-    if not PHOTOS.is_dir():
-        return {"error": f"{PHOTOS} not found"}
-    labels = {}
-    for line in (PHOTOS / "groundtruth.txt").read_text().splitlines():
-        if line.strip():
-            name, *ids = line.split()
-            labels[name] = {int(v) for v in ids}
-    K = np.array([[765.0, 0.0, 393.72], [0.0, 764.18, 304.66], [0.0, 0.0, 1.0]])
-    camera = CameraModel(CameraInfo(816, 612, K, np.zeros(5), "plumb_bob"))
-    berth = TagDetector(camera, None, default_size_m=0.1)
-    plain = cv2.aruco.ArucoDetector(aruco_dictionary("tag36h11"))
-    exact = {"berth": 0, "opencv_plain": 0}
-    misses: dict[str, list[str]] = {"berth": [], "opencv_plain": []}
-    for name, wanted in sorted(labels.items()):
-        image = load_image_gray(PHOTOS / name)
-        got = {d.tag_id for d in berth.detect_corners(image)}
-        ids = plain.detectMarkers(image)[1]
-        got_plain = set() if ids is None else {int(v) for v in np.asarray(ids).ravel()}
-        for key, ids_found in (("berth", got), ("opencv_plain", got_plain)):
-            if ids_found == wanted:
-                exact[key] += 1
-            else:
-                misses[key].append(f"{name}: missing {sorted(wanted - ids_found)} "
-                                   f"extra {sorted(ids_found - wanted)}")
-    try:
-        at3 = _apriltag3(1.0)
-        exact["apriltag3"] = sum(
-            {int(d.tag_id) for d in at3.detect(load_image_gray(PHOTOS / n))} == w
-            for n, w in labels.items())
-    except ImportError:
-        pass
-    return {"photos": len(labels), "exact": exact["berth"], "by_detector": exact,
-            "berth_misses": misses["berth"]}
 
 
 def calibration(quick: bool, seed: int = FIRST_BENCHMARK_SEED) -> dict[str, Any]:
