@@ -151,7 +151,7 @@ def _pnp_errors_m(reports: list[AlvarReport], poses: list[gtsam.Pose3], world: W
     errors = []
     for report, T_map_cam in zip(reports, poses):
         observations = observations_from_detections(
-            TagDetections(report.stamp_ns, poses=report.detections), world.tags, camera, 0.0,
+            TagDetections(report.stamp_ns, poses=report.detections), world.tags, camera,
             Counter())
         solved = solve_multi_tag_pnp(observations, world.tags, camera)
         assert solved is not None
