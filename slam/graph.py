@@ -30,19 +30,27 @@ from slam.factors import (
     corner_camera,
     corner_gate_px,
     imu_params,
-    map_position_from_geodetic,
     pnp_base_pose,
     tilt_from_specific_force,
     truth_fused_at,
     water_surface_prior,
 )
 from slam.health import EstimatorHistory, RejectReason, UpdateReport, reasons_tuple
+from slam.odometry import (
+    OdometryDelta,
+    advance_odometry,
+    aiding_factors,
+    blind_start_pose,
+    imu_attitude_map,
+    start_odometry,
+)
 from slam.pose_tags import FrameTally, add_pose_only_factors, add_pose_tag
 from slam.trajectory import Trajectory
 from tags.types import (
     FloatArray,
     GpsFix,
     ImuSample,
+    OdometryMeasurement,
     Pose3,
     StateEstimate,
     TagObservation,
@@ -100,6 +108,8 @@ class FactorGraphEstimator:
         self._jump: BundleJump | None = None
         self._truth: deque[TruthPose] = deque()
         self._gps: deque[GpsFix] = deque(maxlen=50)
+        self._odom: OdometryDelta | None = None
+        self._attitude: tuple[FloatArray, FloatArray] | None = None
         self._fused_truth_ns: list[int] = []
         self._last_segment = -1
         self._history = EstimatorHistory()
@@ -114,6 +124,8 @@ class FactorGraphEstimator:
 
     def add_imu(self, sample: ImuSample) -> None:
         """Add one IMU sample; integrate it into the current preintegration window."""
+        if self._config.fuse_imu_orientation:
+            self._attitude = imu_attitude_map(sample, self._R_base_imu)
         if self._imu_params is None:
             return
         if self._preintegrated is None:
@@ -125,6 +137,11 @@ class FactorGraphEstimator:
                 np.asarray(sample.gyro_radps, dtype=float), dt_s)
             self._imu_stamp_ns = sample.stamp_ns
         self._last_imu = sample
+
+    def add_odometry(self, measurement: OdometryMeasurement) -> None:
+        """Integrate one odometry message into the motion since the last keyframe."""
+        self._odom = advance_odometry(self._odom or start_odometry(measurement.stamp_ns),
+                                      measurement.stamp_ns, measurement)
 
     def add_gps(self, fix: GpsFix) -> None:
         """Queue a GNSS fix for the next keyframe (ignored without `gps_origin`)."""
@@ -140,6 +157,11 @@ class FactorGraphEstimator:
     def history(self) -> EstimatorHistory:
         """Per-frame update records."""
         return self._history
+
+    @property
+    def truth_segments_start_ns(self) -> int | None:
+        """Stamp the truth-fusion segments are counted from (the first keyframe), ns."""
+        return self._t0_ns
 
     @property
     def fused_truth_stamps_ns(self) -> list[int]:
@@ -193,12 +215,13 @@ class FactorGraphEstimator:
         # few px on ar_track_alvar), so their PnP is judged more leniently.
         pose_only = bool(obs) and not any(o.corners_measured for o in obs)
         limit_px = config.init_max_rms_px * (_POSE_ONLY_INIT_FACTOR if pose_only else 1.0)
-        if solved is None or solved[1] > limit_px:
+        blind = solved is None or solved[1] > limit_px
+        if blind and not (config.initialise_without_tags and self._aided()):
             ms = (time.perf_counter() - start) * 1e3
             return UpdateReport(stamp_ns, ms, 0, ((RejectReason.NOT_INITIALISED, len(obs)),)
                                 if obs else (), lost=True)
-        T_map_base, _ = solved
-        if self._imu_params is not None and self._accel_recent:
+        T_map_base = self._blind_start(stamp_ns) if blind or solved is None else solved[0]
+        if not blind and self._imu_params is not None and self._accel_recent:
             accel_base = self._R_base_imu @ np.mean(np.array(self._accel_recent), axis=0)
             roll, pitch = tilt_from_specific_force(accel_base)
             T_map_base = gtsam.Pose3(gtsam.Rot3.Ypr(T_map_base.rotation().yaw(), pitch, roll),
@@ -245,6 +268,10 @@ class FactorGraphEstimator:
             scale = dt_s / max(self._prev_t_s - self._prev2_t_s, 1e-3)
             T_pred = self._pose.compose(gtsam.Pose3.Expmap(gtsam.Pose3.Logmap(step) *
                                                            min(scale, 3.0)))
+            if self._odom is not None and self._odom.messages:
+                T_bc = config.rig.T_base_odom
+                T_pred = self._pose.compose(T_bc.compose(advance_odometry(
+                    self._odom, stamp_ns).T_start_now).compose(T_bc.inverse()))
             sigmas = np.array([config.random_walk_sigma_radps] * 3 +
                               [config.random_walk_sigma_mps] * 3) * max(dt_s, 1e-3)
             graph.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), gtsam.Pose3(),
@@ -306,8 +333,31 @@ class FactorGraphEstimator:
         add_pose_only_factors(k, tally.pose_only, T_pred, P_pred, config, graph)
         return tally
 
+    def _aided(self) -> bool:
+        return self._last_imu is not None or self._odom is not None or bool(self._gps)
+
+    def _blind_start(self, stamp_ns: int) -> Pose3:
+        accel = self._R_base_imu @ np.mean(np.array(self._accel_recent), axis=0) \
+            if self._accel_recent else None
+        return blind_start_pose(stamp_ns, self._gps, accel, self._attitude, self._config)
+
+    def _add_aiding_factors(self, k: int, stamp_ns: int, T_pred: Pose3, graph: Any) -> None:
+        # Odometry, IMU attitude and GNSS (slam.odometry builds the factors); a keyframe
+        # that odometry or GNSS aids is not dead reckoning, so it counts for `lost`.
+        velocity = None if self._imu_params is None else (V(k), np.asarray(
+            T_pred.rotation().matrix()))
+        factors, self._odom, aided = aiding_factors(
+            X(k - 1) if k > 0 else None, X(k), stamp_ns, self._odom, self._attitude,
+            self._gps, self._config, velocity)
+        self._attitude = None
+        for factor in factors:
+            graph.add(factor)
+        if aided:
+            self._last_accept_ns = stamp_ns
+
     def _add_boat_factors(self, k: int, stamp_ns: int, T_pred: Pose3, graph: Any) -> None:
         config = self._config
+        self._add_aiding_factors(k, stamp_ns, T_pred, graph)
         if config.water_prior:
             graph.add(water_surface_prior(X(k), T_pred, config))
         if (self._imu_params is not None and config.lost_speed_sigma_mps is not None
@@ -315,17 +365,6 @@ class FactorGraphEstimator:
             # Blind for a while: keep the IMU from running away; released on re-acquisition.
             graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(
                 3, config.lost_speed_sigma_mps)))
-        while self._gps and config.gps_origin is not None:
-            fix = self._gps.popleft()
-            if abs(fix.stamp_ns - stamp_ns) * 1e-9 > 0.1:
-                continue
-            position = map_position_from_geodetic(fix.latitude_deg, fix.longitude_deg,
-                                                  fix.altitude_m, config.gps_origin)
-            cov = np.asarray(fix.position_covariance_m2, dtype=float)
-            sigmas = np.sqrt(np.diag(cov)) if np.all(np.isfinite(np.diag(cov))) \
-                else np.full(3, config.gps_sigma_m)
-            graph.add(gtsam.GPSFactor(X(k), position, gtsam.noiseModel.Diagonal.Sigmas(
-                np.maximum(sigmas, 1e-3))))
         if config.fuse_truth and self._t0_ns is not None:
             while self._truth and self._truth[0].stamp_ns < stamp_ns - config.truth_max_dt_s * 1e9:
                 self._truth.popleft()

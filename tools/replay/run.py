@@ -41,12 +41,28 @@ from tags.rig import RigConfig, load_rig
 from tags.types import (
     ImageFrame,
     ImuSample,
+    OdometryMeasurement,
     StateEstimate,
     TagCornerDetection,
     TagDetections,
 )
 from tools.bags import BagSource, BagWriter, StampSource, TopicKind, decode_image
 from tools.errors import ToolError
+from tools.replay.aiding import (
+    KEYFRAME_EVERY_S,
+    Sensor,
+    check_tag_source,
+    choose_fusion_for,
+    gps_origin_for,
+    odometry_topic,
+    own_world,
+)
+from tools.replay.held_out import (
+    check_no_truth_fused_near,
+    excluded_intervals_ns,
+    held_out_intervals_ns,
+    refuse_smoother,
+)
 from tools.replay.inputs import camera_for_bag, input_file
 from tools.replay.pipeline import FrameResult, LocalizationPipeline
 
@@ -105,6 +121,8 @@ class ReplayConfig:
         write_mcap: write estimate.mcap.
         progress: show a progress bar on stderr.
         label: added to each run's label in metrics.json (e.g. "alvar").
+        fuse: sensors to fuse (None: everything the recording has).
+        platform: `water` (the water-surface prior), `ground` or `free` (no prior).
     """
 
     bags: tuple[Path, ...]
@@ -130,6 +148,8 @@ class ReplayConfig:
     write_mcap: bool = True
     progress: bool = True
     label: str = ""
+    fuse: frozenset[Sensor] | None = None
+    platform: str = "water"
 
 
 @dataclass
@@ -224,42 +244,48 @@ def replay(config: ReplayConfig) -> ReplayResult:
     """
     if not config.bags:
         raise ToolError("no bag given")
+    refuse_smoother(config.mode, config.fuse_truth_segments_s)
     bag = config.bags[0]
     kinds = {TopicKind.IMAGE, TopicKind.CAMERA_INFO, TopicKind.IMU, TopicKind.TAGS,
              TopicKind.GPS, TopicKind.TRUTH}
+    if odometry_topic(config.bags, config.topics,
+                      config.fuse is not None and Sensor.ODOM in config.fuse):
+        kinds.add(TopicKind.ODOMETRY)
     source = BagSource(config.bags, topics=dict(config.topics), kinds=kinds,
                        stamp_source=config.stamps, stamp_skew_warn_s=_STAMP_SKEW_WARN_S,
                        apriltag_corner_offset_px=config.corner_offset_px)
+    fusion = choose_fusion_for(source, config.fuse, config.use_imu, str(bag))
     world_path = input_file(config.world, bag, "world.yaml")
-    layout: TagLayout = load_tag_layout(world_path)
     boat_path = input_file(config.boat, bag, "boat.yaml")
     rig: RigConfig = load_rig(boat_path)
     camera, camera_from = camera_for_bag(source, bag, config.camera)
     truth, truth_from = _truth(config, source)
 
-    has_tags = source.topic(TopicKind.TAGS) is not None
     has_images = source.topic(TopicKind.IMAGE) is not None
     use_precomputed = {DetectionSource.AUTO: not has_images, DetectionSource.PRECOMPUTED: True,
                        DetectionSource.IMAGES: False}[config.detections]
-    if not has_tags and not has_images:
-        raise ToolError(f"{bag}: no image topic and no tag detections to replay "
-                        f"(topics: {', '.join(source.inventory.topic_types()) or 'none'})")
-    if use_precomputed and not has_tags:
-        raise ToolError(f"{bag}: no precomputed tag detections (apriltag_msgs or "
-                        "ar_track_alvar_msgs) in the bag")
-    if not use_precomputed and not has_images:
-        raise ToolError(f"{bag}: no image topic to detect tags in")
-    use_imu = config.use_imu and source.topic(TopicKind.IMU) is not None
+    layout = TagLayout("tag36h11", {})
+    if fusion.tags:
+        check_tag_source(source, bag, use_precomputed)
+        layout = load_tag_layout(world_path)
+    use_imu = fusion.has(Sensor.IMU)
+    gps_origin, gps_from = gps_origin_for(
+        source, own_world(config.world, world_path, bag), fusion.tags) \
+        if fusion.has(Sensor.GPS) else (None, "")
 
     estimator_config = EstimatorConfig(
         layout=layout, camera=camera, rig=rig, mode=config.mode, tag_factor=config.tag_factor,
         robust_kernel=config.robust_kernel, use_imu=use_imu,
         fuse_truth=config.fuse_truth_segments_s is not None,
-        truth_fusion_segments_s=config.fuse_truth_segments_s)
+        truth_fusion_segments_s=config.fuse_truth_segments_s,
+        water_prior=config.platform == "water", gps_origin=gps_origin,
+        fuse_imu_orientation=use_imu and not fusion.tags,
+        initialise_without_tags=not fusion.tags)
     estimators = {name: make_estimator(name, estimator_config) for name in config.estimators}
 
     detectors: dict[str, Any] = {}
-    if not use_precomputed:
+    use_precomputed = use_precomputed and fusion.tags
+    if fusion.tags and not use_precomputed:
         from tags.detect import TagDetector
 
         # One detector per estimator: each holds the ROI state its own prediction steers.
@@ -272,7 +298,9 @@ def replay(config: ReplayConfig) -> ReplayResult:
         (detectors if config.roi is RoiSteering.OWN else next(iter(detectors.values())))
         if detectors else None,
         decode=lambda frame: decode_image(frame, topic=image_topic, grayscale=True),
-        fuse_truth=config.fuse_truth_segments_s is not None)
+        fuse_truth=config.fuse_truth_segments_s is not None, fuse_gps=gps_origin is not None,
+        fuse_odometry=fusion.has(Sensor.ODOM),
+        keyframe_every_s=None if fusion.tags else KEYFRAME_EVERY_S)
 
     out_dirs = _out_dirs(config)
     with ExitStack() as stack:
@@ -280,8 +308,10 @@ def replay(config: ReplayConfig) -> ReplayResult:
         writers = _open_writers(config, out_dirs, stack)
         return _run(config, source, pipeline, estimators, detectors, writers, out_dirs, truth,
                     use_precomputed, use_imu,
-                    {"world": str(world_path), "truth": truth_from, "camera": camera_from,
-                     "boat": str(boat_path)})
+                    {"world": str(world_path) if fusion.tags else "", "truth": truth_from,
+                     "camera": camera_from, "boat": str(boat_path), "gps_origin": gps_from,
+                     "fused": ",".join(sorted(s.value for s in fusion.sensors))},
+                    estimator_config.lag_s)
 
 
 def _run(
@@ -289,7 +319,7 @@ def _run(
     estimators: Mapping[str, Any], detectors: Mapping[str, Any],
     writers: Mapping[str, BagWriter],
     out_dirs: Mapping[str, Path], truth: Trajectory | None, use_precomputed: bool,
-    use_imu: bool, inputs: Mapping[str, str],
+    use_imu: bool, inputs: Mapping[str, str], lag_s: float,
 ) -> ReplayResult:
     """Stream the records, then score and write each estimator (see `replay`)."""
     bag = config.bags[0]
@@ -314,7 +344,9 @@ def _run(
             record = item.record
             result: FrameResult | None = None
             if isinstance(record, ImuSample):
-                pipeline.on_imu(record)
+                result = pipeline.on_imu(record)
+            elif isinstance(record, OdometryMeasurement):
+                result = pipeline.on_odometry(record)
             elif isinstance(record, ImageFrame):
                 if not use_precomputed:
                     result = pipeline.on_image(record)
@@ -324,12 +356,13 @@ def _run(
             elif item.kind is TopicKind.TRUTH:
                 pipeline.on_truth(record)  # type: ignore[arg-type]
             elif item.kind is TopicKind.GPS:
-                pipeline.on_gps(record)  # type: ignore[arg-type]
+                result = pipeline.on_gps(record)  # type: ignore[arg-type]
             if result is not None:
-                frames.append(_slim(result))
-                for name, writer in writers.items():
-                    _write_frame(writer, result, name)
+                _record_frame(result, frames, writers)
             progress.update(item.stamp_ns)
+        last = pipeline.finish()
+        if last is not None:
+            _record_frame(last, frames, writers)
     finally:
         progress.close()
     wall_s = time.perf_counter() - wall0
@@ -339,17 +372,22 @@ def _run(
             counts[key] += value
     bag_duration_s = ((last_ns - first_ns) * 1e-9) if first_ns is not None and last_ns else 0.0
 
-    runs = []
+    trajectories = {}
     for name, estimator in estimators.items():
         trajectory = estimator.finish()
         if len(trajectory) == 0:
             raise ToolError(f"{bag}: estimator {name} produced no pose "
                             f"({counts['tag_observations']} tag observations in "
                             f"{counts['frames']} frames)")
-        # A run that fused truth is scored only where it did not (held-out scoring); the
-        # estimator knows which stamps it fused.
-        fused = (getattr(estimator, "fused_truth_intervals_ns", None)
-                 if config.fuse_truth_segments_s is not None else None)
+        trajectories[name] = trajectory
+    # A run that fused truth is scored only inside the held-out segments, every estimator
+    # on the same ones so that their figures compare (tools.replay.held_out).
+    excluded = (_held_out_exclusions(config.fuse_truth_segments_s, lag_s, estimators,
+                                     trajectories)
+                if config.fuse_truth_segments_s is not None else None)
+    runs = []
+    for name, estimator in estimators.items():
+        trajectory = trajectories[name]
         estimator_counts = Counter(counts)
         estimator_counts["tag_observations"] = pipeline.tag_observations[name]
         detector = detectors.get(name)
@@ -357,7 +395,7 @@ def _run(
             for key, value in detector.stats.items():
                 estimator_counts[f"detector:{key}"] += value
         metrics = _metrics(name, config, estimator, frames, estimator_counts, wall_s,
-                           bag_duration_s, trajectory, truth, fused)
+                           bag_duration_s, trajectory, truth, excluded)
         metrics.update(inputs, bag=[str(b) for b in config.bags],
                        detections="precomputed" if use_precomputed else "images",
                        use_imu=use_imu, stamps=config.stamps.value,
@@ -369,6 +407,28 @@ def _run(
             _write_outputs(out, name, trajectory, metrics, truth, estimator, writers.get(name))
         runs.append(EstimatorRun(name, trajectory, metrics, out))
     return ReplayResult(tuple(runs), dict(counts), wall_s, bag_duration_s)
+
+
+def _held_out_exclusions(segment_s: float, lag_s: float, estimators: Mapping[str, Any],
+                         trajectories: Mapping[str, Trajectory]) -> list[tuple[int, int]]:
+    """Return the stamp intervals not scored; check no estimator fused truth in the rest."""
+    starts = [s for e in estimators.values()
+              if (s := getattr(e, "truth_segments_start_ns", None)) is not None]
+    first_ns = min(int(t.stamps_ns[0]) for t in trajectories.values())
+    last_ns = max(int(t.stamps_ns[-1]) for t in trajectories.values())
+    start_ns = min(starts) if starts else first_ns
+    scored = held_out_intervals_ns(start_ns, last_ns, segment_s, lag_s)
+    for estimator in estimators.values():
+        check_no_truth_fused_near(getattr(estimator, "fused_truth_stamps_ns", ()), scored,
+                                  lag_s)
+    return excluded_intervals_ns(scored, min(first_ns, start_ns), last_ns)
+
+
+def _record_frame(result: FrameResult, frames: list[_SlimFrame],
+                  writers: Mapping[str, BagWriter]) -> None:
+    frames.append(_slim(result))
+    for name, writer in writers.items():
+        _write_frame(writer, result, name)
 
 
 @dataclass(frozen=True)
