@@ -20,7 +20,14 @@ from tags.errors import DetectionError
 from tags.family import official_tag_bits
 from tags.types import Corners, FloatArray, Image
 
-__all__ = ["DecodedTag", "decode_quad", "read_tag_bits", "sample_cells"]
+__all__ = [
+    "DecodedTag",
+    "decode_quad",
+    "read_tag_bits",
+    "read_tags_bits",
+    "sample_cells",
+    "sample_cells_batch",
+]
 
 # Sub-sample positions inside a cell (fractions): the central part, so blur across cell
 # edges does not pull the mean toward grey.
@@ -57,27 +64,50 @@ def sample_cells(image: Image, corners_px: Corners, cells: int) -> FloatArray:
     Returns:
         (cells + 2) x (cells + 2) grey levels; row/column 0 and -1 are the quiet zone.
     """
-    square = np.array([[0, 0], [cells, 0], [cells, cells], [0, cells]], dtype=np.float32)
-    H = cv2.getPerspectiveTransform(square, np.asarray(corners_px, dtype=np.float32))
+    return sample_cells_batch(image, np.asarray(corners_px, dtype=float)[None], cells)[0]
+
+
+@cache
+def _cell_samples(cells: int) -> FloatArray:
+    """Homogeneous sub-sample points of every cell, tag square units, P x 3."""
     grid = np.arange(-1, cells + 1, dtype=float)
     cx = grid[None, :, None, None] + _SUB[None, None, None, :]
     cy = grid[:, None, None, None] + _SUB[None, None, :, None]
     cx, cy = np.broadcast_arrays(cx, cy)
-    pts = np.stack([cx.ravel(), cy.ravel()], axis=1).reshape(-1, 1, 2)
-    px = cv2.perspectiveTransform(pts, H).reshape(-1, 2).astype(np.float32)
-    samples = cv2.remap(image, px[:, 0].reshape(1, -1), px[:, 1].reshape(1, -1),
-                        cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return np.column_stack([cx.ravel(), cy.ravel(), np.ones(cx.size)])
+
+
+def sample_cells_batch(image: Image, corners_px: FloatArray, cells: int) -> FloatArray:
+    """Return the mean grey level of every cell of N tags (see `sample_cells`).
+
+    One homography per tag, then one `cv2.remap` for all tags' samples.
+
+    Args:
+        image: grey image.
+        corners_px: Nx4x2 outer corners of the black squares.
+        cells: black-square side in cells.
+
+    Returns:
+        N x (cells + 2) x (cells + 2) grey levels.
+    """
+    quads = np.asarray(corners_px, dtype=np.float32).reshape(-1, 4, 2)
     n = cells + 2
-    return np.asarray(samples, dtype=float).reshape(n, n, -1).mean(axis=2)
+    if quads.shape[0] == 0:
+        return np.zeros((0, n, n))
+    square = np.array([[0, 0], [cells, 0], [cells, cells], [0, cells]], dtype=np.float32)
+    H = np.stack([cv2.getPerspectiveTransform(square, quad) for quad in quads])
+    # x' = H x in homogeneous coordinates, for every tag's H at once.
+    mapped = np.einsum("nij,pj->npi", H, _cell_samples(cells))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        px = (mapped[..., :2] / mapped[..., 2:3]).astype(np.float32)
+    px = np.nan_to_num(px, nan=-1.0, posinf=-1.0, neginf=-1.0)
+    samples = cv2.remap(image, px[..., 0], px[..., 1], cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+    return np.asarray(samples, dtype=float).reshape(quads.shape[0], n, n, -1).mean(axis=3)
 
 
 def _levels(values: FloatArray) -> tuple[float, float]:
-    n = values.shape[0]
-    ring = np.ones((n, n), dtype=bool)
-    ring[1:-1, 1:-1] = False
-    border = np.zeros((n, n), dtype=bool)
-    border[1:-1, 1:-1] = True
-    border[2:-2, 2:-2] = False
+    ring, border = _ring_masks(values.shape[0])
     return float(np.median(values[border])), float(np.median(values[ring]))
 
 
@@ -104,15 +134,58 @@ def read_tag_bits(
     Returns:
         (hamming, decision margin in grey levels; see `DecodedTag`).
     """
-    expected = official_tag_bits(tag_id, family)
-    cells = expected.shape[0]
-    values = sample_cells(image, corners_px, cells)
-    black, white = _levels(values)
-    threshold = 0.5 * (black + white)
-    inner = values[1:-1, 1:-1]
-    data = slice(1, cells - 1)
-    hamming = int(np.count_nonzero((inner[data, data] > threshold) != expected[data, data]))
-    return hamming, _margin(inner, expected, threshold)
+    return read_tags_bits(image, np.asarray(corners_px, dtype=float)[None], family,
+                          [tag_id])[0]
+
+
+def read_tags_bits(
+    image: Image, corners_px: FloatArray, family: str, tag_ids: list[int]
+) -> list[tuple[int, float]]:
+    """Re-read N tags' cells in one sampling pass (see `read_tag_bits`).
+
+    Args:
+        image: grey image the corners are in.
+        corners_px: Nx4x2, official order.
+        family: a family with an official table.
+        tag_ids: the N ids the detector decoded.
+
+    Returns:
+        (hamming, decision margin) per tag.
+    """
+    if not tag_ids:
+        return []
+    expected = np.stack([_official_bits(tag_id, family) for tag_id in tag_ids])
+    cells = expected.shape[1]
+    values = sample_cells_batch(image, corners_px, cells)
+    ring, border = _ring_masks(cells + 2)
+    threshold = 0.5 * (np.median(values[:, border], axis=1) + np.median(values[:, ring], axis=1))
+    inner = values[:, 1:-1, 1:-1] - threshold[:, None, None]
+    data = (slice(None), slice(1, cells - 1), slice(1, cells - 1))
+    hamming = np.count_nonzero((inner[data] > 0) != expected[data], axis=(1, 2))
+    # Margin: the smaller of the mean white and mean black distance from the threshold.
+    white_n = np.maximum(np.count_nonzero(expected, axis=(1, 2)), 1)
+    black_n = np.maximum(np.count_nonzero(~expected, axis=(1, 2)), 1)
+    white = np.sum(np.where(expected, inner, 0.0), axis=(1, 2)) / white_n
+    black = np.sum(np.where(expected, 0.0, -inner), axis=(1, 2)) / black_n
+    margin = np.minimum(white, black)
+    return [(int(h), float(m)) for h, m in zip(hamming, margin)]
+
+
+@cache
+def _official_bits(tag_id: int, family: str) -> npt.NDArray[np.bool_]:
+    """`official_tag_bits`, cached (read-only use: the grids are shared)."""
+    return official_tag_bits(tag_id, family)
+
+
+@cache
+def _ring_masks(n: int) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """(quiet-zone ring, black border ring) masks of an n x n cell grid."""
+    ring = np.ones((n, n), dtype=bool)
+    ring[1:-1, 1:-1] = False
+    border = np.zeros((n, n), dtype=bool)
+    border[1:-1, 1:-1] = True
+    border[2:-2, 2:-2] = False
+    return ring, border
 
 
 @cache

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from tags.camera import CameraModel
-from tags.decode import decode_quad, read_tag_bits
+from tags.decode import decode_quad, read_tags_bits
 from tags.errors import DetectionError
 from tags.family import (
     aruco_dictionary,
@@ -34,9 +34,9 @@ from tags.family import (
     to_official_corners,
 )
 from tags.layout import TagLayout
-from tags.pose import observe_tag
+from tags.pose import observe_tags
 from tags.rectify import PerspectiveView, make_perspective_view
-from tags.refine import refine_corners_on_edges
+from tags.refine import refine_corners_batch
 from tags.types import Corners, FloatArray, Image, Pose3, TagCornerDetection, TagObservation
 
 __all__ = [
@@ -256,13 +256,16 @@ class TagDetector:
             One observation per accepted tag of the layout (all tags if no layout),
             sorted by id.
         """
+        found = [(det, self._size_of(det.tag_id))
+                 for det in self.detect_corners(image, T_map_cam_predicted)]
+        known = [(det, size_m) for det, size_m in found if size_m is not None]
+        solved = observe_tags(
+            stamp_ns, [det.tag_id for det, _ in known],
+            np.array([det.corners_px for det, _ in known]).reshape(-1, 4, 2),
+            [size_m for _, size_m in known], self.camera,
+            [det.decision_margin for det, _ in known], [det.hamming for det, _ in known])
         observations = []
-        for found in self.detect_corners(image, T_map_cam_predicted):
-            size_m = self._size_of(found.tag_id)
-            if size_m is None:
-                continue
-            obs = observe_tag(stamp_ns, found.tag_id, found.corners_px, size_m, self.camera,
-                              found.decision_margin, found.hamming)
+        for obs in solved:
             if obs is None or not np.all(np.isfinite(obs.corners_px)):
                 self.stats["rejected_pose"] += 1
                 continue
@@ -360,14 +363,38 @@ class TagDetector:
             if (self.config.decode_rejected and self._official
                     and (expected is None or len(found) < expected)):
                 for quad in rejected:
-                    decoded = decode_quad(crop, np.asarray(quad, dtype=float).reshape(4, 2),
-                                          self.config.family, self.config.max_hamming)
+                    quad_px = np.asarray(quad, dtype=float).reshape(4, 2)
+                    if not self._worth_decoding(quad_px, found, offset):
+                        continue
+                    decoded = decode_quad(crop, quad_px, self.config.family,
+                                          self.config.max_hamming)
                     if decoded is not None:
                         self.stats["decoded_rejected"] += 1
                         found.append(_Candidate(decoded.tag_id, decoded.corners_px + offset,
                                                 decoded.hamming, decoded.decision_margin,
                                                 source))
         return found
+
+    def _worth_decoding(self, quad_px: Corners, found: list[_Candidate],
+                        offset: FloatArray) -> bool:
+        """Whether a rejected quad can be a new tag: big enough to be reported, and not
+        centred inside a tag already found (the same tag at another threshold scale,
+        or its inner data contours)."""
+        side_px = float(np.min(np.linalg.norm(quad_px - np.roll(quad_px, 1, axis=0), axis=1)))
+        if side_px < self.config.min_side_px:
+            self.stats["rejected_quad_small"] += 1
+            return False
+        centre = quad_px.mean(axis=0) + offset
+        for cand in found:
+            c = cand.corners_px
+            if (c[:, 0].min() <= centre[0] <= c[:, 0].max()
+                    and c[:, 1].min() <= centre[1] <= c[:, 1].max()
+                    and cv2.pointPolygonTest(c.astype(np.float32).reshape(-1, 1, 2),
+                                             (float(centre[0]), float(centre[1])),
+                                             False) >= 0):
+                self.stats["rejected_quad_inside_tag"] += 1
+                return False
+        return True
 
     def _run_view(self, gray: Image, view: PerspectiveView, box: Box) -> list[_Candidate]:
         self.stats["rectified_passes"] += 1
@@ -387,40 +414,57 @@ class TagDetector:
 
         Candidates come best source first (OpenCV-decoded, then berth-decoded quads);
         a candidate whose edges cannot be refined gives way to the next candidate for its
-        id (or a rectified view) and is used, unrefined, only if none succeeds.
+        id (or a rectified view) and is used, unrefined, only if none succeeds. Each
+        round refines and re-reads the first open candidate of every id in one batch.
         """
+        pending = []
         for cand in candidates:
-            if cand.tag_id in accepted:
-                self.stats["duplicates"] += 1
-                continue
             side_px = float(np.min(np.linalg.norm(
                 cand.corners_px - np.roll(cand.corners_px, 1, axis=0), axis=1)))
             if side_px < self.config.min_side_px:
                 self.stats["rejected_small"] += 1
-                continue
-            corners = cand.corners_px
-            refined_ok = True
-            if self.config.edge_refinement:
-                refined = refine_corners_on_edges(gray, corners, self.camera, self._cells,
-                                                  gamma=self.config.image_gamma)
-                if refined is None:
-                    self.stats["edge_refinement_failed"] += 1
-                    refined_ok = False
+            else:
+                pending.append(cand)
+        while pending:
+            batch: dict[int, _Candidate] = {}
+            rest = []
+            for cand in pending:
+                if cand.tag_id in accepted:
+                    self.stats["duplicates"] += 1
+                elif cand.tag_id in batch:
+                    rest.append(cand)
                 else:
-                    corners = refined
+                    batch[cand.tag_id] = cand
+            if not batch:
+                break
+            self._accept_batch(gray, list(batch.values()), accepted)
+            pending = rest
+
+    def _accept_batch(self, gray: Image, batch: list[_Candidate],
+                      accepted: dict[int, TagCornerDetection]) -> None:
+        """Refine and check candidates of distinct ids, all at once."""
+        corners = np.stack([cand.corners_px for cand in batch])
+        refined_ok = np.zeros(len(batch), dtype=bool)
+        if self.config.edge_refinement:
+            corners, refined_ok = refine_corners_batch(
+                gray, corners, self.camera, self._cells, gamma=self.config.image_gamma)
+            self.stats["edge_refinement_failed"] += int(np.count_nonzero(~refined_ok))
+        if self._official:
+            bits = read_tags_bits(gray, corners, self.config.family,
+                                  [cand.tag_id for cand in batch])
+        else:
+            bits = [(0, float("nan"))] * len(batch)
+        for cand, tag_corners, ok, (hamming, margin) in zip(batch, corners, refined_ok, bits):
             if self._official:
-                hamming, margin = read_tag_bits(gray, corners, self.config.family,
-                                                cand.tag_id)
                 if hamming > self.config.max_hamming:
                     self.stats["rejected_hamming"] += 1
                     continue
                 if margin < self.config.min_decision_margin:
                     self.stats["rejected_margin"] += 1
                     continue
-            else:
-                hamming, margin = 0, float("nan")
-            det = TagCornerDetection(cand.tag_id, corners, self.config.family, hamming, margin)
-            if refined_ok:
+            det = TagCornerDetection(cand.tag_id, np.asarray(tag_corners), self.config.family,
+                                     hamming, margin)
+            if ok or not self.config.edge_refinement:
                 accepted[cand.tag_id] = det
             else:
                 self._unrefined.setdefault(cand.tag_id, det)

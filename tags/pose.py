@@ -18,8 +18,8 @@ from tags.frames import tag_corners_in_tag_frame
 from tags.layout import TagLayout
 from tags.types import Corners, FloatArray, Pose3, TagObservation, TagPoseSolution
 
-__all__ = ["observe_tag", "pose_from_rvec_tvec", "reprojection_rms_px", "solve_multi_tag_pnp",
-           "solve_tag_ippe"]
+__all__ = ["observe_tag", "observe_tags", "pose_from_rvec_tvec", "reprojection_rms_px",
+           "solve_multi_tag_pnp", "solve_tag_ippe"]
 
 _EYE3 = np.eye(3)
 
@@ -34,7 +34,9 @@ def reprojection_rms_px(
     camera: CameraModel, T_cam_obj: Pose3, points_obj: FloatArray, pixels: FloatArray
 ) -> float:
     """Return the RMS pixel distance between projected object points and observed pixels."""
-    pts_cam = np.array([T_cam_obj.transformFrom(p) for p in np.asarray(points_obj)])
+    # p_cam = R p_obj + t for all points at once.
+    pts_cam = (np.asarray(points_obj, dtype=float) @ np.asarray(T_cam_obj.rotation().matrix()).T
+               + np.asarray(T_cam_obj.translation()))
     proj = camera.project(pts_cam)
     diff = proj - np.asarray(pixels, dtype=float).reshape(-1, 2)
     if not np.all(np.isfinite(diff)):
@@ -83,6 +85,68 @@ def observe_tag(
         return None
     return TagObservation(stamp_ns, tag_id, np.asarray(corners_px, dtype=float).reshape(4, 2),
                           size_m, solutions, decision_margin, hamming)
+
+
+def observe_tags(
+    stamp_ns: int, tag_ids: Sequence[int], corners_px: FloatArray, sizes_m: Sequence[float],
+    camera: CameraModel, decision_margins: Sequence[float], hammings: Sequence[int],
+) -> list[TagObservation | None]:
+    """Build the TagObservations of one frame's tags at once (as `observe_tag` each).
+
+    One lens round trip for all corners and one projection for all solutions: per-call
+    overhead, not arithmetic, is what a frame of small-array lens calls costs.
+
+    Args:
+        stamp_ns: frame time, ns.
+        tag_ids: N ids.
+        corners_px: Nx4x2 raw pixels, official order.
+        sizes_m: N black-square sides, m.
+        camera: the lens that took the image.
+        decision_margins: N detector margins.
+        hammings: N corrected bit counts.
+
+    Returns:
+        N observations, None where IPPE failed.
+    """
+    corners = np.asarray(corners_px, dtype=float).reshape(-1, 4, 2)
+    count = corners.shape[0]
+    if count == 0:
+        return []
+    normalized = camera.undistort_points(corners.reshape(-1, 2)).reshape(count, 4, 2)
+    poses: list[tuple[int, Pose3]] = []
+    for i in range(count):
+        obj = tag_corners_in_tag_frame(sizes_m[i])
+        try:
+            found, rvecs, tvecs, _ = cv2.solvePnPGeneric(
+                obj.reshape(-1, 1, 3), normalized[i].reshape(-1, 1, 2), _EYE3, None,
+                flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        except cv2.error:
+            continue
+        for k in range(int(found)):
+            T = pose_from_rvec_tvec(rvecs[k], tvecs[k])
+            if T.translation()[2] > 0:
+                poses.append((i, T))
+    if poses:
+        # p_cam = R p_tag + t, every solution's four corners, then one projection.
+        pts_cam = np.concatenate([
+            tag_corners_in_tag_frame(sizes_m[i]) @ np.asarray(T.rotation().matrix()).T
+            + np.asarray(T.translation()) for i, T in poses])
+        diff = camera.project(pts_cam).reshape(-1, 4, 2) - corners[[i for i, _ in poses]]
+        with np.errstate(invalid="ignore"):
+            rms = np.sqrt(np.mean(np.sum(diff**2, axis=2), axis=1))
+        rms = np.where(np.isfinite(rms), rms, np.inf)
+    solutions: list[list[TagPoseSolution]] = [[] for _ in range(count)]
+    for (i, T), error in zip(poses, rms if poses else []):
+        solutions[i].append(TagPoseSolution(T, float(error)))
+    out: list[TagObservation | None] = []
+    for i in range(count):
+        if not solutions[i]:
+            out.append(None)
+            continue
+        solutions[i].sort(key=lambda s: s.reprojection_rms_px)
+        out.append(TagObservation(stamp_ns, int(tag_ids[i]), corners[i].copy(), sizes_m[i],
+                                  tuple(solutions[i]), decision_margins[i], hammings[i]))
+    return out
 
 
 def solve_multi_tag_pnp(

@@ -7,17 +7,24 @@ information: every pixel along them. So, as AprilTag does, sample the black-to-w
 across each edge at many points, locate it to sub-pixel precision, fit a line per edge and
 intersect neighbours. The lines are fitted in undistorted (ideal pinhole) pixels, where a
 fisheye's bent edges are straight again, and the corners are mapped back to raw pixels.
+
+Every tag of a frame is refined in one batch: one lens round trip, one `cv2.remap` for all
+edge profiles and closed-form line fits over arrays, so the cost is a few numpy calls per
+frame rather than per tag (the per-tag Python loop was most of the detector's time).
 """
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 from tags.camera import CameraModel
 from tags.types import Corners, FloatArray, Image
 
-__all__ = ["refine_corners_on_edges"]
+__all__ = ["refine_corners_batch", "refine_corners_on_edges"]
+
+BoolArray = npt.NDArray[np.bool_]
 
 # Profile across an edge, in cells of the tag: inside the 1-cell black border and the
 # 1-cell white quiet zone, clear of the data cells and the background.
@@ -30,20 +37,22 @@ _PROFILE_STEPS = 15
 _MAX_SAGITTA_PX = 0.02
 
 
-def _edges_bend(camera: CameraModel, corners: Corners) -> bool:
-    """True when the lens bows the tag's edges by more than `_MAX_SAGITTA_PX`."""
+def _edges_bend(camera: CameraModel, corners: FloatArray) -> BoolArray:
+    """Per tag of Nx4x2 raw corners: True when the lens bows an edge by more than
+    `_MAX_SAGITTA_PX`."""
     ideal = camera.undistort_corners(corners)
-    if not np.all(np.isfinite(ideal)):
-        return True
-    mid_ideal = 0.5 * (ideal + np.roll(ideal, -1, axis=0))
-    mid_raw = _to_raw(camera, mid_ideal)
-    chord_mid = 0.5 * (corners + np.roll(corners, -1, axis=0))
-    return bool(np.max(np.linalg.norm(mid_raw - chord_mid, axis=1)) > _MAX_SAGITTA_PX)
+    mid_ideal = 0.5 * (ideal + np.roll(ideal, -1, axis=1))
+    mid_raw = _to_raw(camera, mid_ideal.reshape(-1, 2)).reshape(corners.shape)
+    chord_mid = 0.5 * (corners + np.roll(corners, -1, axis=1))
+    with np.errstate(invalid="ignore"):
+        sagitta = np.linalg.norm(mid_raw - chord_mid, axis=2)
+    bow = np.where(np.isfinite(sagitta), sagitta, np.inf)
+    return np.asarray(np.max(bow, axis=1) > _MAX_SAGITTA_PX)
 
 
 def _to_ideal(camera: CameraModel | None, raw_px: FloatArray) -> FloatArray:
     if camera is None:
-        return np.asarray(raw_px, dtype=float).reshape(np.shape(raw_px))
+        return np.asarray(raw_px, dtype=float)
     return camera.undistort_corners(raw_px)
 
 
@@ -57,31 +66,11 @@ def _to_raw(camera: CameraModel | None, ideal_px: FloatArray) -> FloatArray:
     return camera.project(np.column_stack([x, y, np.ones(len(x))]))
 
 
-def _fit_line(points: FloatArray) -> tuple[FloatArray, FloatArray] | None:
-    if len(points) < 3:
-        return None
-    centre = points.mean(axis=0)
-    # Total least squares: the line direction is the principal axis of the points.
-    _, _, vt = np.linalg.svd(points - centre)
-    return centre, vt[0]
-
-
-def _intersect(a: tuple[FloatArray, FloatArray], b: tuple[FloatArray, FloatArray]
-               ) -> FloatArray | None:
-    (pa, da), (pb, db) = a, b
-    # Solve pa + s da = pb + t db.
-    M = np.column_stack([da, -db])
-    if abs(np.linalg.det(M)) < 1e-9:
-        return None
-    s, _ = np.linalg.solve(M, pb - pa)
-    return np.asarray(pa + s * da)
-
-
 def refine_corners_on_edges(
     image: Image, corners_px: Corners, camera: CameraModel, cells: int = 8,
     iterations: int = 2, converged_px: float = 0.2, gamma: float = 2.2,
 ) -> Corners | None:
-    """Refine a tag's four corners from sub-pixel edge points (straight-line fits).
+    """Refine one tag's four corners from sub-pixel edge points (straight-line fits).
 
     Args:
         image: grey image, raw (distorted) pixels.
@@ -91,92 +80,170 @@ def refine_corners_on_edges(
         cells: black-square side in cells (8 for tag36h11).
         iterations: most refinement passes (each starts from the last one's corners).
         converged_px: stop once no corner moves more than this, px.
-        gamma: the camera's tone curve (encoded = linear^(1/gamma)); edges are located
-            at the half-way level in linear light, since blur mixes light linearly (on
-            gamma-encoded values the half-way crossing shifts into the black square).
+        gamma: the camera's tone curve (see `refine_corners_batch`).
 
     Returns:
         4x2 refined raw corners, or None if an edge could not be measured (the caller
         keeps its own estimate then).
     """
+    refined, ok = refine_corners_batch(image, np.asarray(corners_px, dtype=float)[None],
+                                       camera, cells, iterations, converged_px, gamma)
+    return np.asarray(refined[0]) if ok[0] else None
+
+
+def refine_corners_batch(
+    image: Image, corners_px: FloatArray, camera: CameraModel, cells: int = 8,
+    iterations: int = 2, converged_px: float = 0.2, gamma: float = 2.2,
+) -> tuple[FloatArray, BoolArray]:
+    """Refine many tags' corners at once from sub-pixel edge points.
+
+    Args:
+        image: grey image, raw (distorted) pixels.
+        corners_px: Nx4x2 initial corners, official order, raw pixels; each good to
+            about a third of a cell.
+        camera: the lens, so that edges are fitted where they are straight.
+        cells: black-square side in cells (8 for tag36h11).
+        iterations: most refinement passes (each starts from the last one's corners).
+        converged_px: a tag stops once none of its corners moves more than this, px.
+        gamma: the camera's tone curve (encoded = linear^(1/gamma)); edges are located
+            at the half-way level in linear light, since blur mixes light linearly (on
+            gamma-encoded values the half-way crossing shifts into the black square).
+
+    Returns:
+        (Nx4x2 refined raw corners, N bools: refined). A tag with an edge that could not
+        be measured in any pass is not refined (its input corners are returned).
+    """
     gray = np.asarray(image)
-    corners = np.asarray(corners_px, dtype=float).reshape(4, 2)
-    lens: CameraModel | None = camera if _edges_bend(camera, corners) else None
+    corners = np.array(corners_px, dtype=float).reshape(-1, 4, 2)
+    count = corners.shape[0]
+    ok = np.ones(count, dtype=bool)
+    if count == 0:
+        return corners, ok
+    lut = (255.0 * (np.arange(256) / 255.0) ** gamma) if gamma != 1.0 else None
+    # One batch, one space: if any tag's edges bend, all are fitted in ideal pixels (a
+    # straight tag's fit differs there by under _MAX_SAGITTA_PX, and a second batch would
+    # cost more than the lens round trips it saves).
+    lens = camera if np.any(_edges_bend(camera, corners)) else None
+    active = np.ones(count, dtype=bool)
+    out = corners.copy()
     for _ in range(iterations):
-        refined = _refine_once(gray, corners, lens, cells, gamma)
-        if refined is None:
-            return None
-        moved_px = float(np.max(np.linalg.norm(refined - corners, axis=1)))
-        corners = refined
-        if moved_px < converged_px:
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
             break
-    return corners
+        refined, good = _refine_pass(gray, out[idx], lens, cells, lut)
+        moved_px = np.max(np.linalg.norm(refined - out[idx], axis=2), axis=1)
+        ok[idx[~good]] = False
+        active[idx[~good]] = False
+        out[idx[good]] = refined[good]
+        active[idx[good & (moved_px < converged_px)]] = False
+    out[~ok] = corners[~ok]
+    return out, ok
 
 
-def _refine_once(gray: Image, corners: Corners, camera: CameraModel | None, cells: int,
-                 gamma: float) -> Corners | None:
-    """One pass; `camera` None fits lines in raw pixels (edges straight enough)."""
+def _refine_pass(gray: Image, corners: FloatArray, camera: CameraModel | None, cells: int,
+                 lut: FloatArray | None) -> tuple[FloatArray, BoolArray]:
+    """One pass over Mx4x2 corners; `camera` None fits lines in raw pixels (edges
+    straight enough). Returns (Mx4x2 corners, M bools: the pass succeeded)."""
+    count = corners.shape[0]
     ideal = _to_ideal(camera, corners)
-    if not np.all(np.isfinite(ideal)):
-        return None
-    side_raw = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
+    ok = np.all(np.isfinite(ideal), axis=(1, 2))
+    ideal = np.where(np.isfinite(ideal), ideal, 0.0)
+    side_raw = np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2), axis=1)
     cell_raw = side_raw / cells
-    n = int(np.clip(side_raw / 1.5, 6, 40))
+    n_points = np.clip(side_raw / 1.5, 6, 40).astype(int)
+    n_max = int(n_points.max())
     # Stay a cell away from the corners: the perpendicular there meets the other edge.
-    t = np.linspace(1.0 / cells, 1.0 - 1.0 / cells, n)
-    starts, ends = ideal, np.roll(ideal, -1, axis=0)
-    along_ideal = starts[:, None, :] + t[None, :, None] * (ends - starts)[:, None, :]
-    # Edge points in raw pixels (all four edges in one call), plus the tag centre.
-    mapped = _to_raw(camera, np.vstack([along_ideal.reshape(-1, 2), ideal.mean(axis=0)]))
-    if not np.all(np.isfinite(mapped)):
-        return None
-    along_raw = mapped[:-1].reshape(4, n, 2)
-    centre_raw = mapped[-1]
-    tangent = np.asarray(np.gradient(along_raw, axis=1))
+    # Tags with fewer points than the largest repeat their last one (masked out below).
+    j = np.arange(n_max)
+    frac = np.minimum(j[None, :] / (n_points[:, None] - 1), 1.0)
+    in_use = j[None, :] < n_points[:, None]  # M x n
+    t = 1.0 / cells + frac * (1.0 - 2.0 / cells)
+    starts, ends = ideal, np.roll(ideal, -1, axis=1)
+    along_ideal = (starts[:, :, None, :]
+                   + t[:, None, :, None] * (ends - starts)[:, :, None, :])  # M x 4 x n x 2
+    centres = ideal.mean(axis=1)
+    mapped = _to_raw(camera, np.vstack([along_ideal.reshape(-1, 2), centres]))
+    along_raw = mapped[:-count].reshape(count, 4, n_max, 2)
+    centre_raw = mapped[-count:]
+    ok &= np.all(np.isfinite(along_raw), axis=(1, 2, 3)) & np.all(np.isfinite(centre_raw),
+                                                                   axis=1)
+    along_raw = np.where(np.isfinite(along_raw), along_raw, 0.0)
+    if camera is None:
+        tangent = np.broadcast_to((ends - starts)[:, :, None, :], along_raw.shape)
+    else:
+        tangent = np.asarray(np.gradient(along_raw, axis=2))
     normal = np.stack([tangent[..., 1], -tangent[..., 0]], axis=-1)
-    normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
+    normal = normal / np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
     # Orient normals outward (black border inside, white quiet zone outside).
-    normal *= np.sign(np.sum(normal * (along_raw - centre_raw), axis=-1, keepdims=True))
-    half = max(_PROFILE_HALF_CELLS * cell_raw, 1.0)
-    offsets = np.linspace(-half, half, _PROFILE_STEPS)
-    pts = along_raw[..., None, :] + offsets[:, None] * normal[..., None, :]  # 4 x n x S x 2
+    outward = np.sum(normal * (along_raw - centre_raw[:, None, None, :]), axis=-1)
+    normal = normal * np.sign(outward)[..., None]
+    half = np.maximum(_PROFILE_HALF_CELLS * cell_raw, 1.0)  # M
+    unit = np.linspace(-1.0, 1.0, _PROFILE_STEPS)
+    offsets = half[:, None] * unit[None, :]  # M x S
+    pts = (along_raw[..., None, :]
+           + offsets[:, None, None, :, None] * normal[..., None, :])  # M x 4 x n x S x 2
     flat = pts.reshape(-1, _PROFILE_STEPS, 2).astype(np.float32)
-    profile = np.asarray(cv2.remap(gray, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR,
-                                   borderMode=cv2.BORDER_REPLICATE), dtype=float)
-    if gamma != 1.0:
-        profile = 255.0 * np.power(profile / 255.0, gamma)
-    edge = _step_positions(profile, offsets).reshape(4, n)
-    good = np.isfinite(edge)
-    if np.any(np.count_nonzero(good, axis=1) < max(3, n // 3)):
-        return None
+    sampled = cv2.remap(gray, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+    profile = lut[sampled] if lut is not None else np.asarray(sampled, dtype=float)
+    step = np.repeat(2.0 * half / (_PROFILE_STEPS - 1), 4 * n_max)
+    start = np.repeat(-half, 4 * n_max)
+    edge = _step_positions(profile, start, step).reshape(count, 4, n_max)
+    good = np.isfinite(edge) & in_use[:, None, :]
+    need = np.maximum(3, n_points // 3)
+    ok &= np.all(np.count_nonzero(good, axis=2) >= need[:, None], axis=1)
     edge_raw = along_raw + np.where(good, edge, 0.0)[..., None] * normal
-    edge_ideal = _to_ideal(camera, edge_raw.reshape(-1, 2)).reshape(4, n, 2)
-    lines = []
-    for i in range(4):
-        keep = good[i] & np.all(np.isfinite(edge_ideal[i]), axis=1)
-        line = _fit_line(edge_ideal[i][keep])
-        if line is None:
-            return None
-        lines.append(line)
-    new_ideal = []
-    for i in range(4):
-        # Corner i joins edge i-1 (into it) and edge i (out of it).
-        point = _intersect(lines[i - 1], lines[i])
-        if point is None:
-            return None
-        new_ideal.append(point)
-    raw = _to_raw(camera, np.array(new_ideal))
-    if not np.all(np.isfinite(raw)):
-        return None
+    edge_ideal = _to_ideal(camera, edge_raw.reshape(-1, 2)).reshape(count, 4, n_max, 2)
+    good &= np.all(np.isfinite(edge_ideal), axis=-1)
+    centre, direction = _fit_lines(np.where(good[..., None], edge_ideal, 0.0), good)
+    # Corner i joins edge i-1 (into it) and edge i (out of it).
+    new_ideal, meets = _intersect(np.roll(centre, 1, axis=1), np.roll(direction, 1, axis=1),
+                                  centre, direction)
+    ok &= np.all(meets, axis=1) & np.all(np.count_nonzero(good, axis=2) >= 3, axis=1)
+    new_ideal = np.where(ok[:, None, None], new_ideal, ideal)
+    raw = _to_raw(camera, new_ideal.reshape(-1, 2)).reshape(count, 4, 2)
+    ok &= np.all(np.isfinite(raw), axis=(1, 2))
     # A refinement that moves a corner by more than half a cell found something else.
-    if np.max(np.linalg.norm(raw - corners, axis=1)) > 0.5 * cell_raw + 0.5:
-        return None
-    return np.asarray(raw)
+    with np.errstate(invalid="ignore"):
+        moved = np.max(np.linalg.norm(raw - corners, axis=2), axis=1)
+    ok &= moved <= 0.5 * cell_raw + 0.5
+    return np.where(ok[:, None, None], raw, corners), ok
 
 
-def _step_positions(profile: FloatArray, offsets: FloatArray) -> FloatArray:
+def _fit_lines(points: FloatArray, weight: BoolArray) -> tuple[FloatArray, FloatArray]:
+    """Total-least-squares lines through the weighted points of each (tag, edge).
+
+    The direction is the principal axis of the 2x2 scatter [[a, b], [b, c]], at angle
+    0.5 * atan2(2b, a - c).
+
+    Returns:
+        (centres M x 4 x 2, unit directions M x 4 x 2).
+    """
+    w = weight.astype(float)
+    total = np.maximum(w.sum(axis=2), 1.0)
+    centre = np.sum(points * w[..., None], axis=2) / total[..., None]
+    d = (points - centre[:, :, None, :]) * w[..., None]
+    a = np.sum(d[..., 0] ** 2, axis=2)
+    b = np.sum(d[..., 0] * d[..., 1], axis=2)
+    c = np.sum(d[..., 1] ** 2, axis=2)
+    angle = 0.5 * np.arctan2(2.0 * b, a - c)
+    return centre, np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+
+
+def _intersect(pa: FloatArray, da: FloatArray, pb: FloatArray, db: FloatArray
+               ) -> tuple[FloatArray, BoolArray]:
+    """Intersect lines pa + s da and pb + u db elementwise; (points, non-parallel)."""
+    # s = cross(pb - pa, db) / cross(da, db).
+    cross = da[..., 0] * db[..., 1] - da[..., 1] * db[..., 0]
+    meets = np.abs(cross) >= 1e-9
+    diff = pb - pa
+    s = (diff[..., 0] * db[..., 1] - diff[..., 1] * db[..., 0]) / np.where(meets, cross, 1.0)
+    return pa + s[..., None] * da, meets
+
+
+def _step_positions(profile: FloatArray, start: FloatArray, step: FloatArray) -> FloatArray:
     """Return the sub-pixel offset of the dark-to-bright step in each profile row (NaN if
-    the row has no single clear step)."""
+    the row has no single clear step); row r samples offsets start[r] + k * step[r]."""
     n = profile.shape[1]
     third = max(n // 3, 1)
     dark = profile[:, :third].mean(axis=1)
@@ -184,7 +251,7 @@ def _step_positions(profile: FloatArray, offsets: FloatArray) -> FloatArray:
     mid = 0.5 * (dark + bright)
     above = profile > mid[:, None]
     # A clean step crosses the mid level once; more crossings mean noise or a neighbour.
-    crossings = np.count_nonzero(np.diff(above.astype(np.int8), axis=1), axis=1)
+    crossings = np.count_nonzero(above[:, 1:] != above[:, :-1], axis=1)
     j = np.argmax(above, axis=1)
     ok = (bright - dark >= 4.0) & (crossings == 1) & (j > 0) & above[:, -1]
     j = np.clip(j, 1, n - 1)
@@ -193,5 +260,5 @@ def _step_positions(profile: FloatArray, offsets: FloatArray) -> FloatArray:
     with np.errstate(divide="ignore", invalid="ignore"):
         frac = (mid - v0) / (v1 - v0)
     # Linear interpolation of the mid-level crossing between the two samples.
-    position = offsets[j - 1] + frac * (offsets[1] - offsets[0])
+    position = start + (j - 1 + frac) * step
     return np.where(ok, position, np.nan)
