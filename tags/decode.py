@@ -101,8 +101,8 @@ def sample_cells_batch(image: Image, corners_px: FloatArray, cells: int) -> Floa
     with np.errstate(divide="ignore", invalid="ignore"):
         px = (mapped[..., :2] / mapped[..., 2:3]).astype(np.float32)
     px = np.nan_to_num(px, nan=-1.0, posinf=-1.0, neginf=-1.0)
-    samples = cv2.remap(image, px[..., 0], px[..., 1], cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_REPLICATE)
+    samples = cv2.remap(image, px[..., 0].reshape(1, -1), px[..., 1].reshape(1, -1),
+                        cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return np.asarray(samples, dtype=float).reshape(quads.shape[0], n, n, -1).mean(axis=3)
 
 

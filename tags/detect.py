@@ -92,6 +92,9 @@ class DetectorConfig:
         search_gamma: exponent applied (as a lookup table) to the image the quad search
             runs on; > 1 darkens mid-greys, which keeps blurred thin borders of small
             tags dark, at the cost of contrast in dark scenes; 1.0 searches the image as is.
+        large_window_decimate: decimation of the image the large threshold windows
+            search (1: none); their quads are refined on the full image.
+        decimate_windows_above_px: windows larger than this are decimated, px.
         max_hamming: largest number of corrected bits to accept.
         decode_rejected: decode the quads OpenCV rejects with berth's own bit reader
             (recovers blurred tags).
@@ -116,6 +119,8 @@ class DetectorConfig:
     edge_refinement: bool = True
     image_gamma: float = 2.2
     search_gamma: float = 1.3
+    large_window_decimate: int = 2
+    decimate_windows_above_px: int = 15
     max_hamming: int = 2
     decode_rejected: bool = True
     min_decision_margin: float = 20.0
@@ -205,7 +210,14 @@ class TagDetector:
         gamma = self.config.search_gamma
         self._linear_lut = None if gamma == 1.0 else np.round(
             255.0 * (np.arange(256) / 255.0) ** gamma).astype(np.uint8)
-        self._detectors = [self._make_detector(w) for w in self.config.threshold_windows_px]
+        # Large threshold windows run on a decimated image (a window of w // f there):
+        # they are for large tags and uneven light, which decimation keeps.
+        self._detectors = []
+        for window_px in self.config.threshold_windows_px:
+            factor = self.config.large_window_decimate \
+                if window_px > self.config.decimate_windows_above_px else 1
+            small = max(3, (window_px // factor) | 1)
+            self._detectors.append((self._make_detector(small), factor))
         self._views: list[PerspectiveView] | None = None
         self._frame_index = 0
         # Tags whose edges could not be refined, kept in case no better view finds them.
@@ -352,10 +364,22 @@ class TagDetector:
         # Quads are searched in linear light: blur thins a small tag's dark border on a
         # gamma-encoded image until the thresholded border breaks; linear, it holds.
         search = cv2.LUT(crop, self._linear_lut) if self._linear_lut is not None else crop
-        for detector in self._detectors:
+        decimated: Image | None = None
+        for detector, factor in self._detectors:
             if expected is not None and len(found) >= expected:
                 break  # an ROI's predicted tags are all in: skip the other scales
-            corners, ids, rejected = detector.detectMarkers(search)
+            if factor == 1:
+                corners, ids, rejected = detector.detectMarkers(search)
+            else:
+                if decimated is None:
+                    decimated = cv2.resize(search, None, fx=1.0 / factor, fy=1.0 / factor,
+                                           interpolation=cv2.INTER_AREA)
+                corners, ids, rejected = detector.detectMarkers(decimated)
+                # Decimated pixel i is the mean of full pixels f*i .. f*i + f-1.
+                corners = [factor * np.asarray(c, dtype=float) + 0.5 * (factor - 1)
+                           for c in corners]
+                rejected = [factor * np.asarray(q, dtype=float) + 0.5 * (factor - 1)
+                            for q in rejected]
             for tag_corners, tag_id in zip(corners, np.asarray(ids).ravel()):
                 pts = to_official_corners(np.asarray(tag_corners, dtype=float).reshape(4, 2),
                                           self.config.family)

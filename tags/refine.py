@@ -30,6 +30,9 @@ BoolArray = npt.NDArray[np.bool_]
 # 1-cell white quiet zone, clear of the data cells and the background.
 _PROFILE_HALF_CELLS = 0.7
 _PROFILE_STEPS = 15
+# Edge points per edge: one per _POINT_SPACING_PX of side, within these bounds.
+_POINT_SPACING_PX = 1.5
+_POINTS_MIN, _POINTS_MAX = 6, 40
 
 
 # Largest edge bow (raw px) for which the edges are fitted as straight lines in raw
@@ -37,10 +40,9 @@ _PROFILE_STEPS = 15
 _MAX_SAGITTA_PX = 0.02
 
 
-def _edges_bend(camera: CameraModel, corners: FloatArray) -> BoolArray:
-    """Per tag of Nx4x2 raw corners: True when the lens bows an edge by more than
-    `_MAX_SAGITTA_PX`."""
-    ideal = camera.undistort_corners(corners)
+def _edges_bend(camera: CameraModel, corners: FloatArray, ideal: FloatArray) -> BoolArray:
+    """Per tag of Nx4x2 raw corners (and their ideal pixels): True when the lens bows an
+    edge by more than `_MAX_SAGITTA_PX`."""
     mid_ideal = 0.5 * (ideal + np.roll(ideal, -1, axis=1))
     mid_raw = _to_raw(camera, mid_ideal.reshape(-1, 2)).reshape(corners.shape)
     chord_mid = 0.5 * (corners + np.roll(corners, -1, axis=1))
@@ -123,34 +125,41 @@ def refine_corners_batch(
     # One batch, one space: if any tag's edges bend, all are fitted in ideal pixels (a
     # straight tag's fit differs there by under _MAX_SAGITTA_PX, and a second batch would
     # cost more than the lens round trips it saves).
-    lens = camera if np.any(_edges_bend(camera, corners)) else None
+    ideal = camera.undistort_corners(corners)
+    lens = camera if np.any(_edges_bend(camera, corners, ideal)) else None
+    if lens is None:
+        ideal = corners.copy()
     active = np.ones(count, dtype=bool)
     out = corners.copy()
     for _ in range(iterations):
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
-        refined, good = _refine_pass(gray, out[idx], lens, cells, lut)
+        # Each pass hands on its corners in both spaces: no lens round trip to restart.
+        refined, refined_ideal, good = _refine_pass(gray, out[idx], ideal[idx], lens, cells,
+                                                    lut)
         moved_px = np.max(np.linalg.norm(refined - out[idx], axis=2), axis=1)
         ok[idx[~good]] = False
         active[idx[~good]] = False
         out[idx[good]] = refined[good]
+        ideal[idx[good]] = refined_ideal[good]
         active[idx[good & (moved_px < converged_px)]] = False
     out[~ok] = corners[~ok]
     return out, ok
 
 
-def _refine_pass(gray: Image, corners: FloatArray, camera: CameraModel | None, cells: int,
-                 lut: FloatArray | None) -> tuple[FloatArray, BoolArray]:
-    """One pass over Mx4x2 corners; `camera` None fits lines in raw pixels (edges
-    straight enough). Returns (Mx4x2 corners, M bools: the pass succeeded)."""
+def _refine_pass(gray: Image, corners: FloatArray, ideal: FloatArray,
+                 camera: CameraModel | None, cells: int, lut: FloatArray | None
+                 ) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """One pass over Mx4x2 raw corners and their ideal pixels; `camera` None fits lines
+    in raw pixels (edges straight enough, `ideal` = raw then). Returns (Mx4x2 raw
+    corners, their ideal pixels, M bools: the pass succeeded)."""
     count = corners.shape[0]
-    ideal = _to_ideal(camera, corners)
     ok = np.all(np.isfinite(ideal), axis=(1, 2))
     ideal = np.where(np.isfinite(ideal), ideal, 0.0)
     side_raw = np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2), axis=1)
     cell_raw = side_raw / cells
-    n_points = np.clip(side_raw / 1.5, 6, 40).astype(int)
+    n_points = np.clip(side_raw / _POINT_SPACING_PX, _POINTS_MIN, _POINTS_MAX).astype(int)
     n_max = int(n_points.max())
     # Stay a cell away from the corners: the perpendicular there meets the other edge.
     # Tags with fewer points than the largest repeat their last one (masked out below).
@@ -180,11 +189,14 @@ def _refine_pass(gray: Image, corners: FloatArray, camera: CameraModel | None, c
     half = np.maximum(_PROFILE_HALF_CELLS * cell_raw, 1.0)  # M
     unit = np.linspace(-1.0, 1.0, _PROFILE_STEPS)
     offsets = half[:, None] * unit[None, :]  # M x S
-    pts = (along_raw[..., None, :]
-           + offsets[:, None, None, :, None] * normal[..., None, :])  # M x 4 x n x S x 2
-    flat = pts.reshape(-1, _PROFILE_STEPS, 2).astype(np.float32)
-    sampled = cv2.remap(gray, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_REPLICATE)
+    # Sample points along each normal, M x 4 x n x S, straight into float32 remap maps.
+    offsets32 = offsets.astype(np.float32)[:, None, None, :]
+    along32, normal32 = along_raw.astype(np.float32), normal.astype(np.float32)
+    map_x = along32[..., 0:1] + offsets32 * normal32[..., 0:1]
+    map_y = along32[..., 1:2] + offsets32 * normal32[..., 1:2]
+    # One long row: remap's narrow-map path (a row per profile) is several times slower.
+    sampled = cv2.remap(gray, map_x.reshape(1, -1), map_y.reshape(1, -1), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE).reshape(-1, _PROFILE_STEPS)
     profile = lut[sampled] if lut is not None else np.asarray(sampled, dtype=float)
     step = np.repeat(2.0 * half / (_PROFILE_STEPS - 1), 4 * n_max)
     start = np.repeat(-half, 4 * n_max)
@@ -207,7 +219,8 @@ def _refine_pass(gray: Image, corners: FloatArray, camera: CameraModel | None, c
     with np.errstate(invalid="ignore"):
         moved = np.max(np.linalg.norm(raw - corners, axis=2), axis=1)
     ok &= moved <= 0.5 * cell_raw + 0.5
-    return np.where(ok[:, None, None], raw, corners), ok
+    keep = ok[:, None, None]
+    return np.where(keep, raw, corners), np.where(keep, new_ideal, ideal), ok
 
 
 def _fit_lines(points: FloatArray, weight: BoolArray) -> tuple[FloatArray, FloatArray]:

@@ -315,6 +315,7 @@ def timing(frames: Sequence[Frame], camera: CameraModel, layout: TagLayout,
     except ImportError:
         pass
     samples: dict[str, list[float]] = defaultdict(list)
+    cpu_samples: dict[str, list[float]] = defaultdict(list)
     for warm_up in detectors.values():
         warm_up(frames[0])  # lazy tables, views: lazy tables, views
     for repeat in range(roi_repeats):
@@ -322,10 +323,14 @@ def timing(frames: Sequence[Frame], camera: CameraModel, layout: TagLayout,
             for name, detect in detectors.items():
                 if repeat > 0 and name != "berth_roi":
                     continue  # the others are timed once per frame
-                start = time.perf_counter()
+                # Wall time and this thread's CPU time: on a loaded machine the wall
+                # clock also counts the time other processes held the core.
+                start, start_cpu = time.perf_counter(), time.thread_time()
                 detect(frame)
+                cpu_samples[name].append(time.thread_time() - start_cpu)
                 samples[name].append(time.perf_counter() - start)
     out = {name: _median_ms(values) for name, values in samples.items()}
+    out.update({f"{name}_cpu": _median_ms(values) for name, values in cpu_samples.items()})
     out["berth_roi_full_frame_passes"] = float(roi.stats["full_frame_passes"])
     out["berth_roi_frames"] = float(roi.stats["frames"])
     return out
@@ -353,9 +358,11 @@ def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
         else:
             frames, (camera, layout) = sim_frames(width, height, 4 if quick else 8, seed)
         ms[f"{width}x{height}"] = timing(frames, camera, layout, roi_repeats=2 if quick else 4)
+    peers = ("berth", "berth_roi", "opencv_plain", "apriltag3", "apriltag3_decimate2")
     ms_per_frame = {key: {res: ms[res][key] for res in ms if key in ms[res]}
-                    for key in ("berth", "berth_roi", "opencv_plain", "apriltag3",
-                                "apriltag3_decimate2")}
+                    for key in peers}
+    cpu_ms_per_frame = {key: {res: ms[res][f"{key}_cpu"] for res in ms
+                              if f"{key}_cpu" in ms[res]} for key in peers}
     return {
         "recall": found / total if total else float("nan"),
         "corner_rmse_px": math.sqrt(sq / found) if found else float("nan"),
@@ -365,6 +372,7 @@ def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
         "photos_exact_id_sets": photos(),
         "calibration": calibration(quick),
         "ms_per_frame": ms_per_frame,
+        "cpu_ms_per_frame": cpu_ms_per_frame,
         "details": {
             "sim_1280x720": sim_acc, "synthetic_1280x720": synth_acc,
             "timing": ms, "threads": 1, "quick": quick,
