@@ -1,10 +1,13 @@
 """AprilTag detection: OpenCV's ArucoDetector, official corners, quality gates, ROI tracking.
 
 `TagDetector.detect` turns one image into `TagObservation`s (both IPPE solutions per tag).
-Where the speed comes from: one adaptive-threshold scale instead of OpenCV's three, and,
-when a predicted camera pose is given, searching only the regions where the layout's tags
-should appear, with a full-frame pass every N frames to pick up what the prediction
-missed. Where the wide angle is handled: tags predicted far off-axis are searched in
+Where the speed comes from: two adaptive-threshold scales instead of OpenCV's three (the
+large one on a 2x-decimated image), every tag of a frame refined, re-read and solved in one
+batch, and, when a predicted camera pose is given, tracking: tags seen in the last frame
+are re-measured from their moved corners by edge refinement alone (no quad search, no
+decode; bits re-read every few frames), new or lost tags are searched only where the
+layout says they should appear, and a full-frame pass every N frames picks up what the
+prediction missed. Where the wide angle is handled: tags predicted far off-axis are searched in
 precomputed perspective views (`tags.rectify`) and their corners mapped back to raw pixels.
 
 Corners come out in the official AprilTag order whatever OpenCV does (`tags.family`), in
@@ -18,7 +21,6 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass
-from enum import Enum
 from pathlib import Path
 
 import cv2
@@ -26,6 +28,12 @@ import numpy as np
 
 from tags.camera import CameraModel
 from tags.decode import decode_quad, read_tags_bits
+from tags.detector_config import (
+    CornerRefinement,
+    DetectorConfig,
+    RectifiedViews,
+    opencv_refinement,
+)
 from tags.errors import DetectionError
 from tags.family import (
     aruco_dictionary,
@@ -36,7 +44,15 @@ from tags.family import (
 from tags.layout import TagLayout
 from tags.pose import observe_tags
 from tags.rectify import PerspectiveView, make_perspective_view
-from tags.refine import refine_corners_batch
+from tags.refine import refine_corners_ideal
+from tags.track import (
+    Box,
+    LayoutCorners,
+    PredictedTag,
+    Track,
+    predict_tags,
+    search_boxes,
+)
 from tags.types import Corners, FloatArray, Image, Pose3, TagCornerDetection, TagObservation
 
 __all__ = [
@@ -46,102 +62,6 @@ __all__ = [
     "TagDetector",
     "load_image_gray",
 ]
-
-Box = tuple[int, int, int, int]
-"""(x0, y0, x1, y1) pixel box, exclusive of x1/y1."""
-
-
-class CornerRefinement(Enum):
-    """How OpenCV refines corner locations."""
-
-    NONE = "none"
-    SUBPIX = "subpix"
-    CONTOUR = "contour"
-
-
-class RectifiedViews(Enum):
-    """When to search perspective views of a wide-angle image."""
-
-    NONE = "none"
-    PREDICTED = "predicted"
-    """Only around tags a pose prediction places far off-axis."""
-    FIXED = "fixed"
-    """Fixed left/right views on every full-frame pass, plus predicted ones."""
-
-
-_REFINEMENT_CV = {
-    CornerRefinement.NONE: cv2.aruco.CORNER_REFINE_NONE,
-    CornerRefinement.SUBPIX: cv2.aruco.CORNER_REFINE_SUBPIX,
-    CornerRefinement.CONTOUR: cv2.aruco.CORNER_REFINE_CONTOUR,
-}
-
-
-@dataclass(frozen=True)
-class DetectorConfig:
-    """Detector settings.
-
-    Attributes:
-        family: tag family (`tag36h11`, ... or an OpenCV `DICT_*` name).
-        threshold_windows_px: adaptive-threshold window sizes, px (odd); one is fastest,
-            more find tags under uneven light.
-        corner_refinement: OpenCV's corner refinement (the starting point).
-        edge_refinement: refine corners from sub-pixel edge fits in undistorted pixels
-            (`tags.refine`); far more accurate than corner windows on small tags.
-        image_gamma: the camera's tone-curve gamma (2.2 for sRGB-like sensors, 1.0 for
-            linear images); edges are located in linear light.
-        search_gamma: exponent applied (as a lookup table) to the image the quad search
-            runs on; > 1 darkens mid-greys, which keeps blurred thin borders of small
-            tags dark, at the cost of contrast in dark scenes; 1.0 searches the image as is.
-        large_window_decimate: decimation of the image the large threshold windows
-            search (1: none); their quads are refined on the full image.
-        decimate_windows_above_px: windows larger than this are decimated, px.
-        max_hamming: largest number of corrected bits to accept.
-        decode_rejected: decode the quads OpenCV rejects with berth's own bit reader
-            (recovers blurred tags).
-        min_decision_margin: smallest decision margin (grey levels) to accept; the
-            margin is the mean distance of the cells from the black/white threshold.
-        min_side_px: smallest tag side (raw pixels) to report.
-        full_frame_every_n: with a prediction, search the whole frame every N frames.
-        roi_margin: ROI padding as a fraction of the predicted tag side.
-        roi_min_margin_px: smallest ROI padding, px.
-        roi_max_view_angle_deg: tags predicted more edge-on than this (angle between the
-            tag normal and the line of sight) get no ROI: they cannot be decoded, deg.
-        rectified_views: when to search perspective views (wide-angle lenses only).
-        off_axis_rectify_deg: tags whose centre is predicted further off-axis than this
-            are searched in a rectified view as well as on the raw frame, deg.
-        side_view_yaw_deg: direction of the fixed left/right views, deg.
-        side_view_fov_deg: (horizontal, vertical) field of the fixed views, deg.
-    """
-
-    family: str = "tag36h11"
-    threshold_windows_px: tuple[int, ...] = (7, 23)
-    corner_refinement: CornerRefinement = CornerRefinement.SUBPIX
-    edge_refinement: bool = True
-    image_gamma: float = 2.2
-    search_gamma: float = 1.3
-    large_window_decimate: int = 2
-    decimate_windows_above_px: int = 15
-    max_hamming: int = 2
-    decode_rejected: bool = True
-    min_decision_margin: float = 20.0
-    min_side_px: float = 8.0
-    full_frame_every_n: int = 15
-    roi_margin: float = 0.6
-    roi_min_margin_px: int = 16
-    roi_max_view_angle_deg: float = 78.0
-    rectified_views: RectifiedViews = RectifiedViews.PREDICTED
-    off_axis_rectify_deg: float = 55.0
-    side_view_yaw_deg: float = 60.0
-    side_view_fov_deg: tuple[float, float] = (70.0, 90.0)
-
-    def __post_init__(self) -> None:
-        if not self.threshold_windows_px or any(
-                w < 3 or w % 2 == 0 for w in self.threshold_windows_px):
-            raise DetectionError(
-                f"threshold_windows_px must be odd sizes >= 3, got {self.threshold_windows_px}")
-        if self.full_frame_every_n < 1:
-            raise DetectionError("full_frame_every_n must be >= 1")
-
 
 def load_image_gray(path: str | Path) -> Image:
     """Read an image file as 8-bit grey.
@@ -220,6 +140,12 @@ class TagDetector:
             self._detectors.append((self._make_detector(small), factor))
         self._views: list[PerspectiveView] | None = None
         self._frame_index = 0
+        self._layout_corners = None if layout is None else LayoutCorners.of(layout)
+        self._tracks: dict[int, Track] = {}
+        self._search_misses: dict[int, int] = {}
+        self._verified: set[int] = set()
+        # Ideal pixels of this frame's refined corners, for the tracks.
+        self._ideal_of: dict[int, Corners] = {}
         # Tags whose edges could not be refined, kept in case no better view finds them.
         self._unrefined: dict[int, TagCornerDetection] = {}
         self._view_misses: dict[int, int] = {}
@@ -230,7 +156,7 @@ class TagDetector:
         params.adaptiveThreshWinSizeMin = window_px
         params.adaptiveThreshWinSizeMax = window_px
         params.adaptiveThreshWinSizeStep = 10
-        params.cornerRefinementMethod = _REFINEMENT_CV[self.config.corner_refinement]
+        params.cornerRefinementMethod = opencv_refinement(self.config.corner_refinement)
         # Small tags need small perimeters; 8 px sides are the floor the bit reader handles.
         params.minMarkerPerimeterRate = 0.01
         params.minDistanceToBorder = 1
@@ -275,7 +201,8 @@ class TagDetector:
             stamp_ns, [det.tag_id for det, _ in known],
             np.array([det.corners_px for det, _ in known]).reshape(-1, 4, 2),
             [size_m for _, size_m in known], self.camera,
-            [det.decision_margin for det, _ in known], [det.hamming for det, _ in known])
+            [det.decision_margin for det, _ in known], [det.hamming for det, _ in known],
+            self._known_ideal([det.tag_id for det, _ in known]))
         observations = []
         for obs in solved:
             if obs is None or not np.all(np.isfinite(obs.corners_px)):
@@ -284,6 +211,12 @@ class TagDetector:
             observations.append(obs)
         self.stats["observations"] += len(observations)
         return observations
+
+    def _known_ideal(self, tag_ids: list[int]) -> FloatArray | None:
+        """This frame's ideal corners of the tags, if refinement gave them all."""
+        if not tag_ids or any(i not in self._ideal_of for i in tag_ids):
+            return None
+        return np.stack([self._ideal_of[i] for i in tag_ids])
 
     def _size_of(self, tag_id: int) -> float | None:
         if self.layout is not None:
@@ -320,8 +253,12 @@ class TagDetector:
         self.stats["frames"] += 1
         full = (T_map_cam_predicted is None or self.layout is None
                 or self._frame_index % self.config.full_frame_every_n == 0)
-        self._frame_index += 1
+        predicted = [] if T_map_cam_predicted is None or self._layout_corners is None else \
+            predict_tags(self._layout_corners, self.camera, T_map_cam_predicted,
+                         self._cos_max_view, self._cells)
         accepted: dict[int, TagCornerDetection] = {}
+        self._verified = set()
+        self._ideal_of = {}
         if full:
             self.stats["full_frame_passes"] += 1
             self._accept(gray, self._run(gray, (0, 0, w, h), "raw"), accepted)
@@ -329,8 +266,19 @@ class TagDetector:
                 for view in self.views:
                     self._accept(gray, self._run_view(gray, view, (0, 0, *view.size)),
                                  accepted)
+            searched = set(accepted)
         else:
-            raw_boxes, view_boxes = self._predicted_boxes(T_map_cam_predicted)
+            self._track(gray, predicted, accepted)
+            tracked = set(accepted)
+            # Search only for the predicted tags that no track re-measured, that fit in
+            # the image at a reportable size, and that the last two searches did not
+            # miss (the periodic full pass looks for those).
+            rectify = (self.camera.fisheye
+                       and self.config.rectified_views is not RectifiedViews.NONE)
+            raw_boxes, view_boxes = search_boxes(
+                [tag for tag in predicted if tag.tag_id not in tracked
+                 and self._search_misses.get(tag.tag_id, 0) < 2 and self._findable(tag)],
+                self.camera.size, self._views_for(predicted) if rectify else [], self.config)
             for box, expected in raw_boxes:
                 self.stats["roi_passes"] += 1
                 self._accept(gray, self._run(gray, box, "raw", expected), accepted)
@@ -344,6 +292,18 @@ class TagDetector:
                     continue
                 self._accept(gray, self._run_view(gray, view, box), accepted)
                 self._view_misses[tag_id] = 0 if tag_id in accepted else misses + 1
+            searched = set(accepted) - tracked
+            for box, _ in raw_boxes:
+                for tag in predicted:
+                    if tag.tag_id not in accepted and _in_box(tag.corners_px, box):
+                        self._search_misses[tag.tag_id] = \
+                            self._search_misses.get(tag.tag_id, 0) + 1
+        for tag_id in accepted:
+            self._search_misses.pop(tag_id, None)
+        if full:
+            self._search_misses = {}
+        self._update_tracks(accepted, predicted, searched)
+        self._frame_index += 1
         for tag_id, det in self._unrefined.items():
             if tag_id not in accepted:
                 self.stats["accepted_unrefined"] += 1
@@ -469,16 +429,18 @@ class TagDetector:
         """Refine and check candidates of distinct ids, all at once."""
         corners = np.stack([cand.corners_px for cand in batch])
         refined_ok = np.zeros(len(batch), dtype=bool)
+        ideal = None
         if self.config.edge_refinement:
-            corners, refined_ok = refine_corners_batch(
-                gray, corners, self.camera, self._cells, gamma=self.config.image_gamma)
+            corners, ideal, refined_ok = refine_corners_ideal(
+                gray, corners, None, self.camera, self._cells, gamma=self.config.image_gamma)
             self.stats["edge_refinement_failed"] += int(np.count_nonzero(~refined_ok))
         if self._official:
             bits = read_tags_bits(gray, corners, self.config.family,
                                   [cand.tag_id for cand in batch])
         else:
             bits = [(0, float("nan"))] * len(batch)
-        for cand, tag_corners, ok, (hamming, margin) in zip(batch, corners, refined_ok, bits):
+        for index, (cand, tag_corners, ok, (hamming, margin)) in enumerate(
+                zip(batch, corners, refined_ok, bits)):
             if self._official:
                 if hamming > self.config.max_hamming:
                     self.stats["rejected_hamming"] += 1
@@ -490,104 +452,90 @@ class TagDetector:
                                      hamming, margin)
             if ok or not self.config.edge_refinement:
                 accepted[cand.tag_id] = det
+                if ideal is not None:
+                    self._ideal_of[cand.tag_id] = ideal[index]
             else:
                 self._unrefined.setdefault(cand.tag_id, det)
 
     # ------------------------------------------------------------------- ROI
-    def _predicted_boxes(
-        self, T_map_cam: Pose3
-    ) -> tuple[list[tuple[Box, int]], list[tuple[PerspectiveView, Box, int]]]:
-        """Return raw ROIs (with the number of tags predicted in each) and view ROIs
-        (with the off-axis tag each is for)."""
-        if self.layout is None:  # the caller's `full` test rules this out
-            return [], []
+    def _track(self, gray: Image, predicted: list[PredictedTag],
+               accepted: dict[int, TagCornerDetection]) -> None:
+        """Re-measure the tracked tags from their moved last corners, in one batch.
+
+        The decode is skipped: each track's bits are re-read only every
+        `verify_every_n` frames (and its last hamming and margin carried meanwhile).
+        """
+        seeds, seeds_ideal, tracks, ids = [], [], [], []
+        for tag in predicted:
+            track = self._tracks.get(tag.tag_id)
+            if track is not None and np.all(np.isfinite(tag.ideal_px)):
+                seeds.append(track.corners_px + (tag.corners_px - track.predicted_px))
+                seeds_ideal.append(track.corners_ideal + (tag.ideal_px - track.predicted_ideal))
+                tracks.append(track)
+                ids.append(tag.tag_id)
+        if not seeds:
+            return
+        corners, ideal, ok = refine_corners_ideal(
+            gray, np.stack(seeds), np.stack(seeds_ideal), self.camera, self._cells,
+            iterations=self.config.track_refine_passes, gamma=self.config.image_gamma)
         w, h = self.camera.size
-        T_cam_map = T_map_cam.inverse()
-        R = np.asarray(T_cam_map.rotation().matrix())
-        t = np.asarray(T_cam_map.translation())
-        cells = family_size_cells(self.config.family)
-        raw_boxes: list[tuple[Box, int]] = []
-        view_boxes: list[tuple[PerspectiveView, Box, int]] = []
-        rectify = self.camera.fisheye and self.config.rectified_views is not RectifiedViews.NONE
-        for spec in self.layout:
-            # The quiet zone is part of what the detector must see.
-            corners_cam = spec.corners_map() @ R.T + t
-            centre_cam = corners_cam.mean(axis=0)
-            normal_cam = R @ np.asarray(spec.T_map_tag.rotation().matrix())[:, 2]
-            cos_view = float(normal_cam @ -centre_cam) / float(np.linalg.norm(centre_cam))
-            if cos_view <= self._cos_max_view:
-                continue  # seen from behind, or too edge-on to decode: not worth a pass
-            grown = centre_cam + (corners_cam - centre_cam) * ((cells + 2) / cells)
-            px = self.camera.project(grown)
-            if not np.all(np.isfinite(px)):
-                continue
-            side_px = float(np.max(np.linalg.norm(px - np.roll(px, 1, axis=0), axis=1)))
-            pad = max(self.config.roi_margin * side_px, self.config.roi_min_margin_px)
-            x0, y0 = np.floor(px.min(axis=0) - pad).astype(int)
-            x1, y1 = np.ceil(px.max(axis=0) + pad).astype(int) + 1
-            box = (max(int(x0), 0), max(int(y0), 0), min(int(x1), w), min(int(y1), h))
-            if box[2] - box[0] < 8 or box[3] - box[1] < 8:
-                continue
-            raw_boxes.append((box, 1))
-            off_axis = math.degrees(math.acos(
-                float(np.clip(centre_cam[2] / np.linalg.norm(centre_cam), -1.0, 1.0))))
-            if rectify and off_axis > self.config.off_axis_rectify_deg:
-                vbox = self._view_box(grown, pad)
-                if vbox is not None:
-                    view_boxes.append((*vbox, spec.tag_id))
-        return _merge_boxes(raw_boxes), view_boxes
-
-    def _view_box(
-        self, corners_cam: FloatArray, pad_px: float
-    ) -> tuple[PerspectiveView, Box] | None:
-        rays = corners_cam / np.linalg.norm(corners_cam, axis=1, keepdims=True)
-        if not self.views:
-            return None
-        # The view looking closest toward the tag sees it least distorted.
-        view = max(self.views, key=lambda v: float(rays.mean(axis=0) @ v.R_cam_view[:, 2]))
-        px = view.rays_to_view(rays)
-        if not np.all(np.isfinite(px)):
-            return None
-        vw, vh = view.size
-        x0, y0 = np.floor(px.min(axis=0) - pad_px).astype(int)
-        x1, y1 = np.ceil(px.max(axis=0) + pad_px).astype(int) + 1
-        box = (max(int(x0), 0), max(int(y0), 0), min(int(x1), vw), min(int(y1), vh))
-        if box[2] - box[0] < 8 or box[3] - box[1] < 8:
-            return None
-        return view, box
-
-
-_MERGE_AREA_RATIO = 1.5
-
-
-def _area(box: Box) -> int:
-    return max(box[2] - box[0], 0) * max(box[3] - box[1], 0)
-
-
-def _merge_boxes(boxes: list[tuple[Box, int]]) -> list[tuple[Box, int]]:
-    """Merge overlapping or nearby boxes (summing their tag counts): no region is searched
-    twice and few detector calls are made."""
-    merged = list(boxes)
-    changed = True
-    while changed:
-        changed = False
-        out: list[tuple[Box, int]] = []
-        while merged:
-            a, count_a = merged.pop()
-            for i, (b, count_b) in enumerate(merged):
-                union = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
-                overlap = a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
-                # Each detector call has a fixed cost: join near boxes when the union
-                # adds little area (tags along one wall share a band of the image).
-                cheap = _area(union) <= _MERGE_AREA_RATIO * (_area(a) + _area(b))
-                if overlap or cheap:
-                    merged[i] = (union, count_a + count_b)
-                    changed = True
-                    break
+        inside = np.all((corners >= 0) & (corners <= np.array([w - 1, h - 1])), axis=(1, 2))
+        sides = np.min(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2), axis=1)
+        ok &= inside & (sides >= self.config.min_side_px)
+        verify = [i for i in np.flatnonzero(ok)
+                  if self._frame_index - tracks[i].verified_frame >= self.config.verify_every_n]
+        bits = dict(zip(verify, read_tags_bits(gray, corners[verify], self.config.family,
+                                               [ids[i] for i in verify])))
+        for i in np.flatnonzero(ok):
+            if i in bits:
+                hamming, margin = bits[i]
+                self.stats["track_verified"] += 1
+                if hamming > self.config.max_hamming or margin < self.config.min_decision_margin:
+                    self.stats["track_lost_verify"] += 1
+                    continue
+                self._verified.add(ids[i])
             else:
-                out.append((a, count_a))
-        merged = out
-    return merged
+                hamming, margin = tracks[i].hamming, tracks[i].decision_margin
+            self.stats["tracked"] += 1
+            accepted[ids[i]] = TagCornerDetection(ids[i], corners[i], self.config.family,
+                                                  hamming, margin)
+            self._ideal_of[ids[i]] = ideal[i]
+        self.stats["track_lost_refine"] += int(np.count_nonzero(~ok))
+
+    def _views_for(self, predicted: list[PredictedTag]) -> list[PerspectiveView]:
+        """The perspective views, built only once a tag is predicted far enough off-axis."""
+        off_axis = self.config.off_axis_rectify_deg
+        return self.views if any(t.off_axis_deg > off_axis for t in predicted) else []
+
+    def _findable(self, tag: PredictedTag) -> bool:
+        """Whether a predicted tag lies wholly in the image and is big enough to report."""
+        w, h = self.camera.size
+        px = tag.corners_px
+        side_px = float(np.min(np.linalg.norm(px - np.roll(px, 1, axis=0), axis=1)))
+        return bool(np.all((px >= 0) & (px <= np.array([w - 1, h - 1])))
+                    and side_px >= self.config.min_side_px)
+
+    def _update_tracks(self, accepted: dict[int, TagCornerDetection],
+                       predicted: list[PredictedTag], searched: set[int]) -> None:
+        """Keep a track for every accepted tag with a prediction; drop the others."""
+        tracks: dict[int, Track] = {}
+        for tag in predicted:
+            det = accepted.get(tag.tag_id)
+            ideal = self._ideal_of.get(tag.tag_id)
+            if det is None or ideal is None or not np.all(np.isfinite(tag.ideal_px)):
+                continue  # unrefined detections are not tracked
+            old = self._tracks.get(tag.tag_id)
+            fresh = tag.tag_id in searched or tag.tag_id in self._verified or old is None
+            tracks[tag.tag_id] = Track(
+                det.corners_px, ideal, tag.corners_px, tag.ideal_px, det.hamming,
+                det.decision_margin, self._frame_index if fresh or old is None
+                else old.verified_frame)
+        self._tracks = tracks
+
+
+def _in_box(px: Corners, box: Box) -> bool:
+    return bool(np.all((px[:, 0] >= box[0]) & (px[:, 0] < box[2])
+                       & (px[:, 1] >= box[1]) & (px[:, 1] < box[3])))
 
 
 def corners_to_array(detections: list[TagCornerDetection]) -> FloatArray:

@@ -90,6 +90,7 @@ def observe_tag(
 def observe_tags(
     stamp_ns: int, tag_ids: Sequence[int], corners_px: FloatArray, sizes_m: Sequence[float],
     camera: CameraModel, decision_margins: Sequence[float], hammings: Sequence[int],
+    corners_ideal: FloatArray | None = None,
 ) -> list[TagObservation | None]:
     """Build the TagObservations of one frame's tags at once (as `observe_tag` each).
 
@@ -104,6 +105,8 @@ def observe_tags(
         camera: the lens that took the image.
         decision_margins: N detector margins.
         hammings: N corrected bit counts.
+        corners_ideal: Nx4x2 ideal (undistorted, same K) pixels of the corners if the
+            caller has them (saves the lens inversion); None computes them.
 
     Returns:
         N observations, None where IPPE failed.
@@ -112,7 +115,15 @@ def observe_tags(
     count = corners.shape[0]
     if count == 0:
         return []
-    normalized = camera.undistort_points(corners.reshape(-1, 2)).reshape(count, 4, 2)
+    if corners_ideal is None:
+        normalized = camera.undistort_points(corners.reshape(-1, 2)).reshape(count, 4, 2)
+    else:
+        # Ideal pixels to normalized coordinates: invert K (upper triangular).
+        K = camera.K
+        ideal = np.asarray(corners_ideal, dtype=float).reshape(count, 4, 2)
+        y = (ideal[..., 1] - K[1, 2]) / K[1, 1]
+        x = (ideal[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+        normalized = np.stack([x, y], axis=-1)
     poses: list[tuple[int, Pose3]] = []
     for i in range(count):
         obj = tag_corners_in_tag_frame(sizes_m[i])

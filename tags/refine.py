@@ -15,6 +15,8 @@ frame rather than per tag (the per-tag Python loop was most of the detector's ti
 
 from __future__ import annotations
 
+from functools import cache
+
 import cv2
 import numpy as np
 import numpy.typing as npt
@@ -22,7 +24,7 @@ import numpy.typing as npt
 from tags.camera import CameraModel
 from tags.types import Corners, FloatArray, Image
 
-__all__ = ["refine_corners_batch", "refine_corners_on_edges"]
+__all__ = ["refine_corners_batch", "refine_corners_ideal", "refine_corners_on_edges"]
 
 BoolArray = npt.NDArray[np.bool_]
 
@@ -32,7 +34,9 @@ _PROFILE_HALF_CELLS = 0.7
 _PROFILE_STEPS = 15
 # Edge points per edge: one per _POINT_SPACING_PX of side, within these bounds.
 _POINT_SPACING_PX = 1.5
-_POINTS_MIN, _POINTS_MAX = 6, 40
+_POINTS_MIN, _POINTS_MAX = 6, 16
+# Step of the central differences that give the lens Jacobian, ideal px.
+_JACOBIAN_STEP_PX = 0.5
 
 
 # Largest edge bow (raw px) for which the edges are fitted as straight lines in raw
@@ -115,20 +119,44 @@ def refine_corners_batch(
         (Nx4x2 refined raw corners, N bools: refined). A tag with an edge that could not
         be measured in any pass is not refined (its input corners are returned).
     """
+    raw, _, ok = refine_corners_ideal(image, corners_px, None, camera, cells, iterations,
+                                      converged_px, gamma)
+    return raw, ok
+
+
+def refine_corners_ideal(
+    image: Image, corners_px: FloatArray, corners_ideal: FloatArray | None,
+    camera: CameraModel, cells: int = 8, iterations: int = 2, converged_px: float = 0.2,
+    gamma: float = 2.2,
+) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """`refine_corners_batch`, also taking and returning ideal (undistorted) pixels.
+
+    Args:
+        image, corners_px, camera, cells, iterations, converged_px, gamma: as
+            `refine_corners_batch`.
+        corners_ideal: Nx4x2 ideal pixels of `corners_px` if known (a tracker carries
+            them from frame to frame), which saves the lens inversion; None computes them.
+
+    Returns:
+        (Nx4x2 raw corners, Nx4x2 their ideal pixels, N bools: refined).
+    """
     gray = np.asarray(image)
     corners = np.array(corners_px, dtype=float).reshape(-1, 4, 2)
     count = corners.shape[0]
     ok = np.ones(count, dtype=bool)
     if count == 0:
-        return corners, ok
-    lut = (255.0 * (np.arange(256) / 255.0) ** gamma) if gamma != 1.0 else None
+        return corners, corners.copy(), ok
+    lut = _linear_lut(gamma)
+    if corners_ideal is None:
+        ideal = camera.undistort_corners(corners)
+    else:
+        ideal = np.array(corners_ideal, dtype=float).reshape(-1, 4, 2)
     # One batch, one space: if any tag's edges bend, all are fitted in ideal pixels (a
     # straight tag's fit differs there by under _MAX_SAGITTA_PX, and a second batch would
-    # cost more than the lens round trips it saves).
-    ideal = camera.undistort_corners(corners)
-    lens = camera if np.any(_edges_bend(camera, corners, ideal)) else None
-    if lens is None:
-        ideal = corners.copy()
+    # cost more than the lens round trips it saves). A fisheye bends every edge.
+    bends = camera.fisheye or bool(np.any(_edges_bend(camera, corners, ideal)))
+    lens = camera if bends else None
+    work_ideal = ideal.copy() if bends else corners.copy()
     active = np.ones(count, dtype=bool)
     out = corners.copy()
     for _ in range(iterations):
@@ -136,16 +164,27 @@ def refine_corners_batch(
         if idx.size == 0:
             break
         # Each pass hands on its corners in both spaces: no lens round trip to restart.
-        refined, refined_ideal, good = _refine_pass(gray, out[idx], ideal[idx], lens, cells,
-                                                    lut)
-        moved_px = np.max(np.linalg.norm(refined - out[idx], axis=2), axis=1)
+        refined, refined_ideal, good = _refine_pass(gray, out[idx], work_ideal[idx], lens,
+                                                    cells, lut)
+        moved_px = np.sqrt(((refined - out[idx]) ** 2).sum(axis=2)).max(axis=1)
         ok[idx[~good]] = False
         active[idx[~good]] = False
         out[idx[good]] = refined[good]
-        ideal[idx[good]] = refined_ideal[good]
+        work_ideal[idx[good]] = refined_ideal[good]
         active[idx[good & (moved_px < converged_px)]] = False
     out[~ok] = corners[~ok]
-    return out, ok
+    if not bends:  # the passes ran in raw pixels (pinhole lenses: a cheap inversion)
+        work_ideal = camera.undistort_corners(out)
+    work_ideal[~ok] = ideal[~ok]
+    return out, work_ideal, ok
+
+
+@cache
+def _linear_lut(gamma: float) -> FloatArray | None:
+    """Encoded grey level -> linear light (0..255) for a tone-curve gamma; None for 1."""
+    if gamma == 1.0:
+        return None
+    return np.asarray(255.0 * (np.arange(256) / 255.0) ** gamma)
 
 
 def _refine_pass(gray: Image, corners: FloatArray, ideal: FloatArray,
@@ -171,9 +210,24 @@ def _refine_pass(gray: Image, corners: FloatArray, ideal: FloatArray,
     along_ideal = (starts[:, :, None, :]
                    + t[:, None, :, None] * (ends - starts)[:, :, None, :])  # M x 4 x n x 2
     centres = ideal.mean(axis=1)
-    mapped = _to_raw(camera, np.vstack([along_ideal.reshape(-1, 2), centres]))
-    along_raw = mapped[:-count].reshape(count, 4, n_max, 2)
-    centre_raw = mapped[-count:]
+    points = along_ideal.reshape(-1, 2)
+    n_pts = points.shape[0]
+    if camera is None:
+        mapped = np.vstack([points, centres])
+    else:
+        # With the edge points, probe the lens around them: the Jacobian d raw / d ideal
+        # (central differences) carries the measured edge offsets back to ideal pixels
+        # without a Newton undistortion (offsets are sub-pixel to a few px, so the
+        # second-order error is far below the fit's noise).
+        h = _JACOBIAN_STEP_PX
+        dx, dy = np.array([h, 0.0]), np.array([0.0, h])
+        mapped = _to_raw(camera, np.vstack([points, centres, points + dx, points - dx,
+                                            points + dy, points - dy]))
+        probes = mapped[n_pts + count:].reshape(4, n_pts, 2)
+        jac_x = (probes[0] - probes[1]) / (2.0 * h)  # column d raw / d ideal_x
+        jac_y = (probes[2] - probes[3]) / (2.0 * h)
+    along_raw = mapped[:n_pts].reshape(count, 4, n_max, 2)
+    centre_raw = mapped[n_pts:n_pts + count]
     ok &= np.all(np.isfinite(along_raw), axis=(1, 2, 3)) & np.all(np.isfinite(centre_raw),
                                                                    axis=1)
     along_raw = np.where(np.isfinite(along_raw), along_raw, 0.0)
@@ -204,8 +258,16 @@ def _refine_pass(gray: Image, corners: FloatArray, ideal: FloatArray,
     good = np.isfinite(edge) & in_use[:, None, :]
     need = np.maximum(3, n_points // 3)
     ok &= np.all(np.count_nonzero(good, axis=2) >= need[:, None], axis=1)
-    edge_raw = along_raw + np.where(good, edge, 0.0)[..., None] * normal
-    edge_ideal = _to_ideal(camera, edge_raw.reshape(-1, 2)).reshape(count, 4, n_max, 2)
+    shift_raw = (np.where(good, edge, 0.0)[..., None] * normal).reshape(-1, 2)
+    if camera is None:
+        edge_ideal = (points + shift_raw).reshape(count, 4, n_max, 2)
+    else:
+        # Solve J d_ideal = d_raw per point (2x2 inverse by the adjugate).
+        det = jac_x[:, 0] * jac_y[:, 1] - jac_y[:, 0] * jac_x[:, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d_x = (jac_y[:, 1] * shift_raw[:, 0] - jac_y[:, 0] * shift_raw[:, 1]) / det
+            d_y = (jac_x[:, 0] * shift_raw[:, 1] - jac_x[:, 1] * shift_raw[:, 0]) / det
+        edge_ideal = (points + np.column_stack([d_x, d_y])).reshape(count, 4, n_max, 2)
     good &= np.all(np.isfinite(edge_ideal), axis=-1)
     centre, direction = _fit_lines(np.where(good[..., None], edge_ideal, 0.0), good)
     # Corner i joins edge i-1 (into it) and edge i (out of it).

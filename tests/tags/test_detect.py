@@ -86,7 +86,9 @@ def test_roi_tracking_finds_what_the_full_frame_finds_and_searches_less(
         found = {o.tag_id for o in tracker.detect(image, frame, identity)}
         assert found == full
     assert tracker.stats["full_frame_passes"] == 1
-    assert tracker.stats["roi_passes"] >= 2
+    # Frames 1 and 2 re-measure the tracked tags without any quad search.
+    assert tracker.stats["tracked"] == 2 * len(full)
+    assert tracker.stats["roi_passes"] == 0
 
 
 def _wall_tag(off_axis_deg: float, range_m: float) -> SyntheticTag:

@@ -1,0 +1,239 @@
+"""ROI tracking helpers: where a layout's tags should appear, tracks, search boxes.
+
+A pose prediction places every tag of the layout in the image at once (one projection
+for all corners). A tag found in the last frame is then re-measured from its last
+corners moved by the change of its predicted corners: the prediction's bias (map or
+calibration error) cancels and only its frame-to-frame error is left, well inside the
+edge refinement's capture range. Tags that are new or lost get a search box.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from tags.camera import CameraModel
+from tags.detector_config import DetectorConfig
+from tags.layout import TagLayout
+from tags.rectify import PerspectiveView
+from tags.types import Corners, FloatArray, Pose3
+
+__all__ = [
+    "Box",
+    "LayoutCorners",
+    "PredictedTag",
+    "Track",
+    "box_around",
+    "merge_boxes",
+    "predict_tags",
+    "search_boxes",
+]
+
+Box = tuple[int, int, int, int]
+"""(x0, y0, x1, y1) pixel box, exclusive of x1/y1."""
+
+
+@dataclass(frozen=True)
+class LayoutCorners:
+    """A layout's tag corners and normals stacked once, for batched projection.
+
+    Attributes:
+        tag_ids: T ids.
+        corners_map: T x 4 x 3 corners in map, official order, m.
+        normals_map: T x 3 tag z axes in map.
+    """
+
+    tag_ids: tuple[int, ...]
+    corners_map: FloatArray
+    normals_map: FloatArray
+
+    @classmethod
+    def of(cls, layout: TagLayout) -> LayoutCorners:
+        """Stack a layout's corners and normals."""
+        specs = list(layout)
+        if not specs:
+            return cls((), np.zeros((0, 4, 3)), np.zeros((0, 3)))
+        return cls(tuple(s.tag_id for s in specs),
+                   np.stack([s.corners_map() for s in specs]),
+                   np.stack([np.asarray(s.T_map_tag.rotation().matrix())[:, 2] for s in specs]))
+
+
+@dataclass(frozen=True)
+class PredictedTag:
+    """Where a layout tag should appear in this frame.
+
+    Attributes:
+        tag_id: the id.
+        corners_px: 4x2 predicted raw corners, official order.
+        ideal_px: 4x2 the same in ideal (undistorted, same K) pixels.
+        grown_px: 4x2 corners of the square grown by the quiet zone, raw px.
+        grown_cam: 4x3 the same in the camera frame, m.
+        off_axis_deg: angle of the tag centre from the optical axis, deg.
+    """
+
+    tag_id: int
+    corners_px: Corners
+    ideal_px: Corners
+    grown_px: Corners
+    grown_cam: FloatArray
+    off_axis_deg: float
+
+
+@dataclass(frozen=True)
+class Track:
+    """A tag measured in an earlier frame.
+
+    Attributes:
+        corners_px: its measured raw corners then.
+        corners_ideal: the same in ideal pixels.
+        predicted_px: its predicted corners then (to move `corners_px` by the change).
+        predicted_ideal: the same in ideal pixels.
+        hamming: bit errors at its last verification.
+        decision_margin: margin at its last verification.
+        verified_frame: frame index of its last bit verification.
+    """
+
+    corners_px: Corners
+    corners_ideal: Corners
+    predicted_px: Corners
+    predicted_ideal: Corners
+    hamming: int
+    decision_margin: float
+    verified_frame: int
+
+
+def predict_tags(
+    layout: LayoutCorners, camera: CameraModel, T_map_cam: Pose3, cos_max_view: float,
+    cells: int,
+) -> list[PredictedTag]:
+    """Project every layout tag that faces the camera closely enough into the image.
+
+    Args:
+        layout: the stacked layout.
+        camera: the lens.
+        T_map_cam: predicted camera pose in map.
+        cos_max_view: tags whose normal is further than this (cosine) from the line of
+            sight are left out (seen from behind or too edge-on to decode).
+        cells: black-square side in cells (the quiet zone is one more cell around).
+
+    Returns:
+        The tags in front of the lens, in layout order.
+    """
+    if not layout.tag_ids:
+        return []
+    T_cam_map = T_map_cam.inverse()
+    R = np.asarray(T_cam_map.rotation().matrix())
+    t = np.asarray(T_cam_map.translation())
+    corners_cam = layout.corners_map @ R.T + t  # T x 4 x 3
+    centre_cam = corners_cam.mean(axis=1)
+    normal_cam = layout.normals_map @ R.T
+    distance = np.maximum(np.linalg.norm(centre_cam, axis=1), 1e-12)
+    cos_view = np.sum(normal_cam * -centre_cam, axis=1) / distance
+    grown_cam = centre_cam[:, None, :] + (corners_cam - centre_cam[:, None, :]) * (
+        (cells + 2) / cells)
+    count = len(layout.tag_ids)
+    px = camera.project(np.concatenate([corners_cam, grown_cam], axis=1).reshape(-1, 3))
+    px = px.reshape(count, 8, 2)
+    off_axis = np.degrees(np.arccos(np.clip(centre_cam[:, 2] / distance, -1.0, 1.0)))
+    # Ideal pixels: the pinhole K of the lens, no distortion (NaN behind the camera).
+    z = corners_cam[..., 2:3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xy = np.where(z > 1e-9, corners_cam[..., :2] / z, np.nan)
+    K = camera.K
+    ideal = np.stack([K[0, 0] * xy[..., 0] + K[0, 1] * xy[..., 1] + K[0, 2],
+                      K[1, 1] * xy[..., 1] + K[1, 2]], axis=-1)
+    out = []
+    for i, tag_id in enumerate(layout.tag_ids):
+        if cos_view[i] <= cos_max_view or not np.all(np.isfinite(px[i])):
+            continue
+        out.append(PredictedTag(tag_id, px[i, :4], ideal[i], px[i, 4:], grown_cam[i],
+                                float(off_axis[i])))
+    return out
+
+
+def box_around(px: FloatArray, pad_px: float, size: tuple[int, int]) -> Box | None:
+    """Return the padded bounding box of pixels, clipped to an image; None if < 8 px."""
+    w, h = size
+    x0, y0 = np.floor(px.min(axis=0) - pad_px).astype(int)
+    x1, y1 = np.ceil(px.max(axis=0) + pad_px).astype(int) + 1
+    box = (max(int(x0), 0), max(int(y0), 0), min(int(x1), w), min(int(y1), h))
+    if box[2] - box[0] < 8 or box[3] - box[1] < 8:
+        return None
+    return box
+
+
+_MERGE_AREA_RATIO = 1.5
+
+
+def _area(box: Box) -> int:
+    return max(box[2] - box[0], 0) * max(box[3] - box[1], 0)
+
+
+def merge_boxes(boxes: list[tuple[Box, int]]) -> list[tuple[Box, int]]:
+    """Merge overlapping or nearby boxes (summing their tag counts): no region is searched
+    twice and few detector calls are made."""
+    merged = list(boxes)
+    changed = True
+    while changed:
+        changed = False
+        out: list[tuple[Box, int]] = []
+        while merged:
+            a, count_a = merged.pop()
+            for i, (b, count_b) in enumerate(merged):
+                union = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+                overlap = a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+                # Each detector call has a fixed cost: join near boxes when the union
+                # adds little area (tags along one wall share a band of the image).
+                cheap = _area(union) <= _MERGE_AREA_RATIO * (_area(a) + _area(b))
+                if overlap or cheap:
+                    merged[i] = (union, count_a + count_b)
+                    changed = True
+                    break
+            else:
+                out.append((a, count_a))
+        merged = out
+    return merged
+
+
+def search_boxes(
+    predicted: list[PredictedTag], size: tuple[int, int], views: list[PerspectiveView],
+    config: DetectorConfig,
+) -> tuple[list[tuple[Box, int]], list[tuple[PerspectiveView, Box, int]]]:
+    """Return raw search boxes (with the number of tags predicted in each, merged) and
+    perspective-view boxes (with the off-axis tag each is for).
+
+    Args:
+        predicted: the tags to search for.
+        size: (width, height) of the raw image, px.
+        views: perspective views to search off-axis tags in (empty: none).
+        config: ROI padding and the off-axis angle that calls for a view.
+    """
+    raw_boxes: list[tuple[Box, int]] = []
+    view_boxes: list[tuple[PerspectiveView, Box, int]] = []
+    for tag in predicted:
+        # The quiet zone is part of what the detector must see.
+        px = tag.grown_px
+        side_px = float(np.max(np.linalg.norm(px - np.roll(px, 1, axis=0), axis=1)))
+        pad = max(config.roi_margin * side_px, config.roi_min_margin_px)
+        box = box_around(px, pad, size)
+        if box is None:
+            continue
+        raw_boxes.append((box, 1))
+        if views and tag.off_axis_deg > config.off_axis_rectify_deg:
+            found = _view_box(views, tag.grown_cam, pad)
+            if found is not None:
+                view_boxes.append((*found, tag.tag_id))
+    return merge_boxes(raw_boxes), view_boxes
+
+
+def _view_box(views: list[PerspectiveView], corners_cam: FloatArray, pad_px: float
+              ) -> tuple[PerspectiveView, Box] | None:
+    rays = corners_cam / np.linalg.norm(corners_cam, axis=1, keepdims=True)
+    # The view looking closest toward the tag sees it least distorted.
+    view = max(views, key=lambda v: float(rays.mean(axis=0) @ v.R_cam_view[:, 2]))
+    px = view.rays_to_view(rays)
+    if not np.all(np.isfinite(px)):
+        return None
+    box = box_around(px, pad_px, view.size)
+    return None if box is None else (view, box)
