@@ -336,6 +336,70 @@ def timing(frames: Sequence[Frame], camera: CameraModel, layout: TagLayout,
     return out
 
 
+def consecutive_frames(width: int, height: int, count: int, seed: int) -> tuple[list[Frame], Any]:
+    """Render `count` consecutive 15 Hz frames of the docking approach (a tracking run)."""
+    from planning.world import load_world
+    from tags.rig import load_rig
+    from tools.sim.render import Renderer
+
+    world = load_world(POOL / "world.yaml")
+    camera = CameraModel(load_camera_info(POOL / "camera.yaml")).scaled(width, height)
+    rig = load_rig(POOL / "boat.yaml")
+    renderer = Renderer(world, camera, rig.T_base_cam, seed=seed)
+    # 200 poses over the 1.85 m approach: ~0.14 m/s at 15 Hz, from 0.6 m into it.
+    poses = _docking_poses(200)[60:60 + count]
+    frames = []
+    for index, T_map_base in enumerate(poses):
+        image = renderer.render(T_map_base, index * 66_666_667)
+        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+        truth = renderer.visible_tags(T_map_base)
+        frames.append(Frame(gray, {t.tag_id: t.corners_px for t in truth},
+                            {t.tag_id: t.T_cam_tag for t in truth},
+                            T_map_base.compose(rig.T_base_cam), f"sim seed {seed} 15 Hz"))
+    return frames, (camera, world.tags)
+
+
+def tracking_timing(frames: Sequence[Frame], camera: CameraModel, layout: TagLayout,
+                    repeats: int) -> dict[str, float]:
+    """Time ROI tracking on consecutive frames against plain OpenCV, interleaved.
+
+    The prediction is the true camera pose. Frames with a full-frame pass are reported
+    apart from tracked ones; `mean` includes them (the per-frame budget).
+    """
+    tracker = TagDetector(camera, layout)
+    _ = tracker.views  # built once on the boat too, before the first frame
+    tracker.detect(frames[0].image, 0, frames[0].T_map_cam)
+    plain = cv2.aruco.ArucoDetector(aruco_dictionary("tag36h11"))
+    tracked: list[float] = []
+    full: list[float] = []
+    plain_cpu: list[float] = []
+    found = expected = 0
+    for repeat in range(repeats):
+        for index, frame in enumerate(frames):
+            passes = tracker.stats["full_frame_passes"]
+            start = time.thread_time()
+            observations = tracker.detect(frame.image, index * 66_666_667, frame.T_map_cam)
+            elapsed = time.thread_time() - start
+            (full if tracker.stats["full_frame_passes"] > passes else tracked).append(elapsed)
+            start = time.thread_time()
+            plain.detectMarkers(frame.image)
+            plain_cpu.append(time.thread_time() - start)
+            if repeat == 0:
+                wanted = {k for k, c in frame.corners.items() if _side_px(c) >= MIN_SIDE_PX}
+                expected += len(wanted)
+                found += len(wanted & {o.tag_id for o in observations})
+    every = tracked + full
+    return {
+        "frames": float(len(frames)),
+        "tracked_frame_cpu_ms": _median_ms(tracked),
+        "full_frame_cpu_ms": _median_ms(full),
+        "mean_cpu_ms": float(np.mean(every)) * 1000.0 if every else float("nan"),
+        "opencv_plain_cpu_ms": _median_ms(plain_cpu),
+        "recall_ge_20px": found / expected if expected else float("nan"),
+        "full_frame_share": len(full) / len(every) if every else float("nan"),
+    }
+
+
 def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
     """Run the whole benchmark and return the JSON-ready result."""
     cv2.setNumThreads(1)
@@ -361,6 +425,9 @@ def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
     peers = ("berth", "berth_roi", "opencv_plain", "apriltag3", "apriltag3_decimate2")
     ms_per_frame = {key: {res: ms[res][key] for res in ms if key in ms[res]}
                     for key in peers}
+    track_frames, (track_camera, track_layout) = consecutive_frames(
+        1280, 720, 8 if quick else 16, seed)
+    tracking = tracking_timing(track_frames, track_camera, track_layout, 2 if quick else 3)
     cpu_ms_per_frame = {key: {res: ms[res][f"{key}_cpu"] for res in ms
                               if f"{key}_cpu" in ms[res]} for key in peers}
     return {
@@ -373,6 +440,7 @@ def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
         "calibration": calibration(quick),
         "ms_per_frame": ms_per_frame,
         "cpu_ms_per_frame": cpu_ms_per_frame,
+        "tracking_1280x720_15hz": tracking,
         "details": {
             "sim_1280x720": sim_acc, "synthetic_1280x720": synth_acc,
             "timing": ms, "threads": 1, "quick": quick,
@@ -383,7 +451,8 @@ def run(quick: bool = False, seed: int = 1) -> dict[str, Any]:
             "targets": {"recall": 0.98, "corner_rmse_px": 0.3, "photos_exact": 68,
                         "intrinsics_rel_error_pct": 1.0,
                         "berth_1920x1080_over_apriltag3_decimate2": 0.5,
-                        "berth_roi_ms": 3.0},
+                        "berth_roi_ms": 3.0, "berth_1280x720_ms": 10.0,
+                        "berth_1920x1080_over_apriltag3_decimate2_issue13": 0.35},
         },
     }
 
