@@ -148,6 +148,8 @@ class TagDetector:
         self._ideal_of: dict[int, Corners] = {}
         # Tags whose edges could not be refined, kept in case no better view finds them.
         self._unrefined: dict[int, TagCornerDetection] = {}
+        # Without a layout: where each id was seen this frame (one quad per place).
+        self._places: dict[int, list[Corners]] = {}
         self._view_misses: dict[int, int] = {}
         self.stats: Counter[str] = Counter()
 
@@ -214,7 +216,8 @@ class TagDetector:
 
     def _known_ideal(self, tag_ids: list[int]) -> FloatArray | None:
         """This frame's ideal corners of the tags, if refinement gave them all."""
-        if not tag_ids or any(i not in self._ideal_of for i in tag_ids):
+        if (not tag_ids or len(set(tag_ids)) < len(tag_ids)
+                or any(i not in self._ideal_of for i in tag_ids)):
             return None
         return np.stack([self._ideal_of[i] for i in tag_ids])
 
@@ -259,6 +262,7 @@ class TagDetector:
         accepted: dict[int, TagCornerDetection] = {}
         self._verified = set()
         self._ideal_of = {}
+        self._places = {}
         if full:
             self.stats["full_frame_passes"] += 1
             self._accept(gray, self._run(gray, (0, 0, w, h), "raw"), accepted)
@@ -310,7 +314,9 @@ class TagDetector:
                 accepted[tag_id] = det
         self._unrefined = {}
         self.stats["detections"] += len(accepted)
-        return [accepted[k] for k in sorted(accepted)]
+        # By id, then (repeats of an id without a layout) left to right.
+        return sorted(accepted.values(),
+                      key=lambda d: (d.tag_id, float(d.corners_px[:, 0].mean())))
 
     def _run(self, gray: Image, box: Box, source: str, expected: int | None = None
              ) -> list[_Candidate]:
@@ -394,12 +400,14 @@ class TagDetector:
 
     def _accept(self, gray: Image, candidates: list[_Candidate],
                 accepted: dict[int, TagCornerDetection]) -> None:
-        """Refine and check candidates, adding the first good one per id to `accepted`.
+        """Refine and check candidates, adding the first good one per tag to `accepted`.
 
         Candidates come best source first (OpenCV-decoded, then berth-decoded quads);
         a candidate whose edges cannot be refined gives way to the next candidate for its
-        id (or a rectified view) and is used, unrefined, only if none succeeds. Each
-        round refines and re-reads the first open candidate of every id in one batch.
+        tag (or a rectified view) and is used, unrefined, only if none succeeds. Each
+        round refines and re-reads the first open candidate of every tag in one batch.
+        A tag is an id with a layout (ids are unique in a world); without one, each
+        place an id is seen at (candidates whose quads overlap are one place).
         """
         pending = []
         for cand in candidates:
@@ -408,27 +416,41 @@ class TagDetector:
             if side_px < self.config.min_side_px:
                 self.stats["rejected_small"] += 1
             else:
-                pending.append(cand)
+                pending.append((self._instance_key(cand), cand))
         while pending:
             batch: dict[int, _Candidate] = {}
             rest = []
-            for cand in pending:
-                if cand.tag_id in accepted:
+            for key, cand in pending:
+                if key in accepted:
                     self.stats["duplicates"] += 1
-                elif cand.tag_id in batch:
-                    rest.append(cand)
+                elif key in batch:
+                    rest.append((key, cand))
                 else:
-                    batch[cand.tag_id] = cand
+                    batch[key] = cand
             if not batch:
                 break
-            self._accept_batch(gray, list(batch.values()), accepted)
+            self._accept_batch(gray, batch, accepted)
             pending = rest
 
-    def _accept_batch(self, gray: Image, batch: list[_Candidate],
+    def _instance_key(self, cand: _Candidate) -> int:
+        """The `accepted` key of a candidate: its id, or with no layout its id plus
+        `_INSTANCE_STRIDE` times the index of the place it is seen at."""
+        if self.layout is not None:
+            return cand.tag_id
+        places = self._places.setdefault(cand.tag_id, [])
+        centre = cand.corners_px.mean(axis=0)
+        for index, quad in enumerate(places):
+            if _inside(centre, quad) or _inside(quad.mean(axis=0), cand.corners_px):
+                return cand.tag_id + _INSTANCE_STRIDE * index
+        places.append(cand.corners_px)
+        return cand.tag_id + _INSTANCE_STRIDE * (len(places) - 1)
+
+    def _accept_batch(self, gray: Image, batch: dict[int, _Candidate],
                       accepted: dict[int, TagCornerDetection]) -> None:
-        """Refine and check candidates of distinct ids, all at once."""
-        corners = np.stack([cand.corners_px for cand in batch])
-        refined_ok = np.zeros(len(batch), dtype=bool)
+        """Refine and check candidates of distinct tags (keyed as `accepted`), at once."""
+        keys, cands = list(batch), list(batch.values())
+        corners = np.stack([cand.corners_px for cand in cands])
+        refined_ok = np.zeros(len(cands), dtype=bool)
         ideal = None
         if self.config.edge_refinement:
             corners, ideal, refined_ok = refine_corners_ideal(
@@ -436,11 +458,11 @@ class TagDetector:
             self.stats["edge_refinement_failed"] += int(np.count_nonzero(~refined_ok))
         if self._official:
             bits = read_tags_bits(gray, corners, self.config.family,
-                                  [cand.tag_id for cand in batch])
+                                  [cand.tag_id for cand in cands])
         else:
-            bits = [(0, float("nan"))] * len(batch)
-        for index, (cand, tag_corners, ok, (hamming, margin)) in enumerate(
-                zip(batch, corners, refined_ok, bits)):
+            bits = [(0, float("nan"))] * len(cands)
+        for index, (key, cand, ok, (hamming, margin)) in enumerate(
+                zip(keys, cands, refined_ok, bits)):
             if self._official:
                 if hamming > self.config.max_hamming:
                     self.stats["rejected_hamming"] += 1
@@ -448,14 +470,14 @@ class TagDetector:
                 if margin < self.config.min_decision_margin:
                     self.stats["rejected_margin"] += 1
                     continue
-            det = TagCornerDetection(cand.tag_id, np.asarray(tag_corners), self.config.family,
-                                     hamming, margin)
+            det = TagCornerDetection(cand.tag_id, np.asarray(corners[index]),
+                                     self.config.family, hamming, margin)
             if ok or not self.config.edge_refinement:
-                accepted[cand.tag_id] = det
+                accepted[key] = det
                 if ideal is not None:
-                    self._ideal_of[cand.tag_id] = ideal[index]
+                    self._ideal_of[key] = ideal[index]
             else:
-                self._unrefined.setdefault(cand.tag_id, det)
+                self._unrefined.setdefault(key, det)
 
     # ------------------------------------------------------------------- ROI
     def _track(self, gray: Image, predicted: list[PredictedTag],
@@ -531,6 +553,15 @@ class TagDetector:
                 det.decision_margin, self._frame_index if fresh or old is None
                 else old.verified_frame)
         self._tracks = tracks
+
+
+# Ids are below 2**20 in every family: key = id + stride * place index stays unique.
+_INSTANCE_STRIDE = 1 << 20
+
+
+def _inside(point: FloatArray, quad: Corners) -> bool:
+    return bool(cv2.pointPolygonTest(quad.astype(np.float32).reshape(-1, 1, 2),
+                                     (float(point[0]), float(point[1])), False) >= 0)
 
 
 def _in_box(px: Corners, box: Box) -> bool:

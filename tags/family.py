@@ -22,7 +22,9 @@ from tags.errors import DetectionError
 from tags.types import FloatArray
 
 __all__ = [
+    "APRILTAG3_CENTRE_OFFSET_PX",
     "APRILTAG_FAMILIES",
+    "apriltag3_to_official",
     "aruco_dictionary",
     "family_size_cells",
     "from_official_corners",
@@ -199,3 +201,28 @@ def from_official_corners(corners_px: FloatArray, family: str = "tag36h11") -> F
     corners = np.asarray(corners_px, dtype=float)
     k = opencv_quarter_turns(family)
     return np.roll(corners, -k, axis=-2) if k else corners.copy()
+
+
+APRILTAG3_CENTRE_OFFSET_PX = 0.5
+"""AprilRobotics (AprilTag 3, apriltag_ros) pixel coordinates minus OpenCV's: the
+library puts the top-left pixel's centre at (0.5, 0.5) (DESIGN.md, "Pixels")."""
+
+# AprilTag 3 lists corners counter-clockwise from the tag's bottom-left (BL, BR, TR, TL);
+# official order is TL, TR, BR, BL.
+_APRILTAG3_TO_OFFICIAL = (3, 2, 1, 0)
+
+
+def apriltag3_to_official(
+    corners_px: FloatArray, centre_offset_px: float = APRILTAG3_CENTRE_OFFSET_PX
+) -> FloatArray:
+    """Put AprilTag 3 (pupil-apriltags, AprilRobotics) corners in berth's convention.
+
+    Args:
+        corners_px: (4, 2) or (N, 4, 2) corners as the library returns them.
+        centre_offset_px: its pixel-centre offset from OpenCV's (0.5 for AprilRobotics).
+
+    Returns:
+        Official order (TL, TR, BR, BL), OpenCV pixel convention, float64.
+    """
+    corners = np.asarray(corners_px, dtype=float)
+    return corners[..., list(_APRILTAG3_TO_OFFICIAL), :] - centre_offset_px

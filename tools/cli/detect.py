@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--world", type=Path, default=_DATASET / "world.yaml",
                         help="world.yaml with the tag layout (ids and sizes)")
     parser.add_argument("--no-world", action="store_true",
-                        help="report every id of the family, all of size --size")
+                        help="report every detection (repeats of an id too), all of size --size")
     parser.add_argument("--size", type=float, default=None, metavar="M",
                         help="tag size (black square) for --no-world, m")
     parser.add_argument("--family", default=None,
