@@ -98,9 +98,10 @@ def sample_cells_batch(image: Image, corners_px: FloatArray, cells: int) -> Floa
     H = np.stack([cv2.getPerspectiveTransform(square, quad) for quad in quads])
     # x' = H x in homogeneous coordinates, for every tag's H at once.
     mapped = np.einsum("nij,pj->npi", H, _cell_samples(cells))
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         px = (mapped[..., :2] / mapped[..., 2:3]).astype(np.float32)
-    px = np.nan_to_num(px, nan=-1.0, posinf=-1.0, neginf=-1.0)
+    # Points at infinity (a degenerate quad) sample the border instead.
+    px[~np.isfinite(px)] = -1.0
     samples = cv2.remap(image, px[..., 0].reshape(1, -1), px[..., 1].reshape(1, -1),
                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return np.asarray(samples, dtype=float).reshape(quads.shape[0], n, n, -1).mean(axis=3)
