@@ -10,6 +10,8 @@ The package map (import from the modules; nothing heavy runs at import):
     tags.family       official tag bitmaps; OpenCV corners -> official corners
     tags.decode       bit reader and decoder (hamming, decision margin)
     tags.detect       TagDetector: detection, ROI tracking, rectified views
+    tags.detector_config  DetectorConfig and its choices
+    tags.track        ROI tracking helpers: predicted tags, tracks, search boxes
     tags.refine       sub-pixel corners from edge-line fits in undistorted pixels
     tags.rectify      perspective views of a wide-angle image
     tags.pose         both IPPE solutions per tag, multi-tag PnP
@@ -24,6 +26,7 @@ __all__ = [
     "camera_yaml",
     "decode",
     "detect",
+    "detector_config",
     "errors",
     "family",
     "frames",
@@ -32,5 +35,6 @@ __all__ = [
     "rectify",
     "refine",
     "synthetic",
+    "track",
     "types",
 ]
