@@ -1,10 +1,13 @@
 """AprilTag detection: OpenCV's ArucoDetector, official corners, quality gates, ROI tracking.
 
 `TagDetector.detect` turns one image into `TagObservation`s (both IPPE solutions per tag).
-Where the speed comes from: one adaptive-threshold scale instead of OpenCV's three, and,
-when a predicted camera pose is given, searching only the regions where the layout's tags
-should appear, with a full-frame pass every N frames to pick up what the prediction
-missed. Where the wide angle is handled: tags predicted far off-axis are searched in
+Where the speed comes from: two adaptive-threshold scales instead of OpenCV's three (the
+large one on a 2x-decimated image), every tag of a frame refined, re-read and solved in one
+batch, and, when a predicted camera pose is given, tracking: tags seen in the last frame
+are re-measured from their moved corners by edge refinement alone (no quad search, no
+decode; bits re-read every few frames), new or lost tags are searched only where the
+layout says they should appear, and a full-frame pass every N frames picks up what the
+prediction missed. Where the wide angle is handled: tags predicted far off-axis are searched in
 precomputed perspective views (`tags.rectify`) and their corners mapped back to raw pixels.
 
 Corners come out in the official AprilTag order whatever OpenCV does (`tags.family`), in
@@ -18,14 +21,19 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass
-from enum import Enum
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from tags.camera import CameraModel
-from tags.decode import decode_quad, read_tag_bits
+from tags.decode import decode_quad, read_tags_bits
+from tags.detector_config import (
+    CornerRefinement,
+    DetectorConfig,
+    RectifiedViews,
+    opencv_refinement,
+)
 from tags.errors import DetectionError
 from tags.family import (
     aruco_dictionary,
@@ -34,9 +42,17 @@ from tags.family import (
     to_official_corners,
 )
 from tags.layout import TagLayout
-from tags.pose import observe_tag
+from tags.pose import observe_tags
 from tags.rectify import PerspectiveView, make_perspective_view
-from tags.refine import refine_corners_on_edges
+from tags.refine import refine_corners_ideal
+from tags.track import (
+    Box,
+    LayoutCorners,
+    PredictedTag,
+    Track,
+    predict_tags,
+    search_boxes,
+)
 from tags.types import Corners, FloatArray, Image, Pose3, TagCornerDetection, TagObservation
 
 __all__ = [
@@ -46,97 +62,6 @@ __all__ = [
     "TagDetector",
     "load_image_gray",
 ]
-
-Box = tuple[int, int, int, int]
-"""(x0, y0, x1, y1) pixel box, exclusive of x1/y1."""
-
-
-class CornerRefinement(Enum):
-    """How OpenCV refines corner locations."""
-
-    NONE = "none"
-    SUBPIX = "subpix"
-    CONTOUR = "contour"
-
-
-class RectifiedViews(Enum):
-    """When to search perspective views of a wide-angle image."""
-
-    NONE = "none"
-    PREDICTED = "predicted"
-    """Only around tags a pose prediction places far off-axis."""
-    FIXED = "fixed"
-    """Fixed left/right views on every full-frame pass, plus predicted ones."""
-
-
-_REFINEMENT_CV = {
-    CornerRefinement.NONE: cv2.aruco.CORNER_REFINE_NONE,
-    CornerRefinement.SUBPIX: cv2.aruco.CORNER_REFINE_SUBPIX,
-    CornerRefinement.CONTOUR: cv2.aruco.CORNER_REFINE_CONTOUR,
-}
-
-
-@dataclass(frozen=True)
-class DetectorConfig:
-    """Detector settings.
-
-    Attributes:
-        family: tag family (`tag36h11`, ... or an OpenCV `DICT_*` name).
-        threshold_windows_px: adaptive-threshold window sizes, px (odd); one is fastest,
-            more find tags under uneven light.
-        corner_refinement: OpenCV's corner refinement (the starting point).
-        edge_refinement: refine corners from sub-pixel edge fits in undistorted pixels
-            (`tags.refine`); far more accurate than corner windows on small tags.
-        image_gamma: the camera's tone-curve gamma (2.2 for sRGB-like sensors, 1.0 for
-            linear images); edges are located in linear light.
-        search_gamma: exponent applied (as a lookup table) to the image the quad search
-            runs on; > 1 darkens mid-greys, which keeps blurred thin borders of small
-            tags dark, at the cost of contrast in dark scenes; 1.0 searches the image as is.
-        max_hamming: largest number of corrected bits to accept.
-        decode_rejected: decode the quads OpenCV rejects with berth's own bit reader
-            (recovers blurred tags).
-        min_decision_margin: smallest decision margin (grey levels) to accept; the
-            margin is the mean distance of the cells from the black/white threshold.
-        min_side_px: smallest tag side (raw pixels) to report.
-        full_frame_every_n: with a prediction, search the whole frame every N frames.
-        roi_margin: ROI padding as a fraction of the predicted tag side.
-        roi_min_margin_px: smallest ROI padding, px.
-        roi_max_view_angle_deg: tags predicted more edge-on than this (angle between the
-            tag normal and the line of sight) get no ROI: they cannot be decoded, deg.
-        rectified_views: when to search perspective views (wide-angle lenses only).
-        off_axis_rectify_deg: tags whose centre is predicted further off-axis than this
-            are searched in a rectified view as well as on the raw frame, deg.
-        side_view_yaw_deg: direction of the fixed left/right views, deg.
-        side_view_fov_deg: (horizontal, vertical) field of the fixed views, deg.
-    """
-
-    family: str = "tag36h11"
-    threshold_windows_px: tuple[int, ...] = (7, 23)
-    corner_refinement: CornerRefinement = CornerRefinement.SUBPIX
-    edge_refinement: bool = True
-    image_gamma: float = 2.2
-    search_gamma: float = 1.3
-    max_hamming: int = 2
-    decode_rejected: bool = True
-    min_decision_margin: float = 20.0
-    min_side_px: float = 8.0
-    full_frame_every_n: int = 15
-    roi_margin: float = 0.6
-    roi_min_margin_px: int = 16
-    roi_max_view_angle_deg: float = 78.0
-    rectified_views: RectifiedViews = RectifiedViews.PREDICTED
-    off_axis_rectify_deg: float = 55.0
-    side_view_yaw_deg: float = 60.0
-    side_view_fov_deg: tuple[float, float] = (70.0, 90.0)
-
-    def __post_init__(self) -> None:
-        if not self.threshold_windows_px or any(
-                w < 3 or w % 2 == 0 for w in self.threshold_windows_px):
-            raise DetectionError(
-                f"threshold_windows_px must be odd sizes >= 3, got {self.threshold_windows_px}")
-        if self.full_frame_every_n < 1:
-            raise DetectionError("full_frame_every_n must be >= 1")
-
 
 def load_image_gray(path: str | Path) -> Image:
     """Read an image file as 8-bit grey.
@@ -205,11 +130,26 @@ class TagDetector:
         gamma = self.config.search_gamma
         self._linear_lut = None if gamma == 1.0 else np.round(
             255.0 * (np.arange(256) / 255.0) ** gamma).astype(np.uint8)
-        self._detectors = [self._make_detector(w) for w in self.config.threshold_windows_px]
+        # Large threshold windows run on a decimated image (a window of w // f there):
+        # they are for large tags and uneven light, which decimation keeps.
+        self._detectors = []
+        for window_px in self.config.threshold_windows_px:
+            factor = self.config.large_window_decimate \
+                if window_px > self.config.decimate_windows_above_px else 1
+            small = max(3, (window_px // factor) | 1)
+            self._detectors.append((self._make_detector(small), factor))
         self._views: list[PerspectiveView] | None = None
         self._frame_index = 0
+        self._layout_corners = None if layout is None else LayoutCorners.of(layout)
+        self._tracks: dict[int, Track] = {}
+        self._search_misses: dict[int, int] = {}
+        self._verified: set[int] = set()
+        # Ideal pixels of this frame's refined corners, for the tracks.
+        self._ideal_of: dict[int, Corners] = {}
         # Tags whose edges could not be refined, kept in case no better view finds them.
         self._unrefined: dict[int, TagCornerDetection] = {}
+        # Without a layout: where each id was seen this frame (one quad per place).
+        self._places: dict[int, list[Corners]] = {}
         self._view_misses: dict[int, int] = {}
         self.stats: Counter[str] = Counter()
 
@@ -218,7 +158,7 @@ class TagDetector:
         params.adaptiveThreshWinSizeMin = window_px
         params.adaptiveThreshWinSizeMax = window_px
         params.adaptiveThreshWinSizeStep = 10
-        params.cornerRefinementMethod = _REFINEMENT_CV[self.config.corner_refinement]
+        params.cornerRefinementMethod = opencv_refinement(self.config.corner_refinement)
         # Small tags need small perimeters; 8 px sides are the floor the bit reader handles.
         params.minMarkerPerimeterRate = 0.01
         params.minDistanceToBorder = 1
@@ -256,19 +196,30 @@ class TagDetector:
             One observation per accepted tag of the layout (all tags if no layout),
             sorted by id.
         """
+        found = [(det, self._size_of(det.tag_id))
+                 for det in self.detect_corners(image, T_map_cam_predicted)]
+        known = [(det, size_m) for det, size_m in found if size_m is not None]
+        solved = observe_tags(
+            stamp_ns, [det.tag_id for det, _ in known],
+            np.array([det.corners_px for det, _ in known]).reshape(-1, 4, 2),
+            [size_m for _, size_m in known], self.camera,
+            [det.decision_margin for det, _ in known], [det.hamming for det, _ in known],
+            self._known_ideal([det.tag_id for det, _ in known]))
         observations = []
-        for found in self.detect_corners(image, T_map_cam_predicted):
-            size_m = self._size_of(found.tag_id)
-            if size_m is None:
-                continue
-            obs = observe_tag(stamp_ns, found.tag_id, found.corners_px, size_m, self.camera,
-                              found.decision_margin, found.hamming)
+        for obs in solved:
             if obs is None or not np.all(np.isfinite(obs.corners_px)):
                 self.stats["rejected_pose"] += 1
                 continue
             observations.append(obs)
         self.stats["observations"] += len(observations)
         return observations
+
+    def _known_ideal(self, tag_ids: list[int]) -> FloatArray | None:
+        """This frame's ideal corners of the tags, if refinement gave them all."""
+        if (not tag_ids or len(set(tag_ids)) < len(tag_ids)
+                or any(i not in self._ideal_of for i in tag_ids)):
+            return None
+        return np.stack([self._ideal_of[i] for i in tag_ids])
 
     def _size_of(self, tag_id: int) -> float | None:
         if self.layout is not None:
@@ -305,8 +256,13 @@ class TagDetector:
         self.stats["frames"] += 1
         full = (T_map_cam_predicted is None or self.layout is None
                 or self._frame_index % self.config.full_frame_every_n == 0)
-        self._frame_index += 1
+        predicted = [] if T_map_cam_predicted is None or self._layout_corners is None else \
+            predict_tags(self._layout_corners, self.camera, T_map_cam_predicted,
+                         self._cos_max_view, self._cells)
         accepted: dict[int, TagCornerDetection] = {}
+        self._verified = set()
+        self._ideal_of = {}
+        self._places = {}
         if full:
             self.stats["full_frame_passes"] += 1
             self._accept(gray, self._run(gray, (0, 0, w, h), "raw"), accepted)
@@ -314,8 +270,19 @@ class TagDetector:
                 for view in self.views:
                     self._accept(gray, self._run_view(gray, view, (0, 0, *view.size)),
                                  accepted)
+            searched = set(accepted)
         else:
-            raw_boxes, view_boxes = self._predicted_boxes(T_map_cam_predicted)
+            self._track(gray, predicted, accepted)
+            tracked = set(accepted)
+            # Search only for the predicted tags that no track re-measured, that fit in
+            # the image at a reportable size, and that the last two searches did not
+            # miss (the periodic full pass looks for those).
+            rectify = (self.camera.fisheye
+                       and self.config.rectified_views is not RectifiedViews.NONE)
+            raw_boxes, view_boxes = search_boxes(
+                [tag for tag in predicted if tag.tag_id not in tracked
+                 and self._search_misses.get(tag.tag_id, 0) < 2 and self._findable(tag)],
+                self.camera.size, self._views_for(predicted) if rectify else [], self.config)
             for box, expected in raw_boxes:
                 self.stats["roi_passes"] += 1
                 self._accept(gray, self._run(gray, box, "raw", expected), accepted)
@@ -329,13 +296,27 @@ class TagDetector:
                     continue
                 self._accept(gray, self._run_view(gray, view, box), accepted)
                 self._view_misses[tag_id] = 0 if tag_id in accepted else misses + 1
+            searched = set(accepted) - tracked
+            for box, _ in raw_boxes:
+                for tag in predicted:
+                    if tag.tag_id not in accepted and _in_box(tag.corners_px, box):
+                        self._search_misses[tag.tag_id] = \
+                            self._search_misses.get(tag.tag_id, 0) + 1
+        for tag_id in accepted:
+            self._search_misses.pop(tag_id, None)
+        if full:
+            self._search_misses = {}
+        self._update_tracks(accepted, predicted, searched)
+        self._frame_index += 1
         for tag_id, det in self._unrefined.items():
             if tag_id not in accepted:
                 self.stats["accepted_unrefined"] += 1
                 accepted[tag_id] = det
         self._unrefined = {}
         self.stats["detections"] += len(accepted)
-        return [accepted[k] for k in sorted(accepted)]
+        # By id, then (repeats of an id without a layout) left to right.
+        return sorted(accepted.values(),
+                      key=lambda d: (d.tag_id, float(d.corners_px[:, 0].mean())))
 
     def _run(self, gray: Image, box: Box, source: str, expected: int | None = None
              ) -> list[_Candidate]:
@@ -349,10 +330,22 @@ class TagDetector:
         # Quads are searched in linear light: blur thins a small tag's dark border on a
         # gamma-encoded image until the thresholded border breaks; linear, it holds.
         search = cv2.LUT(crop, self._linear_lut) if self._linear_lut is not None else crop
-        for detector in self._detectors:
+        decimated: Image | None = None
+        for detector, factor in self._detectors:
             if expected is not None and len(found) >= expected:
                 break  # an ROI's predicted tags are all in: skip the other scales
-            corners, ids, rejected = detector.detectMarkers(search)
+            if factor == 1:
+                corners, ids, rejected = detector.detectMarkers(search)
+            else:
+                if decimated is None:
+                    decimated = cv2.resize(search, None, fx=1.0 / factor, fy=1.0 / factor,
+                                           interpolation=cv2.INTER_AREA)
+                corners, ids, rejected = detector.detectMarkers(decimated)
+                # Decimated pixel i is the mean of full pixels f*i .. f*i + f-1.
+                corners = [factor * np.asarray(c, dtype=float) + 0.5 * (factor - 1)
+                           for c in corners]
+                rejected = [factor * np.asarray(q, dtype=float) + 0.5 * (factor - 1)
+                            for q in rejected]
             for tag_corners, tag_id in zip(corners, np.asarray(ids).ravel()):
                 pts = to_official_corners(np.asarray(tag_corners, dtype=float).reshape(4, 2),
                                           self.config.family)
@@ -360,14 +353,38 @@ class TagDetector:
             if (self.config.decode_rejected and self._official
                     and (expected is None or len(found) < expected)):
                 for quad in rejected:
-                    decoded = decode_quad(crop, np.asarray(quad, dtype=float).reshape(4, 2),
-                                          self.config.family, self.config.max_hamming)
+                    quad_px = np.asarray(quad, dtype=float).reshape(4, 2)
+                    if not self._worth_decoding(quad_px, found, offset):
+                        continue
+                    decoded = decode_quad(crop, quad_px, self.config.family,
+                                          self.config.max_hamming)
                     if decoded is not None:
                         self.stats["decoded_rejected"] += 1
                         found.append(_Candidate(decoded.tag_id, decoded.corners_px + offset,
                                                 decoded.hamming, decoded.decision_margin,
                                                 source))
         return found
+
+    def _worth_decoding(self, quad_px: Corners, found: list[_Candidate],
+                        offset: FloatArray) -> bool:
+        """Whether a rejected quad can be a new tag: big enough to be reported, and not
+        centred inside a tag already found (the same tag at another threshold scale,
+        or its inner data contours)."""
+        side_px = float(np.min(np.linalg.norm(quad_px - np.roll(quad_px, 1, axis=0), axis=1)))
+        if side_px < self.config.min_side_px:
+            self.stats["rejected_quad_small"] += 1
+            return False
+        centre = quad_px.mean(axis=0) + offset
+        for cand in found:
+            c = cand.corners_px
+            if (c[:, 0].min() <= centre[0] <= c[:, 0].max()
+                    and c[:, 1].min() <= centre[1] <= c[:, 1].max()
+                    and cv2.pointPolygonTest(c.astype(np.float32).reshape(-1, 1, 2),
+                                             (float(centre[0]), float(centre[1])),
+                                             False) >= 0):
+                self.stats["rejected_quad_inside_tag"] += 1
+                return False
+        return True
 
     def _run_view(self, gray: Image, view: PerspectiveView, box: Box) -> list[_Candidate]:
         self.stats["rectified_passes"] += 1
@@ -383,143 +400,173 @@ class TagDetector:
 
     def _accept(self, gray: Image, candidates: list[_Candidate],
                 accepted: dict[int, TagCornerDetection]) -> None:
-        """Refine and check candidates, adding the first good one per id to `accepted`.
+        """Refine and check candidates, adding the first good one per tag to `accepted`.
 
         Candidates come best source first (OpenCV-decoded, then berth-decoded quads);
         a candidate whose edges cannot be refined gives way to the next candidate for its
-        id (or a rectified view) and is used, unrefined, only if none succeeds.
+        tag (or a rectified view) and is used, unrefined, only if none succeeds. Each
+        round refines and re-reads the first open candidate of every tag in one batch.
+        A tag is an id with a layout (ids are unique in a world); without one, each
+        place an id is seen at (candidates whose quads overlap are one place).
         """
+        pending = []
         for cand in candidates:
-            if cand.tag_id in accepted:
-                self.stats["duplicates"] += 1
-                continue
             side_px = float(np.min(np.linalg.norm(
                 cand.corners_px - np.roll(cand.corners_px, 1, axis=0), axis=1)))
             if side_px < self.config.min_side_px:
                 self.stats["rejected_small"] += 1
-                continue
-            corners = cand.corners_px
-            refined_ok = True
-            if self.config.edge_refinement:
-                refined = refine_corners_on_edges(gray, corners, self.camera, self._cells,
-                                                  gamma=self.config.image_gamma)
-                if refined is None:
-                    self.stats["edge_refinement_failed"] += 1
-                    refined_ok = False
+            else:
+                pending.append((self._instance_key(cand), cand))
+        while pending:
+            batch: dict[int, _Candidate] = {}
+            rest = []
+            for key, cand in pending:
+                if key in accepted:
+                    self.stats["duplicates"] += 1
+                elif key in batch:
+                    rest.append((key, cand))
                 else:
-                    corners = refined
+                    batch[key] = cand
+            if not batch:
+                break
+            self._accept_batch(gray, batch, accepted)
+            pending = rest
+
+    def _instance_key(self, cand: _Candidate) -> int:
+        """The `accepted` key of a candidate: its id, or with no layout its id plus
+        `_INSTANCE_STRIDE` times the index of the place it is seen at."""
+        if self.layout is not None:
+            return cand.tag_id
+        places = self._places.setdefault(cand.tag_id, [])
+        centre = cand.corners_px.mean(axis=0)
+        for index, quad in enumerate(places):
+            if _inside(centre, quad) or _inside(quad.mean(axis=0), cand.corners_px):
+                return cand.tag_id + _INSTANCE_STRIDE * index
+        places.append(cand.corners_px)
+        return cand.tag_id + _INSTANCE_STRIDE * (len(places) - 1)
+
+    def _accept_batch(self, gray: Image, batch: dict[int, _Candidate],
+                      accepted: dict[int, TagCornerDetection]) -> None:
+        """Refine and check candidates of distinct tags (keyed as `accepted`), at once."""
+        keys, cands = list(batch), list(batch.values())
+        corners = np.stack([cand.corners_px for cand in cands])
+        refined_ok = np.zeros(len(cands), dtype=bool)
+        ideal = None
+        if self.config.edge_refinement:
+            corners, ideal, refined_ok = refine_corners_ideal(
+                gray, corners, None, self.camera, self._cells, gamma=self.config.image_gamma)
+            self.stats["edge_refinement_failed"] += int(np.count_nonzero(~refined_ok))
+        if self._official:
+            bits = read_tags_bits(gray, corners, self.config.family,
+                                  [cand.tag_id for cand in cands])
+        else:
+            bits = [(0, float("nan"))] * len(cands)
+        for index, (key, cand, ok, (hamming, margin)) in enumerate(
+                zip(keys, cands, refined_ok, bits)):
             if self._official:
-                hamming, margin = read_tag_bits(gray, corners, self.config.family,
-                                                cand.tag_id)
                 if hamming > self.config.max_hamming:
                     self.stats["rejected_hamming"] += 1
                     continue
                 if margin < self.config.min_decision_margin:
                     self.stats["rejected_margin"] += 1
                     continue
+            det = TagCornerDetection(cand.tag_id, np.asarray(corners[index]),
+                                     self.config.family, hamming, margin)
+            if ok or not self.config.edge_refinement:
+                accepted[key] = det
+                if ideal is not None:
+                    self._ideal_of[key] = ideal[index]
             else:
-                hamming, margin = 0, float("nan")
-            det = TagCornerDetection(cand.tag_id, corners, self.config.family, hamming, margin)
-            if refined_ok:
-                accepted[cand.tag_id] = det
-            else:
-                self._unrefined.setdefault(cand.tag_id, det)
+                self._unrefined.setdefault(key, det)
 
     # ------------------------------------------------------------------- ROI
-    def _predicted_boxes(
-        self, T_map_cam: Pose3
-    ) -> tuple[list[tuple[Box, int]], list[tuple[PerspectiveView, Box, int]]]:
-        """Return raw ROIs (with the number of tags predicted in each) and view ROIs
-        (with the off-axis tag each is for)."""
-        if self.layout is None:  # the caller's `full` test rules this out
-            return [], []
+    def _track(self, gray: Image, predicted: list[PredictedTag],
+               accepted: dict[int, TagCornerDetection]) -> None:
+        """Re-measure the tracked tags from their moved last corners, in one batch.
+
+        The decode is skipped: each track's bits are re-read only every
+        `verify_every_n` frames (and its last hamming and margin carried meanwhile).
+        """
+        seeds, seeds_ideal, tracks, ids = [], [], [], []
+        for tag in predicted:
+            track = self._tracks.get(tag.tag_id)
+            if track is not None and np.all(np.isfinite(tag.ideal_px)):
+                seeds.append(track.corners_px + (tag.corners_px - track.predicted_px))
+                seeds_ideal.append(track.corners_ideal + (tag.ideal_px - track.predicted_ideal))
+                tracks.append(track)
+                ids.append(tag.tag_id)
+        if not seeds:
+            return
+        corners, ideal, ok = refine_corners_ideal(
+            gray, np.stack(seeds), np.stack(seeds_ideal), self.camera, self._cells,
+            iterations=self.config.track_refine_passes, gamma=self.config.image_gamma)
         w, h = self.camera.size
-        T_cam_map = T_map_cam.inverse()
-        R = np.asarray(T_cam_map.rotation().matrix())
-        t = np.asarray(T_cam_map.translation())
-        cells = family_size_cells(self.config.family)
-        raw_boxes: list[tuple[Box, int]] = []
-        view_boxes: list[tuple[PerspectiveView, Box, int]] = []
-        rectify = self.camera.fisheye and self.config.rectified_views is not RectifiedViews.NONE
-        for spec in self.layout:
-            # The quiet zone is part of what the detector must see.
-            corners_cam = spec.corners_map() @ R.T + t
-            centre_cam = corners_cam.mean(axis=0)
-            normal_cam = R @ np.asarray(spec.T_map_tag.rotation().matrix())[:, 2]
-            cos_view = float(normal_cam @ -centre_cam) / float(np.linalg.norm(centre_cam))
-            if cos_view <= self._cos_max_view:
-                continue  # seen from behind, or too edge-on to decode: not worth a pass
-            grown = centre_cam + (corners_cam - centre_cam) * ((cells + 2) / cells)
-            px = self.camera.project(grown)
-            if not np.all(np.isfinite(px)):
-                continue
-            side_px = float(np.max(np.linalg.norm(px - np.roll(px, 1, axis=0), axis=1)))
-            pad = max(self.config.roi_margin * side_px, self.config.roi_min_margin_px)
-            x0, y0 = np.floor(px.min(axis=0) - pad).astype(int)
-            x1, y1 = np.ceil(px.max(axis=0) + pad).astype(int) + 1
-            box = (max(int(x0), 0), max(int(y0), 0), min(int(x1), w), min(int(y1), h))
-            if box[2] - box[0] < 8 or box[3] - box[1] < 8:
-                continue
-            raw_boxes.append((box, 1))
-            off_axis = math.degrees(math.acos(
-                float(np.clip(centre_cam[2] / np.linalg.norm(centre_cam), -1.0, 1.0))))
-            if rectify and off_axis > self.config.off_axis_rectify_deg:
-                vbox = self._view_box(grown, pad)
-                if vbox is not None:
-                    view_boxes.append((*vbox, spec.tag_id))
-        return _merge_boxes(raw_boxes), view_boxes
-
-    def _view_box(
-        self, corners_cam: FloatArray, pad_px: float
-    ) -> tuple[PerspectiveView, Box] | None:
-        rays = corners_cam / np.linalg.norm(corners_cam, axis=1, keepdims=True)
-        if not self.views:
-            return None
-        # The view looking closest toward the tag sees it least distorted.
-        view = max(self.views, key=lambda v: float(rays.mean(axis=0) @ v.R_cam_view[:, 2]))
-        px = view.rays_to_view(rays)
-        if not np.all(np.isfinite(px)):
-            return None
-        vw, vh = view.size
-        x0, y0 = np.floor(px.min(axis=0) - pad_px).astype(int)
-        x1, y1 = np.ceil(px.max(axis=0) + pad_px).astype(int) + 1
-        box = (max(int(x0), 0), max(int(y0), 0), min(int(x1), vw), min(int(y1), vh))
-        if box[2] - box[0] < 8 or box[3] - box[1] < 8:
-            return None
-        return view, box
-
-
-_MERGE_AREA_RATIO = 1.5
-
-
-def _area(box: Box) -> int:
-    return max(box[2] - box[0], 0) * max(box[3] - box[1], 0)
-
-
-def _merge_boxes(boxes: list[tuple[Box, int]]) -> list[tuple[Box, int]]:
-    """Merge overlapping or nearby boxes (summing their tag counts): no region is searched
-    twice and few detector calls are made."""
-    merged = list(boxes)
-    changed = True
-    while changed:
-        changed = False
-        out: list[tuple[Box, int]] = []
-        while merged:
-            a, count_a = merged.pop()
-            for i, (b, count_b) in enumerate(merged):
-                union = (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
-                overlap = a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
-                # Each detector call has a fixed cost: join near boxes when the union
-                # adds little area (tags along one wall share a band of the image).
-                cheap = _area(union) <= _MERGE_AREA_RATIO * (_area(a) + _area(b))
-                if overlap or cheap:
-                    merged[i] = (union, count_a + count_b)
-                    changed = True
-                    break
+        inside = np.all((corners >= 0) & (corners <= np.array([w - 1, h - 1])), axis=(1, 2))
+        sides = np.min(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2), axis=1)
+        ok &= inside & (sides >= self.config.min_side_px)
+        verify = [i for i in np.flatnonzero(ok)
+                  if self._frame_index - tracks[i].verified_frame >= self.config.verify_every_n]
+        bits = dict(zip(verify, read_tags_bits(gray, corners[verify], self.config.family,
+                                               [ids[i] for i in verify])))
+        for i in np.flatnonzero(ok):
+            if i in bits:
+                hamming, margin = bits[i]
+                self.stats["track_verified"] += 1
+                if hamming > self.config.max_hamming or margin < self.config.min_decision_margin:
+                    self.stats["track_lost_verify"] += 1
+                    continue
+                self._verified.add(ids[i])
             else:
-                out.append((a, count_a))
-        merged = out
-    return merged
+                hamming, margin = tracks[i].hamming, tracks[i].decision_margin
+            self.stats["tracked"] += 1
+            accepted[ids[i]] = TagCornerDetection(ids[i], corners[i], self.config.family,
+                                                  hamming, margin)
+            self._ideal_of[ids[i]] = ideal[i]
+        self.stats["track_lost_refine"] += int(np.count_nonzero(~ok))
+
+    def _views_for(self, predicted: list[PredictedTag]) -> list[PerspectiveView]:
+        """The perspective views, built only once a tag is predicted far enough off-axis."""
+        off_axis = self.config.off_axis_rectify_deg
+        return self.views if any(t.off_axis_deg > off_axis for t in predicted) else []
+
+    def _findable(self, tag: PredictedTag) -> bool:
+        """Whether a predicted tag lies wholly in the image and is big enough to report."""
+        w, h = self.camera.size
+        px = tag.corners_px
+        side_px = float(np.min(np.linalg.norm(px - np.roll(px, 1, axis=0), axis=1)))
+        return bool(np.all((px >= 0) & (px <= np.array([w - 1, h - 1])))
+                    and side_px >= self.config.min_side_px)
+
+    def _update_tracks(self, accepted: dict[int, TagCornerDetection],
+                       predicted: list[PredictedTag], searched: set[int]) -> None:
+        """Keep a track for every accepted tag with a prediction; drop the others."""
+        tracks: dict[int, Track] = {}
+        for tag in predicted:
+            det = accepted.get(tag.tag_id)
+            ideal = self._ideal_of.get(tag.tag_id)
+            if det is None or ideal is None or not np.all(np.isfinite(tag.ideal_px)):
+                continue  # unrefined detections are not tracked
+            old = self._tracks.get(tag.tag_id)
+            fresh = tag.tag_id in searched or tag.tag_id in self._verified or old is None
+            tracks[tag.tag_id] = Track(
+                det.corners_px, ideal, tag.corners_px, tag.ideal_px, det.hamming,
+                det.decision_margin, self._frame_index if fresh or old is None
+                else old.verified_frame)
+        self._tracks = tracks
+
+
+# Ids are below 2**20 in every family: key = id + stride * place index stays unique.
+_INSTANCE_STRIDE = 1 << 20
+
+
+def _inside(point: FloatArray, quad: Corners) -> bool:
+    return bool(cv2.pointPolygonTest(quad.astype(np.float32).reshape(-1, 1, 2),
+                                     (float(point[0]), float(point[1])), False) >= 0)
+
+
+def _in_box(px: Corners, box: Box) -> bool:
+    return bool(np.all((px[:, 0] >= box[0]) & (px[:, 0] < box[2])
+                       & (px[:, 1] >= box[1]) & (px[:, 1] < box[3])))
 
 
 def corners_to_array(detections: list[TagCornerDetection]) -> FloatArray:

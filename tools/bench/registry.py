@@ -41,6 +41,7 @@ BENCHES: dict[str, tuple[str, float]] = {
     "slam": ("tools.bench.slam", 200.0),
     "flips": ("tools.bench.flips", 300.0),
     "rig": ("tools.bench.rig", 60.0),
+    "jetson": ("tools.bench.jetson_budget", 60.0),
 }
 
 
