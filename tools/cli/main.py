@@ -20,11 +20,14 @@ VERBS: dict[str, tuple[str, str]] = {
     "dock-sim": ("tools.cli.dock_sim", "simulate docking: plan, follow, write TUM + metrics"),
     "evaluate": ("tools.cli.evaluate", "score a trajectory against truth: APE, RPE, evo's stats"),
     "extrinsics": ("tools.cli.extrinsics", "calibrate T_base_cam and the time offset from truth"),
+    "live": ("tools.cli.live", "run the estimator and docking on the boat over MAVLink"),
     "map": ("tools.cli.map", "survey tag poses from a recording, anchored by known tags"),
     "plan": ("tools.cli.plan", "plan a docking path (artificial potential field) from a start"),
     "replay": ("tools.cli.replay", "replay bags through detection and an estimator; score"),
     "report": ("tools.cli.report", "HTML report comparing replay runs with ground truth"),
     "sim": ("tools.cli.sim", "simulate a pool run: camera, IMU, GPS, drone truth as a ROS bag"),
+    "vehicle-sim": ("tools.cli.vehicle_sim",
+                    "an ArduRover-like boat over MAVLink (UDP/TCP) with a fast camera"),
 }
 
 USAGE = """usage: berth VERB [options]   (berth VERB --help for each)

@@ -1,0 +1,462 @@
+"""The MAVLink vehicle link to an ArduPilot Rover autopilot (the only core module on pymavlink).
+
+What the link relies on, from ArduRover 4.5-4.7 (paths in ArduPilot/ardupilot):
+- RC_CHANNELS_OVERRIDE is accepted only from SYSID_MYGCS (default 255;
+  libraries/GCS_MAVLink/GCS_Common.cpp handle_rc_channels_override returns early for any
+  other sysid), so the companion speaks as system 255. Overrides lapse after
+  RC_OVERRIDE_TIME (3 s) and the channel returns to RC input / trim.
+- With PILOT_STEER_TYPE = 1 (two paddles, Rover/mode.cpp get_pilot_input) the steering
+  input channel is the left paddle and the throttle input channel the right one; the skid
+  mixer (SERVO1/SERVO3 functions 73/74) then drives each motor from its paddle.
+- GUIDED SET_POSITION_TARGET_LOCAL_NED velocity targets need ACC_IGNORE in the type mask
+  (3559 velocity only, 1511 velocity + yaw rate) and time out after 3 s, after which a
+  boat *loiters* (Rover/mode_guided.cpp, TurnRateAndSpeed: "target not received last
+  3secs" then start_loiter()).
+- ODOMETRY is dropped unless frame_id = MAV_FRAME_LOCAL_FRD (20) and child_frame_id =
+  MAV_FRAME_BODY_FRD (12) (GCS_Common.cpp handle_odometry); a jump is accepted only with
+  reset_counter incremented.
+- HEARTBEAT of a boat is type 11 SURFACE_BOAT, autopilot 3 (Rover/GCS_Mavlink.cpp
+  frame_type).
+pymavlink's `setup_signing` (pymavlink/mavutil.py) provides MAVLink2 signing; timestamps
+are 10 us units since 2015-01-01.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import stat
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from control.errors import VehicleLinkError
+
+__all__ = [
+    "FRAME_BODY_FRD",
+    "FRAME_LOCAL_FRD",
+    "MASK_VELOCITY",
+    "MASK_VELOCITY_YAW_RATE",
+    "ROVER_MODES",
+    "ClockMap",
+    "VehicleLink",
+    "VehicleStatus",
+    "load_signing_key",
+    "mavlink_url",
+    "mavutil",
+    "pwm_to_throttle",
+    "signing_timestamp_now",
+    "throttle_to_pwm",
+]
+
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
+MAV_TYPE_SURFACE_BOAT = 11
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+FRAME_LOCAL_FRD = 20
+FRAME_BODY_FRD = 12
+FRAME_LOCAL_NED = 1
+MASK_VELOCITY = 3559
+"""SET_POSITION_TARGET type mask: velocity only (position, accel (ACC_IGNORE), yaw ignored)."""
+MASK_VELOCITY_YAW_RATE = 1511
+"""SET_POSITION_TARGET type mask: velocity and yaw rate."""
+ROVER_MODES = {"MANUAL": 0, "HOLD": 4, "LOITER": 5, "GUIDED": 15}
+"""ArduRover custom_mode numbers (Rover/mode.h)."""
+UINT16_IGNORE = 65535
+SIGNING_EPOCH_S = 1420070400  # 2015-01-01T00:00:00Z
+
+
+def mavutil() -> Any:
+    """Return pymavlink's mavutil with MAVLink2 selected (signing and ODOMETRY need v2)."""
+    # pymavlink picks its wire version from this variable when mavutil is first imported.
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil as module
+
+    return module
+
+
+def mavlink_url(text: str, listen: bool = False) -> str:
+    """Turn a MAVProxy-style connection string into pymavlink's.
+
+    `udp:HOST:PORT` connects to an endpoint listening there (listen=False) or listens on it
+    (listen=True); `udpin:`/`udpout:`/`tcp:`/`tcpin:` pass through; `serial:/dev/X:BAUD`
+    and `/dev/X[:BAUD]` are serial ports.
+
+    Raises:
+        VehicleLinkError: for an unknown scheme or a malformed address.
+    """
+    scheme, sep, rest = text.partition(":")
+    if text.startswith("/dev/") or scheme == "serial":
+        return rest if scheme == "serial" else text
+    if not sep or scheme not in ("udp", "udpin", "udpout", "tcp", "tcpin"):
+        raise VehicleLinkError(f"unknown connection {text!r}; use udp:HOST:PORT, "
+                               "tcp:HOST:PORT, udpin:/udpout:/tcpin: or serial:/dev/ttyX:BAUD")
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit():
+        raise VehicleLinkError(f"connection {text!r} needs HOST:PORT")
+    if scheme == "udp":
+        scheme = "udpin" if listen else "udpout"
+    elif scheme == "tcp" and listen:
+        scheme = "tcpin"
+    return f"{scheme}:{host}:{port}"
+
+
+def throttle_to_pwm(throttle: float, trim_us: int = 1500, span_us: int = 400) -> int:
+    """Return the PWM (us) of a throttle in [-1, 1] about the trim (clipped)."""
+    return round(trim_us + span_us * max(-1.0, min(1.0, throttle)))
+
+
+def pwm_to_throttle(pwm_us: float, trim_us: int = 1500, span_us: int = 400) -> float:
+    """Return the throttle in [-1, 1] of a PWM (us) about the trim (clipped)."""
+    return max(-1.0, min(1.0, (pwm_us - trim_us) / span_us))
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """Read a 32-byte MAVLink2 signing key; refuse a file others can read.
+
+    The file holds 64 hex digits, 32 raw bytes, or a passphrase (hashed with SHA-256 as
+    MAVProxy's `signing setup` does). The key is never logged.
+
+    Raises:
+        VehicleLinkError: missing file, permissions other than 0600/0400, empty key.
+    """
+    path = Path(path)
+    try:
+        mode = path.stat().st_mode
+        data = path.read_bytes()
+    except OSError as exc:
+        raise VehicleLinkError(f"{path}: cannot read signing key ({exc.strerror})") from exc
+    if mode & (stat.S_IRWXG | stat.S_IRWXO):
+        raise VehicleLinkError(f"{path}: signing key is readable by others "
+                               f"(mode {stat.S_IMODE(mode):o}); chmod 600 it")
+    if len(data) == 32:
+        return data
+    text = data.strip()
+    if not text:
+        raise VehicleLinkError(f"{path}: empty signing key")
+    try:
+        if len(text) == 64:
+            return bytes.fromhex(text.decode("ascii"))
+    except (UnicodeDecodeError, ValueError):
+        pass
+    return hashlib.sha256(text).digest()
+
+
+def signing_timestamp_now() -> int:
+    """Return the MAVLink2 signing timestamp of now (10 us units since 2015-01-01)."""
+    return int((max(time.time(), SIGNING_EPOCH_S) - SIGNING_EPOCH_S) * 1e5)
+
+
+class SigningTimestampStore:
+    """Persist the signing timestamp beside the key so a restart never reuses one."""
+
+    def __init__(self, key_path: Path) -> None:
+        self.path = key_path.with_name(key_path.name + ".timestamp")
+
+    def load(self) -> int:
+        """Return max(stored + 1 s, now): the stream must move forward across restarts."""
+        stored = 0
+        try:
+            stored = int(self.path.read_text().strip()) + 100_000
+        except (OSError, ValueError):
+            stored = 0
+        return max(stored, signing_timestamp_now())
+
+    def save(self, timestamp: int) -> None:
+        """Write the timestamp atomically."""
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        tmp.write_text(f"{int(timestamp)}\n")
+        os.replace(tmp, self.path)
+
+
+@dataclass
+class ClockMap:
+    """Map the autopilot's boot clock to the companion's clock (offset + drift, least squares).
+
+    Each sample pairs a companion time (the midpoint of a TIMESYNC round trip, or the
+    arrival of SYSTEM_TIME) with the autopilot time it carried. The fit
+    autopilot_ns = companion_ns * (1 + drift) + offset is over the last `window` samples.
+
+    Attributes:
+        window: samples kept.
+        samples: (companion_ns, autopilot_ns) pairs, newest last.
+        round_trip_ns: TIMESYNC round trips seen, newest last.
+    """
+
+    window: int = 64
+    samples: deque[tuple[int, int]] = field(default_factory=lambda: deque(maxlen=64))
+    round_trip_ns: deque[int] = field(default_factory=lambda: deque(maxlen=256))
+    _fit: tuple[float, float, int, int] | None = None
+
+    def add(self, companion_ns: int, autopilot_ns: int) -> None:
+        """Add a pair and refit."""
+        self.samples.append((int(companion_ns), int(autopilot_ns)))
+        c0, a0 = self.samples[0]
+        xs = np.array([c - c0 for c, _ in self.samples], dtype=float)
+        ys = np.array([a - a0 for _, a in self.samples], dtype=float)
+        if len(xs) >= 3 and np.ptp(xs) > 0.5e9:
+            slope, intercept = np.polyfit(xs, ys, 1)
+        else:
+            slope, intercept = 1.0, float(np.mean(ys - xs))
+        self._fit = (float(slope), float(intercept), c0, a0)
+
+    @property
+    def ready(self) -> bool:
+        """True once one pair has been seen."""
+        return self._fit is not None
+
+    @property
+    def offset_ns(self) -> float:
+        """autopilot - companion at the newest sample, ns."""
+        if not self.samples:
+            return math.nan
+        c = self.samples[-1][0]
+        return float(self.to_autopilot_ns(c) - c)
+
+    @property
+    def drift_ppm(self) -> float:
+        """Autopilot clock rate minus companion rate, parts per million."""
+        return math.nan if self._fit is None else (self._fit[0] - 1.0) * 1e6
+
+    def to_autopilot_ns(self, companion_ns: int) -> int:
+        """Return the autopilot time of a companion time."""
+        if self._fit is None:
+            raise VehicleLinkError("no autopilot time yet (no TIMESYNC or SYSTEM_TIME)")
+        slope, intercept, c0, a0 = self._fit
+        return int(a0 + intercept + slope * (companion_ns - c0))
+
+    def to_companion_ns(self, autopilot_ns: int) -> int:
+        """Return the companion time of an autopilot time."""
+        if self._fit is None:
+            raise VehicleLinkError("no autopilot time yet (no TIMESYNC or SYSTEM_TIME)")
+        slope, intercept, c0, a0 = self._fit
+        return int(c0 + (autopilot_ns - a0 - intercept) / slope)
+
+
+@dataclass
+class VehicleStatus:
+    """What the companion knows of the vehicle (from its messages).
+
+    Attributes:
+        last_heartbeat_ns, last_message_ns: companion times of the newest ones, ns (0: none).
+        mode: ArduRover mode name (or the number as text).
+        armed: the safety-armed flag of the heartbeat.
+        vehicle_type, autopilot: from the heartbeat.
+        ekf_flags: EKF_STATUS_REPORT flags.
+        battery_v: SYS_STATUS voltage, V.
+        servo_us: SERVO_OUTPUT_RAW servo1..8 (us) and its autopilot time (us).
+        statustext: recent (companion ns, severity, text), newest last.
+        params: PARAM_VALUEs received, by name.
+    """
+
+    last_heartbeat_ns: int = 0
+    last_message_ns: int = 0
+    mode: str = ""
+    armed: bool = False
+    vehicle_type: int = -1
+    autopilot: int = -1
+    ekf_flags: int = 0
+    battery_v: float = math.nan
+    servo_us: tuple[int, ...] = ()
+    servo_time_us: int = 0
+    statustext: deque[tuple[int, int, str]] = field(default_factory=lambda: deque(maxlen=200))
+    params: dict[str, float] = field(default_factory=dict)
+
+
+_MODE_NAMES = {number: name for name, number in ROVER_MODES.items()}
+
+
+class VehicleLink:
+    """A pymavlink connection to the autopilot, speaking as the GCS system id.
+
+    Args:
+        url: MAVProxy-style connection string (see `mavlink_url`).
+        source_system: our system id (SYSID_MYGCS: RC overrides are accepted only from it).
+        source_component: our component id.
+        signing_key: MAVLink2 key path (0600), or None for an unsigned link.
+        allow_unsigned: accept unsigned messages from the vehicle when signing.
+        clock: companion clock, ns (monotonic by default).
+    """
+
+    def __init__(self, url: str, source_system: int = 255,
+                 source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER,
+                 signing_key: Path | None = None, allow_unsigned: bool = False,
+                 clock: Callable[[], int] = time.monotonic_ns) -> None:
+        module = mavutil()
+        self.mavlink = module.mavlink
+        self.clock = clock
+        try:
+            self.conn = module.mavlink_connection(
+                mavlink_url(url), source_system=source_system,
+                source_component=source_component, autoreconnect=True, robust_parsing=True)
+        except OSError as exc:
+            raise VehicleLinkError(f"cannot open {url}: {exc}") from exc
+        self.status = VehicleStatus()
+        self.clock_map = ClockMap()
+        self.target_system = 1
+        self.target_component = 1
+        self.unsigned_refused = 0
+        self._timesync_sent: dict[int, int] = {}
+        self._signing_store: SigningTimestampStore | None = None
+        if signing_key is not None:
+            key = load_signing_key(signing_key)
+            self._signing_store = SigningTimestampStore(Path(signing_key))
+
+            def _allow(_mav: Any, msg_id: int) -> bool:
+                # RADIO_STATUS comes unsigned from radios (ArduPilot accepts it too).
+                ok = allow_unsigned or msg_id == self.mavlink.MAVLINK_MSG_ID_RADIO_STATUS
+                if not ok:
+                    self.unsigned_refused += 1
+                return ok
+
+            self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=_allow,
+                                    initial_timestamp=self._signing_store.load())
+        self.mav = self.conn.mav
+
+    # -- sending -------------------------------------------------------------------------
+    def send_heartbeat(self) -> None:
+        """Send the companion's HEARTBEAT (onboard controller, no autopilot)."""
+        self.mav.heartbeat_send(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0,
+                                self.mavlink.MAV_STATE_ACTIVE)
+
+    def request_interval(self, message_id: int, rate_hz: float) -> None:
+        """Ask for a message at a rate with MAV_CMD_SET_MESSAGE_INTERVAL (0 Hz stops it)."""
+        interval_us = -1 if rate_hz <= 0 else int(1e6 / rate_hz)
+        self.mav.command_long_send(self.target_system, self.target_component,
+                                   self.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                   message_id, interval_us, 0, 0, 0, 0, 0)
+
+    def set_mode(self, name: str) -> None:
+        """Ask for an ArduRover mode by name (MANUAL, HOLD, GUIDED)."""
+        self.mav.command_long_send(self.target_system, self.target_component,
+                                   self.mavlink.MAV_CMD_DO_SET_MODE, 0,
+                                   self.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                   ROVER_MODES[name], 0, 0, 0, 0, 0)
+
+    def rc_override(self, channels_us: dict[int, int]) -> None:
+        """Override RC channels 1..8 (us; 0 releases a channel; others left alone)."""
+        values = [UINT16_IGNORE] * 8
+        for channel, pwm in channels_us.items():
+            if not 1 <= channel <= 8:
+                raise VehicleLinkError(f"RC channel {channel} out of 1..8")
+            values[channel - 1] = int(pwm)
+        self.mav.rc_channels_override_send(self.target_system, self.target_component, *values)
+
+    def velocity_target(self, forward_mps: float, yaw_rate_radps: float | None,
+                        companion_ns: int) -> None:
+        """Send a GUIDED body-frame velocity (and yaw-rate) target.
+
+        Args:
+            forward_mps: forward speed, m/s.
+            yaw_rate_radps: yaw rate, CCW positive (FLU), rad/s; None for velocity only.
+            companion_ns: companion time of the command, ns.
+        """
+        mask = MASK_VELOCITY if yaw_rate_radps is None else MASK_VELOCITY_YAW_RATE
+        # MAV_FRAME_BODY_NED (8): x forward, yaw rate clockwise positive (NED).
+        rate = 0.0 if yaw_rate_radps is None else -yaw_rate_radps
+        self.mav.set_position_target_local_ned_send(
+            self._boot_ms(companion_ns), self.target_system, self.target_component, 8, mask,
+            0, 0, 0, forward_mps, 0, 0, 0, 0, 0, 0, rate)
+
+    def odometry(self, companion_ns: int, position_frd_m: Sequence[float],
+                 quat_frd_wxyz: Sequence[float], velocity_body_frd_mps: Sequence[float],
+                 rates_frd_radps: Sequence[float], pose_covariance21: Sequence[float],
+                 velocity_covariance21: Sequence[float], reset_counter: int,
+                 quality_pct: int) -> None:
+        """Send ODOMETRY in the frames EKF3 accepts (LOCAL_FRD pose, BODY_FRD velocity)."""
+        self.mav.odometry_send(
+            self._autopilot_us(companion_ns), FRAME_LOCAL_FRD, FRAME_BODY_FRD,
+            *[float(v) for v in position_frd_m], [float(v) for v in quat_frd_wxyz],
+            *[float(v) for v in velocity_body_frd_mps], *[float(v) for v in rates_frd_radps],
+            [float(v) for v in pose_covariance21], [float(v) for v in velocity_covariance21],
+            int(reset_counter) % 256, self.mavlink.MAV_ESTIMATOR_TYPE_VISION, int(quality_pct))
+
+    def set_gps_origin(self, latitude_deg: float, longitude_deg: float,
+                       altitude_m: float) -> None:
+        """Set the EKF origin (no GPS on a pool boat; GUIDED needs an origin)."""
+        self.mav.set_gps_global_origin_send(self.target_system, int(latitude_deg * 1e7),
+                                            int(longitude_deg * 1e7), int(altitude_m * 1e3),
+                                            self._autopilot_us(self.clock()))
+
+    def timesync_request(self) -> None:
+        """Send a TIMESYNC request (tc1 = 0); the reply feeds the clock map."""
+        now = self.clock()
+        self._timesync_sent[now] = now
+        if len(self._timesync_sent) > 32:
+            self._timesync_sent.pop(next(iter(self._timesync_sent)))
+        self.mav.timesync_send(0, now)
+
+    def request_param(self, name: str) -> None:
+        """Ask for one parameter's PARAM_VALUE."""
+        self.mav.param_request_read_send(self.target_system, self.target_component,
+                                         name.encode("ascii"), -1)
+
+    def close(self) -> None:
+        """Persist the signing timestamp and close the connection."""
+        if self._signing_store is not None:
+            self._signing_store.save(int(self.mav.signing.timestamp))
+        self.conn.close()
+
+    # -- receiving -----------------------------------------------------------------------
+    def poll(self, limit: int = 200) -> list[tuple[int, Any]]:
+        """Read what has arrived (non-blocking); update the status; return (ns, message)."""
+        received: list[tuple[int, Any]] = []
+        for _ in range(limit):
+            try:
+                message = self.conn.recv_msg()
+            except (OSError, ConnectionError):
+                break
+            if message is None:
+                break
+            now = self.clock()
+            kind = message.get_type()
+            if kind == "BAD_DATA":
+                continue
+            self._update(now, kind, message)
+            received.append((now, message))
+        return received
+
+    def _update(self, now: int, kind: str, message: Any) -> None:
+        status = self.status
+        if message.get_srcSystem() == self.target_system:
+            status.last_message_ns = now
+        if kind == "HEARTBEAT" and message.type != MAV_TYPE_ONBOARD_CONTROLLER \
+                and message.autopilot != MAV_AUTOPILOT_INVALID:
+            status.last_heartbeat_ns = now
+            status.vehicle_type = message.type
+            status.autopilot = message.autopilot
+            status.mode = _MODE_NAMES.get(message.custom_mode, str(message.custom_mode))
+            status.armed = bool(message.base_mode & self.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.target_system = message.get_srcSystem()
+        elif kind == "TIMESYNC" and message.tc1 != 0 and message.ts1 in self._timesync_sent:
+            sent = self._timesync_sent.pop(message.ts1)
+            self.clock_map.round_trip_ns.append(now - sent)
+            self.clock_map.add((sent + now) // 2, int(message.tc1))
+        elif kind == "SYSTEM_TIME" and len(self.clock_map.round_trip_ns) == 0:
+            # Without TIMESYNC replies, SYSTEM_TIME's boot time at arrival is the fallback.
+            self.clock_map.add(now, int(message.time_boot_ms) * 1_000_000)
+        elif kind == "EKF_STATUS_REPORT":
+            status.ekf_flags = int(message.flags)
+        elif kind == "SYS_STATUS":
+            status.battery_v = message.voltage_battery / 1000.0
+        elif kind == "SERVO_OUTPUT_RAW":
+            status.servo_us = tuple(int(getattr(message, f"servo{i}_raw")) for i in range(1, 9))
+            status.servo_time_us = int(message.time_usec)
+        elif kind == "STATUSTEXT":
+            status.statustext.append((now, int(message.severity), str(message.text)))
+        elif kind == "PARAM_VALUE":
+            status.params[str(message.param_id)] = float(message.param_value)
+
+    def _autopilot_us(self, companion_ns: int) -> int:
+        if not self.clock_map.ready:
+            return 0
+        return max(0, self.clock_map.to_autopilot_ns(companion_ns) // 1000)
+
+    def _boot_ms(self, companion_ns: int) -> int:
+        return (self._autopilot_us(companion_ns) // 1000) & 0xFFFFFFFF

@@ -1,0 +1,497 @@
+"""An ArduRover-like autopilot over real MAVLink, on berth's boat dynamics and motors.
+
+What it reproduces (ArduPilot/ardupilot paths; see control/mavlink.py for the companion
+side): HEARTBEAT type 11 SURFACE_BOAT, autopilot 3 (Rover/GCS_Mavlink.cpp); modes MANUAL,
+HOLD, GUIDED (+ LOITER as GUIDED's fallback); RC_CHANNELS_OVERRIDE only from SYSID_MYGCS,
+held RC_OVERRIDE_TIME then back to trim (libraries/GCS_MAVLink/GCS_Common.cpp
+handle_rc_channels_override, libraries/RC_Channel); PILOT_STEER_TYPE 1 two paddles
+(Rover/mode.cpp); GUIDED velocity targets with ACC_IGNORE, timing out after 3 s into
+loiter (Rover/mode_guided.cpp); the GCS failsafe counting SYSID_MYGCS heartbeats and
+overrides after the first one, FS_GCS_TIMEOUT -> HOLD (Rover/events.cpp); ODOMETRY only
+in LOCAL_FRD/BODY_FRD, a jump only with reset_counter incremented (GCS_Common.cpp
+handle_odometry, libraries/AP_NavEKF3); SET_MESSAGE_INTERVAL streams; TIMESYNC;
+SYSTEM_TIME; PARAM_REQUEST_READ/LIST/PARAM_SET; MAVLink2 signing with SETUP_SIGNING
+refused while armed. It never arms itself: a person (a COMMAND_LONG from a test) does.
+
+Faults for the watchdog tests are injected here, in the world, not in the software under
+test: `camera-stall`, `camera-blind` (tags occluded: the estimate is lost), `imu-stop`,
+`link-loss` (both directions). For each the simulator measures, at its own servo
+outputs, the time from the fault's start to neutral thrust and reports it in a
+STATUSTEXT `SIM fault KIND time_to_neutral_ms=N` (queued until the link is back).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from control.boat import BoatConfig
+from control.contact import Walls, resolve_wall_contact
+from control.dynamics import base_to_cg, cg_to_base, derivatives, step, thrusts_to_wrench
+from control.mavlink import ROVER_MODES, load_signing_key, mavlink_url, mavutil, pwm_to_throttle
+from control.motor import MotorSide, battery_voltage_v, throttle_to_thrust_n
+from tags.frames import pose2d_to_pose3
+from tools.vehicle.camera import CameraChannel, FastCamera
+
+__all__ = ["ARDUROVER_DEFAULTS", "Fault", "VehicleSim", "VehicleSimConfig"]
+
+ARDUROVER_DEFAULTS: dict[str, float] = {
+    "SYSID_THISMAV": 1, "SYSID_MYGCS": 255, "FRAME_CLASS": 2, "SERVO1_FUNCTION": 73,
+    "SERVO3_FUNCTION": 74, "RCMAP_ROLL": 1, "RCMAP_THROTTLE": 3, "PILOT_STEER_TYPE": 0,
+    "RC_OVERRIDE_TIME": 3.0, "FS_GCS_ENABLE": 0, "FS_GCS_TIMEOUT": 5.0, "FS_TIMEOUT": 1.5,
+    "FS_ACTION": 2, "VISO_TYPE": 0, "VISO_DELAY_MS": 10, "VISO_POS_M_NSE": 0.2,
+    "VISO_YAW_M_NSE": 0.2, "VISO_QUAL_MIN": 0, "EK3_SRC1_POSXY": 3, "EK3_SRC1_VELXY": 3,
+    "EK3_SRC1_POSZ": 1, "EK3_SRC1_YAW": 1, "LOIT_RADIUS": 2.0,
+}
+"""ArduRover defaults (plus this rig's frame and servo functions) the simulator starts from."""
+TRIM_US = 1500
+SPAN_US = 400
+STEP_S = 0.005
+G_MPS2 = 9.80665
+FAULT_KINDS = ("camera-stall", "camera-blind", "imu-stop", "link-loss")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault the world injects: KIND from START s after arming for DURATION s."""
+
+    kind: str
+    start_s: float
+    duration_s: float
+
+
+@dataclass
+class VehicleSimConfig:
+    """How to run the simulator.
+
+    Attributes:
+        listen: MAVProxy-style endpoint to listen on (udp:HOST:PORT or tcp:HOST:PORT).
+        camera_port: UDP port of the camera channel (on the listen host).
+        boat, walls: the boat and the pool's walls (None: open water).
+        fast_camera: the camera model (None: no camera).
+        start_xy_heading: base_link start pose (m, m, rad).
+        camera_rate_hz: camera frame rate, Hz.
+        params: parameter overrides on top of ARDUROVER_DEFAULTS.
+        signing_key: MAVLink2 key file (0600) or None.
+        allow_unsigned: accept unsigned messages while signing.
+        faults: faults to inject.
+        max_duration_s: stop after this long, s.
+        clock_drift_ppm: autopilot clock rate error, ppm (tests the companion's clock map).
+        seed: noise seed.
+    """
+
+    listen: str
+    camera_port: int
+    boat: BoatConfig
+    walls: Walls | None
+    fast_camera: FastCamera | None
+    start_xy_heading: tuple[float, float, float] = (1.5, 0.0, math.pi)
+    camera_rate_hz: float = 20.0
+    params: dict[str, float] = field(default_factory=dict)
+    signing_key: str | None = None
+    allow_unsigned: bool = False
+    faults: tuple[Fault, ...] = ()
+    max_duration_s: float = 60.0
+    clock_drift_ppm: float = 0.0
+    seed: int = 0
+
+
+class _LinkGate:
+    """The connection's writer while a link-loss fault may cut it (pymavlink's udpin
+    server already answers every recent client)."""
+
+    def __init__(self, conn: Any, sim: VehicleSim) -> None:
+        self.conn, self.sim = conn, sim
+
+    def write(self, buf: bytes) -> None:
+        if not self.sim.link_down():
+            self.conn.write(buf)
+
+
+class VehicleSim:
+    """The simulated vehicle: call `run()`; it stops by itself after max_duration_s."""
+
+    def __init__(self, config: VehicleSimConfig) -> None:
+        self.config = config
+        self.params = {**ARDUROVER_DEFAULTS, **config.params}
+        self.rng = np.random.default_rng(config.seed)
+        module = mavutil()
+        self.mavlink = module.mavlink
+        url = mavlink_url(config.listen, listen=True)
+        self.conn = module.mavlink_connection(url, source_system=1, source_component=1)
+        self.conn.mav.file = _LinkGate(self.conn, self)
+        self.mav = self.conn.mav
+        self.unsigned_refused = 0
+        if config.signing_key is not None:
+            self._set_key(load_signing_key(config.signing_key))
+        host = url.split(":")[1]
+        self.camera = (CameraChannel(host, config.camera_port)
+                       if config.fast_camera is not None else None)
+        self.boot = time.monotonic()
+        x, y, heading = config.start_xy_heading
+        self.state_cg = base_to_cg(np.array([x, y, heading, 0.0, 0.0, 0.0]), config.boat)
+        self.sim_t = 0.0
+        self.mode = "MANUAL"
+        self.armed = False
+        self.armed_at: float | None = None
+        self.overrides: dict[int, tuple[int, float]] = {}
+        self.guided: tuple[float, float, float] | None = None  # (speed, yaw rate, time)
+        self.loiter_xy: tuple[float, float] | None = None
+        self.gcs_last: float | None = None
+        self.origin_set = False
+        self.intervals: dict[int, float] = {}
+        self.next_due: dict[str, float] = {}
+        self.odometry = {"accepted": 0, "wrong_frame": 0, "rejected_jump": 0,
+                         "low_quality": 0}
+        self.odom_last: tuple[float, float, int, float] | None = None
+        self.servo = (TRIM_US, TRIM_US)
+        self.wrench = np.zeros(3)
+        self.fault_state: dict[Fault, float | None] = {f: None for f in config.faults}
+        self.pending_text: list[tuple[int, str]] = []
+        self.events: list[str] = []
+
+    # -- time --------------------------------------------------------------------------
+    def now(self) -> float:
+        """Seconds since boot (wall)."""
+        return time.monotonic() - self.boot
+
+    def boot_us(self) -> int:
+        """The autopilot's boot clock, us (with the configured drift)."""
+        return int(self.now() * (1.0 + self.config.clock_drift_ppm * 1e-6) * 1e6)
+
+    def active_faults(self, kind: str) -> bool:
+        """True while a fault of this kind is on."""
+        if self.armed_at is None:
+            return False
+        t = self.now() - self.armed_at
+        return any(f.kind == kind and f.start_s <= t < f.start_s + f.duration_s
+                   for f in self.config.faults)
+
+    def link_down(self) -> bool:
+        """True while a link-loss fault is on."""
+        return self.active_faults("link-loss")
+
+    # -- main loop ---------------------------------------------------------------------
+    def run(self) -> dict[str, Any]:
+        """Run until max_duration_s; return a summary."""
+        try:
+            while self.now() < self.config.max_duration_s:
+                self._receive()
+                self._physics()
+                self._failsafes()
+                self._streams()
+                self._faults()
+                time.sleep(0.002)
+        finally:
+            self.conn.close()
+            if self.camera is not None:
+                self.camera.close()
+        base = cg_to_base(self.state_cg, self.config.boat)
+        return {"final_pose": [float(v) for v in base[:3]], "mode": self.mode,
+                "armed": self.armed, "odometry": dict(self.odometry),
+                "unsigned_refused": self.unsigned_refused, "events": self.events}
+
+    def _text(self, severity: int, text: str) -> None:
+        self.events.append(f"{self.now():.3f} {text}")
+        self.pending_text.append((severity, text))
+
+    # -- receiving ---------------------------------------------------------------------
+    def _receive(self) -> None:
+        for _ in range(100):
+            message = self.conn.recv_msg()
+            if message is None:
+                return
+            if self.link_down() or message.get_type() == "BAD_DATA":
+                continue
+            handler = getattr(self, "_on_" + message.get_type().lower(), None)
+            if handler is not None:
+                handler(message)
+
+    def _from_gcs(self, message: Any) -> bool:
+        return bool(message.get_srcSystem() == int(self.params["SYSID_MYGCS"]))
+
+    def _on_heartbeat(self, message: Any) -> None:
+        if self._from_gcs(message):
+            self.gcs_last = self.now()
+
+    def _on_rc_channels_override(self, message: Any) -> None:
+        if not self._from_gcs(message):
+            return  # GCS_Common.cpp: only accept control from our gcs
+        self.gcs_last = self.now()
+        for channel in range(1, 9):
+            value = int(getattr(message, f"chan{channel}_raw"))
+            if value == 65535:
+                continue
+            if value == 0:
+                self.overrides.pop(channel, None)
+            else:
+                self.overrides[channel] = (value, self.now())
+
+    def _on_command_long(self, message: Any) -> None:
+        cmd, result = int(message.command), self.mavlink.MAV_RESULT_ACCEPTED
+        if cmd == self.mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            self.armed = message.param1 > 0.5
+            self.armed_at = self.now() if self.armed else None
+            self._text(6, "Arming motors" if self.armed else "Disarming motors")
+        elif cmd == self.mavlink.MAV_CMD_DO_SET_MODE:
+            result = self._set_mode(int(message.param2))
+        elif cmd == self.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            interval_us = float(message.param2)
+            self.intervals[int(message.param1)] = interval_us
+        else:
+            result = self.mavlink.MAV_RESULT_UNSUPPORTED
+        self.mav.command_ack_send(cmd, result)
+
+    def _on_set_mode(self, message: Any) -> None:
+        self._set_mode(int(message.custom_mode))
+
+    def _set_mode(self, number: int) -> int:
+        names = {v: k for k, v in ROVER_MODES.items()}
+        if number not in names:
+            return int(self.mavlink.MAV_RESULT_DENIED)
+        if names[number] == "GUIDED" and not self.origin_set:
+            self._text(4, "Mode change to GUIDED failed: requires position")
+            return int(self.mavlink.MAV_RESULT_FAILED)
+        self.mode = names[number]
+        self.guided = None
+        self.loiter_xy = None
+        return int(self.mavlink.MAV_RESULT_ACCEPTED)
+
+    def _on_set_position_target_local_ned(self, message: Any) -> None:
+        mask = int(message.type_mask)
+        if self.mode != "GUIDED" or message.coordinate_frame not in (1, 7, 8, 9):
+            return
+        if mask & 0b111000000 != 0b111000000:
+            return  # ArduRover ignores targets without ACC_IGNORE
+        if mask not in (3559, 1511):
+            return  # position targets are not modelled
+        rate = 0.0 if mask == 3559 else -float(message.yaw_rate)
+        self.guided = (float(message.vx), rate, self.now())
+        self.loiter_xy = None
+
+    def _on_set_gps_global_origin(self, message: Any) -> None:
+        del message
+        self.origin_set = True
+
+    def _on_odometry(self, message: Any) -> None:
+        if message.frame_id != 20 or message.child_frame_id != 12:
+            self.odometry["wrong_frame"] += 1  # handle_odometry: only support local FRD
+            return
+        if message.quality < self.params["VISO_QUAL_MIN"] or message.quality < 0:
+            self.odometry["low_quality"] += 1
+            return
+        x, y, reset = float(message.x), float(message.y), int(message.reset_counter)
+        if self.odom_last is not None:
+            lx, ly, lreset, lt = self.odom_last
+            # EKF3's innovation gate: a jump without a new reset_counter is refused.
+            if reset == lreset and math.hypot(x - lx, y - ly) > 0.5 + 1.0 * (self.now() - lt):
+                self.odometry["rejected_jump"] += 1
+                return
+        self.odom_last = (x, y, reset, self.now())
+        self.odometry["accepted"] += 1
+
+    def _on_timesync(self, message: Any) -> None:
+        if message.tc1 == 0:
+            self.mav.timesync_send(self.boot_us() * 1000, message.ts1)
+
+    def _on_param_request_read(self, message: Any) -> None:
+        name = message.param_id if isinstance(message.param_id, str) else message.param_id.decode()
+        if name in self.params:
+            self._param_value(name)
+
+    def _on_param_request_list(self, message: Any) -> None:
+        del message
+        for name in self.params:
+            self._param_value(name)
+
+    def _on_param_set(self, message: Any) -> None:
+        name = str(message.param_id)
+        if name in self.params:
+            self.params[name] = float(message.param_value)
+            self._param_value(name)
+
+    def _param_value(self, name: str) -> None:
+        names = list(self.params)
+        self.mav.param_value_send(name.encode(), float(self.params[name]),
+                                  self.mavlink.MAV_PARAM_TYPE_REAL32, len(names),
+                                  names.index(name))
+
+    def _on_setup_signing(self, message: Any) -> None:
+        if self.armed:
+            self._text(4, "SETUP_SIGNING refused while armed")
+            return
+        self._set_key(bytes(message.secret_key))
+
+    def _set_key(self, key: bytes) -> None:
+        def allow(_mav: Any, msg_id: int) -> bool:
+            ok = self.config.allow_unsigned or msg_id == self.mavlink.MAVLINK_MSG_ID_RADIO_STATUS
+            if not ok:
+                self.unsigned_refused += 1
+            return ok
+
+        self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=allow)
+
+    # -- the vehicle ---------------------------------------------------------------------
+    def _paddles(self) -> tuple[float, float]:
+        """Return the (left, right) motor throttles the mode asks for."""
+        boat_now = self.now()
+        lapse = float(self.params["RC_OVERRIDE_TIME"])
+        for channel, (_, stamp) in list(self.overrides.items()):
+            if lapse >= 0 and boat_now - stamp > lapse:
+                del self.overrides[channel]
+                self._text(6, f"RC override on channel {channel} timed out")
+        if not self.armed or self.mode == "HOLD":
+            return 0.0, 0.0
+        if self.mode == "MANUAL":
+            steer = self.overrides.get(int(self.params["RCMAP_ROLL"]), (TRIM_US, 0.0))[0]
+            throttle = self.overrides.get(int(self.params["RCMAP_THROTTLE"]), (TRIM_US, 0.0))[0]
+            s, t = pwm_to_throttle(steer), pwm_to_throttle(throttle)
+            if int(self.params["PILOT_STEER_TYPE"]) == 1:
+                return s, t  # two paddles: steering input = left, throttle input = right
+            return max(-1.0, min(1.0, t + s)), max(-1.0, min(1.0, t - s))
+        return self._guided_paddles(boat_now)
+
+    def _guided_paddles(self, boat_now: float) -> tuple[float, float]:
+        base = cg_to_base(self.state_cg, self.config.boat)
+        if self.guided is not None and boat_now - self.guided[2] > 3.0:
+            self._text(4, "target not received last 3secs, stopping")
+            self.guided = None
+            self.loiter_xy = (float(base[0]), float(base[1]))
+        if self.guided is not None:
+            speed, rate, _ = self.guided
+            thr = 0.35 * speed / 0.3 + 1.0 * (speed - float(base[3]))
+            steer = 0.5 * (rate - float(base[5]))
+            return (max(-1.0, min(1.0, thr - steer)), max(-1.0, min(1.0, thr + steer)))
+        if self.loiter_xy is None:
+            self.loiter_xy = (float(base[0]), float(base[1]))
+        dx, dy = self.loiter_xy[0] - float(base[0]), self.loiter_xy[1] - float(base[1])
+        if math.hypot(dx, dy) <= float(self.params["LOIT_RADIUS"]):
+            return 0.0, 0.0  # a boat loitering inside its radius drifts with thrust off
+        bearing = math.atan2(dy, dx) - float(base[2])
+        steer = 0.5 * math.atan2(math.sin(bearing), math.cos(bearing))
+        return max(-1.0, min(1.0, 0.4 - steer)), max(-1.0, min(1.0, 0.4 + steer))
+
+    def _physics(self) -> None:
+        boat = self.config.boat
+        left, right = self._paddles()
+        self.servo = (int(TRIM_US + SPAN_US * left), int(TRIM_US + SPAN_US * right))
+        elapsed = 0.0 if self.armed_at is None else self.now() - self.armed_at
+        voltage = battery_voltage_v(boat.motor, elapsed)
+        thrust_l = throttle_to_thrust_n(boat.motor, MotorSide.LEFT, left, voltage)
+        thrust_r = throttle_to_thrust_n(boat.motor, MotorSide.RIGHT, right, voltage)
+        self.wrench = thrusts_to_wrench(thrust_l, thrust_r, boat)
+        target = self.now()
+        # Catch up in fixed steps; a stalled process skips ahead rather than spiralling.
+        self.sim_t = max(self.sim_t, target - 0.2)
+        while self.sim_t + STEP_S <= target:
+            self.state_cg = step(self.state_cg, self.wrench, boat, STEP_S)
+            if self.config.walls is not None:
+                self.state_cg, _ = resolve_wall_contact(self.state_cg, boat, self.config.walls)
+            self.sim_t += STEP_S
+
+    def _failsafes(self) -> None:
+        if (self.params["FS_GCS_ENABLE"] > 0 and self.gcs_last is not None and self.armed
+                and self.mode != "HOLD"
+                and self.now() - self.gcs_last > self.params["FS_GCS_TIMEOUT"]):
+            self.mode = "HOLD"
+            self.overrides.clear()
+            self._text(2, "Failsafe. Short event on: type=2/reason=GCS")
+
+    def _due(self, name: str, rate_hz: float) -> bool:
+        if rate_hz <= 0:
+            return False
+        now = self.now()
+        due = self.next_due.get(name, 0.0)
+        if now < due:
+            return False
+        self.next_due[name] = max(due + 1.0 / rate_hz, now)
+        return True
+
+    def _streams(self) -> None:
+        if self.link_down():
+            return
+        if self._due("heartbeat", 1.0):
+            base_mode = self.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+                self.mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+            self.mav.heartbeat_send(11, 3, base_mode, ROVER_MODES[self.mode],
+                                    self.mavlink.MAV_STATE_ACTIVE)
+            elapsed = 0.0 if self.armed_at is None else self.now() - self.armed_at
+            volts = battery_voltage_v(self.config.boat.motor, elapsed)
+            self.mav.sys_status_send(0, 0, 0, 100, int(volts * 1000), -1, -1, 0, 0, 0, 0, 0, 0)
+            ok = self.odom_last is not None and self.now() - self.odom_last[3] < 1.0
+            self.mav.ekf_status_report_send(0x1B if ok else 0x01, 0.1, 0.1, 0.1, 0.1, 0.0)
+            self.mav.system_time_send(int(time.time() * 1e6), self.boot_us() // 1000)
+        while self.pending_text:
+            severity, text = self.pending_text.pop(0)
+            self.mav.statustext_send(severity, text.encode()[:50])
+        if self._due("servo", 20.0):
+            left, right = self.servo
+            self.mav.servo_output_raw_send(self.boot_us() & 0xFFFFFFFF, 0, left, 0, right,
+                                           0, 0, 0, 0, 0)
+        if not self.active_faults("imu-stop"):
+            for msg_id, interval_us in self.intervals.items():
+                if msg_id in (105, 26, 27) and interval_us > 0 and self._due(
+                        f"imu{msg_id}", 1e6 / interval_us):
+                    self._send_imu(msg_id)
+        if self.camera is not None:
+            self.camera.poll_subscribers()
+            if (self._due("camera", self.config.camera_rate_hz)
+                    and not self.active_faults("camera-stall")):
+                base = cg_to_base(self.state_cg, self.config.boat)
+                T_map_base = pose2d_to_pose3(float(base[0]), float(base[1]), float(base[2]))
+                assert self.config.fast_camera is not None
+                frame = self.config.fast_camera.frame(time.monotonic_ns(), T_map_base,
+                                                      blind=self.active_faults("camera-blind"))
+                self.camera.send(frame)
+
+    def _send_imu(self, msg_id: int) -> None:
+        boat = self.config.boat
+        d_cg = derivatives(self.state_cg, self.wrench, boat)
+        base = cg_to_base(self.state_cg, boat)
+        ox, oy = float(boat.cg_offset_m[0]), float(boat.cg_offset_m[1])
+        u, v, r = float(base[3]), float(base[4]), float(base[5])
+        du, dv = float(d_cg[3] + d_cg[5] * oy), float(d_cg[4] - d_cg[5] * ox)
+        rate = 1e6 / self.intervals[msg_id]
+        rig = boat.rig
+        accel_sigma = rig.imu.accel_noise_density * math.sqrt(rate)
+        gyro_sigma = rig.imu.gyro_noise_density * math.sqrt(rate)
+        R_base_imu = np.asarray(rig.T_base_imu.rotation().matrix(), dtype=float)
+        # Specific force and rate in base_link (FLU), then the IMU's axes, then FRD.
+        f_imu = R_base_imu.T @ np.array([du - r * v, dv + r * u, G_MPS2])
+        w_imu = R_base_imu.T @ np.array([0.0, 0.0, r])
+        f_imu += accel_sigma * self.rng.standard_normal(3)
+        w_imu += gyro_sigma * self.rng.standard_normal(3)
+        fx, fy, fz = float(f_imu[0]), -float(f_imu[1]), -float(f_imu[2])
+        gx, gy, gz = float(w_imu[0]), -float(w_imu[1]), -float(w_imu[2])
+        if msg_id == 105:
+            self.mav.highres_imu_send(self.boot_us(), fx, fy, fz, gx, gy, gz, 0, 0, 0, 0, 0,
+                                      0, 25.0, 0x3F)
+        else:
+            # SCALED_IMU: mG and mrad/s; RAW_IMU on ArduPilot carries the same scaling.
+            values = [round(fx / G_MPS2 * 1000), round(fy / G_MPS2 * 1000),
+                      round(fz / G_MPS2 * 1000), round(gx * 1000),
+                      round(gy * 1000), round(gz * 1000), 0, 0, 0]
+            if msg_id == 26:
+                self.mav.scaled_imu_send(self.boot_us() // 1000, *values)
+            else:
+                self.mav.raw_imu_send(self.boot_us(), *values)
+
+    def _faults(self) -> None:
+        if self.armed_at is None:
+            return
+        t = self.now() - self.armed_at
+        neutral = all(abs(pwm - TRIM_US) <= 10 for pwm in self.servo) or not self.armed
+        for fault, found in self.fault_state.items():
+            if found is not None or t < fault.start_s:
+                continue
+            if neutral:
+                self.fault_state[fault] = t
+                elapsed_ms = (t - fault.start_s) * 1e3
+                self._text(4, f"SIM fault {fault.kind} time_to_neutral_ms={elapsed_ms:.0f}")
+            elif t > fault.start_s + fault.duration_s + 5.0:
+                self.fault_state[fault] = math.inf
+                self._text(4, f"SIM fault {fault.kind} time_to_neutral_ms=none")

@@ -1,0 +1,137 @@
+"""The fast camera model: project the world's tag corners through the lens, add noise.
+
+A minimal model until the docking Monte Carlo's camera model (tools/docking) lands in
+main; it produces what a detector would: per visible tag, four corners in raw pixels in
+apriltag_msgs order (BL, BR, TR, TL; OpenCV pixel centres, no +0.5 offset), so the live
+runner feeds them to the replay pipeline's `on_detections` with corner_offset_px = 0.
+
+Frames travel to `berth live --source sim` as one JSON datagram each over UDP (the
+camera is a separate device from the autopilot on the real boat too): the live runner
+sends any datagram to subscribe and the camera answers to the newest subscriber.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+from dataclasses import dataclass
+
+import numpy as np
+
+from tags.camera import CameraModel
+from tags.layout import TagLayout
+from tags.types import Pose3, TagCornerDetection, TagDetections
+
+__all__ = ["CameraChannel", "FastCamera", "decode_frame", "encode_frame", "project_tags"]
+
+# Official TL, TR, BR, BL -> apriltag_msgs BL, BR, TR, TL (tools/replay/precomputed.py).
+_TO_APRILTAG_MSG = (3, 2, 1, 0)
+
+
+def project_tags(T_map_cam: Pose3, camera: CameraModel, layout: TagLayout,
+                 min_side_px: float = 12.0, margin_px: float = 2.0) -> dict[int, np.ndarray]:
+    """Return the official-order corners (4x2 px) of every tag the camera sees whole.
+
+    A tag is seen when it faces the camera, all four corners project inside the image
+    (with a margin) and its shortest side spans at least `min_side_px`.
+    """
+    T_cam_map = T_map_cam.inverse()
+    width, height = camera.size
+    cam_origin_map = np.asarray(T_map_cam.translation(), dtype=float)
+    seen: dict[int, np.ndarray] = {}
+    for spec in layout:
+        corners_map = spec.corners_map()
+        # The tag's +z points toward a viewer: the camera must be on that side.
+        normal = np.asarray(spec.T_map_tag.rotation().matrix(), dtype=float)[:, 2]
+        if float(normal @ (cam_origin_map - np.asarray(spec.T_map_tag.translation()))) <= 0:
+            continue
+        pts_cam = np.array([T_cam_map.transformFrom(p) for p in corners_map])
+        if np.any(pts_cam[:, 2] <= 0.05):
+            continue
+        px = camera.project(pts_cam)
+        if not np.all(np.isfinite(px)):
+            continue
+        inside = ((px[:, 0] >= margin_px) & (px[:, 0] <= width - 1 - margin_px)
+                  & (px[:, 1] >= margin_px) & (px[:, 1] <= height - 1 - margin_px))
+        sides = np.linalg.norm(px - np.roll(px, 1, axis=0), axis=1)
+        if np.all(inside) and float(np.min(sides)) >= min_side_px:
+            seen[spec.tag_id] = px
+    return seen
+
+
+@dataclass
+class FastCamera:
+    """Corners of the visible tags with Gaussian pixel noise.
+
+    Attributes:
+        camera: the lens.
+        layout: the tags of the world.
+        T_base_cam: camera optical frame in base_link.
+        noise_px: corner noise, 1 sigma, px.
+        rng: noise source.
+    """
+
+    camera: CameraModel
+    layout: TagLayout
+    T_base_cam: Pose3
+    noise_px: float
+    rng: np.random.Generator
+
+    def frame(self, stamp_ns: int, T_map_base: Pose3, blind: bool = False) -> TagDetections:
+        """Return the detections of one frame (none when `blind`: tags occluded)."""
+        corners: list[TagCornerDetection] = []
+        if not blind:
+            seen = project_tags(T_map_base.compose(self.T_base_cam), self.camera, self.layout)
+            for tag_id, px in sorted(seen.items()):
+                noisy = px + self.noise_px * self.rng.standard_normal(px.shape)
+                corners.append(TagCornerDetection(tag_id, noisy[list(_TO_APRILTAG_MSG)],
+                                                  decision_margin=80.0))
+        return TagDetections(stamp_ns, corners=tuple(corners), frame_id="csi_cam_0_optical")
+
+
+def encode_frame(detections: TagDetections) -> bytes:
+    """Serialise one frame of corner detections for the camera channel."""
+    return json.dumps({
+        "stamp_ns": detections.stamp_ns,
+        "tags": [{"id": c.tag_id, "corners": np.asarray(c.corners_px).ravel().tolist()}
+                 for c in detections.corners],
+    }).encode()
+
+
+def decode_frame(payload: bytes) -> TagDetections:
+    """Parse a camera-channel datagram (raises ValueError/KeyError when malformed)."""
+    data = json.loads(payload)
+    corners = tuple(TagCornerDetection(int(t["id"]), np.asarray(t["corners"], float).reshape(4, 2),
+                                       decision_margin=80.0) for t in data["tags"])
+    return TagDetections(int(data["stamp_ns"]), corners=corners, frame_id="csi_cam_0_optical")
+
+
+class CameraChannel:
+    """The simulator's end of the camera channel: a UDP socket answering its subscriber."""
+
+    def __init__(self, host: str, port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((host, port))
+        self.sock.setblocking(False)
+        self.subscriber: tuple[str, int] | None = None
+
+    def poll_subscribers(self) -> None:
+        """Take the newest subscriber from any datagram received."""
+        while True:
+            try:
+                _, address = self.sock.recvfrom(64)
+            except (BlockingIOError, OSError):
+                return
+            self.subscriber = address
+
+    def send(self, detections: TagDetections) -> None:
+        """Send a frame to the subscriber, if any."""
+        if self.subscriber is not None:
+            try:
+                self.sock.sendto(encode_frame(detections), self.subscriber)
+            except OSError:
+                self.subscriber = None
+
+    def close(self) -> None:
+        """Close the socket."""
+        self.sock.close()
