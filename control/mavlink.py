@@ -177,66 +177,77 @@ class SigningTimestampStore:
 
 @dataclass
 class ClockMap:
-    """Map the autopilot's boot clock to the companion's clock (offset + drift, least squares).
+    """Map the autopilot's boot clock to the companion's clock (offset + drift).
 
     Each sample pairs a companion time (the midpoint of a TIMESYNC round trip, or the
-    arrival of SYSTEM_TIME) with the autopilot time it carried. The fit
-    autopilot_ns = companion_ns * (1 + drift) + offset is over the last `window` samples.
+    arrival of SYSTEM_TIME) with the autopilot time it carried; its error is at most
+    half the round trip. The offset comes from the fastest round trip of the last
+    `window_s` (a loaded computer delays many replies, never speeds one up), so it only
+    moves when a better sample arrives and IMU stamps stay smooth; the drift is the slope
+    through the fastest sample of each 10 s bin once the bins span 60 s.
 
     Attributes:
-        window: samples kept.
-        samples: (companion_ns, autopilot_ns) pairs, newest last.
+        window_s: how far back samples count, s.
+        samples: (companion_ns, autopilot_ns, rtt_ns), newest last.
         round_trip_ns: TIMESYNC round trips seen, newest last.
     """
 
-    window: int = 64
-    samples: deque[tuple[int, int]] = field(default_factory=lambda: deque(maxlen=64))
+    window_s: float = 120.0
+    samples: deque[tuple[int, int, int]] = field(default_factory=lambda: deque(maxlen=512))
     round_trip_ns: deque[int] = field(default_factory=lambda: deque(maxlen=256))
-    _fit: tuple[float, float, int, int] | None = None
+    _offset_ns: float | None = None
+    _anchor_ns: int = 0
+    _slope: float = 1.0
 
-    def add(self, companion_ns: int, autopilot_ns: int) -> None:
-        """Add a pair and refit."""
-        self.samples.append((int(companion_ns), int(autopilot_ns)))
-        c0, a0 = self.samples[0]
-        xs = np.array([c - c0 for c, _ in self.samples], dtype=float)
-        ys = np.array([a - a0 for _, a in self.samples], dtype=float)
-        if len(xs) >= 3 and np.ptp(xs) > 0.5e9:
-            slope, intercept = np.polyfit(xs, ys, 1)
-        else:
-            slope, intercept = 1.0, float(np.mean(ys - xs))
-        self._fit = (float(slope), float(intercept), c0, a0)
+    def add(self, companion_ns: int, autopilot_ns: int, rtt_ns: int = 10**9) -> None:
+        """Add a pair (with its round trip, ns) and refit."""
+        self.samples.append((int(companion_ns), int(autopilot_ns), int(rtt_ns)))
+        newest = self.samples[-1][0]
+        while self.samples and newest - self.samples[0][0] > self.window_s * 1e9:
+            self.samples.popleft()
+        bins: dict[int, tuple[int, int, int]] = {}
+        for sample in self.samples:
+            key = sample[0] // 10**10
+            if key not in bins or sample[2] < bins[key][2]:
+                bins[key] = sample
+        best = min(self.samples, key=lambda item: item[2])
+        self._slope = 1.0
+        if len(bins) >= 3:
+            xs = np.array([c for c, _, _ in bins.values()], dtype=float)
+            ys = np.array([a for _, a, _ in bins.values()], dtype=float)
+            if np.ptp(xs) > 60e9:
+                self._slope = float(np.polyfit(xs - xs[0], ys - ys[0], 1)[0])
+        self._anchor_ns = best[0]
+        self._offset_ns = float(best[1] - best[0])
 
     @property
     def ready(self) -> bool:
         """True once one pair has been seen."""
-        return self._fit is not None
+        return self._offset_ns is not None
 
     @property
     def offset_ns(self) -> float:
-        """autopilot - companion at the newest sample, ns."""
-        if not self.samples:
-            return math.nan
-        c = self.samples[-1][0]
-        return float(self.to_autopilot_ns(c) - c)
+        """autopilot - companion at the best sample, ns."""
+        return math.nan if self._offset_ns is None else self._offset_ns
 
     @property
     def drift_ppm(self) -> float:
-        """Autopilot clock rate minus companion rate, parts per million."""
-        return math.nan if self._fit is None else (self._fit[0] - 1.0) * 1e6
+        """Autopilot clock rate minus companion rate, parts per million (0 until known)."""
+        return (self._slope - 1.0) * 1e6
 
     def to_autopilot_ns(self, companion_ns: int) -> int:
         """Return the autopilot time of a companion time."""
-        if self._fit is None:
+        if self._offset_ns is None:
             raise VehicleLinkError("no autopilot time yet (no TIMESYNC or SYSTEM_TIME)")
-        slope, intercept, c0, a0 = self._fit
-        return int(a0 + intercept + slope * (companion_ns - c0))
+        return int(self._anchor_ns + self._offset_ns
+                   + self._slope * (companion_ns - self._anchor_ns))
 
     def to_companion_ns(self, autopilot_ns: int) -> int:
         """Return the companion time of an autopilot time."""
-        if self._fit is None:
+        if self._offset_ns is None:
             raise VehicleLinkError("no autopilot time yet (no TIMESYNC or SYSTEM_TIME)")
-        slope, intercept, c0, a0 = self._fit
-        return int(c0 + (autopilot_ns - a0 - intercept) / slope)
+        return int(self._anchor_ns
+                   + (autopilot_ns - self._anchor_ns - self._offset_ns) / self._slope)
 
 
 @dataclass
@@ -436,11 +447,12 @@ class VehicleLink:
             self.target_system = message.get_srcSystem()
         elif kind == "TIMESYNC" and message.tc1 != 0 and message.ts1 in self._timesync_sent:
             sent = self._timesync_sent.pop(message.ts1)
-            self.clock_map.round_trip_ns.append(now - sent)
-            self.clock_map.add((sent + now) // 2, int(message.tc1))
+            rtt = now - sent
+            self.clock_map.round_trip_ns.append(rtt)
+            self.clock_map.add((sent + now) // 2, int(message.tc1), rtt)
         elif kind == "SYSTEM_TIME" and len(self.clock_map.round_trip_ns) == 0:
             # Without TIMESYNC replies, SYSTEM_TIME's boot time at arrival is the fallback.
-            self.clock_map.add(now, int(message.time_boot_ms) * 1_000_000)
+            self.clock_map.add(now, int(message.time_boot_ms) * 1_000_000, 10**9)
         elif kind == "EKF_STATUS_REPORT":
             status.ekf_flags = int(message.flags)
         elif kind == "SYS_STATUS":

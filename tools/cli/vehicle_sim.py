@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--camera", type=Path, help="camera.yaml (default datasets/pool)")
     parser.add_argument("--start", default="1.5,0.0,3.14159", metavar="X,Y,HEADING",
                         help="base_link start pose, m, m, rad (default 1.5,0,pi)")
-    parser.add_argument("--camera-rate", type=float, default=20.0, help="frames/s (20)")
+    parser.add_argument("--camera-rate", type=float, default=15.0, help="frames/s (15)")
     parser.add_argument("--noise-px", type=float, default=0.5, help="corner noise, px")
     parser.add_argument("--preset", choices=["ardurover", "berth"], default="ardurover",
                         help="starting parameters (default ArduRover's)")

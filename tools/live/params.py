@@ -34,7 +34,7 @@ BERTH_PARAMETERS: tuple[Parameter, ...] = (
     Parameter("RC_OVERRIDE_TIME", 0.5, "overrides lapse to trim 0.5 s after a link loss "
               "(default 3 s); berth refreshes them at 20 Hz"),
     Parameter("FS_GCS_ENABLE", 1, "HOLD when the companion's heartbeats stop"),
-    Parameter("FS_GCS_TIMEOUT", 2, "s without companion heartbeats before HOLD"),
+    Parameter("FS_GCS_TIMEOUT", 5, "s without companion heartbeats before HOLD (default)"),
     Parameter("FS_ACTION", 2, "failsafe action HOLD"),
     Parameter("VISO_TYPE", 1, "external navigation over MAVLink"),
     Parameter("VISO_DELAY_MS", 60, "camera-to-ODOMETRY lag, ms (measured: see latency_ms)"),

@@ -101,15 +101,30 @@ class VehicleSimConfig:
 
 
 class _LinkGate:
-    """The connection's writer while a link-loss fault may cut it (pymavlink's udpin
-    server already answers every recent client)."""
+    """The connection's writer: every client heard from in the last 5 s gets each packet
+    (one that went away must not cost the others theirs, as pymavlink's udpin server's
+    single try around its send loop would), and nothing while a link-loss fault is on."""
 
     def __init__(self, conn: Any, sim: VehicleSim) -> None:
         self.conn, self.sim = conn, sim
 
     def write(self, buf: bytes) -> None:
-        if not self.sim.link_down():
-            self.conn.write(buf)
+        if self.sim.link_down():
+            return
+        clients = getattr(self.conn, "clients", None)
+        if clients is None:
+            self.conn.write(buf)  # TCP
+            return
+        now = time.time()
+        alive = self.conn.clients_last_alive
+        for address in list(clients):
+            if now - alive.get(address, 0.0) > 5.0:
+                clients.discard(address)
+                continue
+            try:
+                self.conn.port.sendto(buf, address)
+            except OSError:
+                continue  # ECONNREFUSED from an earlier send to a client that left
 
 
 class VehicleSim:
@@ -131,7 +146,8 @@ class VehicleSim:
         host = url.split(":")[1]
         self.camera = (CameraChannel(host, config.camera_port)
                        if config.fast_camera is not None else None)
-        self.boot = time.monotonic()
+        self.boot_ns = time.monotonic_ns()
+        self.boot = self.boot_ns * 1e-9
         x, y, heading = config.start_xy_heading
         self.state_cg = base_to_cg(np.array([x, y, heading, 0.0, 0.0, 0.0]), config.boat)
         self.sim_t = 0.0
@@ -392,6 +408,21 @@ class VehicleSim:
             if self.config.walls is not None:
                 self.state_cg, _ = resolve_wall_contact(self.state_cg, boat, self.config.walls)
             self.sim_t += STEP_S
+            self._imu_streams()
+
+    def _imu_streams(self) -> None:
+        """Sample the IMU on the physics clock, so its stamps are regular like a real one's
+        however late this process runs."""
+        if self.link_down() or self.active_faults("imu-stop"):
+            return
+        for msg_id, interval_us in self.intervals.items():
+            if msg_id not in (105, 26, 27) or interval_us <= 0:
+                continue
+            key = f"imu{msg_id}"
+            due = self.next_due.get(key, 0.0)
+            if self.sim_t + 1e-9 >= due:
+                self.next_due[key] = max(due + interval_us * 1e-6, self.sim_t)
+                self._send_imu(msg_id)
 
     def _failsafes(self) -> None:
         if (self.params["FS_GCS_ENABLE"] > 0 and self.gcs_last is not None and self.armed
@@ -432,11 +463,6 @@ class VehicleSim:
             left, right = self.servo
             self.mav.servo_output_raw_send(self.boot_us() & 0xFFFFFFFF, 0, left, 0, right,
                                            0, 0, 0, 0, 0)
-        if not self.active_faults("imu-stop"):
-            for msg_id, interval_us in self.intervals.items():
-                if msg_id in (105, 26, 27) and interval_us > 0 and self._due(
-                        f"imu{msg_id}", 1e6 / interval_us):
-                    self._send_imu(msg_id)
         if self.camera is not None:
             self.camera.poll_subscribers()
             if (self._due("camera", self.config.camera_rate_hz)
@@ -444,7 +470,10 @@ class VehicleSim:
                 base = cg_to_base(self.state_cg, self.config.boat)
                 T_map_base = pose2d_to_pose3(float(base[0]), float(base[1]), float(base[2]))
                 assert self.config.fast_camera is not None
-                frame = self.config.fast_camera.frame(time.monotonic_ns(), T_map_base,
+                # Exposure time on the physics clock (the IMU's too), as a companion-side
+                # monotonic stamp: both processes share the machine's monotonic clock.
+                stamp_ns = self.boot_ns + int(self.sim_t * 1e9)
+                frame = self.config.fast_camera.frame(stamp_ns, T_map_base,
                                                       blind=self.active_faults("camera-blind"))
                 self.camera.send(frame)
 
@@ -467,8 +496,9 @@ class VehicleSim:
         w_imu += gyro_sigma * self.rng.standard_normal(3)
         fx, fy, fz = float(f_imu[0]), -float(f_imu[1]), -float(f_imu[2])
         gx, gy, gz = float(w_imu[0]), -float(w_imu[1]), -float(w_imu[2])
+        stamp_us = int(self.sim_t * (1.0 + self.config.clock_drift_ppm * 1e-6) * 1e6)
         if msg_id == 105:
-            self.mav.highres_imu_send(self.boot_us(), fx, fy, fz, gx, gy, gz, 0, 0, 0, 0, 0,
+            self.mav.highres_imu_send(stamp_us, fx, fy, fz, gx, gy, gz, 0, 0, 0, 0, 0,
                                       0, 25.0, 0x3F)
         else:
             # SCALED_IMU: mG and mrad/s; RAW_IMU on ArduPilot carries the same scaling.
@@ -476,9 +506,9 @@ class VehicleSim:
                       round(fz / G_MPS2 * 1000), round(gx * 1000),
                       round(gy * 1000), round(gz * 1000), 0, 0, 0]
             if msg_id == 26:
-                self.mav.scaled_imu_send(self.boot_us() // 1000, *values)
+                self.mav.scaled_imu_send(stamp_us // 1000, *values)
             else:
-                self.mav.raw_imu_send(self.boot_us(), *values)
+                self.mav.raw_imu_send(stamp_us, *values)
 
     def _faults(self) -> None:
         if self.armed_at is None:

@@ -35,28 +35,47 @@ def project_tags(T_map_cam: Pose3, camera: CameraModel, layout: TagLayout,
     A tag is seen when it faces the camera, all four corners project inside the image
     (with a margin) and its shortest side spans at least `min_side_px`.
     """
-    T_cam_map = T_map_cam.inverse()
+    ids, corners_map, centres, normals = _layout_arrays(layout)
+    R_map_cam = np.asarray(T_map_cam.rotation().matrix(), dtype=float)
+    p_map_cam = np.asarray(T_map_cam.translation(), dtype=float)
+    # The tag's +z points toward a viewer: the camera must be on that side.
+    facing = np.einsum("ij,ij->i", normals, p_map_cam - centres) > 0
+    pts_cam = (corners_map - p_map_cam) @ R_map_cam  # R^T (p - t), row-wise
     width, height = camera.size
-    cam_origin_map = np.asarray(T_map_cam.translation(), dtype=float)
     seen: dict[int, np.ndarray] = {}
-    for spec in layout:
-        corners_map = spec.corners_map()
-        # The tag's +z points toward a viewer: the camera must be on that side.
-        normal = np.asarray(spec.T_map_tag.rotation().matrix(), dtype=float)[:, 2]
-        if float(normal @ (cam_origin_map - np.asarray(spec.T_map_tag.translation()))) <= 0:
-            continue
-        pts_cam = np.array([T_cam_map.transformFrom(p) for p in corners_map])
-        if np.any(pts_cam[:, 2] <= 0.05):
-            continue
-        px = camera.project(pts_cam)
+    candidates = [i for i in range(len(ids))
+                  if facing[i] and np.all(pts_cam[4 * i:4 * i + 4, 2] > 0.05)]
+    if not candidates:
+        return seen
+    rows = np.concatenate([np.arange(4 * i, 4 * i + 4) for i in candidates])
+    px_all = camera.project(pts_cam[rows])
+    for k, i in enumerate(candidates):
+        px = px_all[4 * k:4 * k + 4]
         if not np.all(np.isfinite(px)):
             continue
         inside = ((px[:, 0] >= margin_px) & (px[:, 0] <= width - 1 - margin_px)
                   & (px[:, 1] >= margin_px) & (px[:, 1] <= height - 1 - margin_px))
         sides = np.linalg.norm(px - np.roll(px, 1, axis=0), axis=1)
         if np.all(inside) and float(np.min(sides)) >= min_side_px:
-            seen[spec.tag_id] = px
+            seen[ids[i]] = px
     return seen
+
+
+_ARRAYS: dict[int, tuple[list[int], np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _layout_arrays(layout: TagLayout) -> tuple[list[int], np.ndarray, np.ndarray, np.ndarray]:
+    """Return ids, corners (4N x 3), centres (N x 3) and normals (N x 3) in map, cached."""
+    key = id(layout)
+    if key not in _ARRAYS:
+        specs = list(layout)
+        _ARRAYS[key] = (
+            [spec.tag_id for spec in specs],
+            np.concatenate([spec.corners_map() for spec in specs]),
+            np.array([np.asarray(spec.T_map_tag.translation(), dtype=float) for spec in specs]),
+            np.array([np.asarray(spec.T_map_tag.rotation().matrix(), dtype=float)[:, 2]
+                      for spec in specs]))
+    return _ARRAYS[key]
 
 
 @dataclass

@@ -1,0 +1,136 @@
+"""What the live runner sends: ODOMETRY fields from an estimate, thrust as RC or GUIDED.
+
+Thrust (the choice and its trade-offs):
+- RC override in MANUAL (default). With PILOT_STEER_TYPE = 1 (two paddles) the left
+  motor follows the steering input channel and the right motor the throttle input
+  channel (boat.yaml `mavlink: {left_channel: 1, right_channel: 3}`), so berth's
+  per-motor throttles (dead-zone compensated, from the controller's (F, T)) reach the
+  ESCs unchanged and the thesis's controller runs as designed. Costs: ArduPilot's own
+  failsafes see only "a pilot"; an override outlives a dead link for RC_OVERRIDE_TIME
+  (berth recommends 0.5 s) and berth must send explicit neutrals on any fault.
+- GUIDED velocity + yaw-rate targets (`--thrust guided`, type mask 1511). ArduPilot's
+  speed and turn-rate controllers close the loop (and EKF3 must be healthy, with an
+  origin). Costs: berth's controller becomes an outer loop, its force/torque are mapped
+  to a speed and a yaw rate; a lapsed target (3 s) makes the boat *loiter*, which in a
+  pool means driving back toward the loiter point, not stopping, so berth switches to
+  HOLD on faults instead.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from control.boat import BoatConfig
+from control.dynamics import allocate_thrust
+from control.mavlink import throttle_to_pwm
+from control.motor import MotorSide, max_thrust_n, thrust_to_throttle
+from tags.types import StateEstimate
+from tags.yamlio import Fields, load_yaml
+
+__all__ = ["ChannelMap", "OdometryFields", "load_channel_map", "odometry_fields",
+           "thrust_channels"]
+
+_FLIP = np.diag([1.0, -1.0, -1.0])  # FLU <-> FRD (and map z-up <-> the LOCAL_FRD frame)
+
+
+@dataclass(frozen=True)
+class ChannelMap:
+    """RC input channels of the two motors (boat.yaml `mavlink:`) and the PWM scale."""
+
+    left_channel: int = 1
+    right_channel: int = 3
+    trim_us: int = 1500
+    span_us: int = 400
+
+
+def load_channel_map(boat_yaml: Path) -> ChannelMap:
+    """Read boat.yaml's optional `mavlink:` block (defaults: channels 1 and 3)."""
+    fields = Fields(load_yaml(boat_yaml), boat_yaml)
+    raw = fields.raw("mavlink", None)
+    if raw is None:
+        return ChannelMap()
+    sub = fields.sub("mavlink")
+    return ChannelMap(int(sub.number("left_channel", lo=1, hi=8)),
+                      int(sub.number("right_channel", lo=1, hi=8)),
+                      int(sub.number("trim_us", lo=1000, hi=2000)) if "trim_us" in raw else 1500,
+                      int(sub.number("span_us", lo=100, hi=500)) if "span_us" in raw else 400)
+
+
+def thrust_channels(force_n: float, torque_nm: float, boat: BoatConfig,
+                    channels: ChannelMap) -> tuple[dict[int, int], tuple[float, float]]:
+    """Return the RC overrides (channel -> us) and (left, right) throttles of (F, T)."""
+    motor = boat.motor
+    left_n, right_n = allocate_thrust(force_n, torque_nm, boat,
+                                      max_thrust_n(motor, MotorSide.LEFT),
+                                      max_thrust_n(motor, MotorSide.RIGHT))
+    left = thrust_to_throttle(motor, MotorSide.LEFT, left_n)
+    right = thrust_to_throttle(motor, MotorSide.RIGHT, right_n)
+    return ({channels.left_channel: throttle_to_pwm(left, channels.trim_us, channels.span_us),
+             channels.right_channel: throttle_to_pwm(right, channels.trim_us, channels.span_us)},
+            (left, right))
+
+
+def neutral_channels(channels: ChannelMap, release: bool = False) -> dict[int, int]:
+    """Return explicit neutral overrides, or releases (0) of both channels."""
+    value = 0 if release else channels.trim_us
+    return {channels.left_channel: value, channels.right_channel: value}
+
+
+@dataclass(frozen=True)
+class OdometryFields:
+    """ODOMETRY's pose, twist and covariances in LOCAL_FRD / BODY_FRD."""
+
+    position_m: tuple[float, float, float]
+    quat_wxyz: tuple[float, float, float, float]
+    velocity_body_mps: tuple[float, float, float]
+    rates_radps: tuple[float, float, float]
+    pose_covariance: tuple[float, ...]
+    velocity_covariance: tuple[float, ...]
+
+
+def _upper21(cov: np.ndarray) -> tuple[float, ...]:
+    rows, cols = np.triu_indices(6)
+    return tuple(float(v) for v in cov[rows, cols])
+
+
+def odometry_fields(estimate: StateEstimate, speed_sigma_mps: float = 0.05) -> OdometryFields:
+    """Convert an estimate (map z-up, base_link FLU) to ODOMETRY's FRD frames.
+
+    The pose covariance (gtsam: body tangent, rotation first) becomes the parent-frame
+    (x, y, z, roll, pitch, yaw) covariance ODOMETRY carries; EKF3 reads its [0], [6], [11]
+    (position) and [15], [18], [20] (angles) entries. Unknown (NaN) covariance is sent as
+    NaN, which ArduPilot treats as "use the VISO_*_M_NSE floors".
+    """
+    R = np.asarray(estimate.T_map_base.rotation().matrix(), dtype=float)
+    p = np.asarray(estimate.T_map_base.translation(), dtype=float)
+    R_frd = _FLIP @ R @ _FLIP
+    from scipy.spatial.transform import Rotation
+
+    qx, qy, qz, qw = Rotation.from_matrix(R_frd).as_quat()
+    velocity_body = _FLIP @ R.T @ np.asarray(estimate.velocity_map_mps, dtype=float)
+    rates = _FLIP @ np.asarray(estimate.angular_velocity_base_radps, dtype=float)
+    cov = np.asarray(estimate.covariance, dtype=float)
+    # gtsam order (rot, trans) in the body frame -> (trans, rot) in the FRD parent frame.
+    J = np.zeros((6, 6))
+    J[0:3, 3:6] = _FLIP @ R
+    J[3:6, 0:3] = _FLIP
+    pose_cov = J @ cov @ J.T
+    speed_var = speed_sigma_mps ** 2
+    vel_cov = np.diag([speed_var] * 3 + [1e-2] * 3)
+    return OdometryFields(
+        tuple(float(v) for v in _FLIP @ p),  # type: ignore[arg-type]
+        (float(qw), float(qx), float(qy), float(qz)),
+        tuple(float(v) for v in velocity_body),  # type: ignore[arg-type]
+        tuple(float(v) for v in rates),  # type: ignore[arg-type]
+        _upper21(pose_cov), _upper21(vel_cov))
+
+
+def quality_pct(lost: bool, position_sigma_m: float) -> int:
+    """Return ODOMETRY quality: 0 lost, else 100 at 1 cm sigma falling to 10 at 30 cm."""
+    if lost or not math.isfinite(position_sigma_m):
+        return 0
+    return int(max(10, min(100, round(100 - (position_sigma_m - 0.01) * 310))))

@@ -1,0 +1,190 @@
+"""The live recording: rolling MCAP segments plus MAVLink tlogs that survive a crash.
+
+Each segment is a complete ROS2 .mcap file written by tools/bags' BagWriter (atomic: it
+appears under its name only when closed) and is closed after `segment_s` of data or
+`segment_bytes`, whichever comes first, so kill -9 or a power cut loses at most the open
+segment (<= segment_s, 1 s by default). When the segments pass `total_bytes` the oldest
+are deleted. MAVLink traffic both ways goes to a tlog beside each segment (the format
+MAVProxy and pymavlink read: 8-byte big-endian microseconds, then the raw packet),
+flushed and fsynced when its segment closes. `berth replay DIR/recording/*.mcap` reads
+the segments back (world.yaml, camera.yaml and boat.yaml are copied beside them).
+
+Writing happens in a thread fed by a bounded queue, so rotating a file never delays a
+command; a full queue drops (and counts) records rather than growing.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import shutil
+import struct
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tags.types import ImuSample, StateEstimate, TagDetections
+
+__all__ = ["Recorder", "RecorderLimits"]
+
+_STOP = object()
+
+
+@dataclass(frozen=True)
+class RecorderLimits:
+    """Bounds of the recording.
+
+    Attributes:
+        segment_s: longest time a segment stays open, s (the most a crash loses).
+        segment_bytes: largest segment, bytes (checked on the tlog + a running estimate).
+        total_bytes: largest recording; the oldest segments are deleted past it.
+        frame_every: keep every Nth camera image as JPEG (images are the bulk).
+        jpeg_quality: JPEG quality, 0-100.
+    """
+
+    segment_s: float = 1.0
+    segment_bytes: int = 50_000_000
+    total_bytes: int = 2_000_000_000
+    frame_every: int = 5
+    jpeg_quality: int = 80
+
+
+class Recorder:
+    """Record the live run into DIR (see the module docstring)."""
+
+    def __init__(self, out_dir: Path, limits: RecorderLimits, inputs: dict[str, Path]) -> None:
+        self.dir = out_dir
+        self.dir.mkdir(parents=True, exist_ok=True)
+        for name, path in inputs.items():
+            shutil.copyfile(path, self.dir / name)
+        self.limits = limits
+        self.queue: queue.Queue[Any] = queue.Queue(maxsize=20000)
+        self.dropped = 0
+        self.segments: list[Path] = []
+        self.deleted = 0
+        self.error: str | None = None
+        self.frame_count = 0
+        self.thread = threading.Thread(target=self._run, name="berth-recorder", daemon=True)
+        self.thread.start()
+
+    # -- producer side (the runner's thread) ---------------------------------------------
+    def _put(self, item: tuple[Any, ...]) -> None:
+        try:
+            self.queue.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1
+
+    def imu(self, sample: ImuSample) -> None:
+        """Record an IMU sample as fed to the estimator."""
+        self._put(("imu", sample))
+
+    def detections(self, detections: TagDetections) -> None:
+        """Record one frame's corner detections (apriltag_msgs order, +0.5 px convention)."""
+        self._put(("tags", detections))
+
+    def image(self, stamp_ns: int, image: np.ndarray) -> None:
+        """Record a camera image (every `frame_every`th one is kept as JPEG)."""
+        self.frame_count += 1
+        if self.frame_count % max(1, self.limits.frame_every) == 0:
+            self._put(("image", stamp_ns, image))
+
+    def estimate(self, estimate: StateEstimate) -> None:
+        """Record an estimate (PoseWithCovarianceStamped and Odometry)."""
+        self._put(("estimate", estimate))
+
+    def mavlink(self, companion_ns: int, packet: bytes) -> None:
+        """Record a MAVLink packet, either direction."""
+        self._put(("mavlink", companion_ns, bytes(packet)))
+
+    def close(self) -> None:
+        """Flush and close the open segment; wait for the writer thread."""
+        self.queue.put(_STOP)
+        self.thread.join(timeout=10.0)
+
+    # -- the writer thread ---------------------------------------------------------------
+    def _open(self, index: int) -> tuple[Any, Any, Path]:
+        from tools.bags import BagWriter
+
+        path = self.dir / f"live_{index:05d}.mcap"
+        writer = BagWriter(path, overwrite=True)
+        writer.open()
+        tlog = open(self.dir / f"live_{index:05d}.tlog", "wb")  # noqa: SIM115 - rotated
+        return writer, tlog, path
+
+    def _close(self, writer: Any, tlog: Any, path: Path) -> None:
+        writer.close()
+        tlog.flush()
+        os.fsync(tlog.fileno())
+        tlog.close()
+        self.segments.append(path)
+        self._enforce_total()
+
+    def _enforce_total(self) -> None:
+        def size(p: Path) -> int:
+            tl = p.with_suffix(".tlog")
+            return (p.stat().st_size if p.exists() else 0) + (
+                tl.stat().st_size if tl.exists() else 0)
+
+        total = sum(size(p) for p in self.segments)
+        while len(self.segments) > 1 and total > self.limits.total_bytes:
+            oldest = self.segments.pop(0)
+            total -= size(oldest)
+            oldest.unlink(missing_ok=True)
+            oldest.with_suffix(".tlog").unlink(missing_ok=True)
+            self.deleted += 1
+
+    def _run(self) -> None:
+        import cv2
+
+        index = 0
+        writer = tlog = path = None
+        opened = 0.0
+        approx_bytes = 0
+        try:
+            while True:
+                try:
+                    item = self.queue.get(timeout=0.1)
+                except queue.Empty:
+                    item = None
+                now = time.monotonic()
+                if writer is not None and (item is _STOP or now - opened >= self.limits.segment_s
+                                           or approx_bytes >= self.limits.segment_bytes):
+                    self._close(writer, tlog, path)  # type: ignore[arg-type]
+                    writer = None
+                if item is _STOP:
+                    return
+                if item is None:
+                    continue
+                if writer is None:
+                    writer, tlog, path = self._open(index)
+                    index += 1
+                    opened, approx_bytes = now, 0
+                kind = item[0]
+                if kind == "imu":
+                    writer.write_imu("/imu/data", item[1], "base_link")
+                    approx_bytes += 400
+                elif kind == "tags":
+                    writer.write_apriltag_detections("/tag_detections", item[1])
+                    approx_bytes += 200 + 150 * len(item[1].corners)
+                elif kind == "image":
+                    ok, jpeg = cv2.imencode(".jpg", item[2],
+                                            [cv2.IMWRITE_JPEG_QUALITY, self.limits.jpeg_quality])
+                    if ok:
+                        writer.write_image_compressed("/csi_cam_0/image_raw/compressed",
+                                                      item[1], jpeg.tobytes(), "csi_cam_0_optical")
+                        approx_bytes += len(jpeg)
+                elif kind == "estimate":
+                    writer.write_pose_with_covariance("/berth/pose", item[1])
+                    writer.write_odometry("/berth/odom", item[1])
+                    approx_bytes += 1200
+                elif kind == "mavlink" and tlog is not None:
+                    tlog.write(struct.pack(">Q", item[1] // 1000) + item[2])
+                    approx_bytes += 8 + len(item[2])
+        except Exception as exc:  # a full disk must not take the boat's control loop down
+            self.error = f"{type(exc).__name__}: {exc}"
+            if writer is not None:
+                writer.abort()

@@ -1,0 +1,587 @@
+"""`berth live`: camera + MAVLink IMU -> the replay pipeline -> docking thrust and EKF3 odometry.
+
+One thread runs the loop (a few ms per tick): read MAVLink (IMU mapped onto the companion
+clock through TIMESYNC / SYSTEM_TIME), read frames, feed the *same* LocalizationPipeline
+as `berth replay` in stamp order (a frame waits until the IMU has caught up with it, at
+most `frame_wait_s`, so a recording replays to the same estimates), then per estimate:
+ODOMETRY to EKF3, and in --dock the registry's planner (once) and controller ->
+thrust. The watchdog (tools/live/watchdog.py) forces neutral thrust on any input
+failure; berth never arms: it waits for a person to arm. Recording: tools/live/recorder.py.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import resource
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from control.mavlink import VehicleLink
+from tags.errors import BerthError
+from tags.types import ImageFrame, ImuSample, StateEstimate, TagCornerDetection, TagDetections
+from tools.live.outputs import (
+    load_channel_map,
+    neutral_channels,
+    odometry_fields,
+    quality_pct,
+    thrust_channels,
+)
+from tools.live.params import check_parameters
+from tools.live.recorder import Recorder, RecorderLimits
+from tools.live.sources import FrameSource, open_source
+from tools.live.watchdog import Input, Watchdog, WatchdogLimits
+from tools.replay.pipeline import FrameResult
+
+__all__ = ["LiveConfig", "LiveMode", "ThrustMode", "run_live"]
+
+IMU_MESSAGES = {"HIGHRES_IMU": 105, "SCALED_IMU": 26, "RAW_IMU": 27}
+G_MPS2 = 9.80665
+_FLIP = np.array([1.0, -1.0, -1.0])
+
+
+class LiveMode(enum.Enum):
+    """What the runner does with its estimate."""
+
+    ESTIMATE_ONLY = "estimate-only"  # no commands at all (the first pool day)
+    HOLD = "hold"  # neutral thrust under berth's watch (no station keeping yet)
+    DOCK = "dock"  # plan from where the boat is and dock
+
+
+class ThrustMode(enum.Enum):
+    """How thrust reaches the motors (see tools/live/outputs.py for the trade-offs)."""
+
+    RC = "rc"
+    GUIDED = "guided"
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    """What `berth live` runs (files default to datasets/pool)."""
+
+    connect: str
+    source: str
+    mode: LiveMode = LiveMode.ESTIMATE_ONLY
+    thrust: ThrustMode = ThrustMode.RC
+    max_duration_s: float = 60.0
+    out_dir: Path | None = None
+    world: Path | None = None
+    camera: Path | None = None
+    boat: Path | None = None
+    controller: str = "path-following"
+    planner: str = "apf"
+    imu_message: str = "HIGHRES_IMU"
+    imu_rate_hz: float = 50.0
+    command_rate_hz: float = 20.0
+    odometry_rate_hz: float = 15.0
+    frame_wait_s: float = 0.15
+    signing_key: Path | None = None
+    allow_unsigned: bool = False
+    set_mode: bool = True
+    stop_when_docked_s: float | None = 1.0
+    watchdog: WatchdogLimits = field(default_factory=WatchdogLimits)
+    recorder: RecorderLimits = field(default_factory=RecorderLimits)
+
+
+def _stats(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"median": math.nan, "p99": math.nan, "max": math.nan}
+    arr = np.asarray(values, dtype=float)
+    return {"median": float(np.median(arr)), "p99": float(np.percentile(arr, 99)),
+            "max": float(np.max(arr))}
+
+
+class _Tee:
+    """The link's writer: send, and record every outgoing packet."""
+
+    def __init__(self, inner: Any, recorder: Recorder | None) -> None:
+        self.inner, self.recorder = inner, recorder
+
+    def write(self, buf: bytes) -> None:
+        self.inner.write(buf)
+        if self.recorder is not None:
+            self.recorder.mavlink(time.monotonic_ns(), buf)
+
+
+class LiveRunner:
+    """The loop of `berth live` (build with a LiveConfig, call `run()`)."""
+
+    def __init__(self, config: LiveConfig) -> None:
+        from control.boat import load_boat
+        from planning.world import default_dataset_dir, load_world
+        from slam import EstimatorConfig, Mode, make_estimator
+        from tags.camera import CameraModel
+        from tags.camera_yaml import load_camera_info
+        from tools.replay.pipeline import LocalizationPipeline
+
+        self.config = config
+        data = default_dataset_dir()
+        self.paths = {"world.yaml": config.world or data / "world.yaml",
+                      "camera.yaml": config.camera or data / "camera.yaml",
+                      "boat.yaml": config.boat or data / "boat.yaml"}
+        self.world = load_world(self.paths["world.yaml"])
+        self.boat = load_boat(self.paths["boat.yaml"])
+        self.channels = load_channel_map(self.paths["boat.yaml"])
+        camera = CameraModel(load_camera_info(self.paths["camera.yaml"]))
+        self.source: FrameSource = open_source(config.source)
+        detector = None
+        if not config.source.startswith("sim:"):
+            from tags.detect import TagDetector
+
+            detector = TagDetector(camera, self.world.tags)
+        estimator_config = EstimatorConfig(layout=self.world.tags, camera=camera,
+                                           rig=self.boat.rig, mode=Mode.ONLINE, use_imu=True)
+
+        def new_pipeline() -> LocalizationPipeline:
+            return LocalizationPipeline(
+                {"fg": make_estimator("fg", estimator_config)}, camera, self.world.tags,
+                self.boat.rig.T_base_cam, detector,
+                corner_offset_px=self.source.corner_offset_px)
+
+        self._make_pipeline = new_pipeline
+        self.pipeline = new_pipeline()
+        self.recorder = (Recorder(config.out_dir / "recording", config.recorder, self.paths)
+                         if config.out_dir is not None else None)
+        self.link = VehicleLink(config.connect, signing_key=config.signing_key,
+                                allow_unsigned=config.allow_unsigned)
+        self.link.mav.file = _Tee(self.link.conn, self.recorder)
+        self.watchdog = Watchdog(config.watchdog)
+        self.pending: deque[ImageFrame | TagDetections] = deque(maxlen=8)
+        self.last_imu_ns = 0
+        self.latest: StateEstimate | None = None
+        self.was_lost = True
+        self.reset_counter = 0
+        self.path: Any = None
+        self.controller: Any = None
+        self.command: dict[int, int] | None = None
+        self.docked_since_ns: int | None = None
+        self.latency_ms: list[float] = []
+        self.cpu_ms: list[float] = []
+        self.estimates: list[StateEstimate] = []
+        self.faults: list[dict[str, Any]] = []
+        self.counts: dict[str, int] = {"imu_before_clock": 0, "odometry_sent": 0,
+                                       "commands_sent": 0, "neutral_sent": 0,
+                                       "frames_before_imu": 0, "frames_without_imu": 0,
+                                       "estimator_restarts": 0, "frames_skipped": 0,
+                                       "odometry_propagated": 0, "frames": 0,
+                                       "imu_received": 0, "imu_out_of_order": 0}
+        self.log_lines: list[str] = []
+        self.param_report: list[dict[str, object]] = []
+        self.mode_requests = 0
+        self.last_odometry_ns = 0
+
+    # -- helpers -------------------------------------------------------------------------
+    def _new_estimator(self) -> None:
+        counts = self.pipeline.counts
+        self.pipeline = self._make_pipeline()
+        self.pipeline.counts.update(counts)
+
+    def _log(self, text: str) -> None:
+        line = f"berth live: {text}"
+        self.log_lines.append(line)
+        sys.stderr.write(line + "\n")
+
+    def _imu_sample(self, message: Any) -> ImuSample | None:
+        kind = message.get_type()
+        if kind == "HIGHRES_IMU":
+            stamp_us = int(message.time_usec)
+            accel = np.array([message.xacc, message.yacc, message.zacc], dtype=float)
+            gyro = np.array([message.xgyro, message.ygyro, message.zgyro], dtype=float)
+        elif kind in ("SCALED_IMU", "RAW_IMU"):
+            stamp_us = (int(message.time_boot_ms) * 1000 if kind == "SCALED_IMU"
+                        else int(message.time_usec))
+            accel = np.array([message.xacc, message.yacc, message.zacc]) * G_MPS2 / 1000.0
+            gyro = np.array([message.xgyro, message.ygyro, message.zgyro]) / 1000.0
+        else:
+            return None
+        if not self.link.clock_map.ready:
+            self.counts["imu_before_clock"] += 1
+            return None
+        stamp_ns = self.link.clock_map.to_companion_ns(stamp_us * 1000)
+        # ArduPilot's IMU axes are FRD; berth's IMU frame is FLU (REP-103).
+        return ImuSample(stamp_ns, accel * _FLIP, gyro * _FLIP)
+
+    # -- the loop ------------------------------------------------------------------------
+    def run(self) -> dict[str, Any]:
+        """Run until --max-duration (or docked); return the --json object."""
+        start = time.monotonic_ns()
+        end = start + int(self.config.max_duration_s * 1e9)
+        timers: dict[str, int] = {}
+
+        def every(name: str, period_s: float, now: int) -> bool:
+            if now - timers.get(name, -(10**18)) >= period_s * 1e9:
+                timers[name] = now
+                return True
+            return False
+
+        try:
+            while True:
+                now = time.monotonic_ns()
+                if now >= end or self._finished(now):
+                    break
+                self._periodic(now, every)
+                self._read_inputs()
+                if self._process_frames():
+                    # A frame update can take a while on a loaded computer: read what
+                    # arrived meanwhile before judging the inputs stale.
+                    self._read_inputs()
+                self._between_frames(time.monotonic_ns(), every)
+                self._command(time.monotonic_ns(), every)
+                time.sleep(0.002)
+        finally:
+            self._shutdown()
+        return self._summary(start)
+
+    def _read_inputs(self) -> None:
+        for stamp, message in self.link.poll():
+            self._on_message(stamp, message)
+        for frame in self.source.poll():
+            self.watchdog.feed(Input.CAMERA, time.monotonic_ns())
+            self.pending.append(frame)
+
+    def _periodic(self, now: int, every: Any) -> None:
+        link = self.link
+        if every("heartbeat", 1.0, now):
+            link.send_heartbeat()
+        fast = len(link.clock_map.samples) < 5
+        if every("timesync", 0.2 if fast else 1.0, now):
+            link.timesync_request()
+        if link.status.last_heartbeat_ns and every("setup", 3.0, now):
+            if now - self.watchdog.last_ns.get(Input.IMU, 0) > 1e9:
+                link.request_interval(IMU_MESSAGES[self.config.imu_message],
+                                      self.config.imu_rate_hz)
+                link.request_interval(36, 20.0)  # SERVO_OUTPUT_RAW for the fault timing
+            if not self.param_report:
+                for p in check_parameters({}):
+                    link.request_param(str(p["name"]))
+            origin = self.world.origin
+            link.set_gps_origin(origin.latitude_deg, origin.longitude_deg, origin.altitude_m)
+        if (self.config.set_mode and link.status.last_heartbeat_ns
+                and self.config.mode is not LiveMode.ESTIMATE_ONLY and every("mode", 2.0, now)):
+            wanted = "GUIDED" if self.config.thrust is ThrustMode.GUIDED else "MANUAL"
+            if link.status.mode != wanted and self.mode_requests < 3:
+                # Once at start (and twice more if unanswered); after a failsafe HOLD a
+                # person decides, not berth.
+                self.mode_requests += 1
+                link.set_mode(wanted)
+        if every("params", 2.0, now) and link.status.params and not self.param_report:
+            names = {str(p["name"]) for p in check_parameters({})}
+            if names <= set(link.status.params):
+                self.param_report = check_parameters(link.status.params)
+                for record in self.param_report:
+                    if not record["ok"]:
+                        self._log(f"parameter {record['name']} is {record['actual']}, "
+                                  f"berth needs {record['wanted']} (berth live --print-params)")
+
+    def _on_message(self, stamp: int, message: Any) -> None:
+        if self.recorder is not None:
+            self.recorder.mavlink(stamp, message.get_msgbuf())
+        if message.get_srcSystem() == self.link.target_system:
+            self.watchdog.feed(Input.LINK, stamp)
+        kind = message.get_type()
+        if kind in IMU_MESSAGES:
+            sample = self._imu_sample(message)
+            if sample is None:
+                return
+            self.counts["imu_received"] += 1
+            if sample.stamp_ns <= self.last_imu_ns:
+                self.counts["imu_out_of_order"] += 1
+                return  # a repeated or reordered sample would break preintegration
+            self.last_imu_ns = sample.stamp_ns
+            self.watchdog.feed(Input.IMU, stamp)
+            self.pipeline.on_imu(sample)
+            if self.recorder is not None:
+                self.recorder.imu(sample)
+        elif kind == "STATUSTEXT":
+            text = str(message.text)
+            self._log(f"vehicle: {text}")
+            if text.startswith("SIM fault "):
+                parts = text.split()
+                value = parts[-1].partition("=")[2]
+                self.faults.append({"kind": parts[2], "time_to_neutral_ms":
+                                    None if value == "none" else float(value),
+                                    "measured_at": "vehicle servo outputs"})
+
+    def _process_frames(self) -> bool:
+        """Feed the newest frame the IMU has caught up with; True if one was fed."""
+        now = time.monotonic_ns()
+        while self.pending:
+            frame = self.pending[0]
+            if self.last_imu_ns == 0:
+                self.pending.popleft()
+                self.counts["frames_before_imu"] += 1
+                continue
+            waited = (now - frame.stamp_ns) * 1e-9
+            if frame.stamp_ns > self.last_imu_ns:
+                if waited < self.config.frame_wait_s:
+                    return False  # wait for the IMU to reach the frame (replay's order)
+                # The IMU did not catch up (stopped or late): a keyframe without IMU
+                # between it and the last one would leave the graph underconstrained.
+                self.pending.popleft()
+                self.counts["frames_without_imu"] += 1
+                continue
+            self.pending.popleft()
+            if self.pending and self.pending[0].stamp_ns <= self.last_imu_ns:
+                # A newer frame is ready too: a live runner wants the present (the
+                # recording holds only the frames used, so replay matches).
+                self.counts["frames_skipped"] += 1
+                continue
+            self._on_frame(frame)
+            return True
+        return False
+
+    def _on_frame(self, frame: ImageFrame | TagDetections) -> None:
+        cpu0 = time.process_time()
+        self.counts["frames"] += 1
+        result: FrameResult | None
+        try:
+            if isinstance(frame, TagDetections):
+                result = self.pipeline.on_detections(frame)
+                if self.recorder is not None:
+                    self.recorder.detections(_as_recorded(frame, self.source.corner_offset_px))
+            else:
+                result = self.pipeline.on_image(frame)
+        except BerthError as exc:
+            # The smoother can fail (an indeterminate system after a long IMU gap): start
+            # a fresh estimator; the next estimate is a re-initialisation for EKF3.
+            self._log(f"estimator failed ({str(exc).splitlines()[0]}); re-initialising")
+            self.counts["estimator_restarts"] += 1
+            self._new_estimator()
+            self.was_lost = True
+            return
+        if not isinstance(frame, TagDetections):
+            if self.recorder is not None and frame.image is not None:
+                self.recorder.image(frame.stamp_ns, frame.image)
+            if result is not None and self.recorder is not None:
+                corners = tuple(TagCornerDetection(o.tag_id, o.corners_px[[3, 2, 1, 0]] + 0.5)
+                                for o in result.observations if o.corners_measured)
+                self.recorder.detections(TagDetections(frame.stamp_ns, corners=corners))
+        report: Any = None if result is None else result.reports.get("fg")
+        estimate = getattr(report, "estimate", None)
+        if report is not None and report.accepted > 0:
+            self.watchdog.feed(Input.ESTIMATE, time.monotonic_ns())
+        if estimate is None:
+            return
+        self.latest = estimate
+        self.estimates.append(estimate)
+        if len(self.estimates) > 20000:
+            del self.estimates[:10000]  # bounded: the recording keeps the full run
+        if self.recorder is not None:
+            self.recorder.estimate(estimate)
+        if self.was_lost and not estimate.lost:
+            self.reset_counter += 1  # EKF3 accepts the jump of a re-initialisation only so
+        self.was_lost = estimate.lost
+        self._send_odometry(estimate)
+        self._fence(estimate)
+        now = time.monotonic_ns()
+        if self.watchdog.update(now) and self.config.mode is LiveMode.DOCK:
+            self._control(estimate, now)
+            self.latency_ms.append((time.monotonic_ns() - frame.stamp_ns) * 1e-6)
+        self.cpu_ms.append((time.process_time() - cpu0) * 1e3)
+
+    def _propagated(self, now: int) -> StateEstimate | None:
+        """Return the latest estimate carried to `now` (constant velocity and yaw rate),
+        or None when there is none fresh enough (1 s) or it is lost."""
+        from dataclasses import replace
+
+        from tags.frames import pose2d_to_pose3, pose3_to_pose2d
+
+        latest = self.latest
+        if latest is None or latest.lost or now - latest.stamp_ns > 1e9:
+            return None
+        dt = (now - latest.stamp_ns) * 1e-9
+        x, y, heading = pose3_to_pose2d(latest.T_map_base)
+        v = np.asarray(latest.velocity_map_mps, dtype=float)
+        r = float(np.asarray(latest.angular_velocity_base_radps)[2])
+        z = float(np.asarray(latest.T_map_base.translation())[2])
+        return replace(latest, stamp_ns=now, T_map_base=pose2d_to_pose3(
+            x + v[0] * dt, y + v[1] * dt, heading + r * dt, z_m=z))
+
+    def _between_frames(self, now: int, every: Any) -> None:
+        """Keep ODOMETRY at >= 10 Hz and the controller at its rate between estimates."""
+        if now - self.last_odometry_ns >= 1e9 / self.config.odometry_rate_hz:
+            propagated = self._propagated(now)
+            if propagated is not None and not self.watchdog.failing(now):
+                self._send_odometry(propagated)
+                self.counts["odometry_propagated"] += 1
+        if (self.config.mode is LiveMode.DOCK and self.link.status.armed
+                and every("control", 1.0 / self.config.command_rate_hz, now)
+                and self.watchdog.update(now)):
+            propagated = self._propagated(now)
+            if propagated is not None:
+                self._control(propagated, now)
+
+    def _send_odometry(self, estimate: StateEstimate) -> None:
+        if not self.link.clock_map.ready:
+            return
+        self.last_odometry_ns = estimate.stamp_ns
+        fields = odometry_fields(estimate)
+        sigma = math.sqrt(max(0.0, float(np.nanmax(np.diag(estimate.covariance)[3:5]))))
+        self.link.odometry(estimate.stamp_ns, fields.position_m, fields.quat_wxyz,
+                           fields.velocity_body_mps, fields.rates_radps, fields.pose_covariance,
+                           fields.velocity_covariance, self.reset_counter,
+                           quality_pct(estimate.lost, sigma))
+        self.counts["odometry_sent"] += 1
+
+    def _fence(self, estimate: StateEstimate) -> None:
+        pool = self.world.pool
+        x, y = (float(v) for v in np.asarray(estimate.T_map_base.translation())[:2])
+        margin = 0.05
+        # The dock lies behind x = 0 (down to back_x), inside the pool box.
+        inside = (pool.x_min_m - margin <= x <= pool.x_max_m + margin
+                  and pool.y_min_m - margin <= y <= pool.y_max_m + margin)
+        if not inside and not self.watchdog.fenced:
+            self._log(f"geofence: estimate ({x:.2f}, {y:.2f}) m outside the pool")
+        self.watchdog.fenced = not inside
+
+    def _control(self, estimate: StateEstimate, now: int) -> None:
+        from control.controllers import make_controller
+        from control.simulate import is_docked
+        from control.state import PlanarState
+        from planning.planners import plan_path
+
+        if not self.link.status.armed:
+            self.command = None
+            return  # a person arms the boat; until then berth commands nothing
+        state = PlanarState.from_state_estimate(estimate)
+        if self.path is None:
+            self.path = plan_path(self.world, (state.x_m, state.y_m, state.heading_rad),
+                                  planner=self.config.planner)
+            self.controller = make_controller(self.config.controller)
+            self._log(f"planned a {self.path.length_m:.2f} m path with {self.config.planner}")
+        speed = math.hypot(state.u_mps, state.v_mps)
+        if is_docked(state.x_m, state.y_m, state.heading_rad, speed):
+            self.docked_since_ns = self.docked_since_ns or now
+            self.command = neutral_channels(self.channels)
+        else:
+            self.docked_since_ns = None
+            force, torque = self.controller.compute(state, self.path)
+            if self.config.thrust is ThrustMode.GUIDED:
+                # Outer loop: (F, T) -> a speed and yaw-rate request for ArduPilot's loops.
+                speed_mps = math.copysign(math.sqrt(abs(force) / self.boat.drag[0]), force)
+                self.link.velocity_target(speed_mps, torque / 0.2, now)
+                self.command = None
+                return
+            self.command, _ = thrust_channels(force, torque, self.boat, self.channels)
+        self.link.rc_override(self.command)
+        self.counts["commands_sent"] += 1
+
+    def _command(self, now: int, every: Any) -> None:
+        if self.config.mode is LiveMode.ESTIMATE_ONLY:
+            return
+        ok = self.watchdog.update(now)
+        if not ok or self.config.mode is LiveMode.HOLD:
+            phase = self.watchdog.neutral_phase(now) if not ok else "neutral"
+            self.command = None
+            if phase == "neutral" and every("neutral", 1.0 / self.config.command_rate_hz, now):
+                if self.config.thrust is ThrustMode.GUIDED and not ok:
+                    self.link.set_mode("HOLD")
+                self.link.rc_override(neutral_channels(self.channels))
+                self.counts["neutral_sent"] += 1
+            elif phase == "release" and every("release", 1.0, now):
+                self.link.rc_override(neutral_channels(self.channels, release=True))
+            return
+        # Refresh the last command between frames so RC_OVERRIDE_TIME never lapses.
+        if self.command is not None and every("refresh", 1.0 / self.config.command_rate_hz, now):
+            self.link.rc_override(self.command)
+
+    def _finished(self, now: int) -> bool:
+        hold = self.config.stop_when_docked_s
+        return (hold is not None and self.docked_since_ns is not None
+                and now - self.docked_since_ns >= hold * 1e9)
+
+    def _shutdown(self) -> None:
+        try:
+            if self.config.mode is not LiveMode.ESTIMATE_ONLY:
+                for _ in range(3):
+                    self.link.rc_override(neutral_channels(self.channels))
+                    time.sleep(0.02)
+                self.link.rc_override(neutral_channels(self.channels, release=True))
+        finally:
+            self.link.close()
+            self.source.close()
+            if self.recorder is not None:
+                self.recorder.close()
+
+    def _summary(self, start: int) -> dict[str, Any]:
+        from control.simulate import is_docked
+        from tags.frames import pose3_to_pose2d, wrap_angle
+
+        final = self.latest
+        result: dict[str, Any] = {"docked": False, "final_position_error_m": None,
+                                  "final_heading_error_deg": None}
+        if final is not None:
+            x, y, heading = pose3_to_pose2d(final.T_map_base)
+            speed = float(np.linalg.norm(np.asarray(final.velocity_map_mps)[:2]))
+            result.update(
+                docked=bool(is_docked(x, y, heading, speed)),
+                final_position_error_m=math.hypot(x, y),
+                final_heading_error_deg=math.degrees(abs(float(wrap_angle(heading - math.pi)))),
+                final_pose_estimate=[x, y, heading])
+        clock = self.link.clock_map
+        duration_s = (time.monotonic_ns() - start) * 1e-9
+        result.update({
+            "mode": self.config.mode.value, "thrust": self.config.thrust.value,
+            "duration_s": duration_s,
+            "latency_ms": _stats(self.latency_ms),
+            "cpu_ms_per_frame": _stats(self.cpu_ms),
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+            "faults": self.faults,
+            "watchdog_trips": [{"t_s": (t - start) * 1e-9, "inputs": list(inputs)}
+                               for t, inputs in self.watchdog.trips],
+            "clock": {"offset_ms": clock.offset_ns * 1e-6, "drift_ppm": clock.drift_ppm,
+                      "timesync_rtt_ms": _stats([r * 1e-6 for r in clock.round_trip_ns])},
+            "odometry_hz": self.counts["odometry_sent"] / max(duration_s, 1e-9),
+            "vehicle": {"mode": self.link.status.mode, "armed": self.link.status.armed,
+                        "battery_v": self.link.status.battery_v,
+                        "ekf_flags": self.link.status.ekf_flags},
+            "parameters": self.param_report,
+            "counts": {**self.counts, **dict(self.pipeline.counts),
+                       "unsigned_refused": self.link.unsigned_refused,
+                       "reset_counter": self.reset_counter},
+        })
+        if self.recorder is not None:
+            result["recording"] = {"dir": str(self.recorder.dir),
+                                   "segments": len(self.recorder.segments),
+                                   "deleted": self.recorder.deleted,
+                                   "dropped": self.recorder.dropped,
+                                   "error": self.recorder.error}
+            self._write_outputs(result)
+        return result
+
+    def _write_outputs(self, result: dict[str, Any]) -> None:
+        import json
+
+        from tags.frames import pose3_to_tq
+        from tags.yamlio import atomic_write_text
+
+        assert self.config.out_dir is not None
+        lines = ["# berth live: online estimates of base_link in map (t x y z qx qy qz qw)"]
+        for estimate in self.estimates:
+            t, q = pose3_to_tq(estimate.T_map_base)
+            lines.append(f"{estimate.stamp_ns * 1e-9:.9f} " + " ".join(
+                f"{float(v):.9f}" for v in (*t, *q)))
+        atomic_write_text(self.config.out_dir / "estimate.tum", "\n".join(lines) + "\n")
+        atomic_write_text(self.config.out_dir / "live.json", json.dumps(result, default=str))
+
+
+def _as_recorded(frame: TagDetections, corner_offset_px: float) -> TagDetections:
+    # Record corners in the apriltag_msgs convention (+0.5 px) so a plain `berth replay`
+    # (corner offset 0.5) reads them back as the runner saw them.
+    shift = 0.5 - corner_offset_px
+    if shift == 0.0:
+        return frame
+    corners = tuple(TagCornerDetection(c.tag_id, c.corners_px + shift, c.family, c.hamming,
+                                       c.decision_margin) for c in frame.corners)
+    return TagDetections(frame.stamp_ns, corners=corners, frame_id=frame.frame_id)
+
+
+def run_live(config: LiveConfig) -> dict[str, Any]:
+    """Run the live runner and return its summary (the --json object)."""
+    return LiveRunner(config).run()
