@@ -169,6 +169,11 @@ class VehicleSim:
         self.fault_state: dict[Fault, float | None] = {f: None for f in config.faults}
         self.pending_text: list[tuple[int, str]] = []
         self.events: list[str] = []
+        self.stopped = False
+
+    def stop(self) -> None:
+        """Ask `run()` to return at its next tick."""
+        self.stopped = True
 
     # -- time --------------------------------------------------------------------------
     def now(self) -> float:
@@ -195,7 +200,7 @@ class VehicleSim:
     def run(self) -> dict[str, Any]:
         """Run until max_duration_s; return a summary."""
         try:
-            while self.now() < self.config.max_duration_s:
+            while self.now() < self.config.max_duration_s and not self.stopped:
                 self._receive()
                 self._physics()
                 self._failsafes()
