@@ -223,5 +223,4 @@ def test_imu_streams_at_the_requested_rate_and_stop_in_the_fault(
     stamps = [m.time_usec for m in gcs.seen if m.get_type() == "HIGHRES_IMU"]
     assert stopped <= 2
     assert 30 <= len(stamps) <= 45
-    assert abs(float(sum(b - a for a, b in zip(stamps, stamps[1:]))) / (len(stamps) - 1)
-               - 25000) < 500
+    assert abs((stamps[-1] - stamps[0]) / (len(stamps) - 1) - 25000) < 500

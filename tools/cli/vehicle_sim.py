@@ -54,6 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-duration", type=float, default=60.0, metavar="S",
                         help="stop after S seconds (default 60)")
     parser.add_argument("--seed", type=int, default=0, help="noise seed")
+    parser.add_argument("--truth", type=Path, metavar="FILE.tum",
+                        help="write base_link truth at each camera frame's stamp (TUM)")
     parser.add_argument("--json", action="store_true", help="print a summary object at exit")
     return parser
 
@@ -111,8 +113,14 @@ def main(argv: Sequence[str]) -> int:
         params=params, signing_key=None if args.signing_key is None else str(args.signing_key),
         allow_unsigned=args.allow_unsigned, faults=tuple(faults),
         max_duration_s=args.max_duration if math.isfinite(args.max_duration) else 1e9,
-        clock_drift_ppm=args.clock_drift_ppm, seed=args.seed)
-    summary = VehicleSim(config).run()
+        clock_drift_ppm=args.clock_drift_ppm, seed=args.seed,
+        truth_tum=None if args.truth is None else str(args.truth))
+    import signal
+
+    sim = VehicleSim(config)
+    # SIGTERM stops the loop cleanly (a summary is still printed).
+    signal.signal(signal.SIGTERM, lambda *_: sim.stop())
+    summary = sim.run()
     if args.json:
         json.dump(summary, sys.stdout)
         sys.stdout.write("\n")

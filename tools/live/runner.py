@@ -174,7 +174,12 @@ class LiveRunner:
         self.log_lines: list[str] = []
         self.param_report: list[dict[str, object]] = []
         self.mode_requests = 0
+        self.stopped = False
         self.last_odometry_ns = 0
+
+    def stop(self) -> None:
+        """Ask the loop to end at its next tick (neutral thrust, outputs written)."""
+        self.stopped = True
 
     # -- helpers -------------------------------------------------------------------------
     def _new_estimator(self) -> None:
@@ -223,7 +228,7 @@ class LiveRunner:
         try:
             while True:
                 now = time.monotonic_ns()
-                if now >= end or self._finished(now):
+                if now >= end or self._finished(now) or self.stopped:
                     break
                 self._periodic(now, every)
                 self._read_inputs()
@@ -583,5 +588,18 @@ def _as_recorded(frame: TagDetections, corner_offset_px: float) -> TagDetections
 
 
 def run_live(config: LiveConfig) -> dict[str, Any]:
-    """Run the live runner and return its summary (the --json object)."""
-    return LiveRunner(config).run()
+    """Run the live runner and return its summary (the --json object).
+
+    SIGTERM and SIGINT end the run cleanly: neutral thrust, overrides released, the open
+    recording segment closed and the outputs written.
+    """
+    import signal
+
+    runner = LiveRunner(config)
+    previous = {sig: signal.signal(sig, lambda *_: runner.stop())
+                for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return runner.run()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

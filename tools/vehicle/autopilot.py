@@ -82,6 +82,7 @@ class VehicleSimConfig:
         max_duration_s: stop after this long, s.
         clock_drift_ppm: autopilot clock rate error, ppm (tests the companion's clock map).
         seed: noise seed.
+        truth_tum: write base_link truth at each camera frame's stamp here (TUM).
     """
 
     listen: str
@@ -98,6 +99,7 @@ class VehicleSimConfig:
     max_duration_s: float = 60.0
     clock_drift_ppm: float = 0.0
     seed: int = 0
+    truth_tum: str | None = None
 
 
 class _LinkGate:
@@ -170,6 +172,8 @@ class VehicleSim:
         self.pending_text: list[tuple[int, str]] = []
         self.events: list[str] = []
         self.stopped = False
+        self.truth_file = (open(config.truth_tum, "w")  # noqa: SIM115 - closed in run()
+                           if config.truth_tum is not None else None)
 
     def stop(self) -> None:
         """Ask `run()` to return at its next tick."""
@@ -208,6 +212,8 @@ class VehicleSim:
                 self._faults()
                 time.sleep(0.002)
         finally:
+            if self.truth_file is not None:
+                self.truth_file.close()
             self.conn.close()
             if self.camera is not None:
                 self.camera.close()
@@ -480,6 +486,10 @@ class VehicleSim:
                 stamp_ns = self.boot_ns + int(self.sim_t * 1e9)
                 frame = self.config.fast_camera.frame(stamp_ns, T_map_base,
                                                       blind=self.active_faults("camera-blind"))
+                if self.truth_file is not None:
+                    self.truth_file.write(f"{stamp_ns * 1e-9:.9f} {base[0]:.6f} {base[1]:.6f} "
+                                          f"0 0 0 {math.sin(base[2] / 2):.9f} "
+                                          f"{math.cos(base[2] / 2):.9f}\n")
                 self.camera.send(frame)
 
     def _send_imu(self, msg_id: int) -> None:

@@ -1,0 +1,204 @@
+"""`berth live` against `berth vehicle-sim` over loopback: docking, faults, recording.
+
+Each test runs the two verbs as separate processes on free ports (127.0.0.1 only), with
+bounded durations, and a "person" (a pymavlink client, sysid 250) who arms the boat:
+berth never arms. The machine these run on is shared and loaded, so the watchdog's
+limits are scaled (`--watchdog-scale`) and the docking tolerance is that of the run,
+not the boat's 5 cm.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+BERTH = [sys.executable, "-m", "tools.cli.main"]
+ENV = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _person_arms(port: int, stop: threading.Event) -> None:
+    """Arm the boat once its heartbeat is seen, as a person at a GCS would."""
+    from control.mavlink import mavutil
+
+    conn = mavutil().mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
+                                        source_component=190)
+    while not stop.is_set():
+        conn.mav.heartbeat_send(6, 8, 0, 0, 4)
+        message = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+        if message is not None and message.get_srcSystem() == 1:
+            if message.base_mode & 128:
+                break
+            conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    conn.close()
+
+
+def _vehicle(port: int, camera_port: int, duration_s: float, *extra: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [*BERTH, "vehicle-sim", "--listen", f"udp:127.0.0.1:{port}", "--camera-port",
+         str(camera_port), "--preset", "berth", "--max-duration", str(duration_s), "--json",
+         *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+
+
+def _live_args(port: int, camera_port: int, duration_s: float, out: Path, *extra: str
+               ) -> list[str]:
+    return [*BERTH, "live", "--connect", f"udp:127.0.0.1:{port}", "--source",
+            f"sim:127.0.0.1:{camera_port}", "--max-duration", str(duration_s),
+            "--watchdog-scale", "3", "--json", "--out", str(out), *extra]
+
+
+def _run(tmp_path: Path, live_extra: tuple[str, ...], sim_extra: tuple[str, ...] = (),
+         duration_s: float = 40.0, arm: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
+    port, camera_port = _free_port(), _free_port()
+    vehicle = _vehicle(port, camera_port, duration_s + 15, "--truth",
+                       str(tmp_path / "truth.tum"), *sim_extra)
+    stop = threading.Event()
+    person = threading.Thread(target=_person_arms, args=(port, stop), daemon=True)
+    if arm:
+        person.start()
+    try:
+        live = subprocess.run(_live_args(port, camera_port, duration_s, tmp_path / "live",
+                                         *live_extra),
+                              capture_output=True, text=True, env=ENV, timeout=duration_s + 60)
+    finally:
+        stop.set()
+        vehicle.send_signal(signal.SIGTERM)
+        sim_out, _ = vehicle.communicate(timeout=20)
+    assert live.returncode == 0, live.stderr[-2000:]
+    sim = json.loads(sim_out.strip().splitlines()[-1]) if sim_out.strip() else {}
+    return json.loads(live.stdout), sim
+
+
+@pytest.mark.slow
+def test_live_docks_the_simulated_boat_end_to_end(tmp_path: Path) -> None:
+    result, sim = _run(tmp_path, ("--dock",))
+    for key in ("docked", "final_position_error_m", "final_heading_error_deg", "latency_ms",
+                "peak_rss_mb", "faults", "clock", "parameters"):
+        assert key in result
+    assert all(p["ok"] for p in result["parameters"])
+    assert result["counts"]["commands_sent"] > 0
+    x, y, _ = sim["final_pose"]
+    # It started 1.5 m out facing the dock: it must have driven in and ended near the
+    # berth (on this loaded machine it may ride into the dock: estimates come at ~2 Hz).
+    assert math.hypot(x, y) < 0.35
+    # berth's estimates agree with the simulator's truth at the same frame stamps.
+    live = np.loadtxt(tmp_path / "live" / "estimate.tum")
+    truth = np.loadtxt(tmp_path / "truth.tum")
+    _, i, j = np.intersect1d(np.round(live[:, 0] * 1e6), np.round(truth[:, 0] * 1e6),
+                             return_indices=True)
+    assert len(i) >= 20
+    errors = np.hypot(live[i, 1] - truth[j, 1], live[i, 2] - truth[j, 2])
+    assert float(np.median(errors[: len(errors) // 2])) < 0.05  # the approach
+    assert sim["odometry"]["accepted"] > 0 and sim["odometry"]["wrong_frame"] == 0
+    assert result["peak_rss_mb"] < 500
+
+
+@pytest.mark.slow
+def test_injected_faults_bring_thrust_to_neutral(tmp_path: Path) -> None:
+    result, _ = _run(tmp_path, ("--dock", "--keep-going"),
+                     ("--fault", "camera-stall@5:2", "--fault", "imu-stop@12:2",
+                      "--start", "1.8,0.3,3.0"), duration_s=25.0)
+    faults = {f["kind"]: f["time_to_neutral_ms"] for f in result["faults"]}
+    assert set(faults) == {"camera-stall", "imu-stop"}
+    # Limits x3 (camera 450 ms, IMU 300 ms) plus a loaded loop's delay.
+    assert faults["camera-stall"] is not None and faults["camera-stall"] < 1200
+    assert faults["imu-stop"] is not None and faults["imu-stop"] < 1200
+    tripped = {i for trip in result["watchdog_trips"] for i in trip["inputs"]}
+    assert {"camera", "imu"} <= tripped
+
+
+@pytest.mark.slow
+def test_a_live_run_replays_to_the_same_estimates(tmp_path: Path) -> None:
+    result, _ = _run(tmp_path, ("--estimate-only", "--segment-s", "1.0"), duration_s=15.0,
+                     arm=False)
+    assert result["counts"]["estimator_restarts"] == 0
+    recording = tmp_path / "live" / "recording"
+    segments = sorted(recording.glob("live_*.mcap"))
+    assert len(segments) >= 5
+    replay = subprocess.run(
+        [*BERTH, "replay", *map(str, segments), "--detections", "precomputed", "--no-mcap",
+         "--out", str(tmp_path / "replay"), "--json"],
+        capture_output=True, text=True, env=ENV, timeout=300)
+    assert replay.returncode == 0, replay.stderr[-2000:]
+    live = np.loadtxt(tmp_path / "live" / "estimate.tum")
+    again = np.loadtxt(tmp_path / "replay" / "estimate.tum")
+    common, i, j = np.intersect1d(np.round(live[:, 0] * 1e6), np.round(again[:, 0] * 1e6),
+                                  return_indices=True)
+    assert len(common) >= 0.9 * len(live)
+    assert np.max(np.abs(live[i, 1:4] - again[j, 1:4])) < 1e-6
+
+
+@pytest.mark.slow
+def test_kill_9_loses_at_most_a_second_of_recording(tmp_path: Path) -> None:
+    from tools.bags import BagSource
+
+    port, camera_port = _free_port(), _free_port()
+    vehicle = _vehicle(port, camera_port, 40.0)
+    live = subprocess.Popen(_live_args(port, camera_port, 60.0, tmp_path / "live",
+                                       "--estimate-only"),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV)
+    try:
+        recording = tmp_path / "live" / "recording"
+        deadline = time.monotonic() + 60
+        while len(list(recording.glob("live_*.mcap"))) < 6 and time.monotonic() < deadline:
+            time.sleep(0.5)
+        killed_ns = time.monotonic_ns()
+        live.send_signal(signal.SIGKILL)
+        live.wait(timeout=10)
+    finally:
+        vehicle.send_signal(signal.SIGTERM)
+        vehicle.communicate(timeout=20)
+    segments = sorted(recording.glob("live_*.mcap"))
+    assert len(segments) >= 6
+    last_ns = 0
+    for item in BagSource(tuple(segments)).records():
+        last_ns = max(last_ns, item.stamp_ns)
+    assert (killed_ns - last_ns) * 1e-9 <= 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("mavproxy.py", path=str(Path(sys.executable).parent)) is None,
+                    reason="MAVProxy (the dev extra) is not installed")
+def test_live_runs_through_mavproxy_as_the_router(tmp_path: Path) -> None:
+    port, camera_port, out_port = _free_port(), _free_port(), _free_port()
+    vehicle = _vehicle(port, camera_port, 40.0)
+    router = subprocess.Popen(
+        [str(Path(sys.executable).parent / "mavproxy.py"), "--master",
+         f"udpout:127.0.0.1:{port}", "--out", f"udpin:127.0.0.1:{out_port}", "--daemon",
+         "--non-interactive", "--source-system", "254", "--state-basedir", str(tmp_path)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV)
+    try:
+        live = subprocess.run(
+            [*BERTH, "live", "--connect", f"udp:127.0.0.1:{out_port}", "--source",
+             f"sim:127.0.0.1:{camera_port}", "--estimate-only", "--max-duration", "20",
+             "--watchdog-scale", "3", "--json"],
+            capture_output=True, text=True, env=ENV, timeout=120)
+    finally:
+        router.send_signal(signal.SIGTERM)
+        router.wait(timeout=20)
+        vehicle.send_signal(signal.SIGTERM)
+        sim_out, _ = vehicle.communicate(timeout=20)
+    assert live.returncode == 0, live.stderr[-2000:]
+    result = json.loads(live.stdout)
+    sim = json.loads(sim_out.strip().splitlines()[-1])
+    assert result["counts"]["imu_samples"] > 100
+    assert all(p["ok"] for p in result["parameters"])
+    assert sim["odometry"]["accepted"] > 20

@@ -1,0 +1,144 @@
+"""Live-runner budgets: `berth live` against `berth vehicle-sim` over loopback.
+
+Two runs on free 127.0.0.1 ports, each a pair of processes and a "person" who arms the
+boat: a docking run (frame-to-command latency, CPU per frame, peak RSS, TIMESYNC round
+trip, docking result from the simulator's truth) and a fault run (camera stall, IMU stop,
+estimator loss (tags occluded), link loss; time to neutral thrust measured at the
+simulated servo outputs). Benchmark seeds (>= 1000) only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["main", "render", "run"]
+
+SEED = 1000
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _person_arms(port: int, stop: threading.Event) -> None:
+    from control.mavlink import mavutil
+
+    conn = mavutil().mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
+                                        source_component=190)
+    while not stop.is_set():
+        conn.mav.heartbeat_send(6, 8, 0, 0, 4)
+        message = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+        if message is not None and message.get_srcSystem() == 1:
+            if message.base_mode & 128:
+                break
+            conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+    conn.close()
+
+
+def _pair(duration_s: float, live_extra: Sequence[str], sim_extra: Sequence[str],
+          watchdog_scale: float) -> tuple[dict[str, Any], dict[str, Any], list[str]]:
+    berth = [sys.executable, "-m", "tools.cli.main"]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    port, camera_port = _free_port(), _free_port()
+    vehicle_cmd = [*berth, "vehicle-sim", "--listen", f"udp:127.0.0.1:{port}",
+                   "--camera-port", str(camera_port), "--preset", "berth", "--seed",
+                   str(SEED), "--max-duration", str(duration_s + 20), "--json", *sim_extra]
+    live_cmd = [*berth, "live", "--connect", f"udp:127.0.0.1:{port}", "--source",
+                f"sim:127.0.0.1:{camera_port}", "--max-duration", str(duration_s),
+                "--watchdog-scale", str(watchdog_scale), "--json", *live_extra]
+    vehicle = subprocess.Popen(vehicle_cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                               text=True, env=env)
+    stop = threading.Event()
+    threading.Thread(target=_person_arms, args=(port, stop), daemon=True).start()
+    try:
+        live = subprocess.run(live_cmd, capture_output=True, text=True, env=env,
+                              timeout=duration_s + 120)
+    finally:
+        stop.set()
+        vehicle.send_signal(signal.SIGTERM)
+        sim_out, _ = vehicle.communicate(timeout=30)
+    result = json.loads(live.stdout) if live.returncode == 0 else {"error": live.stderr[-500:]}
+    sim = json.loads(sim_out.strip().splitlines()[-1]) if sim_out.strip() else {}
+    return result, sim, [" ".join(vehicle_cmd[2:]), " ".join(live_cmd[2:])]
+
+
+def run(quick: bool = False, watchdog_scale: float = 3.0) -> dict[str, Any]:
+    """Run the docking and the fault run; return the figures (JSON-able)."""
+    duration_s = 40.0 if quick else 600.0
+    wall0 = time.perf_counter()
+    dock, dock_sim, dock_cmds = _pair(duration_s, ["--dock", "--keep-going"], [],
+                                      watchdog_scale)
+    faults = ["camera-stall@6:2", "imu-stop@14:2", "camera-blind@22:3", "link-loss@32:2"]
+    fault, _, fault_cmds = _pair(45.0, ["--dock", "--keep-going"],
+                                 [a for f in faults for a in ("--fault", f)] +
+                                 ["--start", "1.8,0.3,3.0"], watchdog_scale)
+    x, y, heading = dock_sim.get("final_pose", [math.nan] * 3)
+    return {
+        "seed": SEED, "quick": quick, "duration_s": duration_s,
+        "watchdog_scale": watchdog_scale, "loadavg": list(os.getloadavg()),
+        "wall_s": time.perf_counter() - wall0,
+        "dock": {key: dock.get(key) for key in (
+            "docked", "final_position_error_m", "final_heading_error_deg", "latency_ms",
+            "cpu_ms_per_frame", "peak_rss_mb", "clock", "odometry_hz", "counts", "error")},
+        "dock_truth": {"final_position_error_m": math.hypot(x, y),
+                       "final_heading_error_deg": math.degrees(
+                           abs(math.remainder(heading - math.pi, 2 * math.pi)))},
+        "faults": fault.get("faults"), "fault_watchdog_trips": fault.get("watchdog_trips"),
+        "commands": dock_cmds + fault_cmds,
+    }
+
+
+def render(result: dict[str, Any]) -> str:
+    """Return the markdown section of the figures."""
+    dock = result["dock"]
+    latency, cpu = dock.get("latency_ms") or {}, dock.get("cpu_ms_per_frame") or {}
+    rtt = (dock.get("clock") or {}).get("timesync_rtt_ms") or {}
+    lines = [
+        "## Live runner against the vehicle simulator",
+        "",
+        f"`berth bench live{' --quick' if result['quick'] else ''}` (seed {result['seed']}, "
+        f"{result['duration_s']:.0f} s docking run, watchdog limits x{result['watchdog_scale']},"
+        f" load average {', '.join(f'{v:.1f}' for v in result['loadavg'])}):",
+        "",
+        "| figure | value |",
+        "| --- | --- |",
+        f"| frame-to-command latency median / p99 | {latency.get('median', math.nan):.0f} / "
+        f"{latency.get('p99', math.nan):.0f} ms |",
+        f"| CPU per frame median / p99 | {cpu.get('median', math.nan):.1f} / "
+        f"{cpu.get('p99', math.nan):.1f} ms |",
+        f"| TIMESYNC round trip median / p99 | {rtt.get('median', math.nan):.0f} / "
+        f"{rtt.get('p99', math.nan):.0f} ms |",
+        f"| peak RSS | {dock.get('peak_rss_mb') or math.nan:.0f} MB |",
+        f"| final error (simulator truth) | "
+        f"{result['dock_truth']['final_position_error_m'] * 100:.1f} cm, "
+        f"{result['dock_truth']['final_heading_error_deg']:.1f} deg |",
+    ]
+    for fault in result.get("faults") or []:
+        lines.append(f"| time to neutral: {fault['kind']} | {fault['time_to_neutral_ms']} ms |")
+    lines += ["", "Commands:", "", *[f"    berth {c}" for c in result["commands"]]]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str]) -> int:
+    """Run `berth bench live [--quick] [--json]`."""
+    quick = "--quick" in argv
+    result = run(quick=quick)
+    if "--json" in argv:
+        json.dump(result, sys.stdout, default=str)
+        sys.stdout.write("\n")
+    else:
+        sys.stdout.write(render(result))
+    return 0
