@@ -9,17 +9,20 @@ MAVProxy and pymavlink read: 8-byte big-endian microseconds, then the raw packet
 flushed and fsynced when its segment closes. `berth replay DIR/recording/*.mcap` reads
 the segments back (world.yaml, camera.yaml and boat.yaml are copied beside them).
 
-Writing happens in a thread fed by a bounded queue, so rotating a file never delays a
-command; a full queue drops (and counts) records rather than growing.
+Writing happens in a separate process fed by a bounded queue, so serialising (rosbags is
+pure Python) and rotating files never delay a command and get their own CPU share; a
+full queue drops (and counts) records rather than growing. If the runner dies (kill -9)
+the writer notices its parent is gone, closes the open segment and exits: only a power
+cut loses the open segment.
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import queue
 import shutil
 import struct
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,11 +30,10 @@ from typing import Any
 
 import numpy as np
 
+from tags.frames import pose3_from_matrix
 from tags.types import ImuSample, StateEstimate, TagDetections
 
 __all__ = ["Recorder", "RecorderLimits"]
-
-_STOP = object()
 
 
 @dataclass(frozen=True)
@@ -62,14 +64,26 @@ class Recorder:
         for name, path in inputs.items():
             shutil.copyfile(path, self.dir / name)
         self.limits = limits
-        self.queue: queue.Queue[Any] = queue.Queue(maxsize=20000)
+        context = multiprocessing.get_context("spawn")
+        self.queue: Any = context.Queue(maxsize=20000)
+        self.results: Any = context.Queue()
         self.dropped = 0
         self.segments: list[Path] = []
         self.deleted = 0
         self.error: str | None = None
         self.frame_count = 0
-        self.thread = threading.Thread(target=self._run, name="berth-recorder", daemon=True)
-        self.thread.start()
+        self.process = context.Process(target=_writer_main, name="berth-recorder",
+                                       args=(self.queue, self.results, self.dir, limits),
+                                       daemon=False)
+        self.process.start()
+        # Wait for the writer's imports (rosbags) so the runner does not queue a backlog
+        # it could lose in a crash.
+        try:
+            ready = self.results.get(timeout=120.0)
+        except queue.Empty:
+            ready = "recorder did not start"
+        if ready != "ready":
+            self.error = str(ready)
 
     # -- producer side (the runner's thread) ---------------------------------------------
     def _put(self, item: tuple[Any, ...]) -> None:
@@ -94,16 +108,63 @@ class Recorder:
 
     def estimate(self, estimate: StateEstimate) -> None:
         """Record an estimate (PoseWithCovarianceStamped and Odometry)."""
-        self._put(("estimate", estimate))
+        # gtsam objects do not pickle everywhere: send the pose as a matrix.
+        self._put(("estimate", estimate.stamp_ns, np.asarray(estimate.T_map_base.matrix()),
+                   np.asarray(estimate.velocity_map_mps), np.asarray(
+                       estimate.angular_velocity_base_radps), np.asarray(estimate.covariance),
+                   estimate.lost))
 
     def mavlink(self, companion_ns: int, packet: bytes) -> None:
         """Record a MAVLink packet, either direction."""
         self._put(("mavlink", companion_ns, bytes(packet)))
 
     def close(self) -> None:
-        """Flush and close the open segment; wait for the writer thread."""
-        self.queue.put(_STOP)
-        self.thread.join(timeout=10.0)
+        """Flush and close the open segment; wait for the writer process."""
+        self._put(("stop",))
+        self.process.join(timeout=60.0)
+        try:
+            summary = self.results.get(timeout=1.0)
+        except queue.Empty:
+            summary = {"segments": [], "deleted": 0, "error": "recorder did not report"}
+        self.segments = [Path(p) for p in summary["segments"]]
+        self.deleted = int(summary["deleted"])
+        self.error = summary["error"]
+
+
+def _writer_main(items: Any, results: Any, out_dir: Path, limits: RecorderLimits) -> None:
+    """The recorder process: write until told to stop or the runner is gone."""
+    import signal
+
+    # Ctrl-C reaches the whole process group: the runner stops us in order instead.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    import functools
+
+    import tools.bags.writer
+
+    # A BagWriter builds a fresh typestore, and rosbags compiles its serializers per
+    # typestore: per 1 s segment that costs more than the data. This process only writes
+    # segments, so it shares one (the lead may prefer a typestore argument on BagWriter).
+    namespace = vars(tools.bags.writer)
+    namespace["writer_typestore"] = functools.lru_cache(maxsize=None)(
+        namespace["writer_typestore"])
+
+    writer = _SegmentWriter(out_dir, limits)
+    results.put("ready")
+    writer.run(items)
+    results.put({"segments": [str(p) for p in writer.segments], "deleted": writer.deleted,
+                 "error": writer.error})
+
+
+class _SegmentWriter:
+    """Rolling segments (runs in the recorder process)."""
+
+    def __init__(self, out_dir: Path, limits: RecorderLimits) -> None:
+        self.dir, self.limits = out_dir, limits
+        self.segments: list[Path] = []
+        self.deleted = 0
+        self.error: str | None = None
+        self.parent = os.getppid()
 
     # -- the writer thread ---------------------------------------------------------------
     def _open(self, index: int) -> tuple[Any, Any, Path]:
@@ -137,9 +198,7 @@ class Recorder:
             oldest.with_suffix(".tlog").unlink(missing_ok=True)
             self.deleted += 1
 
-    def _run(self) -> None:
-        import cv2
-
+    def run(self, items: Any) -> None:
         index = 0
         writer = tlog = path = None
         opened = 0.0
@@ -147,15 +206,20 @@ class Recorder:
         try:
             while True:
                 try:
-                    item = self.queue.get(timeout=0.1)
+                    item = items.get(timeout=0.1)
                 except queue.Empty:
                     item = None
+                    if os.getppid() != self.parent:
+                        # The runner died (kill -9): what reached the pipe is written
+                        # (get() drained it above); close the segment and keep it.
+                        item = ("stop",)
+                stop = item is not None and item[0] == "stop"
                 now = time.monotonic()
-                if writer is not None and (item is _STOP or now - opened >= self.limits.segment_s
+                if writer is not None and (stop or now - opened >= self.limits.segment_s
                                            or approx_bytes >= self.limits.segment_bytes):
                     self._close(writer, tlog, path)  # type: ignore[arg-type]
                     writer = None
-                if item is _STOP:
+                if stop:
                     return
                 if item is None:
                     continue
@@ -171,6 +235,8 @@ class Recorder:
                     writer.write_apriltag_detections("/tag_detections", item[1])
                     approx_bytes += 200 + 150 * len(item[1].corners)
                 elif kind == "image":
+                    import cv2
+
                     ok, jpeg = cv2.imencode(".jpg", item[2],
                                             [cv2.IMWRITE_JPEG_QUALITY, self.limits.jpeg_quality])
                     if ok:
@@ -178,8 +244,10 @@ class Recorder:
                                                       item[1], jpeg.tobytes(), "csi_cam_0_optical")
                         approx_bytes += len(jpeg)
                 elif kind == "estimate":
-                    writer.write_pose_with_covariance("/berth/pose", item[1])
-                    writer.write_odometry("/berth/odom", item[1])
+                    estimate = StateEstimate(item[1], pose3_from_matrix(item[2]), item[3],
+                                             item[4], item[5], item[6])
+                    writer.write_pose_with_covariance("/berth/pose", estimate)
+                    writer.write_odometry("/berth/odom", estimate)
                     approx_bytes += 1200
                 elif kind == "mavlink" and tlog is not None:
                     tlog.write(struct.pack(">Q", item[1] // 1000) + item[2])

@@ -154,6 +154,8 @@ class LiveRunner:
         self.watchdog = Watchdog(config.watchdog)
         self.pending: deque[ImageFrame | TagDetections] = deque(maxlen=8)
         self.last_imu_ns = 0
+        self.fed_imu_ns = 0
+        self.imu_buffer: deque[ImuSample] = deque(maxlen=5000)
         self.latest: StateEstimate | None = None
         self.was_lost = True
         self.reset_counter = 0
@@ -170,7 +172,8 @@ class LiveRunner:
                                        "frames_before_imu": 0, "frames_without_imu": 0,
                                        "estimator_restarts": 0, "frames_skipped": 0,
                                        "odometry_propagated": 0, "frames": 0,
-                                       "imu_received": 0, "imu_out_of_order": 0}
+                                       "imu_received": 0, "imu_out_of_order": 0,
+                                       "frames_late": 0}
         self.log_lines: list[str] = []
         self.param_report: list[dict[str, object]] = []
         self.mode_requests = 0
@@ -300,9 +303,9 @@ class LiveRunner:
                 return  # a repeated or reordered sample would break preintegration
             self.last_imu_ns = sample.stamp_ns
             self.watchdog.feed(Input.IMU, stamp)
-            self.pipeline.on_imu(sample)
-            if self.recorder is not None:
-                self.recorder.imu(sample)
+            # Held until the frames before it are fed: the estimator sees records in
+            # stamp order, as `berth replay` feeds the recording.
+            self.imu_buffer.append(sample)
         elif kind == "STATUSTEXT":
             text = str(message.text)
             self._log(f"vehicle: {text}")
@@ -312,6 +315,15 @@ class LiveRunner:
                 self.faults.append({"kind": parts[2], "time_to_neutral_ms":
                                     None if value == "none" else float(value),
                                     "measured_at": "vehicle servo outputs"})
+
+    def _feed_imu(self, until_ns: int) -> None:
+        """Feed (and record) the buffered IMU samples stamped at or before `until_ns`."""
+        while self.imu_buffer and self.imu_buffer[0].stamp_ns <= until_ns:
+            sample = self.imu_buffer.popleft()
+            self.fed_imu_ns = sample.stamp_ns
+            self.pipeline.on_imu(sample)
+            if self.recorder is not None:
+                self.recorder.imu(sample)
 
     def _process_frames(self) -> bool:
         """Feed the newest frame the IMU has caught up with; True if one was fed."""
@@ -332,13 +344,19 @@ class LiveRunner:
                 self.counts["frames_without_imu"] += 1
                 continue
             self.pending.popleft()
+            if frame.stamp_ns < self.fed_imu_ns:
+                self.counts["frames_late"] += 1  # IMU after it was fed already
+                continue
             if self.pending and self.pending[0].stamp_ns <= self.last_imu_ns:
                 # A newer frame is ready too: a live runner wants the present (the
                 # recording holds only the frames used, so replay matches).
                 self.counts["frames_skipped"] += 1
                 continue
+            self._feed_imu(frame.stamp_ns)
             self._on_frame(frame)
             return True
+        # No frame is waiting for them: IMU older than any frame still to come goes in.
+        self._feed_imu(now - int(self.config.frame_wait_s * 1e9))
         return False
 
     def _on_frame(self, frame: ImageFrame | TagDetections) -> None:
