@@ -62,9 +62,10 @@ def test_thrust_maps_left_and_right_to_their_channels() -> None:
 
 def test_parameter_check_flags_missing_and_wrong_values() -> None:
     wanted = {p.name: p.value for p in BERTH_PARAMETERS}
-    report = {r["name"]: r for r in check_parameters({**wanted, "VISO_TYPE": 0.0,
-                                                      "EK3_SRC1_YAW": None} | {})}
+    received = {k: v for k, v in wanted.items() if k != "EK3_SRC1_YAW"}
+    report = {r["name"]: r for r in check_parameters({**received, "VISO_TYPE": 0.0})}
     assert not report["VISO_TYPE"]["ok"] and report["EK3_SRC1_POSXY"]["ok"]
+    assert not report["EK3_SRC1_YAW"]["ok"] and report["EK3_SRC1_YAW"]["actual"] is None
     assert all(r["ok"] for r in check_parameters(wanted))
     assert not check_parameters({})[0]["ok"]
 
@@ -86,3 +87,22 @@ def test_watchdog_trips_on_a_stale_input_and_recovers_after_the_hold() -> None:
         for what in Input:
             dog.feed(what, later + step * int(0.1e9))
     assert dog.update(later + 6 * int(0.1e9))
+
+
+def test_print_params_lists_what_berth_checks(capsys: pytest.CaptureFixture[str]) -> None:
+    from tools.cli.live import main
+
+    assert main(["--print-params"]) == 0
+    out = capsys.readouterr().out
+    for name in ("VISO_TYPE", "EK3_SRC1_POSXY", "EK3_SRC1_VELXY", "EK3_SRC1_YAW",
+                 "VISO_DELAY_MS", "SYSID_MYGCS", "RC_OVERRIDE_TIME"):
+        assert name in out
+    assert "EK3_SRC1_POSXY   6" in out or "EK3_SRC1_POSXY 6" in out.replace("  ", " ")
+
+
+def test_unknown_source_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) -> None:
+    from tools.cli.main import main
+
+    assert main(["live", "--source", "ftp:camera", "--max-duration", "1"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("berth: error: unknown source")

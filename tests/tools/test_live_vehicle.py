@@ -213,6 +213,8 @@ def test_imu_streams_at_the_requested_rate_and_stop_in_the_fault(
     gcs.pump(0.2)
     gcs.mav.command_long_send(1, 1, 511, 0, 105, 25000, 0, 0, 0, 0, 0)  # 40 Hz
     gcs.arm()
+    gcs.pump(0.2)
+    gcs.mav.rc_channels_override_send(1, 1, 1500, 65535, 1500, *[65535] * 5)  # fault clock
     gcs.pump(0.5)
     gcs.seen.clear()
     gcs.pump(0.5)  # inside the imu-stop fault

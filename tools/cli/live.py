@@ -96,9 +96,12 @@ def main(argv: Sequence[str]) -> int:
     from tools.errors import ToolError
     from tools.live.recorder import RecorderLimits
     from tools.live.runner import LiveConfig, LiveMode, ThrustMode, run_live
+    from tools.live.sources import check_source_uri
     from tools.live.watchdog import WatchdogLimits
 
     source = args.source
+    if source != "sim":
+        check_source_uri(source)
     if source == "sim":
         url = mavlink_url(args.connect)
         _, host, port = url.split(":")

@@ -29,7 +29,7 @@ from typing import Any, Protocol
 from tags.types import ImageFrame, TagDetections
 from tools.errors import SourceError
 
-__all__ = ["SOURCES", "FrameSource", "open_source"]
+__all__ = ["SOURCES", "FrameSource", "check_source_uri", "open_source"]
 
 Frame = ImageFrame | TagDetections
 
@@ -203,14 +203,24 @@ SOURCES: dict[str, Callable[[str], FrameSource]] = {
 """Source factories by URI scheme."""
 
 
+def check_source_uri(uri: str) -> tuple[str, str]:
+    """Return (scheme, rest) of a source URI.
+
+    Raises:
+        SourceError: unknown scheme or nothing after it.
+    """
+    scheme, sep, rest = uri.partition(":")
+    if not sep or scheme not in SOURCES or not rest:
+        raise SourceError(f"unknown source {uri!r}; use one of "
+                          f"{', '.join(s + ':...' for s in SOURCES)}")
+    return scheme, rest
+
+
 def open_source(uri: str) -> FrameSource:
     """Open the image source a URI names.
 
     Raises:
         SourceError: unknown scheme, or a device or file that cannot be opened.
     """
-    scheme, sep, rest = uri.partition(":")
-    if not sep or scheme not in SOURCES or not rest:
-        raise SourceError(f"unknown source {uri!r}; use one of "
-                          f"{', '.join(s + ':...' for s in SOURCES)}")
+    scheme, rest = check_source_uri(uri)
     return SOURCES[scheme](rest)

@@ -57,7 +57,8 @@ FAULT_KINDS = ("camera-stall", "camera-blind", "imu-stop", "link-loss")
 
 @dataclass(frozen=True)
 class Fault:
-    """A fault the world injects: KIND from START s after arming for DURATION s."""
+    """A fault the world injects: KIND from START s for DURATION s, counted from the first
+    command (RC override or GUIDED target) received while armed."""
 
     kind: str
     start_s: float
@@ -156,6 +157,7 @@ class VehicleSim:
         self.mode = "MANUAL"
         self.armed = False
         self.armed_at: float | None = None
+        self.control_at: float | None = None  # first command while armed: faults count from it
         self.overrides: dict[int, tuple[int, float]] = {}
         self.guided: tuple[float, float, float] | None = None  # (speed, yaw rate, time)
         self.loiter_xy: tuple[float, float] | None = None
@@ -190,9 +192,9 @@ class VehicleSim:
 
     def active_faults(self, kind: str) -> bool:
         """True while a fault of this kind is on."""
-        if self.armed_at is None:
+        if self.control_at is None:
             return False
-        t = self.now() - self.armed_at
+        t = self.now() - self.control_at
         return any(f.kind == kind and f.start_s <= t < f.start_s + f.duration_s
                    for f in self.config.faults)
 
@@ -249,6 +251,8 @@ class VehicleSim:
         if not self._from_gcs(message):
             return  # GCS_Common.cpp: only accept control from our gcs
         self.gcs_last = self.now()
+        if self.control_at is None and self.armed:
+            self.control_at = self.now()
         for channel in range(1, 9):
             value = int(getattr(message, f"chan{channel}_raw"))
             if value == 65535:
@@ -298,6 +302,8 @@ class VehicleSim:
             return  # position targets are not modelled
         rate = 0.0 if mask == 3559 else -float(message.yaw_rate)
         self.guided = (float(message.vx), rate, self.now())
+        if self.control_at is None and self.armed:
+            self.control_at = self.now()
         self.loiter_xy = None
 
     def _on_set_gps_global_origin(self, message: Any) -> None:
@@ -526,9 +532,9 @@ class VehicleSim:
                 self.mav.raw_imu_send(stamp_us, *values)
 
     def _faults(self) -> None:
-        if self.armed_at is None:
+        if self.control_at is None:
             return
-        t = self.now() - self.armed_at
+        t = self.now() - self.control_at
         neutral = all(abs(pwm - TRIM_US) <= 10 for pwm in self.servo) or not self.armed
         for fault, found in self.fault_state.items():
             if found is not None or t < fault.start_s:
