@@ -106,3 +106,17 @@ def test_unknown_source_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) 
     assert main(["live", "--source", "ftp:camera", "--max-duration", "1"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("berth: error: unknown source")
+
+
+def test_the_live_import_path_stays_light() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys, tools.cli.live, tools.live.runner, tools.live.recorder, "
+            "tools.live.sources, control.mavlink; "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & "
+            "{'open3d', 'matplotlib', 'rosbags'}))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"

@@ -226,3 +226,21 @@ def test_imu_streams_at_the_requested_rate_and_stop_in_the_fault(
     assert stopped <= 2
     assert 30 <= len(stamps) <= 45
     assert abs((stamps[-1] - stamps[0]) / (len(stamps) - 1) - 25000) < 500
+
+
+def test_signed_companion_refuses_an_unsigned_vehicle_and_persists_its_timestamp(
+        vehicle: tuple[int, VehicleSim], tmp_path: Path) -> None:
+    from control.mavlink import VehicleLink
+
+    port, _ = vehicle
+    key = _key_file(tmp_path)
+    link = VehicleLink(f"udp:127.0.0.1:{port}", signing_key=key)
+    end = time.monotonic() + 1.5
+    while time.monotonic() < end:
+        link.send_heartbeat()
+        link.poll()
+        time.sleep(0.05)
+    assert link.status.last_heartbeat_ns == 0 and link.unsigned_refused > 0
+    link.close()
+    stored = (tmp_path / "signing.key.timestamp").read_text().strip()
+    assert int(stored) > 0 and "11" * 32 not in stored
