@@ -72,7 +72,7 @@ def _pair(duration_s: float, live_extra: Sequence[str], sim_extra: Sequence[str]
         sim_out, _ = vehicle.communicate(timeout=30)
     result = json.loads(live.stdout) if live.returncode == 0 else {"error": live.stderr[-500:]}
     sim = json.loads(sim_out.strip().splitlines()[-1]) if sim_out.strip() else {}
-    return result, sim, [" ".join(vehicle_cmd[2:]), " ".join(live_cmd[2:])]
+    return result, sim, [" ".join(vehicle_cmd[3:]), " ".join(live_cmd[3:])]
 
 
 def run(quick: bool = False, watchdog_scale: float = 3.0) -> dict[str, Any]:

@@ -31,8 +31,8 @@ from control.motor import MotorSide, max_thrust_n, thrust_to_throttle
 from tags.types import StateEstimate
 from tags.yamlio import Fields, load_yaml
 
-__all__ = ["ChannelMap", "OdometryFields", "load_channel_map", "odometry_fields",
-           "thrust_channels"]
+__all__ = ["ChannelMap", "OdometryFields", "load_channel_map", "neutral_channels",
+           "odometry_fields", "propagate", "quality_pct", "thrust_channels"]
 
 _FLIP = np.diag([1.0, -1.0, -1.0])  # FLU <-> FRD (and map z-up <-> the LOCAL_FRD frame)
 
@@ -134,3 +134,25 @@ def quality_pct(lost: bool, position_sigma_m: float) -> int:
     if lost or not math.isfinite(position_sigma_m):
         return 0
     return int(max(10, min(100, round(100 - (position_sigma_m - 0.01) * 310))))
+
+
+def propagate(latest: StateEstimate | None, now_ns: int, max_age_s: float = 1.0
+              ) -> StateEstimate | None:
+    """Carry an estimate to `now_ns` at constant map velocity and yaw rate.
+
+    Returns None when there is none, it is lost, or it is older than `max_age_s` (then
+    nothing is sent and EKF3 times the source out).
+    """
+    from dataclasses import replace
+
+    from tags.frames import pose2d_to_pose3, pose3_to_pose2d
+
+    if latest is None or latest.lost or now_ns - latest.stamp_ns > max_age_s * 1e9:
+        return None
+    dt = (now_ns - latest.stamp_ns) * 1e-9
+    x, y, heading = pose3_to_pose2d(latest.T_map_base)
+    v = np.asarray(latest.velocity_map_mps, dtype=float)
+    r = float(np.asarray(latest.angular_velocity_base_radps)[2])
+    z = float(np.asarray(latest.T_map_base.translation())[2])
+    return replace(latest, stamp_ns=now_ns, T_map_base=pose2d_to_pose3(
+        x + v[0] * dt, y + v[1] * dt, heading + r * dt, z_m=z))

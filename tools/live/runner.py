@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import enum
 import math
-import resource
 import sys
 import time
 from collections import deque
@@ -30,6 +29,7 @@ from tools.live.outputs import (
     load_channel_map,
     neutral_channels,
     odometry_fields,
+    propagate,
     quality_pct,
     thrust_channels,
 )
@@ -87,14 +87,6 @@ class LiveConfig:
     stop_when_docked_s: float | None = 1.0
     watchdog: WatchdogLimits = field(default_factory=WatchdogLimits)
     recorder: RecorderLimits = field(default_factory=RecorderLimits)
-
-
-def _stats(values: list[float]) -> dict[str, float]:
-    if not values:
-        return {"median": math.nan, "p99": math.nan, "max": math.nan}
-    arr = np.asarray(values, dtype=float)
-    return {"median": float(np.median(arr)), "p99": float(np.percentile(arr, 99)),
-            "max": float(np.max(arr))}
 
 
 class _Tee:
@@ -244,7 +236,9 @@ class LiveRunner:
                 time.sleep(0.002)
         finally:
             self._shutdown()
-        return self._summary(start)
+        from tools.live.summary import summarize
+
+        return summarize(self, start)
 
     def _read_inputs(self) -> None:
         for stamp, message in self.link.poll():
@@ -312,9 +306,13 @@ class LiveRunner:
             if text.startswith("SIM fault "):
                 parts = text.split()
                 value = parts[-1].partition("=")[2]
-                self.faults.append({"kind": parts[2], "time_to_neutral_ms":
-                                    None if value == "none" else float(value),
-                                    "measured_at": "vehicle servo outputs"})
+                record: dict[str, Any] = {
+                    "kind": parts[2], "measured_at": "vehicle servo outputs",
+                    "time_to_neutral_ms": float(value) if value not in ("none", "idle")
+                    else None}
+                if value == "idle":
+                    record["note"] = "thrust was already neutral when the fault began"
+                self.faults.append(record)
 
     def _feed_imu(self, until_ns: int) -> None:
         """Feed (and record) the buffered IMU samples stamped at or before `until_ns`."""
@@ -409,22 +407,8 @@ class LiveRunner:
         self.cpu_ms.append((time.process_time() - cpu0) * 1e3)
 
     def _propagated(self, now: int) -> StateEstimate | None:
-        """Return the latest estimate carried to `now` (constant velocity and yaw rate),
-        or None when there is none fresh enough (1 s) or it is lost."""
-        from dataclasses import replace
-
-        from tags.frames import pose2d_to_pose3, pose3_to_pose2d
-
-        latest = self.latest
-        if latest is None or latest.lost or now - latest.stamp_ns > 1e9:
-            return None
-        dt = (now - latest.stamp_ns) * 1e-9
-        x, y, heading = pose3_to_pose2d(latest.T_map_base)
-        v = np.asarray(latest.velocity_map_mps, dtype=float)
-        r = float(np.asarray(latest.angular_velocity_base_radps)[2])
-        z = float(np.asarray(latest.T_map_base.translation())[2])
-        return replace(latest, stamp_ns=now, T_map_base=pose2d_to_pose3(
-            x + v[0] * dt, y + v[1] * dt, heading + r * dt, z_m=z))
+        """Return the latest estimate carried to `now`, or None (see outputs.propagate)."""
+        return propagate(self.latest, now)
 
     def _between_frames(self, now: int, every: Any) -> None:
         """Keep ODOMETRY at >= 10 Hz and the controller at its rate between estimates."""
@@ -531,68 +515,6 @@ class LiveRunner:
             self.source.close()
             if self.recorder is not None:
                 self.recorder.close()
-
-    def _summary(self, start: int) -> dict[str, Any]:
-        from control.simulate import is_docked
-        from tags.frames import pose3_to_pose2d, wrap_angle
-
-        final = self.latest
-        result: dict[str, Any] = {"docked": False, "final_position_error_m": None,
-                                  "final_heading_error_deg": None}
-        if final is not None:
-            x, y, heading = pose3_to_pose2d(final.T_map_base)
-            speed = float(np.linalg.norm(np.asarray(final.velocity_map_mps)[:2]))
-            result.update(
-                docked=bool(is_docked(x, y, heading, speed)),
-                final_position_error_m=math.hypot(x, y),
-                final_heading_error_deg=math.degrees(abs(float(wrap_angle(heading - math.pi)))),
-                final_pose_estimate=[x, y, heading])
-        clock = self.link.clock_map
-        duration_s = (time.monotonic_ns() - start) * 1e-9
-        result.update({
-            "mode": self.config.mode.value, "thrust": self.config.thrust.value,
-            "duration_s": duration_s,
-            "latency_ms": _stats(self.latency_ms),
-            "cpu_ms_per_frame": _stats(self.cpu_ms),
-            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-            "faults": self.faults,
-            "watchdog_trips": [{"t_s": (t - start) * 1e-9, "inputs": list(inputs)}
-                               for t, inputs in self.watchdog.trips],
-            "clock": {"offset_ms": clock.offset_ns * 1e-6, "drift_ppm": clock.drift_ppm,
-                      "timesync_rtt_ms": _stats([r * 1e-6 for r in clock.round_trip_ns])},
-            "odometry_hz": self.counts["odometry_sent"] / max(duration_s, 1e-9),
-            "vehicle": {"mode": self.link.status.mode, "armed": self.link.status.armed,
-                        "battery_v": self.link.status.battery_v,
-                        "ekf_flags": self.link.status.ekf_flags},
-            "parameters": self.param_report,
-            "counts": {**self.counts, **dict(self.pipeline.counts),
-                       "unsigned_refused": self.link.unsigned_refused,
-                       "reset_counter": self.reset_counter},
-        })
-        if self.recorder is not None:
-            result["recording"] = {"dir": str(self.recorder.dir),
-                                   "segments": len(self.recorder.segments),
-                                   "deleted": self.recorder.deleted,
-                                   "dropped": self.recorder.dropped,
-                                   "error": self.recorder.error}
-            self._write_outputs(result)
-        return result
-
-    def _write_outputs(self, result: dict[str, Any]) -> None:
-        import json
-
-        from tags.frames import pose3_to_tq
-        from tags.yamlio import atomic_write_text
-
-        assert self.config.out_dir is not None
-        lines = ["# berth live: online estimates of base_link in map (t x y z qx qy qz qw)"]
-        for estimate in self.estimates:
-            t, q = pose3_to_tq(estimate.T_map_base)
-            lines.append(f"{estimate.stamp_ns * 1e-9:.9f} " + " ".join(
-                f"{float(v):.9f}" for v in (*t, *q)))
-        atomic_write_text(self.config.out_dir / "estimate.tum", "\n".join(lines) + "\n")
-        atomic_write_text(self.config.out_dir / "live.json", json.dumps(result, default=str))
-
 
 def _as_recorded(frame: TagDetections, corner_offset_px: float) -> TagDetections:
     # Record corners in the apriltag_msgs convention (+0.5 px) so a plain `berth replay`

@@ -24,84 +24,28 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from control.boat import BoatConfig
-from control.contact import Walls, resolve_wall_contact
-from control.dynamics import base_to_cg, cg_to_base, derivatives, step, thrusts_to_wrench
+from control.contact import resolve_wall_contact
+from control.dynamics import base_to_cg, cg_to_base, step, thrusts_to_wrench
 from control.mavlink import ROVER_MODES, load_signing_key, mavlink_url, mavutil, pwm_to_throttle
 from control.motor import MotorSide, battery_voltage_v, throttle_to_thrust_n
 from tags.frames import pose2d_to_pose3
-from tools.vehicle.camera import CameraChannel, FastCamera
+from tools.vehicle.camera import CameraChannel
+from tools.vehicle.config import (
+    ARDUROVER_DEFAULTS,
+    FAULT_KINDS,
+    SPAN_US,
+    STEP_S,
+    TRIM_US,
+    Fault,
+    VehicleSimConfig,
+)
+from tools.vehicle.plant import G_MPS2, imu_reading_frd
 
-__all__ = ["ARDUROVER_DEFAULTS", "Fault", "VehicleSim", "VehicleSimConfig"]
-
-ARDUROVER_DEFAULTS: dict[str, float] = {
-    "SYSID_THISMAV": 1, "SYSID_MYGCS": 255, "FRAME_CLASS": 2, "SERVO1_FUNCTION": 73,
-    "SERVO3_FUNCTION": 74, "RCMAP_ROLL": 1, "RCMAP_THROTTLE": 3, "PILOT_STEER_TYPE": 0,
-    "RC_OVERRIDE_TIME": 3.0, "FS_GCS_ENABLE": 0, "FS_GCS_TIMEOUT": 5.0, "FS_TIMEOUT": 1.5,
-    "FS_ACTION": 2, "VISO_TYPE": 0, "VISO_DELAY_MS": 10, "VISO_POS_M_NSE": 0.2,
-    "VISO_YAW_M_NSE": 0.2, "VISO_QUAL_MIN": 0, "EK3_SRC1_POSXY": 3, "EK3_SRC1_VELXY": 3,
-    "EK3_SRC1_POSZ": 1, "EK3_SRC1_YAW": 1, "LOIT_RADIUS": 2.0,
-}
-"""ArduRover defaults (plus this rig's frame and servo functions) the simulator starts from."""
-TRIM_US = 1500
-SPAN_US = 400
-STEP_S = 0.005
-G_MPS2 = 9.80665
-FAULT_KINDS = ("camera-stall", "camera-blind", "imu-stop", "link-loss")
-
-
-@dataclass(frozen=True)
-class Fault:
-    """A fault the world injects: KIND from START s for DURATION s, counted from the first
-    command (RC override or GUIDED target) received while armed."""
-
-    kind: str
-    start_s: float
-    duration_s: float
-
-
-@dataclass
-class VehicleSimConfig:
-    """How to run the simulator.
-
-    Attributes:
-        listen: MAVProxy-style endpoint to listen on (udp:HOST:PORT or tcp:HOST:PORT).
-        camera_port: UDP port of the camera channel (on the listen host).
-        boat, walls: the boat and the pool's walls (None: open water).
-        fast_camera: the camera model (None: no camera).
-        start_xy_heading: base_link start pose (m, m, rad).
-        camera_rate_hz: camera frame rate, Hz.
-        params: parameter overrides on top of ARDUROVER_DEFAULTS.
-        signing_key: MAVLink2 key file (0600) or None.
-        allow_unsigned: accept unsigned messages while signing.
-        faults: faults to inject.
-        max_duration_s: stop after this long, s.
-        clock_drift_ppm: autopilot clock rate error, ppm (tests the companion's clock map).
-        seed: noise seed.
-        truth_tum: write base_link truth at each camera frame's stamp here (TUM).
-    """
-
-    listen: str
-    camera_port: int
-    boat: BoatConfig
-    walls: Walls | None
-    fast_camera: FastCamera | None
-    start_xy_heading: tuple[float, float, float] = (1.5, 0.0, math.pi)
-    camera_rate_hz: float = 20.0
-    params: dict[str, float] = field(default_factory=dict)
-    signing_key: str | None = None
-    allow_unsigned: bool = False
-    faults: tuple[Fault, ...] = ()
-    max_duration_s: float = 60.0
-    clock_drift_ppm: float = 0.0
-    seed: int = 0
-    truth_tum: str | None = None
-
+__all__ = ["ARDUROVER_DEFAULTS", "FAULT_KINDS", "Fault", "VehicleSim", "VehicleSimConfig"]
 
 class _LinkGate:
     """The connection's writer: every client heard from in the last 5 s gets each packet
@@ -171,6 +115,7 @@ class VehicleSim:
         self.servo = (TRIM_US, TRIM_US)
         self.wrench = np.zeros(3)
         self.fault_state: dict[Fault, float | None] = {f: None for f in config.faults}
+        self.fault_thrusting: dict[Fault, bool] = {}
         self.pending_text: list[tuple[int, str]] = []
         self.events: list[str] = []
         self.stopped = False
@@ -499,24 +444,9 @@ class VehicleSim:
                 self.camera.send(frame)
 
     def _send_imu(self, msg_id: int) -> None:
-        boat = self.config.boat
-        d_cg = derivatives(self.state_cg, self.wrench, boat)
-        base = cg_to_base(self.state_cg, boat)
-        ox, oy = float(boat.cg_offset_m[0]), float(boat.cg_offset_m[1])
-        u, v, r = float(base[3]), float(base[4]), float(base[5])
-        du, dv = float(d_cg[3] + d_cg[5] * oy), float(d_cg[4] - d_cg[5] * ox)
-        rate = 1e6 / self.intervals[msg_id]
-        rig = boat.rig
-        accel_sigma = rig.imu.accel_noise_density * math.sqrt(rate)
-        gyro_sigma = rig.imu.gyro_noise_density * math.sqrt(rate)
-        R_base_imu = np.asarray(rig.T_base_imu.rotation().matrix(), dtype=float)
-        # Specific force and rate in base_link (FLU), then the IMU's axes, then FRD.
-        f_imu = R_base_imu.T @ np.array([du - r * v, dv + r * u, G_MPS2])
-        w_imu = R_base_imu.T @ np.array([0.0, 0.0, r])
-        f_imu += accel_sigma * self.rng.standard_normal(3)
-        w_imu += gyro_sigma * self.rng.standard_normal(3)
-        fx, fy, fz = float(f_imu[0]), -float(f_imu[1]), -float(f_imu[2])
-        gx, gy, gz = float(w_imu[0]), -float(w_imu[1]), -float(w_imu[2])
+        (fx, fy, fz), (gx, gy, gz) = imu_reading_frd(
+            self.state_cg, self.wrench, self.config.boat, 1e6 / self.intervals[msg_id],
+            self.rng)
         stamp_us = int(self.sim_t * (1.0 + self.config.clock_drift_ppm * 1e-6) * 1e6)
         if msg_id == 105:
             self.mav.highres_imu_send(stamp_us, fx, fy, fz, gx, gy, gz, 0, 0, 0, 0, 0,
@@ -539,6 +469,13 @@ class VehicleSim:
         for fault, found in self.fault_state.items():
             if found is not None or t < fault.start_s:
                 continue
+            if fault not in self.fault_thrusting:
+                # Only a fault that finds the motors running says anything about neutral.
+                self.fault_thrusting[fault] = not neutral
+                if neutral:
+                    self.fault_state[fault] = math.inf
+                    self._text(4, f"SIM fault {fault.kind} time_to_neutral_ms=idle")
+                    continue
             if neutral:
                 self.fault_state[fault] = t
                 elapsed_ms = (t - fault.start_s) * 1e3

@@ -1,0 +1,94 @@
+"""The `berth live --json` object and the run's output files."""
+
+from __future__ import annotations
+
+import math
+import resource
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from tools.live.runner import LiveRunner
+
+__all__ = ["stats", "summarize", "write_outputs"]
+
+
+def stats(values: list[float]) -> dict[str, float]:
+    """Return median, p99 and max (NaN when empty)."""
+    if not values:
+        return {"median": math.nan, "p99": math.nan, "max": math.nan}
+    arr = np.asarray(values, dtype=float)
+    return {"median": float(np.median(arr)), "p99": float(np.percentile(arr, 99)),
+            "max": float(np.max(arr))}
+
+
+def summarize(runner: LiveRunner, start: int) -> dict[str, Any]:
+    """Return the --json object of a finished run (and write DIR's files with --out).
+
+    The final errors are of berth's own estimate against the docked pose (0, 0, pi):
+    on the boat there is no other truth (vehicle-sim's --truth has the simulator's).
+    """
+    from control.simulate import is_docked
+    from tags.frames import pose3_to_pose2d, wrap_angle
+
+    final = runner.latest
+    result: dict[str, Any] = {"docked": False, "final_position_error_m": None,
+                              "final_heading_error_deg": None}
+    if final is not None:
+        x, y, heading = pose3_to_pose2d(final.T_map_base)
+        speed = float(np.linalg.norm(np.asarray(final.velocity_map_mps)[:2]))
+        result.update(
+            docked=bool(is_docked(x, y, heading, speed)),
+            final_position_error_m=math.hypot(x, y),
+            final_heading_error_deg=math.degrees(abs(float(wrap_angle(heading - math.pi)))),
+            final_pose_estimate=[x, y, heading])
+    clock = runner.link.clock_map
+    duration_s = (time.monotonic_ns() - start) * 1e-9
+    result.update({
+        "mode": runner.config.mode.value, "thrust": runner.config.thrust.value,
+        "duration_s": duration_s,
+        "latency_ms": stats(runner.latency_ms),
+        "cpu_ms_per_frame": stats(runner.cpu_ms),
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "faults": runner.faults,
+        "watchdog_trips": [{"t_s": (t - start) * 1e-9, "inputs": list(inputs)}
+                           for t, inputs in runner.watchdog.trips],
+        "clock": {"offset_ms": clock.offset_ns * 1e-6, "drift_ppm": clock.drift_ppm,
+                  "timesync_rtt_ms": stats([r * 1e-6 for r in clock.round_trip_ns])},
+        "odometry_hz": runner.counts["odometry_sent"] / max(duration_s, 1e-9),
+        "vehicle": {"mode": runner.link.status.mode, "armed": runner.link.status.armed,
+                    "battery_v": runner.link.status.battery_v,
+                    "ekf_flags": runner.link.status.ekf_flags},
+        "parameters": runner.param_report,
+        "counts": {**runner.counts, **dict(runner.pipeline.counts),
+                   "unsigned_refused": runner.link.unsigned_refused,
+                   "reset_counter": runner.reset_counter},
+    })
+    if runner.recorder is not None:
+        result["recording"] = {"dir": str(runner.recorder.dir),
+                               "segments": len(runner.recorder.segments),
+                               "deleted": runner.recorder.deleted,
+                               "dropped": runner.recorder.dropped,
+                               "error": runner.recorder.error}
+        write_outputs(runner, result)
+    return result
+
+
+def write_outputs(runner: LiveRunner, result: dict[str, Any]) -> None:
+    """Write DIR/estimate.tum (online estimates, TUM) and DIR/live.json, atomically."""
+    import json
+
+    from tags.frames import pose3_to_tq
+    from tags.yamlio import atomic_write_text
+
+    if runner.config.out_dir is None:
+        return
+    lines = ["# berth live: online estimates of base_link in map (t x y z qx qy qz qw)"]
+    for estimate in runner.estimates:
+        t, q = pose3_to_tq(estimate.T_map_base)
+        lines.append(f"{estimate.stamp_ns * 1e-9:.9f} " + " ".join(
+            f"{float(v):.9f}" for v in (*t, *q)))
+    atomic_write_text(runner.config.out_dir / "estimate.tum", "\n".join(lines) + "\n")
+    atomic_write_text(runner.config.out_dir / "live.json", json.dumps(result, default=str))
