@@ -20,8 +20,8 @@ The vehicle never arms itself: arm it as a person would (a GCS, or
 UDP on the listen host, port --camera-port (default: the MAVLink port + 1); point
 `berth live --source sim:HOST:PORT` at it. --preset berth sets the parameters
 `berth live --print-params` lists (a configured boat); without it ArduRover's defaults.
-Faults KIND@START:DURATION (s after the first command while armed): camera-stall, camera-blind, imu-stop,
-link-loss.
+Faults KIND@START:DURATION (s after the first command while armed): camera-stall,
+camera-blind, imu-stop, link-loss.
 """
 
 
