@@ -244,3 +244,24 @@ def test_signed_companion_refuses_an_unsigned_vehicle_and_persists_its_timestamp
     link.close()
     stored = (tmp_path / "signing.key.timestamp").read_text().strip()
     assert int(stored) > 0 and "11" * 32 not in stored
+
+
+def test_imu_reports_frd_specific_force_including_a_stop_at_the_wall() -> None:
+    from dataclasses import replace
+
+    import numpy as np
+
+    from control.dynamics import base_to_cg
+    from tags.rig import ImuNoise
+    from tools.vehicle.plant import imu_reading_frd
+
+    boat = load_boat(default_dataset_dir() / "boat.yaml")
+    boat = replace(boat, rig=replace(boat.rig, imu=ImuNoise(1e-12, 1e-12, 1e-12, 1e-12)))
+    quiet = np.random.default_rng(0)
+    # Heading +90 deg (map +y), yaw rate 0.2 rad/s CCW, braking hard along map +y (a wall).
+    state = base_to_cg(np.array([0.0, 0.0, math.pi / 2, 0.0, 0.0, 0.2]), boat)
+    (fx, fy, fz), (gx, gy, gz) = imu_reading_frd(state, np.array([0.0, -5.0]), boat, 50.0,
+                                                 quiet)
+    assert fx == pytest.approx(-5.0, abs=1e-6) and fy == pytest.approx(0.0, abs=1e-6)
+    assert fz == pytest.approx(-9.80665, abs=1e-6)  # FRD: gravity's reaction points up = -z
+    assert gz == pytest.approx(-0.2, abs=1e-6) and abs(gx) + abs(gy) < 1e-6

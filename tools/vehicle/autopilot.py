@@ -43,7 +43,7 @@ from tools.vehicle.config import (
     Fault,
     VehicleSimConfig,
 )
-from tools.vehicle.plant import G_MPS2, imu_reading_frd
+from tools.vehicle.plant import G_MPS2, imu_reading_frd, map_velocity_mps
 
 __all__ = ["ARDUROVER_DEFAULTS", "FAULT_KINDS", "Fault", "VehicleSim", "VehicleSimConfig"]
 
@@ -116,6 +116,7 @@ class VehicleSim:
         self.wrench = np.zeros(3)
         self.fault_state: dict[Fault, float | None] = {f: None for f in config.faults}
         self.fault_thrusting: dict[Fault, bool] = {}
+        self.imu_last: dict[int, tuple[float, np.ndarray]] = {}
         self.pending_text: list[tuple[int, str]] = []
         self.events: list[str] = []
         self.stopped = False
@@ -444,9 +445,12 @@ class VehicleSim:
                 self.camera.send(frame)
 
     def _send_imu(self, msg_id: int) -> None:
+        velocity = map_velocity_mps(self.state_cg, self.config.boat)
+        last_t, last_v = self.imu_last.get(msg_id, (self.sim_t - STEP_S, velocity))
+        accel = (velocity - last_v) / max(self.sim_t - last_t, STEP_S)
+        self.imu_last[msg_id] = (self.sim_t, velocity)
         (fx, fy, fz), (gx, gy, gz) = imu_reading_frd(
-            self.state_cg, self.wrench, self.config.boat, 1e6 / self.intervals[msg_id],
-            self.rng)
+            self.state_cg, accel, self.config.boat, 1e6 / self.intervals[msg_id], self.rng)
         stamp_us = int(self.sim_t * (1.0 + self.config.clock_drift_ppm * 1e-6) * 1e6)
         if msg_id == 105:
             self.mav.highres_imu_send(stamp_us, fx, fy, fz, gx, gy, gz, 0, 0, 0, 0, 0,
