@@ -5,7 +5,7 @@
     run.bag | run.mcap   the rig's topics (tools.sim.config.TOPICS), in bag-time order
     truth.tum            noise-free base_link in map at the IMU rate (200 Hz)
     world.yaml, boat.yaml, camera.yaml (scaled to the rendered resolution)
-    flips.csv            (--alvar) every mirrored pose reported
+    flips.csv            (--alvar) every wrong (flipped) alvar report
     overhead.mp4, overhead.csv   (--overhead) the drone video and its per-frame pose
     sim.json             the config and the summary
 
@@ -43,16 +43,19 @@ from tools.errors import ToolError
 from tools.sim.alvar import (
     AlvarMode,
     AlvarReport,
+    FlipRegion,
+    FlipSource,
     make_bundle_flip_regions,
     make_flip_regions,
     simulate_alvar,
     write_flips_csv,
 )
+from tools.sim.alvar_pnp import simulate_alvar_pnp
 from tools.sim.config import TOPICS, SimConfig, SimSummary, Subsystem, subsystem_rngs
 from tools.sim.motion import BodyMotion, MotionModel, make_bobbing
 from tools.sim.overhead import drone_views, render_overhead, write_overhead_video
 from tools.sim.sensors import drone_truth, gps_fixes, imu_samples, simulate_imu_errors
-from tools.sim.world import simulate_world
+from tools.sim.world import PlanarRun, simulate_world
 
 __all__ = ["FRAME_IDS", "LATENCY_NS", "run_simulation", "sample_stamps_ns"]
 
@@ -154,6 +157,29 @@ def _load_inputs(config: SimConfig) -> _Inputs:
     return _Inputs(dataset_dir, world, boat, camera)
 
 
+# The planar simulation is most of a no-image run's cost and does not depend on the
+# sensor settings, so runs of one seed with different alvar settings (the flip benchmark)
+# share it. Keyed on everything else; the generators it uses (current, motor, start,
+# thrust noise) serve nothing after it, so a cached result matches a fresh one exactly.
+_PLANAR_CACHE: dict[tuple[SimConfig, str], PlanarRun] = {}
+_PLANAR_CACHE_SIZE = 2
+
+
+def _planar_run(config: SimConfig, inputs: _Inputs,
+                rngs: dict[Subsystem, np.random.Generator]) -> PlanarRun:
+    """Return `simulate_world` for the config, reusing the last runs' when they match."""
+    key = (dataclasses.replace(config, alvar=False, alvar_mode=AlvarMode.INDEPENDENT,
+                               alvar_flips=FlipSource.MIRROR, images=False, overhead=False,
+                               progress=False, workers=1), str(inputs.dataset_dir))
+    planar = _PLANAR_CACHE.get(key)
+    if planar is None:
+        planar = simulate_world(config, inputs.boat, inputs.world, rngs)
+        while len(_PLANAR_CACHE) >= _PLANAR_CACHE_SIZE:
+            del _PLANAR_CACHE[next(iter(_PLANAR_CACHE))]
+        _PLANAR_CACHE[key] = planar
+    return planar
+
+
 def run_simulation(config: SimConfig, out_dir: str | Path,
                    write_until_s: float | None = None) -> SimSummary:
     """Simulate one run and write its bag and side files into `out_dir`.
@@ -184,7 +210,7 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
         return stamps if limit_ns is None else stamps[stamps < limit_ns]
 
     clock = time.perf_counter()
-    planar = simulate_world(config, inputs.boat, world, rngs)
+    planar = _planar_run(config, inputs, rngs)
     result = planar.result
     model = MotionModel(result.t_s, result.x_m, result.y_m, result.psi_rad,
                         make_bobbing(config.waves, rngs[Subsystem.WAVES]))
@@ -212,9 +238,10 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
     alvar_reports: list[AlvarReport] = []
     flip_count = 0
     if config.alvar:
+        # Regions are drawn for both sources so the other streams' draws never depend on it.
         make_regions = (make_bundle_flip_regions if config.alvar_mode is AlvarMode.BUNDLE
                         else make_flip_regions)
-        regions = make_regions(world, rngs[Subsystem.FLIP_REGIONS])
+        regions: tuple[FlipRegion, ...] = make_regions(world, rngs[Subsystem.FLIP_REGIONS])
         fps_multiple = abs(config.fps / config.alvar_rate_hz - round(config.fps
                                                                       / config.alvar_rate_hz))
         # ar_track_alvar ran on camera frames: reuse their stamps when the rates divide.
@@ -226,13 +253,22 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
         alvar_motion = model.evaluate(alvar_rel * 1e-9)
         T_map_cams = [_pose_of(alvar_motion, i).compose(rig.T_base_cam)
                       for i in range(len(alvar_rel))]
-        alvar_reports, events = simulate_alvar(list(alvar_rel + t0), T_map_cams, world, camera,
-                                               regions, config.alvar_noise,
-                                               rngs[Subsystem.ALVAR], mode=config.alvar_mode)
+        if config.alvar_flips is FlipSource.PNP:
+            regions = ()
+            alvar_reports, events = simulate_alvar_pnp(
+                list(alvar_rel + t0), T_map_cams, list(alvar_motion.omega_base_radps[:, 2]),
+                world, camera, config.alvar_noise, rngs[Subsystem.ALVAR],
+                mode=config.alvar_mode)
+        else:
+            alvar_reports, events = simulate_alvar(list(alvar_rel + t0), T_map_cams, world,
+                                                   camera, regions, config.alvar_noise,
+                                                   rngs[Subsystem.ALVAR],
+                                                   mode=config.alvar_mode)
         if limit_ns is not None:
             events = [e for e in events if e.stamp_ns - t0 < limit_ns]
         flip_count = len(events)
-        write_flips_csv(str(flips_path), events, regions, config.alvar_mode)
+        write_flips_csv(str(flips_path), events, regions, config.alvar_mode,
+                        config.alvar_flips)
     wall["sensors"] = time.perf_counter() - clock
 
     # Truth beside the bag: noise-free base_link at the IMU rate.
