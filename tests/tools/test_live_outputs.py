@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -120,3 +121,27 @@ def test_the_live_import_path_stays_light() -> None:
                           timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
+
+
+def test_video_source_delivers_grey_frames_on_the_companion_clock(tmp_path: Path) -> None:
+    import time
+
+    import cv2
+
+    from tools.live.sources import open_source
+
+    path = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (64, 48))
+    for k in range(20):
+        writer.write(np.full((48, 64, 3), 10 * k, dtype=np.uint8))
+    writer.release()
+    source = open_source(f"video:{path}")
+    frames = []
+    end = time.monotonic() + 5.0
+    while time.monotonic() < end and len(frames) < 5:
+        frames.extend(source.poll())
+        time.sleep(0.02)
+    source.close()
+    assert frames and frames[0].image is not None and frames[0].image.ndim == 2
+    stamps = [f.stamp_ns for f in frames]
+    assert stamps == sorted(stamps) and abs(stamps[-1] - time.monotonic_ns()) < 10e9

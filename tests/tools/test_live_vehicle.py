@@ -265,3 +265,19 @@ def test_imu_reports_frd_specific_force_including_a_stop_at_the_wall() -> None:
     assert fx == pytest.approx(-5.0, abs=1e-6) and fy == pytest.approx(0.0, abs=1e-6)
     assert fz == pytest.approx(-9.80665, abs=1e-6)  # FRD: gravity's reaction points up = -z
     assert gz == pytest.approx(-0.2, abs=1e-6) and abs(gx) + abs(gy) < 1e-6
+
+
+def test_vehicle_listens_on_tcp_too() -> None:
+    port = _free_port()
+    config = VehicleSimConfig(
+        listen=f"tcp:127.0.0.1:{port}", camera_port=_free_port(),
+        boat=load_boat(default_dataset_dir() / "boat.yaml"), walls=None, fast_camera=None,
+        max_duration_s=5.0)
+    sim = VehicleSim(config)
+    thread = threading.Thread(target=sim.run, daemon=True)
+    thread.start()
+    conn = mavutil().mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255)
+    heartbeat = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=4)
+    sim.stop()
+    thread.join(timeout=10)
+    assert heartbeat is not None and heartbeat.type == 11
