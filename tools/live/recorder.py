@@ -97,7 +97,7 @@ class Recorder:
         self._put(("imu", sample))
 
     def detections(self, detections: TagDetections) -> None:
-        """Record one frame's corner detections (apriltag_msgs order, +0.5 px convention)."""
+        """Record one frame's corner detections (berth's convention; the writer converts)."""
         self._put(("tags", detections))
 
     def image(self, stamp_ns: int, image: np.ndarray) -> None:

@@ -133,8 +133,7 @@ class LiveRunner:
         def new_pipeline() -> LocalizationPipeline:
             return LocalizationPipeline(
                 {"fg": make_estimator("fg", estimator_config)}, camera, self.world.tags,
-                self.boat.rig.T_base_cam, detector,
-                corner_offset_px=self.source.corner_offset_px)
+                self.boat.rig.T_base_cam, detector)
 
         self._make_pipeline = new_pipeline
         self.pipeline = new_pipeline()
@@ -365,7 +364,7 @@ class LiveRunner:
             if isinstance(frame, TagDetections):
                 result = self.pipeline.on_detections(frame)
                 if self.recorder is not None:
-                    self.recorder.detections(_as_recorded(frame, self.source.corner_offset_px))
+                    self.recorder.detections(frame)
             else:
                 result = self.pipeline.on_image(frame)
         except BerthError as exc:
@@ -380,7 +379,7 @@ class LiveRunner:
             if self.recorder is not None and frame.image is not None:
                 self.recorder.image(frame.stamp_ns, frame.image)
             if result is not None and self.recorder is not None:
-                corners = tuple(TagCornerDetection(o.tag_id, o.corners_px[[3, 2, 1, 0]] + 0.5)
+                corners = tuple(TagCornerDetection(o.tag_id, o.corners_px)
                                 for o in result.observations if o.corners_measured)
                 self.recorder.detections(TagDetections(frame.stamp_ns, corners=corners))
         report: Any = None if result is None else result.reports.get("fg")
@@ -515,17 +514,6 @@ class LiveRunner:
             self.source.close()
             if self.recorder is not None:
                 self.recorder.close()
-
-def _as_recorded(frame: TagDetections, corner_offset_px: float) -> TagDetections:
-    # Record corners in the apriltag_msgs convention (+0.5 px) so a plain `berth replay`
-    # (corner offset 0.5) reads them back as the runner saw them.
-    shift = 0.5 - corner_offset_px
-    if shift == 0.0:
-        return frame
-    corners = tuple(TagCornerDetection(c.tag_id, c.corners_px + shift, c.family, c.hamming,
-                                       c.decision_margin) for c in frame.corners)
-    return TagDetections(frame.stamp_ns, corners=corners, frame_id=frame.frame_id)
-
 
 def run_live(config: LiveConfig) -> dict[str, Any]:
     """Run the live runner and return its summary (the --json object).

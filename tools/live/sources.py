@@ -37,9 +37,6 @@ Frame = ImageFrame | TagDetections
 class FrameSource(Protocol):
     """What the runner needs of an image source."""
 
-    corner_offset_px: float
-    """Offset of the corners a detections source carries (0 for the simulator)."""
-
     def poll(self) -> list[Frame]:
         """Return the frames that arrived since the last call (never blocks)."""
         ...
@@ -51,8 +48,6 @@ class FrameSource(Protocol):
 
 class SimCameraSource:
     """The vehicle simulator's camera channel: subscribe, then read JSON datagrams."""
-
-    corner_offset_px = 0.0
 
     def __init__(self, address: str) -> None:
         host, _, port = address.rpartition(":")
@@ -94,8 +89,6 @@ class SimCameraSource:
 
 class CaptureSource:
     """A cv2.VideoCapture read in a thread (V4L2, GStreamer or a video file)."""
-
-    corner_offset_px = 0.5
 
     def __init__(self, target: str, api: str, paced: bool) -> None:
         import cv2
@@ -145,8 +138,6 @@ class CaptureSource:
 
 class BagFrameSource:
     """A bag's images or detections, re-stamped onto the companion clock at the bag's pace."""
-
-    corner_offset_px = 0.5
 
     def __init__(self, path: str) -> None:
         from tools.bags import BagSource, TopicKind

@@ -2,8 +2,8 @@
 
 A minimal model until the docking Monte Carlo's camera model (tools/docking) lands in
 main; it produces what a detector would: per visible tag, four corners in raw pixels in
-apriltag_msgs order (BL, BR, TR, TL; OpenCV pixel centres, no +0.5 offset), so the live
-runner feeds them to the replay pipeline's `on_detections` with corner_offset_px = 0.
+berth's convention (official order TL, TR, BR, BL; OpenCV pixel centres), which the live
+runner feeds to the replay pipeline's `on_detections`.
 
 Frames travel to `berth live --source sim` as one JSON datagram each over UDP (the
 camera is a separate device from the autopilot on the real boat too): the live runner
@@ -23,9 +23,6 @@ from tags.layout import TagLayout
 from tags.types import Pose3, TagCornerDetection, TagDetections
 
 __all__ = ["CameraChannel", "FastCamera", "decode_frame", "encode_frame", "project_tags"]
-
-# Official TL, TR, BR, BL -> apriltag_msgs BL, BR, TR, TL (tools/replay/precomputed.py).
-_TO_APRILTAG_MSG = (3, 2, 1, 0)
 
 
 def project_tags(T_map_cam: Pose3, camera: CameraModel, layout: TagLayout,
@@ -103,8 +100,7 @@ class FastCamera:
             seen = project_tags(T_map_base.compose(self.T_base_cam), self.camera, self.layout)
             for tag_id, px in sorted(seen.items()):
                 noisy = px + self.noise_px * self.rng.standard_normal(px.shape)
-                corners.append(TagCornerDetection(tag_id, noisy[list(_TO_APRILTAG_MSG)],
-                                                  decision_margin=80.0))
+                corners.append(TagCornerDetection(tag_id, noisy, decision_margin=80.0))
         return TagDetections(stamp_ns, corners=tuple(corners), frame_id="csi_cam_0_optical")
 
 
