@@ -75,9 +75,18 @@ def _pair(duration_s: float, live_extra: Sequence[str], sim_extra: Sequence[str]
     return result, sim, [" ".join(vehicle_cmd[3:]), " ".join(live_cmd[3:])]
 
 
-def run(quick: bool = False, watchdog_scale: float = 3.0) -> dict[str, Any]:
-    """Run the docking and the fault run; return the figures (JSON-able)."""
-    duration_s = 40.0 if quick else 600.0
+def run(quick: bool = False, watchdog_scale: float = 3.0,
+        duration_s: float | None = None) -> dict[str, Any]:
+    """Run the docking and the fault run; return the figures (JSON-able).
+
+    Args:
+        quick: a 40 s docking run instead of 90 s (`berth bench all` uses 90 s to stay
+            within its budget; the issue's 10 min soak is `duration_s=600`).
+        watchdog_scale: multiplier of the watchdog's limits.
+        duration_s: docking-run length, s (overrides `quick`).
+    """
+    if duration_s is None:
+        duration_s = 40.0 if quick else 90.0
     wall0 = time.perf_counter()
     dock, dock_sim, dock_cmds = _pair(duration_s, ["--dock", "--keep-going"], [],
                                       watchdog_scale)

@@ -42,6 +42,7 @@ BENCHES: dict[str, tuple[str, float]] = {
     "flips": ("tools.bench.flips", 300.0),
     "rig": ("tools.bench.rig", 60.0),
     "jetson": ("tools.bench.jetson_budget", 60.0),
+    "live": ("tools.bench.live", 160.0),
 }
 
 
