@@ -20,13 +20,15 @@ native factors on the per-frame path:
   an ar_track_alvar bundle jump (most tags rejected, all agreeing on one wrong pose) is
   tracked as a second hypothesis and tags that fit it are held back while it lasts;
 - all tag factors in a robust kernel (Cauchy by default);
-- a water-surface prior (z, roll, pitch), optional GPS, optional drone-truth priors in
-  alternating segments (held-out scoring), a zero-velocity prior only while lost.
+- a platform prior (slam.platform; water or ground: z, roll, pitch at boat.yaml's
+  base_height_m, optionally against an estimated surface height; free: none),
+  optional GPS, optional drone-truth priors in alternating segments (held-out
+  scoring), a zero-velocity prior only while lost.
 SMOOTHER mode writes each state out as it leaves the window (bounded memory) or, with
 `smoother_batch`, re-optimises the whole run in batch at `finish`.
 """
 
-from slam.config import EstimatorConfig, GpsOrigin, Mode, RobustKernel, TagFactorKind
+from slam.config import EstimatorConfig, GpsOrigin, Mode, Platform, RobustKernel, TagFactorKind
 from slam.estimator import ESTIMATORS, Estimator, make_estimator
 from slam.health import EstimatorHistory, RejectReason, UpdateReport
 
@@ -37,6 +39,7 @@ __all__ = [
     "EstimatorHistory",
     "GpsOrigin",
     "Mode",
+    "Platform",
     "RejectReason",
     "RobustKernel",
     "TagFactorKind",

@@ -8,6 +8,7 @@ robot_localization do.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter, deque
 from collections.abc import Sequence
@@ -270,17 +271,14 @@ class EkfEstimator:
                                                      rejected)
         if accepted:
             self._last_accept_ns = stamp_ns
-        lost = self._last_accept_ns is None or \
-            (stamp_ns - self._last_accept_ns) * 1e-9 > config.lost_after_s
+        lost = self._lost_at(stamp_ns)
         estimate = None
         if self._initialised:
             T = gtsam.Pose3(gtsam.Rot3(self._R), self._p)
             self._stamps.append(stamp_ns)
             self._poses.append(T)
-            cov6 = np.zeros((6, 6))
-            idx = [6, 7, 8, 0, 1, 2]
-            cov6[:, :] = self._P[np.ix_(idx, idx)]
-            estimate = StateEstimate(stamp_ns, T, self._v.copy(), np.zeros(3), cov6, lost)
+            estimate = StateEstimate(stamp_ns, T, self._v.copy(), self._body_rate(),
+                                     self._pose_covariance(), lost)
         report = UpdateReport(
             stamp_ns, (time.perf_counter() - start) * 1e3, accepted, reasons_tuple(rejected),
             0, innovation, innovation, lost,
@@ -332,11 +330,32 @@ class EkfEstimator:
         return median, self._median[closest][1]
 
     def latest(self) -> StateEstimate | None:
-        """Return the current (IMU-propagated) state."""
+        """Return the current (IMU-propagated) state, flagged lost when it is."""
         if not self._initialised or self._stamp_ns is None:
             return None
         return StateEstimate(self._stamp_ns, gtsam.Pose3(gtsam.Rot3(self._R), self._p),
-                             self._v.copy(), np.zeros(3))
+                             self._v.copy(), self._body_rate(), self._pose_covariance(),
+                             self._lost_at(self._stamp_ns))
+
+    def _pose_covariance(self) -> FloatArray:
+        # The 6x6 (rot, trans) block of the 15-state covariance, gtsam's tangent order.
+        idx = [6, 7, 8, 0, 1, 2]
+        return np.asarray(self._P[np.ix_(idx, idx)], dtype=float)
+
+    def _lost_at(self, stamp_ns: int) -> bool:
+        # Lost when no PnP was accepted for lost_after_s, or when dead reckoning has
+        # grown the position sigma past lost_position_sigma_m (whichever comes first).
+        if self._last_accept_ns is None:
+            return True
+        sigma_m = math.sqrt(float(np.max(np.diag(self._P)[0:3])))
+        return ((stamp_ns - self._last_accept_ns) * 1e-9 > self._config.lost_after_s
+                or sigma_m > self._config.lost_position_sigma_m)
+
+    def _body_rate(self) -> FloatArray:
+        if self._last_imu is None or not self._config.use_imu:
+            return np.zeros(3)
+        gyro = self._R_base_imu @ np.asarray(self._last_imu.gyro_radps, dtype=float)
+        return np.asarray(gyro - self._bg, dtype=float)
 
     def finish(self) -> Trajectory:
         """Return the per-frame corrected estimates."""

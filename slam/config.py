@@ -10,7 +10,7 @@ from tags.camera import CameraModel
 from tags.layout import TagLayout
 from tags.rig import RigConfig
 
-__all__ = ["EstimatorConfig", "GpsOrigin", "Mode", "RobustKernel", "TagFactorKind"]
+__all__ = ["EstimatorConfig", "GpsOrigin", "Mode", "Platform", "RobustKernel", "TagFactorKind"]
 
 
 class Mode(enum.Enum):
@@ -26,6 +26,21 @@ class TagFactorKind(enum.Enum):
     CORNERS = "corners"  # corner reprojection on the known tag corners (no IPPE branch)
     POSE = "pose"  # a pose prior from the IPPE branch consistent with the prediction
     BOTH = "both"
+
+
+class Platform(enum.Enum):
+    """What carries the sensors, and so which motion prior holds base_link.
+
+    WATER: a boat; base_link floats `base_height_m` above the waterline (map z = 0) with
+        small roll and pitch (`heave_sigma_m`, `tilt_sigma_rad`).
+    GROUND: a wheeled rig on a level floor (map z = 0): the same planar prior, the
+        height being base_link above the floor.
+    FREE: 6-DOF, hand-held or flying: no platform prior at all.
+    """
+
+    WATER = "water"
+    GROUND = "ground"
+    FREE = "free"
 
 
 class RobustKernel(enum.Enum):
@@ -69,6 +84,8 @@ class EstimatorConfig:
         use_imu: False for camera-only recordings (random-walk pose motion prior).
         lag_s: fixed-lag smoother window, s.
         lost_after_s: declare `lost` when no tag was accepted for this long, s.
+        lost_position_sigma_m: the EKF baseline also declares `lost` once its position
+            sigma (dead reckoning) exceeds this, m.
         lost_speed_sigma_mps: while lost, a zero-velocity prior of this sigma bounds the
             IMU's dead-reckoning drift (a pool boat cannot outrun ~0.5 m/s; without it
             20 s of docking with no tag in view drifted 12 m); None disables it.
@@ -97,14 +114,24 @@ class EstimatorConfig:
             jump in as its offset shrinks and the prediction's covariance grows (30 cm
             errors 1.5 s into a 3 s jump); None disables it.
         max_viewing_angle_rad: reject tags seen more obliquely than this, rad.
-        water_prior: add the soft water-surface prior on every keyframe.
-        base_height_m: base_link height above the waterline at rest, m.
-        heave_sigma_m: water-surface prior z sigma, m.
-        tilt_sigma_rad: water-surface prior roll and pitch sigma, rad.
+        platform: the platform model (water, ground or free); boat.yaml's `platform`.
+        water_prior: False drops the platform prior whatever `platform` says (the same
+            as Platform.FREE; kept for callers written before `platform`).
+        base_height_m: base_link height above the waterline (or floor) at rest, m.
+        heave_sigma_m: surface prior z sigma, m.
+        tilt_sigma_rad: surface prior roll and pitch sigma, rad.
+        water_plane_sigma_m: estimate the surface's height in map as a graph variable
+            with a zero-mean prior of this sigma, m (the surveyed tags define map z, and
+            a boat's waterline is rarely surveyed to the centimetre); None holds the
+            surface at map z = 0.
         random_walk_sigma_mps, random_walk_sigma_radps: camera-only motion prior, per s
             (loose: an identity-mean random walk biases a moving camera; on tagslam_test
             0.5 m/s gave 6 mm RMS against TagSLAM, 2 m/s 2 mm).
         init_max_rms_px: initial multi-tag PnP must reproject better than this, px.
+        relocalize_after_s: re-initialise from a frame's own multi-tag PnP when, for at
+            least this long, every frame's tags were rejected while their PnP solutions
+            (each within `init_max_rms_px`) agreed with each other (slam.relocalize;
+            pose-only frames wait out `bundle_jump_max_s` first); None never does.
         gps_origin: map origin on the earth; None ignores GPS fixes.
         gps_sigma_m: GPS position noise when the fix carries none, m.
         fuse_truth: add drone truth priors (offline smoothing only).
@@ -137,6 +164,7 @@ class EstimatorConfig:
     use_imu: bool = True
     lag_s: float = 3.0
     lost_after_s: float = 1.0
+    lost_position_sigma_m: float = 0.25
     lost_speed_sigma_mps: float | None = 0.2
     corner_sigma_px: float = 1.0
     corner_gate_px: float = 40.0
@@ -150,13 +178,16 @@ class EstimatorConfig:
     mahalanobis_gate: float = 22.46
     bundle_jump_max_s: float | None = 5.0
     max_viewing_angle_rad: float = math.radians(80.0)
+    platform: Platform = Platform.WATER
     water_prior: bool = True
     base_height_m: float = 0.0
     heave_sigma_m: float = 0.01
     tilt_sigma_rad: float = math.radians(3.0)
+    water_plane_sigma_m: float | None = None
     random_walk_sigma_mps: float = 2.0
     random_walk_sigma_radps: float = 4.0
     init_max_rms_px: float = 3.0
+    relocalize_after_s: float | None = 0.4
     gps_origin: GpsOrigin | None = None
     gps_sigma_m: float = 2.0
     fuse_truth: bool = False
@@ -171,3 +202,8 @@ class EstimatorConfig:
     smoother_batch: bool = False
     ekf_median_window: int = 1
     ekf_gate: float | None = None
+
+    @property
+    def surface_prior(self) -> bool:
+        """Return True if keyframes get the planar surface prior (water or ground)."""
+        return self.water_prior and self.platform is not Platform.FREE

@@ -95,6 +95,10 @@ class CornerLandmarks:
             graph.add(corner_projection_factor(measured_px[c], self._noise, X(k), key,
                                                self._camera.calibration, self._T_base_cam))
 
+    def reset(self) -> None:
+        """Forget which landmarks are in the window (the smoother was restarted)."""
+        self._last_seen_s.clear()
+
     def _key(self, k: int, tag_id: int, corner: int) -> int:
         # Shared keys tie every pose in the window to one landmark (denser Bayes tree);
         # per-frame keys are leaves eliminated at once. Both are pinned by a tight prior.

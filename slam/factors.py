@@ -20,6 +20,7 @@ from tags.camera import CameraModel
 from tags.types import FloatArray, Pose3, TagObservation, TagPoseSolution, Vec3
 
 __all__ = [
+    "POSE_ONLY_INIT_FACTOR",
     "BranchChoice",
     "CornerCamera",
     "base_pose_from_tag",
@@ -36,6 +37,7 @@ __all__ = [
     "pose_innovation",
     "pose_measurement_sigmas",
     "robust_noise",
+    "surface_height_factor",
     "tilt_from_specific_force",
     "truth_fused_at",
     "water_surface_prior",
@@ -43,6 +45,9 @@ __all__ = [
 ]
 
 _EARTH_RADIUS_M = 6378137.0
+POSE_ONLY_INIT_FACTOR = 4.0
+"""Multiplier of init_max_rms_px for a frame of pose-only (ar_track_alvar) tags: their
+synthesized corners disagree by the detector's pose noise (a few px)."""
 
 
 def calibration_of(camera: CameraModel) -> Any:
@@ -300,11 +305,19 @@ def corner_projection_factor(pixel: FloatArray, noise: Any, pose_key: int, point
                        T_base_cam)
 
 
-def water_surface_prior(pose_key: int, T_pred: Pose3, config: EstimatorConfig) -> Any:
+def water_surface_prior(pose_key: int, T_pred: Pose3, config: EstimatorConfig,
+                        hold_height: bool = True) -> Any:
     """Return a soft prior holding base_link on the water: z, roll and pitch only.
 
     The mean keeps the predicted heading and x, y, whose sigmas are large, so only
     height (heave) and tilt are constrained.
+
+    Args:
+        pose_key: key of T_map_base.
+        T_pred: the predicted T_map_base (its heading and x, y are the prior's mean).
+        config: base_height_m and the sigmas.
+        hold_height: False leaves z free too (the height is then tied to an estimated
+            surface by `surface_height_factor`).
     """
     heading = float(T_pred.rotation().yaw())
     t = np.asarray(T_pred.translation(), dtype=float)
@@ -312,8 +325,29 @@ def water_surface_prior(pose_key: int, T_pred: Pose3, config: EstimatorConfig) -
                        np.array([t[0], t[1], config.base_height_m]))
     free = 1.0e3
     sigmas = np.array([config.tilt_sigma_rad, config.tilt_sigma_rad, free,
-                       free, free, config.heave_sigma_m])
+                       free, free, config.heave_sigma_m if hold_height else free])
     return gtsam.PriorFactorPose3(pose_key, mean, gtsam.noiseModel.Diagonal.Sigmas(sigmas))
+
+
+def surface_height_factor(pose_key: int, plane_key: int, config: EstimatorConfig) -> Any:
+    """Return a factor tying base_link's height to an estimated surface height h (1-vector).
+
+    The error is z(T_map_base) - h - base_height_m with sigma `heave_sigma_m`.
+    """
+    base_height_m = config.base_height_m
+
+    def error(this: Any, values: Any, jacobians: list[FloatArray] | None) -> FloatArray:
+        T = values.atPose3(this.keys()[0])
+        height = float(values.atVector(this.keys()[1])[0])
+        # e = t_z - h - b; d t / d xi = [0, R] in gtsam's (rot, trans) tangent
+        if jacobians is not None:
+            jacobians[0] = np.concatenate([np.zeros(3), np.asarray(T.rotation().matrix())[2]]
+                                          ).reshape(1, 6)
+            jacobians[1] = np.array([[-1.0]])
+        return np.array([float(T.translation()[2]) - height - base_height_m])
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(1, config.heave_sigma_m),
+                              [pose_key, plane_key], error)
 
 
 def map_position_from_geodetic(latitude_deg: float, longitude_deg: float, altitude_m: float,

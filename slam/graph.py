@@ -12,6 +12,7 @@ their factors and solves. The per-concern pieces are plain functions elsewhere:
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from collections.abc import Sequence
@@ -27,17 +28,25 @@ from slam.config import EstimatorConfig, Mode, TagFactorKind
 from slam.corner_tags import CornerLandmarks, corner_rms_px, predict_corners_px
 from slam.errors import EstimatorError
 from slam.factors import (
+    POSE_ONLY_INIT_FACTOR,
     corner_camera,
     corner_gate_px,
     imu_params,
     map_position_from_geodetic,
     pnp_base_pose,
+    surface_height_factor,
     tilt_from_specific_force,
     truth_fused_at,
     water_surface_prior,
 )
 from slam.health import EstimatorHistory, RejectReason, UpdateReport, reasons_tuple
+from slam.keyframes import SURFACE_KEY, initial_priors, new_smoother
 from slam.pose_tags import FrameTally, add_pose_only_factors, add_pose_tag
+from slam.relocalize import (
+    RelocalizationMonitor,
+    RelocalizationSettings,
+    disagreeing_pnp_pose,
+)
 from slam.trajectory import Trajectory
 from tags.types import (
     FloatArray,
@@ -53,8 +62,6 @@ __all__ = ["FactorGraphEstimator"]
 
 # Growth of the pose covariance per second between solutions, for gating (rot, trans).
 _PREDICTION_GROWTH = np.array([0.05**2] * 3 + [0.05**2] * 3)
-# Multiplier of init_max_rms_px when a frame holds only pose-only (alvar) tags.
-_POSE_ONLY_INIT_FACTOR = 4.0
 
 
 class FactorGraphEstimator:
@@ -70,14 +77,13 @@ class FactorGraphEstimator:
             if config.tag_factor in (TagFactorKind.CORNERS, TagFactorKind.BOTH) else None
         self._focal_px = float(config.camera.K[0, 0])
         self._R_base_imu = np.asarray(config.rig.T_base_imu.rotation().matrix())
-        isam_params = gtsam.ISAM2Params()
-        # Camera-only guesses are poorer; relinearizing finer is what made tagslam_test
-        # agree with TagSLAM to 2 mm (with the IMU it costs 1.8x CPU for nothing).
-        isam_params.setRelinearizeThreshold(
-            config.relinearize_threshold if config.use_imu
-            else min(config.relinearize_threshold, 0.001))
-        isam_params.relinearizeSkip = 1
-        self._smoother = gtsam.IncrementalFixedLagSmoother(config.lag_s, isam_params)
+        self._smoother = new_smoother(self._config)
+        self._relocalizer = None if config.relocalize_after_s is None else \
+            RelocalizationMonitor(RelocalizationSettings(
+                after_s=config.relocalize_after_s,
+                pose_only_after_s=max(config.relocalize_after_s,
+                                      (config.bundle_jump_max_s or 0.0) + 1.0)))
+        self._reinitialised_ns: list[int] = []
         self._imu_params = imu_params(config) if config.use_imu else None
         # IMU preintegration since the last keyframe (PreintegratedCombinedMeasurements).
         self._preintegrated: Any = None
@@ -142,6 +148,11 @@ class FactorGraphEstimator:
         return self._history
 
     @property
+    def reinitialisation_stamps_ns(self) -> list[int]:
+        """Frame stamps at which the estimator re-initialised from a global PnP."""
+        return list(self._reinitialised_ns)
+
+    @property
     def fused_truth_stamps_ns(self) -> list[int]:
         """Keyframe stamps at which a truth prior was fused (score the others)."""
         return list(self._fused_truth_ns)
@@ -192,7 +203,7 @@ class FactorGraphEstimator:
         # Pose-only tags' synthesized corners disagree by the detector's pose noise (a
         # few px on ar_track_alvar), so their PnP is judged more leniently.
         pose_only = bool(obs) and not any(o.corners_measured for o in obs)
-        limit_px = config.init_max_rms_px * (_POSE_ONLY_INIT_FACTOR if pose_only else 1.0)
+        limit_px = config.init_max_rms_px * (POSE_ONLY_INIT_FACTOR if pose_only else 1.0)
         if solved is None or solved[1] > limit_px:
             ms = (time.perf_counter() - start) * 1e3
             return UpdateReport(stamp_ns, ms, 0, ((RejectReason.NOT_INITIALISED, len(obs)),)
@@ -205,22 +216,44 @@ class FactorGraphEstimator:
                                      T_map_base.translation())
         self._k = 0
         self._t0_ns = stamp_ns
-        graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
-        prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([0.1] * 3 + [0.1] * 3))
-        graph.add(gtsam.PriorFactorPose3(X(0), T_map_base, prior))
-        values.insert(X(0), T_map_base)
-        stamps[X(0)] = 0.0
-        if self._imu_params is not None:
-            graph.add(gtsam.PriorFactorVector(V(0), np.zeros(3),
-                                              gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
-            graph.add(gtsam.PriorFactorConstantBias(
-                B(0), gtsam.imuBias.ConstantBias(),
-                gtsam.noiseModel.Diagonal.Sigmas(np.array([0.1] * 3 + [0.01] * 3))))
-            values.insert(V(0), np.zeros(3))
-            values.insert(B(0), gtsam.imuBias.ConstantBias())
-            stamps[V(0)] = stamps[B(0)] = 0.0
+        graph, values, stamps = initial_priors(0, 0.0, T_map_base, gtsam.imuBias.ConstantBias(),
+                                                self._imu_params is not None, config)
         return self._solve_and_report(stamp_ns, 0.0, obs, graph, values, stamps,
                                       T_map_base, start, initial=True)
+
+    def _reinitialise(self, stamp_ns: int, t_s: float, obs: list[TagObservation],
+                      T_map_base: Pose3, start: float) -> UpdateReport:
+        # Restart the smoother at this keyframe from the frame's own PnP pose, keeping
+        # the IMU bias (the sensor did not change) and, with an IMU, the tilt it tracked.
+        assert self._pose is not None
+        if self._imu_params is not None:
+            roll_pitch = self._pose.rotation()
+            T_map_base = gtsam.Pose3(gtsam.Rot3.Ypr(T_map_base.rotation().yaw(),
+                                                    roll_pitch.pitch(), roll_pitch.roll()),
+                                     T_map_base.translation())
+        if self._config.mode is Mode.SMOOTHER:
+            self._write_out_leaving(math.inf)
+        self._smoother = new_smoother(self._config)
+        if self._corner_landmarks is not None:
+            self._corner_landmarks.reset()
+        self._jump = None
+        # No constant-velocity step from the abandoned estimate (camera-only motion).
+        self._prev_pose = self._pose = None
+        graph, values, stamps = initial_priors(self._k, t_s, T_map_base, self._bias,
+                                                self._imu_params is not None, self._config)
+        report = self._solve_and_report(stamp_ns, t_s, obs, graph, values, stamps,
+                                        T_map_base, start, initial=True)
+        self._reinitialised_ns.append(stamp_ns)
+        return replace(report, reinitialised=True)
+
+    def _relocalization_pose(self, stamp_ns: int, obs: list[TagObservation], T_pred: Pose3,
+                             P_pred: FloatArray, tally: FrameTally) -> Pose3 | None:
+        if self._relocalizer is None:
+            return None
+        pose_only = not any(o.corners_measured for o in obs)
+        return self._relocalizer.observe(
+            stamp_ns, disagreeing_pnp_pose(obs, T_pred, P_pred, tally, self._config),
+            pose_only)
 
     def _update(self, stamp_ns: int, obs: list[TagObservation], start: float) -> UpdateReport:
         assert self._pose is not None and self._t0_ns is not None
@@ -282,10 +315,10 @@ class FactorGraphEstimator:
         for o in obs:
             spec = config.layout.get(o.tag_id)
             if spec is None:
-                tally.rejected[RejectReason.UNKNOWN_TAG] += 1
+                tally.reject(RejectReason.UNKNOWN_TAG, o.tag_id)
                 continue
             if o.viewing_angle_rad > config.max_viewing_angle_rad:
-                tally.rejected[RejectReason.VIEW_ANGLE] += 1
+                tally.reject(RejectReason.VIEW_ANGLE, o.tag_id)
                 continue
             corners_in_graph = self._corner_landmarks is not None and o.corners_measured
             if self._corner_landmarks is not None and o.corners_measured:
@@ -293,7 +326,7 @@ class FactorGraphEstimator:
                 tally.innovations.append(rms / config.corner_sigma_px)
                 if P_pred is not None and rms > corner_gate_px(
                         config.corner_gate_px, P_pred, o.range_m, self._focal_px):
-                    tally.rejected[RejectReason.REPROJECTION] += 1
+                    tally.reject(RejectReason.REPROJECTION, o.tag_id)
                     continue
                 self._corner_landmarks.add(k, t_s, self._prev_t_s, o, graph, values, stamps)
                 tally.accepted += 1
@@ -306,10 +339,16 @@ class FactorGraphEstimator:
         add_pose_only_factors(k, tally.pose_only, T_pred, P_pred, config, graph)
         return tally
 
-    def _add_boat_factors(self, k: int, stamp_ns: int, T_pred: Pose3, graph: Any) -> None:
+    def _add_boat_factors(self, k: int, stamp_ns: int, t_s: float, T_pred: Pose3, graph: Any,
+                          stamps: dict[int, float]) -> None:
         config = self._config
-        if config.water_prior:
+        if config.surface_prior and config.water_plane_sigma_m is None:
             graph.add(water_surface_prior(X(k), T_pred, config))
+        elif config.surface_prior:
+            # The surface height is a variable of its own, kept in the window.
+            graph.add(water_surface_prior(X(k), T_pred, config, hold_height=False))
+            graph.add(surface_height_factor(X(k), SURFACE_KEY, config))
+            stamps[SURFACE_KEY] = t_s
         if (self._imu_params is not None and config.lost_speed_sigma_mps is not None
                 and k > 0 and self._lost_at(stamp_ns)):
             # Blind for a while: keep the IMU from running away; released on re-acquisition.
@@ -347,7 +386,11 @@ class FactorGraphEstimator:
         # dropping it (a 2 s flip episode must not be let in after lost_after_s).
         P_pred = None if initial else self._pose_cov + _PREDICTION_GROWTH * dt_s
         tally = self._add_tag_factors(k, t_s, obs, T_pred, P_pred, graph, values, stamps)
-        self._add_boat_factors(k, stamp_ns, T_pred, graph)
+        if P_pred is not None:
+            T_reinit = self._relocalization_pose(stamp_ns, obs, T_pred, P_pred, tally)
+            if T_reinit is not None:
+                return self._reinitialise(stamp_ns, t_s, obs, T_reinit, start)
+        self._add_boat_factors(k, stamp_ns, t_s, T_pred, graph, stamps)
         key_stamps: Any = gtsam.FixedLagSmootherKeyTimestampMap()
         for key, stamp in stamps.items():
             key_stamps.insert((key, stamp))
@@ -397,7 +440,7 @@ class FactorGraphEstimator:
             stamp_ns, ms, tally.accepted, reasons_tuple(tally.rejected), tally.flips,
             float(np.mean(tally.innovations)) if tally.innovations else float("nan"),
             float(np.max(tally.innovations)) if tally.innovations else float("nan"),
-            lost, np.diag(P).copy(), estimate)
+            lost, np.diag(P).copy(), estimate, rejected_tag_ids=tuple(tally.rejected_ids))
 
     def _write_out_leaving(self, t_s: float) -> None:
         # Before an update at t_s, the smoother will marginalize every key older than

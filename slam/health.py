@@ -44,6 +44,9 @@ class UpdateReport:
         estimate: the frame's estimate, None before initialisation.
         update_cpu_ms: CPU time of the update (all threads of the process), ms; unlike
             the wall time it is not inflated by other processes on a loaded machine.
+        rejected_tag_ids: the id of each rejected observation (fg only; empty otherwise).
+        reinitialised: the estimator restarted from the frame's own multi-tag PnP (its
+            estimate had rejected consistent observations for too long).
     """
 
     stamp_ns: int
@@ -57,6 +60,8 @@ class UpdateReport:
     covariance_diag: FloatArray = field(default_factory=lambda: np.full(6, np.nan))
     estimate: StateEstimate | None = None
     update_cpu_ms: float = float("nan")
+    reinitialised: bool = False
+    rejected_tag_ids: tuple[int, ...] = ()
 
     @property
     def rejected_total(self) -> int:
@@ -107,6 +112,10 @@ class EstimatorHistory:
     def accepted_total(self) -> int:
         """Return the number of accepted observations over the run."""
         return sum(r.accepted for r in self._reports)
+
+    def reinitialisation_stamps_ns(self) -> list[int]:
+        """Return the stamps of the frames that re-initialised the estimator."""
+        return [r.stamp_ns for r in self._reports if r.reinitialised]
 
     def lost_fraction(self) -> float:
         """Return the fraction of frames flagged lost."""

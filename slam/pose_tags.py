@@ -27,11 +27,12 @@ from slam.factors import (
 from slam.health import RejectReason
 from tags.types import FloatArray, Pose3, TagObservation
 
-__all__ = ["FrameTally", "add_pose_only_factors", "add_pose_tag"]
+__all__ = ["FRAME_PNP_SIGMA_M", "FRAME_PNP_SIGMA_RAD", "FrameTally", "add_pose_only_factors",
+           "add_pose_tag"]
 
 # Noise of the frame pose from a multi-tag PnP on pose-only tags (rad, m).
-_FRAME_PNP_SIGMA_RAD = 0.01
-_FRAME_PNP_SIGMA_M = 0.01
+FRAME_PNP_SIGMA_RAD = 0.01
+FRAME_PNP_SIGMA_M = 0.01
 # PnP RMS error up to which those sigmas hold; beyond, they grow in proportion, px.
 _FRAME_PNP_REFERENCE_PX = 1.0
 
@@ -48,6 +49,7 @@ class FrameTally:
         pose_only: accepted tags whose pose enters through `add_pose_only_factors`.
         outliers: reported branches of rejected pose-path tags (a jump's candidates).
         jumped: branches held back as a tracked bundle jump's.
+        rejected_ids: the tag id of every rejection, in order.
     """
 
     accepted: int = 0
@@ -57,6 +59,12 @@ class FrameTally:
     pose_only: list[PoseTag] = field(default_factory=list)
     outliers: list[PoseTag] = field(default_factory=list)
     jumped: list[PoseTag] = field(default_factory=list)
+    rejected_ids: list[int] = field(default_factory=list)
+
+    def reject(self, reason: RejectReason, tag_id: int) -> None:
+        """Count one rejected tag."""
+        self.rejected[reason] += 1
+        self.rejected_ids.append(tag_id)
 
 
 def add_pose_tag(k: int, observation: TagObservation, T_map_tag: Pose3, T_base_cam: Pose3,
@@ -88,7 +96,7 @@ def add_pose_tag(k: int, observation: TagObservation, T_map_tag: Pose3, T_base_c
                                           config)
         tally.jumped.extend(held)
         if not o.solutions:
-            tally.rejected[RejectReason.BUNDLE_JUMP] += 1
+            tally.reject(RejectReason.BUNDLE_JUMP, o.tag_id)
             return
     choice = choose_branch(o, T_map_tag, T_base_cam,
                            T_pred if P_pred is not None else None, P_pred, config)
@@ -96,11 +104,11 @@ def add_pose_tag(k: int, observation: TagObservation, T_map_tag: Pose3, T_base_c
         tally.innovations.append(math.sqrt(min(choice.mahalanobis_sq)))
     if choice.T_map_base is None:
         if choice.ambiguous:
-            tally.rejected[RejectReason.AMBIGUOUS] += 1
+            tally.reject(RejectReason.AMBIGUOUS, o.tag_id)
         elif not o.corners_measured:
-            tally.rejected[RejectReason.FLIP_BRANCH] += 1
+            tally.reject(RejectReason.FLIP_BRANCH, o.tag_id)
         else:
-            tally.rejected[RejectReason.MAHALANOBIS] += 1
+            tally.reject(RejectReason.MAHALANOBIS, o.tag_id)
         if P_pred is not None:
             # The reported pose (a jump's candidate), for slam.bundle_jump.next_jump.
             reported = o.solutions[0].T_cam_tag
@@ -142,7 +150,7 @@ def add_pose_only_factors(k: int, pose_only: list[PoseTag], T_pred: Pose3,
             frame, rms_px = solved
             # Corners that disagree (noisy detector poses) earn a looser prior.
             scale = max(1.0, rms_px / _FRAME_PNP_REFERENCE_PX)
-            sigmas = np.array([_FRAME_PNP_SIGMA_RAD] * 3 + [_FRAME_PNP_SIGMA_M] * 3) * scale
+            sigmas = np.array([FRAME_PNP_SIGMA_RAD] * 3 + [FRAME_PNP_SIGMA_M] * 3) * scale
             e = pose_innovation(T_pred, frame)
             # d^2 = e^T (P_pred + Sigma_meas)^-1 e
             d2 = float(e @ np.linalg.solve(P_pred + np.diag(sigmas**2), e))

@@ -54,6 +54,11 @@ class SyntheticConfig:
         min_tag_px: smallest tag side kept, px.
         max_viewing_angle_deg: tags seen more obliquely are not detected, deg.
         with_imu: generate IMU samples.
+        base_height_m: base_link above the waterline (truth z offset), m.
+        blind_s: (start, end) intervals with no tag observations, s.
+        kidnap_at_s: from this time on the truth is shifted by `kidnap_offset_m` while
+            the IMU feels nothing (a kidnapped boat); None for no kidnap.
+        kidnap_offset_m: the shift in map, m.
     """
 
     duration_s: float = 30.0
@@ -68,6 +73,10 @@ class SyntheticConfig:
     min_tag_px: float = 12.0
     max_viewing_angle_deg: float = 75.0
     with_imu: bool = True
+    base_height_m: float = 0.0
+    blind_s: tuple[tuple[float, float], ...] = ()
+    kidnap_at_s: float | None = None
+    kidnap_offset_m: tuple[float, float, float] = (1.0, 0.0, 0.0)
 
 
 def boat_pose_at(t_s: float) -> Pose3:
@@ -224,6 +233,10 @@ def make_run(layout: TagLayout, camera: CameraModel, rig: RigConfig,
         t_s = (i + 0.37) / config.camera_hz
         stamp_ns = round(t_s * 1e9)
         T_map_base = boat_pose_at(t_s)
+        shift = np.array([0.0, 0.0, config.base_height_m])
+        if config.kidnap_at_s is not None and t_s >= config.kidnap_at_s:
+            shift = shift + np.asarray(config.kidnap_offset_m, dtype=float)
+        T_map_base = gtsam.Pose3(T_map_base.rotation(), T_map_base.translation() + shift)
         truth.append(TruthPose(stamp_ns, T_map_base))
         obs = observe_frame(stamp_ns, T_map_base, layout, camera, rig, rng,
                             config.corner_noise_px, config.min_tag_px,
@@ -235,5 +248,7 @@ def make_run(layout: TagLayout, camera: CameraModel, rig: RigConfig,
             obs = [_flip(o, config.flips, camera) for o in obs]
         if config.flips is FlipStyle.ALVAR:
             obs = [o if not o.corners_measured else _alvar(o, camera) for o in obs]
+        if any(start <= t_s < end for start, end in config.blind_s):
+            obs = []
         frames.append((stamp_ns, tuple(obs)))
     return SyntheticRun(tuple(imu), tuple(frames), tuple(truth), frozenset(flipped))

@@ -97,12 +97,12 @@ def camera_only_fg(recording: TagslamRecording, layout: TagLayout, mode: Any) ->
         layout: the tag layout to localise against (usually the surveyed one).
         mode: `slam.Mode` (online or smoother).
     """
-    from slam import EstimatorConfig, make_estimator
+    from slam import EstimatorConfig, Platform, make_estimator
     from tags.rig import ImuNoise, RigConfig
 
     rig = RigConfig(recording.T_rig_cam, gtsam.Pose3(), ImuNoise())
     config = EstimatorConfig(layout=layout, camera=recording.camera, rig=rig,
-                             use_imu=False, water_prior=False, mode=mode)
+                             use_imu=False, platform=Platform.FREE, mode=mode)
     estimator = make_estimator("fg", config)
     for stamp_ns, observations in recording.frames:
         estimator.add_tags(stamp_ns, observations)

@@ -14,7 +14,8 @@ examples:
   berth replay datasets/pool_docking/run.bag --out out/replay
   berth replay run.bag --estimator ekf --mode online --truth truth.tum --json
   berth replay run.bag --estimator fg,ekf,pnp --out out/compare   # one folder each
-  berth replay tag_detections.bag --camera cameras.yaml --world world.yaml --no-imu
+  berth replay tag_detections.bag --camera cameras.yaml --world world.yaml --no-imu \
+      --platform free                  # hand-held: no water-surface prior
 
 Files default to world.yaml / camera.yaml / boat.yaml beside the bag, then datasets/pool
 (the camera to the bag's CameraInfo first). The truth defaults to truth.tum beside the
@@ -32,7 +33,7 @@ def _topic_override(text: str) -> tuple[str, str]:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of `berth replay`."""
-    from slam import ESTIMATORS, Mode, RobustKernel, TagFactorKind
+    from slam import ESTIMATORS, Mode, Platform, RobustKernel, TagFactorKind
     from slam.alignment import Alignment
     from tools.replay.run import DetectionSource
 
@@ -53,6 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--kernel", choices=[k.value for k in RobustKernel], default="cauchy",
                         help="robust kernel on tag factors (default cauchy)")
     parser.add_argument("--no-imu", action="store_true", help="camera-only estimation")
+    parser.add_argument("--platform", choices=[p.value for p in Platform],
+                        help="motion prior: water (boat, surface prior at boat.yaml's "
+                        "base_height_m), ground (planar wheeled rig), free (6-DOF, "
+                        "hand-held); default boat.yaml's platform, else water")
     parser.add_argument("--detections", choices=[d.value for d in DetectionSource],
                         default="auto",
                         help="auto (default): detect in the images if the bag has them, "
@@ -91,7 +96,7 @@ def _summary_line(metrics: dict[str, Any]) -> str:
 def main(argv: Sequence[str]) -> int:
     """Run `berth replay`."""
     args = build_parser().parse_args(argv)
-    from slam import ESTIMATORS, Mode, RobustKernel, TagFactorKind
+    from slam import ESTIMATORS, Mode, Platform, RobustKernel, TagFactorKind
     from slam.alignment import Alignment
     from tools.errors import ToolError
     from tools.replay.run import DetectionSource, ReplayConfig, replay
@@ -105,7 +110,9 @@ def main(argv: Sequence[str]) -> int:
         bags=tuple(args.bags), out_dir=args.out, estimators=names, world=args.world,
         camera=args.camera, boat=args.boat, mode=Mode(args.mode),
         tag_factor=TagFactorKind(args.tag_factor), robust_kernel=RobustKernel(args.kernel),
-        use_imu=not args.no_imu, detections=DetectionSource(args.detections),
+        use_imu=not args.no_imu,
+        platform=Platform(args.platform) if args.platform else None,
+        detections=DetectionSource(args.detections),
         truth_tum=args.truth, truth_topic=args.truth_topic, topics=dict(args.topic),
         alignment=Alignment(args.align), fuse_truth_segments_s=args.fuse_truth_segments,
         corner_offset_px=args.corner_offset, max_duration_s=args.max_duration,

@@ -23,9 +23,19 @@ from typing import Any
 
 import numpy as np
 
-from slam import EstimatorConfig, Mode, RejectReason, RobustKernel, TagFactorKind, make_estimator
+from slam import (
+    EstimatorConfig,
+    Mode,
+    Platform,
+    RejectReason,
+    RobustKernel,
+    TagFactorKind,
+    make_estimator,
+)
 from slam.alignment import Alignment
+from slam.health import EstimatorHistory
 from slam.metrics import evaluate
+from slam.platform import load_platform
 from slam.trajectory import Trajectory, read_tum
 from tags.layout import TagLayout, load_tag_layout
 from tags.rig import RigConfig, load_rig
@@ -65,6 +75,8 @@ class ReplayConfig:
         mode: online (causal) or smoother (best full-run estimate).
         tag_factor, robust_kernel: factor-graph settings.
         use_imu: fuse the IMU (False: camera-only motion prior).
+        platform: water, ground or free (slam.Platform); None takes boat.yaml's
+            `platform` (water when absent).
         detections: where tag observations come from.
         truth_tum: reference trajectory file; None uses `truth.tum` beside the bag, then
             the bag's truth topic.
@@ -90,6 +102,7 @@ class ReplayConfig:
     tag_factor: TagFactorKind = TagFactorKind.CORNERS
     robust_kernel: RobustKernel = RobustKernel.CAUCHY
     use_imu: bool = True
+    platform: Platform | None = None
     detections: DetectionSource = DetectionSource.AUTO
     truth_tum: Path | None = None
     truth_topic: str | None = None
@@ -105,12 +118,13 @@ class ReplayConfig:
 
 @dataclass
 class EstimatorRun:
-    """One estimator's results from a replay."""
+    """One estimator's results from a replay (`history`: its per-frame UpdateReports)."""
 
     name: str
     trajectory: Trajectory
     metrics: dict[str, Any]
     out_dir: Path | None
+    history: EstimatorHistory | None = None
 
 
 @dataclass(frozen=True)
@@ -225,6 +239,7 @@ def replay(config: ReplayConfig) -> ReplayResult:
         robust_kernel=config.robust_kernel, use_imu=use_imu,
         fuse_truth=config.fuse_truth_segments_s is not None,
         truth_fusion_segments_s=config.fuse_truth_segments_s)
+    estimator_config = load_platform(boat_path).apply(estimator_config, config.platform)
     estimators = {name: make_estimator(name, estimator_config) for name in config.estimators}
 
     detector = None
@@ -327,7 +342,7 @@ def _run(
         out = out_dirs.get(name)
         if out is not None:
             _write_outputs(out, name, trajectory, metrics, truth, estimator, writers.get(name))
-        runs.append(EstimatorRun(name, trajectory, metrics, out))
+        runs.append(EstimatorRun(name, trajectory, metrics, out, estimator.history))
     return ReplayResult(tuple(runs), dict(counts), wall_s, bag_duration_s)
 
 
@@ -388,6 +403,7 @@ def _metrics(
 ) -> dict[str, Any]:
     history = estimator.history
     rejected = history.rejected_counts()
+    reinitialised = [int(s) for s in history.reinitialisation_stamps_ns()]
     metrics: dict[str, Any] = {
         "estimator": name,
         "mode": config.mode.value,
@@ -400,6 +416,7 @@ def _metrics(
         "observations_rejected": int(sum(rejected.values())),
         "rejected_by_reason": rejected,
         "lost_fraction": float(history.lost_fraction()),
+        "reinitialisations": {"count": len(reinitialised), "stamps_ns": reinitialised},
         "duration_s": duration_s,
         "wall_s": wall_s,
         "realtime_factor": duration_s / wall_s if wall_s > 0 else math.inf,
@@ -433,6 +450,7 @@ def _write_outputs(out: Path, name: str, trajectory: Trajectory, metrics: Mappin
                                 for r in history], dtype=np.int64),
         lost=np.array([r.lost for r in history], dtype=bool),
         update_ms=np.array([r.update_ms for r in history], dtype=float),
+        reinitialised=np.array([r.reinitialised for r in history], dtype=bool),
     )
     if writer is not None:
         step = max(1, len(trajectory) // 2000)

@@ -14,8 +14,8 @@ A run directory, as `berth replay --out DIR` writes it:
                    (none|se2|se3|sim3), `t_offset_s` and `fused_intervals_ns` (held-out
                    scoring), which the report reuses. Unknown keys are kept.
     truth.tum      a copy of the reference (else `metrics["truth"]` is tried).
-    health.csv     header `t_s,accepted,rejected,rejected_flip,lost,update_ms`, one row per
-                   camera frame. `t_s` is on the bag clock of estimate.tum; values below
+    health.csv     header `t_s,accepted,rejected,rejected_flip,lost,update_ms,reinitialised`,
+                   one row per camera frame. `t_s` is on the bag clock of estimate.tum; values below
                    1e6 s are read as seconds since the first estimate pose. Extra columns
                    are ignored, missing ones read as zero.
 
@@ -44,7 +44,8 @@ from tools.report.errors import ReportError
 __all__ = ["HEALTH_COLUMNS", "Health", "RunDir", "bag_names", "read_health_csv", "read_run_dir",
            "write_health_csv", "write_run_dir"]
 
-HEALTH_COLUMNS = ("t_s", "accepted", "rejected", "rejected_flip", "lost", "update_ms")
+HEALTH_COLUMNS = ("t_s", "accepted", "rejected", "rejected_flip", "lost", "update_ms",
+                  "reinitialised")
 """Columns of health.csv, in order."""
 
 _RELATIVE_T_LIMIT_S = 1e6
@@ -61,6 +62,8 @@ class Health:
         rejected_flip: (N,) observations rejected as the wrong planar-pose solution.
         lost: (N,) True while the estimator reported itself lost.
         update_ms: (N,) estimator update time for the frame, ms.
+        reinitialised: (N,) True where the estimator restarted from the frame's own PnP
+            (None when the file predates the column: all False).
     """
 
     t_s: FloatArray
@@ -69,6 +72,7 @@ class Health:
     rejected_flip: npt.NDArray[np.int64]
     lost: npt.NDArray[np.bool_]
     update_ms: FloatArray
+    reinitialised: npt.NDArray[np.bool_] | None = None
 
     def __len__(self) -> int:
         return len(self.t_s)
@@ -157,6 +161,7 @@ def read_health_csv(path: str | Path, t0_s: float = 0.0) -> Health:
         rejected_flip=np.nan_to_num(np.asarray(columns["rejected_flip"])).astype(np.int64),
         lost=np.nan_to_num(np.asarray(columns["lost"])) != 0,
         update_ms=np.asarray(columns["update_ms"], dtype=np.float64),
+        reinitialised=np.nan_to_num(np.asarray(columns["reinitialised"])) != 0,
     )
 
 
@@ -259,7 +264,8 @@ def write_health_csv(path: str | Path, health: Health) -> None:
     for k in range(len(health)):
         lines.append(f"{health.t_s[k]:.9f},{int(health.accepted[k])},{int(health.rejected[k])},"
                      f"{int(health.rejected_flip[k])},{int(bool(health.lost[k]))},"
-                     f"{health.update_ms[k]:.3f}")
+                     f"{health.update_ms[k]:.3f},"
+                     f"{int(health.reinitialised is not None and bool(health.reinitialised[k]))}")
     atomic_write_text(path, "\n".join(lines) + "\n")
 
 
