@@ -106,6 +106,9 @@ class EstimatorConfig:
             from their chosen branches. Off by default: it wins on berth's synthetic
             alvar runs (1.6 -> 0.55 cm) but loses on tools.sim's alvar bags (2.3 -> 4.3
             cm over the first 10 s of a docking run), whose pose noise is not IPPE's.
+        pose_only_position: pose-only tags enter as bearing-range factors to their centres,
+            gated on position, with only a weak rotation prior (slam.tag_position): a flip
+            turns the tag's normal, not where it is.
         mahalanobis_gate: chi-square(6) gate on pose innovations (22.46 = 99.9 %).
         bundle_jump_max_s: track an ar_track_alvar bundle jump (several pose-path tags
             rejected in one frame, all agreeing on one wrong pose) as a second
@@ -175,6 +178,7 @@ class EstimatorConfig:
     max_ambiguity_ratio: float = 0.3
     pose_only_mirror_branch: bool = True
     pose_only_frame_pnp: bool = False
+    pose_only_position: bool = False
     mahalanobis_gate: float = 22.46
     bundle_jump_max_s: float | None = 5.0
     max_viewing_angle_rad: float = math.radians(80.0)

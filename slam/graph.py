@@ -47,6 +47,7 @@ from slam.relocalize import (
     RelocalizationSettings,
     disagreeing_pnp_pose,
 )
+from slam.tag_position import add_tag_position
 from slam.trajectory import Trajectory
 from tags.types import (
     FloatArray,
@@ -60,6 +61,8 @@ from tags.types import (
 
 __all__ = ["FactorGraphEstimator"]
 
+# Time constant of the filtered body rate (StateEstimate), s.
+_RATE_TAU_S = 0.1
 # Growth of the pose covariance per second between solutions, for gating (rot, trans).
 _PREDICTION_GROWTH = np.array([0.05**2] * 3 + [0.05**2] * 3)
 
@@ -84,6 +87,8 @@ class FactorGraphEstimator:
                 pose_only_after_s=max(config.relocalize_after_s,
                                       (config.bundle_jump_max_s or 0.0) + 1.0)))
         self._reinitialised_ns: list[int] = []
+        self._rate_filtered: FloatArray | None = None
+        self._rate_stamp_ns: int | None = None
         self._imu_params = imu_params(config) if config.use_imu else None
         # IMU preintegration since the last keyframe (PreintegratedCombinedMeasurements).
         self._preintegrated: Any = None
@@ -131,6 +136,18 @@ class FactorGraphEstimator:
                 np.asarray(sample.gyro_radps, dtype=float), dt_s)
             self._imu_stamp_ns = sample.stamp_ns
         self._last_imu = sample
+        self._filter_body_rate(sample)
+
+    def _filter_body_rate(self, sample: ImuSample) -> None:
+        # w_f += dt / (tau + dt) (w - w_f): a first-order low-pass of the body rate.
+        rate = self._body_rate()
+        if self._rate_filtered is None or self._rate_stamp_ns is None:
+            self._rate_filtered = rate
+        else:
+            dt_s = max(0.0, (sample.stamp_ns - self._rate_stamp_ns) * 1e-9)
+            self._rate_filtered = self._rate_filtered + dt_s / (_RATE_TAU_S + dt_s) * (
+                rate - self._rate_filtered)
+        self._rate_stamp_ns = sample.stamp_ns
 
     def add_gps(self, fix: GpsFix) -> None:
         """Queue a GNSS fix for the next keyframe (ignored without `gps_origin`)."""
@@ -320,6 +337,10 @@ class FactorGraphEstimator:
             if o.viewing_angle_rad > config.max_viewing_angle_rad:
                 tally.reject(RejectReason.VIEW_ANGLE, o.tag_id)
                 continue
+            if config.pose_only_position and not o.corners_measured and P_pred is not None:
+                add_tag_position(k, t_s, o, spec.T_map_tag, self._T_base_cam, self._focal_px,
+                                 T_pred, P_pred, config, graph, values, stamps, tally)
+                continue
             corners_in_graph = self._corner_landmarks is not None and o.corners_measured
             if self._corner_landmarks is not None and o.corners_measured:
                 rms = corner_rms_px(predicted_px[o.tag_id], o.corners_px)
@@ -434,7 +455,8 @@ class FactorGraphEstimator:
         if config.mode is Mode.SMOOTHER:
             self._window.append((k, stamp_ns, t_s))
         lost = self._lost_at(stamp_ns)
-        estimate = StateEstimate(stamp_ns, pose, velocity, self._body_rate(), P, lost)
+        estimate = StateEstimate(stamp_ns, pose, velocity, self._body_rate(), P, lost,
+                                 self._rate_filtered)
         ms = (time.perf_counter() - start) * 1e3
         return UpdateReport(
             stamp_ns, ms, tally.accepted, reasons_tuple(tally.rejected), tally.flips,
@@ -469,7 +491,7 @@ class FactorGraphEstimator:
                                  np.zeros(3), self._pose_cov, lost)
         nav = self._preintegrated.predict(self._nav_at_keyframe, self._bias)
         return StateEstimate(self._imu_stamp_ns, nav.pose(), np.asarray(nav.velocity()),
-                             self._body_rate(), self._pose_cov, lost)
+                             self._body_rate(), self._pose_cov, lost, self._rate_filtered)
 
     def finish(self) -> Trajectory:
         """Return the causal per-frame trajectory (ONLINE) or the smoothed one (SMOOTHER)."""

@@ -149,7 +149,12 @@ class StateEstimate:
         velocity_map_mps: base_link velocity in map, m/s.
         angular_velocity_base_radps: body rate in base_link, rad/s.
         covariance: 6x6 pose covariance (rotation then translation, gtsam's tangent order).
-        lost: True when no tag has been accepted for longer than the configured time.
+        lost: True when no tag has been accepted for longer than the configured time
+            (the EKF baseline also when its dead-reckoned position sigma grows too big).
+        angular_velocity_filtered_base_radps: the body rate through a first-order
+            low-pass of time constant 0.1 s (-3 dB at 1.6 Hz; about 0.1 s of lag), for
+            controllers that differentiate or gain it: the raw rate above carries the
+            gyro's white noise. None when the estimator does not provide it.
     """
 
     stamp_ns: int
@@ -158,6 +163,7 @@ class StateEstimate:
     angular_velocity_base_radps: Vec3
     covariance: FloatArray = field(default_factory=lambda: np.full((6, 6), np.nan))
     lost: bool = False
+    angular_velocity_filtered_base_radps: Vec3 | None = None
 
 
 @dataclass(frozen=True)
