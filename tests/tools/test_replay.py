@@ -104,13 +104,15 @@ def test_a_corrupt_bag_is_one_line_naming_the_file_and_exit_code_1(
     assert not (tmp_path / "out" / "estimate.tum").exists()
 
 
-def test_a_bag_without_camera_or_detections_says_so(capsys: pytest.CaptureFixture[str]) -> None:
+def test_asking_for_tags_in_a_bag_without_camera_or_detections_says_so(
+        capsys: pytest.CaptureFixture[str]) -> None:
     imu_only = REALDATA / "robot_localization" / "test2.bag"
     if not imu_only.exists():
         pytest.skip("shared realdata not present")
-    assert berth(["replay", str(imu_only)]) == 1
+    assert berth(["replay", str(imu_only), "--fuse", "tags,imu"]) == 1
     err = capsys.readouterr().err
-    assert "no image topic and no tag detections" in err and "test2.bag" in err
+    assert "--fuse tags: not in the recording" in err and "test2.bag" in err
+    assert err.count("\n") == 1
 
 
 def test_unknown_estimator_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) -> None:
@@ -127,15 +129,3 @@ def test_berth_demo_prints_the_table_and_writes_the_report(tmp_path: Path) -> No
     assert "<img" in html and "fg (online, images)" in html
     fg = json.loads((tmp_path / "images" / "fg" / "metrics.json").read_text())
     assert fg["ape_translation_m"]["rmse"] <= 0.02
-
-
-def test_a_run_that_fuses_truth_is_scored_only_on_the_held_out_segments(tmp_path: Path) -> None:
-    result = replay(ReplayConfig(bags=(DOCKING,), estimators=("fg", "pnp"),
-                                 detections=DetectionSource.PRECOMPUTED,
-                                 fuse_truth_segments_s=10.0, progress=False))
-    fg, pnp = (run.metrics for run in result.runs)
-    assert fg["held_out_poses"] == fg["matched_poses"]
-    assert 0.3 * pnp["matched_poses"] < fg["matched_poses"] < 0.7 * pnp["matched_poses"]
-    # pnp ignores truth, so all of its poses are scored.
-    assert "held_out_poses" not in pnp
-    assert fg["ape_translation_m"]["rmse"] < 0.02

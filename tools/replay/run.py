@@ -4,7 +4,16 @@ Library function `replay(config) -> ReplayResult`; the CLI verb only builds the 
 Outputs per estimator (DESIGN.md, "Stable outputs"): `estimate.tum`, `metrics.json`,
 `truth.tum` (the reference used), `health.csv` (one row per camera frame) and
 `estimate.mcap` (PoseWithCovarianceStamped, Odometry, /tf, Path and the tag detections,
-for Foxglove).
+for Foxglove; the detections in apriltag_ros's convention, so that `berth replay
+estimate.mcap --detections precomputed` reads back the observations the run used).
+
+metrics.json migration note (stable keys kept): `update_ms` is now the estimator's own
+update time (its UpdateReport, as health.csv has it), no longer the wall time the
+pipeline measured around the call; `update_cpu_ms` is added. `wall_s`,
+`realtime_factor`, `peak_rss_mb` and `detect_ms` describe the whole replay process
+(every estimator run side by side and the detection), which `process_wide` lists and
+`process` repeats with the estimators that shared it. `tag_observations` counts what
+this estimator was given (with several estimators each steers its own ROI detection).
 """
 
 from __future__ import annotations
@@ -42,16 +51,39 @@ from tags.rig import RigConfig, load_rig
 from tags.types import (
     ImageFrame,
     ImuSample,
+    OdometryMeasurement,
     StateEstimate,
     TagCornerDetection,
     TagDetections,
 )
-from tools.bags import BagSource, BagWriter, TopicKind, decode_image
+from tools.bags import BagSource, BagWriter, StampSource, TopicKind, decode_image
 from tools.errors import ToolError
+from tools.replay.aiding import (
+    KEYFRAME_EVERY_S,
+    Sensor,
+    check_tag_source,
+    choose_fusion_for,
+    gps_origin_for,
+    odometry_topic,
+    own_world,
+)
+from tools.replay.held_out import (
+    check_no_truth_fused_near,
+    excluded_intervals_ns,
+    held_out_intervals_ns,
+    refuse_smoother,
+)
 from tools.replay.inputs import camera_for_bag, input_file
 from tools.replay.pipeline import FrameResult, LocalizationPipeline
 
-__all__ = ["DetectionSource", "EstimatorRun", "ReplayConfig", "ReplayResult", "replay"]
+__all__ = ["PROCESS_WIDE_KEYS", "DetectionSource", "EstimatorRun", "ReplayConfig",
+           "ReplayResult", "RoiSteering", "replay"]
+
+PROCESS_WIDE_KEYS = ("wall_s", "realtime_factor", "peak_rss_mb", "detect_ms")
+"""metrics.json keys measured over the whole replay process, not one estimator."""
+
+# Header and bag time further apart than this are counted (`stamp_skew:<topic>`), s.
+_STAMP_SKEW_WARN_S = 1.0
 
 
 class DetectionSource(enum.Enum):
@@ -62,6 +94,13 @@ class DetectionSource(enum.Enum):
     PRECOMPUTED = "precomputed"  # apriltag_msgs / ar_track_alvar_msgs in the bag
 
 
+class RoiSteering(enum.Enum):
+    """How ROI detection is steered when several estimators run side by side."""
+
+    OWN = "own"  # one detector per estimator, steered by that estimator's prediction
+    NONE = "none"  # one unsteered detection per frame, the same observations for all
+
+
 @dataclass(frozen=True)
 class ReplayConfig:
     """What to replay and how.
@@ -69,7 +108,7 @@ class ReplayConfig:
     Attributes:
         bags: the recording(s), merged by time.
         out_dir: output directory; with several estimators each gets `out_dir/NAME`.
-        estimators: names from `slam.ESTIMATORS` (the first steers ROI detection).
+        estimators: names from `slam.ESTIMATORS` (the first is the primary).
         world, camera, boat: files; None looks beside the first bag, then datasets/pool
             (the camera falls back to the bag's CameraInfo before datasets/pool).
         mode: online (causal) or smoother (best full-run estimate).
@@ -85,11 +124,16 @@ class ReplayConfig:
         alignment: alignment before scoring (none: the tags define the map).
         fuse_truth_segments_s: fuse truth in alternating segments of this length and
             score only the others (held-out scoring); None fuses no truth.
-        corner_offset_px: subtracted from precomputed apriltag_msgs corners.
+        corner_offset_px: pixel-centre offset of precomputed apriltag_msgs corners
+            (0.5: AprilRobotics-based detectors and berth's own estimate.mcap).
+        stamps: order records by header stamps (default) or by bag (receive) time;
+            either way, header and bag time more than 1 s apart are counted.
+        roi: ROI steering with several estimators (each its own, or none).
         max_duration_s: stop after this much bag time (None: whole bag).
         write_mcap: write estimate.mcap.
         progress: show a progress bar on stderr.
         label: added to each run's label in metrics.json (e.g. "alvar").
+        fuse: sensors to fuse (None: everything the recording has).
     """
 
     bags: tuple[Path, ...]
@@ -110,10 +154,13 @@ class ReplayConfig:
     alignment: Alignment = Alignment.NONE
     fuse_truth_segments_s: float | None = None
     corner_offset_px: float = 0.5
+    stamps: StampSource = StampSource.HEADER
+    roi: RoiSteering = RoiSteering.OWN
     max_duration_s: float | None = None
     write_mcap: bool = True
     progress: bool = True
     label: str = ""
+    fuse: frozenset[Sensor] | None = None
 
 
 @dataclass
@@ -209,66 +256,82 @@ def replay(config: ReplayConfig) -> ReplayResult:
     """
     if not config.bags:
         raise ToolError("no bag given")
+    refuse_smoother(config.mode, config.fuse_truth_segments_s)
     bag = config.bags[0]
     kinds = {TopicKind.IMAGE, TopicKind.CAMERA_INFO, TopicKind.IMU, TopicKind.TAGS,
              TopicKind.GPS, TopicKind.TRUTH}
-    source = BagSource(config.bags, topics=dict(config.topics), kinds=kinds)
+    if odometry_topic(config.bags, config.topics,
+                      config.fuse is not None and Sensor.ODOM in config.fuse):
+        kinds.add(TopicKind.ODOMETRY)
+    source = BagSource(config.bags, topics=dict(config.topics), kinds=kinds,
+                       stamp_source=config.stamps, stamp_skew_warn_s=_STAMP_SKEW_WARN_S,
+                       apriltag_corner_offset_px=config.corner_offset_px)
+    fusion = choose_fusion_for(source, config.fuse, config.use_imu, str(bag))
     world_path = input_file(config.world, bag, "world.yaml")
-    layout: TagLayout = load_tag_layout(world_path)
     boat_path = input_file(config.boat, bag, "boat.yaml")
     rig: RigConfig = load_rig(boat_path)
     camera, camera_from = camera_for_bag(source, bag, config.camera)
     truth, truth_from = _truth(config, source)
 
-    has_tags = source.topic(TopicKind.TAGS) is not None
     has_images = source.topic(TopicKind.IMAGE) is not None
     use_precomputed = {DetectionSource.AUTO: not has_images, DetectionSource.PRECOMPUTED: True,
                        DetectionSource.IMAGES: False}[config.detections]
-    if not has_tags and not has_images:
-        raise ToolError(f"{bag}: no image topic and no tag detections to replay "
-                        f"(topics: {', '.join(source.inventory.topic_types()) or 'none'})")
-    if use_precomputed and not has_tags:
-        raise ToolError(f"{bag}: no precomputed tag detections (apriltag_msgs or "
-                        "ar_track_alvar_msgs) in the bag")
-    if not use_precomputed and not has_images:
-        raise ToolError(f"{bag}: no image topic to detect tags in")
-    use_imu = config.use_imu and source.topic(TopicKind.IMU) is not None
+    layout = TagLayout("tag36h11", {})
+    if fusion.tags:
+        check_tag_source(source, bag, use_precomputed)
+        layout = load_tag_layout(world_path)
+    use_imu = fusion.has(Sensor.IMU)
+    gps_origin, gps_from = gps_origin_for(
+        source, own_world(config.world, world_path, bag), fusion.tags) \
+        if fusion.has(Sensor.GPS) else (None, "")
 
     estimator_config = EstimatorConfig(
         layout=layout, camera=camera, rig=rig, mode=config.mode, tag_factor=config.tag_factor,
         robust_kernel=config.robust_kernel, use_imu=use_imu,
         fuse_truth=config.fuse_truth_segments_s is not None,
-        truth_fusion_segments_s=config.fuse_truth_segments_s)
+        truth_fusion_segments_s=config.fuse_truth_segments_s, gps_origin=gps_origin,
+        fuse_imu_orientation=use_imu and not fusion.tags,
+        initialise_without_tags=not fusion.tags)
     estimator_config = load_platform(boat_path).apply(estimator_config, config.platform)
     estimators = {name: make_estimator(name, estimator_config) for name in config.estimators}
 
-    detector = None
-    if not use_precomputed:
+    detectors: dict[str, Any] = {}
+    use_precomputed = use_precomputed and fusion.tags
+    if fusion.tags and not use_precomputed:
         from tags.detect import TagDetector
 
-        detector = TagDetector(camera, layout)
+        # One detector per estimator: each holds the ROI state its own prediction steers.
+        own = config.roi is RoiSteering.OWN
+        detectors = ({name: TagDetector(camera, layout) for name in estimators} if own
+                     else dict.fromkeys(estimators, TagDetector(camera, layout)))
     image_topic = source.topic(TopicKind.IMAGE) or ""
     pipeline = LocalizationPipeline(
-        estimators, camera, layout, rig.T_base_cam, detector,
+        estimators, camera, layout, rig.T_base_cam,
+        (detectors if config.roi is RoiSteering.OWN else next(iter(detectors.values())))
+        if detectors else None,
         decode=lambda frame: decode_image(frame, topic=image_topic, grayscale=True),
-        fuse_truth=config.fuse_truth_segments_s is not None,
-        corner_offset_px=config.corner_offset_px)
+        fuse_truth=config.fuse_truth_segments_s is not None, fuse_gps=gps_origin is not None,
+        fuse_odometry=fusion.has(Sensor.ODOM),
+        keyframe_every_s=None if fusion.tags else KEYFRAME_EVERY_S)
 
     out_dirs = _out_dirs(config)
     with ExitStack() as stack:
         # Each writer is atomic: on an error it removes its partial file.
         writers = _open_writers(config, out_dirs, stack)
-        return _run(config, source, pipeline, estimators, detector, writers, out_dirs, truth,
+        return _run(config, source, pipeline, estimators, detectors, writers, out_dirs, truth,
                     use_precomputed, use_imu,
-                    {"world": str(world_path), "truth": truth_from, "camera": camera_from,
-                     "boat": str(boat_path)})
+                    {"world": str(world_path) if fusion.tags else "", "truth": truth_from,
+                     "camera": camera_from, "boat": str(boat_path), "gps_origin": gps_from,
+                     "fused": ",".join(sorted(s.value for s in fusion.sensors))},
+                    estimator_config.lag_s)
 
 
 def _run(
     config: ReplayConfig, source: BagSource, pipeline: LocalizationPipeline,
-    estimators: Mapping[str, Any], detector: Any, writers: Mapping[str, BagWriter],
+    estimators: Mapping[str, Any], detectors: Mapping[str, Any],
+    writers: Mapping[str, BagWriter],
     out_dirs: Mapping[str, Path], truth: Trajectory | None, use_precomputed: bool,
-    use_imu: bool, inputs: Mapping[str, str],
+    use_imu: bool, inputs: Mapping[str, str], lag_s: float,
 ) -> ReplayResult:
     """Stream the records, then score and write each estimator (see `replay`)."""
     bag = config.bags[0]
@@ -293,7 +356,9 @@ def _run(
             record = item.record
             result: FrameResult | None = None
             if isinstance(record, ImuSample):
-                pipeline.on_imu(record)
+                result = pipeline.on_imu(record)
+            elif isinstance(record, OdometryMeasurement):
+                result = pipeline.on_odometry(record)
             elif isinstance(record, ImageFrame):
                 if not use_precomputed:
                     result = pipeline.on_image(record)
@@ -303,12 +368,13 @@ def _run(
             elif item.kind is TopicKind.TRUTH:
                 pipeline.on_truth(record)  # type: ignore[arg-type]
             elif item.kind is TopicKind.GPS:
-                pipeline.on_gps(record)  # type: ignore[arg-type]
+                result = pipeline.on_gps(record)  # type: ignore[arg-type]
             if result is not None:
-                frames.append(_slim(result))
-                for name, writer in writers.items():
-                    _write_frame(writer, result, name)
+                _record_frame(result, frames, writers)
             progress.update(item.stamp_ns)
+        last = pipeline.finish()
+        if last is not None:
+            _record_frame(last, frames, writers)
     finally:
         progress.close()
     wall_s = time.perf_counter() - wall0
@@ -316,27 +382,36 @@ def _run(
     for key, value in source.stats.items():
         if not key.startswith(("read:", "yielded:")):
             counts[key] += value
-    if detector is not None:
-        for key, value in detector.stats.items():
-            counts[f"detector:{key}"] += value
     bag_duration_s = ((last_ns - first_ns) * 1e-9) if first_ns is not None and last_ns else 0.0
 
-    runs = []
+    trajectories = {}
     for name, estimator in estimators.items():
         trajectory = estimator.finish()
         if len(trajectory) == 0:
             raise ToolError(f"{bag}: estimator {name} produced no pose "
                             f"({counts['tag_observations']} tag observations in "
                             f"{counts['frames']} frames)")
-        # A run that fused truth is scored only where it did not (held-out scoring); the
-        # estimator knows which stamps it fused.
-        fused = (getattr(estimator, "fused_truth_intervals_ns", None)
-                 if config.fuse_truth_segments_s is not None else None)
-        metrics = _metrics(name, config, estimator, frames, counts, wall_s, bag_duration_s,
-                           trajectory, truth, fused)
+        trajectories[name] = trajectory
+    # A run that fused truth is scored only inside the held-out segments, every estimator
+    # on the same ones so that their figures compare (tools.replay.held_out).
+    excluded = (_held_out_exclusions(config.fuse_truth_segments_s, lag_s, estimators,
+                                     trajectories)
+                if config.fuse_truth_segments_s is not None else None)
+    runs = []
+    for name, estimator in estimators.items():
+        trajectory = trajectories[name]
+        estimator_counts = Counter(counts)
+        estimator_counts["tag_observations"] = pipeline.tag_observations[name]
+        detector = detectors.get(name)
+        if detector is not None:
+            for key, value in detector.stats.items():
+                estimator_counts[f"detector:{key}"] += value
+        metrics = _metrics(name, config, estimator, frames, estimator_counts, wall_s,
+                           bag_duration_s, trajectory, truth, excluded)
         metrics.update(inputs, bag=[str(b) for b in config.bags],
                        detections="precomputed" if use_precomputed else "images",
-                       use_imu=use_imu,
+                       use_imu=use_imu, stamps=config.stamps.value,
+                       roi=config.roi.value if len(estimators) > 1 else "own",
                        label=f"{name} ({config.mode.value}"
                              f"{', ' + config.label if config.label else ''})")
         out = out_dirs.get(name)
@@ -346,18 +421,37 @@ def _run(
     return ReplayResult(tuple(runs), dict(counts), wall_s, bag_duration_s)
 
 
+def _held_out_exclusions(segment_s: float, lag_s: float, estimators: Mapping[str, Any],
+                         trajectories: Mapping[str, Trajectory]) -> list[tuple[int, int]]:
+    """Return the stamp intervals not scored; check no estimator fused truth in the rest."""
+    starts = [s for e in estimators.values()
+              if (s := getattr(e, "truth_segments_start_ns", None)) is not None]
+    first_ns = min(int(t.stamps_ns[0]) for t in trajectories.values())
+    last_ns = max(int(t.stamps_ns[-1]) for t in trajectories.values())
+    start_ns = min(starts) if starts else first_ns
+    scored = held_out_intervals_ns(start_ns, last_ns, segment_s, lag_s)
+    for estimator in estimators.values():
+        check_no_truth_fused_near(getattr(estimator, "fused_truth_stamps_ns", ()), scored,
+                                  lag_s)
+    return excluded_intervals_ns(scored, min(first_ns, start_ns), last_ns)
+
+
+def _record_frame(result: FrameResult, frames: list[_SlimFrame],
+                  writers: Mapping[str, BagWriter]) -> None:
+    frames.append(_slim(result))
+    for name, writer in writers.items():
+        _write_frame(writer, result, name)
+
+
 @dataclass(frozen=True)
 class _SlimFrame:
     stamp_ns: int
-    observations: int
     detect_ms: float
-    update_ms: Mapping[str, float]
 
 
 def _slim(result: FrameResult) -> _SlimFrame:
     # Keep per-frame numbers only: observations and images would grow without bound.
-    return _SlimFrame(result.stamp_ns, len(result.observations), result.detect_ms,
-                      dict(result.update_ms))
+    return _SlimFrame(result.stamp_ns, result.detect_ms)
 
 
 def _out_dirs(config: ReplayConfig) -> dict[str, Path]:
@@ -386,10 +480,11 @@ def _write_frame(writer: BagWriter, result: FrameResult, name: str) -> None:
         writer.write_pose_with_covariance("/berth/pose", estimate)
         writer.write_odometry("/berth/odom", estimate)
         writer.write_tf(estimate.stamp_ns, [("map", "base_link", estimate.T_map_base)])
-    if result.observations:
+    observations = result.observations_by_estimator.get(name, ())
+    if observations:
         corners = tuple(TagCornerDetection(o.tag_id, o.corners_px, hamming=o.hamming,
                                            decision_margin=o.decision_margin)
-                        for o in result.observations if o.corners_measured)
+                        for o in observations if o.corners_measured)
         if corners:
             writer.write_apriltag_detections(
                 "/berth/tag_detections", TagDetections(result.stamp_ns, corners=corners,
@@ -404,6 +499,8 @@ def _metrics(
     history = estimator.history
     rejected = history.rejected_counts()
     reinitialised = [int(s) for s in history.reinitialisation_stamps_ns()]
+    realtime_factor = duration_s / wall_s if wall_s > 0 else math.inf
+    peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     metrics: dict[str, Any] = {
         "estimator": name,
         "mode": config.mode.value,
@@ -419,12 +516,21 @@ def _metrics(
         "reinitialisations": {"count": len(reinitialised), "stamps_ns": reinitialised},
         "duration_s": duration_s,
         "wall_s": wall_s,
-        "realtime_factor": duration_s / wall_s if wall_s > 0 else math.inf,
-        "update_ms": _stats([f.update_ms[name] for f in frames]),
+        "realtime_factor": realtime_factor,
+        # The estimator's own clock (its UpdateReport), not the pipeline's around it.
+        "update_ms": _stats(list(history.update_ms())),
+        "update_cpu_ms": _stats([v for v in history.update_cpu_ms() if math.isfinite(v)]),
         "detect_ms": _stats([f.detect_ms for f in frames if f.detect_ms > 0]),
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "peak_rss_mb": peak_rss_mb,
+        "process_wide": list(PROCESS_WIDE_KEYS),
+        "process": {"estimators": list(config.estimators), "wall_s": wall_s,
+                    "realtime_factor": realtime_factor, "peak_rss_mb": peak_rss_mb,
+                    "detect_passes": int(counts.get("detect_passes", 0))},
+        "stamp_skew_over_1s": {k.partition(":")[2]: v for k, v in counts.items()
+                               if k.startswith("stamp_skew:")},
         "skipped": {k: v for k, v in counts.items()
-                    if k not in ("frames", "imu_samples", "tag_observations")},
+                    if k not in ("frames", "imu_samples", "tag_observations", "detect_passes")
+                    and not k.startswith("stamp_skew:")},
     }
     if truth is None:
         metrics["matched_poses"] = 0
