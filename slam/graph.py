@@ -277,6 +277,9 @@ class FactorGraphEstimator:
         if self._corner_landmarks is not None:
             self._corner_landmarks.reset()
         self._jump = None
+        # Odometry since the abandoned keyframe would tie the restart to a key that is
+        # no longer in the smoother: it restarts with the next message.
+        self._odom = None
         # No constant-velocity step from the abandoned estimate (camera-only motion).
         self._prev_pose = self._pose = None
         graph, values, stamps = initial_priors(self._k, t_s, T_map_base, self._bias,
