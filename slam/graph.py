@@ -12,6 +12,7 @@ their factors and solves. The per-concern pieces are plain functions elsewhere:
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from collections.abc import Sequence
@@ -27,15 +28,18 @@ from slam.config import EstimatorConfig, Mode, TagFactorKind
 from slam.corner_tags import CornerLandmarks, corner_rms_px, predict_corners_px
 from slam.errors import EstimatorError
 from slam.factors import (
+    POSE_ONLY_INIT_FACTOR,
     corner_camera,
     corner_gate_px,
     imu_params,
     pnp_base_pose,
+    surface_height_factor,
     tilt_from_specific_force,
     truth_fused_at,
     water_surface_prior,
 )
 from slam.health import EstimatorHistory, RejectReason, UpdateReport, reasons_tuple
+from slam.keyframes import SURFACE_KEY, initial_priors, new_smoother
 from slam.odometry import (
     OdometryDelta,
     advance_odometry,
@@ -45,6 +49,12 @@ from slam.odometry import (
     start_odometry,
 )
 from slam.pose_tags import FrameTally, add_pose_only_factors, add_pose_tag
+from slam.relocalize import (
+    RelocalizationMonitor,
+    RelocalizationSettings,
+    disagreeing_pnp_pose,
+)
+from slam.tag_position import add_tag_position
 from slam.trajectory import Trajectory
 from tags.types import (
     FloatArray,
@@ -59,10 +69,10 @@ from tags.types import (
 
 __all__ = ["FactorGraphEstimator"]
 
+# Time constant of the filtered body rate (StateEstimate), s.
+_RATE_TAU_S = 0.1
 # Growth of the pose covariance per second between solutions, for gating (rot, trans).
 _PREDICTION_GROWTH = np.array([0.05**2] * 3 + [0.05**2] * 3)
-# Multiplier of init_max_rms_px when a frame holds only pose-only (alvar) tags.
-_POSE_ONLY_INIT_FACTOR = 4.0
 
 
 class FactorGraphEstimator:
@@ -78,14 +88,15 @@ class FactorGraphEstimator:
             if config.tag_factor in (TagFactorKind.CORNERS, TagFactorKind.BOTH) else None
         self._focal_px = float(config.camera.K[0, 0])
         self._R_base_imu = np.asarray(config.rig.T_base_imu.rotation().matrix())
-        isam_params = gtsam.ISAM2Params()
-        # Camera-only guesses are poorer; relinearizing finer is what made tagslam_test
-        # agree with TagSLAM to 2 mm (with the IMU it costs 1.8x CPU for nothing).
-        isam_params.setRelinearizeThreshold(
-            config.relinearize_threshold if config.use_imu
-            else min(config.relinearize_threshold, 0.001))
-        isam_params.relinearizeSkip = 1
-        self._smoother = gtsam.IncrementalFixedLagSmoother(config.lag_s, isam_params)
+        self._smoother = new_smoother(self._config)
+        self._relocalizer = None if config.relocalize_after_s is None else \
+            RelocalizationMonitor(RelocalizationSettings(
+                after_s=config.relocalize_after_s,
+                pose_only_after_s=max(config.relocalize_after_s,
+                                      (config.bundle_jump_max_s or 0.0) + 1.0)))
+        self._reinitialised_ns: list[int] = []
+        self._rate_filtered: FloatArray | None = None
+        self._rate_stamp_ns: int | None = None
         self._imu_params = imu_params(config) if config.use_imu else None
         # IMU preintegration since the last keyframe (PreintegratedCombinedMeasurements).
         self._preintegrated: Any = None
@@ -137,6 +148,18 @@ class FactorGraphEstimator:
                 np.asarray(sample.gyro_radps, dtype=float), dt_s)
             self._imu_stamp_ns = sample.stamp_ns
         self._last_imu = sample
+        self._filter_body_rate(sample)
+
+    def _filter_body_rate(self, sample: ImuSample) -> None:
+        # w_f += dt / (tau + dt) (w - w_f): a first-order low-pass of the body rate.
+        rate = self._body_rate()
+        if self._rate_filtered is None or self._rate_stamp_ns is None:
+            self._rate_filtered = rate
+        else:
+            dt_s = max(0.0, (sample.stamp_ns - self._rate_stamp_ns) * 1e-9)
+            self._rate_filtered = self._rate_filtered + dt_s / (_RATE_TAU_S + dt_s) * (
+                rate - self._rate_filtered)
+        self._rate_stamp_ns = sample.stamp_ns
 
     def add_odometry(self, measurement: OdometryMeasurement) -> None:
         """Integrate one odometry message into the motion since the last keyframe."""
@@ -157,6 +180,11 @@ class FactorGraphEstimator:
     def history(self) -> EstimatorHistory:
         """Per-frame update records."""
         return self._history
+
+    @property
+    def reinitialisation_stamps_ns(self) -> list[int]:
+        """Frame stamps at which the estimator re-initialised from a global PnP."""
+        return list(self._reinitialised_ns)
 
     @property
     def truth_segments_start_ns(self) -> int | None:
@@ -214,7 +242,7 @@ class FactorGraphEstimator:
         # Pose-only tags' synthesized corners disagree by the detector's pose noise (a
         # few px on ar_track_alvar), so their PnP is judged more leniently.
         pose_only = bool(obs) and not any(o.corners_measured for o in obs)
-        limit_px = config.init_max_rms_px * (_POSE_ONLY_INIT_FACTOR if pose_only else 1.0)
+        limit_px = config.init_max_rms_px * (POSE_ONLY_INIT_FACTOR if pose_only else 1.0)
         blind = solved is None or solved[1] > limit_px
         if blind and not (config.initialise_without_tags and self._aided()):
             ms = (time.perf_counter() - start) * 1e3
@@ -228,22 +256,47 @@ class FactorGraphEstimator:
                                      T_map_base.translation())
         self._k = 0
         self._t0_ns = stamp_ns
-        graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
-        prior = gtsam.noiseModel.Diagonal.Sigmas(np.array([0.1] * 3 + [0.1] * 3))
-        graph.add(gtsam.PriorFactorPose3(X(0), T_map_base, prior))
-        values.insert(X(0), T_map_base)
-        stamps[X(0)] = 0.0
-        if self._imu_params is not None:
-            graph.add(gtsam.PriorFactorVector(V(0), np.zeros(3),
-                                              gtsam.noiseModel.Isotropic.Sigma(3, 0.5)))
-            graph.add(gtsam.PriorFactorConstantBias(
-                B(0), gtsam.imuBias.ConstantBias(),
-                gtsam.noiseModel.Diagonal.Sigmas(np.array([0.1] * 3 + [0.01] * 3))))
-            values.insert(V(0), np.zeros(3))
-            values.insert(B(0), gtsam.imuBias.ConstantBias())
-            stamps[V(0)] = stamps[B(0)] = 0.0
+        graph, values, stamps = initial_priors(0, 0.0, T_map_base, gtsam.imuBias.ConstantBias(),
+                                                self._imu_params is not None, config)
         return self._solve_and_report(stamp_ns, 0.0, obs, graph, values, stamps,
                                       T_map_base, start, initial=True)
+
+    def _reinitialise(self, stamp_ns: int, t_s: float, obs: list[TagObservation],
+                      T_map_base: Pose3, start: float) -> UpdateReport:
+        # Restart the smoother at this keyframe from the frame's own PnP pose, keeping
+        # the IMU bias (the sensor did not change) and, with an IMU, the tilt it tracked.
+        assert self._pose is not None
+        if self._imu_params is not None:
+            roll_pitch = self._pose.rotation()
+            T_map_base = gtsam.Pose3(gtsam.Rot3.Ypr(T_map_base.rotation().yaw(),
+                                                    roll_pitch.pitch(), roll_pitch.roll()),
+                                     T_map_base.translation())
+        if self._config.mode is Mode.SMOOTHER:
+            self._write_out_leaving(math.inf)
+        self._smoother = new_smoother(self._config)
+        if self._corner_landmarks is not None:
+            self._corner_landmarks.reset()
+        self._jump = None
+        # Odometry since the abandoned keyframe would tie the restart to a key that is
+        # no longer in the smoother: it restarts with the next message.
+        self._odom = None
+        # No constant-velocity step from the abandoned estimate (camera-only motion).
+        self._prev_pose = self._pose = None
+        graph, values, stamps = initial_priors(self._k, t_s, T_map_base, self._bias,
+                                                self._imu_params is not None, self._config)
+        report = self._solve_and_report(stamp_ns, t_s, obs, graph, values, stamps,
+                                        T_map_base, start, initial=True)
+        self._reinitialised_ns.append(stamp_ns)
+        return replace(report, reinitialised=True)
+
+    def _relocalization_pose(self, stamp_ns: int, obs: list[TagObservation], T_pred: Pose3,
+                             P_pred: FloatArray, tally: FrameTally) -> Pose3 | None:
+        if self._relocalizer is None:
+            return None
+        pose_only = not any(o.corners_measured for o in obs)
+        return self._relocalizer.observe(
+            stamp_ns, disagreeing_pnp_pose(obs, T_pred, P_pred, tally, self._config),
+            pose_only)
 
     def _update(self, stamp_ns: int, obs: list[TagObservation], start: float) -> UpdateReport:
         assert self._pose is not None and self._t0_ns is not None
@@ -309,10 +362,14 @@ class FactorGraphEstimator:
         for o in obs:
             spec = config.layout.get(o.tag_id)
             if spec is None:
-                tally.rejected[RejectReason.UNKNOWN_TAG] += 1
+                tally.reject(RejectReason.UNKNOWN_TAG, o.tag_id)
                 continue
             if o.viewing_angle_rad > config.max_viewing_angle_rad:
-                tally.rejected[RejectReason.VIEW_ANGLE] += 1
+                tally.reject(RejectReason.VIEW_ANGLE, o.tag_id)
+                continue
+            if config.pose_only_position and not o.corners_measured and P_pred is not None:
+                add_tag_position(k, t_s, o, spec.T_map_tag, self._T_base_cam, self._focal_px,
+                                 T_pred, P_pred, config, graph, values, stamps, tally)
                 continue
             corners_in_graph = self._corner_landmarks is not None and o.corners_measured
             if self._corner_landmarks is not None and o.corners_measured:
@@ -320,7 +377,7 @@ class FactorGraphEstimator:
                 tally.innovations.append(rms / config.corner_sigma_px)
                 if P_pred is not None and rms > corner_gate_px(
                         config.corner_gate_px, P_pred, o.range_m, self._focal_px):
-                    tally.rejected[RejectReason.REPROJECTION] += 1
+                    tally.reject(RejectReason.REPROJECTION, o.tag_id)
                     continue
                 self._corner_landmarks.add(k, t_s, self._prev_t_s, o, graph, values, stamps)
                 tally.accepted += 1
@@ -355,11 +412,17 @@ class FactorGraphEstimator:
         if aided:
             self._last_accept_ns = stamp_ns
 
-    def _add_boat_factors(self, k: int, stamp_ns: int, T_pred: Pose3, graph: Any) -> None:
+    def _add_boat_factors(self, k: int, stamp_ns: int, t_s: float, T_pred: Pose3, graph: Any,
+                          stamps: dict[int, float]) -> None:
         config = self._config
         self._add_aiding_factors(k, stamp_ns, T_pred, graph)
-        if config.water_prior:
+        if config.surface_prior and config.water_plane_sigma_m is None:
             graph.add(water_surface_prior(X(k), T_pred, config))
+        elif config.surface_prior:
+            # The surface height is a variable of its own, kept in the window.
+            graph.add(water_surface_prior(X(k), T_pred, config, hold_height=False))
+            graph.add(surface_height_factor(X(k), SURFACE_KEY, config))
+            stamps[SURFACE_KEY] = t_s
         if (self._imu_params is not None and config.lost_speed_sigma_mps is not None
                 and k > 0 and self._lost_at(stamp_ns)):
             # Blind for a while: keep the IMU from running away; released on re-acquisition.
@@ -386,7 +449,11 @@ class FactorGraphEstimator:
         # dropping it (a 2 s flip episode must not be let in after lost_after_s).
         P_pred = None if initial else self._pose_cov + _PREDICTION_GROWTH * dt_s
         tally = self._add_tag_factors(k, t_s, obs, T_pred, P_pred, graph, values, stamps)
-        self._add_boat_factors(k, stamp_ns, T_pred, graph)
+        if P_pred is not None:
+            T_reinit = self._relocalization_pose(stamp_ns, obs, T_pred, P_pred, tally)
+            if T_reinit is not None:
+                return self._reinitialise(stamp_ns, t_s, obs, T_reinit, start)
+        self._add_boat_factors(k, stamp_ns, t_s, T_pred, graph, stamps)
         key_stamps: Any = gtsam.FixedLagSmootherKeyTimestampMap()
         for key, stamp in stamps.items():
             key_stamps.insert((key, stamp))
@@ -430,13 +497,14 @@ class FactorGraphEstimator:
         if config.mode is Mode.SMOOTHER:
             self._window.append((k, stamp_ns, t_s))
         lost = self._lost_at(stamp_ns)
-        estimate = StateEstimate(stamp_ns, pose, velocity, self._body_rate(), P, lost)
+        estimate = StateEstimate(stamp_ns, pose, velocity, self._body_rate(), P, lost,
+                                 self._rate_filtered)
         ms = (time.perf_counter() - start) * 1e3
         return UpdateReport(
             stamp_ns, ms, tally.accepted, reasons_tuple(tally.rejected), tally.flips,
             float(np.mean(tally.innovations)) if tally.innovations else float("nan"),
             float(np.max(tally.innovations)) if tally.innovations else float("nan"),
-            lost, np.diag(P).copy(), estimate)
+            lost, np.diag(P).copy(), estimate, rejected_tag_ids=tuple(tally.rejected_ids))
 
     def _write_out_leaving(self, t_s: float) -> None:
         # Before an update at t_s, the smoother will marginalize every key older than
@@ -465,7 +533,7 @@ class FactorGraphEstimator:
                                  np.zeros(3), self._pose_cov, lost)
         nav = self._preintegrated.predict(self._nav_at_keyframe, self._bias)
         return StateEstimate(self._imu_stamp_ns, nav.pose(), np.asarray(nav.velocity()),
-                             self._body_rate(), self._pose_cov, lost)
+                             self._body_rate(), self._pose_cov, lost, self._rate_filtered)
 
     def finish(self) -> Trajectory:
         """Return the causal per-frame trajectory (ONLINE) or the smoothed one (SMOOTHER)."""

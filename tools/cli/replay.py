@@ -36,7 +36,7 @@ def _topic_override(text: str) -> tuple[str, str]:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of `berth replay`."""
-    from slam import ESTIMATORS, Mode, RobustKernel, TagFactorKind
+    from slam import ESTIMATORS, Mode, Platform, RobustKernel, TagFactorKind
     from slam.alignment import Alignment
     from tools.replay.run import DetectionSource, RoiSteering
 
@@ -60,9 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--fuse", metavar="LIST",
                         help="comma list of tags, imu, odom, gps (default: all the bag has); "
                         "without tags, map starts at the first pose (or GPS fix)")
-    parser.add_argument("--platform", choices=["water", "ground", "free"], default="water",
-                        help="water (default): the water-surface prior holds base_link on "
-                        "the waterline; ground, free: no such prior (wheeled, hand-held)")
+    parser.add_argument("--platform", choices=[p.value for p in Platform],
+                        help="motion prior: water (boat, surface prior at boat.yaml's "
+                        "base_height_m), ground (planar wheeled rig), free (6-DOF, "
+                        "hand-held); default boat.yaml's platform, else water")
     parser.add_argument("--detections", choices=[d.value for d in DetectionSource],
                         default="auto",
                         help="auto (default): detect in the images if the bag has them, "
@@ -111,7 +112,7 @@ def _summary_line(metrics: dict[str, Any]) -> str:
 def main(argv: Sequence[str]) -> int:
     """Run `berth replay`."""
     args = build_parser().parse_args(argv)
-    from slam import ESTIMATORS, Mode, RobustKernel, TagFactorKind
+    from slam import ESTIMATORS, Mode, Platform, RobustKernel, TagFactorKind
     from slam.alignment import Alignment
     from tools.bags import StampSource
     from tools.errors import ToolError
@@ -127,13 +128,14 @@ def main(argv: Sequence[str]) -> int:
         bags=tuple(args.bags), out_dir=args.out, estimators=names, world=args.world,
         camera=args.camera, boat=args.boat, mode=Mode(args.mode),
         tag_factor=TagFactorKind(args.tag_factor), robust_kernel=RobustKernel(args.kernel),
-        use_imu=not args.no_imu, detections=DetectionSource(args.detections),
+        use_imu=not args.no_imu,
+        platform=Platform(args.platform) if args.platform else None,
+        detections=DetectionSource(args.detections),
         truth_tum=args.truth, truth_topic=args.truth_topic, topics=dict(args.topic),
         alignment=Alignment(args.align), fuse_truth_segments_s=args.fuse_truth_segments,
         corner_offset_px=args.corner_offset, stamps=StampSource(args.stamps),
         roi=RoiSteering(args.roi), max_duration_s=args.max_duration,
-        write_mcap=not args.no_mcap, progress=not args.json, fuse=parse_fuse(args.fuse),
-        platform=args.platform)
+        write_mcap=not args.no_mcap, progress=not args.json, fuse=parse_fuse(args.fuse))
     result = replay(config)
     if args.json:
         payload: dict[str, Any] = (result.runs[0].metrics if len(result.runs) == 1 else
