@@ -180,11 +180,13 @@ def run(quick: bool = False, parts: Sequence[str] = ("flips", "platform", "recov
                                                     "latency")) -> dict[str, Any]:
     """Run the benchmark; return JSON-able results with seeds and load average."""
     start = time.time()
-    seeds = [1000, 1001] if quick else list(range(1000, 1010))
+    # Three seeds in the full run keep `berth bench all` within its budget; the per-source
+    # RMSE / max / worst-1 s table over ten seeds is the `flips` benchmark's.
+    seeds = [1000, 1001] if quick else [1000, 1001, 1002]
     result: dict[str, Any] = {"seeds": seeds, "quick": quick,
                               "loadavg_start": list(os.getloadavg())}
     if "flips" in parts:
-        result["flips"] = flips(seeds, 20.0 if quick else 40.0)
+        result["flips"] = flips(seeds, 20.0 if quick else 30.0)
     if "platform" in parts:
         result["platform"] = platform(seeds, 10.0 if quick else 20.0)
     if "recovery" in parts:

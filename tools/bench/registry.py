@@ -43,6 +43,7 @@ BENCHES: dict[str, tuple[str, float]] = {
     "rig": ("tools.bench.rig", 60.0),
     "jetson": ("tools.bench.jetson_budget", 60.0),
     "live": ("tools.bench.live", 160.0),
+    "fg_robust": ("tools.bench.fg_robust", 240.0),
 }
 
 
