@@ -9,6 +9,7 @@ from planning.apf import ApfPlanner
 from planning.errors import PlanningError
 from planning.grid import GridPlanner
 from planning.path import Path
+from planning.wavefront import WavefrontPlanner
 from planning.world import WorldConfig
 
 __all__ = ["PLANNERS", "Planner", "make_planner", "plan_path"]
@@ -31,6 +32,7 @@ class Planner(Protocol):
 PLANNERS: dict[str, Callable[[WorldConfig], Planner]] = {
     "apf": ApfPlanner,
     "grid": GridPlanner,
+    "wavefront": WavefrontPlanner,
 }
 """Planner factories by name; each takes the world."""
 
