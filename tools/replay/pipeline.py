@@ -161,6 +161,11 @@ class LocalizationPipeline:
             detections, self.layout, self.camera, self.corner_offset_px, self.counts)
         return self._update(detections.stamp_ns, observations, 0.0)
 
+    def on_observations(self, stamp_ns: int, observations: Sequence[TagObservation]
+                        ) -> FrameResult:
+        """Update from tag observations made elsewhere (the closed loop's fast camera)."""
+        return self._update(stamp_ns, observations, 0.0)
+
     def _decode(self, frame: ImageFrame) -> Image:
         if self.decode is None:
             raise BerthError("no image decoder configured")

@@ -1,0 +1,1 @@
+"""Closed-loop docking: the estimator in the loop, the fast camera, Monte Carlo."""
