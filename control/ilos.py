@@ -16,9 +16,10 @@ a current. This controller keeps the same inputs (a base_link PlanarState in map
   surge goes to zero while the heading error is large (the boat turns on the spot);
 - drift compensation twice over: the measured sideslip atan2(v, u) is subtracted from
   the heading reference (the course is steered), and ILOS integrates what remains;
-- terminal heading alignment: in the last `terminal_m` the LOS correction is clamped
-  (15 deg shrinking to 3 deg) so the hull enters the slot along its axis, and a boat
-  too far off the axis close to the slot goes around (backs out and comes in again);
+- terminal heading alignment: in the last `terminal_m` the boat aims straight at the
+  end point (little turning, so little sway skid), never more than 10 deg off the axis,
+  and holds the axis heading over the last centimetres; a boat too far off the axis
+  close to the slot goes around (backs out and comes in again);
 - a heading PD law in units of the boat (Izz wn^2, 2 zeta wn Izz) on a *low-pass
   filtered* yaw rate, so estimator noise is not differentiated into torque;
 - surge: quadratic-drag feedforward D1 |u_r| u_r plus PI on speed, the integral frozen
@@ -82,7 +83,8 @@ class IlosGains:
         lookahead_m: Delta of the LOS law, m.
         terminal_lookahead_m: Delta in the last `terminal_m`, m (aligns with the axis).
         terminal_m: length of the terminal alignment phase, m.
-        terminal_max_angle_rad: largest LOS correction at the start of that phase, rad.
+        terminal_max_angle_rad: largest heading offset from the axis in that phase, rad.
+        final_align_m: the last metres steer the axis heading itself, m.
         sigma: integral gain of ILOS (dimensionless).
         integral_limit_m: clamp on e_i, m.
         integral_band_m: e_i integrates only while |e| is below this, m.
@@ -106,12 +108,14 @@ class IlosGains:
         go_around_m, go_around_offset_m: closer than go_around_m to the end and further
             than go_around_offset_m off the path: back out (m, m).
         go_around_until_m: ... until this far from the end, m.
+        go_around_min_m: closer than this the boat is in the slot: hold, never go around.
     """
 
     lookahead_m: float = 0.35
     terminal_lookahead_m: float = 0.4
-    terminal_m: float = 0.45
-    terminal_max_angle_rad: float = math.radians(15.0)
+    terminal_m: float = 0.6
+    terminal_max_angle_rad: float = math.radians(10.0)
+    final_align_m: float = 0.06
     sigma: float = 0.1
     integral_limit_m: float = 0.3
     integral_band_m: float = 0.06
@@ -119,9 +123,9 @@ class IlosGains:
     heading_zeta: float = 0.9
     rate_filter_tau_s: float = 0.08
     cruise_speed_mps: float = 0.15
-    arrival_speed_mps: float = 0.04
-    arrival_m: float = 0.35
-    decel_mps2: float = 0.05
+    arrival_speed_mps: float = 0.05
+    arrival_m: float = 0.2
+    decel_mps2: float = 0.06
     turn_in_place_rad: float = math.radians(50.0)
     speed_kp: float = 4.0
     speed_ki: float = 1.5
@@ -130,12 +134,13 @@ class IlosGains:
     max_torque_nm: float = 0.25
     back_off_after_s: float = 3.0
     back_off_speed_mps: float = 0.05
-    slip_min_speed_mps: float = 0.05
-    slip_tau_s: float = 0.5
+    slip_min_speed_mps: float = 0.08
+    slip_tau_s: float = 0.3
     max_slip_rad: float = 0.0
-    go_around_m: float = 0.25
-    go_around_offset_m: float = 0.05
+    go_around_m: float = 0.35
+    go_around_offset_m: float = 0.04
     go_around_until_m: float = 0.7
+    go_around_min_m: float = 0.12
 
 
 @dataclass
@@ -220,7 +225,7 @@ class IlosController:
         terminal = remaining < g.terminal_m
         delta = g.terminal_lookahead_m if terminal else g.lookahead_m
         denom = (e + g.sigma * self._e_int_m) ** 2 + delta * delta
-        if dt > 0 and not terminal and abs(e) < g.integral_band_m:
+        if dt > 0 and not terminal and not self._backing and abs(e) < g.integral_band_m:
             # Integrate only near the path (a large initial offset would wind it up and
             # overshoot) and not in the terminal phase: the crab angle learnt on the way
             # in is kept, but the berth is too short to wind it up further.
@@ -229,9 +234,17 @@ class IlosController:
         # In the slot the hull must lie along the axis: no crab angle there.
         correction = math.atan((e + (0.0 if terminal else g.sigma * self._e_int_m)) / delta)
         if terminal:
-            # Terminal alignment: the allowed correction shrinks to zero at the dock, so
-            # the hull enters the slot along its axis.
-            limit = g.terminal_max_angle_rad * max(0.2, remaining / g.terminal_m)
+            # Terminal: aim at the end point (a straight line with almost no turning, so
+            # no sway skid), within terminal_max_angle of the axis; the last few cm keep
+            # the axis heading itself. A lateral offset e at distance d then costs only
+            # atan(e/d) of final heading and the bow enters the slot nearly centred.
+            end_x, end_y, _ = path.end_pose
+            if remaining > g.final_align_m:
+                bearing = math.atan2(end_y - state.y_m, end_x - state.x_m)
+                correction = float(wrap_angle(bearing - closest.heading_rad))
+            else:
+                correction = 0.0
+            limit = g.terminal_max_angle_rad
             correction = min(limit, max(-limit, correction))
         # Drift compensation: steer the *course*, so subtract the measured sideslip (the
         # crab angle a current forces); ILOS's integral only trims what remains.
@@ -252,7 +265,7 @@ class IlosController:
         heading_ref = closest.heading_rad + correction - slip_used
         # Go around: too far off the axis close to the slot means a finger ahead; back out
         # along the axis and come in again.
-        if remaining < g.go_around_m and abs(e) > g.go_around_offset_m:
+        if g.go_around_min_m < remaining < g.go_around_m and abs(e) > g.go_around_offset_m:
             self._backing = True
         if self._backing and remaining > g.go_around_until_m:
             self._backing = False
@@ -286,7 +299,9 @@ class IlosController:
         # Turn first, then go: the boat turns on the spot.
         align = max(0.0, 1.0 - abs(heading_error_rad) / g.turn_in_place_rad)
         ref *= align
-        ref /= 1.0 + 4.0 * cross_track_m
+        # Far off the path, slow down (the LOS turn is sharp there); near it keep going
+        # so the lateral error still converges at a useful speed.
+        ref /= 1.0 + 3.0 * max(0.0, cross_track_m - 0.1)
         if health is Health.DEGRADED:
             ref *= 0.5
         return ref

@@ -62,7 +62,7 @@ class WavefrontParams:
     hard_clearance_m: float = 0.17
     soft_clearance_m: float = 0.34
     clearance_weight: float = 6.0
-    approach_m: float = 1.0
+    approach_m: float = 1.3
     corridor_half_width_m: float = 0.3
     turn_radius_m: float = 0.3
     spacing_m: float = 0.01

@@ -47,7 +47,8 @@ HEADING_TOL_DEG = 5.0
 ARRIVAL_SPEED_TOL_MPS = 0.1
 COLUMNS = ("t_s", "x_m", "y_m", "psi_rad", "u_mps", "v_mps", "r_radps", "est_x_m",
            "est_y_m", "est_psi_rad", "force_cmd_n", "torque_cmd_nm", "throttle_left",
-           "throttle_right", "thrust_left_n", "thrust_right_n", "cross_track_m", "health")
+           "throttle_right", "thrust_left_n", "thrust_right_n", "cross_track_m", "health",
+           "contact")
 _HEALTH_CODE = {Health.OK: 0.0, Health.DEGRADED: 1.0, Health.LOST: 2.0}
 
 
@@ -175,6 +176,7 @@ def run_loop(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
     end_step = steps
     replans = 0
     lost_frames = 0
+    touched = False
     for k in range(steps):
         t = k * dt
         stamp_ns = round(t * 1e9)
@@ -240,7 +242,8 @@ def run_loop(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
             rows.append([t, base[0], base[1], float(wrap_angle(float(base[2]))), base[3],
                          base[4], base[5], est_state.x_m, est_state.y_m,
                          float(wrap_angle(est_state.heading_rad)), force, torque,
-                         throttles[0], throttles[1], left, right, cross, _HEALTH_CODE[health]])
+                         throttles[0], throttles[1], left, right, cross, _HEALTH_CODE[health],
+                         float(touched)])
         if k == end_step - 1:
             break
         wrench = thrusts_to_wrench(left, right, boat)
