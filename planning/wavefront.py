@@ -257,7 +257,9 @@ def _polyline_path(vertices: list[tuple[float, float]], params: WavefrontParams)
     heading = np.arctan2(d[:, 1], d[:, 0])
     heading = np.concatenate([heading, [heading[-1]]])
     heading[-1] = DOCK_POSE[2] if np.allclose(xy[-1], DOCK_POSE[:2]) else heading[-1]
-    return Path(xy[:, 0], xy[:, 1], heading)
+    # Uniform spacing: the fillet/line joins leave sub-millimetre steps whose tangent
+    # differences would read as huge curvature.
+    return Path(xy[:, 0], xy[:, 1], heading).resampled(params.spacing_m)
 
 
 def _approach_curve(x_m: float, y_m: float, heading_rad: float, params: WavefrontParams

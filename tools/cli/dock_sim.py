@@ -1,6 +1,10 @@
 """`berth dock-sim`: plan a docking path and simulate the boat following it.
 
 Writes DIR/trajectory.tum (base_link in map), DIR/dock_sim.png and DIR/metrics.json.
+With --estimator the loop is closed through the sensors and an estimator
+(tools/docking/loop.py: IMU + fast camera -> the replay pipeline -> ilos controller on the
+wavefront plan) and DIR holds a replay-style run (estimate.tum, truth.tum, metrics.json,
+health.csv) plus commands.csv (commands and thrusts).
 """
 
 from __future__ import annotations
@@ -8,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -22,6 +27,7 @@ if TYPE_CHECKING:
 EXAMPLE = """example:
   berth dock-sim --start 1.5,1.0,3.14 --out out/dock
   berth dock-sim --start 1.8,-2.0,1.57 --gains 5,2,0.1 --wind 0.1 --json
+  berth dock-sim --start 1.4,-1.0,0 --estimator fg --camera fast --wind 0.05 --out out/cl
 """
 
 
@@ -158,12 +164,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--boat", type=Path, default=None, help="boat.yaml")
     parser.add_argument("--out", type=Path, default=Path("out/dock-sim"), metavar="DIR")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    parser.add_argument("--estimator", default=None, choices=("fg", "ekf", "pnp", "truth"),
+                        help="close the loop through this estimator (ilos controller, "
+                             "wavefront planner unless --planner is given)")
+    parser.add_argument("--camera", default="fast", choices=("fast", "render"),
+                        help="with --estimator: the camera model (render: not yet built)")
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth dock-sim`."""
     args = build_parser().parse_args(argv)
+    args.argv = None if argv is None else list(argv)
     from control.boat import load_boat
     from control.docking import run_docking, wind_current
     from planning.world import default_dataset_dir, load_world
@@ -172,6 +184,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     dataset = default_dataset_dir()
     world = load_world(args.world or dataset / "world.yaml")
     boat = load_boat(args.boat or dataset / "boat.yaml")
+    if args.estimator is not None:
+        return _closed_loop(args, world, boat)
     gains = parse_floats(args.gains, None, "--gains") if args.gains else None
     run = run_docking(world, boat, args.start, controller=args.controller, gains=gains,
                       planner=args.planner, current_mps=wind_current(args.wind, args.wind_dir),
@@ -201,4 +215,63 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"cross-track RMS {m.cross_track_rmse_m:.3f} m, max {m.cross_track_max_m:.3f} m; "
               f"final error {m.final_position_error_m:.3f} m, "
               f"{m.final_heading_error_deg:.1f} deg; wrote {out}")
+    return 0
+
+
+def _closed_loop(args: argparse.Namespace, world: Any, boat: Any) -> int:
+    """Run the estimator-in-the-loop simulation and write a replay-style run directory."""
+    import numpy as np
+
+    from control.docking import wind_current
+    from slam.trajectory import Trajectory
+    from tags.yamlio import atomic_write_text
+    from tools.docking.loop import COLUMNS, LoopConfig, run_loop
+    from tools.report.rundir import write_run_dir
+
+    if args.camera != "fast":
+        raise ArgumentError("--camera render is not built yet in the closed loop; use fast")
+    planner = args.planner if "--planner" in (sys.argv[1:] if args.argv is None else
+                                              args.argv) else "wavefront"
+    config = LoopConfig(args.start, estimator=args.estimator, planner=planner,
+                        current_mps=wind_current(args.wind, args.wind_dir),
+                        duration_s=args.duration, seed=args.seed or 0,
+                        control_rate_hz=args.rate or 20.0)
+    result = run_loop(config, world, boat)
+    rows = result.rows
+    out: Path = args.out
+    stamps = np.round(rows["t_s"] * 1e9).astype(np.int64)
+
+    def planar(x: Any, y: Any, psi: Any) -> Trajectory:
+        half = 0.5 * psi
+        zeros = np.zeros_like(half)
+        return Trajectory(stamps, np.column_stack([x, y, zeros]),
+                          np.column_stack([zeros, zeros, np.sin(half), np.cos(half)]))
+
+    health = None
+    if result.estimator is not None:
+        from slam import RejectReason
+        from tools.report.rundir import Health
+
+        history = list(result.estimator.history)
+        health = Health(
+            t_s=np.array([r.stamp_ns for r in history], dtype=np.float64) * 1e-9,
+            accepted=np.array([r.accepted for r in history], dtype=np.int64),
+            rejected=np.array([r.rejected_total for r in history], dtype=np.int64),
+            rejected_flip=np.array([dict(r.rejected).get(RejectReason.FLIP_BRANCH, 0)
+                                    for r in history], dtype=np.int64),
+            lost=np.array([r.lost for r in history], dtype=bool),
+            update_ms=np.array([r.update_ms for r in history], dtype=float))
+    metrics = dict(result.metrics)
+    metrics["camera_counts"] = result.camera_counts
+    write_run_dir(out, planar(rows["est_x_m"], rows["est_y_m"], rows["est_psi_rad"]), metrics,
+                  truth=planar(rows["x_m"], rows["y_m"], rows["psi_rad"]), health=health)
+    table = np.column_stack([rows[name] for name in COLUMNS])
+    atomic_write_text(out / "commands.csv", ",".join(COLUMNS) + "\n" + "\n".join(
+        ",".join(f"{v:.6g}" for v in row) for row in table) + "\n")
+    if args.json:
+        print(json.dumps(metrics))
+    else:
+        outcome = "docked" if metrics["success"] else f"not docked ({metrics['failure_cause']})"
+        print(f"{outcome}; final error {metrics['final_position_error_m']:.3f} m, "
+              f"{metrics['final_heading_error_deg']:.1f} deg; wrote {out}")
     return 0

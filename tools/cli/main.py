@@ -17,6 +17,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "calibrate": ("tools.cli.calibrate", "fit camera intrinsics from checkerboard images"),
     "detect": ("tools.cli.detect", "find AprilTags in images or a bag; poses, JSON, drawings"),
     "demo": ("tools.cli.demo", "replay the embedded docking run with fg, ekf, pnp; report"),
+    "dock-mc": ("tools.cli.dock_mc", "Monte Carlo of closed-loop docking: success, errors, HTML"),
     "dock-sim": ("tools.cli.dock_sim", "simulate docking: plan, follow, write TUM + metrics"),
     "evaluate": ("tools.cli.evaluate", "score a trajectory against truth: APE, RPE, evo's stats"),
     "extrinsics": ("tools.cli.extrinsics", "calibrate T_base_cam and the time offset from truth"),

@@ -1,0 +1,111 @@
+"""The closed loop: fast camera, estimator in the loop, Monte Carlo determinism, CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from control.boat import load_boat
+from planning.world import default_dataset_dir, load_world
+from tags.camera import CameraModel
+from tags.camera_yaml import load_camera_info
+from tags.frames import pose2d_to_pose3
+from tools.docking.camera import FastCamera, FastCameraNoise
+from tools.docking.loop import LoopConfig, run_loop
+from tools.docking.montecarlo import McConfig, run_monte_carlo, sample_runs, summarize
+
+DATASET = default_dataset_dir()
+WORLD = load_world(DATASET / "world.yaml")
+BOAT = load_boat(DATASET / "boat.yaml")
+CAMERA = CameraModel(load_camera_info(DATASET / "camera.yaml"))
+
+
+def _camera(**changes: object) -> FastCamera:
+    noise = replace(FastCameraNoise(dropout_probability=0.0, false_rate_per_frame=0.0,
+                                    mirrored_flips=False), **changes)
+    return FastCamera(WORLD, CAMERA, noise, np.random.default_rng(0))
+
+
+def test_fast_camera_sees_the_dock_tags_with_corner_noise() -> None:
+    T_map_cam = pose2d_to_pose3(1.0, 0.0, math.pi).compose(BOAT.rig.T_base_cam)
+    observations = _camera().observe(0, T_map_cam, 0.0, 0.0)
+    ids = {o.tag_id for o in observations}
+    assert {0, 1, 2} <= ids
+    exact = _camera(corner_sigma_px=0.0).observe(0, T_map_cam, 0.0, 0.0)
+    noisy = {o.tag_id: o.corners_px for o in observations}
+    offsets = np.concatenate([noisy[o.tag_id] - o.corners_px for o in exact]).ravel()
+    assert 0.2 < float(np.std(offsets)) < 0.8
+
+
+def test_fast_camera_loses_tags_to_motion_blur() -> None:
+    T_map_cam = pose2d_to_pose3(1.0, 0.0, math.pi).compose(BOAT.rig.T_base_cam)
+    camera = _camera()
+    assert camera.observe(0, T_map_cam, 3.0, 0.0) == []
+    assert camera.counts["blurred"] >= 3
+
+
+def test_mirrored_flip_region_swaps_the_branches() -> None:
+    T_map_cam = pose2d_to_pose3(1.2, 0.0, math.pi).compose(BOAT.rig.T_base_cam)
+    cam_xy = np.asarray(T_map_cam.translation())[:2]
+    from tools.sim.alvar import FlipRegion
+
+    r = float(np.hypot(*cam_xy))
+    region = FlipRegion(0, r - 0.1, r + 0.1, -1.0, 1.0, 2.0)
+    plain = _camera(corner_sigma_px=0.0).observe(0, T_map_cam, 0.0, 0.0)
+    flipping = FastCamera(WORLD, CAMERA, FastCameraNoise(
+        corner_sigma_px=0.0, dropout_probability=0.0, false_rate_per_frame=0.0),
+        np.random.default_rng(0), regions=(region,))
+    flipped = flipping.observe(0, T_map_cam, 0.0, 0.0)
+    by_id = {o.tag_id: o for o in plain}
+    tag0 = next(o for o in flipped if o.tag_id == 0)
+    assert tag0.solutions[0].reprojection_rms_px >= by_id[0].solutions[0].reprojection_rms_px
+    assert tag0.solutions[0].reprojection_rms_px == by_id[0].solutions[1].reprojection_rms_px
+    assert np.allclose(tag0.solutions[0].T_cam_tag.matrix(),
+                       by_id[0].solutions[1].T_cam_tag.matrix())
+
+
+def test_estimator_in_the_loop_tracks_the_true_pose() -> None:
+    result = run_loop(LoopConfig((1.2, -0.6, 2.5), estimator="ekf", duration_s=6.0, seed=5),
+                      WORLD, BOAT, camera=CAMERA)
+    rows = result.rows
+    moved = math.hypot(rows["x_m"][-1] - rows["x_m"][0], rows["y_m"][-1] - rows["y_m"][0])
+    assert moved > 0.2
+    error = np.hypot(rows["est_x_m"] - rows["x_m"], rows["est_y_m"] - rows["y_m"])
+    assert float(np.median(error[len(error) // 4:])) < 0.03
+
+
+def test_parallel_monte_carlo_equals_serial() -> None:
+    config = McConfig(starts=2, seed=3, estimator="truth", duration_s=3.0)
+    serial = run_monte_carlo(config, WORLD, BOAT)
+    parallel = run_monte_carlo(replace(config, jobs=2), WORLD, BOAT)
+    assert json.dumps(serial, sort_keys=True) == json.dumps(parallel, sort_keys=True)
+    summary = summarize(config, serial)
+    for key in ("starts", "docked", "success_rate", "final_position_error_m",
+                "final_heading_error_deg", "arrival_speed_mps", "cross_track_rmse_m",
+                "time_to_dock_s", "wall_contacts", "seeds", "failures"):
+        assert key in summary
+    assert summary["starts"] == 2
+
+
+def test_starts_are_free_and_cover_the_pool() -> None:
+    runs = sample_runs(McConfig(starts=60, seed=4), WORLD, BOAT)
+    xy = np.array([r.start[:2] for r in runs])
+    assert xy[:, 1].min() < -1.5 and xy[:, 1].max() > 1.5
+    assert all(math.hypot(*r.current_mps) <= 0.1 + 1e-12 for r in runs)
+    assert len({r.seed for r in runs}) == 60
+
+
+def test_dock_mc_cli_writes_json_and_html(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                          ) -> None:
+    from tools.cli.dock_mc import main
+
+    assert main(["--starts", "1", "--seed", "2", "--estimator", "truth", "--duration", "2",
+                 "--out", str(tmp_path), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["starts"] == 1
+    assert "data:image/png;base64," in (tmp_path / "index.html").read_text()
