@@ -13,6 +13,7 @@ EXAMPLE = """example:
 
 # name -> (module with main(argv) -> int, one-line summary). Add a benchmark with one line.
 BENCHES: dict[str, tuple[str, str]] = {
+    "docking": ("tools.bench.docking", "closed-loop docking Monte Carlo: fg/ekf/pnp/truth"),
     "slam": ("tools.bench.slam", "estimators on synthetic runs: accuracy, ablations, timing"),
     "tags": ("tools.bench.tags", "detection recall/corners/photos, calibration, ms/frame"),
 }
