@@ -139,7 +139,7 @@ class IlosGains:
     max_slip_rad: float = 0.0
     go_around_m: float = 0.35
     go_around_offset_m: float = 0.04
-    go_around_until_m: float = 0.7
+    go_around_until_m: float = 1.2
     go_around_min_m: float = 0.12
 
 
