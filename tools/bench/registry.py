@@ -44,6 +44,7 @@ BENCHES: dict[str, tuple[str, float]] = {
     "jetson": ("tools.bench.jetson_budget", 60.0),
     "live": ("tools.bench.live", 160.0),
     "fg_robust": ("tools.bench.fg_robust", 240.0),
+    "docking": ("tools.bench.docking", 420.0),
 }
 
 

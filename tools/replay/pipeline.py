@@ -233,6 +233,11 @@ class LocalizationPipeline:
         return self._update(detections.stamp_ns, dict.fromkeys(self.estimators, observations),
                             0.0)
 
+    def on_observations(self, stamp_ns: int, observations: Sequence[TagObservation]
+                        ) -> FrameResult:
+        """Update from tag observations made elsewhere (the closed loop's fast camera)."""
+        return self._update(stamp_ns, observations, 0.0)
+
     def _decode(self, frame: ImageFrame) -> Image:
         if self.decode is None:
             raise BerthError("no image decoder configured")
