@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -236,7 +236,7 @@ class LocalizationPipeline:
     def on_observations(self, stamp_ns: int, observations: Sequence[TagObservation]
                         ) -> FrameResult:
         """Update from tag observations made elsewhere (the closed loop's fast camera)."""
-        return self._update(stamp_ns, observations, 0.0)
+        return self._update(stamp_ns, dict.fromkeys(self.estimators, tuple(observations)), 0.0)
 
     def _decode(self, frame: ImageFrame) -> Image:
         if self.decode is None:
