@@ -28,9 +28,9 @@ def run(quick: bool = False, starts: int | None = None, jobs: int = 2,
     dataset = default_dataset_dir()
     world = load_world(dataset / "world.yaml")
     boat = load_boat(dataset / "boat.yaml")
-    # `berth bench all` runs 6 starts per estimator to stay within its budget (a 60 s fg run
+    # `berth bench all` runs 4 starts per estimator to stay within its budget (a 60 s fg run
     # costs ~25 s CPU); the 200-start table is `run(starts=200)`.
-    count = starts or (2 if quick else 6)
+    count = starts or (2 if quick else 4)
     out: dict[str, Any] = {"seed": BENCH_SEED, "starts": count, "jobs": jobs, "results": {},
                            "loadavg_start": list(os.getloadavg())}
     for name in estimators:

@@ -176,7 +176,9 @@ def latency(seed: int, duration_s: float) -> dict[str, Any]:
             "loadavg_before": list(load_before), "loadavg_after": list(os.getloadavg())}
 
 
-def run(quick: bool = False, parts: Sequence[str] = ("flips", "platform", "recovery",
+# `berth bench all` leaves out "flips": the per-source table is the `flips` benchmark's;
+# `python -m tools.bench.fg_robust --parts flips,...` adds the flip-log counts.
+def run(quick: bool = False, parts: Sequence[str] = ("platform", "recovery",
                                                     "latency")) -> dict[str, Any]:
     """Run the benchmark; return JSON-able results with seeds and load average."""
     start = time.time()

@@ -80,13 +80,13 @@ def run(quick: bool = False, watchdog_scale: float = 3.0,
     """Run the docking and the fault run; return the figures (JSON-able).
 
     Args:
-        quick: a 40 s docking run instead of 90 s (`berth bench all` uses 90 s to stay
+        quick: a 30 s docking run instead of 40 s (`berth bench all` uses 40 s to stay
             within its budget; the issue's 10 min soak is `duration_s=600`).
         watchdog_scale: multiplier of the watchdog's limits.
         duration_s: docking-run length, s (overrides `quick`).
     """
     if duration_s is None:
-        duration_s = 40.0 if quick else 90.0
+        duration_s = 30.0 if quick else 40.0
     wall0 = time.perf_counter()
     dock, dock_sim, dock_cmds = _pair(duration_s, ["--dock", "--keep-going"], [],
                                       watchdog_scale)

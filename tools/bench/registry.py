@@ -42,9 +42,9 @@ BENCHES: dict[str, tuple[str, float]] = {
     "flips": ("tools.bench.flips", 300.0),
     "rig": ("tools.bench.rig", 60.0),
     "jetson": ("tools.bench.jetson_budget", 60.0),
-    "live": ("tools.bench.live", 160.0),
-    "fg_robust": ("tools.bench.fg_robust", 240.0),
-    "docking": ("tools.bench.docking", 420.0),
+    "live": ("tools.bench.live", 120.0),
+    "fg_robust": ("tools.bench.fg_robust", 120.0),
+    "docking": ("tools.bench.docking", 300.0),
 }
 
 
