@@ -41,6 +41,7 @@ from enum import Enum
 
 import numpy as np
 
+from control.boat import BoatConfig
 from control.state import PlanarState
 from planning.path import Path
 from tags.frames import wrap_angle
@@ -185,6 +186,17 @@ class IlosController:
         self._last_heading_ref = None
         self._slip = 0.0
         self._backing = False
+
+    @classmethod
+    def for_boat(cls, boat: BoatConfig, period_s: float = 0.05,
+                 gains: IlosGains | None = None) -> IlosController:
+        """Return the controller tuned with a boat's inertia and surge drag (boat.yaml).
+
+        The closed-loop simulation and the live runner both build it here, so the boat
+        runs the controller that the Monte Carlo measured.
+        """
+        return cls(gains=gains or IlosGains(), mass_kg=boat.mass_kg, izz_kgm2=boat.izz_kgm2,
+                   surge_drag_d1=boat.drag[0], period_s=period_s)
 
     def command(self, estimate: StateEstimate, path: Path, t_s: float | None = None
                 ) -> tuple[float, float]:

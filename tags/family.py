@@ -31,6 +31,7 @@ __all__ = [
     "official_families",
     "official_tag_bits",
     "official_tag_image",
+    "official_to_apriltag3",
     "opencv_quarter_turns",
     "to_official_corners",
 ]
@@ -210,6 +211,7 @@ library puts the top-left pixel's centre at (0.5, 0.5) (DESIGN.md, "Pixels")."""
 # AprilTag 3 lists corners counter-clockwise from the tag's bottom-left (BL, BR, TR, TL);
 # official order is TL, TR, BR, BL.
 _APRILTAG3_TO_OFFICIAL = (3, 2, 1, 0)
+_OFFICIAL_TO_APRILTAG3 = tuple(int(i) for i in np.argsort(_APRILTAG3_TO_OFFICIAL))
 
 
 def apriltag3_to_official(
@@ -226,3 +228,16 @@ def apriltag3_to_official(
     """
     corners = np.asarray(corners_px, dtype=float)
     return corners[..., list(_APRILTAG3_TO_OFFICIAL), :] - centre_offset_px
+
+
+def official_to_apriltag3(
+    corners_px: FloatArray, centre_offset_px: float = APRILTAG3_CENTRE_OFFSET_PX
+) -> FloatArray:
+    """Put berth corners in AprilTag 3's order and pixel convention: the inverse above.
+
+    Args:
+        corners_px: (4, 2) or (N, 4, 2) corners TL, TR, BR, BL, OpenCV pixels.
+        centre_offset_px: the pixel-centre offset to add (0.5 for AprilRobotics).
+    """
+    corners = np.asarray(corners_px, dtype=float)
+    return corners[..., list(_OFFICIAL_TO_APRILTAG3), :] + centre_offset_px

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from tags.family import APRILTAG3_CENTRE_OFFSET_PX, apriltag3_to_official, official_to_apriltag3
 from tags.frames import pose3_from_tq
 from tags.types import (
     CameraInfo,
@@ -31,7 +32,6 @@ from tools.bags.records import StampedPath, TransformRecord
 
 __all__ = [
     "APRILTAG_MSG_CORNER_OFFSET_PX",
-    "APRILTAG_MSG_TO_OFFICIAL",
     "UnusableMessageError",
     "alvar_stamp_and_frame",
     "apriltag_msg_corners_from_official",
@@ -56,18 +56,11 @@ __all__ = [
 Msg = Any
 """A message instance from a rosbags typestore (generated dataclasses, no stubs)."""
 
-APRILTAG_MSG_TO_OFFICIAL = (3, 2, 1, 0)
-"""Index into apriltag_msgs corners for berth's official TL, TR, BR, BL.
-
-apriltag_ros (the MIT detector TagSLAM uses) publishes corners counter-clockwise in the
-image from the tag's bottom-left: BL, BR, TR, TL (checked on tagslam_test).
-"""
-
-_OFFICIAL_TO_APRILTAG_MSG = tuple(int(i) for i in np.argsort(APRILTAG_MSG_TO_OFFICIAL))
-
-APRILTAG_MSG_CORNER_OFFSET_PX = 0.5
-"""apriltag_msgs pixel minus OpenCV pixel: AprilRobotics-based detectors (the apriltag
-library, OpenCV's CORNER_REFINE_APRILTAG) put the top-left pixel's centre at (0.5, 0.5)."""
+# apriltag_msgs carries what apriltag_ros (AprilRobotics, the detector TagSLAM uses)
+# returns: corners BL, BR, TR, TL, pixel centres at (0.5, 0.5) (checked on tagslam_test).
+# tags.family owns that convention for AprilTag 3 and apriltag_msgs alike.
+APRILTAG_MSG_CORNER_OFFSET_PX = APRILTAG3_CENTRE_OFFSET_PX
+"""apriltag_msgs pixel minus OpenCV pixel (tags.family.APRILTAG3_CENTRE_OFFSET_PX)."""
 
 # NavSatStatus.STATUS_NO_FIX: the receiver has no position, whatever the fields say.
 _STATUS_NO_FIX = -1
@@ -410,8 +403,8 @@ def official_corners_from_apriltag_msg(
     Returns:
         (4, 2) corners TL, TR, BR, BL, OpenCV pixels.
     """
-    corners = np.asarray(corners_msg_px, dtype=float).reshape(4, 2)
-    return np.asarray(corners[list(APRILTAG_MSG_TO_OFFICIAL)] - corner_offset_px)
+    return apriltag3_to_official(np.asarray(corners_msg_px, dtype=float).reshape(4, 2),
+                                 corner_offset_px)
 
 
 def apriltag_msg_corners_from_official(
@@ -427,8 +420,8 @@ def apriltag_msg_corners_from_official(
     Returns:
         (4, 2) corners BL, BR, TR, TL in the detector's pixel convention.
     """
-    corners = np.asarray(corners_px, dtype=float).reshape(4, 2)
-    return np.asarray(corners[list(_OFFICIAL_TO_APRILTAG_MSG)] + corner_offset_px)
+    return official_to_apriltag3(np.asarray(corners_px, dtype=float).reshape(4, 2),
+                                 corner_offset_px)
 
 
 def detections_from_apriltag(

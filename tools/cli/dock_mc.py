@@ -7,12 +7,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from tags.errors import BerthError
+from tools.errors import ToolError
 
 EXAMPLE = """example:
   berth dock-mc --starts 20 --seed 7 --estimator truth --out out/mc
@@ -64,6 +66,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     dataset = default_dataset_dir()
     world = load_world(args.world or dataset / "world.yaml")
     boat = load_boat(args.boat or dataset / "boat.yaml")
+    for flag, value in (("--starts", args.starts), ("--duration", args.duration),
+                        ("--jobs", args.jobs)):
+        if not (math.isfinite(value) and value > 0):
+            raise ToolError(f"{flag} must be a positive number; got {value}")
+    if not (math.isfinite(args.max_drift) and 0.0 <= args.max_drift <= 1.0):
+        raise ToolError(f"--max-drift must be within 0-1 m/s; got {args.max_drift}")
+    out: Path = args.out
+    # Make the output folder before hours of runs, so a bad --out fails first.
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ToolError(f"cannot create the output folder {out}: {exc.strerror}") from exc
     config = McConfig(starts=args.starts, seed=args.seed, estimator=args.estimator,
                       max_drift_mps=args.max_drift, duration_s=args.duration, jobs=args.jobs)
     bar = None
@@ -75,8 +89,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     if bar:
         bar.close()
     summary = summarize(config, runs)
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "dock_mc.json", json.dumps(summary, indent=2) + "\n")
     atomic_write_text(out / "runs.json", json.dumps(runs, indent=1) + "\n")
     command = "berth dock-mc " + shlex.join(list(argv if argv is not None else sys.argv[1:]))

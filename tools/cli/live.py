@@ -50,8 +50,11 @@ def build_parser() -> argparse.ArgumentParser:
                       help="estimate and send ODOMETRY, command nothing (default)")
     parser.add_argument("--thrust", choices=["rc", "guided"], default="rc",
                         help="RC override in MANUAL (default) or GUIDED velocity targets")
-    parser.add_argument("--controller", default="path-following", help="controller registry name")
-    parser.add_argument("--planner", default="apf", help="planner registry name")
+    parser.add_argument("--controller", default="ilos",
+                        choices=["forward-angle", "ilos", "path-following"],
+                        help="docking controller (ilos, the one dock-mc measures)")
+    parser.add_argument("--planner", default="wavefront", choices=["apf", "grid", "wavefront"],
+                        help="docking planner (wavefront)")
     parser.add_argument("--world", type=Path, help="world.yaml (default datasets/pool)")
     parser.add_argument("--camera", type=Path, help="camera.yaml (default datasets/pool)")
     parser.add_argument("--boat", type=Path, help="boat.yaml (default datasets/pool)")

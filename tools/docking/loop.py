@@ -141,9 +141,7 @@ def run_loop(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
     rng_plant, rng_imu, rng_cam, rng_wave = (np.random.default_rng(s) for s in seeds)
     planner = make_planner(config.planner, world)
     path = planner.plan(*config.start)
-    ctrl = controller or IlosController(mass_kg=boat.mass_kg, izz_kgm2=boat.izz_kgm2,
-                                        surge_drag_d1=boat.drag[0],
-                                        period_s=1.0 / config.control_rate_hz)
+    ctrl = controller or IlosController.for_boat(boat, period_s=1.0 / config.control_rate_hz)
     ctrl.reset()
     walls = walls_from_world(world)
     dt = config.dt_s

@@ -24,10 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from control.allocation import allocate
 from control.boat import BoatConfig
-from control.dynamics import allocate_thrust
 from control.mavlink import throttle_to_pwm
-from control.motor import MotorSide, max_thrust_n, thrust_to_throttle
 from tags.types import StateEstimate
 from tags.yamlio import Fields, load_yaml
 
@@ -63,12 +62,11 @@ def load_channel_map(boat_yaml: Path) -> ChannelMap:
 def thrust_channels(force_n: float, torque_nm: float, boat: BoatConfig,
                     channels: ChannelMap) -> tuple[dict[int, int], tuple[float, float]]:
     """Return the RC overrides (channel -> us) and (left, right) throttles of (F, T)."""
-    motor = boat.motor
-    left_n, right_n = allocate_thrust(force_n, torque_nm, boat,
-                                      max_thrust_n(motor, MotorSide.LEFT),
-                                      max_thrust_n(motor, MotorSide.RIGHT))
-    left = thrust_to_throttle(motor, MotorSide.LEFT, left_n)
-    right = thrust_to_throttle(motor, MotorSide.RIGHT, right_n)
+    # The closed-loop simulation's allocator (torque within what the motors give at zero
+    # net force, dead zone through the motor model's inverse), so the boat gets the
+    # throttles that `berth dock-mc` measured.
+    allocation = allocate(force_n, torque_nm, boat)
+    left, right = allocation.throttle_left, allocation.throttle_right
     return ({channels.left_channel: throttle_to_pwm(left, channels.trim_us, channels.span_us),
              channels.right_channel: throttle_to_pwm(right, channels.trim_us, channels.span_us)},
             (left, right))

@@ -74,8 +74,8 @@ class LiveConfig:
     world: Path | None = None
     camera: Path | None = None
     boat: Path | None = None
-    controller: str = "path-following"
-    planner: str = "apf"
+    controller: str = "ilos"
+    planner: str = "wavefront"
     imu_message: str = "HIGHRES_IMU"
     imu_rate_hz: float = 50.0
     command_rate_hz: float = 20.0
@@ -108,6 +108,7 @@ class LiveRunner:
         from control.boat import load_boat
         from planning.world import default_dataset_dir, load_world
         from slam import EstimatorConfig, Mode, make_estimator
+        from slam.platform import load_platform
         from tags.camera import CameraModel
         from tags.camera_yaml import load_camera_info
         from tools.replay.pipeline import LocalizationPipeline
@@ -127,8 +128,11 @@ class LiveRunner:
             from tags.detect import TagDetector
 
             detector = TagDetector(camera, self.world.tags)
-        estimator_config = EstimatorConfig(layout=self.world.tags, camera=camera,
-                                           rig=self.boat.rig, mode=Mode.ONLINE, use_imu=True)
+        # boat.yaml's platform (base_link height above the waterline, surface-prior sigmas)
+        # as replay applies it.
+        estimator_config = load_platform(self.paths["boat.yaml"]).apply(EstimatorConfig(
+            layout=self.world.tags, camera=camera, rig=self.boat.rig, mode=Mode.ONLINE,
+            use_imu=True))
 
         def new_pipeline() -> LocalizationPipeline:
             return LocalizationPipeline(
@@ -448,6 +452,7 @@ class LiveRunner:
 
     def _control(self, estimate: StateEstimate, now: int) -> None:
         from control.controllers import make_controller
+        from control.ilos import IlosController
         from control.simulate import is_docked
         from control.state import PlanarState
         from planning.planners import plan_path
@@ -459,7 +464,9 @@ class LiveRunner:
         if self.path is None:
             self.path = plan_path(self.world, (state.x_m, state.y_m, state.heading_rad),
                                   planner=self.config.planner)
-            self.controller = make_controller(self.config.controller)
+            self.controller = (
+                IlosController.for_boat(self.boat, period_s=1.0 / self.config.command_rate_hz)
+                if self.config.controller == "ilos" else make_controller(self.config.controller))
             self._log(f"planned a {self.path.length_m:.2f} m path with {self.config.planner}")
         speed = math.hypot(state.u_mps, state.v_mps)
         if is_docked(state.x_m, state.y_m, state.heading_rad, speed):
@@ -467,7 +474,11 @@ class LiveRunner:
             self.command = neutral_channels(self.channels)
         else:
             self.docked_since_ns = None
-            force, torque = self.controller.compute(state, self.path)
+            if isinstance(self.controller, IlosController):
+                # Health-gated and stepped on the estimate's own clock, as in dock-mc.
+                force, torque = self.controller.command(estimate, self.path, now * 1e-9)
+            else:
+                force, torque = self.controller.compute(state, self.path)
             if self.config.thrust is ThrustMode.GUIDED:
                 # Outer loop: (F, T) -> a speed and yaw-rate request for ArduPilot's loops.
                 speed_mps = math.copysign(math.sqrt(abs(force) / self.boat.drag[0]), force)
