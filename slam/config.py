@@ -118,8 +118,6 @@ class EstimatorConfig:
             errors 1.5 s into a 3 s jump); None disables it.
         max_viewing_angle_rad: reject tags seen more obliquely than this, rad.
         platform: the platform model (water, ground or free); boat.yaml's `platform`.
-        water_prior: False drops the platform prior whatever `platform` says (the same
-            as Platform.FREE; kept for callers written before `platform`).
         base_height_m: base_link height above the waterline (or floor) at rest, m.
         heave_sigma_m: surface prior z sigma, m.
         tilt_sigma_rad: surface prior roll and pitch sigma, rad.
@@ -189,7 +187,6 @@ class EstimatorConfig:
     bundle_jump_max_s: float | None = 5.0
     max_viewing_angle_rad: float = math.radians(80.0)
     platform: Platform = Platform.WATER
-    water_prior: bool = True
     base_height_m: float = 0.0
     heave_sigma_m: float = 0.01
     tilt_sigma_rad: float = math.radians(3.0)
@@ -218,4 +215,4 @@ class EstimatorConfig:
     @property
     def surface_prior(self) -> bool:
         """Return True if keyframes get the planar surface prior (water or ground)."""
-        return self.water_prior and self.platform is not Platform.FREE
+        return self.platform is not Platform.FREE

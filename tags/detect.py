@@ -568,9 +568,3 @@ def _in_box(px: Corners, box: Box) -> bool:
     return bool(np.all((px[:, 0] >= box[0]) & (px[:, 0] < box[2])
                        & (px[:, 1] >= box[1]) & (px[:, 1] < box[3])))
 
-
-def corners_to_array(detections: list[TagCornerDetection]) -> FloatArray:
-    """Stack detections' corners into an Nx4x2 array (handy for drawing)."""
-    if not detections:
-        return np.zeros((0, 4, 2))
-    return np.stack([d.corners_px for d in detections])

@@ -56,12 +56,6 @@ def _edges_bend(camera: CameraModel, corners: FloatArray, ideal: FloatArray) -> 
     return np.asarray(np.max(bow, axis=1) > _MAX_SAGITTA_PX)
 
 
-def _to_ideal(camera: CameraModel | None, raw_px: FloatArray) -> FloatArray:
-    if camera is None:
-        return np.asarray(raw_px, dtype=float)
-    return camera.undistort_corners(raw_px)
-
-
 def _to_raw(camera: CameraModel | None, ideal_px: FloatArray) -> FloatArray:
     if camera is None:
         return np.asarray(ideal_px, dtype=float).reshape(-1, 2)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from slam import EstimatorConfig, Mode, RobustKernel, TagFactorKind, make_estimator
+from slam import EstimatorConfig, Mode, Platform, RobustKernel, TagFactorKind, make_estimator
 from slam.runner import feed_run, score_against_truth
 from slam.synthetic import FlipStyle, SyntheticConfig, SyntheticRun, make_run
 from slam.trajectory import Trajectory
@@ -49,7 +49,7 @@ CHOICES: dict[str, dict[str, Any]] = {
     "corners-shared-landmarks": {"tag_factor": TagFactorKind.CORNERS, "shared_landmarks": True},
     "corners-lag5": {"tag_factor": TagFactorKind.CORNERS, "lag_s": 5.0},
     "corners-lag2": {"tag_factor": TagFactorKind.CORNERS, "lag_s": 2.0},
-    "corners-no-water-prior": {"tag_factor": TagFactorKind.CORNERS, "water_prior": False},
+    "corners-no-water-prior": {"tag_factor": TagFactorKind.CORNERS, "platform": Platform.FREE},
     "corners-extra-iteration": {"tag_factor": TagFactorKind.CORNERS, "extra_iterations": 1},
     **{f"pose-{k.value}": {"tag_factor": TagFactorKind.POSE, "robust_kernel": k}
        for k in RobustKernel},

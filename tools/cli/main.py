@@ -14,7 +14,7 @@ from collections.abc import Sequence
 # name -> (module, one-line summary). Keep alphabetical.
 VERBS: dict[str, tuple[str, str]] = {
     "bag": ("tools.cli.bag", "look after recordings: `berth bag repair IN OUT` (cut-off bags)"),
-    "bench": ("tools.cli.bench", "run a benchmark and print JSON: `berth bench tags`"),
+    "bench": ("tools.cli.bench", "benchmarks: `berth bench all --json`, `berth bench render`"),
     "calibrate": ("tools.cli.calibrate", "fit camera intrinsics from checkerboard images"),
     "detect": ("tools.cli.detect", "find AprilTags in images or a bag; poses, JSON, drawings"),
     "demo": ("tools.cli.demo", "replay the embedded docking run with fg, ekf, pnp; report"),
@@ -25,7 +25,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "import": ("tools.cli.importer", "turn a TagSLAM example into world/camera/boat/truth files"),
     "live": ("tools.cli.live", "run the estimator and docking on the boat over MAVLink"),
     "map": ("tools.cli.map", "survey tag poses from a recording, anchored by known tags"),
-    "plan": ("tools.cli.plan", "plan a docking path (artificial potential field) from a start"),
+    "plan": ("tools.cli.plan", "plan a docking path (APF or wavefront) from a start"),
     "replay": ("tools.cli.replay", "replay bags through detection and an estimator; score"),
     "report": ("tools.cli.report", "HTML report comparing replay runs with ground truth"),
     "sim": ("tools.cli.sim", "simulate a pool run: camera, IMU, GPS, drone truth as a ROS bag"),

@@ -25,7 +25,7 @@ EXAMPLE = "berth map run.bag --anchor-tags 1 2 --world world.yaml --out surveyed
 def build_parser() -> argparse.ArgumentParser:
     """Return the verb's parser."""
     parser = argparse.ArgumentParser(
-        prog="berth map", description=__doc__,
+        prog="berth map", description=__doc__, epilog=f"example:\n  {EXAMPLE}",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bags", nargs="+", type=Path, help="bag file(s) or ROS2 bag dirs")
     parser.add_argument("--anchor-tags", nargs="+", type=int, required=True,
