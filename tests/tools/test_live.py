@@ -14,7 +14,6 @@ import math
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -25,30 +24,10 @@ from typing import Any
 import numpy as np
 import pytest
 
+from tools.bench.live import free_udp_port, person_arms
+
 BERTH = [sys.executable, "-m", "tools.cli.main"]
 ENV = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def _person_arms(port: int, stop: threading.Event) -> None:
-    """Arm the boat once its heartbeat is seen, as a person at a GCS would."""
-    from control.mavlink import mavutil
-
-    conn = mavutil().mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
-                                        source_component=190)
-    while not stop.is_set():
-        conn.mav.heartbeat_send(6, 8, 0, 0, 4)
-        message = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-        if message is not None and message.get_srcSystem() == 1:
-            if message.base_mode & 128:
-                break
-            conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
-    conn.close()
 
 
 def _vehicle(port: int, camera_port: int, duration_s: float, *extra: str) -> subprocess.Popen[str]:
@@ -67,11 +46,11 @@ def _live_args(port: int, camera_port: int, duration_s: float, out: Path, *extra
 
 def _run(tmp_path: Path, live_extra: tuple[str, ...], sim_extra: tuple[str, ...] = (),
          duration_s: float = 40.0, arm: bool = True) -> tuple[dict[str, Any], dict[str, Any]]:
-    port, camera_port = _free_port(), _free_port()
+    port, camera_port = free_udp_port(), free_udp_port()
     vehicle = _vehicle(port, camera_port, duration_s + 15, "--truth",
                        str(tmp_path / "truth.tum"), *sim_extra)
     stop = threading.Event()
-    person = threading.Thread(target=_person_arms, args=(port, stop), daemon=True)
+    person = threading.Thread(target=person_arms, args=(port, stop), daemon=True)
     if arm:
         person.start()
     try:
@@ -153,7 +132,7 @@ def test_a_live_run_replays_to_the_same_estimates(tmp_path: Path) -> None:
 def test_kill_9_loses_at_most_a_second_of_recording(tmp_path: Path) -> None:
     from tools.bags import BagSource
 
-    port, camera_port = _free_port(), _free_port()
+    port, camera_port = free_udp_port(), free_udp_port()
     vehicle = _vehicle(port, camera_port, 40.0)
     live = subprocess.Popen(_live_args(port, camera_port, 60.0, tmp_path / "live",
                                        "--estimate-only"),
@@ -181,7 +160,7 @@ def test_kill_9_loses_at_most_a_second_of_recording(tmp_path: Path) -> None:
 @pytest.mark.skipif(shutil.which("mavproxy.py", path=str(Path(sys.executable).parent)) is None,
                     reason="MAVProxy (the dev extra) is not installed")
 def test_live_runs_through_mavproxy_as_the_router(tmp_path: Path) -> None:
-    port, camera_port, out_port = _free_port(), _free_port(), _free_port()
+    port, camera_port, out_port = free_udp_port(), free_udp_port(), free_udp_port()
     vehicle = _vehicle(port, camera_port, 40.0)
     router = subprocess.Popen(
         [str(Path(sys.executable).parent / "mavproxy.py"), "--master",

@@ -22,18 +22,20 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["main", "render", "run"]
+__all__ = ["free_udp_port", "main", "person_arms", "render", "run"]
 
 SEED = 1000
 
 
-def _free_port() -> int:
+def free_udp_port() -> int:
+    """Return a UDP port on 127.0.0.1 that nothing is bound to now."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(("127.0.0.1", 0))
         return int(sock.getsockname()[1])
 
 
-def _person_arms(port: int, stop: threading.Event) -> None:
+def person_arms(port: int, stop: threading.Event) -> None:
+    """Arm the boat once its heartbeat is seen, as a person at a GCS would (berth never arms)."""
     from control.mavlink import mavutil
 
     conn = mavutil().mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=250,
@@ -52,7 +54,7 @@ def _pair(duration_s: float, live_extra: Sequence[str], sim_extra: Sequence[str]
           watchdog_scale: float) -> tuple[dict[str, Any], dict[str, Any], list[str]]:
     berth = [sys.executable, "-m", "tools.cli.main"]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
-    port, camera_port = _free_port(), _free_port()
+    port, camera_port = free_udp_port(), free_udp_port()
     vehicle_cmd = [*berth, "vehicle-sim", "--listen", f"udp:127.0.0.1:{port}",
                    "--camera-port", str(camera_port), "--preset", "berth", "--seed",
                    str(SEED), "--max-duration", str(duration_s + 20), "--json", *sim_extra]
@@ -62,7 +64,7 @@ def _pair(duration_s: float, live_extra: Sequence[str], sim_extra: Sequence[str]
     vehicle = subprocess.Popen(vehicle_cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                                text=True, env=env)
     stop = threading.Event()
-    threading.Thread(target=_person_arms, args=(port, stop), daemon=True).start()
+    threading.Thread(target=person_arms, args=(port, stop), daemon=True).start()
     try:
         live = subprocess.run(live_cmd, capture_output=True, text=True, env=env,
                               timeout=duration_s + 120)
