@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import sys
 import time
 from collections.abc import Sequence
@@ -30,6 +29,7 @@ from tags.camera_yaml import load_camera_info
 from tags.layout import load_tag_layout
 from tags.rig import load_rig
 from tools.bench.seeds import benchmark_seeds
+from tools.procstat import peak_rss_mb
 
 POOL = Path(__file__).resolve().parents[2] / "datasets" / "pool"
 
@@ -119,7 +119,7 @@ def long_run(base: EstimatorConfig, minutes: float, seed: int) -> dict[str, Any]
     """Run fg (corners, online) over a long run: update-time growth and peak RSS."""
     run = make_run(base.layout, base.camera, base.rig,
                    SyntheticConfig(duration_s=minutes * 60.0, seed=seed, flips=FlipStyle.SWAP))
-    rss_before_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    rss_before_mb = peak_rss_mb()
     out: dict[str, Any] = {"minutes": minutes, "frames": len(run.frames),
                            "rss_after_generation_mb": rss_before_mb}
     long_variants: tuple[tuple[str, dict[str, Any]], ...] = (
@@ -129,7 +129,7 @@ def long_run(base: EstimatorConfig, minutes: float, seed: int) -> dict[str, Any]
         estimator = make_estimator("fg", config)
         errors = score_against_truth(feed_run(estimator, run), run, skip_s=1.0)
         out[label] = {"rmse_m": errors.rmse_m(), "max_m": errors.max_m(),
-                      "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+                      "peak_rss_mb": peak_rss_mb()}
         for clock, ms in (("wall", estimator.history.update_ms()),
                           ("cpu", estimator.history.update_cpu_ms())):
             # First and last quarter (keys keep their 5-min names from 20 min runs).

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
-import resource
 import time
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from tools.procstat import peak_rss_mb
 
 if TYPE_CHECKING:
     from tools.live.runner import LiveRunner
@@ -51,7 +52,7 @@ def summarize(runner: LiveRunner, start: int) -> dict[str, Any]:
         "duration_s": duration_s,
         "latency_ms": stats(runner.latency_ms),
         "cpu_ms_per_frame": stats(runner.cpu_ms),
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "peak_rss_mb": peak_rss_mb(),
         "faults": runner.faults,
         "watchdog_trips": [{"t_s": (t - start) * 1e-9, "inputs": list(inputs)}
                            for t, inputs in runner.watchdog.trips],

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import enum
 import math
-import resource
 import sys
 import time
 from collections import Counter
@@ -58,6 +57,7 @@ from tags.types import (
 )
 from tools.bags import BagSource, BagWriter, StampSource, TopicKind, decode_image
 from tools.errors import ToolError
+from tools.procstat import peak_rss_mb
 from tools.replay.aiding import (
     KEYFRAME_EVERY_S,
     Sensor,
@@ -500,7 +500,7 @@ def _metrics(
     rejected = history.rejected_counts()
     reinitialised = [int(s) for s in history.reinitialisation_stamps_ns()]
     realtime_factor = duration_s / wall_s if wall_s > 0 else math.inf
-    peak_rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    peak_rss = peak_rss_mb()
     metrics: dict[str, Any] = {
         "estimator": name,
         "mode": config.mode.value,
@@ -521,10 +521,10 @@ def _metrics(
         "update_ms": _stats(list(history.update_ms())),
         "update_cpu_ms": _stats([v for v in history.update_cpu_ms() if math.isfinite(v)]),
         "detect_ms": _stats([f.detect_ms for f in frames if f.detect_ms > 0]),
-        "peak_rss_mb": peak_rss_mb,
+        "peak_rss_mb": peak_rss,
         "process_wide": list(PROCESS_WIDE_KEYS),
         "process": {"estimators": list(config.estimators), "wall_s": wall_s,
-                    "realtime_factor": realtime_factor, "peak_rss_mb": peak_rss_mb,
+                    "realtime_factor": realtime_factor, "peak_rss_mb": peak_rss,
                     "detect_passes": int(counts.get("detect_passes", 0))},
         "stamp_skew_over_1s": {k.partition(":")[2]: v for k, v in counts.items()
                                if k.startswith("stamp_skew:")},
