@@ -31,6 +31,7 @@ __all__ = [
     "GRAVITY_MPS2",
     "R_BASE_OPTICAL",
     "R_ENU_NED",
+    "R_FLU_FRD",
     "enu_to_ned",
     "flu_to_frd",
     "heading_of",
@@ -60,7 +61,7 @@ R_ENU_NED: Mat3 = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 """Maps NED vectors to ENU (and ENU to NED)."""
 
 # FLU <-> FRD negates y and z; its own inverse too.
-_R_FLU_FRD: Mat3 = np.diag([1.0, -1.0, -1.0])
+R_FLU_FRD: Mat3 = np.diag([1.0, -1.0, -1.0])
 
 
 def wrap_angle(angle_rad: float | FloatArray) -> float | FloatArray:
@@ -150,7 +151,7 @@ def enu_to_ned(v_enu: FloatArray) -> FloatArray:
 
 def flu_to_frd(v_flu: FloatArray) -> FloatArray:
     """Convert a body vector (or Nx3 array) between FLU and FRD (its own inverse)."""
-    return np.asarray(v_flu, dtype=float) @ _R_FLU_FRD.T
+    return np.asarray(v_flu, dtype=float) @ R_FLU_FRD.T
 
 
 def ned_body_to_flu(u_v_r: FloatArray) -> FloatArray:

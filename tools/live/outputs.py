@@ -27,13 +27,14 @@ import numpy as np
 from control.allocation import allocate
 from control.boat import BoatConfig
 from control.mavlink import throttle_to_pwm
+from tags.frames import R_FLU_FRD
 from tags.types import StateEstimate
 from tags.yamlio import Fields, load_yaml
 
 __all__ = ["ChannelMap", "OdometryFields", "load_channel_map", "neutral_channels",
            "odometry_fields", "propagate", "quality_pct", "thrust_channels"]
 
-_FLIP = np.diag([1.0, -1.0, -1.0])  # FLU <-> FRD (and map z-up <-> the LOCAL_FRD frame)
+_FLIP = R_FLU_FRD  # FLU <-> FRD (and map z-up <-> the LOCAL_FRD frame)
 
 
 @dataclass(frozen=True)

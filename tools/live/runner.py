@@ -24,6 +24,7 @@ import numpy as np
 
 from control.mavlink import VehicleLink
 from tags.errors import BerthError
+from tags.frames import flu_to_frd
 from tags.types import ImageFrame, ImuSample, StateEstimate, TagCornerDetection, TagDetections
 from tools.live.outputs import (
     load_channel_map,
@@ -43,7 +44,6 @@ __all__ = ["LiveConfig", "LiveMode", "ThrustMode", "run_live"]
 
 IMU_MESSAGES = {"HIGHRES_IMU": 105, "SCALED_IMU": 26, "RAW_IMU": 27}
 G_MPS2 = 9.80665
-_FLIP = np.array([1.0, -1.0, -1.0])
 
 
 class LiveMode(enum.Enum):
@@ -208,7 +208,7 @@ class LiveRunner:
             return None
         stamp_ns = self.link.clock_map.to_companion_ns(stamp_us * 1000)
         # ArduPilot's IMU axes are FRD; berth's IMU frame is FLU (REP-103).
-        return ImuSample(stamp_ns, accel * _FLIP, gyro * _FLIP)
+        return ImuSample(stamp_ns, flu_to_frd(accel), flu_to_frd(gyro))
 
     # -- the loop ------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:

@@ -8,6 +8,7 @@ import numpy as np
 
 from control.boat import BoatConfig
 from control.dynamics import cg_to_base
+from tags.frames import flu_to_frd
 from tags.types import FloatArray
 
 __all__ = ["G_MPS2", "imu_reading_frd", "map_velocity_mps"]
@@ -50,5 +51,6 @@ def imu_reading_frd(state_cg: FloatArray, accel_map_mps2: FloatArray, boat: Boat
     w_imu = R_base_imu.T @ np.array([0.0, 0.0, r])
     f_imu += rig.imu.accel_noise_density * math.sqrt(rate_hz) * rng.standard_normal(3)
     w_imu += rig.imu.gyro_noise_density * math.sqrt(rate_hz) * rng.standard_normal(3)
-    return ((float(f_imu[0]), -float(f_imu[1]), -float(f_imu[2])),
-            (float(w_imu[0]), -float(w_imu[1]), -float(w_imu[2])))
+    f_frd, w_frd = flu_to_frd(f_imu), flu_to_frd(w_imu)
+    return ((float(f_frd[0]), float(f_frd[1]), float(f_frd[2])),
+            (float(w_frd[0]), float(w_frd[1]), float(w_frd[2])))
