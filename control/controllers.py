@@ -33,8 +33,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
+from control.boat import BoatConfig
 from control.errors import ControlError
 from control.state import PlanarState
 from planning.path import Path
@@ -224,6 +225,31 @@ CONTROLLERS: dict[str, Callable[[Sequence[float] | None, bool], Controller]] = {
     "path-following": _path_following,
 }
 """Controller factories by name: (gains or None, use the simulation force law) -> Controller."""
+
+
+DOCKING_CONTROLLERS = ("dock", "ilos")
+"""Controllers built from boat.yaml that gate on the estimate's health (`command`)."""
+
+
+def make_docking_controller(name: str, boat: BoatConfig, period_s: float) -> Any:
+    """Build a boat-aware docking controller ("dock", the default, or "ilos").
+
+    The closed-loop simulation, `dock-mc` and `berth live` all build it here, so the
+    boat runs the controller that the Monte Carlo measured.
+
+    Raises:
+        ControlError: unknown name.
+    """
+    if name == "dock":
+        from control.dockctl import DockController
+
+        return DockController.for_boat(boat, period_s=period_s)
+    if name == "ilos":
+        from control.ilos import IlosController
+
+        return IlosController.for_boat(boat, period_s=period_s)
+    raise ControlError(f"unknown docking controller {name!r}; choose one of "
+                       f"{', '.join(DOCKING_CONTROLLERS)}")
 
 
 def make_controller(name: str, gains: Sequence[float] | None = None,

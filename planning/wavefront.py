@@ -18,8 +18,7 @@ room), and the straight final approach A -> (0, 0) along heading pi is appended:
 boat arrives aligned with the berth. The region in front of the berth closer than A is
 closed to the wave so every path enters the approach from seaward.
 
-Starts already in that region join the axis on a cubic Bezier curve when roughly aligned
-with the dock and far enough out, otherwise they leave to A first.
+Starts already in that region leave to A first, turn there and come in along the axis.
 """
 
 from __future__ import annotations
@@ -37,7 +36,6 @@ from planning.apf import DOCK_POSE, dock_boxes
 from planning.errors import PlanningError, PlanningFailedError
 from planning.path import Path
 from planning.world import WorldConfig
-from tags.frames import wrap_angle
 from tags.types import FloatArray
 
 __all__ = ["WavefrontParams", "WavefrontPlanner"]
@@ -55,6 +53,7 @@ class WavefrontParams:
         approach_m: distance of the approach point A from the dock mouth, m.
         corridor_half_width_m: half width of the closed region in front of the berth, m.
         turn_radius_m: largest fillet radius at polyline corners, m.
+        spin_turn_rad: corners turning more than this stay sharp (stop and spin), rad.
         spacing_m: spacing of the published path samples, m.
     """
 
@@ -65,6 +64,7 @@ class WavefrontParams:
     approach_m: float = 1.3
     corridor_half_width_m: float = 0.3
     turn_radius_m: float = 0.3
+    spin_turn_rad: float = math.radians(45.0)
     spacing_m: float = 0.01
 
 
@@ -149,12 +149,11 @@ class WavefrontPlanner:
         p = self.params
         if not self.world.pool.contains(start_x_m, start_y_m):
             raise PlanningError(f"start ({start_x_m:.2f}, {start_y_m:.2f}) is outside the pool")
-        goal_x, goal_y, goal_heading = DOCK_POSE
+        goal_x, goal_y, _ = DOCK_POSE
         in_corridor = (start_x_m < p.approach_m and abs(start_y_m) < p.corridor_half_width_m)
         if in_corridor:
-            aligned = abs(float(wrap_angle(start_heading_rad - goal_heading))) < math.radians(60)
-            if aligned and start_x_m > 0.45:
-                return _approach_curve(start_x_m, start_y_m, start_heading_rad, p)
+            # Out to A, spin, and in along the axis: a curve onto the axis from inside
+            # the corridor is tighter than a moving hull turns (control/dockctl.py).
             return _polyline_path([(start_x_m, start_y_m), (p.approach_m, 0.0),
                                    (goal_x, goal_y)], p)
         chain = self._descend(start_x_m, start_y_m)
@@ -229,6 +228,11 @@ def _polyline_path(vertices: list[tuple[float, float]], params: WavefrontParams)
         turn = math.atan2(u_in[0] * u_out[1] - u_in[1] * u_out[0], float(u_in @ u_out))
         if abs(turn) < 1e-3:
             continue
+        if abs(turn) > params.spin_turn_rad:
+            # A moving boat turns no tighter than ~0.3 m at any speed (control/dockctl.py):
+            # sharper corners are kept sharp; the controller stops on them and spins.
+            samples.append(here)
+            continue
         # Fillet tangent length R tan(|turn|/2), at most half of each neighbouring leg.
         tangent = min(0.5 * l_in, 0.5 * l_out,
                       params.turn_radius_m * math.tan(0.5 * abs(turn)))
@@ -261,17 +265,3 @@ def _polyline_path(vertices: list[tuple[float, float]], params: WavefrontParams)
     # differences would read as huge curvature.
     return Path(xy[:, 0], xy[:, 1], heading).resampled(params.spacing_m)
 
-
-def _approach_curve(x_m: float, y_m: float, heading_rad: float, params: WavefrontParams
-                    ) -> Path:
-    """Return a cubic Bezier from the start pose onto the axis at x = 0.25, then the axis."""
-    join = 0.25
-    reach = 0.4 * math.hypot(x_m - join, y_m)
-    control = np.array([[x_m, y_m], [x_m + reach * math.cos(heading_rad),
-                                     y_m + reach * math.sin(heading_rad)],
-                        [join + reach, 0.0], [join, 0.0]])
-    t = np.linspace(0.0, 1.0, max(8, math.ceil(2 * reach / params.spacing_m)))[:, None]
-    curve = ((1 - t) ** 3 * control[0] + 3 * (1 - t) ** 2 * t * control[1]
-             + 3 * (1 - t) * t * t * control[2] + t ** 3 * control[3])
-    vertices = [(float(a), float(b)) for a, b in curve] + [DOCK_POSE[:2]]
-    return _polyline_path(vertices, params)

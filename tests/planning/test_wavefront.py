@@ -41,15 +41,25 @@ def test_every_start_reaches_the_dock_along_its_axis(planner: WavefrontPlanner) 
         assert np.max(np.abs(np.remainder(path.heading_rad[tail], 2 * math.pi) - math.pi)) < 0.05
 
 
-def test_paths_from_seaward_have_no_cusps(planner: WavefrontPlanner) -> None:
-    # Starts outside the closed corridor in front of the berth join the axis from seaward:
-    # no reversal (a cusp reads as curvature in the hundreds of 1/m).
+def test_paths_from_seaward_turn_sharply_only_where_the_boat_must_spin(
+        planner: WavefrontPlanner) -> None:
+    # A moving hull turns no tighter than ~0.45 m (control/dockctl.py): corners up to
+    # spin_turn_rad are filleted, sharper ones stay sharp (the boat stops and spins), and
+    # none doubles back (a cusp: the boat would reverse onto its own track).
     p = planner.params
+    sharp_corners = 0
     for start in _starts():
         if start[0] < p.approach_m and abs(start[1]) < p.corridor_half_width_m:
             continue
         path = planner.plan(*start)
-        assert float(np.max(np.abs(path.curvature_1pm[path.s_m > 0.05]))) < 1 / 0.03
+        sharp = np.abs(path.curvature_1pm) > 1 / 0.03
+        sharp[path.s_m <= 0.05] = False
+        edges = np.flatnonzero(np.diff(sharp.astype(int)))
+        for lo, hi in zip(edges[::2], edges[1::2], strict=False):
+            turn = abs(math.remainder(path.heading_rad[hi + 1] - path.heading_rad[lo], 2 * math.pi))
+            assert p.spin_turn_rad - 0.05 < turn < math.radians(170), (start, turn)
+            sharp_corners += 1
+    assert sharp_corners > 0
 
 
 def test_seaward_paths_enter_the_corridor_only_on_the_axis(planner: WavefrontPlanner) -> None:

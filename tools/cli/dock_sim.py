@@ -2,9 +2,10 @@
 
 Writes DIR/trajectory.tum (base_link in map), DIR/dock_sim.png and DIR/metrics.json.
 With --estimator the loop is closed through the sensors and an estimator
-(tools/docking/loop.py: IMU + fast camera -> the replay pipeline -> ilos controller on the
-wavefront plan) and DIR holds a replay-style run (estimate.tum, truth.tum, metrics.json,
-health.csv) plus commands.csv (commands and thrusts).
+(tools/docking/loop.py: IMU + fast camera -> the replay pipeline -> the docking
+controller, control/dockctl.py, on the wavefront plan) and DIR holds a replay-style run
+(estimate.tum, truth.tum, metrics.json, health.csv) plus commands.csv (commands and
+thrusts).
 """
 
 from __future__ import annotations
@@ -165,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=Path("out/dock-sim"), metavar="DIR")
     parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
     parser.add_argument("--estimator", default=None, choices=("fg", "ekf", "pnp", "truth"),
-                        help="close the loop through this estimator (ilos controller, "
+                        help="close the loop through this estimator (dock controller, "
                              "wavefront planner unless --planner is given)")
     parser.add_argument("--camera", default="fast", choices=("fast", "render"),
                         help="with --estimator: the camera model (render: not yet built)")

@@ -27,8 +27,9 @@ import numpy as np
 from control.allocation import allocate
 from control.boat import BoatConfig
 from control.contact import resolve_wall_contact, walls_from_world
+from control.controllers import make_docking_controller
 from control.dynamics import base_to_cg, cg_to_base, derivatives, step, thrusts_to_wrench
-from control.ilos import Health, IlosController, estimate_health
+from control.ilos import Health, estimate_health
 from control.motor import MotorSide, battery_voltage_v, throttle_to_thrust_n
 from control.state import PlanarState
 from planning.path import Path
@@ -60,6 +61,7 @@ class LoopConfig:
         start: base_link start (x m, y m, heading rad), at rest.
         estimator: "truth", or a slam estimator name ("fg", "ekf", "pnp").
         planner: planner registry name.
+        controller: docking controller ("dock" or "ilos": control.controllers).
         current_mps: steady drift of the water in map, m/s.
         wave_amplitude_mps, wave_period_s: orbital velocity of the waves, m/s, s.
         duration_s: give up after this, s.
@@ -76,6 +78,7 @@ class LoopConfig:
     start: tuple[float, float, float]
     estimator: str = "fg"
     planner: str = "wavefront"
+    controller: str = "dock"
     current_mps: tuple[float, float] = (0.0, 0.0)
     wave_amplitude_mps: float = 0.02
     wave_period_s: float = 2.5
@@ -129,7 +132,7 @@ def _propagate(state: PlanarState, dt_s: float) -> PlanarState:
 
 
 def run_loop(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
-             camera: CameraModel | None = None, controller: IlosController | None = None
+             camera: CameraModel | None = None, controller: Any | None = None
              ) -> LoopResult:
     """Run one closed-loop docking and return its rows and metrics.
 
@@ -141,7 +144,8 @@ def run_loop(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
     rng_plant, rng_imu, rng_cam, rng_wave = (np.random.default_rng(s) for s in seeds)
     planner = make_planner(config.planner, world)
     path = planner.plan(*config.start)
-    ctrl = controller or IlosController.for_boat(boat, period_s=1.0 / config.control_rate_hz)
+    ctrl = controller or make_docking_controller(config.controller, boat,
+                                                 1.0 / config.control_rate_hz)
     ctrl.reset()
     walls = walls_from_world(world)
     dt = config.dt_s

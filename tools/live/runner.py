@@ -74,7 +74,7 @@ class LiveConfig:
     world: Path | None = None
     camera: Path | None = None
     boat: Path | None = None
-    controller: str = "ilos"
+    controller: str = "dock"
     planner: str = "wavefront"
     imu_message: str = "HIGHRES_IMU"
     imu_rate_hz: float = 50.0
@@ -451,8 +451,11 @@ class LiveRunner:
         self.watchdog.fenced = not inside
 
     def _control(self, estimate: StateEstimate, now: int) -> None:
-        from control.controllers import make_controller
-        from control.ilos import IlosController
+        from control.controllers import (
+            DOCKING_CONTROLLERS,
+            make_controller,
+            make_docking_controller,
+        )
         from control.simulate import is_docked
         from control.state import PlanarState
         from planning.planners import plan_path
@@ -465,8 +468,10 @@ class LiveRunner:
             self.path = plan_path(self.world, (state.x_m, state.y_m, state.heading_rad),
                                   planner=self.config.planner)
             self.controller = (
-                IlosController.for_boat(self.boat, period_s=1.0 / self.config.command_rate_hz)
-                if self.config.controller == "ilos" else make_controller(self.config.controller))
+                make_docking_controller(self.config.controller, self.boat,
+                                        1.0 / self.config.command_rate_hz)
+                if self.config.controller in DOCKING_CONTROLLERS
+                else make_controller(self.config.controller))
             self._log(f"planned a {self.path.length_m:.2f} m path with {self.config.planner}")
         speed = math.hypot(state.u_mps, state.v_mps)
         if is_docked(state.x_m, state.y_m, state.heading_rad, speed):
@@ -474,7 +479,7 @@ class LiveRunner:
             self.command = neutral_channels(self.channels)
         else:
             self.docked_since_ns = None
-            if isinstance(self.controller, IlosController):
+            if self.config.controller in DOCKING_CONTROLLERS:
                 # Health-gated and stepped on the estimate's own clock, as in dock-mc.
                 force, torque = self.controller.command(estimate, self.path, now * 1e-9)
             else:

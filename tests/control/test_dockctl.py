@@ -1,0 +1,110 @@
+"""The default docking controller (control/dockctl.py): course control through the hull's slip."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from control.boat import load_boat
+from control.controllers import PathFollowingController, make_docking_controller
+from control.dockctl import DockController
+from control.ilos import Health
+from control.state import PlanarState
+from planning.path import straight_path
+from planning.world import default_dataset_dir
+from tags.frames import wrap_angle
+
+APPROACH = straight_path((1.5, 0.0), (0.0, 0.0))
+BOAT = load_boat(default_dataset_dir() / "boat.yaml")
+
+
+def _controller() -> DockController:
+    controller = make_docking_controller("dock", BOAT, 0.05)
+    assert isinstance(controller, DockController)
+    return controller
+
+
+def test_offset_boat_steers_its_course_back_through_a_heading_offset() -> None:
+    # 5 cm left of the path (heading pi: left is -y), moving along it at cruise speed
+    # with no sway: the bow must point right of the course (toward +y) so the flow on
+    # the hull pushes the boat back, by the angle D2 V^2 sin^2(delta) = m a_n needs.
+    controller = _controller()
+    controller.compute(PlanarState(1.0, -0.05, math.pi, u_mps=0.15), APPROACH, 0.0)
+    heading_ref = controller.debug[0]
+    offset = float(wrap_angle(heading_ref - math.pi))
+    g = controller.gains
+    a_n = g.converge_1pm ** 2 * 0.05
+    expected = math.asin(math.sqrt(BOAT.mass_kg * a_n / BOAT.drag[1]))
+    assert offset == pytest.approx(-expected, abs=0.01)
+
+
+def test_sideslipping_boat_is_steered_by_its_course_not_its_bow() -> None:
+    # On the path, bow on the axis, but skidding sideways (v = 0.03 m/s toward -y): the
+    # course is off the path, so the law turns the bow against the skid (toward +y).
+    controller = _controller()
+    controller.compute(PlanarState(1.0, 0.0, math.pi, u_mps=0.15, v_mps=0.03), APPROACH, 0.0)
+    assert float(wrap_angle(controller.debug[0] - math.pi)) < -0.1
+
+
+def test_boat_facing_away_turns_on_the_spot_first() -> None:
+    controller = _controller()
+    force, torque = controller.compute(PlanarState(1.2, 0.0, 0.0), APPROACH, 0.0)
+    assert controller.debug[4] == 0.0
+    assert abs(torque) == pytest.approx(controller.gains.max_torque_nm)
+
+
+def test_sharp_corner_ahead_brakes_to_a_stop_on_it() -> None:
+    # An L-shaped path: the corner at (1.0, 0) turns 90 deg, sharper than a moving hull.
+    from planning.path import Path
+
+    xs = np.concatenate([np.full(50, 1.0), np.linspace(1.0, 0.0, 101)])
+    ys = np.concatenate([np.linspace(0.5, 0.01, 50), np.zeros(101)])
+    heading = np.concatenate([np.full(50, -math.pi / 2), np.full(101, math.pi)])
+    path = Path(xs, ys, heading)
+    controller = _controller()
+    controller.compute(PlanarState(1.0, 0.45, -math.pi / 2, u_mps=0.15), path, 0.0)
+    far = controller.debug[4]
+    controller.reset()
+    controller.compute(PlanarState(1.0, 0.03, -math.pi / 2, u_mps=0.05), path, 0.0)
+    assert far == pytest.approx(controller.gains.cruise_speed_mps)
+    assert controller.debug[4] < 0.05
+
+
+def test_lost_estimate_stops_then_backs_off() -> None:
+    controller = _controller()
+    state = PlanarState(0.5, 0.0, math.pi, u_mps=0.1)
+    assert controller.compute(state, APPROACH, 0.0)[0] > 0
+    assert controller.compute(state, APPROACH, 0.5, Health.LOST)[0] == 0.0
+    later = 0.5 + controller.gains.back_off_after_s + 0.1
+    assert controller.compute(state, APPROACH, later, Health.LOST)[0] < 0
+
+
+def test_degraded_estimate_halves_the_speed_reference() -> None:
+    state = PlanarState(1.2, 0.0, math.pi)
+    ok, degraded = _controller(), _controller()
+    ok.compute(state, APPROACH, 0.0)
+    degraded.compute(state, APPROACH, 0.0, Health.DEGRADED)
+    assert degraded.debug[4] == pytest.approx(0.5 * ok.debug[4])
+
+
+def test_yaw_rate_noise_is_not_turned_into_torque() -> None:
+    rng = np.random.default_rng(3)
+    dock, thesis = _controller(), PathFollowingController()
+    torques_dock, torques_thesis = [], []
+    for k in range(200):
+        state = PlanarState(1.0, 0.0, math.pi, u_mps=0.1, r_radps=float(rng.normal(0.0, 0.05)))
+        torques_dock.append(dock.compute(state, APPROACH, 0.05 * k)[1])
+        torques_thesis.append(thesis.compute(state, APPROACH)[1])
+    assert np.std(torques_dock) < 0.015
+    assert np.std(torques_dock) < 0.1 * np.std(torques_thesis)
+
+
+def test_arrival_is_slow_and_stops_on_the_dock_point() -> None:
+    controller = _controller()
+    for x in (0.06, 0.03, 0.02):
+        controller.compute(PlanarState(x, 0.0, math.pi, u_mps=0.04), APPROACH, None)
+        assert 0 < controller.debug[4] <= 0.05
+    controller.compute(PlanarState(-0.01, 0.0, math.pi), APPROACH, None)
+    assert controller.debug[4] <= 0.0
