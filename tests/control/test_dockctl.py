@@ -50,7 +50,7 @@ def test_sideslipping_boat_is_steered_by_its_course_not_its_bow() -> None:
 
 def test_boat_facing_away_turns_on_the_spot_first() -> None:
     controller = _controller()
-    force, torque = controller.compute(PlanarState(1.2, 0.0, 0.0), APPROACH, 0.0)
+    _, torque = controller.compute(PlanarState(1.2, 0.0, 0.0), APPROACH, 0.0)
     assert controller.debug[4] == 0.0
     assert abs(torque) == pytest.approx(controller.gains.max_torque_nm)
 
