@@ -174,6 +174,78 @@ class CameraModel:
         out[(theta > self._max_angle_rad) | ~np.isfinite(theta)] = np.nan
         return out
 
+    def ideal_to_raw(self, ideal_px: FloatArray) -> FloatArray:
+        """Map Nx2 ideal pixels (a distortion-free camera with this K) to raw pixels.
+
+        Args:
+            ideal_px: ideal pixels, OpenCV convention.
+
+        Returns:
+            Nx2 raw pixels (NaN where the lens does not image the ray).
+        """
+        x, y = self._distorted_normalized(ideal_px)  # K^-1 of ideal pixels: x/z, y/z
+        return self.project(np.column_stack([x, y, np.ones(x.size)]))
+
+    def ideal_to_raw_jacobian(self, ideal_px: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Map Nx2 ideal pixels to raw pixels, with the lens Jacobian at each point.
+
+        The refiner fits tag edges in ideal pixels (where they are straight) but measures
+        them in raw pixels: the Jacobian carries directions and small offsets between the
+        two. Closed form for the fisheye; forward differences (0.5 px) for pinholes.
+
+        Args:
+            ideal_px: ideal pixels, OpenCV convention.
+
+        Returns:
+            (Nx2 raw pixels, N x 2 x 2 Jacobians d raw / d ideal); NaN where not imaged.
+        """
+        px = np.asarray(ideal_px, dtype=float).reshape(-1, 2)
+        if not self.fisheye:
+            h = 0.5
+            step = np.array([[h, 0.0], [0.0, h]])
+            raw = self.ideal_to_raw(np.vstack([px, px + step[0], px + step[1]]))
+            n = px.shape[0]
+            base = raw[:n]
+            jac = np.stack([raw[n:2 * n] - base, raw[2 * n:] - base], axis=-1) / h
+            return base, jac
+        K = self.K
+        fx, fy, skew = K[0, 0], K[1, 1], K[0, 1]
+        x, y = self._distorted_normalized(px)
+        r2 = x * x + y * y
+        r = np.sqrt(r2)
+        theta = np.arctan(r)
+        k = self.D[:4]
+        theta_d = kannala_brandt_distort(theta, k)
+        small = r < 1e-9
+        safe_r = np.where(small, 1.0, r)
+        # (xd, yd) = s(r) (x, y) with s = theta_d(theta(r)) / r, theta = atan r.
+        scale = np.where(small, 1.0, theta_d / safe_r)
+        # d(xd, yd)/d(x, y) = s I + (ds/dr / r) (x, y)(x, y)^T,
+        # ds/dr = (theta_d'(theta) r / (1 + r^2) - theta_d) / r^2.
+        ds_dr = (_kb_derivative(theta, k) * safe_r / (1.0 + r2) - theta_d) / (safe_r * safe_r)
+        radial = np.where(small, 0.0, ds_dr / safe_r)
+        m_xx, m_xy, m_yy = scale + radial * x * x, radial * x * y, scale + radial * y * y
+        xd, yd = x * scale, y * scale
+        raw = np.empty((px.shape[0], 2))
+        raw[:, 0] = fx * xd + skew * yd + K[0, 2]
+        raw[:, 1] = fy * yd + K[1, 2]
+        # J = A M A^-1 with A = [[fx, skew], [0, fy]] (normalized -> pixels), written out.
+        jac = np.empty((px.shape[0], 2, 2))
+        if skew == 0.0:
+            jac[:, 0, 0] = m_xx
+            jac[:, 0, 1] = (fx / fy) * m_xy
+            jac[:, 1, 0] = (fy / fx) * m_xy
+            jac[:, 1, 1] = m_yy
+        else:
+            jac[:, 0, 0] = m_xx + (skew / fx) * m_xy
+            jac[:, 0, 1] = (fx * m_xy + skew * (m_yy - m_xx) - (skew * skew / fx) * m_xy) / fy
+            jac[:, 1, 0] = (fy / fx) * m_xy
+            jac[:, 1, 1] = m_yy - (skew / fx) * m_xy
+        bad = theta > self._max_angle_rad
+        raw[bad] = np.nan
+        jac[bad] = np.nan
+        return raw, jac
+
     def _distorted_normalized(self, pixels: FloatArray) -> tuple[FloatArray, FloatArray]:
         px = np.asarray(pixels, dtype=float).reshape(-1, 2)
         K = self.K

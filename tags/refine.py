@@ -35,8 +35,11 @@ _PROFILE_STEPS = 15
 # Edge points per edge: one per _POINT_SPACING_PX of side, within these bounds.
 _POINT_SPACING_PX = 1.5
 _POINTS_MIN, _POINTS_MAX = 6, 16
-# Step of the central differences that give the lens Jacobian, ideal px.
-_JACOBIAN_STEP_PX = 0.5
+# Sample offsets across an edge, in profile half-widths.
+_UNIT = np.linspace(-1.0, 1.0, _PROFILE_STEPS)
+# Corner (and edge) i + 1 and i - 1, round the square.
+_NEXT = np.array([1, 2, 3, 0])
+_PREV = np.array([3, 0, 1, 2])
 
 
 # Largest edge bow (raw px) for which the edges are fitted as straight lines in raw
@@ -47,23 +50,13 @@ _MAX_SAGITTA_PX = 0.02
 def _edges_bend(camera: CameraModel, corners: FloatArray, ideal: FloatArray) -> BoolArray:
     """Per tag of Nx4x2 raw corners (and their ideal pixels): True when the lens bows an
     edge by more than `_MAX_SAGITTA_PX`."""
-    mid_ideal = 0.5 * (ideal + np.roll(ideal, -1, axis=1))
-    mid_raw = _to_raw(camera, mid_ideal.reshape(-1, 2)).reshape(corners.shape)
-    chord_mid = 0.5 * (corners + np.roll(corners, -1, axis=1))
+    mid_ideal = 0.5 * (ideal + ideal[:, _NEXT])
+    mid_raw = camera.ideal_to_raw(mid_ideal.reshape(-1, 2)).reshape(corners.shape)
+    chord_mid = 0.5 * (corners + corners[:, _NEXT])
     with np.errstate(invalid="ignore"):
         sagitta = np.linalg.norm(mid_raw - chord_mid, axis=2)
     bow = np.where(np.isfinite(sagitta), sagitta, np.inf)
     return np.asarray(np.max(bow, axis=1) > _MAX_SAGITTA_PX)
-
-
-def _to_raw(camera: CameraModel | None, ideal_px: FloatArray) -> FloatArray:
-    if camera is None:
-        return np.asarray(ideal_px, dtype=float).reshape(-1, 2)
-    K = camera.K
-    pts = np.asarray(ideal_px, dtype=float).reshape(-1, 2)
-    y = (pts[:, 1] - K[1, 2]) / K[1, 1]
-    x = (pts[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
-    return camera.project(np.column_stack([x, y, np.ones(len(x))]))
 
 
 def refine_corners_on_edges(
@@ -186,11 +179,16 @@ def _refine_pass(gray: Image, corners: FloatArray, ideal: FloatArray,
                  ) -> tuple[FloatArray, FloatArray, BoolArray]:
     """One pass over Mx4x2 raw corners and their ideal pixels; `camera` None fits lines
     in raw pixels (edges straight enough, `ideal` = raw then). Returns (Mx4x2 raw
-    corners, their ideal pixels, M bools: the pass succeeded)."""
+    corners, their ideal pixels, M bools: the pass succeeded).
+
+    Written per coordinate (x and y arrays) with few numpy calls: the arrays are small,
+    so the cost is the number of calls, not their size.
+    """
     count = corners.shape[0]
-    ok = np.all(np.isfinite(ideal), axis=(1, 2))
-    ideal = np.where(np.isfinite(ideal), ideal, 0.0)
-    side_raw = np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2), axis=1)
+    ok = np.asarray(np.isfinite(ideal).all(axis=(1, 2)))
+    ideal = np.where(ok[:, None, None], ideal, 0.0)
+    edge_raw = corners[:, _NEXT] - corners
+    side_raw = np.hypot(edge_raw[..., 0], edge_raw[..., 1]).mean(axis=1)
     cell_raw = side_raw / cells
     n_points = np.clip(side_raw / _POINT_SPACING_PX, _POINTS_MIN, _POINTS_MAX).astype(int)
     n_max = int(n_points.max())
@@ -199,88 +197,80 @@ def _refine_pass(gray: Image, corners: FloatArray, ideal: FloatArray,
     j = np.arange(n_max)
     frac = np.minimum(j[None, :] / (n_points[:, None] - 1), 1.0)
     in_use = j[None, :] < n_points[:, None]  # M x n
-    t = 1.0 / cells + frac * (1.0 - 2.0 / cells)
-    starts, ends = ideal, np.roll(ideal, -1, axis=1)
-    along_ideal = (starts[:, :, None, :]
-                   + t[:, None, :, None] * (ends - starts)[:, :, None, :])  # M x 4 x n x 2
+    t = (1.0 / cells + frac * (1.0 - 2.0 / cells))[:, None, :, None]
+    edge_dir = ideal[:, _NEXT] - ideal  # M x 4 x 2, edge i runs from corner i to i + 1
+    along_ideal = ideal[:, :, None, :] + t * edge_dir[:, :, None, :]  # M x 4 x n x 2
     centres = ideal.mean(axis=1)
     points = along_ideal.reshape(-1, 2)
     n_pts = points.shape[0]
+    shape = (count, 4, n_max)
     if camera is None:
-        mapped = np.vstack([points, centres])
+        along_raw = along_ideal
+        cx, cy = centres[:, 0, None, None], centres[:, 1, None, None]
+        tx = np.broadcast_to(edge_dir[:, :, None, 0], shape)
+        ty = np.broadcast_to(edge_dir[:, :, None, 1], shape)
     else:
-        # With the edge points, probe the lens around them: the Jacobian d raw / d ideal
-        # (central differences) carries the measured edge offsets back to ideal pixels
-        # without a Newton undistortion (offsets are sub-pixel to a few px, so the
-        # second-order error is far below the fit's noise).
-        h = _JACOBIAN_STEP_PX
-        dx, dy = np.array([h, 0.0]), np.array([0.0, h])
-        mapped = _to_raw(camera, np.vstack([points, centres, points + dx, points - dx,
-                                            points + dy, points - dy]))
-        probes = mapped[n_pts + count:].reshape(4, n_pts, 2)
-        jac_x = (probes[0] - probes[1]) / (2.0 * h)  # column d raw / d ideal_x
-        jac_y = (probes[2] - probes[3]) / (2.0 * h)
-    along_raw = mapped[:n_pts].reshape(count, 4, n_max, 2)
-    centre_raw = mapped[n_pts:n_pts + count]
-    ok &= np.all(np.isfinite(along_raw), axis=(1, 2, 3)) & np.all(np.isfinite(centre_raw),
-                                                                   axis=1)
-    along_raw = np.where(np.isfinite(along_raw), along_raw, 0.0)
-    if camera is None:
-        tangent = np.broadcast_to((ends - starts)[:, :, None, :], along_raw.shape)
-    else:
-        tangent = np.asarray(np.gradient(along_raw, axis=2))
-    normal = np.stack([tangent[..., 1], -tangent[..., 0]], axis=-1)
-    normal = normal / np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
-    # Orient normals outward (black border inside, white quiet zone outside).
-    outward = np.sum(normal * (along_raw - centre_raw[:, None, None, :]), axis=-1)
-    normal = normal * np.sign(outward)[..., None]
+        # The lens Jacobian at each edge point carries the edge direction (straight in
+        # ideal pixels) to raw pixels, and the measured offsets back: offsets are
+        # sub-pixel to a few px, so the linearisation's error is far below the fit's noise.
+        mapped, jac_all = camera.ideal_to_raw_jacobian(np.vstack([points, centres]))
+        finite = np.asarray(np.isfinite(mapped).all(axis=1))
+        ok &= finite[:n_pts].reshape(count, -1).all(axis=1) & finite[n_pts:]
+        mapped = np.where(finite[:, None], mapped, 0.0)
+        along_raw = mapped[:n_pts].reshape(count, 4, n_max, 2)
+        cx, cy = mapped[n_pts:, 0, None, None], mapped[n_pts:, 1, None, None]
+        j00, j01, j10, j11 = (jac_all[:n_pts, r, c].reshape(shape)
+                              for r, c in ((0, 0), (0, 1), (1, 0), (1, 1)))
+        dx, dy = edge_dir[:, :, None, 0], edge_dir[:, :, None, 1]
+        tx, ty = j00 * dx + j01 * dy, j10 * dx + j11 * dy
+    ax, ay = along_raw[..., 0], along_raw[..., 1]
+    # Unit normal, oriented outward (black border inside, white quiet zone outside).
+    length = np.maximum(np.hypot(tx, ty), 1e-12)
+    flip = np.where(ty * (ax - cx) - tx * (ay - cy) < 0.0, -1.0, 1.0) / length
+    nx, ny = ty * flip, -tx * flip
     half = np.maximum(_PROFILE_HALF_CELLS * cell_raw, 1.0)  # M
-    unit = np.linspace(-1.0, 1.0, _PROFILE_STEPS)
-    offsets = half[:, None] * unit[None, :]  # M x S
     # Sample points along each normal, M x 4 x n x S, straight into float32 remap maps.
-    offsets32 = offsets.astype(np.float32)[:, None, None, :]
-    along32, normal32 = along_raw.astype(np.float32), normal.astype(np.float32)
-    map_x = along32[..., 0:1] + offsets32 * normal32[..., 0:1]
-    map_y = along32[..., 1:2] + offsets32 * normal32[..., 1:2]
+    offsets = (half[:, None] * _UNIT[None, :])[:, None, None, :]
+    map_x = (ax[..., None] + offsets * nx[..., None]).astype(np.float32)
+    map_y = (ay[..., None] + offsets * ny[..., None]).astype(np.float32)
     # One long row: remap's narrow-map path (a row per profile) is several times slower.
     sampled = cv2.remap(gray, map_x.reshape(1, -1), map_y.reshape(1, -1), cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_REPLICATE).reshape(-1, _PROFILE_STEPS)
     profile = lut[sampled] if lut is not None else np.asarray(sampled, dtype=float)
-    step = np.repeat(2.0 * half / (_PROFILE_STEPS - 1), 4 * n_max)
-    start = np.repeat(-half, 4 * n_max)
-    edge = _step_positions(profile, start, step).reshape(count, 4, n_max)
+    edge = _step_positions(profile, np.repeat(half, 4 * n_max)).reshape(shape)
     good = np.isfinite(edge) & in_use[:, None, :]
     need = np.maximum(3, n_points // 3)
-    ok &= np.all(np.count_nonzero(good, axis=2) >= need[:, None], axis=1)
-    shift_raw = (np.where(good, edge, 0.0)[..., None] * normal).reshape(-1, 2)
+    ok &= (good.sum(axis=2) >= need[:, None]).all(axis=1)
+    edge = np.where(good, edge, 0.0)
+    sx, sy = edge * nx, edge * ny  # measured offsets, raw px
+    px, py = along_ideal[..., 0], along_ideal[..., 1]
     if camera is None:
-        edge_ideal = (points + shift_raw).reshape(count, 4, n_max, 2)
+        ex, ey = px + sx, py + sy
     else:
         # Solve J d_ideal = d_raw per point (2x2 inverse by the adjugate).
-        det = jac_x[:, 0] * jac_y[:, 1] - jac_y[:, 0] * jac_x[:, 1]
         with np.errstate(divide="ignore", invalid="ignore"):
-            d_x = (jac_y[:, 1] * shift_raw[:, 0] - jac_y[:, 0] * shift_raw[:, 1]) / det
-            d_y = (jac_x[:, 0] * shift_raw[:, 1] - jac_x[:, 1] * shift_raw[:, 0]) / det
-        edge_ideal = (points + np.column_stack([d_x, d_y])).reshape(count, 4, n_max, 2)
-    good &= np.all(np.isfinite(edge_ideal), axis=-1)
-    centre, direction = _fit_lines(np.where(good[..., None], edge_ideal, 0.0), good)
+            inv_det = 1.0 / (j00 * j11 - j01 * j10)
+            ex = px + (j11 * sx - j01 * sy) * inv_det
+            ey = py + (j00 * sy - j10 * sx) * inv_det
+        good &= np.isfinite(ex) & np.isfinite(ey)
+    centre, direction = _fit_lines(ex, ey, good)
     # Corner i joins edge i-1 (into it) and edge i (out of it).
-    new_ideal, meets = _intersect(np.roll(centre, 1, axis=1), np.roll(direction, 1, axis=1),
-                                  centre, direction)
-    ok &= np.all(meets, axis=1) & np.all(np.count_nonzero(good, axis=2) >= 3, axis=1)
+    new_ideal, meets = _intersect(centre[:, _PREV], direction[:, _PREV], centre, direction)
+    ok &= meets.all(axis=1) & (good.sum(axis=2) >= 3).all(axis=1)
     new_ideal = np.where(ok[:, None, None], new_ideal, ideal)
-    raw = _to_raw(camera, new_ideal.reshape(-1, 2)).reshape(count, 4, 2)
-    ok &= np.all(np.isfinite(raw), axis=(1, 2))
+    raw = new_ideal if camera is None else \
+        camera.ideal_to_raw(new_ideal.reshape(-1, 2)).reshape(count, 4, 2)
     # A refinement that moves a corner by more than half a cell found something else.
     with np.errstate(invalid="ignore"):
-        moved = np.max(np.linalg.norm(raw - corners, axis=2), axis=1)
-    ok &= moved <= 0.5 * cell_raw + 0.5
+        moved = raw - corners
+        ok &= (np.hypot(moved[..., 0], moved[..., 1]).max(axis=1) <= 0.5 * cell_raw + 0.5)
     keep = ok[:, None, None]
     return np.where(keep, raw, corners), np.where(keep, new_ideal, ideal), ok
 
 
-def _fit_lines(points: FloatArray, weight: BoolArray) -> tuple[FloatArray, FloatArray]:
-    """Total-least-squares lines through the weighted points of each (tag, edge).
+def _fit_lines(x: FloatArray, y: FloatArray, weight: BoolArray
+               ) -> tuple[FloatArray, FloatArray]:
+    """Total-least-squares lines through the weighted points (x, y) of each (tag, edge).
 
     The direction is the principal axis of the 2x2 scatter [[a, b], [b, c]], at angle
     0.5 * atan2(2b, a - c).
@@ -290,13 +280,17 @@ def _fit_lines(points: FloatArray, weight: BoolArray) -> tuple[FloatArray, Float
     """
     w = weight.astype(float)
     total = np.maximum(w.sum(axis=2), 1.0)
-    centre = np.sum(points * w[..., None], axis=2) / total[..., None]
-    d = (points - centre[:, :, None, :]) * w[..., None]
-    a = np.sum(d[..., 0] ** 2, axis=2)
-    b = np.sum(d[..., 0] * d[..., 1], axis=2)
-    c = np.sum(d[..., 1] ** 2, axis=2)
+    x = np.where(weight, x, 0.0)
+    y = np.where(weight, y, 0.0)
+    mx = x.sum(axis=2) / total
+    my = y.sum(axis=2) / total
+    dx = (x - mx[..., None]) * w
+    dy = (y - my[..., None]) * w
+    a = (dx * dx).sum(axis=2)
+    b = (dx * dy).sum(axis=2)
+    c = (dy * dy).sum(axis=2)
     angle = 0.5 * np.arctan2(2.0 * b, a - c)
-    return centre, np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    return np.stack([mx, my], axis=-1), np.stack([np.cos(angle), np.sin(angle)], axis=-1)
 
 
 def _intersect(pa: FloatArray, da: FloatArray, pb: FloatArray, db: FloatArray
@@ -310,24 +304,24 @@ def _intersect(pa: FloatArray, da: FloatArray, pb: FloatArray, db: FloatArray
     return pa + s[..., None] * da, meets
 
 
-def _step_positions(profile: FloatArray, start: FloatArray, step: FloatArray) -> FloatArray:
+def _step_positions(profile: FloatArray, half: FloatArray) -> FloatArray:
     """Return the sub-pixel offset of the dark-to-bright step in each profile row (NaN if
-    the row has no single clear step); row r samples offsets start[r] + k * step[r]."""
+    the row has no single clear step); row r samples `_PROFILE_STEPS` offsets evenly
+    from -half[r] to +half[r]."""
     n = profile.shape[1]
     third = max(n // 3, 1)
-    dark = profile[:, :third].mean(axis=1)
-    bright = profile[:, -third:].mean(axis=1)
+    dark = profile[:, :third].sum(axis=1) * (1.0 / third)
+    bright = profile[:, -third:].sum(axis=1) * (1.0 / third)
     mid = 0.5 * (dark + bright)
     above = profile > mid[:, None]
     # A clean step crosses the mid level once; more crossings mean noise or a neighbour.
-    crossings = np.count_nonzero(above[:, 1:] != above[:, :-1], axis=1)
-    j = np.argmax(above, axis=1)
-    ok = (bright - dark >= 4.0) & (crossings == 1) & (j > 0) & above[:, -1]
-    j = np.clip(j, 1, n - 1)
+    crossings = (above[:, 1:] != above[:, :-1]).sum(axis=1)
+    j = np.maximum(above.argmax(axis=1), 1)
+    ok = (bright - dark >= 4.0) & (crossings == 1) & above[:, 0].__invert__() & above[:, -1]
     rows = np.arange(profile.shape[0])
     v0, v1 = profile[rows, j - 1], profile[rows, j]
     with np.errstate(divide="ignore", invalid="ignore"):
         frac = (mid - v0) / (v1 - v0)
     # Linear interpolation of the mid-level crossing between the two samples.
-    position = start + (j - 1 + frac) * step
+    position = half * ((j - 1 + frac) * (2.0 / (n - 1)) - 1.0)
     return np.where(ok, position, np.nan)
