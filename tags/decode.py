@@ -23,6 +23,7 @@ from tags.types import Corners, FloatArray, Image
 __all__ = [
     "DecodedTag",
     "decode_quad",
+    "decode_quads",
     "read_tag_bits",
     "read_tags_bits",
     "sample_cells",
@@ -94,8 +95,7 @@ def sample_cells_batch(image: Image, corners_px: FloatArray, cells: int) -> Floa
     n = cells + 2
     if quads.shape[0] == 0:
         return np.zeros((0, n, n))
-    square = np.array([[0, 0], [cells, 0], [cells, cells], [0, cells]], dtype=np.float32)
-    H = np.stack([cv2.getPerspectiveTransform(square, quad) for quad in quads])
+    H = _square_to_quads(quads.astype(float), cells)
     # x' = H x in homogeneous coordinates, for every tag's H at once.
     mapped = np.einsum("nij,pj->npi", H, _cell_samples(cells))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -105,6 +105,26 @@ def sample_cells_batch(image: Image, corners_px: FloatArray, cells: int) -> Floa
     samples = cv2.remap(image, px[..., 0].reshape(1, -1), px[..., 1].reshape(1, -1),
                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return np.asarray(samples, dtype=float).reshape(quads.shape[0], n, n, -1).mean(axis=3)
+
+
+def _square_to_quads(quads: FloatArray, side: float) -> FloatArray:
+    """Homographies (N x 3 x 3) taking the square (0, 0), (side, 0), (side, side),
+    (0, side) to each quad's corners 0..3, in closed form (Heckbert's square-to-quad
+    mapping: no per-quad `cv2.getPerspectiveTransform` call)."""
+    x0, x1, x2, x3 = (quads[:, i, 0] for i in range(4))
+    y0, y1, y2, y3 = (quads[:, i, 1] for i in range(4))
+    dx1, dx2, dx3 = x1 - x2, x3 - x2, x0 - x1 + x2 - x3
+    dy1, dy2, dy3 = y1 - y2, y3 - y2, y0 - y1 + y2 - y3
+    with np.errstate(divide="ignore", invalid="ignore"):
+        den = dx1 * dy2 - dx2 * dy1
+        g = (dx3 * dy2 - dx2 * dy3) / den
+        h = (dx1 * dy3 - dx3 * dy1) / den
+    H = np.empty((quads.shape[0], 3, 3))
+    # Unit square: x = (a u + b v + c) / (g u + h v + 1), y likewise; then u = x' / side.
+    H[:, 0, 0], H[:, 0, 1], H[:, 0, 2] = (x1 - x0 + g * x1) / side, (x3 - x0 + h * x3) / side, x0
+    H[:, 1, 0], H[:, 1, 1], H[:, 1, 2] = (y1 - y0 + g * y1) / side, (y3 - y0 + h * y3) / side, y0
+    H[:, 2, 0], H[:, 2, 1], H[:, 2, 2] = g / side, h / side, 1.0
+    return H
 
 
 def _levels(values: FloatArray) -> tuple[float, float]:
@@ -251,3 +271,62 @@ def decode_quad(
     expected = official_tag_bits(int(tag_id), family)
     margin = _margin(sample_cells(image, official, cells)[1:-1, 1:-1], expected, threshold)
     return DecodedTag(int(tag_id), official, hamming, margin)
+
+
+@cache
+def _bit_weights(bits: int) -> npt.NDArray[np.uint64]:
+    """Place values of `bits` row-major bits packed most significant first (as `_pack`)."""
+    return np.left_shift(np.uint64(1), np.arange(bits - 1, -1, -1, dtype=np.uint64))
+
+
+def decode_quads(
+    image: Image, corners_px: FloatArray, family: str, max_hamming: int
+) -> list[DecodedTag | None]:
+    """Decode N quads at once (as `decode_quad` each): one sampling pass for all.
+
+    Args:
+        image: grey image.
+        corners_px: Nx4x2 outer corners of candidate black squares, any start, either
+            winding.
+        family: a family with an official table.
+        max_hamming: most bit errors to accept.
+
+    Returns:
+        Per quad, the decoded tag (official corner order) or None.
+    """
+    quads = np.array(corners_px, dtype=float).reshape(-1, 4, 2)
+    count = quads.shape[0]
+    if count == 0:
+        return []
+    x, y = quads[..., 0], quads[..., 1]
+    # Shoelace area with y down: positive when the corners run clockwise on screen.
+    area = (x * y[:, [1, 2, 3, 0]]).sum(axis=1) - (x[:, [1, 2, 3, 0]] * y).sum(axis=1)
+    quads[area < 0] = quads[area < 0][:, [0, 3, 2, 1]]
+    words = _code_words(family)
+    cells = _official_bits(0, family).shape[0]
+    values = sample_cells_batch(image, quads, cells)
+    ring, border = _ring_masks(cells + 2)
+    black = np.median(values[:, border], axis=1)
+    white = np.median(values[:, ring], axis=1)
+    threshold = 0.5 * (black + white)
+    data = values[:, 2:-2, 2:-2] > threshold[:, None, None]
+    observed = (data.reshape(count, -1).astype(np.uint64) * _bit_weights(data[0].size)).sum(
+        axis=1, dtype=np.uint64)
+    distances = np.bitwise_count(words[None, :, :] ^ observed[:, None, None])  # N x 4 x ids
+    best = distances.reshape(count, -1).argmin(axis=1)
+    k_all, id_all = np.unravel_index(best, words.shape)
+    hamming_all = distances.reshape(count, -1)[np.arange(count), best]
+    keep = (white - black >= 10.0) & (hamming_all <= max_hamming)
+    out: list[DecodedTag | None] = [None] * count
+    index = np.flatnonzero(keep)
+    if index.size == 0:
+        return out
+    # The quad shows the official pattern turned k quarter-turns CCW: official corner j
+    # is quad corner j - k (as in tags.family.to_official_corners).
+    official = np.stack([np.roll(quads[i], int(k_all[i]), axis=0) for i in index])
+    inner = sample_cells_batch(image, official, cells)[:, 1:-1, 1:-1]
+    for row, i in enumerate(index.tolist()):
+        tag_id = int(id_all[i])
+        margin = _margin(inner[row], _official_bits(tag_id, family), float(threshold[i]))
+        out[i] = DecodedTag(tag_id, official[row], int(hamming_all[i]), margin)
+    return out

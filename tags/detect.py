@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 from tags.camera import CameraModel
-from tags.decode import decode_quad, read_tags_bits
+from tags.decode import decode_quads, read_tags_bits
 from tags.detector_config import (
     CornerRefinement,
     DetectorConfig,
@@ -137,7 +137,8 @@ class TagDetector:
             factor = self.config.large_window_decimate \
                 if window_px > self.config.decimate_windows_above_px else 1
             small = max(3, (window_px // factor) | 1)
-            self._detectors.append((self._make_detector(small), factor))
+            perimeter = self.config.large_window_min_perimeter_rate if factor > 1 else 0.01
+            self._detectors.append((self._make_detector(small, perimeter), factor))
         self._views: list[PerspectiveView] | None = None
         self._frame_index = 0
         self._layout_corners = None if layout is None else LayoutCorners.of(layout)
@@ -153,14 +154,15 @@ class TagDetector:
         self._view_misses: dict[int, int] = {}
         self.stats: Counter[str] = Counter()
 
-    def _make_detector(self, window_px: int) -> cv2.aruco.ArucoDetector:
+    def _make_detector(self, window_px: int, min_perimeter_rate: float
+                       ) -> cv2.aruco.ArucoDetector:
         params = cv2.aruco.DetectorParameters()
         params.adaptiveThreshWinSizeMin = window_px
         params.adaptiveThreshWinSizeMax = window_px
         params.adaptiveThreshWinSizeStep = 10
         params.cornerRefinementMethod = opencv_refinement(self.config.corner_refinement)
         # Small tags need small perimeters; 8 px sides are the floor the bit reader handles.
-        params.minMarkerPerimeterRate = 0.01
+        params.minMarkerPerimeterRate = min_perimeter_rate
         params.minDistanceToBorder = 1
         return cv2.aruco.ArucoDetector(self._dictionary, params)
 
@@ -350,41 +352,35 @@ class TagDetector:
                 pts = to_official_corners(np.asarray(tag_corners, dtype=float).reshape(4, 2),
                                           self.config.family)
                 found.append(_Candidate(int(tag_id), pts + offset, 0, float("nan"), source))
-            if (self.config.decode_rejected and self._official
+            if (self.config.decode_rejected and self._official and len(rejected)
                     and (expected is None or len(found) < expected)):
-                for quad in rejected:
-                    quad_px = np.asarray(quad, dtype=float).reshape(4, 2)
-                    if not self._worth_decoding(quad_px, found, offset):
-                        continue
-                    decoded = decode_quad(crop, quad_px, self.config.family,
-                                          self.config.max_hamming)
-                    if decoded is not None:
-                        self.stats["decoded_rejected"] += 1
-                        found.append(_Candidate(decoded.tag_id, decoded.corners_px + offset,
-                                                decoded.hamming, decoded.decision_margin,
-                                                source))
+                found += self._decode_rejected(
+                    crop, np.asarray(rejected, dtype=float).reshape(-1, 4, 2), found, offset,
+                    source)
         return found
 
-    def _worth_decoding(self, quad_px: Corners, found: list[_Candidate],
-                        offset: FloatArray) -> bool:
-        """Whether a rejected quad can be a new tag: big enough to be reported, and not
-        centred inside a tag already found (the same tag at another threshold scale,
-        or its inner data contours)."""
-        side_px = float(np.min(np.linalg.norm(quad_px - np.roll(quad_px, 1, axis=0), axis=1)))
-        if side_px < self.config.min_side_px:
-            self.stats["rejected_quad_small"] += 1
-            return False
-        centre = quad_px.mean(axis=0) + offset
-        for cand in found:
-            c = cand.corners_px
-            if (c[:, 0].min() <= centre[0] <= c[:, 0].max()
-                    and c[:, 1].min() <= centre[1] <= c[:, 1].max()
-                    and cv2.pointPolygonTest(c.astype(np.float32).reshape(-1, 1, 2),
-                                             (float(centre[0]), float(centre[1])),
-                                             False) >= 0):
-                self.stats["rejected_quad_inside_tag"] += 1
-                return False
-        return True
+    def _decode_rejected(self, crop: Image, quads_px: FloatArray, found: list[_Candidate],
+                         offset: FloatArray, source: str) -> list[_Candidate]:
+        """Decode, in one batch, the rejected quads that can be new tags: big enough to
+        be reported, and not centred inside a tag already found (the same tag at another
+        threshold scale, its inner data contours, or a quad decoded before it)."""
+        sides = quads_px - quads_px[:, [3, 0, 1, 2]]
+        big = np.hypot(sides[..., 0], sides[..., 1]).min(axis=1) >= self.config.min_side_px
+        self.stats["rejected_quad_small"] += int(np.count_nonzero(~big))
+        quads_px = quads_px[big]
+        centres = quads_px.mean(axis=1) + offset
+        fresh = [i for i, centre in enumerate(centres) if not _inside_any(centre, found)]
+        self.stats["rejected_quad_inside_tag"] += len(centres) - len(fresh)
+        decoded = decode_quads(crop, quads_px[fresh], self.config.family,
+                               self.config.max_hamming)
+        out: list[_Candidate] = []
+        for i, tag in zip(fresh, decoded):
+            if tag is None or _inside_any(centres[i], out):
+                continue
+            self.stats["decoded_rejected"] += 1
+            out.append(_Candidate(tag.tag_id, tag.corners_px + offset, tag.hamming,
+                                  tag.decision_margin, source))
+        return out
 
     def _run_view(self, gray: Image, view: PerspectiveView, box: Box) -> list[_Candidate]:
         self.stats["rectified_passes"] += 1
@@ -531,11 +527,7 @@ class TagDetector:
 
     def _findable(self, tag: PredictedTag) -> bool:
         """Whether a predicted tag lies wholly in the image and is big enough to report."""
-        w, h = self.camera.size
-        px = tag.corners_px
-        side_px = float(np.min(np.linalg.norm(px - np.roll(px, 1, axis=0), axis=1)))
-        return bool(np.all((px >= 0) & (px <= np.array([w - 1, h - 1])))
-                    and side_px >= self.config.min_side_px)
+        return tag.in_image and tag.min_side_px >= self.config.min_side_px
 
     def _update_tracks(self, accepted: dict[int, TagCornerDetection],
                        predicted: list[PredictedTag], searched: set[int]) -> None:
@@ -557,6 +549,18 @@ class TagDetector:
 
 # Ids are below 2**20 in every family: key = id + stride * place index stays unique.
 _INSTANCE_STRIDE = 1 << 20
+
+
+def _inside_any(point: FloatArray, candidates: list[_Candidate]) -> bool:
+    """Whether a point lies in (or on) the quad of any candidate."""
+    x, y = float(point[0]), float(point[1])
+    for cand in candidates:
+        c = cand.corners_px
+        if (c[:, 0].min() <= x <= c[:, 0].max() and c[:, 1].min() <= y <= c[:, 1].max()
+                and cv2.pointPolygonTest(c.astype(np.float32).reshape(-1, 1, 2), (x, y),
+                                         False) >= 0):
+            return True
+    return False
 
 
 def _inside(point: FloatArray, quad: Corners) -> bool:

@@ -56,6 +56,10 @@ class DetectorConfig:
         large_window_decimate: decimation of the image the large threshold windows
             search (1: none); their quads are refined on the full image.
         decimate_windows_above_px: windows larger than this are decimated, px.
+        large_window_min_perimeter_rate: the decimated (large-window) passes keep only
+            quads whose perimeter is at least this fraction of the image's larger side:
+            they are for large tags and uneven light, the small windows find the small
+            tags, and each tiny quad costs OpenCV a bit read and berth a decode attempt.
         max_hamming: largest number of corrected bits to accept.
         decode_rejected: decode the quads OpenCV rejects with berth's own bit reader
             (recovers blurred tags).
@@ -87,6 +91,7 @@ class DetectorConfig:
     search_gamma: float = 1.3
     large_window_decimate: int = 2
     decimate_windows_above_px: int = 15
+    large_window_min_perimeter_rate: float = 0.1
     max_hamming: int = 2
     decode_rejected: bool = True
     min_decision_margin: float = 20.0

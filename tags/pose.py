@@ -12,6 +12,7 @@ from collections.abc import Sequence
 import cv2
 import gtsam
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from tags.camera import CameraModel
 from tags.frames import tag_corners_in_tag_frame
@@ -150,31 +151,36 @@ def observe_tags(
         y = (ideal[..., 1] - K[1, 2]) / K[1, 1]
         x = (ideal[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
         normalized = np.stack([x, y], axis=-1)
-    poses: list[tuple[int, Pose3]] = []
+    owner, rvecs, tvecs = [], [], []
     for i in range(count):
         obj = tag_corners_in_tag_frame(sizes_m[i])
         try:
-            found, rvecs, tvecs, _ = cv2.solvePnPGeneric(
+            found, rvec_k, tvec_k, _ = cv2.solvePnPGeneric(
                 obj.reshape(-1, 1, 3), normalized[i].reshape(-1, 1, 2), _EYE3, None,
                 flags=cv2.SOLVEPNP_IPPE_SQUARE)
         except cv2.error:
             continue
-        for k in range(int(found)):
-            T = pose_from_rvec_tvec(rvecs[k], tvecs[k])
-            if T.translation()[2] > 0:
-                poses.append((i, T))
-    if poses:
-        # p_cam = R p_tag + t, every solution's four corners, then one projection.
-        pts_cam = np.concatenate([
-            tag_corners_in_tag_frame(sizes_m[i]) @ np.asarray(T.rotation().matrix()).T
-            + np.asarray(T.translation()) for i, T in poses])
-        diff = camera.project(pts_cam).reshape(-1, 4, 2) - corners[[i for i, _ in poses]]
-        with np.errstate(invalid="ignore"):
-            rms = np.sqrt(np.mean(np.sum(diff**2, axis=2), axis=1))
-        rms = np.where(np.isfinite(rms), rms, np.inf)
+        owner += [i] * int(found)
+        rvecs += [np.asarray(r, dtype=float).reshape(3) for r in rvec_k[:int(found)]]
+        tvecs += [np.asarray(t, dtype=float).reshape(3) for t in tvec_k[:int(found)]]
     solutions: list[list[TagPoseSolution]] = [[] for _ in range(count)]
-    for (i, T), error in zip(poses, rms if poses else []):
-        solutions[i].append(TagPoseSolution(T, float(error)))
+    if owner:
+        # Every solution at once: rotations (Rodrigues), p_cam = R p_tag + t for the four
+        # corners, one projection, one RMS each; only solutions in front of the camera.
+        t_all = np.array(tvecs)
+        front = t_all[:, 2] > 0
+        R_all = Rotation.from_rotvec(np.array(rvecs)[front]).as_matrix()
+        t_all = t_all[front]
+        index = np.array(owner)[front]
+        size = np.asarray(sizes_m, dtype=float)[index]
+        pts_cam = (np.einsum("kj,sij->ski", tag_corners_in_tag_frame(1.0), R_all)
+                   * size[:, None, None] + t_all[:, None, :])
+        diff = camera.project(pts_cam.reshape(-1, 3)).reshape(-1, 4, 2) - corners[index]
+        with np.errstate(invalid="ignore"):
+            rms = np.sqrt((diff * diff).sum(axis=2).mean(axis=1))
+        rms = np.where(np.isfinite(rms), rms, np.inf)
+        for i, R, t, error in zip(index.tolist(), R_all, t_all, rms.tolist()):
+            solutions[i].append(TagPoseSolution(gtsam.Pose3(gtsam.Rot3(R), t), error))
     out: list[TagObservation | None] = []
     for i in range(count):
         if not solutions[i]:

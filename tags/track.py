@@ -70,6 +70,8 @@ class PredictedTag:
         grown_px: 4x2 corners of the square grown by the quiet zone, raw px.
         grown_cam: 4x3 the same in the camera frame, m.
         off_axis_deg: angle of the tag centre from the optical axis, deg.
+        min_side_px: shortest side of `corners_px`, px.
+        in_image: all four `corners_px` lie inside the image.
     """
 
     tag_id: int
@@ -78,6 +80,8 @@ class PredictedTag:
     grown_px: Corners
     grown_cam: FloatArray
     off_axis_deg: float
+    min_side_px: float
+    in_image: bool
 
 
 @dataclass(frozen=True)
@@ -143,13 +147,18 @@ def predict_tags(
     K = camera.K
     ideal = np.stack([K[0, 0] * xy[..., 0] + K[0, 1] * xy[..., 1] + K[0, 2],
                       K[1, 1] * xy[..., 1] + K[1, 2]], axis=-1)
-    out = []
-    for i, tag_id in enumerate(layout.tag_ids):
-        if cos_view[i] <= cos_max_view or not np.all(np.isfinite(px[i])):
-            continue
-        out.append(PredictedTag(tag_id, px[i, :4], ideal[i], px[i, 4:], grown_cam[i],
-                                float(off_axis[i])))
-    return out
+    # Decided for all tags at once: the per-tag loop only builds the records.
+    keep = (cos_view > cos_max_view) & np.isfinite(px).all(axis=(1, 2))
+    corners_px = px[:, :4]
+    sides = corners_px - corners_px[:, [3, 0, 1, 2]]
+    min_side = np.hypot(sides[..., 0], sides[..., 1]).min(axis=1)
+    w, h = camera.size
+    with np.errstate(invalid="ignore"):
+        inside = (corners_px >= 0.0) & (corners_px <= (w - 1.0, h - 1.0))
+    in_image = np.asarray(inside.all(axis=(1, 2)))
+    return [PredictedTag(layout.tag_ids[i], corners_px[i], ideal[i], px[i, 4:], grown_cam[i],
+                         float(off_axis[i]), float(min_side[i]), bool(in_image[i]))
+            for i in np.flatnonzero(keep).tolist()]
 
 
 def box_around(px: FloatArray, pad_px: float, size: tuple[int, int]) -> Box | None:
