@@ -316,7 +316,10 @@ class TagDetector:
                 accepted[tag_id] = det
         self._unrefined = {}
         self.stats["detections"] += len(accepted)
-        # By id, then (repeats of an id without a layout) left to right.
+        # By id, then (repeats of an id without a layout) left to right; with a layout
+        # ids are unique and the id alone orders them.
+        if self.layout is not None:
+            return sorted(accepted.values(), key=lambda d: d.tag_id)
         return sorted(accepted.values(),
                       key=lambda d: (d.tag_id, float(d.corners_px[:, 0].mean())))
 

@@ -151,7 +151,9 @@ def observe_tags(
         y = (ideal[..., 1] - K[1, 2]) / K[1, 1]
         x = (ideal[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
         normalized = np.stack([x, y], axis=-1)
-    owner, rvecs, tvecs = [], [], []
+    owner: list[int] = []
+    rvecs: list[FloatArray] = []
+    tvecs: list[FloatArray] = []
     for i in range(count):
         obj = tag_corners_in_tag_frame(sizes_m[i])
         try:
@@ -161,15 +163,16 @@ def observe_tags(
         except cv2.error:
             continue
         owner += [i] * int(found)
-        rvecs += [np.asarray(r, dtype=float).reshape(3) for r in rvec_k[:int(found)]]
-        tvecs += [np.asarray(t, dtype=float).reshape(3) for t in tvec_k[:int(found)]]
+        rvecs += rvec_k[:int(found)]
+        tvecs += tvec_k[:int(found)]
     solutions: list[list[TagPoseSolution]] = [[] for _ in range(count)]
     if owner:
         # Every solution at once: rotations (Rodrigues), p_cam = R p_tag + t for the four
         # corners, one projection, one RMS each; only solutions in front of the camera.
-        t_all = np.array(tvecs)
+        t_all = np.array(tvecs, dtype=np.float64).reshape(-1, 3)
         front = t_all[:, 2] > 0
-        R_all = Rotation.from_rotvec(np.array(rvecs)[front]).as_matrix()
+        R_all = Rotation.from_rotvec(np.array(rvecs, dtype=np.float64).reshape(-1, 3)[front]
+                                     ).as_matrix()
         t_all = t_all[front]
         index = np.array(owner)[front]
         size = np.asarray(sizes_m, dtype=float)[index]

@@ -130,3 +130,33 @@ def test_undistort_corners_of_a_distortion_free_lens_is_identity() -> None:
     camera = _pinhole([0.0] * 5)
     corners = np.array([[100.0, 100.0], [200.0, 110.0], [210.0, 220.0], [90.0, 205.0]])
     np.testing.assert_allclose(camera.undistort_corners(corners), corners, atol=1e-9)
+
+
+@pytest.mark.parametrize("camera", [
+    _pool_camera(),
+    CameraModel(CameraInfo(1280, 720, np.array([[400.0, 2.5, 640.0], [0.0, 395.0, 360.0],
+                                                [0.0, 0.0, 1.0]]),
+                           _pool_camera().D, "equidistant")),
+    CameraModel(CameraInfo(1280, 720, np.array([[400.0, 0.0, 640.0], [0.0, 370.0, 360.0],
+                                                [0.0, 0.0, 1.0]]),
+                           _pool_camera().D, "equidistant")),
+    _pinhole([-0.3, 0.12, 0.001, -0.002, 0.0]),
+], ids=["pool-fisheye", "skewed-fisheye", "non-square-fisheye", "plumb-bob"])
+def test_ideal_to_raw_jacobian_matches_central_differences(camera: CameraModel) -> None:
+    # The edge refiner moves tangents and offsets between raw and ideal pixels with this
+    # Jacobian; a wrong term bends every fitted edge.
+    rng = np.random.default_rng(3)
+    w, h = camera.size
+    ideal = rng.uniform((-0.2 * w, -0.2 * h), (1.2 * w, 1.2 * h), (400, 2))
+    raw, jac = camera.ideal_to_raw_jacobian(ideal)
+    assert np.allclose(raw, camera.ideal_to_raw(ideal), atol=1e-9, equal_nan=True)
+    step = 1e-3
+    columns = [(camera.ideal_to_raw(ideal + d) - camera.ideal_to_raw(ideal - d)) / (2 * step)
+               for d in (np.array([step, 0.0]), np.array([0.0, step]))]
+    numeric = np.stack(columns, axis=-1)
+    finite = np.all(np.isfinite(numeric), axis=(1, 2))
+    assert finite.sum() > 300
+    # Forward differences (pinholes) are good to ~1e-4; the fisheye is closed form.
+    tolerance = 1e-6 if camera.fisheye else 2e-3
+    assert np.abs(jac[finite] - numeric[finite]).max() < tolerance
+    assert np.abs(jac[finite]).max() > 0.3  # not a trivially small map

@@ -36,7 +36,8 @@ def test_every_rendered_tag_of_20_px_or_more_is_found_with_subpixel_corners(
     assert expected >= 15
     assert found / expected >= 0.98
     rmse = float(np.sqrt(np.mean(np.concatenate(errors) ** 2)))
-    assert rmse <= 0.3
+    # 0.09 px today; edge offsets carried to ideal pixels without the lens Jacobian give 0.20.
+    assert rmse <= 0.15
 
 
 def test_detected_corners_start_at_the_official_top_left(pool_camera: CameraModel) -> None:
@@ -160,3 +161,35 @@ def test_real_photos_give_the_hand_labelled_id_sets_on_at_least_68_of_72() -> No
     assert len(labels) == 72
     assert exact >= 68
     assert false_ids == 0
+
+
+def _frontal_tags_on_a_pinhole() -> tuple[CameraModel, np.ndarray, dict]:
+    """Six large (~75 px), slightly tilted tags in front of a distortion-free camera."""
+    K = np.array([[700.0, 0.0, 639.5], [0.0, 700.0, 359.5], [0.0, 0.0, 1.0]])
+    camera = CameraModel(CameraInfo(1280, 720, K, np.zeros(5), "plumb_bob"))
+    tags = []
+    for k, (x, y) in enumerate([(-0.5, -0.2), (0.0, -0.2), (0.5, -0.2),
+                                (-0.5, 0.25), (0.0, 0.25), (0.5, 0.25)]):
+        R = gtsam.Rot3.RzRyRx(np.pi + 0.05 * k, 0.1 * (k % 3) - 0.1, 0.2 - 0.05 * k)
+        tags.append(SyntheticTag(k, 0.2, gtsam.Pose3(R, np.array([x, y, 1.8]))))
+    rng = np.random.default_rng(5)
+    image, truth = render_tags(camera, tags, textured_background(1280, 720, rng),
+                               noise_std=1.0, rng=rng, blur_sigma_px=0.5)
+    return camera, image, truth
+
+
+def test_corners_from_the_decimated_pass_land_in_full_resolution_pixels() -> None:
+    # Only the large window (searched at half resolution), no edge refinement: OpenCV's
+    # corners are noisy there, but a wrong scale-back (2 x without the half-pixel shift
+    # of the pixel centres) biases every corner by -0.5 px in x and y.
+    camera, image, truth = _frontal_tags_on_a_pinhole()
+    config = DetectorConfig(threshold_windows_px=(23,), edge_refinement=False)
+    found = {d.tag_id: d for d in TagDetector(camera, None, config).detect_corners(image)}
+    assert set(found) == set(truth)
+    bias = np.mean([found[i].corners_px - truth[i] for i in truth], axis=(0, 1))
+    assert np.all(np.abs(bias) < 0.25), bias  # 0.09 px today
+    # Refined on the full image, the same quads give sub-pixel corners.
+    refined = TagDetector(camera, None, DetectorConfig(threshold_windows_px=(23,)))
+    errors = np.concatenate([np.linalg.norm(d.corners_px - truth[d.tag_id], axis=1)
+                             for d in refined.detect_corners(image)])
+    assert errors.size == 24 and float(np.sqrt(np.mean(errors**2))) <= 0.2  # 0.15 today
