@@ -486,22 +486,29 @@ class TagDetector:
         The decode is skipped: each track's bits are re-read only every
         `verify_every_n` frames (and its last hamming and margin carried meanwhile).
         """
-        seeds, seeds_ideal, tracks, ids = [], [], [], []
-        for tag in predicted:
-            track = self._tracks.get(tag.tag_id)
-            if track is not None and np.all(np.isfinite(tag.ideal_px)):
-                seeds.append(track.corners_px + (tag.corners_px - track.predicted_px))
-                seeds_ideal.append(track.corners_ideal + (tag.ideal_px - track.predicted_ideal))
-                tracks.append(track)
-                ids.append(tag.tag_id)
-        if not seeds:
+        pairs = [(tag, self._tracks[tag.tag_id]) for tag in predicted
+                 if tag.tag_id in self._tracks]
+        if not pairs:
             return
+        # Seeds: last corners moved by the change of the prediction, all tags at once.
+        now_px = np.stack([tag.corners_px for tag, _ in pairs])
+        now_ideal = np.stack([tag.ideal_px for tag, _ in pairs])
+        then = np.stack([np.stack([t.corners_px, t.corners_ideal, t.predicted_px,
+                                   t.predicted_ideal]) for _, t in pairs])
+        usable = np.flatnonzero(np.isfinite(now_ideal).all(axis=(1, 2)))
+        if usable.size == 0:
+            return
+        tracks = [pairs[i][1] for i in usable]
+        ids = [pairs[i][0].tag_id for i in usable]
+        then = then[usable]
         corners, ideal, ok = refine_corners_ideal(
-            gray, np.stack(seeds), np.stack(seeds_ideal), self.camera, self._cells,
+            gray, then[:, 0] + (now_px[usable] - then[:, 2]),
+            then[:, 1] + (now_ideal[usable] - then[:, 3]), self.camera, self._cells,
             iterations=self.config.track_refine_passes, gamma=self.config.image_gamma)
         w, h = self.camera.size
         inside = np.all((corners >= 0) & (corners <= np.array([w - 1, h - 1])), axis=(1, 2))
-        sides = np.min(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2), axis=1)
+        edges = corners - corners[:, [3, 0, 1, 2]]
+        sides = np.hypot(edges[..., 0], edges[..., 1]).min(axis=1)
         ok &= inside & (sides >= self.config.min_side_px)
         verify = [i for i in np.flatnonzero(ok)
                   if self._frame_index - tracks[i].verified_frame >= self.config.verify_every_n]

@@ -154,8 +154,9 @@ def observe_tags(
     owner: list[int] = []
     rvecs: list[FloatArray] = []
     tvecs: list[FloatArray] = []
+    unit_square = tag_corners_in_tag_frame(1.0)
     for i in range(count):
-        obj = tag_corners_in_tag_frame(sizes_m[i])
+        obj = unit_square * sizes_m[i]
         try:
             found, rvec_k, tvec_k, _ = cv2.solvePnPGeneric(
                 obj.reshape(-1, 1, 3), normalized[i].reshape(-1, 1, 2), _EYE3, None,
@@ -176,7 +177,7 @@ def observe_tags(
         t_all = t_all[front]
         index = np.array(owner)[front]
         size = np.asarray(sizes_m, dtype=float)[index]
-        pts_cam = (np.einsum("kj,sij->ski", tag_corners_in_tag_frame(1.0), R_all)
+        pts_cam = (np.einsum("kj,sij->ski", unit_square, R_all)
                    * size[:, None, None] + t_all[:, None, :])
         diff = camera.project(pts_cam.reshape(-1, 3)).reshape(-1, 4, 2) - corners[index]
         with np.errstate(invalid="ignore"):
