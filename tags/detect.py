@@ -493,8 +493,8 @@ class TagDetector:
         # Seeds: last corners moved by the change of the prediction, all tags at once.
         now_px = np.stack([tag.corners_px for tag, _ in pairs])
         now_ideal = np.stack([tag.ideal_px for tag, _ in pairs])
-        then = np.stack([np.stack([t.corners_px, t.corners_ideal, t.predicted_px,
-                                   t.predicted_ideal]) for _, t in pairs])
+        then = np.array([(t.corners_px, t.corners_ideal, t.predicted_px, t.predicted_ideal)
+                         for _, t in pairs], dtype=float)
         usable = np.flatnonzero(np.isfinite(now_ideal).all(axis=(1, 2)))
         if usable.size == 0:
             return

@@ -155,12 +155,13 @@ def observe_tags(
     rvecs: list[FloatArray] = []
     tvecs: list[FloatArray] = []
     unit_square = tag_corners_in_tag_frame(1.0)
+    # Laid out once as OpenCV wants them (N x 4 x 1 x 3 and N x 4 x 1 x 2).
+    objects = unit_square[None, :, None, :] * np.asarray(sizes_m, dtype=float)[:, None, None, None]
+    images = np.ascontiguousarray(normalized, dtype=float).reshape(count, 4, 1, 2)
     for i in range(count):
-        obj = unit_square * sizes_m[i]
         try:
             found, rvec_k, tvec_k, _ = cv2.solvePnPGeneric(
-                obj.reshape(-1, 1, 3), normalized[i].reshape(-1, 1, 2), _EYE3, None,
-                flags=cv2.SOLVEPNP_IPPE_SQUARE)
+                objects[i], images[i], _EYE3, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
         except cv2.error:
             continue
         owner += [i] * int(found)
