@@ -97,7 +97,7 @@ def sample_cells_batch(image: Image, corners_px: FloatArray, cells: int) -> Floa
         return np.zeros((0, n, n))
     H = _square_to_quads(quads.astype(float), cells)
     # x' = H x in homogeneous coordinates, for every tag's H at once.
-    mapped = np.einsum("nij,pj->npi", H, _cell_samples(cells))
+    mapped = np.matmul(H, _cell_samples(cells).T).transpose(0, 2, 1)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         px = (mapped[..., :2] / mapped[..., 2:3]).astype(np.float32)
     # Points at infinity (a degenerate quad) sample the border instead.

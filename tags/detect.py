@@ -351,10 +351,12 @@ class TagDetector:
                            for c in corners]
                 rejected = [factor * np.asarray(q, dtype=float) + 0.5 * (factor - 1)
                             for q in rejected]
-            for tag_corners, tag_id in zip(corners, np.asarray(ids).ravel()):
-                pts = to_official_corners(np.asarray(tag_corners, dtype=float).reshape(4, 2),
-                                          self.config.family)
-                found.append(_Candidate(int(tag_id), pts + offset, 0, float("nan"), source))
+            if len(corners):
+                official = to_official_corners(
+                    np.asarray(corners, dtype=float).reshape(-1, 4, 2), self.config.family
+                ) + offset
+                found += [_Candidate(tag_id, pts, 0, float("nan"), source)
+                          for pts, tag_id in zip(official, np.asarray(ids).ravel().tolist())]
             if (self.config.decode_rejected and self._official and len(rejected)
                     and (expected is None or len(found) < expected)):
                 found += self._decode_rejected(
@@ -409,13 +411,13 @@ class TagDetector:
         place an id is seen at (candidates whose quads overlap are one place).
         """
         pending = []
-        for cand in candidates:
-            side_px = float(np.min(np.linalg.norm(
-                cand.corners_px - np.roll(cand.corners_px, 1, axis=0), axis=1)))
-            if side_px < self.config.min_side_px:
-                self.stats["rejected_small"] += 1
-            else:
-                pending.append((self._instance_key(cand), cand))
+        if candidates:
+            quads = np.stack([cand.corners_px for cand in candidates])
+            edges = quads - quads[:, [3, 0, 1, 2]]
+            big = np.hypot(edges[..., 0], edges[..., 1]).min(axis=1) >= self.config.min_side_px
+            self.stats["rejected_small"] += int(np.count_nonzero(~big))
+            pending = [(self._instance_key(cand), cand)
+                       for cand, keep in zip(candidates, big.tolist()) if keep]
         while pending:
             batch: dict[int, _Candidate] = {}
             rest = []

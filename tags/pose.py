@@ -178,7 +178,7 @@ def observe_tags(
         t_all = t_all[front]
         index = np.array(owner)[front]
         size = np.asarray(sizes_m, dtype=float)[index]
-        pts_cam = (np.einsum("kj,sij->ski", unit_square, R_all)
+        pts_cam = (np.matmul(unit_square, R_all.transpose(0, 2, 1))
                    * size[:, None, None] + t_all[:, None, :])
         diff = camera.project(pts_cam.reshape(-1, 3)).reshape(-1, 4, 2) - corners[index]
         with np.errstate(invalid="ignore"):
