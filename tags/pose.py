@@ -12,7 +12,6 @@ from collections.abc import Sequence
 import cv2
 import gtsam
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from tags.camera import CameraModel
 from tags.frames import tag_corners_in_tag_frame
@@ -169,12 +168,14 @@ def observe_tags(
         tvecs += tvec_k[:int(found)]
     solutions: list[list[TagPoseSolution]] = [[] for _ in range(count)]
     if owner:
-        # Every solution at once: rotations (Rodrigues), p_cam = R p_tag + t for the four
-        # corners, one projection, one RMS each; only solutions in front of the camera.
+        # Every solution at once: p_cam = R p_tag + t for the four corners, one
+        # projection, one RMS each; only solutions in front of the camera. Rodrigues is
+        # gtsam's SO(3) exponential (the Rot3 the pose needs anyway).
         t_all = np.array(tvecs, dtype=np.float64).reshape(-1, 3)
-        front = t_all[:, 2] > 0
-        R_all = Rotation.from_rotvec(np.array(rvecs, dtype=np.float64).reshape(-1, 3)[front]
-                                     ).as_matrix()
+        r_all = np.array(rvecs, dtype=np.float64).reshape(-1, 3)
+        front = np.flatnonzero(t_all[:, 2] > 0)
+        rotations = [gtsam.Rot3.Expmap(r_all[s]) for s in front.tolist()]
+        R_all = np.array([rot.matrix() for rot in rotations]).reshape(-1, 3, 3)
         t_all = t_all[front]
         index = np.array(owner)[front]
         size = np.asarray(sizes_m, dtype=float)[index]
@@ -184,8 +185,8 @@ def observe_tags(
         with np.errstate(invalid="ignore"):
             rms = np.sqrt((diff * diff).sum(axis=2).mean(axis=1))
         rms = np.where(np.isfinite(rms), rms, np.inf)
-        for i, R, t, error in zip(index.tolist(), R_all, t_all, rms.tolist()):
-            solutions[i].append(TagPoseSolution(gtsam.Pose3(gtsam.Rot3(R), t), error))
+        for i, rot, t, error in zip(index.tolist(), rotations, t_all, rms.tolist()):
+            solutions[i].append(TagPoseSolution(gtsam.Pose3(rot, t), error))
     out: list[TagObservation | None] = []
     for i in range(count):
         if not solutions[i]:
