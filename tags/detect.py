@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 from tags.camera import CameraModel
-from tags.decode import decode_quad, read_tags_bits
+from tags.decode import decode_quads, read_tags_bits
 from tags.detector_config import (
     CornerRefinement,
     DetectorConfig,
@@ -137,7 +137,8 @@ class TagDetector:
             factor = self.config.large_window_decimate \
                 if window_px > self.config.decimate_windows_above_px else 1
             small = max(3, (window_px // factor) | 1)
-            self._detectors.append((self._make_detector(small), factor))
+            perimeter = self.config.large_window_min_perimeter_rate if factor > 1 else 0.01
+            self._detectors.append((self._make_detector(small, perimeter), factor))
         self._views: list[PerspectiveView] | None = None
         self._frame_index = 0
         self._layout_corners = None if layout is None else LayoutCorners.of(layout)
@@ -153,14 +154,15 @@ class TagDetector:
         self._view_misses: dict[int, int] = {}
         self.stats: Counter[str] = Counter()
 
-    def _make_detector(self, window_px: int) -> cv2.aruco.ArucoDetector:
+    def _make_detector(self, window_px: int, min_perimeter_rate: float
+                       ) -> cv2.aruco.ArucoDetector:
         params = cv2.aruco.DetectorParameters()
         params.adaptiveThreshWinSizeMin = window_px
         params.adaptiveThreshWinSizeMax = window_px
         params.adaptiveThreshWinSizeStep = 10
         params.cornerRefinementMethod = opencv_refinement(self.config.corner_refinement)
         # Small tags need small perimeters; 8 px sides are the floor the bit reader handles.
-        params.minMarkerPerimeterRate = 0.01
+        params.minMarkerPerimeterRate = min_perimeter_rate
         params.minDistanceToBorder = 1
         return cv2.aruco.ArucoDetector(self._dictionary, params)
 
@@ -314,7 +316,10 @@ class TagDetector:
                 accepted[tag_id] = det
         self._unrefined = {}
         self.stats["detections"] += len(accepted)
-        # By id, then (repeats of an id without a layout) left to right.
+        # By id, then (repeats of an id without a layout) left to right; with a layout
+        # ids are unique and the id alone orders them.
+        if self.layout is not None:
+            return sorted(accepted.values(), key=lambda d: d.tag_id)
         return sorted(accepted.values(),
                       key=lambda d: (d.tag_id, float(d.corners_px[:, 0].mean())))
 
@@ -346,45 +351,41 @@ class TagDetector:
                            for c in corners]
                 rejected = [factor * np.asarray(q, dtype=float) + 0.5 * (factor - 1)
                             for q in rejected]
-            for tag_corners, tag_id in zip(corners, np.asarray(ids).ravel()):
-                pts = to_official_corners(np.asarray(tag_corners, dtype=float).reshape(4, 2),
-                                          self.config.family)
-                found.append(_Candidate(int(tag_id), pts + offset, 0, float("nan"), source))
-            if (self.config.decode_rejected and self._official
+            if len(corners):
+                official = to_official_corners(
+                    np.asarray(corners, dtype=float).reshape(-1, 4, 2), self.config.family
+                ) + offset
+                found += [_Candidate(tag_id, pts, 0, float("nan"), source)
+                          for pts, tag_id in zip(official, np.asarray(ids).ravel().tolist())]
+            if (self.config.decode_rejected and self._official and len(rejected)
                     and (expected is None or len(found) < expected)):
-                for quad in rejected:
-                    quad_px = np.asarray(quad, dtype=float).reshape(4, 2)
-                    if not self._worth_decoding(quad_px, found, offset):
-                        continue
-                    decoded = decode_quad(crop, quad_px, self.config.family,
-                                          self.config.max_hamming)
-                    if decoded is not None:
-                        self.stats["decoded_rejected"] += 1
-                        found.append(_Candidate(decoded.tag_id, decoded.corners_px + offset,
-                                                decoded.hamming, decoded.decision_margin,
-                                                source))
+                found += self._decode_rejected(
+                    crop, np.asarray(rejected, dtype=float).reshape(-1, 4, 2), found, offset,
+                    source)
         return found
 
-    def _worth_decoding(self, quad_px: Corners, found: list[_Candidate],
-                        offset: FloatArray) -> bool:
-        """Whether a rejected quad can be a new tag: big enough to be reported, and not
-        centred inside a tag already found (the same tag at another threshold scale,
-        or its inner data contours)."""
-        side_px = float(np.min(np.linalg.norm(quad_px - np.roll(quad_px, 1, axis=0), axis=1)))
-        if side_px < self.config.min_side_px:
-            self.stats["rejected_quad_small"] += 1
-            return False
-        centre = quad_px.mean(axis=0) + offset
-        for cand in found:
-            c = cand.corners_px
-            if (c[:, 0].min() <= centre[0] <= c[:, 0].max()
-                    and c[:, 1].min() <= centre[1] <= c[:, 1].max()
-                    and cv2.pointPolygonTest(c.astype(np.float32).reshape(-1, 1, 2),
-                                             (float(centre[0]), float(centre[1])),
-                                             False) >= 0):
-                self.stats["rejected_quad_inside_tag"] += 1
-                return False
-        return True
+    def _decode_rejected(self, crop: Image, quads_px: FloatArray, found: list[_Candidate],
+                         offset: FloatArray, source: str) -> list[_Candidate]:
+        """Decode, in one batch, the rejected quads that can be new tags: big enough to
+        be reported, and not centred inside a tag already found (the same tag at another
+        threshold scale, its inner data contours, or a quad decoded before it)."""
+        sides = quads_px - quads_px[:, [3, 0, 1, 2]]
+        big = np.hypot(sides[..., 0], sides[..., 1]).min(axis=1) >= self.config.min_side_px
+        self.stats["rejected_quad_small"] += int(np.count_nonzero(~big))
+        quads_px = quads_px[big]
+        centres = quads_px.mean(axis=1) + offset
+        fresh = [i for i, centre in enumerate(centres) if not _inside_any(centre, found)]
+        self.stats["rejected_quad_inside_tag"] += len(centres) - len(fresh)
+        decoded = decode_quads(crop, quads_px[fresh], self.config.family,
+                               self.config.max_hamming)
+        out: list[_Candidate] = []
+        for i, tag in zip(fresh, decoded):
+            if tag is None or _inside_any(centres[i], out):
+                continue
+            self.stats["decoded_rejected"] += 1
+            out.append(_Candidate(tag.tag_id, tag.corners_px + offset, tag.hamming,
+                                  tag.decision_margin, source))
+        return out
 
     def _run_view(self, gray: Image, view: PerspectiveView, box: Box) -> list[_Candidate]:
         self.stats["rectified_passes"] += 1
@@ -410,13 +411,13 @@ class TagDetector:
         place an id is seen at (candidates whose quads overlap are one place).
         """
         pending = []
-        for cand in candidates:
-            side_px = float(np.min(np.linalg.norm(
-                cand.corners_px - np.roll(cand.corners_px, 1, axis=0), axis=1)))
-            if side_px < self.config.min_side_px:
-                self.stats["rejected_small"] += 1
-            else:
-                pending.append((self._instance_key(cand), cand))
+        if candidates:
+            quads = np.stack([cand.corners_px for cand in candidates])
+            edges = quads - quads[:, [3, 0, 1, 2]]
+            big = np.hypot(edges[..., 0], edges[..., 1]).min(axis=1) >= self.config.min_side_px
+            self.stats["rejected_small"] += int(np.count_nonzero(~big))
+            pending = [(self._instance_key(cand), cand)
+                       for cand, keep in zip(candidates, big.tolist()) if keep]
         while pending:
             batch: dict[int, _Candidate] = {}
             rest = []
@@ -487,22 +488,29 @@ class TagDetector:
         The decode is skipped: each track's bits are re-read only every
         `verify_every_n` frames (and its last hamming and margin carried meanwhile).
         """
-        seeds, seeds_ideal, tracks, ids = [], [], [], []
-        for tag in predicted:
-            track = self._tracks.get(tag.tag_id)
-            if track is not None and np.all(np.isfinite(tag.ideal_px)):
-                seeds.append(track.corners_px + (tag.corners_px - track.predicted_px))
-                seeds_ideal.append(track.corners_ideal + (tag.ideal_px - track.predicted_ideal))
-                tracks.append(track)
-                ids.append(tag.tag_id)
-        if not seeds:
+        pairs = [(tag, self._tracks[tag.tag_id]) for tag in predicted
+                 if tag.tag_id in self._tracks]
+        if not pairs:
             return
+        # Seeds: last corners moved by the change of the prediction, all tags at once.
+        now_px = np.stack([tag.corners_px for tag, _ in pairs])
+        now_ideal = np.stack([tag.ideal_px for tag, _ in pairs])
+        then = np.array([(t.corners_px, t.corners_ideal, t.predicted_px, t.predicted_ideal)
+                         for _, t in pairs], dtype=float)
+        usable = np.flatnonzero(np.isfinite(now_ideal).all(axis=(1, 2)))
+        if usable.size == 0:
+            return
+        tracks = [pairs[i][1] for i in usable]
+        ids = [pairs[i][0].tag_id for i in usable]
+        then = then[usable]
         corners, ideal, ok = refine_corners_ideal(
-            gray, np.stack(seeds), np.stack(seeds_ideal), self.camera, self._cells,
+            gray, then[:, 0] + (now_px[usable] - then[:, 2]),
+            then[:, 1] + (now_ideal[usable] - then[:, 3]), self.camera, self._cells,
             iterations=self.config.track_refine_passes, gamma=self.config.image_gamma)
         w, h = self.camera.size
         inside = np.all((corners >= 0) & (corners <= np.array([w - 1, h - 1])), axis=(1, 2))
-        sides = np.min(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2), axis=1)
+        edges = corners - corners[:, [3, 0, 1, 2]]
+        sides = np.hypot(edges[..., 0], edges[..., 1]).min(axis=1)
         ok &= inside & (sides >= self.config.min_side_px)
         verify = [i for i in np.flatnonzero(ok)
                   if self._frame_index - tracks[i].verified_frame >= self.config.verify_every_n]
@@ -531,11 +539,7 @@ class TagDetector:
 
     def _findable(self, tag: PredictedTag) -> bool:
         """Whether a predicted tag lies wholly in the image and is big enough to report."""
-        w, h = self.camera.size
-        px = tag.corners_px
-        side_px = float(np.min(np.linalg.norm(px - np.roll(px, 1, axis=0), axis=1)))
-        return bool(np.all((px >= 0) & (px <= np.array([w - 1, h - 1])))
-                    and side_px >= self.config.min_side_px)
+        return tag.in_image and tag.min_side_px >= self.config.min_side_px
 
     def _update_tracks(self, accepted: dict[int, TagCornerDetection],
                        predicted: list[PredictedTag], searched: set[int]) -> None:
@@ -557,6 +561,18 @@ class TagDetector:
 
 # Ids are below 2**20 in every family: key = id + stride * place index stays unique.
 _INSTANCE_STRIDE = 1 << 20
+
+
+def _inside_any(point: FloatArray, candidates: list[_Candidate]) -> bool:
+    """Whether a point lies in (or on) the quad of any candidate."""
+    x, y = float(point[0]), float(point[1])
+    for cand in candidates:
+        c = cand.corners_px
+        if (c[:, 0].min() <= x <= c[:, 0].max() and c[:, 1].min() <= y <= c[:, 1].max()
+                and cv2.pointPolygonTest(c.astype(np.float32).reshape(-1, 1, 2), (x, y),
+                                         False) >= 0):
+            return True
+    return False
 
 
 def _inside(point: FloatArray, quad: Corners) -> bool:

@@ -150,31 +150,43 @@ def observe_tags(
         y = (ideal[..., 1] - K[1, 2]) / K[1, 1]
         x = (ideal[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
         normalized = np.stack([x, y], axis=-1)
-    poses: list[tuple[int, Pose3]] = []
+    owner: list[int] = []
+    rvecs: list[FloatArray] = []
+    tvecs: list[FloatArray] = []
+    unit_square = tag_corners_in_tag_frame(1.0)
+    # Laid out once as OpenCV wants them (N x 4 x 1 x 3 and N x 4 x 1 x 2).
+    objects = unit_square[None, :, None, :] * np.asarray(sizes_m, dtype=float)[:, None, None, None]
+    images = np.ascontiguousarray(normalized, dtype=float).reshape(count, 4, 1, 2)
     for i in range(count):
-        obj = tag_corners_in_tag_frame(sizes_m[i])
         try:
-            found, rvecs, tvecs, _ = cv2.solvePnPGeneric(
-                obj.reshape(-1, 1, 3), normalized[i].reshape(-1, 1, 2), _EYE3, None,
-                flags=cv2.SOLVEPNP_IPPE_SQUARE)
+            found, rvec_k, tvec_k, _ = cv2.solvePnPGeneric(
+                objects[i], images[i], _EYE3, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
         except cv2.error:
             continue
-        for k in range(int(found)):
-            T = pose_from_rvec_tvec(rvecs[k], tvecs[k])
-            if T.translation()[2] > 0:
-                poses.append((i, T))
-    if poses:
-        # p_cam = R p_tag + t, every solution's four corners, then one projection.
-        pts_cam = np.concatenate([
-            tag_corners_in_tag_frame(sizes_m[i]) @ np.asarray(T.rotation().matrix()).T
-            + np.asarray(T.translation()) for i, T in poses])
-        diff = camera.project(pts_cam).reshape(-1, 4, 2) - corners[[i for i, _ in poses]]
-        with np.errstate(invalid="ignore"):
-            rms = np.sqrt(np.mean(np.sum(diff**2, axis=2), axis=1))
-        rms = np.where(np.isfinite(rms), rms, np.inf)
+        owner += [i] * int(found)
+        rvecs += rvec_k[:int(found)]
+        tvecs += tvec_k[:int(found)]
     solutions: list[list[TagPoseSolution]] = [[] for _ in range(count)]
-    for (i, T), error in zip(poses, rms if poses else []):
-        solutions[i].append(TagPoseSolution(T, float(error)))
+    if owner:
+        # Every solution at once: p_cam = R p_tag + t for the four corners, one
+        # projection, one RMS each; only solutions in front of the camera. Rodrigues is
+        # gtsam's SO(3) exponential (the Rot3 the pose needs anyway).
+        t_all = np.array(tvecs, dtype=np.float64).reshape(-1, 3)
+        r_all = np.array(rvecs, dtype=np.float64).reshape(-1, 3)
+        front = np.flatnonzero(t_all[:, 2] > 0)
+        rotations = [gtsam.Rot3.Expmap(r_all[s]) for s in front.tolist()]
+        R_all = np.array([rot.matrix() for rot in rotations]).reshape(-1, 3, 3)
+        t_all = t_all[front]
+        index = np.array(owner)[front]
+        size = np.asarray(sizes_m, dtype=float)[index]
+        pts_cam = (np.matmul(unit_square, R_all.transpose(0, 2, 1))
+                   * size[:, None, None] + t_all[:, None, :])
+        diff = camera.project(pts_cam.reshape(-1, 3)).reshape(-1, 4, 2) - corners[index]
+        with np.errstate(invalid="ignore"):
+            rms = np.sqrt((diff * diff).sum(axis=2).mean(axis=1))
+        rms = np.where(np.isfinite(rms), rms, np.inf)
+        for i, rot, t, error in zip(index.tolist(), rotations, t_all, rms.tolist()):
+            solutions[i].append(TagPoseSolution(gtsam.Pose3(rot, t), error))
     out: list[TagObservation | None] = []
     for i in range(count):
         if not solutions[i]:
