@@ -48,6 +48,7 @@ __all__ = [
     "base_to_cg",
     "cg_to_base",
     "derivatives",
+    "derivatives_batch",
     "steady_forward_speed_mps",
     "step",
     "thrusts_to_wrench",
@@ -84,6 +85,37 @@ def derivatives(state6: FloatArray, tau3: FloatArray, boat: BoatConfig,
     dr = (torque_z - d4 * abs(r) * vr - d5 * abs(r) * r) / izz
     # [x', y'] = R(psi) [u, v]: the thesis's J(theta) after the NED -> FLU sign map.
     return np.array([c * u - s * v, s * u + c * v, r, du, dv, dr])
+
+
+def derivatives_batch(states6: FloatArray, tau3: FloatArray, mass_kg: float, izz_kgm2: float,
+                      drag5: FloatArray, current_mps: FloatArray) -> FloatArray:
+    """Return d/dt of many cg states at once (`derivatives`, row-wise, drag per row).
+
+    System identification simulates many segments under many trial drag vectors in one
+    call; the equations are those of `derivatives` (tests check they agree).
+
+    Args:
+        states6: (N, 6) cg states (x_m, y_m, psi_rad, u_mps, v_mps, r_radps).
+        tau3: (N, 3) FLU wrenches (F_x N, F_y N, T_z N m).
+        mass_kg, izz_kgm2: rigid-body mass and yaw inertia.
+        drag5: (N, 5) or (5,) D1..D5.
+        current_mps: (N, 2) or (2,) water velocity in map, m/s.
+
+    Returns:
+        (N, 6) derivatives, as `derivatives` returns them.
+    """
+    psi, u, v, r = states6[:, 2], states6[:, 3], states6[:, 4], states6[:, 5]
+    drag = np.broadcast_to(drag5, (len(states6), 5))
+    current = np.broadcast_to(current_mps, (len(states6), 2))
+    c, s = np.cos(psi), np.sin(psi)
+    ur = u - (c * current[:, 0] + s * current[:, 1])
+    vr = v - (-s * current[:, 0] + c * current[:, 1])
+    du = (tau3[:, 0] + mass_kg * v * r - drag[:, 0] * np.abs(ur) * ur) / mass_kg
+    dv = (tau3[:, 1] - mass_kg * u * r - drag[:, 1] * np.abs(vr) * vr
+          - drag[:, 2] * np.abs(vr) * r) / mass_kg
+    dr = (tau3[:, 2] - drag[:, 3] * np.abs(r) * vr - drag[:, 4] * np.abs(r) * r) / izz_kgm2
+    out: FloatArray = np.column_stack([c * u - s * v, s * u + c * v, r, du, dv, dr])
+    return out
 
 
 def step(state6: FloatArray, tau3: FloatArray, boat: BoatConfig, dt_s: float,
