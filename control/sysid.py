@@ -432,7 +432,7 @@ class _Problem:
             jac[row:row + count, :n_g] = block[:, :n_g]
             jac[row:row + count, n_g + 6 * k:n_g + 6 * k + 6] = block[:, n_g:]
             row += count
-        for j, k in enumerate(links):
+        for j, k in enumerate(int(link) for link in links):
             rows = slice(n_pose + 6 * j, n_pose + 6 * j + 6)
             jac[rows, :n_g] = (d_end[:n_g, k] / _STATE_SIGMA).T
             jac[rows, n_g + 6 * k:n_g + 6 * k + 6] = (d_end[n_g:, k] / _STATE_SIGMA).T

@@ -6,8 +6,9 @@ a steady water drift plus a wave orbital velocity. The commands are a multi-leve
 step sequence (the usual system-identification input for a nonlinear plant: PRBS only
 excites two levels): every 1-4 s a new common throttle (ahead and astern alike) and a new
 differential, with coasting (both motors off) a fifth of the time so the drag shows in
-free deceleration, and turns at speed so sway and the D3/D4 couplings are excited. The boat runs in open
-water (no walls): a 60 s run covers some 10 m, more than the thesis's 2.5 x 5 m pool.
+free deceleration, and turns at speed so sway and the D3/D4 couplings are excited. The
+boat runs in open water (no walls): a 60 s run covers some 10 m, more than the thesis's
+2.5 x 5 m pool.
 Poses are base_link truth at `pose_rate_hz` with Gaussian noise.
 """
 
