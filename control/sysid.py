@@ -39,6 +39,7 @@ from tags.frames import wrap_angle
 from tags.types import FloatArray
 
 __all__ = [
+    "ALL_NAMES",
     "DRAG_NAMES",
     "MOTOR_NAMES",
     "InputKind",
