@@ -1,6 +1,6 @@
 """System identification: the batched model is the model, and the fit recovers a boat.
 
-Development seed only (12): benchmark seeds >= 1000 live in tools/bench/sysid.py.
+Development seed only (12); the benchmark seeds live in tools/bench/sysid.py.
 """
 
 from __future__ import annotations

@@ -35,6 +35,7 @@ ROOT = Path(__file__).resolve().parents[2]
 # Budgets are estimates from CPU time measured under load (see cpu_s in results.json).
 BENCHES: dict[str, tuple[str, float]] = {
     "table4": ("tools.bench.table4", 40.0),
+    "table5": ("tools.bench.table5", 40.0),
     "sysid": ("tools.bench.sysid", 60.0),
     "tags": ("tools.bench.tags", 90.0),
     "photos": ("tools.bench.photos", 45.0),

@@ -26,11 +26,12 @@ import numpy as np
 from control.boat import load_boat
 from control.sysid import SysidConfig, fit, parameters_of
 from planning.world import default_dataset_dir
+from tools.bench.seeds import BENCHMARK_SEEDS
 from tools.sysid.excitation import ExcitationConfig, simulate_excitation
 
 TARGET_PCT = 10.0
-SEEDS = tuple(range(1000, 1010))
-QUICK_SEEDS = SEEDS[:3]
+SEEDS = BENCHMARK_SEEDS
+QUICK_SEEDS = SEEDS[:1]
 TARGETED = ("D1", "D2", "D3", "D4", "D5", "left_gain", "right_gain", "right_gain_low",
             "reverse_fraction")
 

@@ -1,4 +1,4 @@
-"""Reproduce the thesis's Table 4 (path error vs gains) and Table 5 (K1 vs oscillation).
+"""Reproduce the thesis's Table 4 (path error vs gains); Table 5 is tools/bench/table5.py.
 
     python -m tools.bench.table4 --json
     berth bench table4 --json
@@ -10,27 +10,19 @@ first reaches the path's end; afterwards it is station keeping). Each gain set r
 ideal actuators (what the thesis's MATLAB model did: tau applied directly) and with
 berth's motor model (dead zone, right motor weaker, battery sag, +-1.5 N saturation), and
 with the motor model and the controller held at the boat's 5 Hz localization rate.
-
-Table 5: straight 20 m path, ideal actuators, K2 = 2, K3 = 0.1, started 0.3 rad off the
-path heading; the oscillation frequency is the peak of the yaw-rate spectrum, and
-log(omega) = a log(K1) + b is fitted as in the thesis.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
-import numpy as np
-
 from control.boat import BoatConfig, load_boat
 from control.controllers import make_controller
 from control.simulate import compute_metrics, simulate_closed_loop
-from planning.path import straight_path
 from planning.planners import plan_path
 from planning.world import WorldConfig, default_dataset_dir, load_world
 
@@ -41,9 +33,6 @@ TABLE4_GAINS: tuple[tuple[str, tuple[float, float, float], float, float], ...] =
     ("Unstable Boat", (20.0, 2.0, 0.1), 0.122, 0.241),
 )
 """(scenario, (K1, K2, K3), thesis RMS m, thesis max m)."""
-
-TABLE5_THESIS: dict[float, float] = {5: 0.934, 10: 1.25, 20: 1.67, 40: 2.29, 80: 3.33, 100: 3.74}
-"""Thesis Table 5: K1 -> omega_n (rad/s)."""
 
 TABLE4_START = (1.5, 1.0)
 
@@ -87,35 +76,8 @@ def table4(world: WorldConfig, boat: BoatConfig, duration_s: float = 40.0) -> li
     return rows
 
 
-def oscillation_frequency_radps(boat: BoatConfig, k1: float, k2: float = 2.0, k3: float = 0.1,
-                                duration_s: float = 30.0, dt_s: float = 0.01) -> float:
-    """Return the peak yaw-rate frequency (rad/s) on a straight path for gain K1."""
-    path = straight_path((0.0, 0.0), (20.0, 0.0), spacing_m=0.05)
-    controller = make_controller("path-following", (k1, k2, k3), simulation_force=True)
-    result = simulate_closed_loop(boat, path, controller, (0.0, 0.0, 0.3), duration_s, dt_s,
-                                  ideal_actuators=True, stop_when_docked=False)
-    rate = result.r_radps - np.mean(result.r_radps)
-    spectrum = np.abs(np.fft.rfft(rate * np.hanning(len(rate))))
-    freqs_hz = np.fft.rfftfreq(len(rate), dt_s)
-    peak = int(np.argmax(spectrum[1:])) + 1
-    return float(2.0 * math.pi * freqs_hz[peak])
-
-
-def table5(boat: BoatConfig) -> dict[str, Any]:
-    """Return our omega_n per K1 beside the thesis's, and both log-log fits."""
-    k1s = sorted(TABLE5_THESIS)
-    ours = [oscillation_frequency_radps(boat, k1) for k1 in k1s]
-    logk = np.log(k1s)
-    fit_ours = np.polyfit(logk, np.log(ours), 1)
-    fit_thesis = np.polyfit(logk, np.log([TABLE5_THESIS[k] for k in k1s]), 1)
-    return {"k1": k1s, "omega_radps": ours, "thesis_omega_radps": [TABLE5_THESIS[k] for k in k1s],
-            "fit": {"slope": float(fit_ours[0]), "intercept": float(fit_ours[1])},
-            "thesis_fit": {"slope": float(fit_thesis[0]), "intercept": float(fit_thesis[1])},
-            "izz_from_intercept_kgm2": float(math.exp(-2.0 * fit_ours[1]))}
-
-
 def run(quick: bool = False) -> dict[str, Any]:
-    """Return Table 4 (and, unless quick, Table 5) as one JSON-able dict (deterministic)."""
+    """Return Table 4 as one JSON-able dict (deterministic)."""
     import os
 
     loadavg_before = list(os.getloadavg())
@@ -125,8 +87,6 @@ def run(quick: bool = False) -> dict[str, Any]:
     report: dict[str, Any] = {"path": f"apf from {TABLE4_START}, start on the path heading",
                               "force_law": "0.75/(1+dist)", "quick": quick,
                               "table4": [asdict(row) for row in rows]}
-    if not quick:
-        report["table5"] = table5(boat)
     report["loadavg_before"] = loadavg_before
     report["loadavg_after"] = list(os.getloadavg())
     return report
@@ -159,21 +119,15 @@ def render(result: dict[str, Any]) -> str:
               f"{thesis[0]}, ours {ours[0]}; worst: thesis {thesis[-1]}, ours {ours[-1]}. "
               "Our runs start on the path, which flatters Too High K3; the thesis gives "
               "neither its path nor its start."]
-    t5 = result.get("table5")
-    if t5:
-        lines += ["", f"Table 5 (K1 vs yaw-oscillation frequency): fit log w = "
-                  f"{t5['fit']['slope']:.3f} log K1 + {t5['fit']['intercept']:.3f} (thesis "
-                  f"table fitted: slope {t5['thesis_fit']['slope']:.3f}, intercept "
-                  f"{t5['thesis_fit']['intercept']:.3f})."]
+    lines += ["", "Table 5 (K1 vs yaw-oscillation frequency): `berth bench table5`."]
     return "\n".join(lines) + "\n"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Print Table 4 (and Table 5) as a table or as one JSON object."""
+    """Print Table 4 as a table or as one JSON object."""
     parser = argparse.ArgumentParser(prog="python -m tools.bench.table4",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
-    parser.add_argument("--no-table5", action="store_true")
     args = parser.parse_args(argv)
     dataset = default_dataset_dir()
     world, boat = load_world(dataset / "world.yaml"), load_boat(dataset / "boat.yaml")
@@ -181,8 +135,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     report: dict[str, Any] = {"path": f"apf from {TABLE4_START}, start on the path heading",
                               "force_law": "0.75/(1+dist)",
                               "table4": [asdict(row) for row in rows]}
-    if not args.no_table5:
-        report["table5"] = table5(boat)
     if args.json:
         print(json.dumps(report))
         return 0
@@ -193,12 +145,6 @@ def main(argv: Sequence[str] | None = None) -> int:
               f"{r.thesis_rms_m:>7.3f}/{r.thesis_max_m:<7.3f} {r.ideal_rms_m:>7.3f}/"
               f"{r.ideal_max_m:<7.3f} {r.motors_rms_m:>7.3f}/{r.motors_max_m:<7.3f} "
               f"{r.motors_5hz_rms_m:>7.3f}/{r.motors_5hz_max_m:<7.3f}")
-    if "table5" in report:
-        t5 = report["table5"]
-        for k1, ours, theirs in zip(t5["k1"], t5["omega_radps"], t5["thesis_omega_radps"]):
-            print(f"K1={k1:<5g} omega ours {ours:6.3f} rad/s   thesis {theirs:6.3f}")
-        print(f"fit ours log w = {t5['fit']['slope']:.3f} log K1 + {t5['fit']['intercept']:.3f}; "
-              f"thesis {t5['thesis_fit']['slope']:.3f}, {t5['thesis_fit']['intercept']:.3f}")
     return 0
 
 
