@@ -124,7 +124,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     if quick:
         k1s = [k1s[0], k1s[-1]]
     lever_factor = boat.thruster_separation_m ** 2 / 2.0
-    rows = []
+    rows: list[dict[str, Any]] = []
     for k1 in k1s:
         thesis = TABLE5_THESIS[k1]
         ideal = yaw_oscillation(boat, k1)
