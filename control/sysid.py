@@ -20,7 +20,9 @@ speed F/D1). A uniform water current (map x, y) is fitted as a nuisance.
 
 Uncertainties: cov = s^2 (J^T J)^-1 at the solution, J the Jacobian of the whitened
 residuals and s^2 = sum(r^2) / (m - n) the residual variance (so a wrong pose noise
-guess rescales away); the figures are 1-sigma of the free parameters.
+guess rescales away), times (1 + rho) / (1 - rho) for residuals correlated from one pose
+to the next (rho their lag-1 correlation: unmodelled waves); 1-sigma of the free
+parameters.
 """
 
 from __future__ import annotations
@@ -132,6 +134,8 @@ class SysidResult:
         values, std: estimates and 1-sigma uncertainties, same order.
         initial: the starting values, same order.
         residual_rms_m, residual_rms_rad: pose residual RMS at the solution.
+        residual_lag1_correlation: lag-1 correlation of the whitened pose residuals, which
+            inflates `std` by sqrt((1 + rho) / (1 - rho)).
         poses, segments: how much data went in.
         nfev: residual evaluations used; success, message: scipy's verdict.
     """
@@ -142,6 +146,7 @@ class SysidResult:
     initial: tuple[float, ...]
     residual_rms_m: float
     residual_rms_rad: float
+    residual_lag1_correlation: float
     poses: int
     segments: int
     nfev: int
@@ -508,17 +513,26 @@ def fit(log: SysidLog, boat: BoatConfig, config: SysidConfig | None = None,
     jac = problem.jacobian(solution.x)
     res = problem.residuals(solution.x)
     variance = float(res @ res) / (m - len(z0))
-    # cov = s^2 (J^T J)^-1; pinv guards an unexcited (rank-deficient) direction.
-    cov = variance * np.linalg.pinv(jac.T @ jac)
-    n_g = len(free)
-    std = np.sqrt(np.clip(np.diag(cov)[:n_g], 0.0, None))
     theta, states = problem.split(solution.x)
     poses, _ = problem.simulate([problem._globals(theta)], states[None])
+    pose_res = problem._pose_residuals(poses)[0]          # (S, P, 3), zero-padded
+    # Waves and thrust noise make consecutive residuals alike, and then (J^T J)^-1 is
+    # too optimistic; scale by the AR(1) variance factor (1 + rho) / (1 - rho) of the
+    # residuals' lag-1 correlation (pooled over segments and axes, pairs of real samples).
+    pairs = problem.valid[:, 1:] & problem.valid[:, :-1]
+    lagged = np.sum(pose_res[:, 1:][pairs] * pose_res[:, :-1][pairs])
+    rho = float(np.clip(lagged / max(float(np.sum(pose_res[problem.valid] ** 2)), 1e-300),
+                        0.0, 0.95))
+    # cov = s^2 (J^T J)^-1; pinv guards an unexcited (rank-deficient) direction.
+    cov = variance * (1.0 + rho) / (1.0 - rho) * np.linalg.pinv(jac.T @ jac)
+    n_g = len(free)
+    std = np.sqrt(np.clip(np.diag(cov)[:n_g], 0.0, None))
     diff = (poses[0] - problem.meas)[problem.valid]
     return SysidResult(
         names=free, values=tuple(float(v) for v in theta), std=tuple(float(v) for v in std),
         initial=tuple(float(v) for v in theta0),
         residual_rms_m=float(np.sqrt(np.mean(diff[:, :2] ** 2))),
         residual_rms_rad=float(np.sqrt(np.mean(np.asarray(wrap_angle(diff[:, 2])) ** 2))),
+        residual_lag1_correlation=rho,
         poses=int(problem.valid.sum()), segments=problem.n_seg, nfev=nfev,
         success=bool(solution.success), message=str(solution.message))

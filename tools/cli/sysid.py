@@ -112,6 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "poses": result.poses, "segments": result.segments,
         "duration_s": float(log.pose_t_s[-1] - log.pose_t_s[0]),
         "residual_rms_m": result.residual_rms_m, "residual_rms_rad": result.residual_rms_rad,
+        "residual_lag1_correlation": result.residual_lag1_correlation,
         "nfev": result.nfev, "converged": result.success, "message": result.message,
         "parameters": {name: {"value": value, "std": std, "initial": start,
                               "boat_yaml": prior[name]}
