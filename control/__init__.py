@@ -9,6 +9,8 @@ Modules:
     simulate     simulate_closed_loop, SimResult, SimMetrics
     contact      hull-wall contact of the simulation (pool walls, dock blocks)
     docking      run_docking: plan + controller + simulation in one call
+    sysid        fit drag D1..D5 and motor gains to poses + commands (output error)
+    shooting     the multiple-shooting problem sysid solves
 """
 
 from control.controllers import CONTROLLERS, Controller, make_controller

@@ -11,15 +11,8 @@ import pytest
 from control.boat import BoatConfig, load_boat
 from control.dynamics import derivatives, derivatives_batch
 from control.motor import MotorSide, battery_voltage_v, throttle_to_thrust_n
-from control.sysid import (
-    InputKind,
-    SysidConfig,
-    SysidLog,
-    _bounds,
-    _motor_basis,
-    fit,
-    parameters_of,
-)
+from control.shooting import motor_basis, shooting_bounds
+from control.sysid import InputKind, SysidConfig, SysidLog, fit, parameters_of
 from planning.world import default_dataset_dir
 from tools.sysid.excitation import ExcitationConfig, simulate_excitation
 
@@ -44,7 +37,7 @@ def test_batched_derivatives_match_the_scalar_model(boat: BoatConfig) -> None:
 def test_motor_basis_with_the_boat_gains_is_the_motor_curve(boat: BoatConfig) -> None:
     throttle = np.linspace(-1.0, 1.0, 81)
     elapsed = np.full_like(throttle, 600.0)
-    basis = _motor_basis(boat.motor, throttle, throttle, elapsed)
+    basis = motor_basis(boat.motor, throttle, throttle, elapsed)
     m = boat.motor
     sign = np.where(throttle >= 0, 1.0, -m.reverse_fraction)
     left = sign * m.left_gain * basis[:, 0]
@@ -93,7 +86,7 @@ def test_no_segment_spans_a_wall_contact_or_a_gap() -> None:
     t = np.r_[np.arange(0.0, 10.0, 0.2), np.arange(20.0, 26.0, 0.2)]
     zeros = np.zeros_like(t)
     log = SysidLog(t, zeros, zeros, zeros, t, zeros, zeros, breaks_t_s=np.array([4.1]))
-    bounds, linked = _bounds(log, 3.0)
+    bounds, linked = shooting_bounds(log, 3.0)
     for first, last in bounds:
         assert not (t[first] < 4.1 <= t[last])
         assert not (t[first] < 15.0 < t[last])
