@@ -84,12 +84,15 @@ def run(quick: bool = False) -> dict[str, Any]:
                               - r["parameters"]["current_x_mps"]["true"],
                               r["parameters"]["current_y_mps"]["value"]
                               - r["parameters"]["current_y_mps"]["true"]) for r in runs]
+    z_scores = [r["parameters"][n]["error_pct"] / r["parameters"][n]["std_pct"]
+                for r in runs for n in TARGETED if n in r["parameters"]]
     all_within = sum(all(abs(r["parameters"][n]["error_pct"]) <= TARGET_PCT
                          for n in TARGETED if n in r["parameters"]) for r in runs)
     return {"seeds": list(seeds), "duration_s": 60.0, "pose_rate_hz": 5.0,
             "pose_noise": {"position_m": 0.01, "heading_rad": 0.01},
             "initial_guess": "each parameter x U_log[0.5, 2] from the seed",
             "target_pct": TARGET_PCT, "summary": summary,
+            "error_over_sigma_rms": float(np.sqrt(np.mean(np.square(z_scores)))),
             "drift_error_mps": {"median": float(np.median(drift_error)),
                                 "max": float(np.max(drift_error))}, "runs_all_within_target":
             int(all_within), "runs": runs,
@@ -114,7 +117,7 @@ def render(result: dict[str, Any]) -> str:
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for name, s in result["summary"].items():
         lines.append(f"| {name} | {s['true']:.4g} | {s['fitted_median']:.4g} | "
-                     f"{s['abs_error_pct_median']:.1f} % | {s['abs_error_pct_max']:.1f} % | "
+                     f"{s['abs_error_pct_median']:.1f} % | {s['abs_error_pct_max']:.2f} % | "
                      f"{s['std_pct_median']:.1f} % | {s['within_target']}/{s['runs']} |")
     drift = result["drift_error_mps"]
     lines += ["", f"Every drag term and motor gain within {result['target_pct']:g} % in "
@@ -122,9 +125,10 @@ def render(result: dict[str, Any]) -> str:
               "current is a fitted nuisance: error against the steady drift (the waves on "
               f"top are not modelled) median {1000 * drift['median']:.1f} mm/s, max "
               f"{1000 * drift['max']:.1f} mm/s. The 1-sigma figures are the Jacobian's "
-              "(residual variance scaled); the errors run somewhat larger than them because "
-              "the waves make the residuals correlated. D3 (the sway coupling D3 |v| r) is "
-              "the weakly excited term."]
+              "(scaled by the residual variance and its lag-1 correlation); error / sigma "
+              f"has RMS {result['error_over_sigma_rms']:.2f} over all runs and parameters "
+              "(1 for honest sigmas). D3 (the sway coupling D3 |v| r) is the weakly "
+              "excited term."]
     return "\n".join(lines) + "\n"
 
 
