@@ -30,11 +30,14 @@ def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]
      "line 3: 'zero' in column 'y_m' is not a number"),
     ("t_s,x_m,y_m,psi_rad,throttle_left,throttle_right\n"
      + "".join(f"{0.2 * i},0,0,0,0.5,0.5\n" for i in range(5)), "only 5 poses"),
+    ("t_s,x_m,y_m,psi_rad,throttle_left,throttle_right\n0,0,0,0,0,0\n0,0,0,0,0,0\n",
+     "data row 2: t_s must be a number and increase"),
+    ("t_s,x_m,y_m,psi_rad,throttle_left,throttle_right\n\xff\xfe\x00,0\n", "not a text CSV"),
 ])
 def test_a_bad_log_is_one_error_line_and_exit_1(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                                 content: str, message: str) -> None:
     log = tmp_path / "log.csv"
-    log.write_text(content)
+    log.write_bytes(content.encode("latin-1"))
     code, out, err = _run(capsys, str(log))
     assert code == 1 and out == ""
     assert err.startswith("berth: error: ") and err.count("\n") == 1

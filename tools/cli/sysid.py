@@ -87,6 +87,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     boat = load_boat(args.boat or default_dataset_dir() / "boat.yaml")
     truth: dict[str, float] | None = None
     if args.excite:
+        if args.log.is_dir():
+            raise SysidArgumentError(f"--excite writes a CSV to LOG, and {args.log} is a "
+                                     "directory")
         from tools.sysid.excitation import ExcitationConfig, simulate_excitation
 
         simulated, drift = simulate_excitation(boat, ExcitationConfig(

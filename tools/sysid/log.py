@@ -52,30 +52,9 @@ def _number(text: str, path: Path, line: int, column: str) -> float:
                             "number") from None
 
 
-def read_log(path: str | Path, pose: str = "truth", kind: InputKind | None = None,
-             pose_rate_hz: float | None = None, battery_t0_s: float = 0.0) -> SysidLog:
-    """Read a plain sysid CSV or a dock-sim run directory.
-
-    Args:
-        path: the CSV, or a dock-sim --out directory (its commands.csv).
-        pose: "truth" (x_m, y_m, psi_rad) or "estimate" (est_*).
-        kind: which command columns to use (None: throttles if present, else thrusts).
-        pose_rate_hz: keep poses at about this rate (None: all).
-        battery_t0_s: battery running time at t_s = 0, s.
-
-    Returns:
-        The log.
-
-    Raises:
-        SysidLogError: one line naming the file and what is wrong with it.
-    """
-    path = Path(path)
-    if path.is_dir():
-        path = path / "commands.csv"
-    if not path.is_file():
-        raise SysidLogError(f"{path}: no such file")
-    if pose not in POSE_COLUMNS:
-        raise SysidLogError(f"pose source must be one of {sorted(POSE_COLUMNS)}, got {pose!r}")
+def _read_rows(path: Path, pose: str, kind: InputKind | None
+               ) -> tuple[list[list[float]], InputKind]:
+    """Return the rows (t, pose x3, command x2, contact) and the input kind."""
     with path.open(newline="") as stream:
         reader = csv.reader(stream)
         header = next(reader, None)
@@ -104,14 +83,48 @@ def read_log(path: str | Path, pose: str = "truth", kind: InputKind | None = Non
             contact = 0.0 if contact_index is None else _number(
                 cells[contact_index], path, line, "contact")
             rows.append([*values, 0.0 if math.isnan(contact) else contact])
+    return rows, kind
+
+
+def read_log(path: str | Path, pose: str = "truth", kind: InputKind | None = None,
+             pose_rate_hz: float | None = None, battery_t0_s: float = 0.0) -> SysidLog:
+    """Read a plain sysid CSV or a dock-sim run directory.
+
+    Args:
+        path: the CSV, or a dock-sim --out directory (its commands.csv).
+        pose: "truth" (x_m, y_m, psi_rad) or "estimate" (est_*).
+        kind: which command columns to use (None: throttles if present, else thrusts).
+        pose_rate_hz: keep poses at about this rate (None: all).
+        battery_t0_s: battery running time at t_s = 0, s.
+
+    Returns:
+        The log.
+
+    Raises:
+        SysidLogError: one line naming the file and what is wrong with it.
+    """
+    path = Path(path)
+    if path.is_dir():
+        path = path / "commands.csv"
+    if not path.is_file():
+        raise SysidLogError(f"{path}: no such file")
+    if pose not in POSE_COLUMNS:
+        raise SysidLogError(f"pose source must be one of {sorted(POSE_COLUMNS)}, got {pose!r}")
+    try:
+        rows, kind = _read_rows(path, pose, kind)
+    except UnicodeDecodeError as exc:
+        raise SysidLogError(f"{path}: not a text CSV ({exc.reason} at byte {exc.start})") \
+            from exc
+    except csv.Error as exc:
+        raise SysidLogError(f"{path}: unreadable CSV ({exc})") from exc
     if not rows:
         raise SysidLogError(f"{path}: no data rows after the header")
     table = np.array(rows)
     t = table[:, 0]
-    if np.any(np.isnan(t)) or np.any(np.diff(t) <= 0):
-        bad = int(np.flatnonzero(np.isnan(t[1:]) | (np.diff(t) <= 0))[0]) + 3 \
-            if len(t) > 1 else 2
-        raise SysidLogError(f"{path} line {bad}: t_s must be a number and increase")
+    bad = np.isnan(t) | np.r_[False, ~(np.diff(t) > 0)]
+    if np.any(bad):
+        raise SysidLogError(f"{path}: data row {int(np.flatnonzero(bad)[0]) + 1}: t_s must be "
+                            "a number and increase")
     touched = table[:, 6] != 0
     has_pose = ~np.isnan(table[:, 1:4]).any(axis=1) & ~touched
     has_command = ~np.isnan(table[:, 4:6]).any(axis=1)
