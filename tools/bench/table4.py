@@ -99,7 +99,7 @@ def _ranking(rows: Sequence[dict[str, Any]], key: str) -> list[str]:
 def render(result: dict[str, Any]) -> str:
     """Return the markdown section for a `run` result; rankings are computed, not claimed."""
     rows = result["table4"]
-    lines = ["## control: thesis Table 4 and Table 5", "",
+    lines = ["## control: thesis Table 4", "",
              "`berth bench table4` (`python -m tools.bench.table4`; deterministic, no seeds). "
              f"Path: the APF path from {TABLE4_START}, starting on the path heading; force law "
              "0.75/(1 + dist); error = cross-track distance while following.", "",
