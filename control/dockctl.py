@@ -82,9 +82,6 @@ class DockGains:
         terminal_m, terminal_max_angle_rad: the berth phase and its heading limit.
         go_around_m, go_around_offset_m, go_around_until_m, go_around_min_m: go-around.
         back_off_after_s, back_off_speed_mps: lost-estimate behaviour.
-        drift_gain_1pm, drift_band_m, drift_limit_mps: the drift estimate, adapted from
-            the cross-track error (m/s per m of error per m sailed; only while |e| is
-            below the band; clamp m/s). 0 gain: no drift compensation.
     """
 
     converge_1pm: float = 3.0
@@ -123,9 +120,6 @@ class DockGains:
     go_around_min_m: float = 0.1
     back_off_after_s: float = 3.0
     back_off_speed_mps: float = 0.05
-    drift_gain_1pm: float = 0.5
-    drift_band_m: float = 0.05
-    drift_limit_mps: float = 0.12
 
 
 @dataclass
@@ -156,8 +150,6 @@ class DockController:
     _backing: bool = field(default=False, init=False, repr=False)
     _last_force_n: float = field(default=0.0, init=False, repr=False)
     _v_filt: tuple[float, float] | None = field(default=None, init=False, repr=False)
-    _cur_x: float = field(default=0.0, init=False, repr=False)
-    _cur_y: float = field(default=0.0, init=False, repr=False)
 
     @classmethod
     def for_boat(cls, boat: BoatConfig, period_s: float = 0.05,
@@ -178,10 +170,7 @@ class DockController:
         return g.converge_1pm, g.zeta, g.heading_wn_radps, g.heading_zeta
 
     def reset(self) -> None:
-        """Clear filters and integrals (after a replan); the drift estimate is kept.
-
-        The drift is the water's, not the path's: a replan must not forget it.
-        """
+        """Clear filters and integrals (start of a run, or after a replan)."""
         self._t_s = None
         self._e_int = 0.0
         self._r_filt = 0.0
@@ -254,12 +243,6 @@ class DockController:
         # stays on the outgoing leg when the boat stops past a sharp corner.
         carrot_x, carrot_y = path.look_ahead(closest.s_m, g.lookahead_m)
         los = math.atan2(carrot_y - state.y_m, carrot_x - state.x_m)
-        if self._cur_x or self._cur_y:
-            # Crab: point where the water must pass the hull for the ground track to
-            # follow the carrot at cruise speed.
-            want = g.cruise_speed_mps
-            los = math.atan2(want * math.sin(los) - self._cur_y,
-                             want * math.cos(los) - self._cur_x)
         if self._backing:
             # Reversing along the axis: the bow keeps the axis, the stern leads; a
             # heading change moves the stern the other way, hence the sign.
@@ -290,8 +273,7 @@ class DockController:
         speed_ref = min(speed_ref, self._corner_speed(path, closest.s_m))
         if self._backing:
             speed_ref = -g.back_off_speed_mps
-        self.debug = (heading_ref, heading_error, e, remaining, speed_ref, self._cur_x,
-                      self._cur_y)
+        self.debug = (heading_ref, heading_error, e, remaining, speed_ref)
         force = self._surge(speed_ref, state.u_mps, dt)
         self._last_force_n = force
         return force, torque
@@ -322,22 +304,7 @@ class DockController:
         # At a steady speed the thrust and the surge drag both lie along the hull and
         # cancel sideways too: the lateral force is the flow on the hull alone,
         # D2 V^2 sin(delta) |sin(delta)|.
-        # The hull's force follows the velocity through the water: the drift estimate
-        # turns the course into the water course, so a steady current is met by a crab
-        # angle instead of a standing cross-track error.
-        wx, wy = vx - self._cur_x, vy - self._cur_y
-        water_speed = max(math.hypot(wx, wy), 1e-3)
-        if ds > 0 and not terminal and abs(e) < g.drift_band_m:
-            # Adapt the drift from the cross-track error: a boat that keeps sliding to
-            # one side of the path is in water moving that way (left normal n).
-            gain = g.drift_gain_1pm * e * ds
-            self._cur_x += gain * -math.sin(path_heading)
-            self._cur_y += gain * math.cos(path_heading)
-            norm = math.hypot(self._cur_x, self._cur_y)
-            if norm > g.drift_limit_mps:
-                self._cur_x *= g.drift_limit_mps / norm
-                self._cur_y *= g.drift_limit_mps / norm
-        drag = self.sway_drag_d2 * water_speed * water_speed
+        drag = self.sway_drag_d2 * speed * speed
         ratio = abs(force_n) / drag if drag > 1e-12 else 1.0
         # sqrt has an infinite gain at zero, which turned estimate noise into rudder
         # chatter: below `linear_slip_rad` the map is the tangent line instead.
@@ -345,7 +312,7 @@ class DockController:
         sin_delta = ratio / knee if ratio < knee * knee else math.sqrt(ratio)
         delta = math.asin(min(1.0, sin_delta))
         delta = math.copysign(min(delta, g.max_slip_rad), force_n)
-        return math.atan2(wy, wx) + delta
+        return course + delta
 
     def _corner_speed(self, path: Path, s_m: float) -> float:
         """Return the speed that lets the boat stop on the next sharp corner, m/s.

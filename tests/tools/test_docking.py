@@ -83,6 +83,8 @@ def test_parallel_monte_carlo_equals_serial() -> None:
     config = McConfig(starts=2, seed=3, estimator="truth", duration_s=3.0)
     serial = run_monte_carlo(config, WORLD, BOAT)
     parallel = run_monte_carlo(replace(config, jobs=2), WORLD, BOAT)
+    for run in serial + parallel:
+        assert run.pop("cpu_s") > 0  # a measurement of the run, not its result
     assert json.dumps(serial, sort_keys=True) == json.dumps(parallel, sort_keys=True)
     summary = summarize(config, serial)
     for key in ("starts", "docked", "success_rate", "final_position_error_m",
@@ -90,6 +92,24 @@ def test_parallel_monte_carlo_equals_serial() -> None:
                 "time_to_dock_s", "wall_contacts", "seeds", "failures"):
         assert key in summary
     assert summary["starts"] == 2
+
+
+@pytest.mark.parametrize("start", [(1.21, -0.18, -1.75), (0.89, -1.14, 2.39)])
+def test_dock_controller_docks_and_holds_from_development_starts(
+        start: tuple[float, float, float]) -> None:
+    # True state, no drift, four thrust-noise seeds: the start facing across the pool
+    # needs a spin on the spot, a sharp corner at the approach point and a slow arrival.
+    # The hold is the fragile part (a resting hull has no lateral authority: residual
+    # sway drifts it onto a finger), so one seed in four may fail; ilos docks none.
+    docked = []
+    for seed in range(1, 5):
+        config = LoopConfig(start, estimator="truth", seed=seed, current_mps=(0.0, 0.0))
+        metrics = run_loop(config, WORLD, BOAT).metrics
+        docked.append(metrics["success"])
+        if metrics["success"]:
+            assert metrics["final_position_error_m"] < 0.05
+            assert metrics["arrival_speed_mps"] < 0.05
+    assert sum(docked) >= 3, docked
 
 
 def test_starts_are_free_and_cover_the_pool() -> None:

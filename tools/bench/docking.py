@@ -18,9 +18,13 @@ BENCH_SEED = 1000
 ESTIMATORS = ("truth", "fg", "ekf", "pnp")
 
 
+DRIFTS_MPS = (0.0, 0.1)
+
+
 def run(quick: bool = False, starts: int | None = None, jobs: int = 2,
-        estimators: tuple[str, ...] = ESTIMATORS) -> dict[str, Any]:
-    """Run the Monte Carlo for each estimator on the benchmark starts; return the tables."""
+        estimators: tuple[str, ...] = ESTIMATORS,
+        drifts_mps: tuple[float, ...] = DRIFTS_MPS) -> dict[str, Any]:
+    """Run the Monte Carlo per drift level and estimator on the benchmark starts."""
     from control.boat import load_boat
     from planning.world import default_dataset_dir, load_world
     from tools.docking.montecarlo import McConfig, run_monte_carlo, summarize
@@ -28,19 +32,23 @@ def run(quick: bool = False, starts: int | None = None, jobs: int = 2,
     dataset = default_dataset_dir()
     world = load_world(dataset / "world.yaml")
     boat = load_boat(dataset / "boat.yaml")
-    # `berth bench all` runs 4 starts per estimator to stay within its budget (a 60 s fg run
-    # costs ~25 s CPU); the issue's 200-start table is `run(starts=200)`.
-    count = starts or (2 if quick else 4)
-    out: dict[str, Any] = {"seed": BENCH_SEED, "starts": count, "jobs": jobs, "results": {},
-                           "loadavg_start": list(os.getloadavg())}
-    for name in estimators:
-        config = McConfig(starts=count, seed=BENCH_SEED, estimator=name, jobs=jobs)
-        start = time.perf_counter()
-        runs = run_monte_carlo(config, world, boat)
-        summary = summarize(config, runs)
-        summary["wall_s"] = time.perf_counter() - start
-        summary.pop("failures")
-        out["results"][name] = summary
+    # `berth bench all` runs 8 starts per estimator and drift to stay within its budget
+    # (a 60 s fg run costs ~25 s CPU); the issue's 200-start table is `run(starts=200)`.
+    count = starts or (2 if quick else 8)
+    out: dict[str, Any] = {"seed": BENCH_SEED, "starts": count, "jobs": jobs, "tables": [],
+                           "controller": "dock", "loadavg_start": list(os.getloadavg())}
+    for drift in drifts_mps:
+        table: dict[str, Any] = {"max_drift_mps": drift, "results": {}}
+        for name in estimators:
+            config = McConfig(starts=count, seed=BENCH_SEED, estimator=name, jobs=jobs,
+                              max_drift_mps=drift)
+            start = time.perf_counter()
+            runs = run_monte_carlo(config, world, boat)
+            summary = summarize(config, runs)
+            summary["wall_s"] = time.perf_counter() - start
+            summary["cpu_s_per_run"] = [r.get("cpu_s") for r in runs]
+            table["results"][name] = summary
+        out["tables"].append(table)
     out["loadavg_end"] = list(os.getloadavg())
     return out
 
@@ -53,23 +61,34 @@ def _fmt(stats: dict[str, Any], key: str, scale: float = 1.0) -> str:
 def render(result: dict[str, Any]) -> str:
     """Return the markdown section of the benchmark."""
     lines = ["## Closed-loop docking (estimator in the loop, fast camera)", "",
-             f"`berth bench docking` - {result['starts']} starts, benchmark seed "
-             f"{result['seed']}, drift up to 0.1 m/s, motor model; load average "
-             f"{result['loadavg_start'][0]:.1f}.", "",
-             "| estimator | docked | rate | pos median / p95 (cm) | heading median (deg) | "
-             "arrival median (m/s) | cross-track median (cm) | wall contacts | wall s |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for name, s in result["results"].items():
-        arrival = s["arrival_speed_mps"]["median"]
-        lines.append(
-            f"| {name} | {s['docked']}/{s['starts']} | {100 * s['success_rate']:.1f} % | "
-            f"{_fmt(s['final_position_error_m'], 'median', 100)} / "
-            f"{_fmt(s['final_position_error_m'], 'p95', 100)} | "
-            f"{_fmt(s['final_heading_error_deg'], 'median')} | "
-            f"{'-' if arrival is None else f'{arrival:.3f}'} | "
-            f"{_fmt(s['cross_track_rmse_m'], 'median', 100)} | {s['wall_contacts']} | "
-            f"{s['wall_s']:.0f} |")
-    return "\n".join(lines) + "\n"
+             f"`berth bench docking` - {result['starts']} starts per row, benchmark seed "
+             f"{result['seed']} (the same starts for every estimator), controller "
+             f"`{result.get('controller', 'dock')}` (control/dockctl.py), motor model, "
+             f"waves 0.02 m/s; load average {result['loadavg_start'][0]:.1f} -> "
+             f"{result['loadavg_end'][0]:.1f}. Success: within 5 cm / 5 deg, arrival "
+             "<= 0.1 m/s, no wall contact, within 90 s, still there 10 s later.", "",
+             "    berth dock-mc --starts N --seed 1000 --estimator E --max-drift D --jobs 2 --json",
+             ""]
+    for table in result["tables"]:
+        lines += [f"Drift up to {table['max_drift_mps']:.2f} m/s:", "",
+                  "| estimator | docked | rate | pos median / p95 (cm) | heading median (deg) "
+                  "| arrival median (m/s) | cross-track median (cm) | wall contacts | "
+                  "docked by drift across the axis (<1, 1-3, >3 cm/s) | causes | wall s |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for name, s in table["results"].items():
+            arrival = s["arrival_speed_mps"]["median"]
+            bins = ", ".join(f"{b['docked']}/{b['starts']}" for b in s["by_lateral_drift"])
+            causes = "; ".join(f"{k}: {v}" for k, v in sorted(s["causes"].items())) or "-"
+            lines.append(
+                f"| {name} | {s['docked']}/{s['starts']} | {100 * s['success_rate']:.0f} % | "
+                f"{_fmt(s['final_position_error_m'], 'median', 100)} / "
+                f"{_fmt(s['final_position_error_m'], 'p95', 100)} | "
+                f"{_fmt(s['final_heading_error_deg'], 'median')} | "
+                f"{'-' if arrival is None else f'{arrival:.3f}'} | "
+                f"{_fmt(s['cross_track_rmse_m'], 'median', 100)} | {s['wall_contacts']} | "
+                f"{bins} | {causes} | {s['wall_s']:.0f} |")
+        lines.append("")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,9 @@ serial, checked by a test).
 
 from __future__ import annotations
 
+import itertools
 import math
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
@@ -99,6 +101,7 @@ def _run_one(spec: RunSpec) -> dict[str, Any]:
     config = LoopConfig(spec.start, estimator=_WORKER["estimator"],
                         current_mps=spec.current_mps, duration_s=_WORKER["duration_s"],
                         seed=spec.seed)
+    cpu_start = time.process_time()
     try:
         result = run_loop(config, _WORKER["world"], _WORKER["boat"])
     except Exception as exc:
@@ -107,6 +110,7 @@ def _run_one(spec: RunSpec) -> dict[str, Any]:
                 "current_mps": list(spec.current_mps), "docked": False}
     metrics = dict(result.metrics)
     metrics["index"] = spec.index
+    metrics["cpu_s"] = time.process_time() - cpu_start
     return metrics
 
 
@@ -162,7 +166,28 @@ def summarize(config: McConfig, runs: Sequence[dict[str, Any]]) -> dict[str, Any
         "estimator": config.estimator,
         "max_drift_mps": config.max_drift_mps,
         "causes": _causes(runs),
+        "by_lateral_drift": _by_lateral_drift(runs),
     }
+
+
+LATERAL_DRIFT_BINS_MPS = (0.0, 0.01, 0.03, math.inf)
+"""Edges of the drift-across-the-dock-axis bins of `by_lateral_drift`, m/s."""
+
+
+def _by_lateral_drift(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Return success counts binned by the drift's component across the dock axis.
+
+    The berth is a 0.4 m slot for a 0.26 m hull (7 cm each side) and a resting hull has
+    no lateral force but the flow on it: drift across the axis presses a docked boat
+    against a finger, which no heading within the 5 deg tolerance can prevent. The bins
+    show how much of the failure rate that physics explains.
+    """
+    out = []
+    for lo, hi in itertools.pairwise(LATERAL_DRIFT_BINS_MPS):
+        inside = [r for r in runs if lo <= abs(float(r.get("current_mps", [0.0, 0.0])[1])) < hi]
+        out.append({"lateral_drift_mps": [lo, None if math.isinf(hi) else hi],
+                    "starts": len(inside), "docked": sum(1 for r in inside if r.get("success"))})
+    return out
 
 
 def _causes(runs: Sequence[dict[str, Any]]) -> dict[str, int]:
