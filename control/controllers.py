@@ -207,32 +207,19 @@ def _forward_angle(gains: Sequence[float] | None, simulation_force: bool
     return ForwardAngleController(k_p=gains[0], k_psi=gains[1])
 
 
-def _ilos(gains: Sequence[float] | None, simulation_force: bool) -> Controller:
-    from control.ilos import IlosController, IlosGains
-
-    del simulation_force
-    if gains is None:
-        return IlosController()
-    if len(gains) != 4:
-        raise ControlError(f"ilos takes 4 gains lookahead_m,sigma,wn,zeta; got {len(gains)}")
-    return IlosController(IlosGains(lookahead_m=gains[0], sigma=gains[1],
-                                    heading_wn_radps=gains[2], heading_zeta=gains[3]))
-
-
 CONTROLLERS: dict[str, Callable[[Sequence[float] | None, bool], Controller]] = {
     "forward-angle": _forward_angle,
-    "ilos": _ilos,
     "path-following": _path_following,
 }
 """Controller factories by name: (gains or None, use the simulation force law) -> Controller."""
 
 
-DOCKING_CONTROLLERS = ("dock", "ilos")
+DOCKING_CONTROLLERS = ("dock",)
 """Controllers built from boat.yaml that gate on the estimate's health (`command`)."""
 
 
 def make_docking_controller(name: str, boat: BoatConfig, period_s: float) -> Any:
-    """Build a boat-aware docking controller ("dock", the default, or "ilos").
+    """Build a boat-aware docking controller ("dock": control/dockctl.py).
 
     The closed-loop simulation, `dock-mc` and `berth live` all build it here, so the
     boat runs the controller that the Monte Carlo measured.
@@ -244,10 +231,6 @@ def make_docking_controller(name: str, boat: BoatConfig, period_s: float) -> Any
         from control.dockctl import DockController
 
         return DockController.for_boat(boat, period_s=period_s)
-    if name == "ilos":
-        from control.ilos import IlosController
-
-        return IlosController.for_boat(boat, period_s=period_s)
     raise ControlError(f"unknown docking controller {name!r}; choose one of "
                        f"{', '.join(DOCKING_CONTROLLERS)}")
 
@@ -257,9 +240,8 @@ def make_controller(name: str, gains: Sequence[float] | None = None,
     """Build the controller registered as `name`.
 
     Args:
-        name: "path-following", "forward-angle" or "ilos" (control/ilos.py).
-        gains: (K1, K2, K3), (k_p, k_psi) or (lookahead_m, sigma, wn, zeta); None for
-            the defaults.
+        name: "path-following" or "forward-angle" (the thesis's laws).
+        gains: (K1, K2, K3) or (k_p, k_psi); None for the defaults.
         simulation_force: use the thesis's simulation force law 0.75 / (1 + dist).
 
     Raises:

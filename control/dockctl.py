@@ -1,6 +1,7 @@
 """The default docking controller: slip-aware path following for a hull that skids.
 
-Why not line-of-sight heading guidance (control/ilos.py): in this 3-DOF model (the thesis's
+Why not line-of-sight heading guidance (ILOS, berth's controller until 40ba4f7): in this
+3-DOF model (the thesis's
 drag, quadratic only: D2 |v| v with D2 = 15) a change of heading does not turn the
 velocity; only the hull's sway drag and the thrust's sideways component do. A steady
 turn of radius R skids at atan(sqrt(m / (D2 R))) (35 deg at R = 0.3 m, at any speed),
@@ -45,7 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from control.boat import BoatConfig
-from control.ilos import Health, estimate_health
+from control.health import Health, estimate_health
 from control.state import PlanarState
 from planning.path import Path
 from tags.frames import wrap_angle

@@ -78,7 +78,7 @@ def test_forward_angle_controller_drives_and_turns_toward_the_target() -> None:
 
 
 def test_registry_builds_controllers_by_name_and_checks_gains() -> None:
-    assert set(CONTROLLERS) == {"path-following", "forward-angle", "ilos"}
+    assert set(CONTROLLERS) == {"path-following", "forward-angle"}
     pf = make_controller("path-following", (5.0, 2.0, 0.1), simulation_force=True)
     assert isinstance(pf, PathFollowingController)
     assert (pf.k1, pf.k2, pf.k3, pf.force_offset_m) == (5.0, 2.0, 0.1, 1.0)

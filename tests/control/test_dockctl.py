@@ -10,7 +10,7 @@ import pytest
 from control.boat import load_boat
 from control.controllers import PathFollowingController, make_docking_controller
 from control.dockctl import DockController
-from control.ilos import Health
+from control.health import Health
 from control.state import PlanarState
 from planning.path import straight_path
 from planning.world import default_dataset_dir

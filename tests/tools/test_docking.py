@@ -100,7 +100,8 @@ def test_dock_controller_docks_and_holds_from_development_starts(
     # True state, no drift, four thrust-noise seeds: the start facing across the pool
     # needs a spin on the spot, a sharp corner at the approach point and a slow arrival.
     # The hold is the fragile part (a resting hull has no lateral authority: residual
-    # sway drifts it onto a finger), so one seed in four may fail; ilos docks none.
+    # sway drifts it onto a finger), so one seed in four may fail. The ILOS controller this
+    # replaced (until 40ba4f7) docked none of the eight.
     docked = []
     for seed in range(1, 5):
         config = LoopConfig(start, estimator="truth", seed=seed, current_mps=(0.0, 0.0))

@@ -92,8 +92,9 @@ def test_live_docks_the_simulated_boat_end_to_end(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_injected_faults_bring_thrust_to_neutral(tmp_path: Path) -> None:
-    # The thesis's law keeps both motors driven at the fault times: with ilos (the default)
-    # the boat was already holding at neutral at 12 s, and nothing was left to cut.
+    # The thesis's law keeps both motors driven at the fault times: with the docking
+    # controller (the default) the boat was already holding at neutral at 12 s, and
+    # nothing was left to cut.
     result, _ = _run(tmp_path, ("--dock", "--keep-going", "--controller", "path-following",
                                 "--planner", "apf"),
                      ("--fault", "camera-stall@5:2", "--fault", "imu-stop@12:2",

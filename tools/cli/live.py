@@ -51,9 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--thrust", choices=["rc", "guided"], default="rc",
                         help="RC override in MANUAL (default) or GUIDED velocity targets")
     parser.add_argument("--controller", default="dock",
-                        choices=["dock", "forward-angle", "ilos", "path-following"],
-                        help="docking controller (dock: the one dock-mc measures; ilos; or a "
-                             "thesis law)")
+                        choices=["dock", "forward-angle", "path-following"],
+                        help="docking controller (dock: the one dock-mc measures; or a thesis "
+                             "law)")
     parser.add_argument("--planner", default="wavefront", choices=["apf", "grid", "wavefront"],
                         help="docking planner (wavefront)")
     parser.add_argument("--world", type=Path, help="world.yaml (default datasets/pool)")

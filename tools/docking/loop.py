@@ -29,7 +29,7 @@ from control.boat import BoatConfig
 from control.contact import resolve_wall_contact, walls_from_world
 from control.controllers import make_docking_controller
 from control.dynamics import base_to_cg, cg_to_base, derivatives, step, thrusts_to_wrench
-from control.ilos import Health, estimate_health
+from control.health import Health, estimate_health
 from control.motor import MotorSide, battery_voltage_v, throttle_to_thrust_n
 from control.state import PlanarState
 from planning.path import Path
@@ -61,7 +61,7 @@ class LoopConfig:
         start: base_link start (x m, y m, heading rad), at rest.
         estimator: "truth", or a slam estimator name ("fg", "ekf", "pnp").
         planner: planner registry name.
-        controller: docking controller ("dock" or "ilos": control.controllers).
+        controller: docking controller (control.controllers.DOCKING_CONTROLLERS).
         current_mps: steady drift of the water in map, m/s.
         wave_amplitude_mps, wave_period_s: orbital velocity of the waves, m/s, s.
         duration_s: give up after this, s.
