@@ -27,6 +27,7 @@ import hashlib
 import math
 import os
 import stat
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -329,6 +330,17 @@ class VehicleLink:
             self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=_allow,
                                     initial_timestamp=self._signing_store.load())
         self.mav = self.conn.mav
+        # Two threads send (the live runner's I/O loop and its estimator): one packet at a
+        # time, or two could share a sequence number or a signing timestamp (a replay to
+        # the autopilot, which drops it).
+        self._send_lock = threading.Lock()
+        raw_send = self.mav.send
+
+        def locked_send(*args: Any, **kwargs: Any) -> None:
+            with self._send_lock:
+                raw_send(*args, **kwargs)
+
+        self.mav.send = locked_send
 
     # -- sending -------------------------------------------------------------------------
     def send_heartbeat(self) -> None:

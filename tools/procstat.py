@@ -5,7 +5,7 @@ from __future__ import annotations
 import resource
 from pathlib import Path
 
-__all__ = ["peak_rss_mb"]
+__all__ = ["peak_rss_mb", "rss_mb"]
 
 
 def peak_rss_mb() -> float:
@@ -24,3 +24,14 @@ def peak_rss_mb() -> float:
     except OSError:
         pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def rss_mb(pid: int | str = "self") -> float:
+    """Return a process's current resident set size (`VmRSS`), MB (NaN without /proc)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return float(line.split()[1]) / 1024.0  # kB
+    except OSError:
+        pass
+    return float("nan")

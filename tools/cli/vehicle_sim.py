@@ -53,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="autopilot clock rate error, ppm")
     parser.add_argument("--max-duration", type=float, default=60.0, metavar="S",
                         help="stop after S seconds (default 60)")
+    parser.add_argument("--no-rc-receiver", action="store_true",
+                        help="no RC receiver: a lapsed override keeps its value until a "
+                        "failsafe (ArduPilot's behaviour; default: a transmitter at trim)")
     parser.add_argument("--seed", type=int, default=0, help="noise seed")
     parser.add_argument("--truth", type=Path, metavar="FILE.tum",
                         help="write base_link truth at each camera frame's stamp (TUM)")
@@ -114,7 +117,8 @@ def main(argv: Sequence[str]) -> int:
         allow_unsigned=args.allow_unsigned, faults=tuple(faults),
         max_duration_s=args.max_duration if math.isfinite(args.max_duration) else 1e9,
         clock_drift_ppm=args.clock_drift_ppm, seed=args.seed,
-        truth_tum=None if args.truth is None else str(args.truth))
+        truth_tum=None if args.truth is None else str(args.truth),
+        rc_receiver=not args.no_rc_receiver)
     import signal
 
     sim = VehicleSim(config)

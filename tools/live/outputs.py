@@ -19,6 +19,7 @@ Thrust (the choice and its trade-offs):
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,7 +29,7 @@ from control.allocation import allocate
 from control.boat import BoatConfig
 from control.mavlink import throttle_to_pwm
 from tags.frames import R_FLU_FRD
-from tags.types import StateEstimate
+from tags.types import FloatArray, ImuSample, StateEstimate
 from tags.yamlio import Fields, load_yaml
 
 __all__ = ["ChannelMap", "OdometryFields", "load_channel_map", "neutral_channels",
@@ -135,12 +136,26 @@ def quality_pct(lost: bool, position_sigma_m: float) -> int:
     return int(max(10, min(100, round(100 - (position_sigma_m - 0.01) * 310))))
 
 
-def propagate(latest: StateEstimate | None, now_ns: int, max_age_s: float = 1.0
-              ) -> StateEstimate | None:
-    """Carry an estimate to `now_ns` at constant map velocity and yaw rate.
+def propagate(latest: StateEstimate | None, imu: Iterable[ImuSample], now_ns: int,
+              R_base_imu: FloatArray, max_age_s: float = 1.0) -> StateEstimate | None:
+    """Carry an estimate to `now_ns` through the IMU samples that came after it.
 
-    Returns None when there is none, it is lost, or it is older than `max_age_s` (then
-    nothing is sent and EKF3 times the source out).
+    The boat is level (3-DOF): each sample's yaw rate turns the heading and its
+    horizontal specific force (which is the acceleration when level) changes the map
+    velocity, over the interval that ends at the sample (accelerometer bias is ignored:
+    the horizon is the IMU's lag behind the estimator, ~0.1 s). Past the newest sample
+    the velocity and yaw rate are held.
+
+    Args:
+        latest: the estimator's newest estimate (its IMU-rate prediction).
+        imu: IMU samples (IMU frame, FLU) in stamp order; older ones are skipped.
+        now_ns: the time to carry it to, ns (companion clock).
+        R_base_imu: rotation of the IMU frame in base_link (3x3).
+        max_age_s: older estimates give None.
+
+    Returns:
+        The estimate at `now_ns`, or None when there is none, it is lost, or it is older
+        than `max_age_s` (then nothing is sent and EKF3 times the source out).
     """
     from dataclasses import replace
 
@@ -148,10 +163,28 @@ def propagate(latest: StateEstimate | None, now_ns: int, max_age_s: float = 1.0
 
     if latest is None or latest.lost or now_ns - latest.stamp_ns > max_age_s * 1e9:
         return None
-    dt = (now_ns - latest.stamp_ns) * 1e-9
     x, y, heading = pose3_to_pose2d(latest.T_map_base)
-    v = np.asarray(latest.velocity_map_mps, dtype=float)
-    r = float(np.asarray(latest.angular_velocity_base_radps)[2])
+    v = np.array(latest.velocity_map_mps, dtype=float)
+    w = np.array(latest.angular_velocity_base_radps, dtype=float)
+    t_ns = latest.stamp_ns
+    for sample in imu:
+        if sample.stamp_ns <= t_ns:
+            continue
+        if sample.stamp_ns > now_ns:
+            break
+        dt = (sample.stamp_ns - t_ns) * 1e-9
+        w = R_base_imu @ np.asarray(sample.gyro_radps, dtype=float)
+        f_base = R_base_imu @ np.asarray(sample.accel_mps2, dtype=float)
+        c, s = math.cos(heading), math.sin(heading)
+        a_map = np.array([c * f_base[0] - s * f_base[1], s * f_base[0] + c * f_base[1]])
+        # p += v dt + a dt^2 / 2; v += a dt; psi += r dt
+        x += v[0] * dt + 0.5 * a_map[0] * dt * dt
+        y += v[1] * dt + 0.5 * a_map[1] * dt * dt
+        v[:2] += a_map * dt
+        heading += float(w[2]) * dt
+        t_ns = sample.stamp_ns
+    dt = (now_ns - t_ns) * 1e-9
+    x, y, heading = x + v[0] * dt, y + v[1] * dt, heading + float(w[2]) * dt
     z = float(np.asarray(latest.T_map_base.translation())[2])
-    return replace(latest, stamp_ns=now_ns, T_map_base=pose2d_to_pose3(
-        x + v[0] * dt, y + v[1] * dt, heading + r * dt, z_m=z))
+    return replace(latest, stamp_ns=now_ns, T_map_base=pose2d_to_pose3(x, y, heading, z_m=z),
+                   velocity_map_mps=v, angular_velocity_base_radps=w)

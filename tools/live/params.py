@@ -31,13 +31,15 @@ BERTH_PARAMETERS: tuple[Parameter, ...] = (
     Parameter("PILOT_STEER_TYPE", 1, "two paddles: RC1 input = left motor, RC3 = right"),
     Parameter("SYSID_MYGCS", 255, "RC overrides are accepted only from this system id "
               "(MAV_GCS_SYSID in 4.7); berth speaks as 255"),
-    Parameter("RC_OVERRIDE_TIME", 0.5, "overrides lapse to trim 0.5 s after a link loss "
-              "(default 3 s); berth refreshes them at 20 Hz"),
+    Parameter("RC_OVERRIDE_TIME", 0.15, "overrides lapse to the transmitter's trim 0.15 s "
+              "after a link loss (default 3 s): the only neutral a lost companion gets; "
+              "berth refreshes them at >= 20 Hz"),
     Parameter("FS_GCS_ENABLE", 1, "HOLD when the companion's heartbeats stop"),
     Parameter("FS_GCS_TIMEOUT", 5, "s without companion heartbeats before HOLD (default)"),
     Parameter("FS_ACTION", 2, "failsafe action HOLD"),
     Parameter("VISO_TYPE", 1, "external navigation over MAVLink"),
-    Parameter("VISO_DELAY_MS", 60, "camera-to-ODOMETRY lag, ms (measured: see latency_ms)"),
+    Parameter("VISO_DELAY_MS", 10, "ODOMETRY lag, ms: berth carries each pose to its send "
+              "time through the IMU, so only the link's delay is left"),
     Parameter("VISO_POS_M_NSE", 0.02, "floor on the position noise, m"),
     Parameter("VISO_YAW_M_NSE", 0.05, "floor on the yaw noise, rad"),
     Parameter("VISO_QUAL_MIN", 10, "drop ODOMETRY berth marks unhealthy (quality < 10)"),

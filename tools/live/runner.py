@@ -1,31 +1,35 @@
 """`berth live`: camera + MAVLink IMU -> the replay pipeline -> docking thrust and EKF3 odometry.
 
-One thread runs the loop (a few ms per tick): read MAVLink (IMU mapped onto the companion
-clock through TIMESYNC / SYSTEM_TIME), read frames, feed the *same* LocalizationPipeline
-as `berth replay` in stamp order (a frame waits until the IMU has caught up with it, at
-most `frame_wait_s`, so a recording replays to the same estimates), then per estimate:
-ODOMETRY to EKF3, and in --dock the registry's planner (once) and controller ->
-thrust. The watchdog (tools/live/watchdog.py) forces neutral thrust on any input
-failure; berth never arms: it waits for a person to arm. Recording: tools/live/recorder.py.
+Two threads. The I/O loop (a tick every ~2 ms, never blocked by the estimator) reads
+MAVLink (IMU mapped onto the companion clock through TIMESYNC / SYSTEM_TIME) and frames,
+runs the watchdog (tools/live/watchdog.py: faults detected from events) and its neutral
+sequence, refreshes the RC overrides, and sends ODOMETRY to EKF3 on a fixed schedule
+(`odometry_rate_hz`) from the estimator's newest estimate carried to the send time
+through the IMU samples that came after it. The estimator thread feeds the *same*
+LocalizationPipeline as `berth replay` in stamp order (a frame waits until the IMU has
+caught up with it, at most `frame_wait_s`, so a recording replays to the same
+estimates), then per estimate in --dock runs the registry's planner (once) and
+controller -> thrust, sent at once (latency). A command is sent only under the lock the
+watchdog's trip takes, so none can follow a neutral. The link serialises sends from both
+threads. berth never arms: it waits for a person to arm. Recording: tools/live/recorder.py.
 """
 
 from __future__ import annotations
 
-import enum
 import math
 import sys
+import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from control.mavlink import VehicleLink
 from tags.errors import BerthError
-from tags.frames import flu_to_frd
 from tags.types import ImageFrame, ImuSample, StateEstimate, TagCornerDetection, TagDetections
+from tools.live.config import LiveConfig, LiveMode, ThrustMode
+from tools.live.inputs import IMU_MESSAGES, imu_sample, vehicle_time_ns
 from tools.live.outputs import (
     load_channel_map,
     neutral_channels,
@@ -35,58 +39,12 @@ from tools.live.outputs import (
     thrust_channels,
 )
 from tools.live.params import check_parameters
-from tools.live.recorder import Recorder, RecorderLimits
+from tools.live.recorder import Recorder
 from tools.live.sources import FrameSource, open_source
-from tools.live.watchdog import Input, Watchdog, WatchdogLimits
+from tools.live.watchdog import Input, Watchdog
 from tools.replay.pipeline import FrameResult
 
 __all__ = ["LiveConfig", "LiveMode", "ThrustMode", "run_live"]
-
-IMU_MESSAGES = {"HIGHRES_IMU": 105, "SCALED_IMU": 26, "RAW_IMU": 27}
-G_MPS2 = 9.80665
-
-
-class LiveMode(enum.Enum):
-    """What the runner does with its estimate."""
-
-    ESTIMATE_ONLY = "estimate-only"  # no commands at all (the first pool day)
-    HOLD = "hold"  # neutral thrust under berth's watch (no station keeping yet)
-    DOCK = "dock"  # plan from where the boat is and dock
-
-
-class ThrustMode(enum.Enum):
-    """How thrust reaches the motors (see tools/live/outputs.py for the trade-offs)."""
-
-    RC = "rc"
-    GUIDED = "guided"
-
-
-@dataclass(frozen=True)
-class LiveConfig:
-    """What `berth live` runs (files default to datasets/pool)."""
-
-    connect: str
-    source: str
-    mode: LiveMode = LiveMode.ESTIMATE_ONLY
-    thrust: ThrustMode = ThrustMode.RC
-    max_duration_s: float = 60.0
-    out_dir: Path | None = None
-    world: Path | None = None
-    camera: Path | None = None
-    boat: Path | None = None
-    controller: str = "ilos"
-    planner: str = "wavefront"
-    imu_message: str = "HIGHRES_IMU"
-    imu_rate_hz: float = 50.0
-    command_rate_hz: float = 20.0
-    odometry_rate_hz: float = 15.0
-    frame_wait_s: float = 0.15
-    signing_key: Path | None = None
-    allow_unsigned: bool = False
-    set_mode: bool = True
-    stop_when_docked_s: float | None = 1.0
-    watchdog: WatchdogLimits = field(default_factory=WatchdogLimits)
-    recorder: RecorderLimits = field(default_factory=RecorderLimits)
 
 
 class _Tee:
@@ -147,7 +105,12 @@ class LiveRunner:
                                 allow_unsigned=config.allow_unsigned)
         self.link.mav.file = _Tee(self.link.conn, self.recorder)
         self.watchdog = Watchdog(config.watchdog)
-        self.pending: deque[ImageFrame | TagDetections] = deque(maxlen=8)
+        self.pending: deque[ImageFrame | TagDetections] = deque(maxlen=32)
+        self.recent_imu: deque[ImuSample] = deque(maxlen=200)  # for ODOMETRY propagation
+        self.newest: StateEstimate | None = None  # published by the estimator thread
+        self.allowed = False  # the watchdog's verdict, under command_lock
+        self.command_lock = threading.Lock()
+        self.worker_error: BaseException | None = None
         self.last_imu_ns = 0
         self.fed_imu_ns = 0
         self.imu_buffer: deque[ImuSample] = deque(maxlen=5000)
@@ -158,22 +121,28 @@ class LiveRunner:
         self.controller: Any = None
         self.command: dict[int, int] | None = None
         self.docked_since_ns: int | None = None
-        self.latency_ms: list[float] = []
-        self.cpu_ms: list[float] = []
+        # Bounded (about an hour at 15 Hz); `timeline` keeps per-window figures for longer.
+        self.latency_ms: deque[float] = deque(maxlen=50_000)
+        self.cpu_ms: deque[float] = deque(maxlen=50_000)
+        self.window: dict[str, list[float]] = {"latency_ms": [], "cpu_ms": []}
+        self.timeline: deque[dict[str, Any]] = deque(maxlen=1440)
         self.estimates: list[StateEstimate] = []
         self.faults: list[dict[str, Any]] = []
         self.counts: dict[str, int] = {"imu_before_clock": 0, "odometry_sent": 0,
                                        "commands_sent": 0, "neutral_sent": 0,
                                        "frames_before_imu": 0, "frames_without_imu": 0,
                                        "estimator_restarts": 0, "frames_skipped": 0,
-                                       "odometry_propagated": 0, "frames": 0,
+                                       "frames": 0,
                                        "imu_received": 0, "imu_out_of_order": 0,
                                        "frames_late": 0}
         self.log_lines: list[str] = []
         self.param_report: list[dict[str, object]] = []
         self.mode_requests = 0
         self.stopped = False
-        self.last_odometry_ns = 0
+        self.next_odometry_ns = 0
+        self.run_start_ns = 0
+        self.last_imu_arrival_ns = 0
+        self.R_base_imu = np.asarray(self.boat.rig.T_base_imu.rotation().matrix(), dtype=float)
 
     def stop(self) -> None:
         """Ask the loop to end at its next tick (neutral thrust, outputs written)."""
@@ -190,31 +159,50 @@ class LiveRunner:
         self.log_lines.append(line)
         sys.stderr.write(line + "\n")
 
-    def _imu_sample(self, message: Any) -> ImuSample | None:
-        kind = message.get_type()
-        if kind == "HIGHRES_IMU":
-            stamp_us = int(message.time_usec)
-            accel = np.array([message.xacc, message.yacc, message.zacc], dtype=float)
-            gyro = np.array([message.xgyro, message.ygyro, message.zgyro], dtype=float)
-        elif kind in ("SCALED_IMU", "RAW_IMU"):
-            stamp_us = (int(message.time_boot_ms) * 1000 if kind == "SCALED_IMU"
-                        else int(message.time_usec))
-            accel = np.array([message.xacc, message.yacc, message.zacc]) * G_MPS2 / 1000.0
-            gyro = np.array([message.xgyro, message.ygyro, message.zgyro]) / 1000.0
-        else:
-            return None
-        if not self.link.clock_map.ready:
-            self.counts["imu_before_clock"] += 1
-            return None
-        stamp_ns = self.link.clock_map.to_companion_ns(stamp_us * 1000)
-        # ArduPilot's IMU axes are FRD; berth's IMU frame is FLU (REP-103).
-        return ImuSample(stamp_ns, flu_to_frd(accel), flu_to_frd(gyro))
-
     # -- the loop ------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         """Run until --max-duration (or docked); return the --json object."""
         start = time.monotonic_ns()
+        self.run_start_ns = start
         end = start + int(self.config.max_duration_s * 1e9)
+        timers: dict[str, int] = {"timeline": start}  # its first window closes at +timeline_s
+
+        def every(name: str, period_s: float, now: int) -> bool:
+            if now - timers.get(name, -(10**18)) >= period_s * 1e9:
+                timers[name] = now
+                return True
+            return False
+
+        # The I/O loop gets the interpreter within 1 ms of the estimator's Python code.
+        previous_switch = sys.getswitchinterval()
+        sys.setswitchinterval(0.001)
+        worker = threading.Thread(target=self._estimator_loop, name="berth-estimator",
+                                  daemon=True)
+        worker.start()
+        try:
+            while self.worker_error is None:
+                now = time.monotonic_ns()
+                if now >= end or self._finished(now) or self.stopped:
+                    break
+                self._periodic(now, every)
+                self._read_inputs()
+                now = time.monotonic_ns()
+                self._command(now, every)
+                self._odometry(now)
+                time.sleep(0.002)
+        finally:
+            self.stopped = True
+            worker.join(timeout=10.0)
+            sys.setswitchinterval(previous_switch)
+            self._shutdown()
+        if self.worker_error is not None:
+            raise self.worker_error
+        from tools.live.summary import summarize
+
+        return summarize(self, start)
+
+    def _estimator_loop(self) -> None:
+        """The estimator thread: frames and IMU into the pipeline, then the controller."""
         timers: dict[str, int] = {}
 
         def every(name: str, period_s: float, now: int) -> bool:
@@ -224,44 +212,49 @@ class LiveRunner:
             return False
 
         try:
-            while True:
-                now = time.monotonic_ns()
-                if now >= end or self._finished(now) or self.stopped:
-                    break
-                self._periodic(now, every)
-                self._read_inputs()
-                if self._process_frames():
-                    # A frame update can take a while on a loaded computer: read what
-                    # arrived meanwhile before judging the inputs stale.
-                    self._read_inputs()
-                self._between_frames(time.monotonic_ns(), every)
-                self._command(time.monotonic_ns(), every)
-                time.sleep(0.002)
-        finally:
-            self._shutdown()
-        from tools.live.summary import summarize
-
-        return summarize(self, start)
+            while not self.stopped:
+                fed = self._process_frames()
+                newest = self.pipeline.primary.latest() if self.latest is not None else None
+                if newest is None or (self.latest is not None
+                                      and newest.stamp_ns < self.latest.stamp_ns):
+                    newest = self.latest
+                self.newest = newest
+                self._control_between_frames(time.monotonic_ns(), every)
+                if not fed:
+                    time.sleep(0.002)
+        except BaseException as exc:  # handed to the I/O loop, which stops and re-raises
+            self.worker_error = exc
 
     def _read_inputs(self) -> None:
         for stamp, message in self.link.poll():
             self._on_message(stamp, message)
         for frame in self.source.poll():
-            self.watchdog.feed(Input.CAMERA, time.monotonic_ns())
+            self.watchdog.on_frame(frame.stamp_ns)
             self.pending.append(frame)
 
     def _periodic(self, now: int, every: Any) -> None:
         link = self.link
+        if every("timeline", self.config.timeline_s, now):
+            from tools.live.summary import stats
+            from tools.procstat import rss_mb
+
+            self.timeline.append({
+                "t_s": (now - self.run_start_ns) * 1e-9, "rss_mb": rss_mb(),
+                **{name: stats(values) for name, values in self.window.items()},
+                "odometry_sent": self.counts["odometry_sent"]})
+            self.window = {name: [] for name in self.window}
         if every("heartbeat", 1.0, now):
             link.send_heartbeat()
         fast = len(link.clock_map.samples) < 5
         if every("timesync", 0.2 if fast else 1.0, now):
             link.timesync_request()
         if link.status.last_heartbeat_ns and every("setup", 3.0, now):
-            if now - self.watchdog.last_ns.get(Input.IMU, 0) > 1e9:
+            if now - self.last_imu_arrival_ns > 1e9:
                 link.request_interval(IMU_MESSAGES[self.config.imu_message],
                                       self.config.imu_rate_hz)
-                link.request_interval(36, 20.0)  # SERVO_OUTPUT_RAW for the fault timing
+                # SERVO_OUTPUT_RAW: the servo outputs, and the autopilot time that tells
+                # the watchdog an IMU sample is missing.
+                link.request_interval(36, 25.0)
             if not self.param_report:
                 for p in check_parameters({}):
                     link.request_param(str(p["name"]))
@@ -287,23 +280,30 @@ class LiveRunner:
     def _on_message(self, stamp: int, message: Any) -> None:
         if self.recorder is not None:
             self.recorder.mavlink(stamp, message.get_msgbuf())
-        if message.get_srcSystem() == self.link.target_system:
-            self.watchdog.feed(Input.LINK, stamp)
+        from_vehicle = message.get_srcSystem() == self.link.target_system
+        if from_vehicle:
+            self.watchdog.on_link(stamp)
         kind = message.get_type()
         if kind in IMU_MESSAGES:
-            sample = self._imu_sample(message)
+            sample = imu_sample(message, self.link.clock_map)
             if sample is None:
+                self.counts["imu_before_clock"] += 1
                 return
             self.counts["imu_received"] += 1
             if sample.stamp_ns <= self.last_imu_ns:
                 self.counts["imu_out_of_order"] += 1
                 return  # a repeated or reordered sample would break preintegration
             self.last_imu_ns = sample.stamp_ns
-            self.watchdog.feed(Input.IMU, stamp)
+            self.last_imu_arrival_ns = stamp
+            self.watchdog.on_imu(sample.stamp_ns)
+            self.recent_imu.append(sample)
             # Held until the frames before it are fed: the estimator sees records in
             # stamp order, as `berth replay` feeds the recording.
             self.imu_buffer.append(sample)
-        elif kind == "STATUSTEXT":
+        elif from_vehicle and (vehicle_ns := vehicle_time_ns(message, self.link.clock_map,
+                                                             stamp)) is not None:
+            self.watchdog.on_vehicle_time(vehicle_ns)
+        if kind == "STATUSTEXT":
             text = str(message.text)
             self._log(f"vehicle: {text}")
             if text.startswith("SIM fault "):
@@ -378,6 +378,7 @@ class LiveRunner:
             self.counts["estimator_restarts"] += 1
             self._new_estimator()
             self.was_lost = True
+            self.watchdog.on_estimate(0, lost=True)
             return
         if not isinstance(frame, TagDetections):
             if self.recorder is not None and frame.image is not None:
@@ -388,8 +389,8 @@ class LiveRunner:
                 self.recorder.detections(TagDetections(frame.stamp_ns, corners=corners))
         report: Any = None if result is None else result.reports.get("fg")
         estimate = getattr(report, "estimate", None)
-        if report is not None and report.accepted > 0:
-            self.watchdog.feed(Input.ESTIMATE, time.monotonic_ns())
+        self.watchdog.on_estimate(0 if report is None else int(report.accepted),
+                                  lost=True if estimate is None else bool(estimate.lost))
         if estimate is None:
             return
         self.latest = estimate
@@ -401,28 +402,36 @@ class LiveRunner:
         if self.was_lost and not estimate.lost:
             self.reset_counter += 1  # EKF3 accepts the jump of a re-initialisation only so
         self.was_lost = estimate.lost
-        self._send_odometry(estimate)
         self._fence(estimate)
-        now = time.monotonic_ns()
-        if self.watchdog.update(now) and self.config.mode is LiveMode.DOCK:
-            self._control(estimate, now)
+        if self.allowed and self.config.mode is LiveMode.DOCK \
+                and self._control(estimate, time.monotonic_ns()):
             self.latency_ms.append((time.monotonic_ns() - frame.stamp_ns) * 1e-6)
+            self.window["latency_ms"].append(self.latency_ms[-1])
         self.cpu_ms.append((time.process_time() - cpu0) * 1e3)
+        self.window["cpu_ms"].append(self.cpu_ms[-1])
 
     def _propagated(self, now: int) -> StateEstimate | None:
-        """Return the latest estimate carried to `now`, or None (see outputs.propagate)."""
-        return propagate(self.latest, now)
+        """Return the newest estimate carried to `now` through the IMU after it, or None."""
+        # list(): one atomic copy of a deque the I/O thread appends to.
+        return propagate(self.newest, list(self.recent_imu), now, self.R_base_imu)
 
-    def _between_frames(self, now: int, every: Any) -> None:
-        """Keep ODOMETRY at >= 10 Hz and the controller at its rate between estimates."""
-        if now - self.last_odometry_ns >= 1e9 / self.config.odometry_rate_hz:
-            propagated = self._propagated(now)
-            if propagated is not None and not self.watchdog.failing(now):
-                self._send_odometry(propagated)
-                self.counts["odometry_propagated"] += 1
-        if (self.config.mode is LiveMode.DOCK and self.link.status.armed
-                and every("control", 1.0 / self.config.command_rate_hz, now)
-                and self.watchdog.update(now)):
+    def _odometry(self, now: int) -> None:
+        """Send ODOMETRY on its fixed schedule (I/O thread)."""
+        if now < self.next_odometry_ns:
+            return
+        period_ns = int(1e9 / self.config.odometry_rate_hz)
+        # Deadline schedule (a late tick does not shift the next one), never closer than
+        # 25 ms: EKF3 drops external navigation closer than 20 ms apart.
+        self.next_odometry_ns = max(self.next_odometry_ns + period_ns, now + 25_000_000)
+        failing = set(self.watchdog.failing(now))
+        propagated = self._propagated(now)
+        if propagated is not None and not failing & {Input.CAMERA, Input.IMU, Input.ESTIMATE}:
+            self._send_odometry(propagated)
+
+    def _control_between_frames(self, now: int, every: Any) -> None:
+        """Run the controller at its own rate on the propagated estimate (estimator thread)."""
+        if (self.config.mode is LiveMode.DOCK and self.link.status.armed and self.allowed
+                and every("control", 1.0 / self.config.command_rate_hz, now)):
             propagated = self._propagated(now)
             if propagated is not None:
                 self._control(propagated, now)
@@ -430,7 +439,6 @@ class LiveRunner:
     def _send_odometry(self, estimate: StateEstimate) -> None:
         if not self.link.clock_map.ready:
             return
-        self.last_odometry_ns = estimate.stamp_ns
         fields = odometry_fields(estimate)
         sigma = math.sqrt(max(0.0, float(np.nanmax(np.diag(estimate.covariance)[3:5]))))
         self.link.odometry(estimate.stamp_ns, fields.position_m, fields.quat_wxyz,
@@ -450,7 +458,8 @@ class LiveRunner:
             self._log(f"geofence: estimate ({x:.2f}, {y:.2f}) m outside the pool")
         self.watchdog.fenced = not inside
 
-    def _control(self, estimate: StateEstimate, now: int) -> None:
+    def _control(self, estimate: StateEstimate, now: int) -> bool:
+        """Compute and send a command (estimator thread); True if one was sent."""
         from control.controllers import make_controller
         from control.ilos import IlosController
         from control.simulate import is_docked
@@ -459,7 +468,7 @@ class LiveRunner:
 
         if not self.link.status.armed:
             self.command = None
-            return  # a person arms the boat; until then berth commands nothing
+            return False  # a person arms the boat; until then berth commands nothing
         state = PlanarState.from_state_estimate(estimate)
         if self.path is None:
             self.path = plan_path(self.world, (state.x_m, state.y_m, state.heading_rad),
@@ -469,9 +478,10 @@ class LiveRunner:
                 if self.config.controller == "ilos" else make_controller(self.config.controller))
             self._log(f"planned a {self.path.length_m:.2f} m path with {self.config.planner}")
         speed = math.hypot(state.u_mps, state.v_mps)
+        velocity: tuple[float, float] | None = None
         if is_docked(state.x_m, state.y_m, state.heading_rad, speed):
             self.docked_since_ns = self.docked_since_ns or now
-            self.command = neutral_channels(self.channels)
+            command = neutral_channels(self.channels)
         else:
             self.docked_since_ns = None
             if isinstance(self.controller, IlosController):
@@ -482,31 +492,44 @@ class LiveRunner:
             if self.config.thrust is ThrustMode.GUIDED:
                 # Outer loop: (F, T) -> a speed and yaw-rate request for ArduPilot's loops.
                 speed_mps = math.copysign(math.sqrt(abs(force) / self.boat.drag[0]), force)
-                self.link.velocity_target(speed_mps, torque / 0.2, now)
+                velocity = (speed_mps, torque / 0.2)
+            command, _ = thrust_channels(force, torque, self.boat, self.channels)
+        with self.command_lock:
+            # Re-checked under the lock the watchdog's trip takes: no command after a neutral.
+            if not self.allowed:
+                return False
+            if velocity is not None:
+                self.link.velocity_target(velocity[0], velocity[1], now)
                 self.command = None
-                return
-            self.command, _ = thrust_channels(force, torque, self.boat, self.channels)
-        self.link.rc_override(self.command)
-        self.counts["commands_sent"] += 1
+            else:
+                self.command = command
+                self.link.rc_override(command)
+            self.counts["commands_sent"] += 1
+        return True
 
     def _command(self, now: int, every: Any) -> None:
         if self.config.mode is LiveMode.ESTIMATE_ONLY:
             return
         ok = self.watchdog.update(now)
-        if not ok or self.config.mode is LiveMode.HOLD:
-            phase = self.watchdog.neutral_phase(now) if not ok else "neutral"
-            self.command = None
-            if phase == "neutral" and every("neutral", 1.0 / self.config.command_rate_hz, now):
-                if self.config.thrust is ThrustMode.GUIDED and not ok:
-                    self.link.set_mode("HOLD")
-                self.link.rc_override(neutral_channels(self.channels))
-                self.counts["neutral_sent"] += 1
-            elif phase == "release" and every("release", 1.0, now):
-                self.link.rc_override(neutral_channels(self.channels, release=True))
-            return
-        # Refresh the last command between frames so RC_OVERRIDE_TIME never lapses.
-        if self.command is not None and every("refresh", 1.0 / self.config.command_rate_hz, now):
-            self.link.rc_override(self.command)
+        with self.command_lock:
+            tripped = self.allowed and not ok
+            self.allowed = ok and self.config.mode is LiveMode.DOCK
+            if not ok or self.config.mode is LiveMode.HOLD:
+                phase = self.watchdog.neutral_phase(now) if not ok else "neutral"
+                self.command = None
+                if phase == "neutral" and (tripped or every("neutral", 0.05, now)):
+                    if (self.config.thrust is ThrustMode.GUIDED and not ok
+                            and self.link.status.mode != "HOLD" and every("hold", 0.5, now)):
+                        self.link.set_mode("HOLD")
+                    self.link.rc_override(neutral_channels(self.channels))
+                    self.counts["neutral_sent"] += 1
+                elif phase == "release" and every("release", 1.0, now):
+                    self.link.rc_override(neutral_channels(self.channels, release=True))
+                return
+            # Refresh the last command between frames at 25 Hz: RC_OVERRIDE_TIME (0.15 s)
+            # must lapse only when the companion is gone.
+            if self.command is not None and every("refresh", 0.04, now):
+                self.link.rc_override(self.command)
 
     def _finished(self, now: int) -> bool:
         hold = self.config.stop_when_docked_s

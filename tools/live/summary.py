@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -16,11 +17,11 @@ if TYPE_CHECKING:
 __all__ = ["stats", "summarize", "write_outputs"]
 
 
-def stats(values: list[float]) -> dict[str, float]:
+def stats(values: Iterable[float]) -> dict[str, float]:
     """Return median, p99 and max (NaN when empty)."""
-    if not values:
+    arr = np.fromiter(values, dtype=float)
+    if arr.size == 0:
         return {"median": math.nan, "p99": math.nan, "max": math.nan}
-    arr = np.asarray(values, dtype=float)
     return {"median": float(np.median(arr)), "p99": float(np.percentile(arr, 99)),
             "max": float(np.max(arr))}
 
@@ -56,6 +57,8 @@ def summarize(runner: LiveRunner, start: int) -> dict[str, Any]:
         "faults": runner.faults,
         "watchdog_trips": [{"t_s": (t - start) * 1e-9, "inputs": list(inputs)}
                            for t, inputs in runner.watchdog.trips],
+        "watchdog_jitter_ms": runner.watchdog.jitter_ms(),
+        "timeline": list(runner.timeline),
         "clock": {"offset_ms": clock.offset_ns * 1e-6, "drift_ppm": clock.drift_ppm,
                   "timesync_rtt_ms": stats([r * 1e-6 for r in clock.round_trip_ns])},
         "odometry_hz": runner.counts["odometry_sent"] / max(duration_s, 1e-9),

@@ -1,17 +1,38 @@
-"""The live runner's watchdog: which inputs are stale or unhealthy, and the neutral sequence.
+"""The live runner's watchdog: which inputs have failed, and the neutral sequence.
+
+Faults are detected from events, not long timeouts. A stream with a known period is
+missing once its next sample is overdue on two clocks at once: the companion's wall clock
+(less a short reordering grace) and the clock of another stream from the same world (the
+camera is judged against the IMU's stamps; the IMU against the autopilot time carried by
+the vehicle's other messages, e.g. SERVO_OUTPUT_RAW). A loaded computer that stalls the
+simulator (or the autopilot's link) stalls every stream together, which moves neither
+evidence clock and so trips nothing; a stalled camera or IMU, with the rest flowing, trips
+one period plus a small margin after its last sample. The estimate is unhealthy after
+`tagless_frames` processed frames in a row without an accepted tag (counted in frames, so
+a stall does not count), or when the estimator says it is lost. Only the link, which has
+no second clock, is judged on the wall clock alone.
 
 When any input fails, thrust goes to neutral at once: explicit neutral RC overrides for
 `neutral_hold_s` (so the autopilot sees zero thrust, not the last command held for
 RC_OVERRIDE_TIME), then the overrides are released (back to the person's transmitter or
 trim). Commands resume only after every input has been healthy for `recover_s`.
+
+For each sample the watchdog keeps how overdue the stream was judged before it came
+(the most that min(evidence, wall - grace) passed the expected stamp, ms; a trip needs
+more than the margin), so a run reports the jitter its margins were set against
+(`jitter_ms`).
 """
 
 from __future__ import annotations
 
 import enum
+import math
+from collections import deque
 from dataclasses import dataclass, field
 
-__all__ = ["Input", "Watchdog", "WatchdogLimits"]
+import numpy as np
+
+__all__ = ["Input", "StreamClock", "Watchdog", "WatchdogLimits"]
 
 
 class Input(enum.Enum):
@@ -26,52 +47,160 @@ class Input(enum.Enum):
 
 @dataclass(frozen=True)
 class WatchdogLimits:
-    """Staleness limits, s (tuned to a 20 Hz camera and a 50 Hz IMU stream).
+    """Detection margins (set from the arrival jitter `berth live --json` reports).
 
     Attributes:
-        camera_s: longest gap between camera frames.
-        imu_s: longest gap between IMU samples.
-        link_s: longest gap between any two messages from the vehicle.
-        estimate_s: longest time without an accepted tag (the estimate coasts on IMU).
+        camera_margin_s: how late past one frame period a frame may be, s.
+        imu_margin_s: how late past one sample period an IMU sample may be, s.
+        grace_s: wall-clock allowance for the camera and MAVLink sockets delivering out
+            of order (a frame read just after the IMU sample stamped after it), s.
+        link_s: longest silence from the vehicle, wall clock, s (no evidence clock: the
+            companion cannot reach a vehicle it cannot hear, so this bounds only a
+            one-way loss; a two-way loss is the autopilot's RC_OVERRIDE_TIME).
+        tagless_frames: processed frames in a row without an accepted tag that make
+            the estimate unhealthy.
         neutral_hold_s: how long explicit neutral overrides are sent before release.
         recover_s: how long all inputs must be healthy before commands resume.
     """
 
-    camera_s: float = 0.15
-    imu_s: float = 0.10
-    link_s: float = 0.25
-    estimate_s: float = 0.5
+    camera_margin_s: float = 0.04
+    imu_margin_s: float = 0.04
+    grace_s: float = 0.015
+    link_s: float = 0.5
+    tagless_frames: int = 2
     neutral_hold_s: float = 0.3
     recover_s: float = 0.5
 
     def scaled(self, factor: float) -> WatchdogLimits:
-        """Return the staleness limits times `factor` (a loaded development machine)."""
-        return WatchdogLimits(self.camera_s * factor, self.imu_s * factor,
-                              self.link_s * factor, self.estimate_s * factor,
-                              self.neutral_hold_s, self.recover_s)
+        """Return the margins and the link limit times `factor` (a loaded machine)."""
+        return WatchdogLimits(self.camera_margin_s * factor, self.imu_margin_s * factor,
+                              self.grace_s * factor, self.link_s * factor,
+                              self.tagless_frames, self.neutral_hold_s, self.recover_s)
+
+
+@dataclass
+class StreamClock:
+    """A periodic stream: its last stamp, its period and how late its samples came.
+
+    Attributes:
+        default_period_ns: period assumed until 8 intervals are seen, ns.
+        last_stamp_ns: stamp of the newest sample (on the clock it is judged on), ns.
+        intervals_ns: recent stamp intervals, ns.
+        lateness_ns: per sample, the most it was judged overdue before it came, ns.
+        worst_ns: the most the current expected sample has been judged overdue, ns.
+    """
+
+    default_period_ns: int
+    last_stamp_ns: int | None = None
+    intervals_ns: deque[int] = field(default_factory=lambda: deque(maxlen=32))
+    lateness_ns: deque[int] = field(default_factory=lambda: deque(maxlen=4096))
+    worst_ns: int | None = None
+
+    @property
+    def period_ns(self) -> int:
+        """The median recent interval (the default until enough are seen), ns."""
+        if len(self.intervals_ns) < 8:
+            return self.default_period_ns
+        return int(np.median(np.asarray(self.intervals_ns)))
+
+    def expected_ns(self) -> int | None:
+        """Stamp the next sample should carry, ns (None before the first)."""
+        return None if self.last_stamp_ns is None else self.last_stamp_ns + self.period_ns
+
+    def sample(self, stamp_ns: int) -> None:
+        """Record a sample, and how overdue it was judged before it came."""
+        if self.worst_ns is not None:
+            self.lateness_ns.append(self.worst_ns)
+        self.worst_ns = None
+        if self.last_stamp_ns is not None and stamp_ns > self.last_stamp_ns:
+            self.intervals_ns.append(stamp_ns - self.last_stamp_ns)
+        if self.last_stamp_ns is None or stamp_ns > self.last_stamp_ns:
+            self.last_stamp_ns = stamp_ns
+
+    def overdue(self, evidence_ns: int | None, wall_ns: int, margin_ns: int) -> bool:
+        """True when both clocks have passed the expected stamp by more than the margin."""
+        expected = self.expected_ns()
+        if expected is None:
+            return True  # never seen counts as failed
+        if evidence_ns is None:
+            return False  # nothing to judge by: the link limit covers total silence
+        overdue = min(evidence_ns, wall_ns) - expected
+        self.worst_ns = overdue if self.worst_ns is None else max(self.worst_ns, overdue)
+        return overdue > margin_ns
+
+
+def _stats_ms(values_ns: deque[int]) -> dict[str, float]:
+    if not values_ns:
+        return {"median": math.nan, "p99": math.nan, "max": math.nan, "n": 0}
+    arr = np.asarray(values_ns, dtype=float) * 1e-6
+    return {"median": float(np.median(arr)), "p99": float(np.percentile(arr, 99)),
+            "max": float(np.max(arr)), "n": int(arr.size)}
 
 
 @dataclass
 class Watchdog:
-    """Track the inputs' last good times (companion ns) and decide whether to command."""
+    """Decide from input events (companion ns) whether berth may command thrust.
+
+    All stamps are on the companion's monotonic clock (the IMU's and the vehicle's
+    autopilot times mapped through the TIMESYNC clock map).
+    """
 
     limits: WatchdogLimits = field(default_factory=WatchdogLimits)
-    last_ns: dict[Input, int] = field(default_factory=dict)
+    camera: StreamClock = field(default_factory=lambda: StreamClock(66_666_667))
+    imu: StreamClock = field(default_factory=lambda: StreamClock(20_000_000))
+    vehicle_time_ns: int | None = None
+    link_ns: int | None = None
+    link_gaps_ns: deque[int] = field(default_factory=lambda: deque(maxlen=4096))
+    tagless_run: int = 0
+    ever_accepted: bool = False
+    estimate_lost: bool = False
     fenced: bool = False
     tripped_at_ns: int | None = None
     healthy_since_ns: int | None = None
     trips: list[tuple[int, tuple[str, ...]]] = field(default_factory=list)
 
-    def feed(self, what: Input, now_ns: int) -> None:
-        """Record a good sample of an input."""
-        self.last_ns[what] = now_ns
+    # -- events ------------------------------------------------------------------------
+    def on_frame(self, stamp_ns: int) -> None:
+        """A camera frame arrived (stamped on the companion clock)."""
+        self.camera.sample(stamp_ns)
 
+    def on_imu(self, stamp_ns: int) -> None:
+        """An IMU sample arrived (its autopilot stamp mapped to the companion clock)."""
+        self.imu.sample(stamp_ns)
+
+    def on_vehicle_time(self, stamp_ns: int) -> None:
+        """A non-IMU message carried the autopilot's time (mapped to the companion clock)."""
+        if self.vehicle_time_ns is None or stamp_ns > self.vehicle_time_ns:
+            self.vehicle_time_ns = stamp_ns
+
+    def on_link(self, arrival_ns: int) -> None:
+        """Any message from the vehicle arrived."""
+        if self.link_ns is not None:
+            self.link_gaps_ns.append(arrival_ns - self.link_ns)
+        self.link_ns = arrival_ns
+
+    def on_estimate(self, accepted_tags: int, lost: bool) -> None:
+        """A processed frame accepted this many tags; the estimator says lost or not."""
+        self.tagless_run = 0 if accepted_tags > 0 else self.tagless_run + 1
+        self.ever_accepted = self.ever_accepted or accepted_tags > 0
+        self.estimate_lost = lost
+
+    # -- decisions ---------------------------------------------------------------------
     def failing(self, now_ns: int) -> tuple[Input, ...]:
-        """Return the inputs that are stale (never seen counts as stale) or fenced."""
-        limit_s = {Input.CAMERA: self.limits.camera_s, Input.IMU: self.limits.imu_s,
-                   Input.LINK: self.limits.link_s, Input.ESTIMATE: self.limits.estimate_s}
-        out = [what for what, limit in limit_s.items()
-               if now_ns - self.last_ns.get(what, -(10**18)) > limit * 1e9]
+        """Return the inputs that have failed (never seen counts as failed) or fenced."""
+        grace = int(self.limits.grace_s * 1e9)
+        wall = now_ns - grace
+        out = []
+        if self.camera.overdue(self.imu.last_stamp_ns, wall,
+                               int(self.limits.camera_margin_s * 1e9)):
+            out.append(Input.CAMERA)
+        if self.imu.overdue(self.vehicle_time_ns, wall, int(self.limits.imu_margin_s * 1e9)):
+            out.append(Input.IMU)
+        if self.link_ns is None or now_ns - self.link_ns > self.limits.link_s * 1e9:
+            out.append(Input.LINK)
+        if (not self.ever_accepted or self.estimate_lost
+                or self.tagless_run >= self.limits.tagless_frames):
+            out.append(Input.ESTIMATE)
         if self.fenced:
             out.append(Input.GEOFENCE)
         return tuple(out)
@@ -101,3 +230,11 @@ class Watchdog:
             return "idle"
         held_s = (now_ns - self.tripped_at_ns) * 1e-9
         return "neutral" if held_s < self.limits.neutral_hold_s else "release"
+
+    def jitter_ms(self) -> dict[str, dict[str, float]]:
+        """Return how overdue camera and IMU samples were judged, and the link's gaps, ms."""
+        return {"camera_lateness": _stats_ms(self.camera.lateness_ns),
+                "imu_lateness": _stats_ms(self.imu.lateness_ns),
+                "camera_period": {"ms": self.camera.period_ns * 1e-6},
+                "imu_period": {"ms": self.imu.period_ns * 1e-6},
+                "link_gap": _stats_ms(self.link_gaps_ns)}

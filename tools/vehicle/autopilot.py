@@ -3,15 +3,26 @@
 What it reproduces (ArduPilot/ardupilot paths; see control/mavlink.py for the companion
 side): HEARTBEAT type 11 SURFACE_BOAT, autopilot 3 (Rover/GCS_Mavlink.cpp); modes MANUAL,
 HOLD, GUIDED (+ LOITER as GUIDED's fallback); RC_CHANNELS_OVERRIDE only from SYSID_MYGCS,
-held RC_OVERRIDE_TIME then back to trim (libraries/GCS_MAVLink/GCS_Common.cpp
-handle_rc_channels_override, libraries/RC_Channel); PILOT_STEER_TYPE 1 two paddles
+held RC_OVERRIDE_TIME (libraries/GCS_MAVLink/GCS_Common.cpp handle_rc_channels_override,
+libraries/RC_Channel/RC_Channel.cpp has_override); PILOT_STEER_TYPE 1 two paddles
 (Rover/mode.cpp); GUIDED velocity targets with ACC_IGNORE, timing out after 3 s into
-loiter (Rover/mode_guided.cpp); the GCS failsafe counting SYSID_MYGCS heartbeats and
-overrides after the first one, FS_GCS_TIMEOUT -> HOLD (Rover/events.cpp); ODOMETRY only
+loiter (Rover/mode_guided.cpp); ODOMETRY only
 in LOCAL_FRD/BODY_FRD, a jump only with reset_counter incremented (GCS_Common.cpp
 handle_odometry, libraries/AP_NavEKF3); SET_MESSAGE_INTERVAL streams; TIMESYNC;
 SYSTEM_TIME; PARAM_REQUEST_READ/LIST/PARAM_SET; MAVLink2 signing with SETUP_SIGNING
 refused while armed. It never arms itself: a person (a COMMAND_LONG from a test) does.
+
+What a lapsed override leaves (RC_Channels::read_input and RC_Channel::update): with an RC
+receiver (`rc_receiver`, the default: a person's transmitter, sticks centred) the channel
+returns to the receiver's value, i.e. trim. Without one, read_input() finds no new input
+and the channel keeps the last override: the motors keep running until a failsafe. The
+failsafes follow Rover/failsafe.cpp failsafe_trigger: a condition (GCS: no heartbeat or
+override from SYSID_MYGCS for FS_GCS_TIMEOUT, counted only once one was seen,
+Rover/Rover.cpp gcs_failsafe_check; radio: no valid RC input for 0.5 s with FS_THR_ENABLE,
+Rover/radio.cpp radio_failsafe_check) must persist FS_TIMEOUT before the overrides are
+cleared and FS_ACTION (HOLD) is taken, and none is taken in HOLD. The companion cannot
+reach a vehicle it has lost, so on a two-way link loss only these autopilot timers bring
+thrust to neutral: RC_OVERRIDE_TIME with a receiver; 0.5 s + FS_TIMEOUT (>= 1 s) without.
 
 Faults for the watchdog tests are injected here, in the world, not in the software under
 test: `camera-stall`, `camera-blind` (tags occluded: the estimate is lost), `imu-stop`,
@@ -74,6 +85,23 @@ class _LinkGate:
                 continue  # ECONNREFUSED from an earlier send to a client that left
 
 
+def _rate_summary(arrivals_s: list[float], stamps_us: list[int] | None = None
+                  ) -> dict[str, float]:
+    """Return the rate and gaps of a received stream (and how often its stamps went back)."""
+    out: dict[str, float] = {"n": len(arrivals_s), "hz": math.nan, "gap_median_ms": math.nan,
+                             "gap_p99_ms": math.nan, "gap_max_ms": math.nan}
+    if len(arrivals_s) >= 2:
+        gaps_ms = np.diff(np.asarray(arrivals_s)) * 1e3
+        out.update(hz=(len(arrivals_s) - 1) / (arrivals_s[-1] - arrivals_s[0]),
+                   gap_median_ms=float(np.median(gaps_ms)),
+                   gap_p99_ms=float(np.percentile(gaps_ms, 99)),
+                   gap_max_ms=float(np.max(gaps_ms)))
+    if stamps_us is not None:
+        out["stamps_backwards"] = int(np.sum(np.diff(np.asarray(stamps_us)) <= 0)) \
+            if len(stamps_us) >= 2 else 0
+    return out
+
+
 class VehicleSim:
     """The simulated vehicle: call `run()`; it stops by itself after max_duration_s."""
 
@@ -103,6 +131,13 @@ class VehicleSim:
         self.armed_at: float | None = None
         self.control_at: float | None = None  # first command while armed: faults count from it
         self.overrides: dict[int, tuple[int, float]] = {}
+        self.held_pwm: dict[int, int] = {}  # a lapsed override without a receiver
+        self.override_rx: list[float] = []  # arrival times, for the refresh gaps
+        self.override_lapses = 0
+        self.failsafe_bits: set[str] = set()
+        self.failsafe_start: float | None = None
+        self.failsafe_triggered: set[str] = set()
+        self.odometry_rx: list[tuple[float, int]] = []  # (arrival, time_usec) accepted
         self.guided: tuple[float, float, float] | None = None  # (speed, yaw rate, time)
         self.loiter_xy: tuple[float, float] | None = None
         self.gcs_last: float | None = None
@@ -168,6 +203,10 @@ class VehicleSim:
         base = cg_to_base(self.state_cg, self.config.boat)
         return {"final_pose": [float(v) for v in base[:3]], "mode": self.mode,
                 "armed": self.armed, "odometry": dict(self.odometry),
+                "odometry_received": _rate_summary([t for t, _ in self.odometry_rx],
+                                                   [u for _, u in self.odometry_rx]),
+                "rc_override_received": {**_rate_summary(self.override_rx),
+                                         "lapses": self.override_lapses},
                 "unsigned_refused": self.unsigned_refused, "events": self.events}
 
     def _text(self, severity: int, text: str) -> None:
@@ -199,6 +238,9 @@ class VehicleSim:
         self.gcs_last = self.now()
         if self.control_at is None and self.armed:
             self.control_at = self.now()
+        self.override_rx.append(self.now())
+        if len(self.override_rx) > 100_000:
+            del self.override_rx[:50_000]
         for channel in range(1, 9):
             value = int(getattr(message, f"chan{channel}_raw"))
             if value == 65535:
@@ -207,6 +249,7 @@ class VehicleSim:
                 self.overrides.pop(channel, None)
             else:
                 self.overrides[channel] = (value, self.now())
+                self.held_pwm.pop(channel, None)
 
     def _on_command_long(self, message: Any) -> None:
         cmd, result = int(message.command), self.mavlink.MAV_RESULT_ACCEPTED
@@ -272,6 +315,9 @@ class VehicleSim:
                 return
         self.odom_last = (x, y, reset, self.now())
         self.odometry["accepted"] += 1
+        self.odometry_rx.append((self.now(), int(message.time_usec)))
+        if len(self.odometry_rx) > 100_000:
+            del self.odometry_rx[:50_000]
 
     def _on_timesync(self, message: Any) -> None:
         if message.tc1 == 0:
@@ -319,20 +365,28 @@ class VehicleSim:
         """Return the (left, right) motor throttles the mode asks for."""
         boat_now = self.now()
         lapse = float(self.params["RC_OVERRIDE_TIME"])
-        for channel, (_, stamp) in list(self.overrides.items()):
-            if lapse >= 0 and boat_now - stamp > lapse:
+        for channel, (pwm, stamp) in list(self.overrides.items()):
+            if lapse >= 0 and boat_now - stamp >= lapse:
                 del self.overrides[channel]
+                self.override_lapses += 1
+                if not self.config.rc_receiver:
+                    self.held_pwm[channel] = pwm  # radio_in keeps the last override
                 self._text(6, f"RC override on channel {channel} timed out")
         if not self.armed or self.mode == "HOLD":
             return 0.0, 0.0
         if self.mode == "MANUAL":
-            steer = self.overrides.get(int(self.params["RCMAP_ROLL"]), (TRIM_US, 0.0))[0]
-            throttle = self.overrides.get(int(self.params["RCMAP_THROTTLE"]), (TRIM_US, 0.0))[0]
+            steer = self._channel_pwm(int(self.params["RCMAP_ROLL"]))
+            throttle = self._channel_pwm(int(self.params["RCMAP_THROTTLE"]))
             s, t = pwm_to_throttle(steer), pwm_to_throttle(throttle)
             if int(self.params["PILOT_STEER_TYPE"]) == 1:
                 return s, t  # two paddles: steering input = left, throttle input = right
             return max(-1.0, min(1.0, t + s)), max(-1.0, min(1.0, t - s))
         return self._guided_paddles(boat_now)
+
+    def _channel_pwm(self, channel: int) -> int:
+        if channel in self.overrides:
+            return self.overrides[channel][0]
+        return self.held_pwm.get(channel, TRIM_US)  # the receiver's centred stick
 
     def _guided_paddles(self, boat_now: float) -> tuple[float, float]:
         base = cg_to_base(self.state_cg, self.config.boat)
@@ -364,14 +418,16 @@ class VehicleSim:
         thrust_r = throttle_to_thrust_n(boat.motor, MotorSide.RIGHT, right, voltage)
         self.wrench = thrusts_to_wrench(thrust_l, thrust_r, boat)
         target = self.now()
-        # Catch up in fixed steps; a stalled process skips ahead rather than spiralling.
-        self.sim_t = max(self.sim_t, target - 0.2)
+        # Catch up in fixed steps (sending the IMU samples of the stall, as an autopilot
+        # that never stalls would have); only a stall past 1 s skips ahead.
+        self.sim_t = max(self.sim_t, target - 1.0)
         while self.sim_t + STEP_S <= target:
             self.state_cg = step(self.state_cg, self.wrench, boat, STEP_S)
             if self.config.walls is not None:
                 self.state_cg, _ = resolve_wall_contact(self.state_cg, boat, self.config.walls)
             self.sim_t += STEP_S
             self._imu_streams()
+            self._camera_stream()
 
     def _imu_streams(self) -> None:
         """Sample the IMU on the physics clock, so its stamps are regular like a real one's
@@ -388,12 +444,31 @@ class VehicleSim:
                 self._send_imu(msg_id)
 
     def _failsafes(self) -> None:
-        if (self.params["FS_GCS_ENABLE"] > 0 and self.gcs_last is not None and self.armed
-                and self.mode != "HOLD"
-                and self.now() - self.gcs_last > self.params["FS_GCS_TIMEOUT"]):
-            self.mode = "HOLD"
+        """Rover's failsafe_trigger: a condition held FS_TIMEOUT clears overrides, HOLD."""
+        now = self.now()
+        bits = set()
+        if (self.params["FS_GCS_ENABLE"] > 0 and self.gcs_last is not None
+                and now - self.gcs_last >= self.params["FS_GCS_TIMEOUT"]):
+            bits.add("GCS")
+        last_rc = self.override_rx[-1] if self.override_rx else None
+        if (not self.config.rc_receiver and self.params["FS_THR_ENABLE"] > 0
+                and last_rc is not None and now - last_rc > 0.5):
+            bits.add("Radio")
+        if bits and not self.failsafe_bits:
+            self.failsafe_start = now
+        if self.failsafe_triggered and not bits:
+            self._text(6, "Failsafe Cleared")
+        self.failsafe_bits = bits
+        self.failsafe_triggered &= bits
+        if (bits and not self.failsafe_triggered and self.failsafe_start is not None
+                and now - self.failsafe_start > self.params["FS_TIMEOUT"]
+                and self.mode != "HOLD" and self.armed):
+            self.failsafe_triggered = set(bits)
             self.overrides.clear()
-            self._text(2, "Failsafe. Short event on: type=2/reason=GCS")
+            self.held_pwm.clear()
+            if int(self.params["FS_ACTION"]) != 0:
+                self.mode = "HOLD"
+            self._text(4, f"{'/'.join(sorted(bits))} Failsafe")
 
     def _due(self, name: str, rate_hz: float) -> bool:
         if rate_hz <= 0:
@@ -428,21 +503,30 @@ class VehicleSim:
                                            0, 0, 0, 0, 0)
         if self.camera is not None:
             self.camera.poll_subscribers()
-            if (self._due("camera", self.config.camera_rate_hz)
-                    and not self.active_faults("camera-stall")):
-                base = cg_to_base(self.state_cg, self.config.boat)
-                T_map_base = pose2d_to_pose3(float(base[0]), float(base[1]), float(base[2]))
-                assert self.config.fast_camera is not None
-                # Exposure time on the physics clock (the IMU's too), as a companion-side
-                # monotonic stamp: both processes share the machine's monotonic clock.
-                stamp_ns = self.boot_ns + int(self.sim_t * 1e9)
-                frame = self.config.fast_camera.frame(stamp_ns, T_map_base,
-                                                      blind=self.active_faults("camera-blind"))
-                if self.truth_file is not None:
-                    self.truth_file.write(f"{stamp_ns * 1e-9:.9f} {base[0]:.6f} {base[1]:.6f} "
-                                          f"0 0 0 {math.sin(base[2] / 2):.9f} "
-                                          f"{math.cos(base[2] / 2):.9f}\n")
-                self.camera.send(frame)
+
+    def _camera_stream(self) -> None:
+        """Render frames on the physics clock, interleaved with the IMU samples in stamp
+        order (after a stall too, as a camera beside a running autopilot would)."""
+        if self.camera is None or self.config.fast_camera is None:
+            return
+        due = self.next_due.get("camera", 0.0)
+        if self.sim_t + 1e-9 < due:
+            return
+        self.next_due["camera"] = max(due + 1.0 / self.config.camera_rate_hz, self.sim_t)
+        if self.active_faults("camera-stall"):
+            return
+        base = cg_to_base(self.state_cg, self.config.boat)
+        T_map_base = pose2d_to_pose3(float(base[0]), float(base[1]), float(base[2]))
+        # Exposure time on the physics clock (the IMU's too), as a companion-side
+        # monotonic stamp: both processes share the machine's monotonic clock.
+        stamp_ns = self.boot_ns + int(self.sim_t * 1e9)
+        frame = self.config.fast_camera.frame(stamp_ns, T_map_base,
+                                              blind=self.active_faults("camera-blind"))
+        if self.truth_file is not None:
+            self.truth_file.write(f"{stamp_ns * 1e-9:.9f} {base[0]:.6f} {base[1]:.6f} "
+                                  f"0 0 0 {math.sin(base[2] / 2):.9f} "
+                                  f"{math.cos(base[2] / 2):.9f}\n")
+        self.camera.send(frame)
 
     def _send_imu(self, msg_id: int) -> None:
         velocity = map_velocity_mps(self.state_cg, self.config.boat)

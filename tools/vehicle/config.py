@@ -16,7 +16,7 @@ ARDUROVER_DEFAULTS: dict[str, float] = {
     "SYSID_THISMAV": 1, "SYSID_MYGCS": 255, "FRAME_CLASS": 2, "SERVO1_FUNCTION": 73,
     "SERVO3_FUNCTION": 74, "RCMAP_ROLL": 1, "RCMAP_THROTTLE": 3, "PILOT_STEER_TYPE": 0,
     "RC_OVERRIDE_TIME": 3.0, "FS_GCS_ENABLE": 0, "FS_GCS_TIMEOUT": 5.0, "FS_TIMEOUT": 1.5,
-    "FS_ACTION": 2, "VISO_TYPE": 0, "VISO_DELAY_MS": 10, "VISO_POS_M_NSE": 0.2,
+    "FS_ACTION": 2, "FS_THR_ENABLE": 1, "VISO_TYPE": 0, "VISO_DELAY_MS": 10, "VISO_POS_M_NSE": 0.2,
     "VISO_YAW_M_NSE": 0.2, "VISO_QUAL_MIN": 0, "EK3_SRC1_POSXY": 3, "EK3_SRC1_VELXY": 3,
     "EK3_SRC1_POSZ": 1, "EK3_SRC1_YAW": 1, "LOIT_RADIUS": 2.0,
 }
@@ -56,6 +56,9 @@ class VehicleSimConfig:
         clock_drift_ppm: autopilot clock rate error, ppm (tests the companion's clock map).
         seed: noise seed.
         truth_tum: write base_link truth at each camera frame's stamp here (TUM).
+        rc_receiver: an RC receiver is connected (a person's transmitter, sticks centred):
+            a lapsed override returns the channel to trim; without one it keeps the last
+            override until a failsafe (see tools/vehicle/autopilot.py).
     """
 
     listen: str
@@ -73,5 +76,6 @@ class VehicleSimConfig:
     clock_drift_ppm: float = 0.0
     seed: int = 0
     truth_tum: str | None = None
+    rc_receiver: bool = True
 
 
