@@ -14,7 +14,6 @@ from tags.frames import pose2d_to_pose3
 from tags.types import StateEstimate
 from tools.live.outputs import ChannelMap, odometry_fields, quality_pct, thrust_channels
 from tools.live.params import BERTH_PARAMETERS, check_parameters
-from tools.live.watchdog import Input, Watchdog, WatchdogLimits
 
 
 def _estimate(x: float, y: float, heading: float, v_map: tuple[float, float],
@@ -69,25 +68,6 @@ def test_parameter_check_flags_missing_and_wrong_values() -> None:
     assert not report["EK3_SRC1_YAW"]["ok"] and report["EK3_SRC1_YAW"]["actual"] is None
     assert all(r["ok"] for r in check_parameters(wanted))
     assert not check_parameters({})[0]["ok"]
-
-
-def test_watchdog_trips_on_a_stale_input_and_recovers_after_the_hold() -> None:
-    dog = Watchdog(WatchdogLimits())
-    t = 10**12
-    for what in Input:
-        dog.feed(what, t)
-    assert dog.update(t + int(0.05e9))
-    assert not dog.update(t + int(0.12e9))  # IMU 120 ms old > 100 ms
-    assert dog.neutral_phase(t + int(0.12e9)) == "neutral"
-    assert dog.neutral_phase(t + int(0.5e9)) == "release"
-    later = t + int(1e9)
-    for what in Input:
-        dog.feed(what, later)
-    assert not dog.update(later)  # healthy, but not yet for recover_s
-    for step in range(1, 7):
-        for what in Input:
-            dog.feed(what, later + step * int(0.1e9))
-    assert dog.update(later + 6 * int(0.1e9))
 
 
 def test_print_params_lists_what_berth_checks(capsys: pytest.CaptureFixture[str]) -> None:

@@ -67,7 +67,7 @@ def vehicle(request: pytest.FixtureRequest) -> Iterator[tuple[int, VehicleSim]]:
         boat=load_boat(default_dataset_dir() / "boat.yaml"), walls=None, fast_camera=None,
         params={"RC_OVERRIDE_TIME": 0.5, **options.get("params", {})},
         signing_key=options.get("key"), max_duration_s=options.get("duration", 8.0),
-        faults=options.get("faults", ()))
+        faults=options.get("faults", ()), rc_receiver=options.get("rc_receiver", True))
     sim = VehicleSim(config)
     thread = threading.Thread(target=sim.run, daemon=True)
     thread.start()
@@ -161,17 +161,40 @@ def test_guided_targets_need_acc_ignore_and_lapse_into_loiter(
     assert sim.guided is None and sim.loiter_xy is not None and sim.mode == "GUIDED"
 
 
-@pytest.mark.parametrize("vehicle", [{"params": {"FS_GCS_ENABLE": 1, "FS_GCS_TIMEOUT": 1.0}}],
-                         indirect=True)
-def test_gcs_failsafe_counts_only_the_gcs_sysid(vehicle: tuple[int, VehicleSim]) -> None:
+@pytest.mark.parametrize("vehicle", [{"params": {"FS_GCS_ENABLE": 1, "FS_GCS_TIMEOUT": 1.0,
+                                                "FS_TIMEOUT": 1.5}}], indirect=True)
+def test_gcs_failsafe_counts_only_the_gcs_sysid_and_waits_fs_timeout(
+        vehicle: tuple[int, VehicleSim]) -> None:
     port, sim = vehicle
     gcs, other = Client(port, 255), Client(port, 250)
     gcs.pump(0.3)
     other.arm()
     other.pump(0.3)
     assert sim.armed and sim.mode == "MANUAL"
-    other.pump(1.6)  # heartbeats from 250 do not keep the GCS link alive
+    # Heartbeats from 250 do not keep the GCS link alive; the condition (1 s) must then
+    # persist FS_TIMEOUT (1.5 s) before HOLD (Rover/failsafe.cpp failsafe_trigger).
+    other.pump(1.4)
+    assert sim.mode == "MANUAL" and sim.failsafe_bits == {"GCS"}
+    other.pump(1.3)
     assert sim.mode == "HOLD"
+
+
+@pytest.mark.parametrize("vehicle", [{"params": {"RC_OVERRIDE_TIME": 0.15, "FS_TIMEOUT": 1.0},
+                                      "rc_receiver": False}], indirect=True)
+def test_without_a_receiver_a_lapsed_override_keeps_thrust_until_the_radio_failsafe(
+        vehicle: tuple[int, VehicleSim]) -> None:
+    port, sim = vehicle
+    gcs = Client(port, 255)
+    gcs.pump(0.3)
+    gcs.arm()
+    for _ in range(5):
+        gcs.mav.rc_channels_override_send(1, 1, 1700, 65535, 1700, *[65535] * 5)
+        gcs.pump(0.04)
+    gcs.pump(0.5, heartbeat=True)
+    # RC_Channels::read_input finds no new input: radio_in keeps the last override.
+    assert sim.override_lapses >= 2 and sim.servo != (1500, 1500)
+    gcs.pump(1.3)  # 0.5 s without valid RC, then FS_TIMEOUT 1 s: overrides cleared, HOLD
+    assert sim.mode == "HOLD" and sim.servo == (1500, 1500)
 
 
 def _key_file(tmp_path: Path) -> Path:

@@ -17,7 +17,7 @@ from control.mavlink import ClockMap
 from tags.frames import GRAVITY_MPS2, flu_to_frd
 from tags.types import ImuSample
 
-__all__ = ["G_MPS2", "IMU_MESSAGES", "imu_sample", "unwrap_us", "vehicle_time_ns"]
+__all__ = ["G_MPS2", "IMU_MESSAGES", "imu_sample", "imu_stamp_ns", "unwrap_us", "vehicle_time_ns"]
 
 IMU_MESSAGES = {"HIGHRES_IMU": 105, "SCALED_IMU": 26, "RAW_IMU": 27}
 """IMU message names berth reads, and their MAVLink ids (for SET_MESSAGE_INTERVAL)."""
@@ -28,6 +28,16 @@ def unwrap_us(raw_us: int, reference_us: int, bits: int = 32) -> int:
     """Return the full autopilot time of a `bits`-wide stamp nearest `reference_us`, us."""
     span = 1 << bits
     return reference_us + ((raw_us - reference_us + span // 2) % span) - span // 2
+
+
+def imu_stamp_ns(message: Any) -> int | None:
+    """Return an IMU message's stamp on the autopilot's clock, ns (None for others)."""
+    kind = message.get_type()
+    if kind in ("HIGHRES_IMU", "RAW_IMU"):
+        return int(message.time_usec) * 1000
+    if kind == "SCALED_IMU":
+        return int(message.time_boot_ms) * 1_000_000
+    return None
 
 
 def imu_sample(message: Any, clock_map: ClockMap) -> ImuSample | None:
@@ -56,7 +66,7 @@ def imu_sample(message: Any, clock_map: ClockMap) -> ImuSample | None:
 
 
 def vehicle_time_ns(message: Any, clock_map: ClockMap, arrival_ns: int) -> int | None:
-    """Return the autopilot time a streamed non-IMU message carries, on the companion clock.
+    """Return the autopilot time a streamed non-IMU message carries (autopilot clock), ns.
 
     SERVO_OUTPUT_RAW's 32-bit microseconds are unwrapped against the clock map's
     estimate at arrival. None for messages without an autopilot time, or before the
@@ -72,4 +82,4 @@ def vehicle_time_ns(message: Any, clock_map: ClockMap, arrival_ns: int) -> int |
         autopilot_ns = int(message.time_boot_ms) * 1_000_000
     else:
         return None
-    return clock_map.to_companion_ns(autopilot_ns)
+    return autopilot_ns

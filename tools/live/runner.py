@@ -29,7 +29,7 @@ from control.mavlink import VehicleLink
 from tags.errors import BerthError
 from tags.types import ImageFrame, ImuSample, StateEstimate, TagCornerDetection, TagDetections
 from tools.live.config import LiveConfig, LiveMode, ThrustMode
-from tools.live.inputs import IMU_MESSAGES, imu_sample, vehicle_time_ns
+from tools.live.inputs import IMU_MESSAGES, imu_sample, imu_stamp_ns, vehicle_time_ns
 from tools.live.outputs import (
     load_channel_map,
     neutral_channels,
@@ -295,7 +295,7 @@ class LiveRunner:
                 return  # a repeated or reordered sample would break preintegration
             self.last_imu_ns = sample.stamp_ns
             self.last_imu_arrival_ns = stamp
-            self.watchdog.on_imu(sample.stamp_ns)
+            self.watchdog.on_imu(int(imu_stamp_ns(message) or 0), sample.stamp_ns)
             self.recent_imu.append(sample)
             # Held until the frames before it are fed: the estimator sees records in
             # stamp order, as `berth replay` feeds the recording.

@@ -55,8 +55,10 @@ def summarize(runner: LiveRunner, start: int) -> dict[str, Any]:
         "cpu_ms_per_frame": stats(runner.cpu_ms),
         "peak_rss_mb": peak_rss_mb(),
         "faults": runner.faults,
-        "watchdog_trips": [{"t_s": (t - start) * 1e-9, "inputs": list(inputs)}
-                           for t, inputs in runner.watchdog.trips],
+        "watchdog_trips": [{"t_s": (t - start) * 1e-9, "inputs": list(inputs), **details}
+                           for (t, inputs), details in zip(runner.watchdog.trips,
+                                                           runner.watchdog.trip_details,
+                                                           strict=True)],
         "watchdog_jitter_ms": runner.watchdog.jitter_ms(),
         "timeline": list(runner.timeline),
         "clock": {"offset_ms": clock.offset_ns * 1e-6, "drift_ppm": clock.drift_ppm,

@@ -84,7 +84,9 @@ class StreamClock:
 
     Attributes:
         default_period_ns: period assumed until 8 intervals are seen, ns.
-        last_stamp_ns: stamp of the newest sample (on the clock it is judged on), ns.
+        last_stamp_ns: stamp of the newest sample on its own clock (the autopilot's for
+            the IMU, so its evidence needs no clock mapping), ns.
+        last_local_ns: the same stamp on the companion clock, ns.
         intervals_ns: recent stamp intervals, ns.
         lateness_ns: per sample, the most it was judged overdue before it came, ns.
         worst_ns: the most the current expected sample has been judged overdue, ns.
@@ -92,6 +94,7 @@ class StreamClock:
 
     default_period_ns: int
     last_stamp_ns: int | None = None
+    last_local_ns: int | None = None
     intervals_ns: deque[int] = field(default_factory=lambda: deque(maxlen=32))
     lateness_ns: deque[int] = field(default_factory=lambda: deque(maxlen=4096))
     worst_ns: int | None = None
@@ -107,8 +110,8 @@ class StreamClock:
         """Stamp the next sample should carry, ns (None before the first)."""
         return None if self.last_stamp_ns is None else self.last_stamp_ns + self.period_ns
 
-    def sample(self, stamp_ns: int) -> None:
-        """Record a sample, and how overdue it was judged before it came."""
+    def sample(self, stamp_ns: int, local_ns: int | None = None) -> None:
+        """Record a sample (own clock, companion clock), and how overdue it was judged."""
         if self.worst_ns is not None:
             self.lateness_ns.append(self.worst_ns)
         self.worst_ns = None
@@ -116,15 +119,23 @@ class StreamClock:
             self.intervals_ns.append(stamp_ns - self.last_stamp_ns)
         if self.last_stamp_ns is None or stamp_ns > self.last_stamp_ns:
             self.last_stamp_ns = stamp_ns
+            self.last_local_ns = stamp_ns if local_ns is None else local_ns
 
     def overdue(self, evidence_ns: int | None, wall_ns: int, margin_ns: int) -> bool:
-        """True when both clocks have passed the expected stamp by more than the margin."""
+        """True when both clocks have passed the expected stamp by more than the margin.
+
+        Args:
+            evidence_ns: the other stream's newest time, on this stream's own clock.
+            wall_ns: the companion clock now (less the reordering grace).
+            margin_ns: how late a sample may be.
+        """
         expected = self.expected_ns()
-        if expected is None:
+        if expected is None or self.last_local_ns is None:
             return True  # never seen counts as failed
         if evidence_ns is None:
             return False  # nothing to judge by: the link limit covers total silence
-        overdue = min(evidence_ns, wall_ns) - expected
+        period = self.period_ns
+        overdue = min(evidence_ns - expected, wall_ns - (self.last_local_ns + period))
         self.worst_ns = overdue if self.worst_ns is None else max(self.worst_ns, overdue)
         return overdue > margin_ns
 
@@ -139,10 +150,11 @@ def _stats_ms(values_ns: deque[int]) -> dict[str, float]:
 
 @dataclass
 class Watchdog:
-    """Decide from input events (companion ns) whether berth may command thrust.
+    """Decide from input events whether berth may command thrust.
 
-    All stamps are on the companion's monotonic clock (the IMU's and the vehicle's
-    autopilot times mapped through the TIMESYNC clock map).
+    Stamps are ns on the companion's monotonic clock, except the IMU's and the vehicle's
+    own times, which the IMU is judged on in the autopilot's clock (no mapping error);
+    the IMU's companion stamps (through the TIMESYNC clock map) judge the camera.
     """
 
     limits: WatchdogLimits = field(default_factory=WatchdogLimits)
@@ -158,18 +170,19 @@ class Watchdog:
     tripped_at_ns: int | None = None
     healthy_since_ns: int | None = None
     trips: list[tuple[int, tuple[str, ...]]] = field(default_factory=list)
+    trip_details: list[dict[str, float | None]] = field(default_factory=list)
 
     # -- events ------------------------------------------------------------------------
     def on_frame(self, stamp_ns: int) -> None:
         """A camera frame arrived (stamped on the companion clock)."""
         self.camera.sample(stamp_ns)
 
-    def on_imu(self, stamp_ns: int) -> None:
-        """An IMU sample arrived (its autopilot stamp mapped to the companion clock)."""
-        self.imu.sample(stamp_ns)
+    def on_imu(self, autopilot_ns: int, companion_ns: int) -> None:
+        """An IMU sample arrived (its autopilot stamp, and that on the companion clock)."""
+        self.imu.sample(autopilot_ns, companion_ns)
 
     def on_vehicle_time(self, stamp_ns: int) -> None:
-        """A non-IMU message carried the autopilot's time (mapped to the companion clock)."""
+        """A streamed non-IMU message carried the autopilot's time (its own clock, ns)."""
         if self.vehicle_time_ns is None or stamp_ns > self.vehicle_time_ns:
             self.vehicle_time_ns = stamp_ns
 
@@ -191,7 +204,7 @@ class Watchdog:
         grace = int(self.limits.grace_s * 1e9)
         wall = now_ns - grace
         out = []
-        if self.camera.overdue(self.imu.last_stamp_ns, wall,
+        if self.camera.overdue(self.imu.last_local_ns, wall,
                                int(self.limits.camera_margin_s * 1e9)):
             out.append(Input.CAMERA)
         if self.imu.overdue(self.vehicle_time_ns, wall, int(self.limits.imu_margin_s * 1e9)):
@@ -212,6 +225,7 @@ class Watchdog:
             if self.tripped_at_ns is None:
                 self.tripped_at_ns = now_ns
                 self.trips.append((now_ns, tuple(f.value for f in failing)))
+                self.trip_details.append(self._details(now_ns))
             self.healthy_since_ns = None
             return False
         if self.tripped_at_ns is None:
@@ -223,6 +237,18 @@ class Watchdog:
             self.healthy_since_ns = None
             return True
         return False
+
+    def _details(self, now_ns: int) -> dict[str, float | None]:
+        """Return, at a trip, how far each clock was past each stream's last stamp, ms."""
+        def since(stamp: int | None, reference: int | None) -> float | None:
+            return None if stamp is None or reference is None else (reference - stamp) * 1e-6
+
+        return {"camera_by_wall_ms": since(self.camera.last_stamp_ns, now_ns),
+                "camera_by_imu_ms": since(self.camera.last_stamp_ns, self.imu.last_local_ns),
+                "imu_by_wall_ms": since(self.imu.last_local_ns, now_ns),
+                "imu_by_vehicle_ms": since(self.imu.last_stamp_ns, self.vehicle_time_ns),
+                "link_by_wall_ms": since(self.link_ns, now_ns),
+                "tagless_frames": float(self.tagless_run)}
 
     def neutral_phase(self, now_ns: int) -> str:
         """Return 'neutral' (send neutral overrides), 'release' or 'idle' while tripped."""

@@ -148,6 +148,7 @@ class VehicleSim:
                          "low_quality": 0}
         self.odom_last: tuple[float, float, int, float] | None = None
         self.servo = (TRIM_US, TRIM_US)
+        self.servo_neutral_at: float | None = 0.0  # when the outputs last became neutral
         self.wrench = np.zeros(3)
         self.fault_state: dict[Fault, float | None] = {f: None for f in config.faults}
         self.fault_thrusting: dict[Fault, bool] = {}
@@ -170,6 +171,10 @@ class VehicleSim:
     def boot_us(self) -> int:
         """The autopilot's boot clock, us (with the configured drift)."""
         return int(self.now() * (1.0 + self.config.clock_drift_ppm * 1e-6) * 1e6)
+
+    def physics_us(self) -> int:
+        """The physics clock as the autopilot's boot clock, us (the IMU stamps' clock)."""
+        return int(self.sim_t * (1.0 + self.config.clock_drift_ppm * 1e-6) * 1e6)
 
     def active_faults(self, kind: str) -> bool:
         """True while a fault of this kind is on."""
@@ -412,6 +417,11 @@ class VehicleSim:
         boat = self.config.boat
         left, right = self._paddles()
         self.servo = (int(TRIM_US + SPAN_US * left), int(TRIM_US + SPAN_US * right))
+        neutral = all(abs(pwm - TRIM_US) <= 10 for pwm in self.servo) or not self.armed
+        if not neutral:
+            self.servo_neutral_at = None
+        elif self.servo_neutral_at is None:
+            self.servo_neutral_at = self.now()
         elapsed = 0.0 if self.armed_at is None else self.now() - self.armed_at
         voltage = battery_voltage_v(boat.motor, elapsed)
         thrust_l = throttle_to_thrust_n(boat.motor, MotorSide.LEFT, left, voltage)
@@ -493,13 +503,15 @@ class VehicleSim:
             self.mav.sys_status_send(0, 0, 0, 100, int(volts * 1000), -1, -1, 0, 0, 0, 0, 0, 0)
             ok = self.odom_last is not None and self.now() - self.odom_last[3] < 1.0
             self.mav.ekf_status_report_send(0x1B if ok else 0x01, 0.1, 0.1, 0.1, 0.1, 0.0)
-            self.mav.system_time_send(int(time.time() * 1e6), self.boot_us() // 1000)
+            self.mav.system_time_send(int(time.time() * 1e6), self.physics_us() // 1000)
         while self.pending_text:
             severity, text = self.pending_text.pop(0)
             self.mav.statustext_send(severity, text.encode()[:50])
         if self._due("servo", 20.0):
             left, right = self.servo
-            self.mav.servo_output_raw_send(self.boot_us() & 0xFFFFFFFF, 0, left, 0, right,
+            # Stamped on the physics clock the IMU samples carry: outputs and samples of
+            # the same instant agree however late this process runs.
+            self.mav.servo_output_raw_send(self.physics_us() & 0xFFFFFFFF, 0, left, 0, right,
                                            0, 0, 0, 0, 0)
         if self.camera is not None:
             self.camera.poll_subscribers()
@@ -535,7 +547,7 @@ class VehicleSim:
         self.imu_last[msg_id] = (self.sim_t, velocity)
         (fx, fy, fz), (gx, gy, gz) = imu_reading_frd(
             self.state_cg, accel, self.config.boat, 1e6 / self.intervals[msg_id], self.rng)
-        stamp_us = int(self.sim_t * (1.0 + self.config.clock_drift_ppm * 1e-6) * 1e6)
+        stamp_us = self.physics_us()
         if msg_id == 105:
             self.mav.highres_imu_send(stamp_us, fx, fy, fz, gx, gy, gz, 0, 0, 0, 0, 0,
                                       0, 25.0, 0x3F)
@@ -550,23 +562,27 @@ class VehicleSim:
                 self.mav.raw_imu_send(stamp_us, *values)
 
     def _faults(self) -> None:
+        """Report each fault's time to neutral, from the servo outputs' own transition time
+        (a stall of this process between the two must not count)."""
         if self.control_at is None:
             return
         t = self.now() - self.control_at
-        neutral = all(abs(pwm - TRIM_US) <= 10 for pwm in self.servo) or not self.armed
         for fault, found in self.fault_state.items():
             if found is not None or t < fault.start_s:
                 continue
+            start = self.control_at + fault.start_s
+            neutral_at = self.servo_neutral_at
             if fault not in self.fault_thrusting:
                 # Only a fault that finds the motors running says anything about neutral.
-                self.fault_thrusting[fault] = not neutral
-                if neutral:
+                idle = neutral_at is not None and neutral_at <= start
+                self.fault_thrusting[fault] = not idle
+                if idle:
                     self.fault_state[fault] = math.inf
                     self._text(4, f"SIM fault {fault.kind} time_to_neutral_ms=idle")
                     continue
-            if neutral:
-                self.fault_state[fault] = t
-                elapsed_ms = (t - fault.start_s) * 1e3
+            if neutral_at is not None and neutral_at > start:
+                self.fault_state[fault] = neutral_at - self.control_at
+                elapsed_ms = (neutral_at - start) * 1e3
                 self._text(4, f"SIM fault {fault.kind} time_to_neutral_ms={elapsed_ms:.0f}")
             elif t > fault.start_s + fault.duration_s + 5.0:
                 self.fault_state[fault] = math.inf
