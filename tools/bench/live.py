@@ -1,10 +1,14 @@
 """Live-runner budgets: `berth live` against `berth vehicle-sim` over loopback.
 
 Two runs on free 127.0.0.1 ports, each a pair of processes and a "person" who arms the
-boat: a docking run (frame-to-command latency, CPU per frame, peak RSS, TIMESYNC round
-trip, docking result from the simulator's truth) and a fault run (camera stall, IMU stop,
-estimator loss (tags occluded), link loss; time to neutral thrust measured at the
-simulated servo outputs). Benchmark seeds (>= 1000) only.
+boat, with the watchdog at its own limits (scale 1): a docking run (frame-to-command
+latency, CPU per frame, peak RSS, TIMESYNC round trip, docking result from the
+simulator's truth; ODOMETRY rate and RC-override refresh gaps as the vehicle received
+them; watchdog trips, which on a fault-free run are false trips, and the arrival jitter
+the watchdog judged) and a fault run (camera stall, IMU stop, estimator loss (tags
+occluded), link loss; time to neutral thrust measured at the simulated servo outputs).
+The fault run drives the motors with the thesis's path-following law so each fault finds
+them running (ilos may already hold at neutral). Benchmark seeds (>= 1000) only.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["free_udp_port", "main", "person_arms", "render", "run"]
+__all__ = ["free_udp_port", "main", "pair", "person_arms", "render", "run"]
 
 SEED = 1000
 
@@ -50,8 +54,13 @@ def person_arms(port: int, stop: threading.Event) -> None:
     conn.close()
 
 
-def _pair(duration_s: float, live_extra: Sequence[str], sim_extra: Sequence[str],
-          watchdog_scale: float) -> tuple[dict[str, Any], dict[str, Any], list[str]]:
+def pair(duration_s: float, live_extra: Sequence[str], sim_extra: Sequence[str],
+         watchdog_scale: float = 1.0, on_start: Any = None
+         ) -> tuple[dict[str, Any], dict[str, Any], list[str]]:
+    """Run vehicle-sim and live once; return (live JSON, vehicle JSON, the two commands).
+
+    `on_start(live_process)` is called once the live process runs (the soak samples it).
+    """
     berth = [sys.executable, "-m", "tools.cli.main"]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     port, camera_port = free_udp_port(), free_udp_port()
@@ -66,8 +75,12 @@ def _pair(duration_s: float, live_extra: Sequence[str], sim_extra: Sequence[str]
     stop = threading.Event()
     threading.Thread(target=person_arms, args=(port, stop), daemon=True).start()
     try:
-        live = subprocess.run(live_cmd, capture_output=True, text=True, env=env,
-                              timeout=duration_s + 120)
+        process = subprocess.Popen(live_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                   text=True, env=env)
+        if on_start is not None:
+            on_start(process)
+        stdout, stderr = process.communicate(timeout=duration_s + 120)
+        live = subprocess.CompletedProcess(live_cmd, process.returncode, stdout, stderr)
     finally:
         stop.set()
         vehicle.send_signal(signal.SIGTERM)
@@ -77,7 +90,7 @@ def _pair(duration_s: float, live_extra: Sequence[str], sim_extra: Sequence[str]
     return result, sim, [" ".join(vehicle_cmd[3:]), " ".join(live_cmd[3:])]
 
 
-def run(quick: bool = False, watchdog_scale: float = 3.0,
+def run(quick: bool = False, watchdog_scale: float = 1.0,
         duration_s: float | None = None) -> dict[str, Any]:
     """Run the docking and the fault run; return the figures (JSON-able).
 
@@ -90,12 +103,13 @@ def run(quick: bool = False, watchdog_scale: float = 3.0,
     if duration_s is None:
         duration_s = 30.0 if quick else 40.0
     wall0 = time.perf_counter()
-    dock, dock_sim, dock_cmds = _pair(duration_s, ["--dock", "--keep-going"], [],
-                                      watchdog_scale)
+    dock, dock_sim, dock_cmds = pair(duration_s, ["--dock", "--keep-going"], [],
+                                     watchdog_scale)
     faults = ["camera-stall@6:2", "imu-stop@14:2", "camera-blind@22:3", "link-loss@32:2"]
-    fault, _, fault_cmds = _pair(45.0, ["--dock", "--keep-going"],
-                                 [a for f in faults for a in ("--fault", f)] +
-                                 ["--start", "1.8,0.3,3.0"], watchdog_scale)
+    fault, fault_sim, fault_cmds = pair(
+        45.0, ["--dock", "--keep-going", "--controller", "path-following", "--planner", "apf"],
+        [a for f in faults for a in ("--fault", f)] + ["--start", "1.8,0.3,3.0"],
+        watchdog_scale)
     x, y, heading = dock_sim.get("final_pose", [math.nan] * 3)
     return {
         "seed": SEED, "quick": quick, "duration_s": duration_s,
@@ -103,11 +117,16 @@ def run(quick: bool = False, watchdog_scale: float = 3.0,
         "wall_s": time.perf_counter() - wall0,
         "dock": {key: dock.get(key) for key in (
             "docked", "final_position_error_m", "final_heading_error_deg", "latency_ms",
-            "cpu_ms_per_frame", "peak_rss_mb", "clock", "odometry_hz", "counts", "error")},
+            "cpu_ms_per_frame", "peak_rss_mb", "clock", "odometry_hz", "counts",
+            "watchdog_trips", "watchdog_jitter_ms", "error")},
+        "dock_vehicle": {"odometry_received": dock_sim.get("odometry_received"),
+                         "rc_override_received": dock_sim.get("rc_override_received"),
+                         "odometry": dock_sim.get("odometry")},
         "dock_truth": {"final_position_error_m": math.hypot(x, y),
                        "final_heading_error_deg": math.degrees(
                            abs(math.remainder(heading - math.pi, 2 * math.pi)))},
         "faults": fault.get("faults"), "fault_watchdog_trips": fault.get("watchdog_trips"),
+        "fault_vehicle_events": fault_sim.get("events"),
         "commands": dock_cmds + fault_cmds,
     }
 
@@ -116,6 +135,10 @@ def render(result: dict[str, Any]) -> str:
     """Return the markdown section of the figures."""
     dock = result["dock"]
     latency, cpu = dock.get("latency_ms") or {}, dock.get("cpu_ms_per_frame") or {}
+    vehicle = result.get("dock_vehicle") or {}
+    odom, rc = vehicle.get("odometry_received") or {}, vehicle.get("rc_override_received") or {}
+    # The first trip is start-up (no input seen yet); any later one is false.
+    false_trips = max(0, len(dock.get("watchdog_trips") or []) - 1)
     rtt = (dock.get("clock") or {}).get("timesync_rtt_ms") or {}
     lines = [
         "## Live runner against the vehicle simulator",
@@ -133,6 +156,12 @@ def render(result: dict[str, Any]) -> str:
         f"| TIMESYNC round trip median / p99 | {rtt.get('median', math.nan):.0f} / "
         f"{rtt.get('p99', math.nan):.0f} ms |",
         f"| peak RSS | {dock.get('peak_rss_mb') or math.nan:.0f} MB |",
+        f"| ODOMETRY at the vehicle: rate / gap p99 / gap max | {odom.get('hz', math.nan):.1f}"
+        f" Hz / {odom.get('gap_p99_ms', math.nan):.0f} / {odom.get('gap_max_ms', math.nan):.0f}"
+        " ms |",
+        f"| RC override refresh at the vehicle: gap p99 / lapses | "
+        f"{rc.get('gap_p99_ms', math.nan):.0f} ms / {rc.get('lapses', 'n/a')} |",
+        f"| watchdog trips in the fault-free run (after start-up) | {false_trips} |",
         f"| final error (simulator truth) | "
         f"{result['dock_truth']['final_position_error_m'] * 100:.1f} cm, "
         f"{result['dock_truth']['final_heading_error_deg']:.1f} deg |",
