@@ -35,8 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from control.clockmap import ClockMap
 from control.errors import VehicleLinkError
 
 __all__ = [
@@ -177,81 +176,6 @@ class SigningTimestampStore:
 
 
 @dataclass
-class ClockMap:
-    """Map the autopilot's boot clock to the companion's clock (offset + drift).
-
-    Each sample pairs a companion time (the midpoint of a TIMESYNC round trip, or the
-    arrival of SYSTEM_TIME) with the autopilot time it carried; its error is at most
-    half the round trip. The offset comes from the fastest round trip of the last
-    `window_s` (a loaded computer delays many replies, never speeds one up), so it only
-    moves when a better sample arrives and IMU stamps stay smooth; the drift is the slope
-    through the fastest sample of each 10 s bin once the bins span 60 s.
-
-    Attributes:
-        window_s: how far back samples count, s.
-        samples: (companion_ns, autopilot_ns, rtt_ns), newest last.
-        round_trip_ns: TIMESYNC round trips seen, newest last.
-    """
-
-    window_s: float = 120.0
-    samples: deque[tuple[int, int, int]] = field(default_factory=lambda: deque(maxlen=512))
-    round_trip_ns: deque[int] = field(default_factory=lambda: deque(maxlen=256))
-    _offset_ns: float | None = None
-    _anchor_ns: int = 0
-    _slope: float = 1.0
-
-    def add(self, companion_ns: int, autopilot_ns: int, rtt_ns: int = 10**9) -> None:
-        """Add a pair (with its round trip, ns) and refit."""
-        self.samples.append((int(companion_ns), int(autopilot_ns), int(rtt_ns)))
-        newest = self.samples[-1][0]
-        while self.samples and newest - self.samples[0][0] > self.window_s * 1e9:
-            self.samples.popleft()
-        bins: dict[int, tuple[int, int, int]] = {}
-        for sample in self.samples:
-            key = sample[0] // 10**10
-            if key not in bins or sample[2] < bins[key][2]:
-                bins[key] = sample
-        best = min(self.samples, key=lambda item: item[2])
-        self._slope = 1.0
-        if len(bins) >= 3:
-            xs = np.array([c for c, _, _ in bins.values()], dtype=float)
-            ys = np.array([a for _, a, _ in bins.values()], dtype=float)
-            if np.ptp(xs) > 60e9:
-                self._slope = float(np.polyfit(xs - xs[0], ys - ys[0], 1)[0])
-        self._anchor_ns = best[0]
-        self._offset_ns = float(best[1] - best[0])
-
-    @property
-    def ready(self) -> bool:
-        """True once one pair has been seen."""
-        return self._offset_ns is not None
-
-    @property
-    def offset_ns(self) -> float:
-        """autopilot - companion at the best sample, ns."""
-        return math.nan if self._offset_ns is None else self._offset_ns
-
-    @property
-    def drift_ppm(self) -> float:
-        """Autopilot clock rate minus companion rate, parts per million (0 until known)."""
-        return (self._slope - 1.0) * 1e6
-
-    def to_autopilot_ns(self, companion_ns: int) -> int:
-        """Return the autopilot time of a companion time."""
-        if self._offset_ns is None:
-            raise VehicleLinkError("no autopilot time yet (no TIMESYNC or SYSTEM_TIME)")
-        return int(self._anchor_ns + self._offset_ns
-                   + self._slope * (companion_ns - self._anchor_ns))
-
-    def to_companion_ns(self, autopilot_ns: int) -> int:
-        """Return the companion time of an autopilot time."""
-        if self._offset_ns is None:
-            raise VehicleLinkError("no autopilot time yet (no TIMESYNC or SYSTEM_TIME)")
-        return int(self._anchor_ns
-                   + (autopilot_ns - self._anchor_ns - self._offset_ns) / self._slope)
-
-
-@dataclass
 class VehicleStatus:
     """What the companion knows of the vehicle (from its messages).
 
@@ -316,19 +240,9 @@ class VehicleLink:
         self.unsigned_refused = 0
         self._timesync_sent: dict[int, int] = {}
         self._signing_store: SigningTimestampStore | None = None
+        self.allow_unsigned = allow_unsigned
         if signing_key is not None:
-            key = load_signing_key(signing_key)
-            self._signing_store = SigningTimestampStore(Path(signing_key))
-
-            def _allow(_mav: Any, msg_id: int) -> bool:
-                # RADIO_STATUS comes unsigned from radios (ArduPilot accepts it too).
-                ok = allow_unsigned or msg_id == self.mavlink.MAVLINK_MSG_ID_RADIO_STATUS
-                if not ok:
-                    self.unsigned_refused += 1
-                return ok
-
-            self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=_allow,
-                                    initial_timestamp=self._signing_store.load())
+            self._sign_with(load_signing_key(signing_key), Path(signing_key))
         self.mav = self.conn.mav
         # Two threads send (the live runner's I/O loop and its estimator): one packet at a
         # time, or two could share a sequence number or a signing timestamp (a replay to
@@ -341,6 +255,74 @@ class VehicleLink:
                 raw_send(*args, **kwargs)
 
         self.mav.send = locked_send
+
+    def _sign_with(self, key: bytes, key_path: Path) -> SigningTimestampStore:
+        """Sign this link with `key`; its timestamps persist beside `key_path`."""
+        store = SigningTimestampStore(key_path)
+        self._signing_store = store
+
+        def _allow(_mav: Any, msg_id: int) -> bool:
+            # RADIO_STATUS comes unsigned from radios (ArduPilot accepts it too).
+            ok = self.allow_unsigned or msg_id == self.mavlink.MAVLINK_MSG_ID_RADIO_STATUS
+            if not ok:
+                self.unsigned_refused += 1
+            return ok
+
+        self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=_allow,
+                                initial_timestamp=store.load())
+        return store
+
+    def provision_signing(self, key_path: Path, timeout_s: float = 5.0) -> dict[str, Any]:
+        """Give the (disarmed) vehicle a signing key with SETUP_SIGNING, then sign this link.
+
+        The key comes from a 0600 file (`load_signing_key`) and is never logged. ArduPilot
+        refuses SETUP_SIGNING while armed (GCS_Signing.cpp handle_setup_signing), so berth
+        does not send it then. Success is a signed HEARTBEAT from the vehicle after the
+        switch (unsigned traffic is refused from then on, unless `allow_unsigned`).
+
+        Args:
+            key_path: the key file; its timestamp file goes beside it.
+            timeout_s: how long to wait for the vehicle's heartbeat and its signed reply, s.
+
+        Returns:
+            What happened: the vehicle's system id, the initial timestamp sent, the
+            unsigned messages refused while waiting.
+
+        Raises:
+            VehicleLinkError: an unreadable key, no heartbeat, an armed vehicle, or no
+                signed heartbeat after the key was sent.
+        """
+        key = load_signing_key(key_path)
+        deadline = time.monotonic() + timeout_s
+        since_ns = self.clock()  # the armed state of a fresh heartbeat, not a remembered one
+        while self.status.last_heartbeat_ns <= since_ns and time.monotonic() < deadline:
+            self.send_heartbeat()
+            self.poll()
+            time.sleep(0.05)
+        if self.status.last_heartbeat_ns <= since_ns:
+            raise VehicleLinkError(f"no vehicle heartbeat within {timeout_s:g} s")
+        if self.status.armed:
+            raise VehicleLinkError("the vehicle is armed: ArduPilot refuses SETUP_SIGNING "
+                                   "while armed; disarm it first")
+        timestamp = SigningTimestampStore(Path(key_path)).load()
+        for _ in range(3):  # over UDP a datagram can be lost; the vehicle takes repeats
+            self.mav.setup_signing_send(self.target_system, self.target_component,
+                                        list(key), timestamp)
+            time.sleep(0.05)
+        store = self._sign_with(key, Path(key_path))
+        heard_at = self.status.last_heartbeat_ns
+        while time.monotonic() < deadline:
+            self.send_heartbeat()
+            for _, message in self.poll():
+                if message.get_type() == "HEARTBEAT" and message.get_signed() \
+                        and message.get_srcSystem() == self.target_system:
+                    store.save(int(self.mav.signing.timestamp))
+                    return {"provisioned": True, "vehicle_system": self.target_system,
+                            "initial_timestamp": timestamp,
+                            "unsigned_refused": self.unsigned_refused}
+            time.sleep(0.05)
+        raise VehicleLinkError("the vehicle sent no signed heartbeat after SETUP_SIGNING "
+                               f"(last unsigned one {heard_at} ns); is signing supported?")
 
     # -- sending -------------------------------------------------------------------------
     def send_heartbeat(self) -> None:

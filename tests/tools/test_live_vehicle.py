@@ -304,3 +304,44 @@ def test_vehicle_listens_on_tcp_too() -> None:
     sim.stop()
     thread.join(timeout=10)
     assert heartbeat is not None and heartbeat.type == 11
+
+
+def test_companion_provisions_signing_over_setup_signing_only_while_disarmed(
+        tmp_path: Path) -> None:
+    from control.errors import VehicleLinkError
+    from control.mavlink import VehicleLink
+
+    port = _free_port()
+    config = VehicleSimConfig(
+        listen=f"udp:127.0.0.1:{port}", camera_port=_free_port(),
+        boat=load_boat(default_dataset_dir() / "boat.yaml"), walls=None, fast_camera=None,
+        max_duration_s=12.0)
+    sim = VehicleSim(config)
+    thread = threading.Thread(target=sim.run, daemon=True)
+    thread.start()
+    key_path = _key_file(tmp_path)
+    link = VehicleLink(f"udp:127.0.0.1:{port}")
+    try:
+        done = link.provision_signing(key_path)
+        assert done["provisioned"] and done["vehicle_system"] == 1
+        assert bytes(sim.conn.mav.signing.secret_key) == bytes.fromhex("11" * 32)
+        assert (tmp_path / "signing.key.timestamp").exists()  # persisted for the next run
+        # From now on the vehicle refuses unsigned commands and obeys the signed link.
+        stranger = Client(port, 255)
+        stranger.pump(0.3)
+        stranger.arm()
+        stranger.pump(0.4)
+        assert not sim.armed and sim.unsigned_refused > 0
+        link.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end and not sim.armed:
+            link.poll()
+            time.sleep(0.05)
+        assert sim.armed
+        # Armed: berth does not try (ArduPilot would refuse SETUP_SIGNING anyway).
+        with pytest.raises(VehicleLinkError, match="armed"):
+            link.provision_signing(key_path, timeout_s=2.0)
+    finally:
+        link.close()
+        sim.stop()
+        thread.join(timeout=10)

@@ -15,6 +15,7 @@ examples:
       --max-duration 60 --json --out out/live
   berth live --connect /dev/ttyTHS1:921600 --source v4l2:/dev/video0 --estimate-only
   berth live --connect udp:127.0.0.1:14550 --source bag:run.bag --estimate-only
+  berth live --connect /dev/ttyTHS1:921600 --setup-signing --signing-key ~/.berth/key
 
 Jetson CSI camera (GStreamer, with JetPack's OpenCV):
   berth live --connect /dev/ttyTHS1:921600 --dock --source 'gst:nvarguscamerasrc \\
@@ -28,7 +29,9 @@ simulator's camera on the --connect host at the MAVLink port + 1. berth speaks a
 255 (SYSID_MYGCS: ArduPilot takes RC overrides only from it) and never arms: a person
 arms the boat. --thrust rc (default) overrides the two paddles in MANUAL; --thrust
 guided sends GUIDED velocity + yaw-rate targets (see tools/live/outputs.py for the
-trade-offs). With --out DIR: DIR/recording/live_NNNNN.mcap (+ .tlog) rolling segments
+trade-offs). --setup-signing gives the disarmed vehicle the --signing-key (a 0600 file)
+with SETUP_SIGNING, checks it answers signed, and exits; later runs pass the same
+--signing-key. With --out DIR: DIR/recording/live_NNNNN.mcap (+ .tlog) rolling segments
 (`berth replay DIR/recording/*.mcap`), DIR/estimate.tum, DIR/live.json.
 """
 
@@ -64,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--signing-key", type=Path, help="MAVLink2 signing key (mode 0600)")
     parser.add_argument("--allow-unsigned", action="store_true",
                         help="accept unsigned messages while signing")
+    parser.add_argument("--setup-signing", action="store_true",
+                        help="provision the vehicle with --signing-key (SETUP_SIGNING, only "
+                        "while disarmed) and exit")
     parser.add_argument("--no-set-mode", action="store_true",
                         help="never ask for MANUAL/GUIDED (a person sets the mode)")
     parser.add_argument("--frame-every", type=int, default=5,
@@ -97,6 +103,23 @@ def main(argv: Sequence[str]) -> int:
         return 0
     from control.mavlink import mavlink_url
     from tools.errors import ToolError
+
+    if args.setup_signing:
+        from control.mavlink import VehicleLink
+
+        if args.signing_key is None:
+            raise ToolError("--setup-signing needs --signing-key FILE (mode 0600)")
+        link = VehicleLink(args.connect, allow_unsigned=args.allow_unsigned)
+        try:
+            done = link.provision_signing(args.signing_key)
+        finally:
+            link.close()
+        if args.json:
+            json.dump(done, sys.stdout)
+            sys.stdout.write("\n")
+        else:
+            print(f"signing set up on system {done['vehicle_system']}: it answers signed")
+        return 0
     from tools.live.recorder import RecorderLimits
     from tools.live.runner import LiveConfig, LiveMode, ThrustMode, run_live
     from tools.live.sources import check_source_uri
