@@ -2,9 +2,9 @@
 
 Each test runs the two verbs as separate processes on free ports (127.0.0.1 only), with
 bounded durations, and a "person" (a pymavlink client, sysid 250) who arms the boat:
-berth never arms. The machine these run on is shared and loaded, so the watchdog's
-limits are scaled (`--watchdog-scale`) and the docking tolerance is that of the run,
-not the boat's 5 cm.
+berth never arms. The watchdog runs at its own limits (it judges streams against each
+other, so a loaded machine that stalls the simulator trips nothing); the docking
+tolerance is that of the run, not the boat's 5 cm.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def _live_args(port: int, camera_port: int, duration_s: float, out: Path, *extra
                ) -> list[str]:
     return [*BERTH, "live", "--connect", f"udp:127.0.0.1:{port}", "--source",
             f"sim:127.0.0.1:{camera_port}", "--max-duration", str(duration_s),
-            "--watchdog-scale", "3", "--json", "--out", str(out), *extra]
+            "--json", "--out", str(out), *extra]
 
 
 def _run(tmp_path: Path, live_extra: tuple[str, ...], sim_extra: tuple[str, ...] = (),
@@ -87,6 +87,11 @@ def test_live_docks_the_simulated_boat_end_to_end(tmp_path: Path) -> None:
     errors = np.hypot(live[i, 1] - truth[j, 1], live[i, 2] - truth[j, 2])
     assert float(np.median(errors[: len(errors) // 2])) < 0.05  # the approach
     assert sim["odometry"]["accepted"] > 0 and sim["odometry"]["wrong_frame"] == 0
+    # ODOMETRY on its own schedule, as EKF3 received it (>= 10 Hz, never backwards).
+    assert sim["odometry_received"]["hz"] >= 10.0
+    assert sim["odometry_received"]["stamps_backwards"] == 0
+    # A fault-free run: the only watchdog trip is the start-up one (nothing seen yet).
+    assert len(result["watchdog_trips"]) == 1
     assert result["peak_rss_mb"] < 500
 
 
@@ -97,14 +102,20 @@ def test_injected_faults_bring_thrust_to_neutral(tmp_path: Path) -> None:
     result, _ = _run(tmp_path, ("--dock", "--keep-going", "--controller", "path-following",
                                 "--planner", "apf"),
                      ("--fault", "camera-stall@5:2", "--fault", "imu-stop@12:2",
-                      "--start", "1.8,0.3,3.0"), duration_s=25.0)
+                      "--fault", "camera-blind@19:3", "--fault", "link-loss@27:2",
+                      "--start", "1.8,0.3,3.0"), duration_s=36.0)
     faults = {f["kind"]: f["time_to_neutral_ms"] for f in result["faults"]}
-    assert set(faults) == {"camera-stall", "imu-stop"}
-    # Limits x3 (camera 450 ms, IMU 300 ms) plus a loaded loop's delay.
-    assert faults["camera-stall"] is not None and faults["camera-stall"] < 1200
-    assert faults["imu-stop"] is not None and faults["imu-stop"] < 1200
-    tripped = {i for trip in result["watchdog_trips"] for i in trip["inputs"]}
-    assert {"camera", "imu"} <= tripped
+    assert set(faults) == {"camera-stall", "imu-stop", "camera-blind", "link-loss"}
+    # The target is 200 ms at the servos; 300 ms leaves a loaded machine's stalls (the
+    # x3 limits this test used to need gave 400-1500 ms).
+    for kind, ms in faults.items():
+        assert ms is not None and ms < 300, (kind, ms)
+    # The faults' trips name their own input alone, in order (an estimator still settling
+    # after the IMU gap may add an estimate trip; none names two inputs).
+    trips = [trip["inputs"] for trip in result["watchdog_trips"][1:]]
+    assert all(len(inputs) == 1 for inputs in trips), trips
+    names = iter(inputs[0] for inputs in trips)
+    assert all(kind in names for kind in ("camera", "imu", "estimate", "link")), trips
 
 
 @pytest.mark.slow
@@ -171,7 +182,7 @@ def test_live_runs_through_mavproxy_as_the_router(tmp_path: Path) -> None:
         live = subprocess.run(
             [*BERTH, "live", "--connect", f"udp:127.0.0.1:{out_port}", "--source",
              f"sim:127.0.0.1:{camera_port}", "--estimate-only", "--max-duration", "20",
-             "--watchdog-scale", "3", "--json"],
+             "--json"],
             capture_output=True, text=True, env=ENV, timeout=120)
     finally:
         router.send_signal(signal.SIGTERM)
@@ -184,3 +195,21 @@ def test_live_runs_through_mavproxy_as_the_router(tmp_path: Path) -> None:
     assert result["counts"]["imu_samples"] > 100
     assert all(p["ok"] for p in result["parameters"])
     assert sim["odometry"]["accepted"] > 20
+
+
+@pytest.mark.slow
+def test_guided_velocity_targets_drive_the_boat_and_a_fault_holds_it(tmp_path: Path) -> None:
+    result, sim = _run(tmp_path, ("--dock", "--keep-going", "--thrust", "guided"),
+                       ("--fault", "camera-stall@12:2",), duration_s=24.0)
+    x, y, _ = sim["final_pose"]
+    # SET_POSITION_TARGET_LOCAL_NED velocity + yaw-rate targets moved it toward the dock
+    # (it started 1.5 m out) in GUIDED.
+    assert sim["guided_targets"] > 50 and math.hypot(x, y) < 1.2
+    modes = [mode for _, mode in sim["modes"]]
+    assert "GUIDED" in modes
+    # On the fault berth asks for HOLD (GUIDED ignores RC overrides; a lapsed target would
+    # loiter), and returns to GUIDED once its inputs are healthy again.
+    fault = result["faults"][0]
+    assert fault["kind"] == "camera-stall" and fault["time_to_neutral_ms"] < 300
+    after = modes[modes.index("GUIDED"):]
+    assert "HOLD" in after and after[-1] == "GUIDED"

@@ -138,6 +138,7 @@ class LiveRunner:
         self.log_lines: list[str] = []
         self.param_report: list[dict[str, object]] = []
         self.mode_requests = 0
+        self.berth_hold = False  # the vehicle is in a HOLD berth asked for (GUIDED faults)
         self.stopped = False
         self.next_odometry_ns = 0
         self.run_start_ns = 0
@@ -267,6 +268,11 @@ class LiveRunner:
                 # Once at start (and twice more if unanswered); after a failsafe HOLD a
                 # person decides, not berth.
                 self.mode_requests += 1
+                link.set_mode(wanted)
+            elif (self.berth_hold and self.allowed and link.status.mode == "HOLD"
+                  and wanted == "GUIDED"):
+                # Inputs are healthy again after a HOLD berth itself asked for.
+                self.berth_hold = False
                 link.set_mode(wanted)
         if every("params", 2.0, now) and link.status.params and not self.param_report:
             names = {str(p["name"]) for p in check_parameters({})}
@@ -482,6 +488,8 @@ class LiveRunner:
         if is_docked(state.x_m, state.y_m, state.heading_rad, speed):
             self.docked_since_ns = self.docked_since_ns or now
             command = neutral_channels(self.channels)
+            if self.config.thrust is ThrustMode.GUIDED:
+                velocity = (0.0, 0.0)
         else:
             self.docked_since_ns = None
             if isinstance(self.controller, IlosController):
@@ -518,9 +526,13 @@ class LiveRunner:
                 phase = self.watchdog.neutral_phase(now) if not ok else "neutral"
                 self.command = None
                 if phase == "neutral" and (tripped or every("neutral", 0.05, now)):
+                    # GUIDED ignores RC overrides: HOLD is its neutral (a lapsed target
+                    # would loiter instead).
                     if (self.config.thrust is ThrustMode.GUIDED and not ok
-                            and self.link.status.mode != "HOLD" and every("hold", 0.5, now)):
+                            and self.link.status.armed and self.link.status.mode != "HOLD"
+                            and (tripped or every("hold", 0.5, now))):
                         self.link.set_mode("HOLD")
+                        self.berth_hold = True
                     self.link.rc_override(neutral_channels(self.channels))
                     self.counts["neutral_sent"] += 1
                 elif phase == "release" and every("release", 1.0, now):

@@ -138,6 +138,8 @@ class VehicleSim:
         self.failsafe_start: float | None = None
         self.failsafe_triggered: set[str] = set()
         self.odometry_rx: list[tuple[float, int]] = []  # (arrival, time_usec) accepted
+        self.guided_targets = 0
+        self.modes: list[tuple[float, str]] = []
         self.guided: tuple[float, float, float] | None = None  # (speed, yaw rate, time)
         self.loiter_xy: tuple[float, float] | None = None
         self.gcs_last: float | None = None
@@ -212,6 +214,7 @@ class VehicleSim:
                                                    [u for _, u in self.odometry_rx]),
                 "rc_override_received": {**_rate_summary(self.override_rx),
                                          "lapses": self.override_lapses},
+                "guided_targets": self.guided_targets, "modes": self.modes,
                 "unsigned_refused": self.unsigned_refused, "events": self.events}
 
     def _text(self, severity: int, text: str) -> None:
@@ -281,6 +284,8 @@ class VehicleSim:
         if names[number] == "GUIDED" and not self.origin_set:
             self._text(4, "Mode change to GUIDED failed: requires position")
             return int(self.mavlink.MAV_RESULT_FAILED)
+        if names[number] != self.mode:
+            self.modes.append((round(self.now(), 3), names[number]))
         self.mode = names[number]
         self.guided = None
         self.loiter_xy = None
@@ -296,6 +301,7 @@ class VehicleSim:
             return  # position targets are not modelled
         rate = 0.0 if mask == 3559 else -float(message.yaw_rate)
         self.guided = (float(message.vx), rate, self.now())
+        self.guided_targets += 1
         if self.control_at is None and self.armed:
             self.control_at = self.now()
         self.loiter_xy = None
@@ -477,6 +483,7 @@ class VehicleSim:
             self.overrides.clear()
             self.held_pwm.clear()
             if int(self.params["FS_ACTION"]) != 0:
+                self.modes.append((round(now, 3), "HOLD"))
                 self.mode = "HOLD"
             self._text(4, f"{'/'.join(sorted(bits))} Failsafe")
 
