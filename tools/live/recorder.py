@@ -33,7 +33,7 @@ import numpy as np
 from tags.frames import pose3_from_matrix
 from tags.types import ImuSample, StateEstimate, TagDetections
 
-__all__ = ["Recorder", "RecorderLimits"]
+__all__ = ["Recorder", "RecorderLimits", "TeeWriter"]
 
 
 @dataclass(frozen=True)
@@ -256,3 +256,15 @@ class _SegmentWriter:
             self.error = f"{type(exc).__name__}: {exc}"
             if writer is not None:
                 writer.abort()
+
+
+class TeeWriter:
+    """The link's writer: send, and record every outgoing packet."""
+
+    def __init__(self, inner: Any, recorder: Recorder | None) -> None:
+        self.inner, self.recorder = inner, recorder
+
+    def write(self, buf: bytes) -> None:
+        self.inner.write(buf)
+        if self.recorder is not None:
+            self.recorder.mavlink(time.monotonic_ns(), buf)

@@ -29,6 +29,7 @@ from control.mavlink import VehicleLink
 from tags.errors import BerthError
 from tags.types import ImageFrame, ImuSample, StateEstimate, TagCornerDetection, TagDetections
 from tools.live.config import LiveConfig, LiveMode, ThrustMode
+from tools.live.housekeeping import housekeep
 from tools.live.inputs import IMU_MESSAGES, imu_sample, imu_stamp_ns, vehicle_time_ns
 from tools.live.outputs import (
     load_channel_map,
@@ -38,25 +39,12 @@ from tools.live.outputs import (
     quality_pct,
     thrust_channels,
 )
-from tools.live.params import check_parameters
-from tools.live.recorder import Recorder
+from tools.live.recorder import Recorder, TeeWriter
 from tools.live.sources import FrameSource, open_source
 from tools.live.watchdog import Input, Watchdog
 from tools.replay.pipeline import FrameResult
 
 __all__ = ["LiveConfig", "LiveMode", "ThrustMode", "run_live"]
-
-
-class _Tee:
-    """The link's writer: send, and record every outgoing packet."""
-
-    def __init__(self, inner: Any, recorder: Recorder | None) -> None:
-        self.inner, self.recorder = inner, recorder
-
-    def write(self, buf: bytes) -> None:
-        self.inner.write(buf)
-        if self.recorder is not None:
-            self.recorder.mavlink(time.monotonic_ns(), buf)
 
 
 class LiveRunner:
@@ -103,7 +91,7 @@ class LiveRunner:
                          if config.out_dir is not None else None)
         self.link = VehicleLink(config.connect, signing_key=config.signing_key,
                                 allow_unsigned=config.allow_unsigned)
-        self.link.mav.file = _Tee(self.link.conn, self.recorder)
+        self.link.mav.file = TeeWriter(self.link.conn, self.recorder)
         self.watchdog = Watchdog(config.watchdog)
         self.pending: deque[ImageFrame | TagDetections] = deque(maxlen=32)
         self.recent_imu: deque[ImuSample] = deque(maxlen=200)  # for ODOMETRY propagation
@@ -138,6 +126,7 @@ class LiveRunner:
         self.log_lines: list[str] = []
         self.param_report: list[dict[str, object]] = []
         self.mode_requests = 0
+        self.mode_reached = False  # the vehicle has been in the wanted mode once
         self.berth_hold = False  # the vehicle is in a HOLD berth asked for (GUIDED faults)
         self.stopped = False
         self.next_odometry_ns = 0
@@ -155,7 +144,8 @@ class LiveRunner:
         self.pipeline = self._make_pipeline()
         self.pipeline.counts.update(counts)
 
-    def _log(self, text: str) -> None:
+    def log(self, text: str) -> None:
+        """Log a line to stderr (and the run's log)."""
         line = f"berth live: {text}"
         self.log_lines.append(line)
         sys.stderr.write(line + "\n")
@@ -185,7 +175,7 @@ class LiveRunner:
                 now = time.monotonic_ns()
                 if now >= end or self._finished(now) or self.stopped:
                     break
-                self._periodic(now, every)
+                housekeep(self, now, every)
                 self._read_inputs()
                 now = time.monotonic_ns()
                 self._command(now, every)
@@ -233,56 +223,6 @@ class LiveRunner:
             self.watchdog.on_frame(frame.stamp_ns)
             self.pending.append(frame)
 
-    def _periodic(self, now: int, every: Any) -> None:
-        link = self.link
-        if every("timeline", self.config.timeline_s, now):
-            from tools.live.summary import stats
-            from tools.procstat import rss_mb
-
-            self.timeline.append({
-                "t_s": (now - self.run_start_ns) * 1e-9, "rss_mb": rss_mb(),
-                **{name: stats(values) for name, values in self.window.items()},
-                "odometry_sent": self.counts["odometry_sent"]})
-            self.window = {name: [] for name in self.window}
-        if every("heartbeat", 1.0, now):
-            link.send_heartbeat()
-        fast = len(link.clock_map.samples) < 5
-        if every("timesync", 0.2 if fast else 1.0, now):
-            link.timesync_request()
-        if link.status.last_heartbeat_ns and every("setup", 3.0, now):
-            if now - self.last_imu_arrival_ns > 1e9:
-                link.request_interval(IMU_MESSAGES[self.config.imu_message],
-                                      self.config.imu_rate_hz)
-                # SERVO_OUTPUT_RAW: the servo outputs, and the autopilot time that tells
-                # the watchdog an IMU sample is missing.
-                link.request_interval(36, 25.0)
-            if not self.param_report:
-                for p in check_parameters({}):
-                    link.request_param(str(p["name"]))
-            origin = self.world.origin
-            link.set_gps_origin(origin.latitude_deg, origin.longitude_deg, origin.altitude_m)
-        if (self.config.set_mode and link.status.last_heartbeat_ns
-                and self.config.mode is not LiveMode.ESTIMATE_ONLY and every("mode", 2.0, now)):
-            wanted = "GUIDED" if self.config.thrust is ThrustMode.GUIDED else "MANUAL"
-            if link.status.mode != wanted and self.mode_requests < 3:
-                # Once at start (and twice more if unanswered); after a failsafe HOLD a
-                # person decides, not berth.
-                self.mode_requests += 1
-                link.set_mode(wanted)
-            elif (self.berth_hold and self.allowed and link.status.mode == "HOLD"
-                  and wanted == "GUIDED"):
-                # Inputs are healthy again after a HOLD berth itself asked for.
-                self.berth_hold = False
-                link.set_mode(wanted)
-        if every("params", 2.0, now) and link.status.params and not self.param_report:
-            names = {str(p["name"]) for p in check_parameters({})}
-            if names <= set(link.status.params):
-                self.param_report = check_parameters(link.status.params)
-                for record in self.param_report:
-                    if not record["ok"]:
-                        self._log(f"parameter {record['name']} is {record['actual']}, "
-                                  f"berth needs {record['wanted']} (berth live --print-params)")
-
     def _on_message(self, stamp: int, message: Any) -> None:
         if self.recorder is not None:
             self.recorder.mavlink(stamp, message.get_msgbuf())
@@ -311,7 +251,7 @@ class LiveRunner:
             self.watchdog.on_vehicle_time(vehicle_ns)
         if kind == "STATUSTEXT":
             text = str(message.text)
-            self._log(f"vehicle: {text}")
+            self.log(f"vehicle: {text}")
             if text.startswith("SIM fault "):
                 parts = text.split()
                 value = parts[-1].partition("=")[2]
@@ -380,7 +320,7 @@ class LiveRunner:
         except BerthError as exc:
             # The smoother can fail (an indeterminate system after a long IMU gap): start
             # a fresh estimator; the next estimate is a re-initialisation for EKF3.
-            self._log(f"estimator failed ({str(exc).splitlines()[0]}); re-initialising")
+            self.log(f"estimator failed ({str(exc).splitlines()[0]}); re-initialising")
             self.counts["estimator_restarts"] += 1
             self._new_estimator()
             self.was_lost = True
@@ -461,7 +401,7 @@ class LiveRunner:
         inside = (pool.x_min_m - margin <= x <= pool.x_max_m + margin
                   and pool.y_min_m - margin <= y <= pool.y_max_m + margin)
         if not inside and not self.watchdog.fenced:
-            self._log(f"geofence: estimate ({x:.2f}, {y:.2f}) m outside the pool")
+            self.log(f"geofence: estimate ({x:.2f}, {y:.2f}) m outside the pool")
         self.watchdog.fenced = not inside
 
     def _control(self, estimate: StateEstimate, now: int) -> bool:
@@ -482,7 +422,7 @@ class LiveRunner:
             self.controller = (
                 IlosController.for_boat(self.boat, period_s=1.0 / self.config.command_rate_hz)
                 if self.config.controller == "ilos" else make_controller(self.config.controller))
-            self._log(f"planned a {self.path.length_m:.2f} m path with {self.config.planner}")
+            self.log(f"planned a {self.path.length_m:.2f} m path with {self.config.planner}")
         speed = math.hypot(state.u_mps, state.v_mps)
         velocity: tuple[float, float] | None = None
         if is_docked(state.x_m, state.y_m, state.heading_rad, speed):

@@ -54,53 +54,11 @@ from tools.vehicle.config import (
     Fault,
     VehicleSimConfig,
 )
+from tools.vehicle.faults import FaultTimer
+from tools.vehicle.link import LinkGate, rate_summary
 from tools.vehicle.plant import G_MPS2, imu_reading_frd, map_velocity_mps
 
 __all__ = ["ARDUROVER_DEFAULTS", "FAULT_KINDS", "Fault", "VehicleSim", "VehicleSimConfig"]
-
-class _LinkGate:
-    """The connection's writer: every client heard from in the last 5 s gets each packet
-    (one that went away must not cost the others theirs, as pymavlink's udpin server's
-    single try around its send loop would), and nothing while a link-loss fault is on."""
-
-    def __init__(self, conn: Any, sim: VehicleSim) -> None:
-        self.conn, self.sim = conn, sim
-
-    def write(self, buf: bytes) -> None:
-        if self.sim.link_down():
-            return
-        clients = getattr(self.conn, "clients", None)
-        if clients is None:
-            self.conn.write(buf)  # TCP
-            return
-        now = time.time()
-        alive = self.conn.clients_last_alive
-        for address in list(clients):
-            if now - alive.get(address, 0.0) > 5.0:
-                clients.discard(address)
-                continue
-            try:
-                self.conn.port.sendto(buf, address)
-            except OSError:
-                continue  # ECONNREFUSED from an earlier send to a client that left
-
-
-def _rate_summary(arrivals_s: list[float], stamps_us: list[int] | None = None
-                  ) -> dict[str, float]:
-    """Return the rate and gaps of a received stream (and how often its stamps went back)."""
-    out: dict[str, float] = {"n": len(arrivals_s), "hz": math.nan, "gap_median_ms": math.nan,
-                             "gap_p99_ms": math.nan, "gap_max_ms": math.nan}
-    if len(arrivals_s) >= 2:
-        gaps_ms = np.diff(np.asarray(arrivals_s)) * 1e3
-        out.update(hz=(len(arrivals_s) - 1) / (arrivals_s[-1] - arrivals_s[0]),
-                   gap_median_ms=float(np.median(gaps_ms)),
-                   gap_p99_ms=float(np.percentile(gaps_ms, 99)),
-                   gap_max_ms=float(np.max(gaps_ms)))
-    if stamps_us is not None:
-        out["stamps_backwards"] = int(np.sum(np.diff(np.asarray(stamps_us)) <= 0)) \
-            if len(stamps_us) >= 2 else 0
-    return out
-
 
 class VehicleSim:
     """The simulated vehicle: call `run()`; it stops by itself after max_duration_s."""
@@ -113,7 +71,7 @@ class VehicleSim:
         self.mavlink = module.mavlink
         url = mavlink_url(config.listen, listen=True)
         self.conn = module.mavlink_connection(url, source_system=1, source_component=1)
-        self.conn.mav.file = _LinkGate(self.conn, self)
+        self.conn.mav.file = LinkGate(self.conn, self)
         self.mav = self.conn.mav
         self.unsigned_refused = 0
         if config.signing_key is not None:
@@ -152,8 +110,7 @@ class VehicleSim:
         self.servo = (TRIM_US, TRIM_US)
         self.servo_neutral_at: float | None = 0.0  # when the outputs last became neutral
         self.wrench = np.zeros(3)
-        self.fault_state: dict[Fault, float | None] = {f: None for f in config.faults}
-        self.fault_thrusting: dict[Fault, bool] = {}
+        self.fault_timer = FaultTimer(config.faults)
         self.imu_last: dict[int, tuple[float, np.ndarray]] = {}
         self.pending_text: list[tuple[int, str]] = []
         self.events: list[str] = []
@@ -210,9 +167,9 @@ class VehicleSim:
         base = cg_to_base(self.state_cg, self.config.boat)
         return {"final_pose": [float(v) for v in base[:3]], "mode": self.mode,
                 "armed": self.armed, "odometry": dict(self.odometry),
-                "odometry_received": _rate_summary([t for t, _ in self.odometry_rx],
+                "odometry_received": rate_summary([t for t, _ in self.odometry_rx],
                                                    [u for _, u in self.odometry_rx]),
-                "rc_override_received": {**_rate_summary(self.override_rx),
+                "rc_override_received": {**rate_summary(self.override_rx),
                                          "lapses": self.override_lapses},
                 "guided_targets": self.guided_targets, "modes": self.modes,
                 "unsigned_refused": self.unsigned_refused, "events": self.events}
@@ -569,28 +526,8 @@ class VehicleSim:
                 self.mav.raw_imu_send(stamp_us, *values)
 
     def _faults(self) -> None:
-        """Report each fault's time to neutral, from the servo outputs' own transition time
-        (a stall of this process between the two must not count)."""
         if self.control_at is None:
             return
-        t = self.now() - self.control_at
-        for fault, found in self.fault_state.items():
-            if found is not None or t < fault.start_s:
-                continue
-            start = self.control_at + fault.start_s
-            neutral_at = self.servo_neutral_at
-            if fault not in self.fault_thrusting:
-                # Only a fault that finds the motors running says anything about neutral.
-                idle = neutral_at is not None and neutral_at <= start
-                self.fault_thrusting[fault] = not idle
-                if idle:
-                    self.fault_state[fault] = math.inf
-                    self._text(4, f"SIM fault {fault.kind} time_to_neutral_ms=idle")
-                    continue
-            if neutral_at is not None and neutral_at > start:
-                self.fault_state[fault] = neutral_at - self.control_at
-                elapsed_ms = (neutral_at - start) * 1e3
-                self._text(4, f"SIM fault {fault.kind} time_to_neutral_ms={elapsed_ms:.0f}")
-            elif t > fault.start_s + fault.duration_s + 5.0:
-                self.fault_state[fault] = math.inf
-                self._text(4, f"SIM fault {fault.kind} time_to_neutral_ms=none")
+        for text in self.fault_timer.update(self.now() - self.control_at, self.control_at,
+                                            self.servo_neutral_at):
+            self._text(4, text)
