@@ -99,17 +99,17 @@ def test_live_docks_the_simulated_boat_end_to_end(tmp_path: Path) -> None:
 def test_injected_faults_bring_thrust_to_neutral(tmp_path: Path) -> None:
     # The thesis's law keeps both motors driven at the fault times: with ilos (the default)
     # the boat was already holding at neutral at 12 s, and nothing was left to cut.
-    result, _ = _run(tmp_path, ("--dock", "--keep-going", "--controller", "path-following",
-                                "--planner", "apf"),
-                     ("--fault", "camera-stall@5:2", "--fault", "imu-stop@12:2",
-                      "--fault", "camera-blind@19:3", "--fault", "link-loss@27:2",
-                      "--start", "1.8,0.3,3.0"), duration_s=36.0)
+    result, sim = _run(tmp_path, ("--dock", "--keep-going", "--controller", "path-following",
+                                  "--planner", "apf"),
+                       ("--fault", "camera-stall@5:2", "--fault", "imu-stop@12:2",
+                        "--fault", "camera-blind@19:3", "--fault", "link-loss@27:2",
+                        "--start", "1.8,0.3,3.0"), duration_s=36.0)
     faults = {f["kind"]: f["time_to_neutral_ms"] for f in result["faults"]}
     assert set(faults) == {"camera-stall", "imu-stop", "camera-blind", "link-loss"}
     # The target is 200 ms at the servos; 300 ms leaves a loaded machine's stalls (the
     # x3 limits this test used to need gave 400-1500 ms).
     for kind, ms in faults.items():
-        assert ms is not None and ms < 300, (kind, ms)
+        assert ms is not None and ms < 300, (kind, ms, sim["events"], result["watchdog_trips"])
     # The faults' trips name their own input alone, in order (an estimator still settling
     # after the IMU gap may add an estimate trip; none names two inputs).
     trips = [trip["inputs"] for trip in result["watchdog_trips"][1:]]

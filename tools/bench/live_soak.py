@@ -81,7 +81,7 @@ def run(quick: bool = False, duration_s: float | None = None) -> dict[str, Any]:
         "cpu_drift_ratio": cpu[-1] / cpu[1] if len(cpu) >= 3 else math.nan,
         "timeline": timeline,
         "latency_ms": live.get("latency_ms"), "cpu_ms_per_frame": live.get("cpu_ms_per_frame"),
-        "watchdog_trips": live.get("watchdog_trips"),
+        "watchdog_trips": live.get("watchdog_trips"), "counts": live.get("counts"),
         "odometry_received": vehicle.get("odometry_received"),
         "rc_override_received": vehicle.get("rc_override_received"),
         "final_pose_truth": vehicle.get("final_pose"),

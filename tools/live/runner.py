@@ -132,6 +132,7 @@ class LiveRunner:
         self.next_odometry_ns = 0
         self.run_start_ns = 0
         self.last_imu_arrival_ns = 0
+        self.last_frame_arrival_ns = 0
         self.R_base_imu = np.asarray(self.boat.rig.T_base_imu.rotation().matrix(), dtype=float)
 
     def stop(self) -> None:
@@ -220,6 +221,7 @@ class LiveRunner:
         for stamp, message in self.link.poll():
             self._on_message(stamp, message)
         for frame in self.source.poll():
+            self.last_frame_arrival_ns = time.monotonic_ns()
             self.watchdog.on_frame(frame.stamp_ns)
             self.pending.append(frame)
 
@@ -302,8 +304,15 @@ class LiveRunner:
             self._feed_imu(frame.stamp_ns)
             self._on_frame(frame)
             return True
-        # No frame is waiting for them: IMU older than any frame still to come goes in.
-        self._feed_imu(now - int(self.config.frame_wait_s * 1e9))
+        # No frame is waiting: IMU older than any frame still to come goes in. Frames come
+        # in stamp order, so that is safe up to just past the newest one; the wall clock
+        # (less frame_wait_s) only rules once the camera has been silent for 0.5 s: a
+        # source whose stamps lag (a loaded simulator) must not find its frames "late".
+        limit = now - int(self.config.frame_wait_s * 1e9)
+        newest = self.watchdog.camera.last_stamp_ns
+        if newest is not None and now - self.last_frame_arrival_ns < 500_000_000:
+            limit = min(limit, newest + self.watchdog.camera.period_ns // 2)
+        self._feed_imu(limit)
         return False
 
     def _on_frame(self, frame: ImageFrame | TagDetections) -> None:
