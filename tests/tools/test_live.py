@@ -98,12 +98,13 @@ def test_live_docks_the_simulated_boat_end_to_end(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_injected_faults_bring_thrust_to_neutral(tmp_path: Path) -> None:
     # The thesis's law keeps both motors driven at the fault times: with ilos (the default)
-    # the boat was already holding at neutral at 12 s, and nothing was left to cut.
+    # the boat was already holding at neutral at 12 s, and nothing was left to cut; the
+    # faults come early, before it reaches the berth on a slow (loaded) run.
     result, sim = _run(tmp_path, ("--dock", "--keep-going", "--controller", "path-following",
                                   "--planner", "apf"),
-                       ("--fault", "camera-stall@5:2", "--fault", "imu-stop@12:2",
-                        "--fault", "camera-blind@19:3", "--fault", "link-loss@27:2",
-                        "--start", "1.8,0.3,3.0"), duration_s=36.0)
+                       ("--fault", "camera-stall@4:1.5", "--fault", "imu-stop@8:1.5",
+                        "--fault", "camera-blind@12:2", "--fault", "link-loss@16:1.5",
+                        "--start", "1.8,0.3,3.0"), duration_s=24.0)
     faults = {f["kind"]: f["time_to_neutral_ms"] for f in result["faults"]}
     assert set(faults) == {"camera-stall", "imu-stop", "camera-blind", "link-loss"}
     # The target is 200 ms at the servos; 300 ms leaves a loaded machine's stalls (the

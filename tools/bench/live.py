@@ -105,9 +105,11 @@ def run(quick: bool = False, watchdog_scale: float = 1.0,
     wall0 = time.perf_counter()
     dock, dock_sim, dock_cmds = pair(duration_s, ["--dock", "--keep-going"], [],
                                      watchdog_scale)
-    faults = ["camera-stall@6:2", "imu-stop@14:2", "camera-blind@22:3", "link-loss@32:2"]
+    # Early, before the boat reaches the berth (a fault finding the motors idle says
+    # nothing about neutral).
+    faults = ["camera-stall@4:1.5", "imu-stop@8:1.5", "camera-blind@12:2", "link-loss@16:1.5"]
     fault, fault_sim, fault_cmds = pair(
-        45.0, ["--dock", "--keep-going", "--controller", "path-following", "--planner", "apf"],
+        26.0, ["--dock", "--keep-going", "--controller", "path-following", "--planner", "apf"],
         [a for f in faults for a in ("--fault", f)] + ["--start", "1.8,0.3,3.0"],
         watchdog_scale)
     x, y, heading = dock_sim.get("final_pose", [math.nan] * 3)
