@@ -107,10 +107,14 @@ def test_injected_faults_bring_thrust_to_neutral(tmp_path: Path) -> None:
                         "--start", "1.8,0.3,3.0"), duration_s=24.0)
     faults = {f["kind"]: f["time_to_neutral_ms"] for f in result["faults"]}
     assert set(faults) == {"camera-stall", "imu-stop", "camera-blind", "link-loss"}
-    # The target is 200 ms at the servos; 300 ms leaves a loaded machine's stalls (the
-    # x3 limits this test used to need gave 400-1500 ms).
+    # The target is 200 ms at the servos; 250 ms leaves a loaded machine's stalls (the
+    # x3 limits this test used to need gave 400-1500 ms). The companion's faults must
+    # beat the autopilot's own override lapse (150 ms after the last refresh, so ~250 ms
+    # and more after detection): berth's explicit neutral does that.
     for kind, ms in faults.items():
-        assert ms is not None and ms < 300, (kind, ms, sim["events"], result["watchdog_trips"])
+        limit = 300 if kind == "link-loss" else 250
+        assert ms is not None and ms < limit, (kind, ms, sim["events"], result["watchdog_trips"])
+    assert result["counts"]["neutral_sent"] > 0
     # The faults' trips name their own input alone, in order (an estimator still settling
     # after the IMU gap may add an estimate trip; none names two inputs).
     trips = [trip["inputs"] for trip in result["watchdog_trips"][1:]]
