@@ -79,9 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-record-mb", type=float, default=2000.0,
                         help="recording size bound, MB (oldest segments deleted)")
     parser.add_argument("--watchdog-scale", type=float, default=1.0, metavar="K",
-                        help="multiply the watchdog's staleness limits (camera 0.15 s, IMU "
-                        "0.1 s, link 0.25 s, estimate 0.5 s) by K: 1 on the boat, more on "
-                        "an overloaded development machine")
+                        help="multiply the watchdog's margins (a frame or IMU sample 40 ms "
+                        "past its period, judged against another stream's clock; link "
+                        "silence 0.5 s) by K (default 1, also on a loaded machine: the "
+                        "jitter --json reports is what to set them from)")
     parser.add_argument("--max-duration", type=float, default=60.0, metavar="S",
                         help="stop after S seconds (default 60)")
     parser.add_argument("--keep-going", action="store_true",

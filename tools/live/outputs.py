@@ -7,7 +7,10 @@ Thrust (the choice and its trade-offs):
   per-motor throttles (dead-zone compensated, from the controller's (F, T)) reach the
   ESCs unchanged and the thesis's controller runs as designed. Costs: ArduPilot's own
   failsafes see only "a pilot"; an override outlives a dead link for RC_OVERRIDE_TIME
-  (berth recommends 0.5 s) and berth must send explicit neutrals on any fault.
+  (berth recommends 0.15 s, refreshing at 25 Hz), and then falls back to the RC
+  receiver (a transmitter at trim): without a receiver ArduPilot keeps the last
+  override until its radio failsafe (0.5 s + FS_TIMEOUT), so the boat needs one bound.
+  berth sends explicit neutrals on any fault it can see.
 - GUIDED velocity + yaw-rate targets (`--thrust guided`, type mask 1511). ArduPilot's
   speed and turn-rate controllers close the loop (and EKF3 must be healthy, with an
   origin). Costs: berth's controller becomes an outer loop, its force/torque are mapped

@@ -35,7 +35,8 @@ BERTH_PARAMETERS: tuple[Parameter, ...] = (
               "after a link loss (default 3 s): the only neutral a lost companion gets; "
               "berth refreshes them at >= 20 Hz"),
     Parameter("FS_GCS_ENABLE", 1, "HOLD when the companion's heartbeats stop"),
-    Parameter("FS_GCS_TIMEOUT", 5, "s without companion heartbeats before HOLD (default)"),
+    Parameter("FS_GCS_TIMEOUT", 5, "s without companion heartbeats, then FS_TIMEOUT (1.5 s) "
+              "more, before HOLD (default; the slow backstop, >= 3 s by its ranges)"),
     Parameter("FS_ACTION", 2, "failsafe action HOLD"),
     Parameter("VISO_TYPE", 1, "external navigation over MAVLink"),
     Parameter("VISO_DELAY_MS", 10, "ODOMETRY lag, ms: berth carries each pose to its send "
