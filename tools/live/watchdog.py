@@ -104,7 +104,7 @@ class StreamClock:
         """The median recent interval (the default until enough are seen), ns."""
         if len(self.intervals_ns) < 8:
             return self.default_period_ns
-        return int(np.median(np.asarray(self.intervals_ns)))
+        return int(np.median(list(self.intervals_ns)))  # one atomic copy: two threads read it
 
     def expected_ns(self) -> int | None:
         """Stamp the next sample should carry, ns (None before the first)."""
