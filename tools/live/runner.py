@@ -93,7 +93,9 @@ class LiveRunner:
                                 allow_unsigned=config.allow_unsigned)
         self.link.mav.file = TeeWriter(self.link.conn, self.recorder)
         self.watchdog = Watchdog(config.watchdog)
-        self.pending: deque[ImageFrame | TagDetections] = deque(maxlen=32)
+        # (arrival ns, frame): a frame waits for the IMU from when it came, not from its
+        # stamp (a source whose stamps lag would find every frame waited out).
+        self.pending: deque[tuple[int, ImageFrame | TagDetections]] = deque(maxlen=32)
         self.recent_imu: deque[ImuSample] = deque(maxlen=200)  # for ODOMETRY propagation
         self.newest: StateEstimate | None = None  # published by the estimator thread
         self.allowed = False  # the watchdog's verdict, under command_lock
@@ -223,7 +225,7 @@ class LiveRunner:
         for frame in self.source.poll():
             self.last_frame_arrival_ns = time.monotonic_ns()
             self.watchdog.on_frame(frame.stamp_ns)
-            self.pending.append(frame)
+            self.pending.append((self.last_frame_arrival_ns, frame))
 
     def _on_message(self, stamp: int, message: Any) -> None:
         if self.recorder is not None:
@@ -278,12 +280,12 @@ class LiveRunner:
         """Feed the newest frame the IMU has caught up with; True if one was fed."""
         now = time.monotonic_ns()
         while self.pending:
-            frame = self.pending[0]
+            arrival_ns, frame = self.pending[0]
             if self.last_imu_ns == 0:
                 self.pending.popleft()
                 self.counts["frames_before_imu"] += 1
                 continue
-            waited = (now - frame.stamp_ns) * 1e-9
+            waited = (now - arrival_ns) * 1e-9
             if frame.stamp_ns > self.last_imu_ns:
                 if waited < self.config.frame_wait_s:
                     return False  # wait for the IMU to reach the frame (replay's order)
@@ -296,7 +298,7 @@ class LiveRunner:
             if frame.stamp_ns < self.fed_imu_ns:
                 self.counts["frames_late"] += 1  # IMU after it was fed already
                 continue
-            if self.pending and self.pending[0].stamp_ns <= self.last_imu_ns:
+            if self.pending and self.pending[0][1].stamp_ns <= self.last_imu_ns:
                 # A newer frame is ready too: a live runner wants the present (the
                 # recording holds only the frames used, so replay matches).
                 self.counts["frames_skipped"] += 1
