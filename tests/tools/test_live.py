@@ -103,8 +103,8 @@ def test_injected_faults_bring_thrust_to_neutral(tmp_path: Path) -> None:
     result, sim = _run(tmp_path, ("--dock", "--keep-going", "--controller", "path-following",
                                   "--planner", "apf"),
                        ("--fault", "camera-stall@4:1.5", "--fault", "imu-stop@8:1.5",
-                        "--fault", "camera-blind@12:2", "--fault", "link-loss@16:1.5",
-                        "--start", "1.8,0.3,3.0"), duration_s=24.0)
+                        "--fault", "camera-blind@12:2", "--fault", "link-loss@18:1.5",
+                        "--start", "1.8,0.3,3.0"), duration_s=26.0)
     faults = {f["kind"]: f["time_to_neutral_ms"] for f in result["faults"]}
     assert set(faults) == {"camera-stall", "imu-stop", "camera-blind", "link-loss"}
     # The target is 200 ms at the servos; 250 ms leaves a loaded machine's stalls (the
