@@ -40,7 +40,7 @@ class LiveConfig:
     world: Path | None = None
     camera: Path | None = None
     boat: Path | None = None
-    controller: str = "ilos"
+    controller: str = "dock"
     planner: str = "wavefront"
     imu_message: str = "HIGHRES_IMU"
     imu_rate_hz: float = 50.0

@@ -417,8 +417,11 @@ class LiveRunner:
 
     def _control(self, estimate: StateEstimate, now: int) -> bool:
         """Compute and send a command (estimator thread); True if one was sent."""
-        from control.controllers import make_controller
-        from control.ilos import IlosController
+        from control.controllers import (
+            DOCKING_CONTROLLERS,
+            make_controller,
+            make_docking_controller,
+        )
         from control.simulate import is_docked
         from control.state import PlanarState
         from planning.planners import plan_path
@@ -431,8 +434,10 @@ class LiveRunner:
             self.path = plan_path(self.world, (state.x_m, state.y_m, state.heading_rad),
                                   planner=self.config.planner)
             self.controller = (
-                IlosController.for_boat(self.boat, period_s=1.0 / self.config.command_rate_hz)
-                if self.config.controller == "ilos" else make_controller(self.config.controller))
+                make_docking_controller(self.config.controller, self.boat,
+                                        1.0 / self.config.command_rate_hz)
+                if self.config.controller in DOCKING_CONTROLLERS
+                else make_controller(self.config.controller))
             self.log(f"planned a {self.path.length_m:.2f} m path with {self.config.planner}")
         speed = math.hypot(state.u_mps, state.v_mps)
         velocity: tuple[float, float] | None = None
@@ -443,7 +448,7 @@ class LiveRunner:
                 velocity = (0.0, 0.0)
         else:
             self.docked_since_ns = None
-            if isinstance(self.controller, IlosController):
+            if self.config.controller in DOCKING_CONTROLLERS:
                 # Health-gated and stepped on the estimate's own clock, as in dock-mc.
                 force, torque = self.controller.command(estimate, self.path, now * 1e-9)
             else:
