@@ -27,6 +27,7 @@ import numpy as np
 
 from control.mavlink import VehicleLink
 from tags.errors import BerthError
+from tags.frames import pose3_to_tq
 from tags.types import ImageFrame, ImuSample, StateEstimate, TagCornerDetection, TagDetections
 from tools.live.config import LiveConfig, LiveMode, ThrustMode
 from tools.live.housekeeping import housekeep
@@ -116,7 +117,9 @@ class LiveRunner:
         self.cpu_ms: deque[float] = deque(maxlen=50_000)
         self.window: dict[str, list[float]] = {"latency_ms": [], "cpu_ms": []}
         self.timeline: deque[dict[str, Any]] = deque(maxlen=1440)
-        self.estimates: list[StateEstimate] = []
+        # Compact TUM rows (t, x, y, z, qx, qy, qz, qw) of the online estimates for
+        # DIR/estimate.tum: a full StateEstimate each (covariance and all) was ~1 KB a frame.
+        self.estimates: deque[tuple[float, ...]] = deque(maxlen=200_000)
         self.faults: list[dict[str, Any]] = []
         self.counts: dict[str, int] = {"imu_before_clock": 0, "odometry_sent": 0,
                                        "commands_sent": 0, "neutral_sent": 0,
@@ -351,9 +354,9 @@ class LiveRunner:
         if estimate is None:
             return
         self.latest = estimate
-        self.estimates.append(estimate)
-        if len(self.estimates) > 20000:
-            del self.estimates[:10000]  # bounded: the recording keeps the full run
+        t_m, q_xyzw = pose3_to_tq(estimate.T_map_base)
+        # Bounded (~3.7 h at 15 Hz): the recording keeps the full run.
+        self.estimates.append((estimate.stamp_ns * 1e-9, *map(float, t_m), *map(float, q_xyzw)))
         if self.recorder is not None:
             self.recorder.estimate(estimate)
         if self.was_lost and not estimate.lost:

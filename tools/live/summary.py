@@ -86,15 +86,12 @@ def write_outputs(runner: LiveRunner, result: dict[str, Any]) -> None:
     """Write DIR/estimate.tum (online estimates, TUM) and DIR/live.json, atomically."""
     import json
 
-    from tags.frames import pose3_to_tq
     from tags.yamlio import atomic_write_text
 
     if runner.config.out_dir is None:
         return
     lines = ["# berth live: online estimates of base_link in map (t x y z qx qy qz qw)"]
-    for estimate in runner.estimates:
-        t, q = pose3_to_tq(estimate.T_map_base)
-        lines.append(f"{estimate.stamp_ns * 1e-9:.9f} " + " ".join(
-            f"{float(v):.9f}" for v in (*t, *q)))
+    for row in runner.estimates:
+        lines.append(f"{row[0]:.9f} " + " ".join(f"{v:.9f}" for v in row[1:]))
     atomic_write_text(runner.config.out_dir / "estimate.tum", "\n".join(lines) + "\n")
     atomic_write_text(runner.config.out_dir / "live.json", json.dumps(result, default=str))
