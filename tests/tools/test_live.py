@@ -99,12 +99,12 @@ def test_live_docks_the_simulated_boat_end_to_end(tmp_path: Path) -> None:
 def test_injected_faults_bring_thrust_to_neutral(tmp_path: Path) -> None:
     # The thesis's law keeps both motors driven at the fault times: with ilos (the default)
     # the boat was already holding at neutral at 12 s, and nothing was left to cut; the
-    # faults come early, before it reaches the berth on a slow (loaded) run.
+    # faults come early, before it reaches the berth (a fast run is there by ~18 s).
     result, sim = _run(tmp_path, ("--dock", "--keep-going", "--controller", "path-following",
                                   "--planner", "apf"),
-                       ("--fault", "camera-stall@4:1.5", "--fault", "imu-stop@8:1.5",
-                        "--fault", "camera-blind@12:2", "--fault", "link-loss@18:1.5",
-                        "--start", "1.8,0.3,3.0"), duration_s=26.0)
+                       ("--fault", "link-loss@3:1.5", "--fault", "camera-stall@7:1.5",
+                        "--fault", "imu-stop@11:1.5", "--fault", "camera-blind@15:2",
+                        "--start", "1.8,0.3,3.0"), duration_s=24.0)
     faults = {f["kind"]: f["time_to_neutral_ms"] for f in result["faults"]}
     assert set(faults) == {"camera-stall", "imu-stop", "camera-blind", "link-loss"}
     # The target is 200 ms at the servos; 250 ms leaves a loaded machine's stalls (the
@@ -120,7 +120,7 @@ def test_injected_faults_bring_thrust_to_neutral(tmp_path: Path) -> None:
     trips = [trip["inputs"] for trip in result["watchdog_trips"][1:]]
     assert all(len(inputs) == 1 for inputs in trips), trips
     names = iter(inputs[0] for inputs in trips)
-    assert all(kind in names for kind in ("camera", "imu", "estimate", "link")), trips
+    assert all(kind in names for kind in ("link", "camera", "imu", "estimate")), trips
 
 
 @pytest.mark.slow

@@ -107,9 +107,9 @@ def run(quick: bool = False, watchdog_scale: float = 1.0,
                                      watchdog_scale)
     # Early, before the boat reaches the berth (a fault finding the motors idle says
     # nothing about neutral).
-    faults = ["camera-stall@4:1.5", "imu-stop@8:1.5", "camera-blind@12:2", "link-loss@18:1.5"]
+    faults = ["link-loss@3:1.5", "camera-stall@7:1.5", "imu-stop@11:1.5", "camera-blind@15:2"]
     fault, fault_sim, fault_cmds = pair(
-        28.0, ["--dock", "--keep-going", "--controller", "path-following", "--planner", "apf"],
+        24.0, ["--dock", "--keep-going", "--controller", "path-following", "--planner", "apf"],
         [a for f in faults for a in ("--fault", f)] + ["--start", "1.8,0.3,3.0"],
         watchdog_scale)
     x, y, heading = dock_sim.get("final_pose", [math.nan] * 3)
