@@ -321,7 +321,7 @@ class LiveRunner:
         return False
 
     def _on_frame(self, frame: ImageFrame | TagDetections) -> None:
-        cpu0 = time.process_time()
+        cpu0 = time.thread_time()
         self.counts["frames"] += 1
         result: FrameResult | None
         try:
@@ -367,7 +367,7 @@ class LiveRunner:
                 and self._control(estimate, time.monotonic_ns()):
             self.latency_ms.append((time.monotonic_ns() - frame.stamp_ns) * 1e-6)
             self.window["latency_ms"].append(self.latency_ms[-1])
-        self.cpu_ms.append((time.process_time() - cpu0) * 1e3)
+        self.cpu_ms.append((time.thread_time() - cpu0) * 1e3)
         self.window["cpu_ms"].append(self.cpu_ms[-1])
 
     def _propagated(self, now: int) -> StateEstimate | None:
