@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -16,11 +17,11 @@ if TYPE_CHECKING:
 __all__ = ["stats", "summarize", "write_outputs"]
 
 
-def stats(values: list[float]) -> dict[str, float]:
+def stats(values: Iterable[float]) -> dict[str, float]:
     """Return median, p99 and max (NaN when empty)."""
-    if not values:
+    arr = np.fromiter(values, dtype=float)
+    if arr.size == 0:
         return {"median": math.nan, "p99": math.nan, "max": math.nan}
-    arr = np.asarray(values, dtype=float)
     return {"median": float(np.median(arr)), "p99": float(np.percentile(arr, 99)),
             "max": float(np.max(arr))}
 
@@ -54,8 +55,12 @@ def summarize(runner: LiveRunner, start: int) -> dict[str, Any]:
         "cpu_ms_per_frame": stats(runner.cpu_ms),
         "peak_rss_mb": peak_rss_mb(),
         "faults": runner.faults,
-        "watchdog_trips": [{"t_s": (t - start) * 1e-9, "inputs": list(inputs)}
-                           for t, inputs in runner.watchdog.trips],
+        "watchdog_trips": [{"t_s": (t - start) * 1e-9, "inputs": list(inputs), **details}
+                           for (t, inputs), details in zip(runner.watchdog.trips,
+                                                           runner.watchdog.trip_details,
+                                                           strict=True)],
+        "watchdog_jitter_ms": runner.watchdog.jitter_ms(),
+        "timeline": list(runner.timeline),
         "clock": {"offset_ms": clock.offset_ns * 1e-6, "drift_ppm": clock.drift_ppm,
                   "timesync_rtt_ms": stats([r * 1e-6 for r in clock.round_trip_ns])},
         "odometry_hz": runner.counts["odometry_sent"] / max(duration_s, 1e-9),
@@ -81,15 +86,12 @@ def write_outputs(runner: LiveRunner, result: dict[str, Any]) -> None:
     """Write DIR/estimate.tum (online estimates, TUM) and DIR/live.json, atomically."""
     import json
 
-    from tags.frames import pose3_to_tq
     from tags.yamlio import atomic_write_text
 
     if runner.config.out_dir is None:
         return
     lines = ["# berth live: online estimates of base_link in map (t x y z qx qy qz qw)"]
-    for estimate in runner.estimates:
-        t, q = pose3_to_tq(estimate.T_map_base)
-        lines.append(f"{estimate.stamp_ns * 1e-9:.9f} " + " ".join(
-            f"{float(v):.9f}" for v in (*t, *q)))
+    for row in runner.estimates:
+        lines.append(f"{row[0]:.9f} " + " ".join(f"{v:.9f}" for v in row[1:]))
     atomic_write_text(runner.config.out_dir / "estimate.tum", "\n".join(lines) + "\n")
     atomic_write_text(runner.config.out_dir / "live.json", json.dumps(result, default=str))

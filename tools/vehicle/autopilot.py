@@ -3,15 +3,26 @@
 What it reproduces (ArduPilot/ardupilot paths; see control/mavlink.py for the companion
 side): HEARTBEAT type 11 SURFACE_BOAT, autopilot 3 (Rover/GCS_Mavlink.cpp); modes MANUAL,
 HOLD, GUIDED (+ LOITER as GUIDED's fallback); RC_CHANNELS_OVERRIDE only from SYSID_MYGCS,
-held RC_OVERRIDE_TIME then back to trim (libraries/GCS_MAVLink/GCS_Common.cpp
-handle_rc_channels_override, libraries/RC_Channel); PILOT_STEER_TYPE 1 two paddles
+held RC_OVERRIDE_TIME (libraries/GCS_MAVLink/GCS_Common.cpp handle_rc_channels_override,
+libraries/RC_Channel/RC_Channel.cpp has_override); PILOT_STEER_TYPE 1 two paddles
 (Rover/mode.cpp); GUIDED velocity targets with ACC_IGNORE, timing out after 3 s into
-loiter (Rover/mode_guided.cpp); the GCS failsafe counting SYSID_MYGCS heartbeats and
-overrides after the first one, FS_GCS_TIMEOUT -> HOLD (Rover/events.cpp); ODOMETRY only
+loiter (Rover/mode_guided.cpp); ODOMETRY only
 in LOCAL_FRD/BODY_FRD, a jump only with reset_counter incremented (GCS_Common.cpp
 handle_odometry, libraries/AP_NavEKF3); SET_MESSAGE_INTERVAL streams; TIMESYNC;
 SYSTEM_TIME; PARAM_REQUEST_READ/LIST/PARAM_SET; MAVLink2 signing with SETUP_SIGNING
 refused while armed. It never arms itself: a person (a COMMAND_LONG from a test) does.
+
+What a lapsed override leaves (RC_Channels::read_input and RC_Channel::update): with an RC
+receiver (`rc_receiver`, the default: a person's transmitter, sticks centred) the channel
+returns to the receiver's value, i.e. trim. Without one, read_input() finds no new input
+and the channel keeps the last override: the motors keep running until a failsafe. The
+failsafes follow Rover/failsafe.cpp failsafe_trigger: a condition (GCS: no heartbeat or
+override from SYSID_MYGCS for FS_GCS_TIMEOUT, counted only once one was seen,
+Rover/Rover.cpp gcs_failsafe_check; radio: no valid RC input for 0.5 s with FS_THR_ENABLE,
+Rover/radio.cpp radio_failsafe_check) must persist FS_TIMEOUT before the overrides are
+cleared and FS_ACTION (HOLD) is taken, and none is taken in HOLD. The companion cannot
+reach a vehicle it has lost, so on a two-way link loss only these autopilot timers bring
+thrust to neutral: RC_OVERRIDE_TIME with a receiver; 0.5 s + FS_TIMEOUT (>= 1 s) without.
 
 Faults for the watchdog tests are injected here, in the world, not in the software under
 test: `camera-stall`, `camera-blind` (tags occluded: the estimate is lost), `imu-stop`,
@@ -43,36 +54,11 @@ from tools.vehicle.config import (
     Fault,
     VehicleSimConfig,
 )
+from tools.vehicle.faults import FaultTimer
+from tools.vehicle.link import LinkGate, rate_summary
 from tools.vehicle.plant import G_MPS2, imu_reading_frd, map_velocity_mps
 
 __all__ = ["ARDUROVER_DEFAULTS", "FAULT_KINDS", "Fault", "VehicleSim", "VehicleSimConfig"]
-
-class _LinkGate:
-    """The connection's writer: every client heard from in the last 5 s gets each packet
-    (one that went away must not cost the others theirs, as pymavlink's udpin server's
-    single try around its send loop would), and nothing while a link-loss fault is on."""
-
-    def __init__(self, conn: Any, sim: VehicleSim) -> None:
-        self.conn, self.sim = conn, sim
-
-    def write(self, buf: bytes) -> None:
-        if self.sim.link_down():
-            return
-        clients = getattr(self.conn, "clients", None)
-        if clients is None:
-            self.conn.write(buf)  # TCP
-            return
-        now = time.time()
-        alive = self.conn.clients_last_alive
-        for address in list(clients):
-            if now - alive.get(address, 0.0) > 5.0:
-                clients.discard(address)
-                continue
-            try:
-                self.conn.port.sendto(buf, address)
-            except OSError:
-                continue  # ECONNREFUSED from an earlier send to a client that left
-
 
 class VehicleSim:
     """The simulated vehicle: call `run()`; it stops by itself after max_duration_s."""
@@ -85,7 +71,7 @@ class VehicleSim:
         self.mavlink = module.mavlink
         url = mavlink_url(config.listen, listen=True)
         self.conn = module.mavlink_connection(url, source_system=1, source_component=1)
-        self.conn.mav.file = _LinkGate(self.conn, self)
+        self.conn.mav.file = LinkGate(self.conn, self)
         self.mav = self.conn.mav
         self.unsigned_refused = 0
         if config.signing_key is not None:
@@ -103,6 +89,15 @@ class VehicleSim:
         self.armed_at: float | None = None
         self.control_at: float | None = None  # first command while armed: faults count from it
         self.overrides: dict[int, tuple[int, float]] = {}
+        self.held_pwm: dict[int, int] = {}  # a lapsed override without a receiver
+        self.override_rx: list[float] = []  # arrival times, for the refresh gaps
+        self.override_lapses = 0
+        self.failsafe_bits: set[str] = set()
+        self.failsafe_start: float | None = None
+        self.failsafe_triggered: set[str] = set()
+        self.odometry_rx: list[tuple[float, int]] = []  # (arrival, time_usec) accepted
+        self.guided_targets = 0
+        self.modes: list[tuple[float, str]] = []
         self.guided: tuple[float, float, float] | None = None  # (speed, yaw rate, time)
         self.loiter_xy: tuple[float, float] | None = None
         self.gcs_last: float | None = None
@@ -113,9 +108,9 @@ class VehicleSim:
                          "low_quality": 0}
         self.odom_last: tuple[float, float, int, float] | None = None
         self.servo = (TRIM_US, TRIM_US)
+        self.servo_neutral_at: float | None = 0.0  # when the outputs last became neutral
         self.wrench = np.zeros(3)
-        self.fault_state: dict[Fault, float | None] = {f: None for f in config.faults}
-        self.fault_thrusting: dict[Fault, bool] = {}
+        self.fault_timer = FaultTimer(config.faults)
         self.imu_last: dict[int, tuple[float, np.ndarray]] = {}
         self.pending_text: list[tuple[int, str]] = []
         self.events: list[str] = []
@@ -135,6 +130,10 @@ class VehicleSim:
     def boot_us(self) -> int:
         """The autopilot's boot clock, us (with the configured drift)."""
         return int(self.now() * (1.0 + self.config.clock_drift_ppm * 1e-6) * 1e6)
+
+    def physics_us(self) -> int:
+        """The physics clock as the autopilot's boot clock, us (the IMU stamps' clock)."""
+        return int(self.sim_t * (1.0 + self.config.clock_drift_ppm * 1e-6) * 1e6)
 
     def active_faults(self, kind: str) -> bool:
         """True while a fault of this kind is on."""
@@ -168,6 +167,11 @@ class VehicleSim:
         base = cg_to_base(self.state_cg, self.config.boat)
         return {"final_pose": [float(v) for v in base[:3]], "mode": self.mode,
                 "armed": self.armed, "odometry": dict(self.odometry),
+                "odometry_received": rate_summary([t for t, _ in self.odometry_rx],
+                                                   [u for _, u in self.odometry_rx]),
+                "rc_override_received": {**rate_summary(self.override_rx),
+                                         "lapses": self.override_lapses},
+                "guided_targets": self.guided_targets, "modes": self.modes,
                 "unsigned_refused": self.unsigned_refused, "events": self.events}
 
     def _text(self, severity: int, text: str) -> None:
@@ -199,6 +203,9 @@ class VehicleSim:
         self.gcs_last = self.now()
         if self.control_at is None and self.armed:
             self.control_at = self.now()
+        self.override_rx.append(self.now())
+        if len(self.override_rx) > 100_000:
+            del self.override_rx[:50_000]
         for channel in range(1, 9):
             value = int(getattr(message, f"chan{channel}_raw"))
             if value == 65535:
@@ -207,6 +214,7 @@ class VehicleSim:
                 self.overrides.pop(channel, None)
             else:
                 self.overrides[channel] = (value, self.now())
+                self.held_pwm.pop(channel, None)
 
     def _on_command_long(self, message: Any) -> None:
         cmd, result = int(message.command), self.mavlink.MAV_RESULT_ACCEPTED
@@ -233,6 +241,8 @@ class VehicleSim:
         if names[number] == "GUIDED" and not self.origin_set:
             self._text(4, "Mode change to GUIDED failed: requires position")
             return int(self.mavlink.MAV_RESULT_FAILED)
+        if names[number] != self.mode:
+            self.modes.append((round(self.now(), 3), names[number]))
         self.mode = names[number]
         self.guided = None
         self.loiter_xy = None
@@ -248,6 +258,7 @@ class VehicleSim:
             return  # position targets are not modelled
         rate = 0.0 if mask == 3559 else -float(message.yaw_rate)
         self.guided = (float(message.vx), rate, self.now())
+        self.guided_targets += 1
         if self.control_at is None and self.armed:
             self.control_at = self.now()
         self.loiter_xy = None
@@ -272,6 +283,9 @@ class VehicleSim:
                 return
         self.odom_last = (x, y, reset, self.now())
         self.odometry["accepted"] += 1
+        self.odometry_rx.append((self.now(), int(message.time_usec)))
+        if len(self.odometry_rx) > 100_000:
+            del self.odometry_rx[:50_000]
 
     def _on_timesync(self, message: Any) -> None:
         if message.tc1 == 0:
@@ -319,20 +333,28 @@ class VehicleSim:
         """Return the (left, right) motor throttles the mode asks for."""
         boat_now = self.now()
         lapse = float(self.params["RC_OVERRIDE_TIME"])
-        for channel, (_, stamp) in list(self.overrides.items()):
-            if lapse >= 0 and boat_now - stamp > lapse:
+        for channel, (pwm, stamp) in list(self.overrides.items()):
+            if lapse >= 0 and boat_now - stamp >= lapse:
                 del self.overrides[channel]
+                self.override_lapses += 1
+                if not self.config.rc_receiver:
+                    self.held_pwm[channel] = pwm  # radio_in keeps the last override
                 self._text(6, f"RC override on channel {channel} timed out")
         if not self.armed or self.mode == "HOLD":
             return 0.0, 0.0
         if self.mode == "MANUAL":
-            steer = self.overrides.get(int(self.params["RCMAP_ROLL"]), (TRIM_US, 0.0))[0]
-            throttle = self.overrides.get(int(self.params["RCMAP_THROTTLE"]), (TRIM_US, 0.0))[0]
+            steer = self._channel_pwm(int(self.params["RCMAP_ROLL"]))
+            throttle = self._channel_pwm(int(self.params["RCMAP_THROTTLE"]))
             s, t = pwm_to_throttle(steer), pwm_to_throttle(throttle)
             if int(self.params["PILOT_STEER_TYPE"]) == 1:
                 return s, t  # two paddles: steering input = left, throttle input = right
             return max(-1.0, min(1.0, t + s)), max(-1.0, min(1.0, t - s))
         return self._guided_paddles(boat_now)
+
+    def _channel_pwm(self, channel: int) -> int:
+        if channel in self.overrides:
+            return self.overrides[channel][0]
+        return self.held_pwm.get(channel, TRIM_US)  # the receiver's centred stick
 
     def _guided_paddles(self, boat_now: float) -> tuple[float, float]:
         base = cg_to_base(self.state_cg, self.config.boat)
@@ -358,20 +380,27 @@ class VehicleSim:
         boat = self.config.boat
         left, right = self._paddles()
         self.servo = (int(TRIM_US + SPAN_US * left), int(TRIM_US + SPAN_US * right))
+        neutral = all(abs(pwm - TRIM_US) <= 10 for pwm in self.servo) or not self.armed
+        if not neutral:
+            self.servo_neutral_at = None
+        elif self.servo_neutral_at is None:
+            self.servo_neutral_at = self.now()
         elapsed = 0.0 if self.armed_at is None else self.now() - self.armed_at
         voltage = battery_voltage_v(boat.motor, elapsed)
         thrust_l = throttle_to_thrust_n(boat.motor, MotorSide.LEFT, left, voltage)
         thrust_r = throttle_to_thrust_n(boat.motor, MotorSide.RIGHT, right, voltage)
         self.wrench = thrusts_to_wrench(thrust_l, thrust_r, boat)
         target = self.now()
-        # Catch up in fixed steps; a stalled process skips ahead rather than spiralling.
-        self.sim_t = max(self.sim_t, target - 0.2)
+        # Catch up in fixed steps (sending the IMU samples of the stall, as an autopilot
+        # that never stalls would have); only a stall past 1 s skips ahead.
+        self.sim_t = max(self.sim_t, target - 1.0)
         while self.sim_t + STEP_S <= target:
             self.state_cg = step(self.state_cg, self.wrench, boat, STEP_S)
             if self.config.walls is not None:
                 self.state_cg, _ = resolve_wall_contact(self.state_cg, boat, self.config.walls)
             self.sim_t += STEP_S
             self._imu_streams()
+            self._camera_stream()
 
     def _imu_streams(self) -> None:
         """Sample the IMU on the physics clock, so its stamps are regular like a real one's
@@ -388,12 +417,32 @@ class VehicleSim:
                 self._send_imu(msg_id)
 
     def _failsafes(self) -> None:
-        if (self.params["FS_GCS_ENABLE"] > 0 and self.gcs_last is not None and self.armed
-                and self.mode != "HOLD"
-                and self.now() - self.gcs_last > self.params["FS_GCS_TIMEOUT"]):
-            self.mode = "HOLD"
+        """Rover's failsafe_trigger: a condition held FS_TIMEOUT clears overrides, HOLD."""
+        now = self.now()
+        bits = set()
+        if (self.params["FS_GCS_ENABLE"] > 0 and self.gcs_last is not None
+                and now - self.gcs_last >= self.params["FS_GCS_TIMEOUT"]):
+            bits.add("GCS")
+        last_rc = self.override_rx[-1] if self.override_rx else None
+        if (not self.config.rc_receiver and self.params["FS_THR_ENABLE"] > 0
+                and last_rc is not None and now - last_rc > 0.5):
+            bits.add("Radio")
+        if bits and not self.failsafe_bits:
+            self.failsafe_start = now
+        if self.failsafe_triggered and not bits:
+            self._text(6, "Failsafe Cleared")
+        self.failsafe_bits = bits
+        self.failsafe_triggered &= bits
+        if (bits and not self.failsafe_triggered and self.failsafe_start is not None
+                and now - self.failsafe_start > self.params["FS_TIMEOUT"]
+                and self.mode != "HOLD" and self.armed):
+            self.failsafe_triggered = set(bits)
             self.overrides.clear()
-            self._text(2, "Failsafe. Short event on: type=2/reason=GCS")
+            self.held_pwm.clear()
+            if int(self.params["FS_ACTION"]) != 0:
+                self.modes.append((round(now, 3), "HOLD"))
+                self.mode = "HOLD"
+            self._text(4, f"{'/'.join(sorted(bits))} Failsafe")
 
     def _due(self, name: str, rate_hz: float) -> bool:
         if rate_hz <= 0:
@@ -418,31 +467,42 @@ class VehicleSim:
             self.mav.sys_status_send(0, 0, 0, 100, int(volts * 1000), -1, -1, 0, 0, 0, 0, 0, 0)
             ok = self.odom_last is not None and self.now() - self.odom_last[3] < 1.0
             self.mav.ekf_status_report_send(0x1B if ok else 0x01, 0.1, 0.1, 0.1, 0.1, 0.0)
-            self.mav.system_time_send(int(time.time() * 1e6), self.boot_us() // 1000)
+            self.mav.system_time_send(int(time.time() * 1e6), self.physics_us() // 1000)
         while self.pending_text:
             severity, text = self.pending_text.pop(0)
             self.mav.statustext_send(severity, text.encode()[:50])
         if self._due("servo", 20.0):
             left, right = self.servo
-            self.mav.servo_output_raw_send(self.boot_us() & 0xFFFFFFFF, 0, left, 0, right,
+            # Stamped on the physics clock the IMU samples carry: outputs and samples of
+            # the same instant agree however late this process runs.
+            self.mav.servo_output_raw_send(self.physics_us() & 0xFFFFFFFF, 0, left, 0, right,
                                            0, 0, 0, 0, 0)
         if self.camera is not None:
             self.camera.poll_subscribers()
-            if (self._due("camera", self.config.camera_rate_hz)
-                    and not self.active_faults("camera-stall")):
-                base = cg_to_base(self.state_cg, self.config.boat)
-                T_map_base = pose2d_to_pose3(float(base[0]), float(base[1]), float(base[2]))
-                assert self.config.fast_camera is not None
-                # Exposure time on the physics clock (the IMU's too), as a companion-side
-                # monotonic stamp: both processes share the machine's monotonic clock.
-                stamp_ns = self.boot_ns + int(self.sim_t * 1e9)
-                frame = self.config.fast_camera.frame(stamp_ns, T_map_base,
-                                                      blind=self.active_faults("camera-blind"))
-                if self.truth_file is not None:
-                    self.truth_file.write(f"{stamp_ns * 1e-9:.9f} {base[0]:.6f} {base[1]:.6f} "
-                                          f"0 0 0 {math.sin(base[2] / 2):.9f} "
-                                          f"{math.cos(base[2] / 2):.9f}\n")
-                self.camera.send(frame)
+
+    def _camera_stream(self) -> None:
+        """Render frames on the physics clock, interleaved with the IMU samples in stamp
+        order (after a stall too, as a camera beside a running autopilot would)."""
+        if self.camera is None or self.config.fast_camera is None:
+            return
+        due = self.next_due.get("camera", 0.0)
+        if self.sim_t + 1e-9 < due:
+            return
+        self.next_due["camera"] = max(due + 1.0 / self.config.camera_rate_hz, self.sim_t)
+        if self.active_faults("camera-stall"):
+            return
+        base = cg_to_base(self.state_cg, self.config.boat)
+        T_map_base = pose2d_to_pose3(float(base[0]), float(base[1]), float(base[2]))
+        # Exposure time on the physics clock (the IMU's too), as a companion-side
+        # monotonic stamp: both processes share the machine's monotonic clock.
+        stamp_ns = self.boot_ns + int(self.sim_t * 1e9)
+        frame = self.config.fast_camera.frame(stamp_ns, T_map_base,
+                                              blind=self.active_faults("camera-blind"))
+        if self.truth_file is not None:
+            self.truth_file.write(f"{stamp_ns * 1e-9:.9f} {base[0]:.6f} {base[1]:.6f} "
+                                  f"0 0 0 {math.sin(base[2] / 2):.9f} "
+                                  f"{math.cos(base[2] / 2):.9f}\n")
+        self.camera.send(frame)
 
     def _send_imu(self, msg_id: int) -> None:
         velocity = map_velocity_mps(self.state_cg, self.config.boat)
@@ -451,7 +511,7 @@ class VehicleSim:
         self.imu_last[msg_id] = (self.sim_t, velocity)
         (fx, fy, fz), (gx, gy, gz) = imu_reading_frd(
             self.state_cg, accel, self.config.boat, 1e6 / self.intervals[msg_id], self.rng)
-        stamp_us = int(self.sim_t * (1.0 + self.config.clock_drift_ppm * 1e-6) * 1e6)
+        stamp_us = self.physics_us()
         if msg_id == 105:
             self.mav.highres_imu_send(stamp_us, fx, fy, fz, gx, gy, gz, 0, 0, 0, 0, 0,
                                       0, 25.0, 0x3F)
@@ -468,22 +528,6 @@ class VehicleSim:
     def _faults(self) -> None:
         if self.control_at is None:
             return
-        t = self.now() - self.control_at
-        neutral = all(abs(pwm - TRIM_US) <= 10 for pwm in self.servo) or not self.armed
-        for fault, found in self.fault_state.items():
-            if found is not None or t < fault.start_s:
-                continue
-            if fault not in self.fault_thrusting:
-                # Only a fault that finds the motors running says anything about neutral.
-                self.fault_thrusting[fault] = not neutral
-                if neutral:
-                    self.fault_state[fault] = math.inf
-                    self._text(4, f"SIM fault {fault.kind} time_to_neutral_ms=idle")
-                    continue
-            if neutral:
-                self.fault_state[fault] = t
-                elapsed_ms = (t - fault.start_s) * 1e3
-                self._text(4, f"SIM fault {fault.kind} time_to_neutral_ms={elapsed_ms:.0f}")
-            elif t > fault.start_s + fault.duration_s + 5.0:
-                self.fault_state[fault] = math.inf
-                self._text(4, f"SIM fault {fault.kind} time_to_neutral_ms=none")
+        for text in self.fault_timer.update(self.now() - self.control_at, self.control_at,
+                                            self.servo_neutral_at):
+            self._text(4, text)
