@@ -27,6 +27,7 @@ from tags.yamlio import atomic_write_text
 from tools.errors import ToolError
 
 __all__ = ["BENCHES", "ROOT", "BenchModule", "finite", "load", "machine", "run_benches",
+           "standalone_main",
            "write_results"]
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -57,6 +58,21 @@ class BenchModule(Protocol):
     def run(self, quick: bool = False) -> dict[str, Any]: ...
 
     def render(self, result: dict[str, Any]) -> str: ...
+
+
+def standalone_main(prog: str, doc: str, run: Callable[..., dict[str, Any]],
+                    render: Callable[[dict[str, Any]], str],
+                    argv: Sequence[str] | None = None) -> int:
+    """Run one benchmark module from `python -m prog`: markdown, or `--json` for one object."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog=f"python -m {prog}", description=doc.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quick", action="store_true", help="the short version")
+    args = parser.parse_args(argv)
+    result = run(quick=args.quick)
+    print(json.dumps(result) if args.json else render(result))
+    return 0
 
 
 def load(name: str) -> BenchModule:

@@ -13,8 +13,6 @@ factor in [0.5, 2] (log-uniform, drawn from the seed).
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import os
 import time
@@ -133,15 +131,10 @@ def render(result: dict[str, Any]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Print the recovery table (or one JSON object)."""
-    parser = argparse.ArgumentParser(prog="python -m tools.bench.sysid",
-                                     description=__doc__.splitlines()[0])
-    parser.add_argument("--json", action="store_true")
-    parser.add_argument("--quick", action="store_true")
-    args = parser.parse_args(argv)
-    result = run(quick=args.quick)
-    print(json.dumps(result) if args.json else render(result))
-    return 0
+    """Print the section as markdown (or one JSON object)."""
+    from tools.bench.registry import standalone_main
+
+    return standalone_main("tools.bench.sysid", __doc__ or "", run, render, argv)
 
 
 if __name__ == "__main__":

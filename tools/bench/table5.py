@@ -26,8 +26,6 @@ printed fit line is log10 of the frequency in Hz (it reproduces the table that w
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import os
 from collections.abc import Sequence
@@ -223,15 +221,10 @@ def render(result: dict[str, Any]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Print Table 5 as markdown (or one JSON object)."""
-    parser = argparse.ArgumentParser(prog="python -m tools.bench.table5",
-                                     description=__doc__.splitlines()[0])
-    parser.add_argument("--json", action="store_true")
-    parser.add_argument("--quick", action="store_true")
-    args = parser.parse_args(argv)
-    result = run(quick=args.quick)
-    print(json.dumps(result) if args.json else render(result))
-    return 0
+    """Print the section as markdown (or one JSON object)."""
+    from tools.bench.registry import standalone_main
+
+    return standalone_main("tools.bench.table5", __doc__ or "", run, render, argv)
 
 
 if __name__ == "__main__":
