@@ -130,3 +130,21 @@ def test_dock_mc_cli_writes_json_and_html(tmp_path: Path, capsys: pytest.Capture
     summary = json.loads(capsys.readouterr().out)
     assert summary["starts"] == 1
     assert "data:image/png;base64," in (tmp_path / "index.html").read_text()
+
+
+def test_imu_specific_force_is_the_rigid_body_acceleration_plus_gravity() -> None:
+    from control.dynamics import derivatives
+    from tools.docking.loop import _specific_force_imu
+
+    rng = np.random.default_rng(2)
+    lever = np.array([0.12, -0.05, 0.08])
+    for _ in range(5):
+        state = np.concatenate([rng.uniform(-1, 1, 3), rng.uniform(-0.3, 0.3, 3)])
+        d = derivatives(state, rng.uniform(-1, 1, 3), BOAT)
+        u, v, r, du, dv, dr = *state[3:], *d[3:]
+        rel = lever - np.array([BOAT.cg_offset_m[0], BOAT.cg_offset_m[1], 0.0])
+        omega, alpha = np.array([0.0, 0.0, r]), np.array([0.0, 0.0, dr])
+        expected = (np.array([du - r * v, dv + r * u, 0.0]) + np.cross(alpha, rel)
+                    + np.cross(omega, np.cross(omega, rel)) + np.array([0.0, 0.0, 9.80665]))
+        got = _specific_force_imu(state, d, BOAT, np.eye(3), lever)
+        assert np.allclose(got, expected, atol=1e-4)

@@ -112,11 +112,11 @@ def _specific_force_imu(state_cg: np.ndarray, d_cg: np.ndarray, boat: BoatConfig
     u, v, r = float(state_cg[3]), float(state_cg[4]), float(state_cg[5])
     du, dv, dr = float(d_cg[3]), float(d_cg[4]), float(d_cg[5])
     # Inertial acceleration of the cg in body axes, then move it to the IMU point.
-    a_cg = np.array([du - r * v, dv + r * u, 0.0])
-    rel = lever_m - np.array([ox, oy, 0.0])
-    omega, alpha = np.array([0.0, 0.0, r]), np.array([0.0, 0.0, dr])
-    a_imu = a_cg + np.cross(alpha, rel) + np.cross(omega, np.cross(omega, rel))
-    specific_base = a_imu + np.array([0.0, 0.0, GRAVITY_MPS2])
+    # Planar rigid body (omega = r z, alpha = dr z): alpha x rel + omega x (omega x rel)
+    # written out; np.cross on 3-vectors was a tenth of a 60 s run's CPU.
+    rx, ry = float(lever_m[0]) - ox, float(lever_m[1]) - oy
+    specific_base = np.array([du - r * v - dr * ry - r * r * rx,
+                              dv + r * u + dr * rx - r * r * ry, GRAVITY_MPS2])
     out: np.ndarray = R_base_imu.T @ specific_base
     return out
 
