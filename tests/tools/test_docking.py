@@ -148,3 +148,29 @@ def test_imu_specific_force_is_the_rigid_body_acceleration_plus_gravity() -> Non
                     + np.cross(omega, np.cross(omega, rel)) + np.array([0.0, 0.0, 9.80665]))
         got = _specific_force_imu(state, d, BOAT, np.eye(3), lever)
         assert np.allclose(got, expected, atol=1e-4)
+
+
+def test_a_replan_that_fails_keeps_the_old_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    # ekf and pnp in the loop can report the boat outside the pool; planning from there
+    # raises, and the run must go on (counted) instead of ending as an error.
+    import tools.docking.loop as loop
+    from planning.errors import PlanningError
+    from planning.planners import make_planner
+
+    class FailsAfterFirst:
+        def __init__(self) -> None:
+            self.inner, self.calls = make_planner("wavefront", WORLD), 0
+
+        def plan(self, x: float, y: float, heading: float) -> object:
+            self.calls += 1
+            if self.calls > 1:
+                raise PlanningError(f"start ({x:.2f}, {y:.2f}) is outside the pool")
+            return self.inner.plan(x, y, heading)
+
+    monkeypatch.setattr(loop, "make_planner", lambda name, world: FailsAfterFirst())
+    # A 0.15 m/s cross current pushes the boat more than 0.35 m off its first path.
+    config = LoopConfig((1.5, 1.5, -1.6), estimator="truth", seed=1, duration_s=25.0,
+                        current_mps=(0.0, 0.15))
+    metrics = run_loop(config, WORLD, BOAT).metrics
+    assert metrics["replan_failures"] >= 1
+    assert metrics["replans"] == 0

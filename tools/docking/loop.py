@@ -32,6 +32,7 @@ from control.dynamics import base_to_cg, cg_to_base, derivatives, step, thrusts_
 from control.health import Health, estimate_health
 from control.motor import MotorSide, battery_voltage_v, throttle_to_thrust_n
 from control.state import PlanarState
+from planning.errors import PlanningError
 from planning.path import Path
 from planning.planners import make_planner
 from planning.world import WorldConfig
@@ -176,7 +177,7 @@ def run_loop(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
     docked_at = math.nan
     arrival_speed = math.nan
     end_step = steps
-    replans = 0
+    replans = replan_failures = 0
     lost_frames = 0
     touched = False
     for k in range(steps):
@@ -225,9 +226,16 @@ def run_loop(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
                 if health is not Health.LOST else None
             if (closest is not None and closest.distance_m > config.replan_cross_track_m
                     and path.length_m - closest.s_m > 0.5):
-                path = planner.plan(est_state.x_m, est_state.y_m, est_state.heading_rad)
-                ctrl.reset()
-                replans += 1
+                try:
+                    path = planner.plan(est_state.x_m, est_state.y_m, est_state.heading_rad)
+                except PlanningError:
+                    # An estimate outside the pool (or cut off) cannot be planned from:
+                    # keep the old path and count it; the controller's health gate and
+                    # the estimator's own recovery decide what the boat does meanwhile.
+                    replan_failures += 1
+                else:
+                    ctrl.reset()
+                    replans += 1
             force, torque = ctrl.compute(est_state, path, t, health)
             voltage = battery_voltage_v(boat.motor, t)
             alloc = allocate(force, torque, boat, voltage_v=voltage)
@@ -260,7 +268,8 @@ def run_loop(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
     table = {name: np.ascontiguousarray(data[:, i]) for i, name in enumerate(COLUMNS)}
     metrics = _metrics(table, path, docked_at, arrival_speed, contacts_before, contacts_after,
                        config)
-    metrics.update({"replans": replans, "lost_frames": lost_frames})
+    metrics.update({"replans": replans, "replan_failures": replan_failures,
+                    "lost_frames": lost_frames})
     return LoopResult(table, path, metrics, estimator, dict(cam.counts) if cam else {})
 
 
