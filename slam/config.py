@@ -109,6 +109,14 @@ class EstimatorConfig:
         pose_only_position: pose-only tags enter as bearing-range factors to their centres,
             gated on position, with only a weak rotation prior (slam.tag_position): a flip
             turns the tag's normal, not where it is.
+        pose_only_corners: pose-only tags reported per tag (not as a bundle) enter as
+            corner factors on the corners synthesized from their pose, without its
+            rotation: either branch of a flip reprojects to nearly those corners
+            (slam.frame_tags).
+        pose_only_corner_sigma_px: their pixel noise until it is measured (slam.frame_tags), px.
+        pose_only_rotation_scale: those tags' rotation (the branch the prediction admits)
+            enters with the pose path's rotation sigmas times this (0.5: chosen on
+            development seeds 3-5 of both tools.sim flip sources); None leaves it out.
         mahalanobis_gate: chi-square(6) gate on pose innovations (22.46 = 99.9 %).
         bundle_jump_max_s: track an ar_track_alvar bundle jump (several pose-path tags
             rejected in one frame, all agreeing on one wrong pose) as a second
@@ -183,6 +191,9 @@ class EstimatorConfig:
     pose_only_mirror_branch: bool = True
     pose_only_frame_pnp: bool = False
     pose_only_position: bool = False
+    pose_only_corners: bool = True
+    pose_only_corner_sigma_px: float = 2.0
+    pose_only_rotation_scale: float | None = 0.5
     mahalanobis_gate: float = 22.46
     bundle_jump_max_s: float | None = 5.0
     max_viewing_angle_rad: float = math.radians(80.0)

@@ -73,18 +73,20 @@ class CornerLandmarks:
         self._last_seen_s: dict[int, float] = {}
 
     def add(self, k: int, t_s: float, prev_t_s: float, observation: TagObservation,
-            graph: Any, values: Any, stamps: dict[int, float]) -> None:
+            graph: Any, values: Any, stamps: dict[int, float], noise: Any = None) -> None:
         """Add the tag's four projection factors (and landmarks no longer in the window).
 
         Args:
             k: keyframe index (key X(k)).
             t_s: this keyframe's time, s.
             prev_t_s: the previous keyframe's time (the smoother's last update), s.
-            observation: a tag with measured corners, in the layout.
+            observation: a tag in the layout (its corners measured or synthesized).
             graph, values, stamps: the frame's new factors, values and key times.
+            noise: the corners' pixel noise model (None: `corner_sigma_px`'s).
         """
         corners_map = self.corners_map[observation.tag_id]
         measured_px = self._camera.measurement_px(observation.corners_px)
+        noise = self._noise if noise is None else noise
         for c in range(4):
             key = self._key(k, observation.tag_id, c)
             if not self._alive(key, prev_t_s):
@@ -92,7 +94,7 @@ class CornerLandmarks:
                 graph.add(gtsam.PriorFactorPoint3(key, corners_map[c], self._landmark_noise))
             self._last_seen_s[key] = t_s
             stamps[key] = t_s
-            graph.add(corner_projection_factor(measured_px[c], self._noise, X(k), key,
+            graph.add(corner_projection_factor(measured_px[c], noise, X(k), key,
                                                self._camera.calibration, self._T_base_cam))
 
     def reset(self) -> None:

@@ -23,14 +23,12 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, V, X
 
-from slam.bundle_jump import BundleJump, active_jump, next_jump
 from slam.config import EstimatorConfig, Mode, TagFactorKind
-from slam.corner_tags import CornerLandmarks, corner_rms_px, predict_corners_px
+from slam.corner_tags import CornerLandmarks
 from slam.errors import EstimatorError
 from slam.factors import (
     POSE_ONLY_INIT_FACTOR,
     corner_camera,
-    corner_gate_px,
     imu_params,
     pnp_base_pose,
     surface_height_factor,
@@ -38,6 +36,7 @@ from slam.factors import (
     truth_fused_at,
     water_surface_prior,
 )
+from slam.frame_tags import FrameContext, add_frame_tags
 from slam.health import EstimatorHistory, RejectReason, UpdateReport, reasons_tuple
 from slam.keyframes import SURFACE_KEY, initial_priors, new_smoother
 from slam.odometry import (
@@ -48,13 +47,12 @@ from slam.odometry import (
     imu_attitude_map,
     start_odometry,
 )
-from slam.pose_tags import FrameTally, add_pose_only_factors, add_pose_tag
+from slam.pose_tags import FrameTally
 from slam.relocalize import (
     RelocalizationMonitor,
     RelocalizationSettings,
     disagreeing_pnp_pose,
 )
-from slam.tag_position import add_tag_position
 from slam.trajectory import Trajectory
 from tags.types import (
     FloatArray,
@@ -86,7 +84,8 @@ class FactorGraphEstimator:
         self._corner_landmarks = CornerLandmarks(config, corner_camera(config.camera),
                                                  self._T_base_cam) \
             if config.tag_factor in (TagFactorKind.CORNERS, TagFactorKind.BOTH) else None
-        self._focal_px = float(config.camera.K[0, 0])
+        self._frame = FrameContext(config, self._corner_landmarks, self._T_base_cam,
+                                   self._poses)
         self._R_base_imu = np.asarray(config.rig.T_base_imu.rotation().matrix())
         self._smoother = new_smoother(self._config)
         self._relocalizer = None if config.relocalize_after_s is None else \
@@ -116,7 +115,6 @@ class FactorGraphEstimator:
         # Marginal covariance of the last keyframe's T_map_base (rot, trans), for gating.
         self._pose_cov = np.eye(6) * 0.01
         self._last_accept_ns: int | None = None
-        self._jump: BundleJump | None = None
         self._truth: deque[TruthPose] = deque()
         self._gps: deque[GpsFix] = deque(maxlen=50)
         self._odom: OdometryDelta | None = None
@@ -274,9 +272,7 @@ class FactorGraphEstimator:
         if self._config.mode is Mode.SMOOTHER:
             self._write_out_leaving(math.inf)
         self._smoother = new_smoother(self._config)
-        if self._corner_landmarks is not None:
-            self._corner_landmarks.reset()
-        self._jump = None
+        self._frame.reset()
         # Odometry since the abandoned keyframe would tie the restart to a key that is
         # no longer in the smoother: it restarts with the next message.
         self._odom = None
@@ -350,46 +346,6 @@ class FactorGraphEstimator:
             return True
         return (stamp_ns - self._last_accept_ns) * 1e-9 > self._config.lost_after_s
 
-    def _add_tag_factors(self, k: int, t_s: float, obs: list[TagObservation], T_pred: Pose3,
-                         P_pred: FloatArray | None, graph: Any, values: Any,
-                         stamps: dict[int, float]) -> FrameTally:
-        config = self._config
-        tally = FrameTally()
-        jump = active_jump(self._jump, t_s, config.bundle_jump_max_s)
-        predicted_px = {} if self._corner_landmarks is None else predict_corners_px(
-            obs, self._corner_landmarks.corners_map, T_pred.compose(self._T_base_cam),
-            config.camera)
-        for o in obs:
-            spec = config.layout.get(o.tag_id)
-            if spec is None:
-                tally.reject(RejectReason.UNKNOWN_TAG, o.tag_id)
-                continue
-            if o.viewing_angle_rad > config.max_viewing_angle_rad:
-                tally.reject(RejectReason.VIEW_ANGLE, o.tag_id)
-                continue
-            if config.pose_only_position and not o.corners_measured and P_pred is not None:
-                add_tag_position(k, t_s, o, spec.T_map_tag, self._T_base_cam, self._focal_px,
-                                 T_pred, P_pred, config, graph, values, stamps, tally)
-                continue
-            corners_in_graph = self._corner_landmarks is not None and o.corners_measured
-            if self._corner_landmarks is not None and o.corners_measured:
-                rms = corner_rms_px(predicted_px[o.tag_id], o.corners_px)
-                tally.innovations.append(rms / config.corner_sigma_px)
-                if P_pred is not None and rms > corner_gate_px(
-                        config.corner_gate_px, P_pred, o.range_m, self._focal_px):
-                    tally.reject(RejectReason.REPROJECTION, o.tag_id)
-                    continue
-                self._corner_landmarks.add(k, t_s, self._prev_t_s, o, graph, values, stamps)
-                tally.accepted += 1
-            if self._poses or not o.corners_measured:
-                add_pose_tag(k, o, spec.T_map_tag, self._T_base_cam, T_pred, P_pred, jump,
-                             corners_in_graph, config, graph, tally)
-        self._jump = next_jump(self._jump, t_s, jump, tally.jumped, tally.outliers,
-                               len(tally.pose_only) + len(tally.outliers), P_pred, config)
-        tally.accepted += len(tally.pose_only)
-        add_pose_only_factors(k, tally.pose_only, T_pred, P_pred, config, graph)
-        return tally
-
     def _aided(self) -> bool:
         return self._last_imu is not None or self._odom is not None or bool(self._gps)
 
@@ -448,7 +404,8 @@ class FactorGraphEstimator:
         # while no tag is accepted, so a lost filter widens its gate instead of
         # dropping it (a 2 s flip episode must not be let in after lost_after_s).
         P_pred = None if initial else self._pose_cov + _PREDICTION_GROWTH * dt_s
-        tally = self._add_tag_factors(k, t_s, obs, T_pred, P_pred, graph, values, stamps)
+        tally = add_frame_tags(self._frame, k, t_s, self._prev_t_s, obs, T_pred, P_pred,
+                               graph, values, stamps)
         if P_pred is not None:
             T_reinit = self._relocalization_pose(stamp_ns, obs, T_pred, P_pred, tally)
             if T_reinit is not None:
@@ -479,6 +436,7 @@ class FactorGraphEstimator:
                 velocity = np.zeros(3)
         except RuntimeError as exc:
             raise EstimatorError(f"smoother failed at frame {k} ({stamp_ns} ns): {exc}") from exc
+        self._frame.observe_fit(pose)
         if tally.accepted:
             self._last_accept_ns = stamp_ns
         self._prev2_t_s = self._prev_t_s
