@@ -34,9 +34,11 @@ from slam.bundle_jump import BundleJump, PoseTag, active_jump, next_jump
 from slam.config import EstimatorConfig
 from slam.corner_tags import CornerLandmarks, corner_rms_px, predict_corners_px
 from slam.factors import (
+    POSE_ONLY_INIT_FACTOR,
     choose_branch,
     corner_gate_px,
     corner_noise,
+    pnp_base_pose,
     robust_noise,
     with_mirror_branch,
 )
@@ -161,6 +163,8 @@ class FrameContext:
         self.focal_px = float(config.camera.K[0, 0])
         self.jump: BundleJump | None = None
         self.bundled = False
+        # The tracked jump outlasted `bundle_jump_max_s` this frame (it is the truth).
+        self.jump_believed = False
         self.noise = PoseOnlyCornerNoise(config.pose_only_corner_sigma_px)
         self._pending: list[TagObservation] = []
 
@@ -187,6 +191,19 @@ class FrameContext:
                 self.noise.add(side_px(o), residual)
         self._pending.clear()
         self.noise.refit()
+
+    def believed_jump_restart(self, observations: list[TagObservation]) -> Pose3 | None:
+        """Return the frame's PnP T_map_base if a tracked jump was believed this frame.
+
+        A "jump" that outlasted any singularity was the estimate's error (e.g. a start
+        on a jumped bundle): the estimator restarts from the frame's own PnP.
+        """
+        if not self.jump_believed:
+            return None
+        solved = pnp_base_pose(observations, self.config)
+        if solved is None or solved[1] > self.config.init_max_rms_px * POSE_ONLY_INIT_FACTOR:
+            return None
+        return solved[0]
 
     def pose_only_corners(self, observation: TagObservation, P_pred: FloatArray | None,
                           as_bundle: bool) -> bool:
@@ -276,10 +293,12 @@ def add_frame_tags(context: FrameContext, k: int, t_s: float, prev_t_s: float,
     landmarks = context.corner_landmarks
     context.bundled = context.bundled or is_bundle_frame(obs, config)
     jump = active_jump(context.jump, t_s, config.bundle_jump_max_s)
-    # A lone tag of a bundled source is a per-tag report, unless a jump is being held.
+    context.jump_believed = context.jump is not None and jump is None
+    # A lone tag of a bundled source is a per-tag report (its mirrored branch is the
+    # jump), so its corners hold even while a jump is tracked.
     ambiguous: list[PoseTag] = []
     pose_only_tags = sum(not o.corners_measured and o.tag_id in config.layout for o in obs)
-    as_bundle = context.bundled and (pose_only_tags > 1 or jump is not None)
+    as_bundle = context.bundled and pose_only_tags > 1
     predicted_px = {} if landmarks is None else predict_corners_px(
         obs, landmarks.corners_map, T_pred.compose(context.T_base_cam), config.camera)
     for o in obs:
@@ -309,7 +328,7 @@ def add_frame_tags(context: FrameContext, k: int, t_s: float, prev_t_s: float,
                           None if o.corners_measured else corner_noise(
                               sigma_px, config.robust_kernel, config.robust_k))
             tally.accepted += 1
-            if pose_only_corners:
+            if pose_only_corners and P_pred is not None:
                 context.accepted_pose_only(o)
                 add_rotation_prior(k, o, spec.T_map_tag, context.T_base_cam, T_pred, P_pred,
                                    config, graph, tally)

@@ -31,20 +31,24 @@ from slam.factors import (
     corner_camera,
     imu_params,
     pnp_base_pose,
-    surface_height_factor,
     tilt_from_specific_force,
-    truth_fused_at,
-    water_surface_prior,
 )
 from slam.frame_tags import FrameContext, add_frame_tags
 from slam.health import EstimatorHistory, RejectReason, UpdateReport, reasons_tuple
-from slam.keyframes import SURFACE_KEY, initial_priors, new_smoother
+from slam.keyframes import (
+    add_surface_factors,
+    fused_truth_intervals,
+    initial_priors,
+    new_smoother,
+    truth_prior,
+)
 from slam.odometry import (
     OdometryDelta,
     advance_odometry,
     aiding_factors,
     blind_start_pose,
     imu_attitude_map,
+    low_pass,
     start_odometry,
 )
 from slam.pose_tags import FrameTally
@@ -120,7 +124,6 @@ class FactorGraphEstimator:
         self._odom: OdometryDelta | None = None
         self._attitude: tuple[FloatArray, FloatArray] | None = None
         self._fused_truth_ns: list[int] = []
-        self._last_segment = -1
         self._history = EstimatorHistory()
         self._online_ns: list[int] = []
         self._online_poses: list[Pose3] = []
@@ -150,13 +153,9 @@ class FactorGraphEstimator:
 
     def _filter_body_rate(self, sample: ImuSample) -> None:
         # w_f += dt / (tau + dt) (w - w_f): a first-order low-pass of the body rate.
-        rate = self._body_rate()
-        if self._rate_filtered is None or self._rate_stamp_ns is None:
-            self._rate_filtered = rate
-        else:
-            dt_s = max(0.0, (sample.stamp_ns - self._rate_stamp_ns) * 1e-9)
-            self._rate_filtered = self._rate_filtered + dt_s / (_RATE_TAU_S + dt_s) * (
-                rate - self._rate_filtered)
+        dt_s = 0.0 if self._rate_stamp_ns is None else (sample.stamp_ns - self._rate_stamp_ns)
+        self._rate_filtered = low_pass(self._rate_filtered, self._body_rate(),
+                                       max(0.0, dt_s * 1e-9), _RATE_TAU_S)
         self._rate_stamp_ns = sample.stamp_ns
 
     def add_odometry(self, measurement: OdometryMeasurement) -> None:
@@ -200,17 +199,8 @@ class FactorGraphEstimator:
 
         Pass them to `slam.metrics.held_out_mask` to score only the held-out poses.
         """
-        intervals: list[tuple[int, int]] = []
-        segment_s = self._config.truth_fusion_segments_s
-        for stamp in self._fused_truth_ns:
-            segment = -1 if segment_s is None or self._t0_ns is None else \
-                int((stamp - self._t0_ns) * 1e-9 // segment_s)
-            if intervals and (segment_s is None or self._last_segment == segment):
-                intervals[-1] = (intervals[-1][0], stamp)
-            else:
-                intervals.append((stamp, stamp))
-            self._last_segment = segment
-        return intervals
+        return fused_truth_intervals(self._fused_truth_ns, self._t0_ns,
+                                     self._config.truth_fusion_segments_s)
 
     # ---- camera frames ------------------------------------------------------------------
 
@@ -372,27 +362,16 @@ class FactorGraphEstimator:
                           stamps: dict[int, float]) -> None:
         config = self._config
         self._add_aiding_factors(k, stamp_ns, T_pred, graph)
-        if config.surface_prior and config.water_plane_sigma_m is None:
-            graph.add(water_surface_prior(X(k), T_pred, config))
-        elif config.surface_prior:
-            # The surface height is a variable of its own, kept in the window.
-            graph.add(water_surface_prior(X(k), T_pred, config, hold_height=False))
-            graph.add(surface_height_factor(X(k), SURFACE_KEY, config))
-            stamps[SURFACE_KEY] = t_s
+        add_surface_factors(k, t_s, T_pred, config, graph, stamps)
         if (self._imu_params is not None and config.lost_speed_sigma_mps is not None
                 and k > 0 and self._lost_at(stamp_ns)):
             # Blind for a while: keep the IMU from running away; released on re-acquisition.
             graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(
                 3, config.lost_speed_sigma_mps)))
         if config.fuse_truth and self._t0_ns is not None:
-            while self._truth and self._truth[0].stamp_ns < stamp_ns - config.truth_max_dt_s * 1e9:
-                self._truth.popleft()
-            if self._truth and abs(self._truth[0].stamp_ns - stamp_ns) * 1e-9 \
-                    <= config.truth_max_dt_s \
-                    and truth_fused_at(stamp_ns, self._t0_ns, config.truth_fusion_segments_s):
-                sigmas = np.array([config.truth_sigma_rad] * 3 + [config.truth_sigma_m] * 3)
-                graph.add(gtsam.PriorFactorPose3(X(k), self._truth[0].T_map_base,
-                                                 gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+            truth = truth_prior(k, stamp_ns, self._t0_ns, self._truth, config)
+            if truth is not None:
+                graph.add(truth)
                 self._fused_truth_ns.append(stamp_ns)
 
     def _solve_and_report(self, stamp_ns: int, t_s: float, obs: list[TagObservation],
@@ -408,6 +387,8 @@ class FactorGraphEstimator:
                                graph, values, stamps)
         if P_pred is not None:
             T_reinit = self._relocalization_pose(stamp_ns, obs, T_pred, P_pred, tally)
+            if T_reinit is None:
+                T_reinit = self._frame.believed_jump_restart(obs)
             if T_reinit is not None:
                 return self._reinitialise(stamp_ns, t_s, obs, T_reinit, start)
         self._add_boat_factors(k, stamp_ns, t_s, T_pred, graph, stamps)

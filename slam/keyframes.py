@@ -1,7 +1,9 @@
-"""Starting the smoother: its parameters and the loose priors of a first keyframe."""
+"""Starting the smoother (its parameters, a first keyframe's loose priors) and the
+per-keyframe priors that are not sensor measurements: the surface and drone truth."""
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Any
 
 import gtsam
@@ -9,9 +11,11 @@ import numpy as np
 from gtsam.symbol_shorthand import B, V, X
 
 from slam.config import EstimatorConfig
-from tags.types import Pose3
+from slam.factors import surface_height_factor, truth_fused_at, water_surface_prior
+from tags.types import Pose3, TruthPose
 
-__all__ = ["SURFACE_KEY", "initial_priors", "new_smoother"]
+__all__ = ["SURFACE_KEY", "add_surface_factors", "fused_truth_intervals", "initial_priors",
+           "new_smoother", "truth_prior"]
 
 SURFACE_KEY = int(gtsam.symbol("w", 0))
 """Key of the estimated surface (waterline) height in map, m (`water_plane_sigma_m`)."""
@@ -60,3 +64,51 @@ def initial_priors(k: int, t_s: float, T_map_base: Pose3, bias: Any, with_imu: b
         values.insert(SURFACE_KEY, np.zeros(1))
         stamps[SURFACE_KEY] = t_s
     return graph, values, stamps
+
+
+def add_surface_factors(k: int, t_s: float, T_pred: Pose3, config: EstimatorConfig,
+                        graph: Any, stamps: dict[int, float]) -> None:
+    """Add keyframe k's planar surface prior (and the surface height's factor), if any."""
+    if config.surface_prior and config.water_plane_sigma_m is None:
+        graph.add(water_surface_prior(X(k), T_pred, config))
+    elif config.surface_prior:
+        # The surface height is a variable of its own, kept in the window.
+        graph.add(water_surface_prior(X(k), T_pred, config, hold_height=False))
+        graph.add(surface_height_factor(X(k), SURFACE_KEY, config))
+        stamps[SURFACE_KEY] = t_s
+
+
+def truth_prior(k: int, stamp_ns: int, start_ns: int, truth: deque[TruthPose],
+                config: EstimatorConfig) -> Any:
+    """Return a truth PriorFactorPose3 for keyframe k, or None; drops truth now too old.
+
+    Args:
+        k, stamp_ns: the keyframe and its stamp, ns.
+        start_ns: the first keyframe's stamp (segments count from it), ns.
+        truth: queued truth poses, oldest first (consumed from the left).
+        config: `truth_max_dt_s`, segments and sigmas.
+    """
+    while truth and truth[0].stamp_ns < stamp_ns - config.truth_max_dt_s * 1e9:
+        truth.popleft()
+    if not truth or abs(truth[0].stamp_ns - stamp_ns) * 1e-9 > config.truth_max_dt_s \
+            or not truth_fused_at(stamp_ns, start_ns, config.truth_fusion_segments_s):
+        return None
+    sigmas = np.array([config.truth_sigma_rad] * 3 + [config.truth_sigma_m] * 3)
+    return gtsam.PriorFactorPose3(X(k), truth[0].T_map_base,
+                                  gtsam.noiseModel.Diagonal.Sigmas(sigmas))
+
+
+def fused_truth_intervals(stamps_ns: list[int], start_ns: int | None,
+                          segment_s: float | None) -> list[tuple[int, int]]:
+    """Return closed [first, last] stamp intervals of fused truth, one per segment."""
+    intervals: list[tuple[int, int]] = []
+    last_segment = -1
+    for stamp in stamps_ns:
+        segment = -1 if segment_s is None or start_ns is None else \
+            int((stamp - start_ns) * 1e-9 // segment_s)
+        if intervals and (segment_s is None or last_segment == segment):
+            intervals[-1] = (intervals[-1][0], stamp)
+        else:
+            intervals.append((stamp, stamp))
+        last_segment = segment
+    return intervals

@@ -30,6 +30,7 @@ __all__ = [
     "gps_position_map",
     "imu_attitude_map",
     "initial_pose_without_tags",
+    "low_pass",
     "odometry_between_factor",
     "odometry_velocity_factor",
     "orientation_prior_factor",
@@ -359,3 +360,14 @@ def aiding_factors(key_previous: int | None, key: int, stamp_ns: int,
             factors.append(gps_factor(key, fix, config.gps_origin, config.gps_sigma_m))
             aided = True
     return factors, odometry, aided
+
+
+def low_pass(filtered: FloatArray | None, value: FloatArray, dt_s: float,
+             tau_s: float) -> FloatArray:
+    """Return a first-order low-pass filter's next value (the value itself at first).
+
+    x_f += dt / (tau + dt) (x - x_f)
+    """
+    if filtered is None:
+        return value
+    return filtered + dt_s / (tau_s + dt_s) * (value - filtered)
