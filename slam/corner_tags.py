@@ -73,7 +73,8 @@ class CornerLandmarks:
         self._last_seen_s: dict[int, float] = {}
 
     def add(self, k: int, t_s: float, prev_t_s: float, observation: TagObservation,
-            graph: Any, values: Any, stamps: dict[int, float], noise: Any = None) -> None:
+            graph: Any, values: Any, stamps: dict[int, float], noise: Any = None,
+            shift_sigma_m: float | None = None) -> None:
         """Add the tag's four projection factors (and landmarks no longer in the window).
 
         Args:
@@ -83,13 +84,27 @@ class CornerLandmarks:
             observation: a tag in the layout (its corners measured or synthesized).
             graph, values, stamps: the frame's new factors, values and key times.
             noise: the corners' pixel noise model (None: `corner_sigma_px`'s).
+            shift_sigma_m: the four corners may move together by this much (a detector
+                whose pose noise shifts the whole tag), rigidly tied to each other;
+                None pins each at the survey. Per-frame landmarks only.
         """
         corners_map = self.corners_map[observation.tag_id]
         measured_px = self._camera.measurement_px(observation.corners_px)
         noise = self._noise if noise is None else noise
+        shift = shift_sigma_m is not None and not self._config.shared_landmarks
         for c in range(4):
             key = self._key(k, observation.tag_id, c)
-            if not self._alive(key, prev_t_s):
+            if shift and c > 0:
+                # marginalising the common shift s ~ N(0, s^2 I): corners' noise s^2 11^T
+                values.insert(key, corners_map[c])
+                graph.add(gtsam.BetweenFactorPoint3(
+                    self._key(k, observation.tag_id, 0), key, corners_map[c] - corners_map[0],
+                    self._landmark_noise))
+            elif shift:
+                values.insert(key, corners_map[c])
+                graph.add(gtsam.PriorFactorPoint3(key, corners_map[c], gtsam.noiseModel.
+                                                  Isotropic.Sigma(3, shift_sigma_m)))
+            elif not self._alive(key, prev_t_s):
                 values.insert(key, corners_map[c])
                 graph.add(gtsam.PriorFactorPoint3(key, corners_map[c], self._landmark_noise))
             self._last_seen_s[key] = t_s

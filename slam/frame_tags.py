@@ -114,13 +114,25 @@ class PoseOnlyCornerNoise:
         """Return the corner sigma of a tag of this apparent side, px."""
         if self._fit is None:
             return self._initial_sigma_px
+        return self.sigmas_px(side)[0]
+
+    def shift_sigma_m(self, side: float, range_m: float, focal_px: float) -> float | None:
+        """Return the sigma of the tag's common shift, m (None before the first fit)."""
+        if self._fit is None:
+            return None
+        # a lateral shift of s_m px at range r is s_m r / f metres
+        return max(self.sigmas_px(side)[1] * range_m / focal_px, 1e-4)
+
+    def sigmas_px(self, side: float) -> tuple[float, float]:
+        """Return the per-corner and the common-shift sigma of a tag, px (fit inflated)."""
+        assert self._fit is not None
         log_side = math.log(max(side, 1.0))
         shift_log, spread_log = self._fit[0] + self._fit[1] * log_side
         # |m|^2 ~ s_m^2 chi2(2); spread ~ (3/4) s^2 (2 chi2_6 / 6)
         sigma_shift = math.sqrt(math.exp(shift_log - _LOG_CHI2_2) / 2.0)
         sigma_corner = math.sqrt(math.exp(spread_log - _LOG_CHI2_6) / 1.5)
-        sigma = max(sigma_corner, 2.0 * sigma_shift) * _FIT_INFLATION
-        return float(np.clip(sigma, *_FIT_SIGMA_RANGE_PX))
+        return (float(np.clip(sigma_corner * _FIT_INFLATION, *_FIT_SIGMA_RANGE_PX)),
+                sigma_shift * _FIT_INFLATION)
 
 
 def is_bundle_frame(observations: list[TagObservation], config: EstimatorConfig) -> bool:
@@ -262,7 +274,8 @@ def _add_bundle_corners(context: FrameContext, k: int, t_s: float, prev_t_s: flo
                          else RejectReason.REPROJECTION, o.tag_id)
             continue
         context.corner_landmarks.add(k, t_s, prev_t_s, o, graph, values, stamps, corner_noise(
-            sigma_px, config.robust_kernel, config.robust_k))
+            sigma_px, config.robust_kernel, config.robust_k), context.noise.shift_sigma_m(
+                side_px(o), o.range_m, context.focal_px))
         context.accepted_pose_only(o)
         tally.accepted += 1
         spec = config.layout.get(o.tag_id)
@@ -326,7 +339,9 @@ def add_frame_tags(context: FrameContext, k: int, t_s: float, prev_t_s: float,
                 continue
             landmarks.add(k, t_s, prev_t_s, o, graph, values, stamps,
                           None if o.corners_measured else corner_noise(
-                              sigma_px, config.robust_kernel, config.robust_k))
+                              sigma_px, config.robust_kernel, config.robust_k),
+                          None if o.corners_measured else context.noise.shift_sigma_m(
+                              side_px(o), o.range_m, context.focal_px))
             tally.accepted += 1
             if pose_only_corners and P_pred is not None:
                 context.accepted_pose_only(o)

@@ -79,12 +79,16 @@ def test_health_has_one_row_per_frame_and_the_mcap_opens_as_a_bag(image_run: Pat
     assert source.topic(TopicKind.PATH) is not None and source.topic(TopicKind.TAGS) is not None
 
 
-def test_flipped_alvar_poses_are_rejected_by_fg_but_move_ekf_and_pnp(tmp_path: Path) -> None:
+def test_flipped_alvar_poses_do_not_move_fg_but_move_ekf_and_pnp(tmp_path: Path) -> None:
     result = replay(ReplayConfig(bags=(DOCKING,), out_dir=tmp_path, estimators=("fg", "ekf", "pnp"),
                                  detections=DetectionSource.PRECOMPUTED, write_mcap=False,
                                  progress=False))
     by_name = {run.name: run.metrics for run in result.runs}
-    assert by_name["fg"]["observations_rejected"] > 0
+    # fg keeps what a flip does not change (the corners), so it drops fewer tags than
+    # there are flips (it used to reject them, and correct tags with them).
+    flips = sum(line[:1].isdigit() for line in
+                (DOCKING.parent / "flips.csv").read_text().splitlines())
+    assert by_name["fg"]["observations_rejected"] <= flips
     fg_max = by_name["fg"]["ape_translation_m"]["max"]
     assert fg_max < 0.05
     assert fg_max < 0.6 * by_name["pnp"]["ape_translation_m"]["max"]
