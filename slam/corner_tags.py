@@ -91,19 +91,19 @@ class CornerLandmarks:
         corners_map = self.corners_map[observation.tag_id]
         measured_px = self._camera.measurement_px(observation.corners_px)
         noise = self._noise if noise is None else noise
-        shift = shift_sigma_m is not None and not self._config.shared_landmarks
+        shift_noise = None if shift_sigma_m is None or self._config.shared_landmarks else \
+            gtsam.noiseModel.Isotropic.Sigma(3, shift_sigma_m)
         for c in range(4):
             key = self._key(k, observation.tag_id, c)
-            if shift and c > 0:
+            if shift_noise is not None and c > 0:
                 # marginalising the common shift s ~ N(0, s^2 I): corners' noise s^2 11^T
                 values.insert(key, corners_map[c])
                 graph.add(gtsam.BetweenFactorPoint3(
                     self._key(k, observation.tag_id, 0), key, corners_map[c] - corners_map[0],
                     self._landmark_noise))
-            elif shift:
+            elif shift_noise is not None:
                 values.insert(key, corners_map[c])
-                graph.add(gtsam.PriorFactorPoint3(key, corners_map[c], gtsam.noiseModel.
-                                                  Isotropic.Sigma(3, shift_sigma_m)))
+                graph.add(gtsam.PriorFactorPoint3(key, corners_map[c], shift_noise))
             elif not self._alive(key, prev_t_s):
                 values.insert(key, corners_map[c])
                 graph.add(gtsam.PriorFactorPoint3(key, corners_map[c], self._landmark_noise))

@@ -39,6 +39,16 @@ COMMAND = ("berth sim --scenario docking --seed N --duration {duration:g} --alva
            "berth replay DIR/run.bag --detections precomputed --estimator fg,ekf,pnp --json")
 
 
+def _wrong_reports(path: Path) -> dict[int, set[int]]:
+    """Return stamp_ns -> ids of the reports flips.csv logs as wrong."""
+    wrong: dict[int, set[int]] = {}
+    for line in path.read_text().splitlines():
+        if line[:1].isdigit():
+            stamp, tag_id = line.split(",")[:2]
+            wrong.setdefault(int(stamp), set()).add(int(tag_id))
+    return wrong
+
+
 def _flip_rows(path: Path) -> dict[str, int]:
     rows = [line.split(",") for line in path.read_text().splitlines() if line[:1].isdigit()]
     kinds = [row[6] if len(row) > 6 else "mirror" for row in rows]
@@ -66,6 +76,7 @@ def _one_seed(job: tuple[int, float, tuple[tuple[str, str], ...]]) -> list[dict[
                                          write_mcap=False, progress=False))
             row: dict[str, Any] = {"seed": seed, "source": source, "mode": mode,
                                    "docked": summary.docked, **_flip_rows(out / "flips.csv")}
+            wrong = _wrong_reports(out / "flips.csv")
             for estimator_run in result.runs:
                 m = estimator_run.metrics
                 row[estimator_run.name] = {
@@ -74,6 +85,15 @@ def _one_seed(job: tuple[int, float, tuple[tuple[str, str], ...]]) -> list[dict[
                     "worst_1s_m": m["max_error_1s_window_m"],
                     "accepted": m["observations_accepted"],
                     "rejected": m["observations_rejected"]}
+                if estimator_run.history is not None:
+                    # Against the simulator's log: correct tags dropped, wrong ones kept.
+                    reports = list(estimator_run.history)
+                    row[estimator_run.name]["correct_rejected"] = sum(
+                        len(set(r.rejected_tag_ids) - wrong.get(r.stamp_ns, set()))
+                        for r in reports)
+                    row[estimator_run.name]["flips_accepted"] = sum(
+                        len(wrong.get(r.stamp_ns, set()) - set(r.rejected_tag_ids))
+                        for r in reports)
             rows.append(row)
     return rows
 
@@ -96,6 +116,12 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
             ratios = [r[name]["rmse_m"] / max(r["fg"]["rmse_m"], 1e-9) for r in mine]
             entry[f"{name}_over_fg_rmse"] = {"median": float(np.median(ratios)),
                                              "min": float(np.min(ratios))}
+        entry["fg_correct_rejected"] = sum(r["fg"].get("correct_rejected", 0) for r in mine)
+        entry["fg_flips_accepted"] = sum(r["fg"].get("flips_accepted", 0) for r in mine)
+        entry["fg_rejected_le_flips_seeds"] = sum(
+            r["fg"].get("correct_rejected", 0) <= r["wrong_reports"] for r in mine)
+        entry["fg_within_0_8_best_seeds"] = sum(
+            r["fg"]["rmse_m"] <= 0.8 * min(r["ekf"]["rmse_m"], r["pnp"]["rmse_m"]) for r in mine)
         entry["fg_meets_targets"] = sum(
             r["fg"]["rmse_m"] <= 0.02 and r["fg"]["max_m"] <= 0.08
             and r["fg"]["worst_1s_m"] <= 0.10 for r in mine)
@@ -170,7 +196,10 @@ def render(result: dict[str, Any]) -> str:
             ratio = (f"{entry[f'{name}_over_fg_rmse']['median']:.1f}x, "
                      f"{entry[f'{name}_over_fg_rmse']['min']:.1f}x" if name != "fg" else
                      f"fg meets 2 / 8 / 10 cm on {entry['fg_meets_targets']} of "
-                     f"{entry['seeds']}")
+                     f"{entry['seeds']}; <= 0.8x best baseline on "
+                     f"{entry.get('fg_within_0_8_best_seeds', '?')}; correct tags rejected "
+                     f"{entry.get('fg_correct_rejected', '?')}, flips accepted "
+                     f"{entry.get('fg_flips_accepted', '?')}")
             lines.append(
                 f"| {variant if name == 'fg' else ''} | "
                 f"{(str(entry['wrong_reports']) + ' (' + str(entry['mirror_kind']) + ')') if name == 'fg' else ''} | "  # noqa: E501
