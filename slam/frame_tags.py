@@ -3,16 +3,19 @@
 A tag with measured corners enters as corner projection factors (`slam.corner_tags`),
 gated on its reprojection. A pose-only (ar_track_alvar) tag is a pose plus the corners
 synthesized from it, and what a planar flip does and does not change decides its path:
+a flipped pose turns the tag's normal but reprojects to nearly the corners the other
+branch does. So the corners enter as corner factors, with a noise measured from the data
+(`PoseOnlyCornerNoise`: per-corner spread and a common shift of the whole tag), and the
+rotation only as a robust prior of whichever branch (reported or mirrored) the prediction
+admits. A flip then costs the tag nothing, and the boat's rotation comes from the IMU
+and the other tags.
 
-- reported per tag (each tag its own PnP / IPPE), a flipped pose turns the tag's normal
-  but reprojects to nearly the corners the other branch does: the corners are what the
-  detector saw, the rotation is the guess. So the synthesized corners enter as corner
-  factors (looser than measured ones) and the rotation not at all; the boat's rotation
-  comes from the IMU and the other tags' corners. A flip then costs nothing, and a tag
-  is rejected only if its corners themselves disagree with the prediction.
+- reported per tag (each tag its own PnP / IPPE): straight to the corners.
 - reported as a bundle (one camera pose for every tag: ar_track_alvar's MultiMarker),
-  the whole camera jumps, corners of every tag together, so the tags go through the
-  pose path (`slam.pose_tags`) with its bundle-jump hypothesis (`slam.bundle_jump`).
+  the whole camera jumps, every tag's corners with it, so a frame of several tags goes
+  through the pose path (`slam.pose_tags`) and its bundle-jump hypothesis
+  (`slam.bundle_jump`) first; the tags it keeps (or finds ambiguous) then enter the same
+  way, behind a chi-square gate on their corners. A lone tag is a per-tag report.
 
 Which of the two a recording is comes from the data: a frame whose pose-only tags all
 imply one identical camera pose is a bundle frame (independent PnPs on noisy corners

@@ -3,7 +3,7 @@ on an incremental fixed-lag smoother (iSAM2), so the cost per frame stays flat.
 
 State per camera keyframe k: X_k = T_map_base, V_k (map velocity), B_k (IMU bias).
 This module is the stateful shell: it builds each keyframe, asks the tag paths for
-their factors and solves. The per-concern pieces are plain functions elsewhere:
+their factors and solves. `slam.frame_tags` routes each tag of a frame (and says why);
 `slam.corner_tags` (corner projection factors on pinned landmarks and their gate),
 `slam.pose_tags` (IPPE branch gating, pose-only tags, the per-frame PnP prior),
 `slam.bundle_jump` (the ar_track_alvar bundle-jump hypothesis), and `slam.factors`
