@@ -117,6 +117,8 @@ class EstimatorConfig:
         pose_only_rotation_scale: those tags' rotation (the branch the prediction admits)
             enters with the pose path's rotation sigmas times this (0.5: chosen on
             development seeds 3-5 of both tools.sim flip sources); None leaves it out.
+        bundle_corners: the tags of a bundle frame that the pose path keeps enter as
+            corners and rotation too (False: as the pose path's per-tag pose priors).
         mahalanobis_gate: chi-square(6) gate on pose innovations (22.46 = 99.9 %).
         bundle_jump_max_s: track an ar_track_alvar bundle jump (several pose-path tags
             rejected in one frame, all agreeing on one wrong pose) as a second
@@ -196,6 +198,7 @@ class EstimatorConfig:
     pose_only_corners: bool = True
     pose_only_corner_sigma_px: float = 2.0
     pose_only_rotation_scale: float | None = 0.5
+    bundle_corners: bool = True
     mahalanobis_gate: float = 22.46
     bundle_jump_max_s: float | None = 5.0
     max_viewing_angle_rad: float = math.radians(80.0)

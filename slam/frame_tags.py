@@ -135,7 +135,7 @@ class PoseOnlyCornerNoise:
         sigma_shift = math.sqrt(math.exp(shift_log - _LOG_CHI2_2) / 2.0)
         sigma_corner = math.sqrt(math.exp(spread_log - _LOG_CHI2_6) / 1.5)
         return (float(np.clip(sigma_corner * _FIT_INFLATION, *_FIT_SIGMA_RANGE_PX)),
-                sigma_shift * _FIT_INFLATION)
+                float(np.clip(sigma_shift * _FIT_INFLATION, *_FIT_SIGMA_RANGE_PX)))
 
 
 def is_bundle_frame(observations: list[TagObservation], config: EstimatorConfig) -> bool:
@@ -364,8 +364,8 @@ def add_frame_tags(context: FrameContext, k: int, t_s: float, prev_t_s: float,
     context.jump = next_jump(context.jump, t_s, jump, tally.jumped, tally.outliers,
                              len(tally.pose_only) + len(tally.outliers), P_pred, config)
     tally.accepted += len(tally.pose_only)
-    if as_bundle and config.pose_only_corners and landmarks is not None \
-            and P_pred is not None:
+    if as_bundle and config.pose_only_corners and config.bundle_corners \
+            and landmarks is not None and P_pred is not None:
         _add_bundle_corners(context, k, t_s, prev_t_s, predicted_px, T_pred, P_pred,
                             ambiguous, graph, values, stamps, tally)
         return tally
