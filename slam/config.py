@@ -109,6 +109,16 @@ class EstimatorConfig:
         pose_only_position: pose-only tags enter as bearing-range factors to their centres,
             gated on position, with only a weak rotation prior (slam.tag_position): a flip
             turns the tag's normal, not where it is.
+        pose_only_corners: pose-only tags reported per tag (not as a bundle) enter as
+            corner factors on the corners synthesized from their pose, without its
+            rotation: either branch of a flip reprojects to nearly those corners
+            (slam.frame_tags).
+        pose_only_corner_sigma_px: their pixel noise until it is measured (slam.frame_tags), px.
+        pose_only_rotation_scale: those tags' rotation (the branch the prediction admits)
+            enters with the pose path's rotation sigmas times this (0.5: chosen on
+            development seeds 3-5 of both tools.sim flip sources); None leaves it out.
+        bundle_corners: the tags of a bundle frame that the pose path keeps enter as
+            corners and rotation too (False: as the pose path's per-tag pose priors).
         mahalanobis_gate: chi-square(6) gate on pose innovations (22.46 = 99.9 %).
         bundle_jump_max_s: track an ar_track_alvar bundle jump (several pose-path tags
             rejected in one frame, all agreeing on one wrong pose) as a second
@@ -145,8 +155,10 @@ class EstimatorConfig:
         shared_landmarks: one landmark per tag corner for the whole window (True) or
             fresh pinned landmarks per frame (False, cheaper: they are leaves).
         covariance_every_frames: recompute the pose marginal covariance every N frames
-            (it costs as much as the update itself); in between the last one is reused.
-        relinearize_threshold: iSAM2 relinearization threshold (tangent units).
+            (it costs as much as the update itself); in between the last one is reused
+            (3: a third of fg's CPU per frame saved, RMSE unchanged on pool_docking).
+        relinearize_threshold: iSAM2 relinearization threshold (tangent units; 0.05
+            relinearizes a third as often as 0.01 with the IMU, same RMSE on pool_docking).
         smoother_batch: SMOOTHER mode re-optimises the whole run in batch at `finish`
             (memory grows with the run; otherwise the fixed-lag states are written out
             as they leave the window).
@@ -183,6 +195,10 @@ class EstimatorConfig:
     pose_only_mirror_branch: bool = True
     pose_only_frame_pnp: bool = False
     pose_only_position: bool = False
+    pose_only_corners: bool = True
+    pose_only_corner_sigma_px: float = 2.0
+    pose_only_rotation_scale: float | None = 0.5
+    bundle_corners: bool = True
     mahalanobis_gate: float = 22.46
     bundle_jump_max_s: float | None = 5.0
     max_viewing_angle_rad: float = math.radians(80.0)
@@ -204,8 +220,8 @@ class EstimatorConfig:
     truth_fusion_segments_s: float | None = None
     extra_iterations: int = 0
     shared_landmarks: bool = False
-    covariance_every_frames: int = 1
-    relinearize_threshold: float = 0.01
+    covariance_every_frames: int = 3
+    relinearize_threshold: float = 0.05
     smoother_batch: bool = False
     ekf_median_window: int = 1
     ekf_gate: float | None = None

@@ -3,7 +3,7 @@ on an incremental fixed-lag smoother (iSAM2), so the cost per frame stays flat.
 
 State per camera keyframe k: X_k = T_map_base, V_k (map velocity), B_k (IMU bias).
 This module is the stateful shell: it builds each keyframe, asks the tag paths for
-their factors and solves. The per-concern pieces are plain functions elsewhere:
+their factors and solves. `slam.frame_tags` routes each tag of a frame (and says why);
 `slam.corner_tags` (corner projection factors on pinned landmarks and their gate),
 `slam.pose_tags` (IPPE branch gating, pose-only tags, the per-frame PnP prior),
 `slam.bundle_jump` (the ar_track_alvar bundle-jump hypothesis), and `slam.factors`
@@ -23,38 +23,40 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, V, X
 
-from slam.bundle_jump import BundleJump, active_jump, next_jump
 from slam.config import EstimatorConfig, Mode, TagFactorKind
-from slam.corner_tags import CornerLandmarks, corner_rms_px, predict_corners_px
+from slam.corner_tags import CornerLandmarks
 from slam.errors import EstimatorError
 from slam.factors import (
     POSE_ONLY_INIT_FACTOR,
     corner_camera,
-    corner_gate_px,
     imu_params,
     pnp_base_pose,
-    surface_height_factor,
     tilt_from_specific_force,
-    truth_fused_at,
-    water_surface_prior,
 )
+from slam.frame_tags import FrameContext, add_frame_tags
 from slam.health import EstimatorHistory, RejectReason, UpdateReport, reasons_tuple
-from slam.keyframes import SURFACE_KEY, initial_priors, new_smoother
+from slam.keyframes import (
+    add_surface_factors,
+    fused_truth_intervals,
+    initial_priors,
+    new_smoother,
+    truth_prior,
+)
 from slam.odometry import (
     OdometryDelta,
     advance_odometry,
     aiding_factors,
     blind_start_pose,
     imu_attitude_map,
+    low_pass,
     start_odometry,
 )
-from slam.pose_tags import FrameTally, add_pose_only_factors, add_pose_tag
+from slam.pose_tags import FrameTally
 from slam.relocalize import (
     RelocalizationMonitor,
     RelocalizationSettings,
     disagreeing_pnp_pose,
 )
-from slam.tag_position import add_tag_position
 from slam.trajectory import Trajectory
 from tags.types import (
     FloatArray,
@@ -86,7 +88,8 @@ class FactorGraphEstimator:
         self._corner_landmarks = CornerLandmarks(config, corner_camera(config.camera),
                                                  self._T_base_cam) \
             if config.tag_factor in (TagFactorKind.CORNERS, TagFactorKind.BOTH) else None
-        self._focal_px = float(config.camera.K[0, 0])
+        self._frame = FrameContext(config, self._corner_landmarks, self._T_base_cam,
+                                   self._poses)
         self._R_base_imu = np.asarray(config.rig.T_base_imu.rotation().matrix())
         self._smoother = new_smoother(self._config)
         self._relocalizer = None if config.relocalize_after_s is None else \
@@ -116,13 +119,11 @@ class FactorGraphEstimator:
         # Marginal covariance of the last keyframe's T_map_base (rot, trans), for gating.
         self._pose_cov = np.eye(6) * 0.01
         self._last_accept_ns: int | None = None
-        self._jump: BundleJump | None = None
         self._truth: deque[TruthPose] = deque()
         self._gps: deque[GpsFix] = deque(maxlen=50)
         self._odom: OdometryDelta | None = None
         self._attitude: tuple[FloatArray, FloatArray] | None = None
         self._fused_truth_ns: list[int] = []
-        self._last_segment = -1
         self._history = EstimatorHistory()
         self._online_ns: list[int] = []
         self._online_poses: list[Pose3] = []
@@ -152,13 +153,9 @@ class FactorGraphEstimator:
 
     def _filter_body_rate(self, sample: ImuSample) -> None:
         # w_f += dt / (tau + dt) (w - w_f): a first-order low-pass of the body rate.
-        rate = self._body_rate()
-        if self._rate_filtered is None or self._rate_stamp_ns is None:
-            self._rate_filtered = rate
-        else:
-            dt_s = max(0.0, (sample.stamp_ns - self._rate_stamp_ns) * 1e-9)
-            self._rate_filtered = self._rate_filtered + dt_s / (_RATE_TAU_S + dt_s) * (
-                rate - self._rate_filtered)
+        dt_s = 0.0 if self._rate_stamp_ns is None else (sample.stamp_ns - self._rate_stamp_ns)
+        self._rate_filtered = low_pass(self._rate_filtered, self._body_rate(),
+                                       max(0.0, dt_s * 1e-9), _RATE_TAU_S)
         self._rate_stamp_ns = sample.stamp_ns
 
     def add_odometry(self, measurement: OdometryMeasurement) -> None:
@@ -202,17 +199,8 @@ class FactorGraphEstimator:
 
         Pass them to `slam.metrics.held_out_mask` to score only the held-out poses.
         """
-        intervals: list[tuple[int, int]] = []
-        segment_s = self._config.truth_fusion_segments_s
-        for stamp in self._fused_truth_ns:
-            segment = -1 if segment_s is None or self._t0_ns is None else \
-                int((stamp - self._t0_ns) * 1e-9 // segment_s)
-            if intervals and (segment_s is None or self._last_segment == segment):
-                intervals[-1] = (intervals[-1][0], stamp)
-            else:
-                intervals.append((stamp, stamp))
-            self._last_segment = segment
-        return intervals
+        return fused_truth_intervals(self._fused_truth_ns, self._t0_ns,
+                                     self._config.truth_fusion_segments_s)
 
     # ---- camera frames ------------------------------------------------------------------
 
@@ -274,9 +262,7 @@ class FactorGraphEstimator:
         if self._config.mode is Mode.SMOOTHER:
             self._write_out_leaving(math.inf)
         self._smoother = new_smoother(self._config)
-        if self._corner_landmarks is not None:
-            self._corner_landmarks.reset()
-        self._jump = None
+        self._frame.reset()
         # Odometry since the abandoned keyframe would tie the restart to a key that is
         # no longer in the smoother: it restarts with the next message.
         self._odom = None
@@ -350,46 +336,6 @@ class FactorGraphEstimator:
             return True
         return (stamp_ns - self._last_accept_ns) * 1e-9 > self._config.lost_after_s
 
-    def _add_tag_factors(self, k: int, t_s: float, obs: list[TagObservation], T_pred: Pose3,
-                         P_pred: FloatArray | None, graph: Any, values: Any,
-                         stamps: dict[int, float]) -> FrameTally:
-        config = self._config
-        tally = FrameTally()
-        jump = active_jump(self._jump, t_s, config.bundle_jump_max_s)
-        predicted_px = {} if self._corner_landmarks is None else predict_corners_px(
-            obs, self._corner_landmarks.corners_map, T_pred.compose(self._T_base_cam),
-            config.camera)
-        for o in obs:
-            spec = config.layout.get(o.tag_id)
-            if spec is None:
-                tally.reject(RejectReason.UNKNOWN_TAG, o.tag_id)
-                continue
-            if o.viewing_angle_rad > config.max_viewing_angle_rad:
-                tally.reject(RejectReason.VIEW_ANGLE, o.tag_id)
-                continue
-            if config.pose_only_position and not o.corners_measured and P_pred is not None:
-                add_tag_position(k, t_s, o, spec.T_map_tag, self._T_base_cam, self._focal_px,
-                                 T_pred, P_pred, config, graph, values, stamps, tally)
-                continue
-            corners_in_graph = self._corner_landmarks is not None and o.corners_measured
-            if self._corner_landmarks is not None and o.corners_measured:
-                rms = corner_rms_px(predicted_px[o.tag_id], o.corners_px)
-                tally.innovations.append(rms / config.corner_sigma_px)
-                if P_pred is not None and rms > corner_gate_px(
-                        config.corner_gate_px, P_pred, o.range_m, self._focal_px):
-                    tally.reject(RejectReason.REPROJECTION, o.tag_id)
-                    continue
-                self._corner_landmarks.add(k, t_s, self._prev_t_s, o, graph, values, stamps)
-                tally.accepted += 1
-            if self._poses or not o.corners_measured:
-                add_pose_tag(k, o, spec.T_map_tag, self._T_base_cam, T_pred, P_pred, jump,
-                             corners_in_graph, config, graph, tally)
-        self._jump = next_jump(self._jump, t_s, jump, tally.jumped, tally.outliers,
-                               len(tally.pose_only) + len(tally.outliers), P_pred, config)
-        tally.accepted += len(tally.pose_only)
-        add_pose_only_factors(k, tally.pose_only, T_pred, P_pred, config, graph)
-        return tally
-
     def _aided(self) -> bool:
         return self._last_imu is not None or self._odom is not None or bool(self._gps)
 
@@ -416,27 +362,16 @@ class FactorGraphEstimator:
                           stamps: dict[int, float]) -> None:
         config = self._config
         self._add_aiding_factors(k, stamp_ns, T_pred, graph)
-        if config.surface_prior and config.water_plane_sigma_m is None:
-            graph.add(water_surface_prior(X(k), T_pred, config))
-        elif config.surface_prior:
-            # The surface height is a variable of its own, kept in the window.
-            graph.add(water_surface_prior(X(k), T_pred, config, hold_height=False))
-            graph.add(surface_height_factor(X(k), SURFACE_KEY, config))
-            stamps[SURFACE_KEY] = t_s
+        add_surface_factors(k, t_s, T_pred, config, graph, stamps)
         if (self._imu_params is not None and config.lost_speed_sigma_mps is not None
                 and k > 0 and self._lost_at(stamp_ns)):
             # Blind for a while: keep the IMU from running away; released on re-acquisition.
             graph.add(gtsam.PriorFactorVector(V(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(
                 3, config.lost_speed_sigma_mps)))
         if config.fuse_truth and self._t0_ns is not None:
-            while self._truth and self._truth[0].stamp_ns < stamp_ns - config.truth_max_dt_s * 1e9:
-                self._truth.popleft()
-            if self._truth and abs(self._truth[0].stamp_ns - stamp_ns) * 1e-9 \
-                    <= config.truth_max_dt_s \
-                    and truth_fused_at(stamp_ns, self._t0_ns, config.truth_fusion_segments_s):
-                sigmas = np.array([config.truth_sigma_rad] * 3 + [config.truth_sigma_m] * 3)
-                graph.add(gtsam.PriorFactorPose3(X(k), self._truth[0].T_map_base,
-                                                 gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+            truth = truth_prior(k, stamp_ns, self._t0_ns, self._truth, config)
+            if truth is not None:
+                graph.add(truth)
                 self._fused_truth_ns.append(stamp_ns)
 
     def _solve_and_report(self, stamp_ns: int, t_s: float, obs: list[TagObservation],
@@ -448,9 +383,12 @@ class FactorGraphEstimator:
         # while no tag is accepted, so a lost filter widens its gate instead of
         # dropping it (a 2 s flip episode must not be let in after lost_after_s).
         P_pred = None if initial else self._pose_cov + _PREDICTION_GROWTH * dt_s
-        tally = self._add_tag_factors(k, t_s, obs, T_pred, P_pred, graph, values, stamps)
+        tally = add_frame_tags(self._frame, k, t_s, self._prev_t_s, obs, T_pred, P_pred,
+                               graph, values, stamps)
         if P_pred is not None:
             T_reinit = self._relocalization_pose(stamp_ns, obs, T_pred, P_pred, tally)
+            if T_reinit is None:
+                T_reinit = self._frame.believed_jump_restart(obs)
             if T_reinit is not None:
                 return self._reinitialise(stamp_ns, t_s, obs, T_reinit, start)
         self._add_boat_factors(k, stamp_ns, t_s, T_pred, graph, stamps)
@@ -479,6 +417,7 @@ class FactorGraphEstimator:
                 velocity = np.zeros(3)
         except RuntimeError as exc:
             raise EstimatorError(f"smoother failed at frame {k} ({stamp_ns} ns): {exc}") from exc
+        self._frame.observe_fit(pose)
         if tally.accepted:
             self._last_accept_ns = stamp_ns
         self._prev2_t_s = self._prev_t_s
