@@ -11,7 +11,8 @@ from tags.errors import ConfigError
 from tags.types import CameraInfo
 from tags.yamlio import Fields, dump_yaml, load_yaml
 
-__all__ = ["DISTORTION_MODELS", "camera_info_to_yaml", "load_camera_info", "save_camera_info"]
+__all__ = ["DISTORTION_MODELS", "camera_info_to_yaml", "load_camera_info", "save_camera_info",
+           "validate_camera_info"]
 
 DISTORTION_MODELS = {"plumb_bob": (5,), "rational_polynomial": (8, 14), "equidistant": (4,)}
 """Allowed coefficient counts per ROS distortion model."""
@@ -25,7 +26,21 @@ def _matrix(fields: Fields, key: str, rows: int, cols: int) -> np.ndarray:
     return data.reshape(rows, cols)
 
 
-def _validate(info: CameraInfo, path: str) -> CameraInfo:
+def validate_camera_info(info: CameraInfo, path: str) -> CameraInfo:
+    """Check intrinsics from any source (YAML file or a bag's CameraInfo) before use.
+
+    Args:
+        info: the intrinsics as read.
+        path: where they came from (a file, or `bag:topic`), named in the error.
+
+    Returns:
+        The intrinsics, a 4-coefficient plumb_bob padded to 5.
+
+    Raises:
+        ConfigError: unknown model, wrong coefficient count, a focal length <= 0 or a
+            non-finite value (a negative fx mirrors every projection: the tags would all be
+            rejected and the run scored as if the camera were fine), or an empty image.
+    """
     counts = DISTORTION_MODELS.get(info.distortion_model)
     if counts is None:
         raise ConfigError(path, "distortion_model",
@@ -39,8 +54,14 @@ def _validate(info: CameraInfo, path: str) -> CameraInfo:
             raise ConfigError(path, "distortion_coefficients",
                               f"{info.distortion_model} takes {counts} coefficients, "
                               f"got {info.D.size}")
+    if not (np.all(np.isfinite(info.K)) and np.all(np.isfinite(info.D))):
+        field = "camera_matrix" if not np.all(np.isfinite(info.K)) else "distortion_coefficients"
+        raise ConfigError(path, field, "values must be finite, got "
+                          f"{np.array2string(info.K if field == 'camera_matrix' else info.D)}"
+                          .replace("\n", ""))
     if info.K[0, 0] <= 0 or info.K[1, 1] <= 0:
-        raise ConfigError(path, "camera_matrix", "focal lengths must be > 0")
+        raise ConfigError(path, "camera_matrix", "focal lengths must be > 0, got "
+                          f"fx={info.K[0, 0]:g} fy={info.K[1, 1]:g}")
     if info.width <= 0 or info.height <= 0:
         raise ConfigError(path, "image_width", "image size must be > 0")
     return info
@@ -88,7 +109,7 @@ def load_camera_info(path: str | Path, camera: str = "cam0") -> CameraInfo:
     else:
         raise ConfigError(str(path), "", "neither a ROS camera_info YAML (camera_matrix) "
                           f"nor a Kalibr camchain ({camera}.intrinsics)")
-    return _validate(info, str(path))
+    return validate_camera_info(info, str(path))
 
 
 def camera_info_to_yaml(info: CameraInfo) -> dict[str, Any]:

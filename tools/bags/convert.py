@@ -69,10 +69,11 @@ _STATUS_NO_FIX = -1
 class UnusableMessageError(ValueError):
     """A message that is well-formed but unusable (NaN, no fix, ...); `reason` says why."""
 
-    def __init__(self, reason: str) -> None:
-        """Record the reason (a short key such as `nan` or `no_fix`)."""
-        super().__init__(reason)
+    def __init__(self, reason: str, detail: str = "") -> None:
+        """Record the reason (a short key such as `nan` or `no_fix`) and the bad value."""
+        super().__init__(f"{reason}: {detail}" if detail else reason)
         self.reason = reason
+        self.detail = detail
 
 
 def stamp_ns_of(time_msg: Msg) -> int:
@@ -163,6 +164,17 @@ def camera_info_from_msg(msg: Msg) -> CameraInfo:
     )
 
 
+# No IMU a boat carries reads this much (consumer MEMS parts saturate near 16 g and
+# 35 rad/s); a larger value is a driver or recording fault, and one such sample is
+# enough to wreck the preintegration.
+IMU_MAX_ACCEL_MPS2 = 1000.0
+IMU_MAX_GYRO_RADPS = 100.0
+
+
+def _fmt(vec: FloatArray) -> str:
+    return "(" + ", ".join(f"{v:.6g}" for v in vec) + ")"
+
+
 def imu_from_msg(msg: Msg, stamp_ns: int) -> ImuSample:
     """Convert sensor_msgs/Imu (with the driver's orientation when it publishes one).
 
@@ -174,15 +186,23 @@ def imu_from_msg(msg: Msg, stamp_ns: int) -> ImuSample:
         The sample, m/s^2 and rad/s in the message's frame.
 
     Raises:
-        UnusableMessageError: `nan` for non-finite rates or accelerations; `no_data` when the
-            covariance's first element is -1, ROS's mark for "this field is not filled".
+        UnusableMessageError: `nan` for non-finite rates or accelerations, `absurd` beyond
+            `IMU_MAX_ACCEL_MPS2` / `IMU_MAX_GYRO_RADPS`; `no_data` when the covariance's
+            first element is -1, ROS's mark for "this field is not filled".
     """
     accel = _vec3(msg.linear_acceleration)
     gyro = _vec3(msg.angular_velocity)
     if msg.linear_acceleration_covariance[0] == -1 or msg.angular_velocity_covariance[0] == -1:
         raise UnusableMessageError("no_data")
     if not (np.all(np.isfinite(accel)) and np.all(np.isfinite(gyro))):
-        raise UnusableMessageError("nan")
+        raise UnusableMessageError("nan", f"linear_acceleration {_fmt(accel)}, "
+                                   f"angular_velocity {_fmt(gyro)}")
+    if np.max(np.abs(accel)) > IMU_MAX_ACCEL_MPS2:
+        raise UnusableMessageError("absurd", f"linear_acceleration {_fmt(accel)} m/s^2 "
+                                   f"(beyond {IMU_MAX_ACCEL_MPS2:g})")
+    if np.max(np.abs(gyro)) > IMU_MAX_GYRO_RADPS:
+        raise UnusableMessageError("absurd", f"angular_velocity {_fmt(gyro)} rad/s "
+                                   f"(beyond {IMU_MAX_GYRO_RADPS:g})")
     orientation, orientation_cov = _imu_orientation(msg)
     return ImuSample(stamp_ns, accel, gyro, orientation, orientation_cov)
 

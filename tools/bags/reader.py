@@ -35,6 +35,7 @@ from typing import Any
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection
 
+from tags.camera_yaml import validate_camera_info
 from tags.types import CameraInfo
 from tools.bags import convert
 from tools.bags.errors import ImageDecodeError
@@ -62,6 +63,12 @@ __all__ = [
 ]
 
 _LOG = logging.getLogger(__name__)
+
+# This many IMU samples in a row unusable (NaN, absurd or stamped backwards) is a broken
+# IMU, not a glitch: refuse the bag rather than estimate without it and score it as fine.
+# A single bad sample is skipped and counted. Well inside the reorder buffer, so the
+# error comes before any frame that would have used those samples.
+IMU_MAX_BAD_IN_ROW = 5
 
 
 class StampSource(Enum):
@@ -157,6 +164,7 @@ class BagSource:
             for topic in chosen
         }
         self._stats: Counter[str] = Counter()
+        self._imu_bad_in_row: Counter[str] = Counter()
 
     @property
     def stats(self) -> dict[str, int]:
@@ -177,7 +185,8 @@ class BagSource:
         try:
             for item in self.records(only=(TopicKind.CAMERA_INFO,)):
                 if isinstance(item.record, CameraInfo):
-                    return item.record
+                    where = f"{', '.join(str(p) for p in self.paths)}:{item.topic}"
+                    return validate_camera_info(item.record, where)
             return None
         finally:
             self._stats = saved
@@ -191,6 +200,24 @@ class BagSource:
         if self._stats[key] == 0 and reason not in {"read", "yielded"}:
             _LOG.warning("%s: first %s message (counted in stats[%r])", topic, reason, key)
         self._stats[key] += 1
+
+    def _check_imu(self, path: Path, topic: str, bag_ns: int, reason: str,
+                   detail: str) -> None:
+        """Raise when an IMU topic has had `IMU_MAX_BAD_IN_ROW` unusable samples in a row.
+
+        Raises:
+            BagError: naming the file, topic, bag time, reason and the last bad value.
+        """
+        if self._selected[topic].kind is not TopicKind.IMU or reason == "no_data":
+            return
+        self._imu_bad_in_row[topic] += 1
+        if self._imu_bad_in_row[topic] >= IMU_MAX_BAD_IN_ROW:
+            what = {"out_of_order": "stamps not increasing (non-monotonic IMU)",
+                    "nan": "non-finite values", "absurd": "absurd values",
+                    "no_data": "no data (covariance -1)"}.get(reason, reason)
+            raise BagError(f"{path}: {topic} at bag time {bag_ns * 1e-9:.9f} s: "
+                           f"{IMU_MAX_BAD_IN_ROW} IMU samples in a row unusable, {what}: "
+                           f"{detail}")
 
     def _choose_stamp(self, header_ns: int, bag_ns: int, topic: str, quiet: bool = False) -> int:
         if (self.stamp_skew_warn_ns is not None and header_ns > 0 and not quiet
@@ -282,6 +309,7 @@ class BagSource:
                 topic and bag time).
         """
         self._stats = Counter()
+        self._imu_bad_in_row = Counter()
         topics = {
             topic for topic, sel in self._selected.items() if only is None or sel.kind in only
         }
@@ -304,6 +332,7 @@ class BagSource:
                     converted = self._convert(self._selected[topic], msg, bag_ns)
                 except convert.UnusableMessageError as skip:
                     self._count(skip.reason, topic)
+                    self._check_imu(path, topic, bag_ns, skip.reason, skip.detail)
                     converted = []
                 except ImageDecodeError:
                     # A raw image with an unknown encoding or short data: skip like a
@@ -319,10 +348,15 @@ class BagSource:
                     ) from err
                 for record in converted:
                     if record.kind is not TopicKind.TF:
-                        if record.stamp_ns <= last_per_topic.get(topic, -(2**63)):
+                        previous_ns = last_per_topic.get(topic, -(2**63))
+                        if record.stamp_ns <= previous_ns:
                             self._count("out_of_order", topic)
+                            self._check_imu(path, topic, bag_ns, "out_of_order",
+                                            f"stamp {record.stamp_ns * 1e-9:.9f} s after "
+                                            f"{previous_ns * 1e-9:.9f} s")
                             continue
                         last_per_topic[topic] = record.stamp_ns
+                        self._imu_bad_in_row.pop(topic, None)
                     if record.stamp_ns < last_out:
                         self._count("late", topic)
                         continue

@@ -263,7 +263,15 @@ def replay(config: ReplayConfig) -> ReplayResult:
     if odometry_topic(config.bags, config.topics,
                       config.fuse is not None and Sensor.ODOM in config.fuse):
         kinds.add(TopicKind.ODOMETRY)
-    source = BagSource(config.bags, topics=dict(config.topics), kinds=kinds,
+    topics = dict(config.topics)
+    if config.truth_topic is not None:
+        # Through the topic overrides, so that a topic the bag lacks is an error naming
+        # the bag's topics, never a silent fall-back to whichever truth topic it has.
+        if topics.get("truth", config.truth_topic) != config.truth_topic:
+            raise ToolError(f"--truth-topic {config.truth_topic} and --topic "
+                            f"truth={topics['truth']} disagree; give one")
+        topics["truth"] = config.truth_topic
+    source = BagSource(config.bags, topics=topics, kinds=kinds,
                        stamp_source=config.stamps, stamp_skew_warn_s=_STAMP_SKEW_WARN_S,
                        apriltag_corner_offset_px=config.corner_offset_px)
     fusion = choose_fusion_for(source, config.fuse, config.use_imu, str(bag))

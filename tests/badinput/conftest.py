@@ -1,0 +1,75 @@
+"""Build bad inputs at test time from the embedded run (no binaries in the repository)."""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag1 import Writer
+
+from tools.cli.main import main as berth
+
+RUN_DIR = Path(__file__).resolve().parents[2] / "datasets" / "pool_docking"
+RUN_BAG = RUN_DIR / "run.bag"
+
+# edit(topic, msg, bag_ns) -> (msg, bag_ns) to write, or None to drop the message.
+Edit = Callable[[str, Any, int], "tuple[Any, int] | None"]
+
+
+def short_bag(out: Path, duration_s: float = 2.0, edit: Edit | None = None,
+              drop_topics: tuple[str, ...] = ()) -> Path:
+    """Write the first `duration_s` of the embedded run to `out`, each message edited."""
+    with AnyReader([RUN_BAG]) as reader:
+        first_ns = min(ns for _, ns, _ in reader.messages() if ns > 0)
+        stop_ns = first_ns + int(duration_s * 1e9)
+        with Writer(out) as writer:
+            connections = {}
+            for conn in reader.connections:
+                if conn.topic in drop_topics:
+                    continue
+                connections[conn.id] = writer.add_connection(
+                    conn.topic, conn.msgtype, msgdef=conn.msgdef.data, md5sum=conn.digest,
+                    latching=getattr(conn.ext, "latching", None))
+            for conn, bag_ns, data in reader.messages():
+                if conn.id not in connections:
+                    continue
+                if bag_ns > stop_ns:
+                    break
+                if edit is not None:
+                    msg = reader.deserialize(data, conn.msgtype)
+                    edited = edit(conn.topic, msg, bag_ns)
+                    if edited is None:
+                        continue
+                    msg, bag_ns = edited
+                    data = reader.typestore.serialize_ros1(msg, conn.msgtype)
+                writer.write(connections[conn.id], bag_ns, data)
+    return out
+
+
+def run_folder(folder: Path, **kwargs: Any) -> Path:
+    """Make a run folder (a short bag plus world/camera/boat.yaml copies); return the bag."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in ("world.yaml", "camera.yaml", "boat.yaml"):
+        shutil.copy(RUN_DIR / name, folder / name)
+    return short_bag(folder / "run.bag", **kwargs)
+
+
+def run_berth(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, list[str]]:
+    """Run `berth ARGV`; return the exit code and the stderr lines."""
+    code = berth(argv)
+    err = capsys.readouterr().err
+    return code, [line for line in err.splitlines() if line.strip()]
+
+
+def assert_one_error(code: int, lines: list[str], *needles: str) -> str:
+    """Assert exit 1 and exactly one `berth: error:` line holding every needle."""
+    assert code == 1, lines
+    errors = [line for line in lines if line.startswith("berth: error:")]
+    assert len(errors) == 1 and len(lines) == 1, lines
+    for needle in needles:
+        assert needle in errors[0], (needle, errors[0])
+    return errors[0]
