@@ -8,6 +8,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from tools.cli.args import check_out_path, number
+
 EXAMPLE = """example:
   berth calibrate calib/IMG_*.JPG --board 7x5 --square 0.03 --out camera.yaml
   berth calibrate frames/*.png --board 9x6 --square 0.05 --fisheye --out fisheye.yaml --json
@@ -31,13 +33,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
     parser.add_argument("--board", required=True, type=parse_board, metavar="COLSxROWS",
                         help="inner corners of the checkerboard")
-    parser.add_argument("--square", required=True, type=float, metavar="M",
+    parser.add_argument("--square", required=True, type=number("--square"), metavar="M",
                         help="square side, m")
     parser.add_argument("--fisheye", action="store_true",
                         help="fit the equidistant (Kannala-Brandt) model")
     parser.add_argument("--k3", action="store_true", help="pinhole: also fit k3")
     parser.add_argument("--tangential", action="store_true", help="pinhole: also fit p1, p2")
-    parser.add_argument("--max-view-rms", type=float, default=3.0, metavar="PX",
+    parser.add_argument("--max-view-rms", type=number("--max-view-rms"), default=3.0, metavar="PX",
                         help="drop views reprojecting worse than this, px")
     parser.add_argument("--out", type=Path, required=True, help="camera_info YAML to write")
     parser.add_argument("--coverage", type=Path, default=None, metavar="PNG",
@@ -50,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth calibrate`."""
     args = build_parser().parse_args(argv)
+    check_out_path(args.out, is_dir=False, inputs=args.images)
     import cv2
 
     from tags.calibrate import CalibrationModel, Checkerboard, calibrate_camera, coverage_image

@@ -8,6 +8,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from tools.cli.args import check_out_path
+
 EXAMPLE = """\
 example:
   berth demo           # out/demo/{images,alvar}/{fg,ekf,pnp}/ and out/demo/report.html
@@ -29,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str]) -> int:
     """Run `berth demo`."""
     args = build_parser().parse_args(argv)
+    check_out_path(args.out, is_dir=True, inputs=[args.bag] if args.bag else [])
     from tools.replay.demo import run_demo, summary_table
 
     result = run_demo(args.out, args.bag, progress=not args.json)

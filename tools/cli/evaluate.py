@@ -18,6 +18,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from tools.cli.args import number
+
 EXAMPLE = """\
 examples:
   berth evaluate out/run/estimate.tum --truth out/run/truth.tum
@@ -115,7 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--t-offset", type=_t_offset, default=0.0, metavar="auto|SECONDS",
                         help="seconds added to the estimate stamps; `auto` searches for the "
                              "offset minimising the APE translation RMSE (default 0)")
-    parser.add_argument("--t-offset-search", type=float, default=1.0, metavar="S",
+    parser.add_argument("--t-offset-search", type=number("--t-offset-search", strict=False),
+                        default=1.0, metavar="S",
                         help="half width of the --t-offset auto search, s (default 1)")
     parser.add_argument("--association", choices=["interpolate", "nearest"],
                         default="interpolate",
@@ -125,7 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--t-max-diff", type=_positive_seconds, default=0.01, metavar="S",
                         help="largest stamp difference of a nearest pair, s (default 0.01, "
                              "as evo; only with --association nearest)")
-    parser.add_argument("--max-gap", type=float, default=0.2, metavar="S",
+    parser.add_argument("--max-gap", type=number("--max-gap", strict=False),
+                        default=0.2, metavar="S",
                         help="longest truth gap to interpolate across, s (default 0.2; "
                              "interpolated association only)")
     parser.add_argument("--rpe-delta", type=_rpe_delta, default=(1.0, "frames"),

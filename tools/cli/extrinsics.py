@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from tools.cli.args import check_out_path, number
+
 if TYPE_CHECKING:
     from slam.extrinsics import CameraFix, ExtrinsicsConfig, ExtrinsicsResult
     from tags.types import Pose3
@@ -177,9 +179,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--boat", type=Path, help="boat.yaml in use (prior T_base_cam)")
     parser.add_argument("--every", type=int, default=1, metavar="N",
                         help="use every N-th image (default 1)")
-    parser.add_argument("--max-duration", type=float, metavar="S",
+    parser.add_argument("--max-duration", type=number("--max-duration"), metavar="S",
                         help="use only the first S seconds of images")
-    parser.add_argument("--search", type=float, default=0.5, metavar="S",
+    parser.add_argument("--search", type=number("--search", strict=False), default=0.5, metavar="S",
                         help="search the time offset over +-S seconds (default 0.5; 0: none)")
     parser.add_argument("--out", type=Path, metavar="boat.yaml",
                         help="write the boat.yaml with the calibrated T_base_cam")
@@ -190,6 +192,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str]) -> int:
     """Run `berth extrinsics`."""
     args = build_parser().parse_args(argv)
+    if args.out is not None:
+        check_out_path(args.out, is_dir=False,
+                       inputs=[args.bag, *([args.boat] if args.boat else [])])
     from slam.errors import EstimatorError
     from slam.extrinsics import ExtrinsicsConfig
     from tags.rig import pose_to_yaml

@@ -14,6 +14,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from tools.cli.args import check_out_path
+
 EXAMPLE = """\
 example (a moving camera among tags of which only some are surveyed):
   berth import tagslam tagslam_test/test_16 --out out/t16
@@ -45,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str]) -> int:
     """Run `berth import`; return the exit code."""
     args = build_parser().parse_args(argv)
+    check_out_path(args.out, is_dir=True, inputs=[args.folder])
     from tools.errors import ToolError
     from tools.replay.tagslam import import_tagslam
 

@@ -8,8 +8,12 @@ stays instant. Each verb module defines `build_parser() -> argparse.ArgumentPars
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from collections.abc import Sequence
+
+# What a shell reports for a process killed by SIGPIPE (128 + 13).
+_SIGPIPE_EXIT = 141
 
 # name -> (module, one-line summary). Keep alphabetical.
 VERBS: dict[str, tuple[str, str]] = {
@@ -79,6 +83,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("berth: interrupted\n")
         return 130
+    except BrokenPipeError:
+        # The reader went away (`berth evaluate --json | head -1`): stop quietly, as a
+        # Unix tool killed by SIGPIPE does, and keep Python's exit-time flush of stdout
+        # from raising again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return _SIGPIPE_EXIT
 
 
 if __name__ == "__main__":

@@ -19,6 +19,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from tools.cli.args import check_out_path, number
+
 EXAMPLE = "berth map run.bag --anchor-tags 1 2 --world world.yaml --out surveyed.yaml"
 
 
@@ -33,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--world", type=Path, help="world.yaml (default: datasets/pool)")
     parser.add_argument("--camera", type=Path,
                         help="camera.yaml (default: the bag's camera_info, else datasets/pool)")
-    parser.add_argument("--tag-size", type=float, default=None,
+    parser.add_argument("--tag-size", type=number("--tag-size"), default=None,
                         help="side of tags not in the world, m (default: the anchors' size)")
     parser.add_argument("--corner-offset", type=float, default=0.5,
                         help="subtracted from apriltag_msgs corners, px (AprilRobotics: 0.5)")
@@ -103,6 +105,8 @@ def _position_sigmas(result: Any) -> dict[str, list[float]]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth map`; return the exit code."""
     args = build_parser().parse_args(argv)
+    check_out_path(args.out, is_dir=False,
+                   inputs=[*args.bags, *([args.world] if args.world else [])])
     import numpy as np
 
     from planning.world import default_dataset_dir, load_world, save_world

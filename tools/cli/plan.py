@@ -7,6 +7,7 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+from tools.cli.args import check_out_path
 from tools.cli.dock_sim import parse_start
 
 EXAMPLE = """example:
@@ -36,6 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth plan`."""
     args = build_parser().parse_args(argv)
+    if args.out is not None:
+        check_out_path(args.out, is_dir=False)
     from planning.path import save_path_csv
     from planning.planners import plan_path
     from planning.world import default_dataset_dir, load_world

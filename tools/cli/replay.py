@@ -9,6 +9,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from tools.cli.args import check_out_path, number
+
 EXAMPLE = """\
 examples:
   berth replay datasets/pool_docking/run.bag --out out/replay
@@ -75,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="choose a topic: image, camera_info, imu, gps, truth, tags, odom")
     parser.add_argument("--align", choices=[a.value for a in Alignment], default="none",
                         help="alignment before scoring (default none: tags define the map)")
-    parser.add_argument("--fuse-truth-segments", type=float, metavar="S",
+    parser.add_argument("--fuse-truth-segments", type=number("--fuse-truth-segments"), metavar="S",
                         help="fuse truth in alternating S-second segments, score the others")
     parser.add_argument("--corner-offset", type=float, default=0.5, metavar="PX",
                         help="pixel-centre offset of precomputed apriltag_msgs corners: 0.5 "
@@ -89,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="with several estimators: own (default) steers each one's ROI "
                         "detection by its own prediction (one detection per estimator); "
                         "none detects once per frame, unsteered, for all")
-    parser.add_argument("--max-duration", type=float, metavar="S",
+    parser.add_argument("--max-duration", type=number("--max-duration"), metavar="S",
                         help="stop after S seconds of bag")
     parser.add_argument("--no-mcap", action="store_true", help="skip estimate.mcap")
     parser.add_argument("--out", type=Path, metavar="DIR", help="output directory")
@@ -112,6 +114,8 @@ def _summary_line(metrics: dict[str, Any]) -> str:
 def main(argv: Sequence[str]) -> int:
     """Run `berth replay`."""
     args = build_parser().parse_args(argv)
+    if args.out is not None:
+        check_out_path(args.out, is_dir=True, inputs=args.bags)
     from slam import ESTIMATORS, Mode, Platform, RobustKernel, TagFactorKind
     from slam.alignment import Alignment
     from tools.bags import StampSource

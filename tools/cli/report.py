@@ -8,6 +8,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from tools.cli.args import check_out_path
+
 EXAMPLE = """\
 examples:
   berth report out/demo/fg out/demo/ekf out/demo/pnp --out out/demo/report.html
@@ -35,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth report`; return the exit code."""
     args = build_parser().parse_args(argv)
+    check_out_path(args.out, is_dir=False, inputs=args.run_dirs)
     from tools.report import score_runs, write_report
 
     runs = score_runs(args.run_dirs)

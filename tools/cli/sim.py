@@ -8,6 +8,7 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
+from tools.cli.args import check_out_path, number
 from tools.errors import ToolError
 
 EXAMPLE = """\
@@ -51,8 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--scenario", choices=[s.value for s in Scenario], default="docking",
                         help="what the boat does (default docking)")
     parser.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
-    parser.add_argument("--duration", type=float, default=40.0, help="run length, s")
-    parser.add_argument("--fps", type=float, default=15.0, help="camera rate, Hz")
+    parser.add_argument("--duration", type=number("--duration"), default=40.0, help="run length, s")
+    parser.add_argument("--fps", type=number("--fps"), default=15.0, help="camera rate, Hz")
     parser.add_argument("--resolution", type=_resolution, default=(1280, 720),
                         help="camera image size WxH (default 1280x720)")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
@@ -88,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth sim`; return the exit code."""
     args = build_parser().parse_args(argv)
+    check_out_path(args.out, is_dir=True)
     from tools.bags.msgdefs import BagFormat
     from tools.sim.config import AlvarMode, FlipSource, Scenario, SimConfig
     from tools.sim.run import run_simulation
