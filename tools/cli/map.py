@@ -5,7 +5,8 @@ Example:
 
 Detections come from the bag's apriltag_msgs topic when it has one (corners shifted by
 --corner-offset to OpenCV's pixel convention), otherwise from its images with berth's
-detector. Tags not among the anchors are re-estimated (their world.yaml poses, if any,
+detector (an ar_track_alvar topic holds poses without corners and is not used); the
+summary says which. Tags not among the anchors are re-estimated (their world.yaml poses, if any,
 are ignored; their sizes are kept); tags absent from the world get --tag-size.
 """
 
@@ -48,6 +49,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _tag_source(source: Any, args: argparse.Namespace, kinds: Any) -> str:
+    """Return "tags" (apriltag_msgs corners) or "images"; set `args.source_used`.
+
+    ar_track_alvar publishes poses without corners, which a survey cannot adjust, so a
+    bag holding only those plus images is surveyed from its images.
+
+    Raises:
+        ToolError: the bag has neither corners nor images.
+    """
+    from tools.errors import ToolError
+
+    tags_topic = source.topic(kinds.TAGS)
+    image_topic = source.topic(kinds.IMAGE)
+    types = source.inventory.topic_types()
+    has_corners = tags_topic is not None and not types[tags_topic].endswith("/AlvarMarkers")
+    if has_corners and not (args.image_topic and not args.tags_topic):
+        args.source_used = f"apriltag_msgs corners ({tags_topic})"
+        return "tags"
+    if image_topic is not None:
+        args.source_used = f"images ({image_topic})"
+        return "images"
+    why = (f"{tags_topic} is ar_track_alvar (poses, no corners)" if tags_topic
+           else "no apriltag_msgs topic")
+    raise ToolError(f"{', '.join(str(b) for b in args.bags)}: nothing to survey from: "
+                    f"{why} and no image topic")
+
+
 def _frames_from_bag(args: argparse.Namespace, camera: Any, sizes: dict[int, float],
                      default_size_m: float) -> list[tuple[int, list[Any]]]:
     from tags.pose import observe_tag
@@ -61,7 +89,7 @@ def _frames_from_bag(args: argparse.Namespace, camera: Any, sizes: dict[int, flo
         topics[TopicKind.TAGS] = args.tags_topic
     source = BagSource(args.bags, topics=topics, kinds=(TopicKind.TAGS, TopicKind.IMAGE),
                        apriltag_corner_offset_px=args.corner_offset)
-    use_tags = source.topic(TopicKind.TAGS) is not None
+    use_tags = _tag_source(source, args, TopicKind) == "tags"
     detector = None
     if not use_tags:
         from tags.detect import TagDetector
@@ -145,13 +173,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     summary = {
         "out": str(args.out), "anchors": list(args.anchor_tags),
         "surveyed": list(result.surveyed_ids), "frames_used": result.frames_used,
-        "rms_px": result.rms_px,
+        "rms_px": result.rms_px, "source": args.source_used,
         "position_sigma_m": _position_sigmas(result),
     }
     if args.json:
         print(json.dumps(summary))
     else:
         sys.stdout.write(f"surveyed {len(result.surveyed_ids)} tags {list(result.surveyed_ids)} "
-                         f"from {result.frames_used} frames, rms {result.rms_px:.2f} px "
+                         f"from {result.frames_used} frames of {args.source_used}, "
+                         f"rms {result.rms_px:.2f} px "
                          f"-> {args.out}\n")
     return 0
