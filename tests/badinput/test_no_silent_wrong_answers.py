@@ -1,0 +1,160 @@
+"""Bad inputs that once gave exit 0 and a wrong result now stop with one line naming them."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.badinput.conftest import RUN_DIR, assert_one_error, run_berth, run_folder
+from tools.bags import BagSource, TopicKind
+from tools.bags.reader import IMU_MAX_BAD_IN_ROW
+
+IMU_TOPIC = "/mavros/imu/data_raw"
+
+
+def _replay(bag: Path, out: Path, *extra: str) -> list[str]:
+    return ["replay", str(bag), "--no-mcap", "--max-duration", "2", "--out", str(out), *extra]
+
+
+def _negative_fx(topic: str, msg: Any, bag_ns: int) -> tuple[Any, int]:
+    if topic.endswith("camera_info"):
+        K = msg.K.copy()
+        K[0] = -K[0]
+        msg = dataclasses.replace(msg, K=K)
+    return msg, bag_ns
+
+
+def _imu_value(value: float) -> Any:
+    def edit(topic: str, msg: Any, bag_ns: int) -> tuple[Any, int]:
+        if topic == IMU_TOPIC:
+            accel = dataclasses.replace(msg.linear_acceleration, x=value)
+            msg = dataclasses.replace(msg, linear_acceleration=accel)
+        return msg, bag_ns
+    return edit
+
+
+def _reversed_imu_stamps() -> Any:
+    """Mirror the IMU header stamps about the middle of the 2 s clip (bag time kept)."""
+    first: list[int] = []
+
+    def edit(topic: str, msg: Any, bag_ns: int) -> tuple[Any, int]:
+        if topic == IMU_TOPIC:
+            stamp = msg.header.stamp
+            stamp_ns = stamp.sec * 10**9 + stamp.nanosec
+            first.append(first[0] if first else stamp_ns)
+            mirrored_ns = 2 * first[0] + 2 * 10**9 - stamp_ns
+            stamp = dataclasses.replace(stamp, sec=mirrored_ns // 10**9,
+                                        nanosec=mirrored_ns % 10**9)
+            msg = dataclasses.replace(msg, header=dataclasses.replace(msg.header, stamp=stamp))
+        return msg, bag_ns
+    return edit
+
+
+def test_a_bag_camera_info_with_negative_fx_is_refused_naming_topic_and_value(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = run_folder(tmp_path / "run", edit=_negative_fx)
+    out = tmp_path / "out"
+    code, lines = run_berth(_replay(bag, out), capsys)
+    assert_one_error(code, lines, str(bag), "/csi_cam_0/camera_info", "fx=-458")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(("fx", "said"), [("-458.0", "fx=-458"), ("0.0", "fx=0"),
+                                          (".nan", "must be finite")])
+def test_a_camera_yaml_with_a_bad_focal_length_is_refused(
+        fx: str, said: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    camera = tmp_path / "camera.yaml"
+    text = (RUN_DIR / "camera.yaml").read_text()
+    fx_text = text.split("data: [")[1].split(",")[0]
+    camera.write_text(text.replace(f"data: [{fx_text},", f"data: [{fx},", 1))
+    out = tmp_path / "out"
+    code, lines = run_berth(_replay(RUN_DIR / "run.bag", out, "--camera", str(camera)), capsys)
+    assert_one_error(code, lines, str(camera), "camera_matrix", said)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(("value", "why"), [(math.nan, "non-finite"), (1e30, "absurd")])
+def test_a_broken_imu_is_one_line_naming_topic_and_time_not_gtsam_text(
+        value: float, why: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = run_folder(tmp_path / "run", edit=_imu_value(value))
+    out = tmp_path / "out"
+    code, lines = run_berth(_replay(bag, out), capsys)
+    line = assert_one_error(code, lines, str(bag), IMU_TOPIC, "bag time 16390080", why,
+                            "nan" if math.isnan(value) else "1e+30")
+    assert "GTSAM" not in line and "Indeterminate" not in line
+    assert not out.exists()
+
+
+def test_imu_stamps_in_reverse_order_are_refused_saying_at_which_time(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = run_folder(tmp_path / "run", edit=_reversed_imu_stamps())
+    out = tmp_path / "out"
+    code, lines = run_berth(_replay(bag, out), capsys)
+    assert_one_error(code, lines, str(bag), IMU_TOPIC, "non-monotonic", " s after ")
+    assert not out.exists()
+
+
+def test_a_single_bad_imu_sample_is_skipped_and_counted_not_fatal(tmp_path: Path) -> None:
+    # The glitch a real driver makes once: the run can honestly continue.
+    hits: list[int] = []
+
+    def one_nan(topic: str, msg: Any, bag_ns: int) -> tuple[Any, int]:
+        if topic == IMU_TOPIC and len(hits) < IMU_MAX_BAD_IN_ROW:
+            hits.append(bag_ns)
+            if len(hits) == 3:
+                return _imu_value(math.nan)(topic, msg, bag_ns)
+        return msg, bag_ns
+    bag = run_folder(tmp_path / "run", edit=one_nan, duration_s=0.5)
+    source = BagSource(bag, kinds=(TopicKind.IMU,))
+    samples = list(source.records())
+    assert source.stats[f"nan:{IMU_TOPIC}"] == 1
+    assert len(samples) == source.stats[f"read:{IMU_TOPIC}"] - 1
+
+
+def test_a_truth_topic_the_bag_lacks_is_refused_not_replaced(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = run_folder(tmp_path / "run")
+    out = tmp_path / "out"
+    code, lines = run_berth(_replay(bag, out, "--truth-topic", "/drone/pose"), capsys)
+    assert_one_error(code, lines, str(bag), "'/drone/pose'", "/groundtruth/pose")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("size", ["-0.12", "0", ".nan"])
+def test_a_bad_tag_size_in_world_yaml_is_refused(
+        size: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = run_folder(tmp_path / "run", duration_s=0.5)
+    world = bag.parent / "world.yaml"
+    world.write_text(world.read_text().replace("size: 0.12", f"size: {size}", 1))
+    out = tmp_path / "out"
+    code, lines = run_berth(_replay(bag, out), capsys)
+    assert_one_error(code, lines, str(world), "tags[1].size")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(("argv", "flag", "value"), [
+    (["replay", "{bag}", "--max-duration", "-1"], "--max-duration", "-1"),
+    (["replay", "{bag}", "--fuse-truth-segments", "0"], "--fuse-truth-segments", "0"),
+    (["replay", "{bag}", "--max-duration", "nan"], "--max-duration", "nan"),
+    (["evaluate", "{truth}", "--truth", "{truth}", "--max-gap", "-0.2"], "--max-gap", "-0.2"),
+    (["evaluate", "{truth}", "--truth", "{truth}", "--t-offset-search", "inf"],
+     "--t-offset-search", "inf"),
+    (["detect", "{bag}", "--no-world", "--size", "-0.1"], "--size", "-0.1"),
+    (["map", "{bag}", "--anchor-tags", "1", "--tag-size", "0", "--out", "{out}/w.yaml"],
+     "--tag-size", "0"),
+    (["sim", "--duration", "-5", "--out", "{out}"], "--duration", "-5"),
+    (["sim", "--fps", "0", "--out", "{out}"], "--fps", "0"),
+])
+def test_negative_zero_or_non_finite_option_values_are_one_line_errors(
+        argv: list[str], flag: str, value: str, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    names = {"bag": str(RUN_DIR / "run.bag"), "truth": str(RUN_DIR / "truth.tum"),
+             "out": str(out)}
+    code, lines = run_berth([a.format(**names) for a in argv], capsys)
+    assert_one_error(code, lines, flag, f"got {value}")
+    assert not out.exists()
