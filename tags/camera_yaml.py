@@ -56,9 +56,9 @@ def validate_camera_info(info: CameraInfo, path: str) -> CameraInfo:
                               f"got {info.D.size}")
     if not (np.all(np.isfinite(info.K)) and np.all(np.isfinite(info.D))):
         field = "camera_matrix" if not np.all(np.isfinite(info.K)) else "distortion_coefficients"
+        values = info.K if field == "camera_matrix" else info.D
         raise ConfigError(path, field, "values must be finite, got "
-                          f"{np.array2string(info.K if field == 'camera_matrix' else info.D)}"
-                          .replace("\n", ""))
+                          f"[{', '.join(f'{v:g}' for v in values.ravel())}]")
     if info.K[0, 0] <= 0 or info.K[1, 1] <= 0:
         raise ConfigError(path, "camera_matrix", "focal lengths must be > 0, got "
                           f"fx={info.K[0, 0]:g} fy={info.K[1, 1]:g}")

@@ -20,12 +20,14 @@ def _replay(bag: Path, out: Path, *extra: str) -> list[str]:
     return ["replay", str(bag), "--no-mcap", "--max-duration", "2", "--out", str(out), *extra]
 
 
-def _negative_fx(topic: str, msg: Any, bag_ns: int) -> tuple[Any, int]:
-    if topic.endswith("camera_info"):
-        K = msg.K.copy()
-        K[0] = -K[0]
-        msg = dataclasses.replace(msg, K=K)
-    return msg, bag_ns
+def _fx(value: float) -> Any:
+    def edit(topic: str, msg: Any, bag_ns: int) -> tuple[Any, int]:
+        if topic.endswith("camera_info"):
+            K = msg.K.copy()
+            K[0] = value
+            msg = dataclasses.replace(msg, K=K)
+        return msg, bag_ns
+    return edit
 
 
 def _imu_value(value: float) -> Any:
@@ -54,12 +56,14 @@ def _reversed_imu_stamps() -> Any:
     return edit
 
 
-def test_a_bag_camera_info_with_negative_fx_is_refused_naming_topic_and_value(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    bag = run_folder(tmp_path / "run", edit=_negative_fx)
+@pytest.mark.parametrize(("fx", "said"), [(-458.0, "fx=-458"), (0.0, "fx=0"),
+                                          (math.nan, "must be finite, got [nan, 0, 639.5")])
+def test_a_bag_camera_info_with_a_bad_fx_is_refused_naming_topic_and_value(
+        fx: float, said: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = run_folder(tmp_path / "run", edit=_fx(fx))
     out = tmp_path / "out"
     code, lines = run_berth(_replay(bag, out), capsys)
-    assert_one_error(code, lines, str(bag), "/csi_cam_0/camera_info", "fx=-458")
+    assert_one_error(code, lines, str(bag), "/csi_cam_0/camera_info", said)
     assert not out.exists()
 
 
@@ -98,21 +102,24 @@ def test_imu_stamps_in_reverse_order_are_refused_saying_at_which_time(
     assert not out.exists()
 
 
-def test_a_single_bad_imu_sample_is_skipped_and_counted_not_fatal(tmp_path: Path) -> None:
-    # The glitch a real driver makes once: the run can honestly continue.
-    hits: list[int] = []
+def test_sporadic_bad_imu_samples_are_skipped_and_counted_not_fatal(tmp_path: Path) -> None:
+    # The glitch a real driver makes now and then (every 10th sample here, more than
+    # IMU_MAX_BAD_IN_ROW in all but never in a row): the run can honestly continue.
+    seen: list[int] = []
 
-    def one_nan(topic: str, msg: Any, bag_ns: int) -> tuple[Any, int]:
-        if topic == IMU_TOPIC and len(hits) < IMU_MAX_BAD_IN_ROW:
-            hits.append(bag_ns)
-            if len(hits) == 3:
+    def every_tenth_nan(topic: str, msg: Any, bag_ns: int) -> tuple[Any, int]:
+        if topic == IMU_TOPIC:
+            seen.append(bag_ns)
+            if len(seen) % 10 == 0:
                 return _imu_value(math.nan)(topic, msg, bag_ns)
         return msg, bag_ns
-    bag = run_folder(tmp_path / "run", edit=one_nan, duration_s=0.5)
+    bag = run_folder(tmp_path / "run", edit=every_tenth_nan, duration_s=0.5)
     source = BagSource(bag, kinds=(TopicKind.IMU,))
     samples = list(source.records())
-    assert source.stats[f"nan:{IMU_TOPIC}"] == 1
-    assert len(samples) == source.stats[f"read:{IMU_TOPIC}"] - 1
+    bad = len(seen) // 10
+    assert bad > IMU_MAX_BAD_IN_ROW
+    assert source.stats[f"nan:{IMU_TOPIC}"] == bad
+    assert len(samples) == len(seen) - bad
 
 
 def test_a_truth_topic_the_bag_lacks_is_refused_not_replaced(
