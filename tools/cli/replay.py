@@ -26,6 +26,12 @@ Files default to world.yaml / camera.yaml / boat.yaml beside the bag, then datas
 (the camera to the bag's CameraInfo first). The truth defaults to truth.tum beside the
 bag, then the bag's geometry_msgs/PoseStamped truth topic. Writes DIR/estimate.tum,
 DIR/metrics.json, DIR/truth.tum, DIR/health.csv and DIR/estimate.mcap (Foxglove).
+
+Bad input: a camera with fx or fy <= 0 or non-finite, a --truth-topic the bag lacks, a
+tag size <= 0, an --out that is a file, unwritable or the bag's own folder, and an IMU
+with 5 unusable samples in a row (NaN, beyond 1000 m/s^2 or 100 rad/s, stamps running
+backwards) are errors. A single unusable IMU sample (or image, fix, detection) is
+skipped and counted in metrics.json `skipped` (e.g. "nan:/imu/data": 2) with a warning.
 """
 
 
