@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -165,3 +169,33 @@ def test_negative_zero_or_non_finite_option_values_are_one_line_errors(
     code, lines = run_berth([a.format(**names) for a in argv], capsys)
     assert_one_error(code, lines, flag, f"got {value}")
     assert not out.exists()
+
+
+def test_a_refused_imu_prints_one_stderr_line_from_the_real_command(tmp_path: Path) -> None:
+    # In-process runs capture logging apart; the real command must not warn first.
+    bag = run_folder(tmp_path / "run", edit=_imu_value(math.nan), duration_s=0.5)
+    out = tmp_path / "out"
+    done = subprocess.run([sys.executable, "-m", "tools.cli.main", *_replay(bag, out)],
+                          capture_output=True, text=True, timeout=120, check=False,
+                          env={**os.environ, "PYTHONPATH": str(RUN_DIR.parents[1])})
+    assert done.returncode == 1
+    assert done.stderr.count("\n") == 1 and done.stderr.startswith("berth: error:"), done.stderr
+    assert IMU_TOPIC in done.stderr and "nan" in done.stderr
+    assert not out.exists()
+
+
+def test_sporadic_bad_imu_samples_are_still_warned_about(
+        tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    seen: list[int] = []
+
+    def every_tenth_nan(topic: str, msg: Any, bag_ns: int) -> tuple[Any, int]:
+        if topic == IMU_TOPIC:
+            seen.append(bag_ns)
+            if len(seen) % 10 == 0:
+                return _imu_value(math.nan)(topic, msg, bag_ns)
+        return msg, bag_ns
+    bag = run_folder(tmp_path / "run", edit=every_tenth_nan, duration_s=0.3)
+    with caplog.at_level(logging.WARNING):
+        list(BagSource(bag, kinds=(TopicKind.IMU,)).records())
+    warnings = [r.getMessage() for r in caplog.records if "first nan" in r.getMessage()]
+    assert len(warnings) == 1 and IMU_TOPIC in warnings[0]

@@ -69,6 +69,9 @@ _LOG = logging.getLogger(__name__)
 # A single bad sample is skipped and counted. Well inside the reorder buffer, so the
 # error comes before any frame that would have used those samples.
 IMU_MAX_BAD_IN_ROW = 5
+# The skips that count toward it; their warning waits until the run of bad samples ends,
+# so that a refused bag says one line, not a warning and then the error.
+_IMU_GUARDED = frozenset({"nan", "absurd", "out_of_order"})
 
 
 class StampSource(Enum):
@@ -165,6 +168,8 @@ class BagSource:
         }
         self._stats: Counter[str] = Counter()
         self._imu_bad_in_row: Counter[str] = Counter()
+        self._imu_bad_reason: dict[str, str] = {}
+        self._imu_warned: set[str] = set()
 
     @property
     def stats(self) -> dict[str, int]:
@@ -195,11 +200,24 @@ class BagSource:
         """Iterate over all chosen records (same as `records()`)."""
         return self.records()
 
-    def _count(self, reason: str, topic: str) -> None:
+    def _count(self, reason: str, topic: str, warn: bool = True) -> None:
         key = f"{reason}:{topic}"
-        if self._stats[key] == 0 and reason not in {"read", "yielded"}:
+        if warn and self._stats[key] == 0 and reason not in {"read", "yielded"}:
             _LOG.warning("%s: first %s message (counted in stats[%r])", topic, reason, key)
         self._stats[key] += 1
+
+    def _imu_guarded(self, reason: str, topic: str) -> bool:
+        """Return whether `_check_imu` watches this skip (its warning waits for the run)."""
+        return reason in _IMU_GUARDED and self._selected[topic].kind is TopicKind.IMU
+
+    def _imu_recovered(self, topic: str) -> None:
+        """A usable IMU sample ended a run of bad ones: warn now for the first of a kind."""
+        bad = self._imu_bad_in_row.pop(topic, 0)
+        reason = self._imu_bad_reason.pop(topic, "")
+        if bad and reason not in self._imu_warned:
+            self._imu_warned.add(reason)
+            _LOG.warning("%s: first %s message (counted in stats[%r])", topic, reason,
+                         f"{reason}:{topic}")
 
     def _check_imu(self, path: Path, topic: str, bag_ns: int, reason: str,
                    detail: str) -> None:
@@ -211,6 +229,7 @@ class BagSource:
         if self._selected[topic].kind is not TopicKind.IMU or reason == "no_data":
             return
         self._imu_bad_in_row[topic] += 1
+        self._imu_bad_reason.setdefault(topic, reason)
         if self._imu_bad_in_row[topic] >= IMU_MAX_BAD_IN_ROW:
             what = {"out_of_order": "stamps not increasing (non-monotonic IMU)",
                     "nan": "non-finite values", "absurd": "absurd values",
@@ -310,6 +329,8 @@ class BagSource:
         """
         self._stats = Counter()
         self._imu_bad_in_row = Counter()
+        self._imu_bad_reason = {}
+        self._imu_warned = set()
         topics = {
             topic for topic, sel in self._selected.items() if only is None or sel.kind in only
         }
@@ -331,7 +352,8 @@ class BagSource:
                     msg = deserialize(data, connection.msgtype)
                     converted = self._convert(self._selected[topic], msg, bag_ns)
                 except convert.UnusableMessageError as skip:
-                    self._count(skip.reason, topic)
+                    self._count(skip.reason, topic, warn=not self._imu_guarded(skip.reason,
+                                                                              topic))
                     self._check_imu(path, topic, bag_ns, skip.reason, skip.detail)
                     converted = []
                 except ImageDecodeError:
@@ -350,13 +372,14 @@ class BagSource:
                     if record.kind is not TopicKind.TF:
                         previous_ns = last_per_topic.get(topic, -(2**63))
                         if record.stamp_ns <= previous_ns:
-                            self._count("out_of_order", topic)
+                            self._count("out_of_order", topic,
+                                        warn=not self._imu_guarded("out_of_order", topic))
                             self._check_imu(path, topic, bag_ns, "out_of_order",
                                             f"stamp {record.stamp_ns * 1e-9:.9f} s after "
                                             f"{previous_ns * 1e-9:.9f} s")
                             continue
                         last_per_topic[topic] = record.stamp_ns
-                        self._imu_bad_in_row.pop(topic, None)
+                        self._imu_recovered(topic)
                     if record.stamp_ns < last_out:
                         self._count("late", topic)
                         continue
