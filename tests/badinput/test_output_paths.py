@@ -91,3 +91,24 @@ def test_a_closed_stdout_reader_ends_berth_quietly() -> None:
     code = process.wait(timeout=120)
     assert stderr == ""
     assert code == 141
+
+
+def test_dock_mc_out_that_is_an_existing_file_is_refused_before_any_run(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    target = tmp_path / "notes.txt"
+    target.write_text("keep me\n")
+    code, lines = run_berth(["dock-mc", "--starts", "1", "--estimator", "truth",
+                             "--out", str(target)], capsys)
+    assert_one_error(code, lines, str(target), "existing file")
+    assert target.read_text() == "keep me\n"
+
+
+@pytest.mark.parametrize("flag,value", [("--max-drift", "nan"), ("--max-drift", "-0.1"),
+                                        ("--duration", "inf"), ("--duration", "0")])
+def test_dock_mc_refuses_bad_numbers(flag: str, value: str, tmp_path: Path,
+                                     capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "mc"
+    code, lines = run_berth(["dock-mc", "--starts", "1", "--estimator", "truth", flag, value,
+                             "--out", str(out)], capsys)
+    assert_one_error(code, lines, flag, value)
+    assert not out.exists()

@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from tags.errors import BerthError
+from tools.cli.args import check_out_path, number
 from tools.errors import ToolError
 
 EXAMPLE = """example:
@@ -37,9 +37,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--estimator", default="fg", choices=("fg", "ekf", "pnp", "truth"))
     parser.add_argument("--camera", default="fast", choices=("fast", "render"),
                         help="camera model (only 'fast' runs in a Monte Carlo)")
-    parser.add_argument("--max-drift", type=float, default=0.1, metavar="MPS",
+    parser.add_argument("--max-drift", type=number("--max-drift", strict=False, maximum=0.5),
+                        default=0.1, metavar="MPS",
                         help="largest steady drift, m/s (default 0.1)")
-    parser.add_argument("--duration", type=float, default=90.0, metavar="S")
+    parser.add_argument("--duration", type=number("--duration", maximum=3600.0), default=90.0,
+                        metavar="S")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes")
     parser.add_argument("--world", type=Path, default=None, help="world.yaml")
     parser.add_argument("--boat", type=Path, default=None, help="boat.yaml")
@@ -55,8 +57,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise DockMcError(f"--starts and --jobs must be >= 1, got {args.starts}, {args.jobs}")
     if args.camera != "fast":
         raise DockMcError("--camera render is for single dock-sim spot checks, not Monte Carlo")
-    if not 0.0 <= args.max_drift <= 0.5:
-        raise DockMcError(f"--max-drift must be in [0, 0.5] m/s, got {args.max_drift}")
+    check_out_path(args.out, is_dir=True)
     from control.boat import load_boat
     from planning.world import default_dataset_dir, load_world
     from tags.yamlio import atomic_write_text
@@ -66,12 +67,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     dataset = default_dataset_dir()
     world = load_world(args.world or dataset / "world.yaml")
     boat = load_boat(args.boat or dataset / "boat.yaml")
-    for flag, value in (("--starts", args.starts), ("--duration", args.duration),
-                        ("--jobs", args.jobs)):
-        if not (math.isfinite(value) and value > 0):
-            raise ToolError(f"{flag} must be a positive number; got {value}")
-    if not (math.isfinite(args.max_drift) and 0.0 <= args.max_drift <= 1.0):
-        raise ToolError(f"--max-drift must be within 0-1 m/s; got {args.max_drift}")
     out: Path = args.out
     # Make the output folder before hours of runs, so a bad --out fails first.
     try:
