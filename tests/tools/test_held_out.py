@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import slam.graph
+import slam.keyframes
 from slam import EstimatorConfig, Mode
 from slam.metrics import held_out_mask
 from tools.cli.main import main as berth
@@ -71,7 +71,7 @@ def test_a_run_that_fuses_truth_is_scored_only_inside_the_held_out_segments() ->
 
 def test_truth_fused_at_a_held_out_stamp_is_detected(monkeypatch: pytest.MonkeyPatch) -> None:
     # The planted bug: the estimator fuses truth in the held-out segments too.
-    monkeypatch.setattr(slam.graph, "truth_fused_at", lambda *_: True)
+    monkeypatch.setattr(slam.keyframes, "truth_fused_at", lambda *_: True)
     with pytest.raises(ToolError, match="truth was fused at"):
         replay(ReplayConfig(bags=(DOCKING,), estimators=("fg",),
                             detections=DetectionSource.PRECOMPUTED, max_duration_s=16.0,
