@@ -15,7 +15,7 @@ from tags.frames import pose3_from_tq, quat_xyzw_from_rot
 from tags.types import FloatArray, Pose3
 from tags.yamlio import atomic_write_text
 
-__all__ = ["Trajectory", "read_tum", "write_tum"]
+__all__ = ["TUM_HEADER", "Trajectory", "read_tum", "tum_row", "write_tum"]
 
 
 @dataclass(frozen=True)
@@ -133,11 +133,31 @@ def read_tum(path: str | Path) -> Trajectory:
 def write_tum(path: str | Path, trajectory: Trajectory, header: str = "") -> None:
     """Write a TUM trajectory atomically (seconds with ns resolution)."""
     lines = [f"# {line}" for line in header.splitlines()] if header else []
-    lines.append("# t x y z qx qy qz qw")
+    lines.append(TUM_HEADER)
     for i in range(len(trajectory)):
-        s, ns = divmod(int(trajectory.stamps_ns[i]), 1_000_000_000)
-        x, y, z = trajectory.positions_xyz[i]
-        qx, qy, qz, qw = trajectory.orientations_quat_xyzw[i]
-        lines.append(f"{s}.{ns:09d} {x:.9f} {y:.9f} {z:.9f} {qx:.9f} {qy:.9f} {qz:.9f} {qw:.9f}")
+        lines.append(tum_row(int(trajectory.stamps_ns[i]), trajectory.positions_xyz[i],
+                             trajectory.orientations_quat_xyzw[i]))
     atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+TUM_HEADER = "# t x y z qx qy qz qw"
+"""The column comment every TUM file berth writes starts with."""
+
+
+def tum_row(stamp_ns: int, xyz: Sequence[float] | FloatArray,
+            quat_xyzw: Sequence[float] | FloatArray) -> str:
+    """Return one TUM line (no newline): seconds with ns resolution, then x y z qx qy qz qw.
+
+    Args:
+        stamp_ns: the pose time, ns.
+        xyz: position, m.
+        quat_xyzw: orientation quaternion, scalar last.
+
+    Returns:
+        The line `write_tum` writes (streamed writers use it too: one format, one home).
+    """
+    s, ns = divmod(int(stamp_ns), 1_000_000_000)
+    x, y, z = (float(v) for v in xyz)
+    qx, qy, qz, qw = (float(v) for v in quat_xyzw)
+    return f"{s}.{ns:09d} {x:.9f} {y:.9f} {z:.9f} {qx:.9f} {qy:.9f} {qz:.9f} {qw:.9f}"
 

@@ -27,6 +27,12 @@ Files default to world.yaml / camera.yaml / boat.yaml beside the bag, then datas
 bag, then the bag's geometry_msgs/PoseStamped truth topic. Writes DIR/estimate.tum,
 DIR/metrics.json, DIR/truth.tum, DIR/health.csv and DIR/estimate.mcap (Foxglove).
 
+Interrupted (Ctrl-C or SIGTERM): the part that ran is scored and written, metrics.json
+says "interrupted": true, and the exit code is 130 (SIGINT) or 143 (SIGTERM); a second
+signal stops at once. estimate.tum and health.csv are streamed as the run goes, so even
+a kill -9 leaves them readable up to the last frame processed (estimate.mcap is only
+written on a clean or interrupted finish).
+
 Bad input: a camera with fx or fy <= 0 or non-finite, a --truth-topic the bag lacks, a
 tag size <= 0, an --out that is a file, unwritable or the bag's own folder, and an IMU
 with 5 unusable samples in a row (NaN, beyond 1000 m/s^2 or 100 rad/s, stamps running
@@ -146,7 +152,10 @@ def main(argv: Sequence[str]) -> int:
         corner_offset_px=args.corner_offset, stamps=StampSource(args.stamps),
         roi=RoiSteering(args.roi), max_duration_s=args.max_duration,
         write_mcap=not args.no_mcap, progress=not args.json, fuse=parse_fuse(args.fuse))
-    result = replay(config)
+    from tools.stop import stop_on_signals
+
+    with stop_on_signals() as stop:
+        result = replay(config, stop)
     if args.json:
         payload: dict[str, Any] = (result.runs[0].metrics if len(result.runs) == 1 else
                                    {run.name: run.metrics for run in result.runs})
@@ -157,4 +166,7 @@ def main(argv: Sequence[str]) -> int:
             print(_summary_line(run.metrics))
             if run.out_dir is not None:
                 print(f"      wrote {run.out_dir}/estimate.tum, metrics.json, health.csv")
-    return 0
+    if result.interrupted:
+        sys.stderr.write(f"berth: interrupted after {result.duration_s:.1f} s of bag; "
+                         "wrote the part that ran (metrics.json \"interrupted\": true)\n")
+    return stop.exit_code

@@ -75,6 +75,8 @@ from tools.replay.held_out import (
 )
 from tools.replay.inputs import camera_for_bag, input_file
 from tools.replay.pipeline import FrameResult, LocalizationPipeline
+from tools.replay.stream import RunStream
+from tools.stop import StopRequest
 
 __all__ = ["PROCESS_WIDE_KEYS", "DetectionSource", "EstimatorRun", "ReplayConfig",
            "ReplayResult", "RoiSteering", "replay"]
@@ -182,6 +184,7 @@ class ReplayResult:
     counts: Mapping[str, int]
     wall_s: float
     duration_s: float
+    interrupted: bool = False
 
 
 def _truth(config: ReplayConfig, source: BagSource) -> tuple[Trajectory | None, str]:
@@ -245,8 +248,13 @@ class _Progress:
             self.bar.close()
 
 
-def replay(config: ReplayConfig) -> ReplayResult:
+def replay(config: ReplayConfig, stop: StopRequest | None = None) -> ReplayResult:
     """Replay bags through detection and the configured estimators; score and write.
+
+    Args:
+        config: what to replay.
+        stop: polled between records; once set, the part that ran is scored and
+            written with `"interrupted": true` in metrics.json.
 
     Returns:
         Each estimator's trajectory and metrics.
@@ -326,7 +334,10 @@ def replay(config: ReplayConfig) -> ReplayResult:
     with ExitStack() as stack:
         # Each writer is atomic: on an error it removes its partial file.
         writers = _open_writers(config, out_dirs, stack)
-        return _run(config, source, pipeline, estimators, detectors, writers, out_dirs, truth,
+        # estimate.tum and health.csv grow as the run goes (tools.replay.stream).
+        streams = {name: stack.enter_context(RunStream(out)) for name, out in out_dirs.items()}
+        return _run(config, source, pipeline, estimators, detectors, (writers, streams),
+                    out_dirs, truth, stop or StopRequest(),
                     use_precomputed, use_imu,
                     {"world": str(world_path) if fusion.tags else "", "truth": truth_from,
                      "camera": camera_from, "boat": str(boat_path), "gps_origin": gps_from,
@@ -337,12 +348,14 @@ def replay(config: ReplayConfig) -> ReplayResult:
 def _run(
     config: ReplayConfig, source: BagSource, pipeline: LocalizationPipeline,
     estimators: Mapping[str, Any], detectors: Mapping[str, Any],
-    writers: Mapping[str, BagWriter],
-    out_dirs: Mapping[str, Path], truth: Trajectory | None, use_precomputed: bool,
+    outputs: tuple[Mapping[str, BagWriter], Mapping[str, RunStream]],
+    out_dirs: Mapping[str, Path], truth: Trajectory | None, stop: StopRequest,
+    use_precomputed: bool,
     use_imu: bool, inputs: Mapping[str, str], lag_s: float,
 ) -> ReplayResult:
     """Stream the records, then score and write each estimator (see `replay`)."""
     bag = config.bags[0]
+    writers, streams = outputs
     duration_s = source.inventory.duration_s
     if config.max_duration_s is not None:
         duration_s = min(duration_s, config.max_duration_s)
@@ -353,6 +366,8 @@ def _run(
     wall0 = time.perf_counter()
     try:
         for item in source.records():
+            if stop.signum is not None:
+                break
             if first_ns is None:
                 # Bag stamps, not the bag's index times, define the replay window.
                 first_ns = item.stamp_ns
@@ -378,11 +393,11 @@ def _run(
             elif item.kind is TopicKind.GPS:
                 result = pipeline.on_gps(record)  # type: ignore[arg-type]
             if result is not None:
-                _record_frame(result, frames, writers)
+                _record_frame(result, frames, writers, streams)
             progress.update(item.stamp_ns)
         last = pipeline.finish()
         if last is not None:
-            _record_frame(last, frames, writers)
+            _record_frame(last, frames, writers, streams)
     finally:
         progress.close()
     wall_s = time.perf_counter() - wall0
@@ -420,13 +435,16 @@ def _run(
                        detections="precomputed" if use_precomputed else "images",
                        use_imu=use_imu, stamps=config.stamps.value,
                        roi=config.roi.value if len(estimators) > 1 else "own",
+                       interrupted=stop.signum is not None,
                        label=f"{name} ({config.mode.value}"
                              f"{', ' + config.label if config.label else ''})")
         out = out_dirs.get(name)
         if out is not None:
+            streams[name].close()
             _write_outputs(out, name, trajectory, metrics, truth, estimator, writers.get(name))
         runs.append(EstimatorRun(name, trajectory, metrics, out, estimator.history))
-    return ReplayResult(tuple(runs), dict(counts), wall_s, bag_duration_s)
+    return ReplayResult(tuple(runs), dict(counts), wall_s, bag_duration_s,
+                        interrupted=stop.signum is not None)
 
 
 def _held_out_exclusions(segment_s: float, lag_s: float, estimators: Mapping[str, Any],
@@ -445,8 +463,12 @@ def _held_out_exclusions(segment_s: float, lag_s: float, estimators: Mapping[str
 
 
 def _record_frame(result: FrameResult, frames: list[_SlimFrame],
-                  writers: Mapping[str, BagWriter]) -> None:
+                  writers: Mapping[str, BagWriter], streams: Mapping[str, RunStream]) -> None:
     frames.append(_slim(result))
+    for name, stream in streams.items():
+        report = result.reports.get(name)
+        if report is not None:
+            stream.write(report)
     for name, writer in writers.items():
         _write_frame(writer, result, name)
 

@@ -41,8 +41,8 @@ from tags.types import FloatArray
 from tags.yamlio import atomic_write_text
 from tools.report.errors import ReportError
 
-__all__ = ["HEALTH_COLUMNS", "Health", "RunDir", "bag_names", "read_health_csv", "read_run_dir",
-           "write_health_csv", "write_run_dir"]
+__all__ = ["HEALTH_COLUMNS", "Health", "RunDir", "bag_names", "health_row", "read_health_csv",
+           "read_run_dir", "write_health_csv", "write_run_dir"]
 
 HEALTH_COLUMNS = ("t_s", "accepted", "rejected", "rejected_flip", "lost", "update_ms",
                   "reinitialised")
@@ -262,11 +262,23 @@ def write_health_csv(path: str | Path, health: Health) -> None:
     """Write health.csv atomically (the format `read_health_csv` reads)."""
     lines = [",".join(HEALTH_COLUMNS)]
     for k in range(len(health)):
-        lines.append(f"{health.t_s[k]:.9f},{int(health.accepted[k])},{int(health.rejected[k])},"
-                     f"{int(health.rejected_flip[k])},{int(bool(health.lost[k]))},"
-                     f"{health.update_ms[k]:.3f},"
-                     f"{int(health.reinitialised is not None and bool(health.reinitialised[k]))}")
+        lines.append(health_row(float(health.t_s[k]), int(health.accepted[k]),
+                                int(health.rejected[k]), int(health.rejected_flip[k]),
+                                bool(health.lost[k]), float(health.update_ms[k]),
+                                health.reinitialised is not None
+                                and bool(health.reinitialised[k])))
     atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def health_row(t_s: float, accepted: int, rejected: int, rejected_flip: int, lost: bool,
+               update_ms: float, reinitialised: bool) -> str:
+    """Return one health.csv line (no newline), in `HEALTH_COLUMNS` order.
+
+    The one formatter of the row: `write_health_csv` and the streamed writer of
+    `berth replay` (tools.replay.stream) both use it.
+    """
+    return (f"{t_s:.9f},{accepted},{rejected},{rejected_flip},{int(lost)},{update_ms:.3f},"
+            f"{int(reinitialised)}")
 
 
 def write_run_dir(path: str | Path, estimate: Trajectory, metrics: Mapping[str, Any], *,
