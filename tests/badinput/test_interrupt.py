@@ -24,6 +24,7 @@ from tools.report.rundir import read_health_csv
 
 _RUN_BAG_S = 2.0  # bag seconds on disk before the signal
 _KILL_LOSS_MAX_S = 1.0  # wall seconds of work a kill -9 may lose
+_WATCH_S = 2.0  # how long the on-disk staleness is watched before the kill
 
 
 def _start(out: Path) -> subprocess.Popen[bytes]:
@@ -89,19 +90,27 @@ def test_a_signal_stops_the_replay_and_keeps_the_part_that_ran(
 def test_kill_9_leaves_a_readable_estimate_up_to_the_last_second(tmp_path: Path) -> None:
     out = tmp_path / "out"
     process = _start(out)
-    _wait_for_progress(process, out / "estimate.tum")
-    time.sleep(0.5)  # mid-run, not right after a row landed
+    estimate_path = out / "estimate.tum"
+    _wait_for_progress(process, estimate_path)
+    # What a kill at any moment would lose: the wall time since estimate.tum last grew,
+    # watched for longer than one flush of a buffered (8 KiB) writer takes at this rate.
+    worst_stale_s = 0.0
+    watch_until = time.monotonic() + _WATCH_S
+    while time.monotonic() < watch_until:
+        assert process.poll() is None, "replay ended before the kill"
+        stale_s = (time.time_ns() - estimate_path.stat().st_mtime_ns) * 1e-9
+        worst_stale_s = max(worst_stale_s, stale_s)
+        time.sleep(0.02)
     killed_ns = time.time_ns()
     process.send_signal(signal.SIGKILL)
     process.communicate(timeout=30)
     assert process.returncode == -signal.SIGKILL
-    estimate_path = out / "estimate.tum"
     estimate = read_tum(estimate_path)
     assert float(estimate.stamps_s[-1] - estimate.stamps_s[0]) >= _RUN_BAG_S
-    # Loss: wall time between the last row reaching the disk and the kill.
     loss_s = (killed_ns - estimate_path.stat().st_mtime_ns) * 1e-9
-    print(f"kill -9 loss: {loss_s:.3f} s of wall time")
-    assert loss_s < _KILL_LOSS_MAX_S
+    print(f"kill -9 loss: {loss_s:.3f} s at the kill, worst {worst_stale_s:.3f} s while "
+          "running (wall time)")
+    assert max(loss_s, worst_stale_s) < _KILL_LOSS_MAX_S
     health = read_health_csv(out / "health.csv")
     assert len(health) >= len(estimate)
     assert not (out / "metrics.json").exists()

@@ -92,8 +92,8 @@ class RunStream:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        """Close; on an exception remove the partial files."""
-        if exc_type is None:
+        """Close; on an error remove the partial files (a forced stop keeps them)."""
+        if exc_type is None or issubclass(exc_type, KeyboardInterrupt):
             self.close()
         else:
             self.discard()
