@@ -155,7 +155,14 @@ def main(argv: Sequence[str]) -> int:
     from tools.stop import stop_on_signals
 
     with stop_on_signals() as stop:
-        result = replay(config, stop)
+        try:
+            result = replay(config, stop)
+        except ToolError:
+            if stop.signum is None:
+                raise
+            # Stopped before any estimator had a pose: nothing to keep, but no error.
+            sys.stderr.write("berth: interrupted before the first pose; nothing written\n")
+            return stop.exit_code
     if args.json:
         payload: dict[str, Any] = (result.runs[0].metrics if len(result.runs) == 1 else
                                    {run.name: run.metrics for run in result.runs})

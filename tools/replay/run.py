@@ -14,6 +14,8 @@ pipeline measured around the call; `update_cpu_ms` is added. `wall_s`,
 (every estimator run side by side and the detection), which `process_wide` lists and
 `process` repeats with the estimators that shared it. `tag_observations` counts what
 this estimator was given (with several estimators each steers its own ROI detection).
+`interrupted` (added) is true when a `StopRequest` (SIGINT/SIGTERM in the CLI) ended the
+run early: the figures then cover the part that ran.
 """
 
 from __future__ import annotations
@@ -332,10 +334,11 @@ def replay(config: ReplayConfig, stop: StopRequest | None = None) -> ReplayResul
 
     out_dirs = _out_dirs(config)
     with ExitStack() as stack:
+        # estimate.tum and health.csv grow as the run goes (tools.replay.stream); opened
+        # first so that on an error they are removed last, with the folders they made.
+        streams = {name: stack.enter_context(RunStream(out)) for name, out in out_dirs.items()}
         # Each writer is atomic: on an error it removes its partial file.
         writers = _open_writers(config, out_dirs, stack)
-        # estimate.tum and health.csv grow as the run goes (tools.replay.stream).
-        streams = {name: stack.enter_context(RunStream(out)) for name, out in out_dirs.items()}
         return _run(config, source, pipeline, estimators, detectors, (writers, streams),
                     out_dirs, truth, stop or StopRequest(),
                     use_precomputed, use_imu,

@@ -36,10 +36,13 @@ class RunStream:
         self._estimate: IO[str] | None = None
         self._health: IO[str] | None = None
         self._last_stamp_ns: int | None = None
+        self._made: list[Path] = []
         self.rows = 0
 
     def open(self) -> None:
         """Create the folder and start both files with their headers."""
+        # The folders made here, innermost first: a failed run removes them again.
+        self._made = [p for p in (self.out_dir, *self.out_dir.parents) if not p.exists()]
         self.out_dir.mkdir(parents=True, exist_ok=True)
         # buffering=1: line buffered, one write(2) per row, so a kill never splits a row.
         self._estimate = (self.out_dir / ESTIMATE_NAME).open("w", encoding="utf-8",
@@ -84,6 +87,9 @@ class RunStream:
         for name in (ESTIMATE_NAME, HEALTH_NAME):
             with suppress(OSError):
                 (self.out_dir / name).unlink()
+        for folder in self._made:
+            with suppress(OSError):  # not empty: another output is in it, keep it
+                folder.rmdir()
 
     def __enter__(self) -> RunStream:
         """Open the files."""
