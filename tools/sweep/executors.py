@@ -134,6 +134,8 @@ def run_sweep(items: Sequence[dict[str, Any]], out_dir: Path, *, executor: str =
     skipped = len(items) - len(todo)
     interrupted = False
     with path.open("a", encoding="utf-8") as stream:
+        if path.stat().st_size and not path.read_bytes().endswith(b"\n"):
+            stream.write("\n")  # end a line cut off by a kill, so the next one parses
         recorder = _Recorder(stream, progress)
         try:
             if executor == "ray":

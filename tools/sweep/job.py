@@ -32,7 +32,7 @@ from typing import Any
 
 from tags.errors import BerthError
 
-__all__ = ["Job", "JobError", "REPLAY_SETTINGS", "load_job", "parse_job"]
+__all__ = ["REPLAY_SETTINGS", "Job", "JobError", "load_job", "parse_job"]
 
 ESTIMATORS = ("truth", "fg", "ekf", "pnp")
 REPLAY_SETTINGS = ("estimator", "mode", "tag_factor", "kernel", "use_imu", "detections",
