@@ -73,7 +73,7 @@ def test_rerun_skips_done_items(tmp_path: Path) -> None:
     first = run_sweep(items[:1], tmp_path, run=_count_calls)
     assert (first.done, first.ran) == (1, 1)
     again = run_sweep(items, tmp_path, run=_count_calls)
-    assert CALLS == [items[0]["key"], items[1]["key"]]
+    assert [items[0]["key"], items[1]["key"]] == CALLS
     assert (again.items, again.done, again.skipped, again.ran) == (2, 2, 1, 1)
     lines = (tmp_path / "results.jsonl").read_text().splitlines()
     assert len(lines) == 2

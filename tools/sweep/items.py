@@ -65,9 +65,13 @@ def _run_replay(item: dict[str, Any]) -> dict[str, Any]:
     from tools.replay.run import DetectionSource, ReplayConfig, replay
 
     settings = item["settings"]
-    optional = {key: Path(item[key]) for key in ("world", "camera", "boat") if key in item}
+
+    def optional(key: str) -> Path | None:
+        return Path(item[key]) if key in item else None
+
     config = ReplayConfig(
-        bags=(Path(item["bag"]),), out_dir=None,
+        bags=(Path(item["bag"]),), out_dir=None, world=optional("world"),
+        camera=optional("camera"), boat=optional("boat"),
         estimators=(str(settings.get("estimator", "fg")),),
         mode=Mode(settings.get("mode", "online")),
         tag_factor=TagFactorKind(settings.get("tag_factor", "corners")),
@@ -77,7 +81,7 @@ def _run_replay(item: dict[str, Any]) -> dict[str, Any]:
         detections=DetectionSource(settings.get("detections", "auto")),
         max_duration_s=settings.get("max_duration_s"),
         corner_offset_px=float(settings.get("corner_offset_px", 0.5)),
-        write_mcap=False, progress=False, **optional)
+        write_mcap=False, progress=False)
     return _jsonable(replay(config).runs[0].metrics)
 
 
