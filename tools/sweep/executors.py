@@ -10,6 +10,7 @@ that raises is retried once, then recorded as failed with its error.
 from __future__ import annotations
 
 import json
+import logging
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -206,7 +207,8 @@ def _run_ray(todo: Sequence[dict[str, Any]], run: Runner, retries: int, address:
     started_here = not ray.is_initialized()
     if started_here:
         try:
-            ray.init(address=address, log_to_driver=False, include_dashboard=False)
+            ray.init(address=address, log_to_driver=False, include_dashboard=False,
+                     logging_level=logging.WARNING)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise SweepError(f"cannot reach Ray at {address or 'a new local instance'}: "
                              f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"

@@ -25,6 +25,7 @@ Replay job (every bag x setting; bags are paths or globs relative to the job fil
 from __future__ import annotations
 
 import glob
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -127,8 +128,10 @@ def _docking_items(data: Mapping[str, Any], base_dir: Path, name: str) -> list[d
         raise JobError(f"{name}: estimators must be a list of {', '.join(ESTIMATORS)}, "
                        f"got {estimators!r}")
     dataset = default_dataset_dir()
-    world_path = (base_dir / data["world"]) if "world" in data else dataset / "world.yaml"
-    boat_path = (base_dir / data["boat"]) if "boat" in data else dataset / "boat.yaml"
+    world_path = Path(os.path.normpath(base_dir / data["world"])) if "world" in data else (
+        dataset / "world.yaml")
+    boat_path = Path(os.path.normpath(base_dir / data["boat"])) if "boat" in data else (
+        dataset / "boat.yaml")
     world = load_world(world_path)
     boat = load_boat(boat_path)
     items: list[dict[str, Any]] = []
@@ -161,7 +164,8 @@ def _replay_items(data: Mapping[str, Any], base_dir: Path, name: str) -> list[di
         raise JobError(f"{name}: bags must be a path, glob or list of them")
     bags: list[str] = []
     for pattern in patterns:
-        full = str(base_dir / str(pattern))
+        # normpath: the same path strings `berth replay` run from the same folder reports.
+        full = os.path.normpath(base_dir / str(pattern))
         found = sorted(glob.glob(full)) if glob.has_magic(full) else [full]
         if not found or not all(Path(p).exists() for p in found):
             raise JobError(f"{name}: no bag matches {pattern}")
@@ -170,7 +174,7 @@ def _replay_items(data: Mapping[str, Any], base_dir: Path, name: str) -> list[di
     if not isinstance(settings, list) or not settings or not all(
             isinstance(s, Mapping) for s in settings):
         raise JobError(f"{name}: settings must be a non-empty list of mappings")
-    files = {key: str(base_dir / str(data[key])) for key in ("world", "camera", "boat")
+    files = {key: os.path.normpath(base_dir / str(data[key])) for key in ("world", "camera", "boat")
              if key in data}
     items: list[dict[str, Any]] = []
     for bag in bags:
