@@ -173,7 +173,8 @@ def _run_serial(todo: Iterable[dict[str, Any]], run: Runner, retries: int,
 
 def _run_pool(todo: Sequence[dict[str, Any]], run: Runner, retries: int, jobs: int,
               recorder: _Recorder) -> None:
-    pool = ProcessPoolExecutor(jobs)
+    pool = ProcessPoolExecutor(jobs, initializer=_ignore_sigint)
+    interrupted = False
     try:
         pending: dict[Future[tuple[dict[str, Any], float]], tuple[dict[str, Any], int]] = {
             pool.submit(_timed, run, item): (item, 1) for item in todo}
@@ -194,8 +195,23 @@ def _run_pool(todo: Sequence[dict[str, Any]], run: Runner, retries: int, jobs: i
                         recorder.write(_failed_record(item, _error_text(exc), attempt))
                     continue
                 recorder.write(_done_record(item, result, attempt, wall_s))
+    except KeyboardInterrupt:
+        interrupted = True
+        # Items in flight are dropped (a rerun does them); waiting for them could take
+        # minutes. ProcessPoolExecutor has no public terminate before Python 3.14.
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()
+        raise
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        pool.shutdown(wait=not interrupted, cancel_futures=True)
+
+
+def _ignore_sigint() -> None:
+    # Ctrl-C reaches the whole process group: only the parent should act on it, or a
+    # worker's KeyboardInterrupt would come back as the item's error and be retried.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _run_ray(todo: Sequence[dict[str, Any]], run: Runner, retries: int, address: str | None,
