@@ -162,3 +162,13 @@ def test_ray_equals_local(tmp_path: Path, ray_local: Any) -> None:
     assert local.keys() == remote.keys()
     for key in local:
         assert _without_cpu(remote[key]["result"]) == _without_cpu(local[key]["result"])
+
+
+@pytest.mark.slow
+def test_ray_retries_then_records_failed(tmp_path: Path, ray_local: Any) -> None:
+    items = [dict(item, attempts_dir=str(tmp_path)) for item in _items()]
+    outcome = run_sweep(items, tmp_path / "out", executor="ray", run=_flaky)
+    assert (outcome.done, outcome.failed) == (1, 1)
+    records = read_results(tmp_path / "out" / "results.jsonl")
+    failed = next(r for r in records.values() if r["status"] == "failed")
+    assert failed["attempts"] == 2 and "RuntimeError: planted failure" in failed["error"]
