@@ -172,3 +172,25 @@ def test_ray_retries_then_records_failed(tmp_path: Path, ray_local: Any) -> None
     records = read_results(tmp_path / "out" / "results.jsonl")
     failed = next(r for r in records.values() if r["status"] == "failed")
     assert failed["attempts"] == 2 and "RuntimeError: planted failure" in failed["error"]
+
+
+TIMING_KEYS = {"wall_s", "realtime_factor", "update_ms", "update_cpu_ms", "peak_rss_mb",
+               "process"}
+
+
+def test_replay_item_equals_berth_replay(tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    from tools.cli.replay import main as replay_main
+
+    bag = default_dataset_dir().parent / "pool_docking" / "run.bag"
+    job = {"kind": "replay", "bags": [str(bag)],
+           "settings": [{"estimator": "ekf", "detections": "precomputed", "max_duration_s": 8}]}
+    outcome = run_sweep(_items(job), tmp_path / "out")
+    assert (outcome.done, outcome.failed) == (1, 0)
+    swept = next(iter(read_results(tmp_path / "out" / "results.jsonl").values()))["result"]
+    assert replay_main([str(bag), "--estimator", "ekf", "--detections", "precomputed",
+                        "--max-duration", "8", "--no-mcap", "--json"]) == 0
+    direct = json.loads(capsys.readouterr().out)
+    assert swept["ape_translation_m"]["rmse"] > 0
+    assert {k: v for k, v in swept.items() if k not in TIMING_KEYS} == {
+        k: v for k, v in direct.items() if k not in TIMING_KEYS}
