@@ -69,6 +69,12 @@ def render_summary(records: list[dict[str, Any]], command: str) -> str:
         rows.append(f"<tr><th>{html.escape(row['group'])}</th><td>{row['items']}</td>"
                     f"<td>{row['success']} ({rate:.0f} %)</td><td>{row['failed']}</td>"
                     f"{cells}</tr>")
+    causes: dict[str, int] = {}
+    for record in records:
+        cause = (record.get("result") or {}).get("failure_cause")
+        if record["status"] == "done" and cause:
+            causes[str(cause).split(" at ")[0]] = causes.get(str(cause).split(" at ")[0], 0) + 1
+    cause_list = "".join(f"<li>{html.escape(k)}: {v}</li>" for k, v in sorted(causes.items()))
     failures = "".join(f"<li><code>{html.escape(r['key'])}</code>: "
                        f"{html.escape(str(r.get('error')))}</li>"
                        for r in records if r["status"] != "done")
@@ -80,5 +86,6 @@ def render_summary(records: list[dict[str, Any]], command: str) -> str:
 <table><tr><th>group</th><th>items</th><th>success</th><th>failed</th>
 <th>median cm</th><th>p95 cm</th><th>max cm</th></tr>
 {''.join(rows)}</table>
-<h2>Failed items</h2><ul>{failures or '<li>none</li>'}</ul></body></html>
+<h2>Why runs did not dock</h2><ul>{cause_list or '<li>-</li>'}</ul>
+<h2>Failed items (raised twice)</h2><ul>{failures or '<li>none</li>'}</ul></body></html>
 """
