@@ -49,8 +49,15 @@ demo: $(STAMP)
 test: $(DEV_STAMP) check
 	$(BIN)/pytest -q -rs
 
-# The tests marked slow (about 4 min on 2 busy cores); CI runs both (.ci/run).
-test-slow: $(DEV_STAMP)
+# The tests marked slow (about 5 min on 2 busy cores); CI runs both (.ci/run). Ray (the
+# berth[cluster] extra, ~1 min to install) is needed only by the slow sweep tests, so
+# `make test` stays free of it while CI still runs the Ray executor.
+CLUSTER_STAMP := $(VENV)/.installed-cluster
+$(CLUSTER_STAMP): pyproject.toml $(DEV_STAMP)
+	$(BIN)/pip install -q -e '.[opencv,dev,cluster]'
+	touch $@
+
+test-slow: $(CLUSTER_STAMP)
 	$(BIN)/pytest -q -rs -m slow
 
 test-all: test test-slow
