@@ -68,14 +68,14 @@ def test_a_folder_where_a_file_is_expected_is_refused(
     assert list(folder.iterdir()) == []
 
 
-def test_map_out_onto_its_own_world_yaml_is_refused(
+def test_map_out_onto_its_own_bag_is_refused(
         bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    world = tmp_path / "world.yaml"
-    shutil.copy(RUN_DIR / "world.yaml", world)
-    code, lines = run_berth(["map", str(bag), "--anchor-tags", "1", "--world", str(world),
-                             "--out", str(world)], capsys)
-    assert_one_error(code, lines, str(world), "is the input")
-    assert world.read_bytes() == (RUN_DIR / "world.yaml").read_bytes()
+    # (--out onto the --world file is allowed: the survey updates it in place, atomically,
+    # which is the `berth import tagslam` -> `berth map` workflow.)
+    before = bag.read_bytes()
+    code, lines = run_berth(["map", str(bag), "--anchor-tags", "1", "--out", str(bag)], capsys)
+    assert_one_error(code, lines, str(bag), "is the input")
+    assert bag.read_bytes() == before
 
 
 def test_a_closed_stdout_reader_ends_berth_quietly() -> None:

@@ -133,8 +133,9 @@ def _position_sigmas(result: Any) -> dict[str, list[float]]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth map`; return the exit code."""
     args = build_parser().parse_args(argv)
-    check_out_path(args.out, is_dir=False,
-                   inputs=[*args.bags, *([args.world] if args.world else [])])
+    # --out may be the --world file itself: the survey updates it in place (atomically,
+    # after reading it), which is how `berth import tagslam` -> `berth map` is used.
+    check_out_path(args.out, is_dir=False, inputs=args.bags)
     import numpy as np
 
     from planning.world import default_dataset_dir, load_world, save_world
