@@ -48,7 +48,7 @@ BENCHES: dict[str, tuple[str, float]] = {
     "live": ("tools.bench.live", 120.0),
     "live_soak": ("tools.bench.live_soak", 660.0),
     "fg_robust": ("tools.bench.fg_robust", 120.0),
-    "docking": ("tools.bench.docking", 300.0),
+    "docking": ("tools.bench.docking", 900.0),
 }
 
 
