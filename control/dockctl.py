@@ -149,7 +149,6 @@ class DockController:
     _u_int_n: float = field(default=0.0, init=False, repr=False)
     _lost_since_s: float | None = field(default=None, init=False, repr=False)
     _backing: bool = field(default=False, init=False, repr=False)
-    _last_force_n: float = field(default=0.0, init=False, repr=False)
     _v_filt: tuple[float, float] | None = field(default=None, init=False, repr=False)
 
     @classmethod
@@ -178,7 +177,6 @@ class DockController:
         self._u_int_n = 0.0
         self._lost_since_s = None
         self._backing = False
-        self._last_force_n = 0.0
         self._v_filt = None
 
     def command(self, estimate: StateEstimate, path: Path, t_s: float | None = None
@@ -276,7 +274,6 @@ class DockController:
             speed_ref = -g.back_off_speed_mps
         self.debug = (heading_ref, heading_error, e, remaining, speed_ref)
         force = self._surge(speed_ref, state.u_mps, dt)
-        self._last_force_n = force
         return force, torque
 
     def _course_heading(self, vx: float, vy: float, e: float,
