@@ -251,7 +251,7 @@ class DockController:
             # there only turns the hull under a velocity it keeps (sway).
             heading_ref = end_heading if terminal else los
         else:
-            heading_ref = self._course_heading(vx, vy, e, path_heading,
+            heading_ref = self._course_heading(vx, vy, speed, e, path_heading,
                                                closest.curvature_1pm, terminal, dt)
             # Blend into the LOS reference at low speed, where the course is noise.
             weight = min(1.0, (speed - g.course_speed_mps) / g.course_speed_mps)
@@ -276,17 +276,16 @@ class DockController:
         force = self._surge(speed_ref, state.u_mps, dt)
         return force, torque
 
-    def _course_heading(self, vx: float, vy: float, e: float,
+    def _course_heading(self, vx: float, vy: float, speed: float, e: float,
                         path_heading: float, curvature_1pm: float, terminal: bool,
                         dt: float) -> float:
         """Return the heading whose offset from the course makes the lateral force wanted.
 
         Args:
-            vx, vy: cg velocity over ground in map, m/s.
+            vx, vy, speed: cg velocity over ground in map and its norm, m/s.
         """
         g = self.gains
         course = math.atan2(vy, vx)
-        speed = math.hypot(vx, vy)
         # de/ds from the course's angle to the path (left positive).
         e_prime = math.tan(max(-1.2, min(1.2, float(wrap_angle(course - path_heading)))))
         ds = speed * dt
