@@ -99,13 +99,14 @@ def test_live_docks_the_simulated_boat_end_to_end(tmp_path: Path) -> None:
 def test_injected_faults_bring_thrust_to_neutral(tmp_path: Path) -> None:
     # The thesis's law keeps both motors driven at the fault times: with the docking
     # controller (the default) the boat was already holding at neutral at 12 s, and
-    # nothing was left to cut; the faults come early, before it reaches the berth (a fast
-    # run is there by ~18 s).
+    # nothing was left to cut. The faults come early, 1.5 s apart, all before the boat
+    # reaches the berth: CI once found the boat there at 15 s, so a camera-blind fault
+    # scheduled then met idle motors and measured nothing.
     result, sim = _run(tmp_path, ("--dock", "--keep-going", "--controller", "path-following",
                                   "--planner", "apf"),
-                       ("--fault", "link-loss@3:1.5", "--fault", "camera-stall@7:1.5",
-                        "--fault", "imu-stop@11:1.5", "--fault", "camera-blind@15:2",
-                        "--start", "1.8,0.3,3.0"), duration_s=24.0)
+                       ("--fault", "link-loss@3:1.5", "--fault", "camera-stall@6:1.5",
+                        "--fault", "imu-stop@9:1.5", "--fault", "camera-blind@12:2",
+                        "--start", "1.8,0.3,3.0"), duration_s=21.0)
     faults = {f["kind"]: f["time_to_neutral_ms"] for f in result["faults"]}
     assert set(faults) == {"camera-stall", "imu-stop", "camera-blind", "link-loss"}
     # The target is 200 ms at the servos; 250 ms leaves a loaded machine's stalls (the
@@ -114,7 +115,8 @@ def test_injected_faults_bring_thrust_to_neutral(tmp_path: Path) -> None:
     # and more after detection): berth's explicit neutral does that.
     for kind, ms in faults.items():
         limit = 300 if kind == "link-loss" else 250
-        assert ms is not None and ms < limit, (kind, ms, sim["events"], result["watchdog_trips"])
+        trips = [(round(t["t_s"], 2), t["inputs"]) for t in result["watchdog_trips"]]
+        assert ms is not None and ms < limit, (result["faults"], sim["events"], trips)
     assert result["counts"]["neutral_sent"] > 0
     # The faults' trips name their own input alone, in order (an estimator still settling
     # after the IMU gap may add an estimate trip; none names two inputs).
