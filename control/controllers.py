@@ -31,23 +31,27 @@ point): F = k_p d_x, T = k_psi atan2(d_y, d_x), (d_x, d_y) the target in base_li
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 from control.boat import BoatConfig
 from control.errors import ControlError
+from control.health import Health
 from control.state import PlanarState
 from planning.path import Path
 from tags.frames import wrap_angle
 
 __all__ = [
     "CONTROLLERS",
+    "DOCKING_CONTROLLERS",
     "Controller",
     "ForwardAngleController",
+    "HealthGated",
     "PathFollowingController",
     "PathFollowingTerms",
     "make_controller",
+    "make_docking_controller",
     "path_following_terms",
 ]
 
@@ -218,21 +222,71 @@ DOCKING_CONTROLLERS = ("dock",)
 """Controllers built from boat.yaml that gate on the estimate's health (`command`)."""
 
 
-def make_docking_controller(name: str, boat: BoatConfig, period_s: float) -> Any:
-    """Build a boat-aware docking controller ("dock": control/dockctl.py).
+@dataclass
+class HealthGated:
+    """One of the thesis's laws in the closed loop: its (F, T) when the estimate is OK.
 
-    The closed-loop simulation, `dock-mc` and `berth live` all build it here, so the
-    boat runs the controller that the Monte Carlo measured.
+    The thesis's laws know nothing of estimate health; in the loop (`berth dock-mc`,
+    `berth tune`'s baseline row) they get neutral thrust on LOST, as the live runner's
+    watchdog would give them, and run unchanged otherwise.
+    """
+
+    law: Controller
+
+    @property
+    def name(self) -> str:
+        """The wrapped law's registry name."""
+        return self.law.name
+
+    def reset(self) -> None:
+        """Nothing to clear: the thesis's laws hold no state."""
+
+    def compute(self, state: PlanarState, path: Path, t_s: float | None = None,
+                health: Health = Health.OK) -> tuple[float, float]:
+        """Return the law's (F N, T N m), or (0, 0) when `health` is LOST."""
+        del t_s
+        if health is Health.LOST:
+            return 0.0, 0.0
+        return self.law.compute(state, path)
+
+
+def make_docking_controller(name: str, boat: BoatConfig, period_s: float,
+                            gains: Mapping[str, float] | Sequence[float] | None = None) -> Any:
+    """Build a controller for the closed loop: "dock" (control/dockctl.py) or a thesis law.
+
+    The closed-loop simulation, `dock-mc`, `berth tune` and `berth live` all build it here,
+    so the boat runs the controller that the Monte Carlo measured.
+
+    Args:
+        name: "dock", or a CONTROLLERS name (wrapped in HealthGated).
+        boat: the boat (dock's inertia and drag).
+        period_s: the control period, s.
+        gains: dock: DockGains fields by name; a thesis law: its gain tuple.
 
     Raises:
-        ControlError: unknown name.
+        ControlError: unknown name or gain.
     """
     if name == "dock":
-        from control.dockctl import DockController
+        from dataclasses import fields
 
-        return DockController.for_boat(boat, period_s=period_s)
+        from control.dockctl import DockController, DockGains
+
+        if isinstance(gains, Sequence):
+            raise ControlError("dock takes its gains by name (DockGains fields)")
+        by_name = dict(gains or {})
+        known = {f.name for f in fields(DockGains)}
+        unknown = sorted(set(by_name) - known)
+        if unknown:
+            raise ControlError(f"unknown dock gain(s) {', '.join(unknown)}; "
+                               f"DockGains has {', '.join(sorted(known))}")
+        return DockController.for_boat(boat, period_s=period_s,
+                                       gains=DockGains(**{k: float(v) for k, v in by_name.items()}))
+    if name in CONTROLLERS:
+        if isinstance(gains, Mapping):
+            raise ControlError(f"{name} takes its gains as a tuple")
+        return HealthGated(make_controller(name, gains))
     raise ControlError(f"unknown docking controller {name!r}; choose one of "
-                       f"{', '.join(DOCKING_CONTROLLERS)}")
+                       f"{', '.join((*DOCKING_CONTROLLERS, *CONTROLLERS))}")
 
 
 def make_controller(name: str, gains: Sequence[float] | None = None,

@@ -34,6 +34,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "report": ("tools.cli.report", "HTML report comparing replay runs with ground truth"),
     "sim": ("tools.cli.sim", "simulate a pool run: camera, IMU, GPS, drone truth as a ROS bag"),
     "sweep": ("tools.cli.sweep", "run a job of docking runs or bag replays locally or on Ray"),
+    "tune": ("tools.cli.tune", "search docking-controller gains over Monte Carlo starts"),
     "sysid": ("tools.cli.sysid", "fit drag D1..D5 and motor gains to poses + commands"),
     "vehicle-sim": ("tools.cli.vehicle_sim",
                     "an ArduRover-like boat over MAVLink (UDP/TCP) with a fast camera"),

@@ -21,7 +21,7 @@ from typing import IO, Any
 from tags.errors import BerthError
 from tools.sweep.items import run_item
 
-__all__ = ["EXECUTORS", "SweepError", "SweepOutcome", "read_results", "run_sweep"]
+__all__ = ["EXECUTORS", "SweepError", "SweepOutcome", "read_results", "run_sweep", "start_ray"]
 
 EXECUTORS = ("local", "ray")
 RESULTS = "results.jsonl"
@@ -214,21 +214,36 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _run_ray(todo: Sequence[dict[str, Any]], run: Runner, retries: int, address: str | None,
-             recorder: _Recorder) -> None:
+def start_ray(address: str | None) -> bool:
+    """Connect to Ray (a new local instance when `address` is None) unless already up.
+
+    Returns:
+        Whether this call started it (the caller then shuts it down).
+
+    Raises:
+        SweepError: Ray not installed, or unreachable.
+    """
     try:
         import ray
     except ImportError:
         raise SweepError("--executor ray needs Ray: pip install 'berth[cluster]'") from None
-    started_here = not ray.is_initialized()
-    if started_here:
-        try:
-            ray.init(address=address, log_to_driver=False, include_dashboard=False,
-                     logging_level=logging.WARNING)
-        except (ConnectionError, RuntimeError, ValueError) as exc:
-            raise SweepError(f"cannot reach Ray at {address or 'a new local instance'}: "
-                             f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
-                             ) from None
+    if ray.is_initialized():
+        return False
+    try:
+        ray.init(address=address, log_to_driver=False, include_dashboard=False,
+                 logging_level=logging.WARNING)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise SweepError(f"cannot reach Ray at {address or 'a new local instance'}: "
+                         f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+                         ) from None
+    return True
+
+
+def _run_ray(todo: Sequence[dict[str, Any]], run: Runner, retries: int, address: str | None,
+             recorder: _Recorder) -> None:
+    started_here = start_ray(address)
+    import ray
+
     # Ray itself retries a task whose worker died (max_retries); a raise inside the item
     # is retried here, as the local executor does, so both count attempts alike.
     remote = ray.remote(max_retries=1, retry_exceptions=False)(_timed)

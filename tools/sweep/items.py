@@ -44,16 +44,26 @@ def _run_docking(item: dict[str, Any]) -> dict[str, Any]:
     # The run of `tools.docking.montecarlo` (dock-mc) for one RunSpec: same LoopConfig
     # fields, same per-run seed, so the metrics equal dock-mc's for that start. Unlike
     # dock-mc, an exception is raised (and retried by the executor), not folded in.
+    # `berth tune` items add a controller name and its gains (by name for dock, a tuple
+    # for a thesis law); without them this is the dock-mc run.
+    from control.controllers import make_docking_controller
     from tools.docking.loop import LoopConfig, run_loop
 
     world, boat = _world_boat(item["world"], item["boat"])
     x, y, heading = item["start"]
     vx, vy = item["current_mps"]
     config = LoopConfig((float(x), float(y), float(heading)), estimator=item["estimator"],
+                        controller=item.get("controller", "dock"),
                         current_mps=(float(vx), float(vy)), duration_s=item["duration_s"],
                         seed=int(item["seed"]))
+    controller = None
+    if "gains" in item:
+        gains = item["gains"]
+        controller = make_docking_controller(config.controller, boat,
+                                             1.0 / config.control_rate_hz,
+                                             gains if isinstance(gains, dict) else tuple(gains))
     cpu_start = time.process_time()
-    result = run_loop(config, world, boat)
+    result = run_loop(config, world, boat, controller=controller)
     metrics = dict(result.metrics)
     metrics["index"] = item["index"]
     metrics["cpu_s"] = time.process_time() - cpu_start

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["render_summary", "summarize"]
+__all__ = ["render_summary", "render_tune", "summarize"]
 
 
 def _group(record: dict[str, Any]) -> str:
@@ -88,4 +88,38 @@ def render_summary(records: list[dict[str, Any]], command: str) -> str:
 {''.join(rows)}</table>
 <h2>Why runs did not dock</h2><ul>{cause_list or '<li>-</li>'}</ul>
 <h2>Failed items (raised twice)</h2><ul>{failures or '<li>none</li>'}</ul></body></html>
+"""
+
+
+def render_tune(rows: list[dict[str, Any]], front: list[str], command: str,
+                plot_png_b64: str | None) -> str:
+    """Return a self-contained HTML page of a tune: the Pareto plot and every row."""
+    def cell(value: Any, scale: float = 1.0, digits: int = 2) -> str:
+        return "-" if value is None else f"{value * scale:.{digits}f}"
+
+    body = []
+    for row in sorted(rows, key=lambda r: (-r["success_rate"], r["median_error_m"] or 1e9)):
+        gains = row["gains"]
+        text = (", ".join(f"{k}={v:.4g}" for k, v in gains.items()) if isinstance(gains, dict)
+                else "K=" + ",".join(f"{g:g}" for g in gains))
+        mark = " *" if row["name"] in front else ""
+        body.append(f"<tr><th>{html.escape(row['name'])}{mark}</th>"
+                    f"<td>{html.escape(row['controller'])}</td>"
+                    f"<td>{row['docked']}/{row['runs']}</td>"
+                    f"<td>{cell(row['median_error_m'], 100)}</td>"
+                    f"<td>{cell(row['median_time_s'], 1, 1)}</td>"
+                    f"<td style='text-align:left'>{html.escape(text)}</td></tr>")
+    plot = (f'<img alt="Pareto front" src="data:image/png;base64,{plot_png_b64}">'
+            if plot_png_b64 else "")
+    return f"""<!doctype html><html><head><meta charset="utf-8"><title>berth tune</title>
+<style>body{{font-family:sans-serif;margin:2em}}td,th{{padding:2px 8px;text-align:right}}</style>
+</head><body><h1>Gain tuning</h1>
+<p><code>{html.escape(command)}</code></p>
+<p>Every row flies the same starts. * = on the Pareto front (success rate up, median final
+position error of all runs down). "thesis" is the thesis's path-following law with its
+hand-tuned gains; "dock-defaults" is berth's dock controller as shipped.</p>
+{plot}
+<table><tr><th>row</th><th>controller</th><th>docked</th><th>median error cm</th>
+<th>median time to dock s</th><th>gains</th></tr>
+{''.join(body)}</table></body></html>
 """
