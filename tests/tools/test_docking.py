@@ -174,3 +174,21 @@ def test_a_replan_that_fails_keeps_the_old_path(monkeypatch: pytest.MonkeyPatch)
     metrics = run_loop(config, WORLD, BOAT).metrics
     assert metrics["replan_failures"] >= 1
     assert metrics["replans"] == 0
+
+
+def test_rendered_camera_in_the_loop_detects_the_tags_the_boat_sees() -> None:
+    # 1.2 s of the render path (18 rendered, compressed and detected frames, ~6 s CPU):
+    # every frame from this start sees the dock tags, and fg, fed only what berth's
+    # detector found, stays within a centimetre of the truth.
+    result = run_loop(LoopConfig((1.2, 0.1, 3.0), estimator="fg", duration_s=1.2, seed=5,
+                                 camera_kind="render", record_every=4), WORLD, BOAT,
+                      camera=CAMERA)
+    counts = result.camera_counts
+    assert counts["frames"] >= 17
+    assert counts["detections"] >= 3 * counts["frames"]
+    rows = result.rows
+    error = np.hypot(rows["est_x_m"] - rows["x_m"], rows["est_y_m"] - rows["y_m"])
+    assert float(np.max(error[len(error) // 3:])) < 0.01
+    with pytest.raises(ValueError, match="camera_kind"):
+        run_loop(LoopConfig((1.2, 0.1, 3.0), estimator="fg", duration_s=0.1,
+                            camera_kind="drawn"), WORLD, BOAT, camera=CAMERA)

@@ -49,6 +49,7 @@ BENCHES: dict[str, tuple[str, float]] = {
     "live_soak": ("tools.bench.live_soak", 660.0),
     "fg_robust": ("tools.bench.fg_robust", 120.0),
     "docking": ("tools.bench.docking", 900.0),
+    "docking_render": ("tools.bench.docking_render", 900.0),
     "sweep": ("tools.bench.sweep", 420.0),
 }
 

@@ -169,7 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="close the loop through this estimator (dock controller, "
                              "wavefront planner unless --planner is given)")
     parser.add_argument("--camera", default="fast", choices=("fast", "render"),
-                        help="with --estimator: the camera model (render: not yet built)")
+                        help="with --estimator: fast (projected corners with the detector's "
+                        "measured noise; default) or render (rendered frames through berth's "
+                        "detector: slow, ~0.3 s per frame, for spot checks)")
     return parser
 
 
@@ -229,14 +231,12 @@ def _closed_loop(args: argparse.Namespace, world: Any, boat: Any) -> int:
     from tools.docking.loop import COLUMNS, LoopConfig, run_loop
     from tools.report.rundir import write_run_dir
 
-    if args.camera != "fast":
-        raise ArgumentError("--camera render is not built yet in the closed loop; use fast")
     planner = args.planner if "--planner" in (sys.argv[1:] if args.argv is None else
                                               args.argv) else "wavefront"
     config = LoopConfig(args.start, estimator=args.estimator, planner=planner,
                         current_mps=wind_current(args.wind, args.wind_dir),
                         duration_s=args.duration, seed=args.seed or 0,
-                        control_rate_hz=args.rate or 20.0)
+                        control_rate_hz=args.rate or 20.0, camera_kind=args.camera)
     result = run_loop(config, world, boat)
     rows = result.rows
     out: Path = args.out

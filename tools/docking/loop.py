@@ -73,6 +73,8 @@ class LoopConfig:
         replan_cross_track_m: replan when pushed this far off the path, m.
         seed: seed of every random draw of the run.
         camera_noise: the fast camera's error model.
+        camera_kind: "fast" (projected corners with camera_noise) or "render" (rendered
+            frames through berth's detector: tools/docking/render_camera.py, slow).
         record_every: keep one row per this many steps.
     """
 
@@ -93,6 +95,7 @@ class LoopConfig:
     seed: int = 0
     camera_noise: FastCameraNoise = field(default_factory=FastCameraNoise)
     record_every: int = 10
+    camera_kind: str = "fast"
 
 
 @dataclass(frozen=True)
@@ -285,8 +288,12 @@ def _plant_thrust(boat: BoatConfig, throttles: tuple[float, float], t_s: float,
 
 
 def _sensors(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
-             camera: CameraModel | None, rng: np.random.Generator) -> tuple[Any, Any, FastCamera]:
-    """Build the replay pipeline around one slam estimator, and the fast camera."""
+             camera: CameraModel | None, rng: np.random.Generator) -> tuple[Any, Any, Any]:
+    """Build the replay pipeline around one slam estimator, and the camera model.
+
+    Raises:
+        ValueError: unknown camera_kind.
+    """
     from slam import EstimatorConfig, make_estimator
     from tags.camera_yaml import load_camera_info
     from tools.replay.pipeline import LocalizationPipeline
@@ -299,6 +306,14 @@ def _sensors(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
         layout=world.tags, camera=camera, rig=boat.rig))
     pipeline = LocalizationPipeline({config.estimator: estimator}, camera, world.tags,
                                     boat.rig.T_base_cam, detector=None)
+    if config.camera_kind == "render":
+        from tools.docking.render_camera import RenderCamera
+
+        seed = int(rng.integers(0, 2**31))
+        return pipeline, estimator, RenderCamera.for_world(world, camera, boat.rig.T_base_cam,
+                                                           seed)
+    if config.camera_kind != "fast":
+        raise ValueError(f"unknown camera_kind {config.camera_kind!r}; fast or render")
     return pipeline, estimator, FastCamera(world, camera, config.camera_noise, rng)
 
 

@@ -1,0 +1,113 @@
+"""The closed loop with rendered frames beside the fast camera, on the same starts.
+
+    berth bench docking_render --json
+    python -m tools.bench.docking_render
+
+fg in the loop from the first benchmark starts of `berth bench docking` (seed 1000, no
+drift), each flown twice: `--camera fast` (projected corners with the detector's measured
+noise) and `--camera render` (every frame rendered, JPEG-compressed and detected by
+berth's detector). The fast camera's error model is validated by what the estimator and
+the controller make of it: docking outcome, final errors, and the estimate's error
+against the truth (median / max) on the same runs, plus tags seen per frame. Rendering
+costs ~0.3 s of CPU a frame, so this is a handful of starts, not the issue's 20.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+BENCH_SEED = 1000
+KEYS = ("success", "failure_cause", "final_position_error_m", "final_heading_error_deg",
+        "arrival_speed_mps", "estimate_error_median_m", "estimate_error_max_m", "lost_frames")
+
+
+def _fly(job: tuple[tuple[float, float, float], int, str, float]) -> dict[str, Any]:
+    from control.boat import load_boat
+    from planning.world import default_dataset_dir, load_world
+    from tools.docking.loop import LoopConfig, run_loop
+
+    start, seed, kind, duration_s = job
+    dataset = default_dataset_dir()
+    world, boat = load_world(dataset / "world.yaml"), load_boat(dataset / "boat.yaml")
+    cpu = time.process_time()
+    result = run_loop(LoopConfig(start, estimator="fg", duration_s=duration_s, seed=seed,
+                                 camera_kind=kind), world, boat)
+    history = list(result.estimator.history) if result.estimator is not None else []
+    tags = [r.accepted + r.rejected_total for r in history]
+    out = {k: result.metrics.get(k) for k in KEYS}
+    out.update({"camera": kind, "cpu_s": time.process_time() - cpu,
+                "tags_per_frame": sum(tags) / len(tags) if tags else 0.0,
+                "camera_counts": result.camera_counts})
+    return out
+
+
+def run(quick: bool = False, starts: int | None = None, jobs: int = 2) -> dict[str, Any]:
+    """Fly each start with the fast and the rendered camera."""
+    from control.boat import load_boat
+    from planning.world import default_dataset_dir, load_world
+    from tools.docking.montecarlo import McConfig, sample_runs
+
+    dataset = default_dataset_dir()
+    world, boat = load_world(dataset / "world.yaml"), load_boat(dataset / "boat.yaml")
+    count = starts or (1 if quick else 4)
+    duration_s = 20.0 if quick else 90.0
+    specs = sample_runs(McConfig(starts=count, seed=BENCH_SEED, max_drift_mps=0.0),
+                        world, boat)
+    load_start = list(os.getloadavg())
+    jobs_list = [(spec.start, spec.seed, kind, duration_s) for spec in specs
+                 for kind in ("render", "fast")]
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        flown = list(pool.map(_fly, jobs_list))
+    rows: list[dict[str, Any]] = [
+        {"index": spec.index, "start": list(spec.start), "render": flown[2 * i],
+         "fast": flown[2 * i + 1]} for i, spec in enumerate(specs)]
+    docked = {kind: sum(1 for r in flown if r["camera"] == kind and r["success"])
+              for kind in ("render", "fast")}
+    return {"seed": BENCH_SEED, "starts": count, "duration_s": duration_s, "rows": rows,
+            "docked": docked,
+            "loadavg_start": load_start, "load_average": list(os.getloadavg())}
+
+
+def _cm(value: float | None) -> str:
+    return "-" if value is None else f"{100 * value:.1f}"
+
+
+def render(result: dict[str, Any]) -> str:
+    """Return the markdown section for a `run` result."""
+    lines = ["## docking: the rendered camera beside the fast camera", "",
+             f"`berth bench docking_render` (seed {result['seed']}, the first "
+             f"{result['starts']} starts, no drift, fg in the loop, {result['duration_s']:g} s "
+             f"runs; load {result['loadavg_start'][0]:.1f} -> {result['load_average'][0]:.1f}). "
+             "Each start flown with projected corners (fast) and with rendered frames through "
+             "berth's detector (render):", "",
+             "| start | camera | docked | final cm / deg | estimate error median / max cm | "
+             "tags per frame | CPU s |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for row in result["rows"]:
+        for kind in ("fast", "render"):
+            r = row[kind]
+            docked = "yes" if r["success"] else f"no ({r['failure_cause']})"
+            lines.append(
+                f"| {row['index']} | {kind} | {docked} | {_cm(r['final_position_error_m'])} / "
+                f"{r['final_heading_error_deg']:.1f} | {_cm(r['estimate_error_median_m'])} / "
+                f"{_cm(r['estimate_error_max_m'])} | {r['tags_per_frame']:.1f} | "
+                f"{r['cpu_s']:.0f} |")
+    d = result["docked"]
+    lines += ["", f"Docked: fast {d['fast']}/{result['starts']}, render {d['render']}/"
+              f"{result['starts']} (target: render within 2 points of fast over 20 starts; "
+              f"{result['starts']} starts is a spot check, not that measurement).", ""]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Print the section as markdown (or one JSON object)."""
+    from tools.bench.registry import standalone_main
+
+    return standalone_main("tools.bench.docking_render", __doc__ or "", run, render, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
