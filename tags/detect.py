@@ -50,7 +50,10 @@ from tags.track import (
     LayoutCorners,
     PredictedTag,
     Track,
+    in_box,
+    next_tracks,
     predict_tags,
+    remeasure_tracks,
     search_boxes,
 )
 from tags.types import Corners, FloatArray, Image, Pose3, TagCornerDetection, TagObservation
@@ -301,14 +304,15 @@ class TagDetector:
             searched = set(accepted) - tracked
             for box, _ in raw_boxes:
                 for tag in predicted:
-                    if tag.tag_id not in accepted and _in_box(tag.corners_px, box):
+                    if tag.tag_id not in accepted and in_box(tag.corners_px, box):
                         self._search_misses[tag.tag_id] = \
                             self._search_misses.get(tag.tag_id, 0) + 1
         for tag_id in accepted:
             self._search_misses.pop(tag_id, None)
         if full:
             self._search_misses = {}
-        self._update_tracks(accepted, predicted, searched)
+        self._tracks = next_tracks(self._tracks, accepted, predicted, self._ideal_of,
+                                   searched | self._verified, self._frame_index)
         self._frame_index += 1
         for tag_id, det in self._unrefined.items():
             if tag_id not in accepted:
@@ -483,54 +487,16 @@ class TagDetector:
     # ------------------------------------------------------------------- ROI
     def _track(self, gray: Image, predicted: list[PredictedTag],
                accepted: dict[int, TagCornerDetection]) -> None:
-        """Re-measure the tracked tags from their moved last corners, in one batch.
-
-        The decode is skipped: each track's bits are re-read only every
-        `verify_every_n` frames (and its last hamming and margin carried meanwhile).
-        """
+        """Re-measure the tracked tags from their moved last corners (tags/track.py)."""
         pairs = [(tag, self._tracks[tag.tag_id]) for tag in predicted
                  if tag.tag_id in self._tracks]
-        if not pairs:
-            return
-        # Seeds: last corners moved by the change of the prediction, all tags at once.
-        now_px = np.stack([tag.corners_px for tag, _ in pairs])
-        now_ideal = np.stack([tag.ideal_px for tag, _ in pairs])
-        then = np.array([(t.corners_px, t.corners_ideal, t.predicted_px, t.predicted_ideal)
-                         for _, t in pairs], dtype=float)
-        usable = np.flatnonzero(np.isfinite(now_ideal).all(axis=(1, 2)))
-        if usable.size == 0:
-            return
-        tracks = [pairs[i][1] for i in usable]
-        ids = [pairs[i][0].tag_id for i in usable]
-        then = then[usable]
-        corners, ideal, ok = refine_corners_ideal(
-            gray, then[:, 0] + (now_px[usable] - then[:, 2]),
-            then[:, 1] + (now_ideal[usable] - then[:, 3]), self.camera, self._cells,
-            iterations=self.config.track_refine_passes, gamma=self.config.image_gamma)
-        w, h = self.camera.size
-        inside = np.all((corners >= 0) & (corners <= np.array([w - 1, h - 1])), axis=(1, 2))
-        edges = corners - corners[:, [3, 0, 1, 2]]
-        sides = np.hypot(edges[..., 0], edges[..., 1]).min(axis=1)
-        ok &= inside & (sides >= self.config.min_side_px)
-        verify = [i for i in np.flatnonzero(ok)
-                  if self._frame_index - tracks[i].verified_frame >= self.config.verify_every_n]
-        bits = dict(zip(verify, read_tags_bits(gray, corners[verify], self.config.family,
-                                               [ids[i] for i in verify])))
-        for i in np.flatnonzero(ok):
-            if i in bits:
-                hamming, margin = bits[i]
-                self.stats["track_verified"] += 1
-                if hamming > self.config.max_hamming or margin < self.config.min_decision_margin:
-                    self.stats["track_lost_verify"] += 1
-                    continue
-                self._verified.add(ids[i])
-            else:
-                hamming, margin = tracks[i].hamming, tracks[i].decision_margin
-            self.stats["tracked"] += 1
-            accepted[ids[i]] = TagCornerDetection(ids[i], corners[i], self.config.family,
-                                                  hamming, margin)
-            self._ideal_of[ids[i]] = ideal[i]
-        self.stats["track_lost_refine"] += int(np.count_nonzero(~ok))
+        for tag_id, (det, ideal, verified) in remeasure_tracks(
+                gray, pairs, self.camera, self._cells, self.config, self._frame_index,
+                self.stats).items():
+            accepted[tag_id] = det
+            self._ideal_of[tag_id] = ideal
+            if verified:
+                self._verified.add(tag_id)
 
     def _views_for(self, predicted: list[PredictedTag]) -> list[PerspectiveView]:
         """The perspective views, built only once a tag is predicted far enough off-axis."""
@@ -540,24 +506,6 @@ class TagDetector:
     def _findable(self, tag: PredictedTag) -> bool:
         """Whether a predicted tag lies wholly in the image and is big enough to report."""
         return tag.in_image and tag.min_side_px >= self.config.min_side_px
-
-    def _update_tracks(self, accepted: dict[int, TagCornerDetection],
-                       predicted: list[PredictedTag], searched: set[int]) -> None:
-        """Keep a track for every accepted tag with a prediction; drop the others."""
-        tracks: dict[int, Track] = {}
-        for tag in predicted:
-            det = accepted.get(tag.tag_id)
-            ideal = self._ideal_of.get(tag.tag_id)
-            if det is None or ideal is None or not np.all(np.isfinite(tag.ideal_px)):
-                continue  # unrefined detections are not tracked
-            old = self._tracks.get(tag.tag_id)
-            fresh = tag.tag_id in searched or tag.tag_id in self._verified or old is None
-            tracks[tag.tag_id] = Track(
-                det.corners_px, ideal, tag.corners_px, tag.ideal_px, det.hamming,
-                det.decision_margin, self._frame_index if fresh or old is None
-                else old.verified_frame)
-        self._tracks = tracks
-
 
 # Ids are below 2**20 in every family: key = id + stride * place index stays unique.
 _INSTANCE_STRIDE = 1 << 20
@@ -578,9 +526,3 @@ def _inside_any(point: FloatArray, candidates: list[_Candidate]) -> bool:
 def _inside(point: FloatArray, quad: Corners) -> bool:
     return bool(cv2.pointPolygonTest(quad.astype(np.float32).reshape(-1, 1, 2),
                                      (float(point[0]), float(point[1])), False) >= 0)
-
-
-def _in_box(px: Corners, box: Box) -> bool:
-    return bool(np.all((px[:, 0] >= box[0]) & (px[:, 0] < box[2])
-                       & (px[:, 1] >= box[1]) & (px[:, 1] < box[3])))
-

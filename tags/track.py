@@ -9,15 +9,18 @@ edge refinement's capture range. Tags that are new or lost get a search box.
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
 
 from tags.camera import CameraModel
+from tags.decode import read_tags_bits
 from tags.detector_config import DetectorConfig
 from tags.layout import TagLayout
 from tags.rectify import PerspectiveView
-from tags.types import Corners, FloatArray, Pose3
+from tags.refine import refine_corners_ideal
+from tags.types import Corners, FloatArray, Image, Pose3, TagCornerDetection
 
 __all__ = [
     "Box",
@@ -25,8 +28,11 @@ __all__ = [
     "PredictedTag",
     "Track",
     "box_around",
+    "in_box",
     "merge_boxes",
+    "next_tracks",
     "predict_tags",
+    "remeasure_tracks",
     "search_boxes",
 ]
 
@@ -246,3 +252,102 @@ def _view_box(views: list[PerspectiveView], corners_cam: FloatArray, pad_px: flo
         return None
     box = box_around(px, pad_px, view.size)
     return None if box is None else (view, box)
+
+
+def in_box(px: Corners, box: Box) -> bool:
+    """Whether every corner lies inside the box."""
+    return bool(np.all((px[:, 0] >= box[0]) & (px[:, 0] < box[2])
+                       & (px[:, 1] >= box[1]) & (px[:, 1] < box[3])))
+
+
+def next_tracks(old: dict[int, Track], accepted: dict[int, TagCornerDetection],
+                predicted: list[PredictedTag], ideal_of: dict[int, Corners],
+                verified: set[int], frame_index: int) -> dict[int, Track]:
+    """Return a track for every accepted tag with a prediction (the others are dropped).
+
+    Args:
+        old: the tracks before this frame.
+        accepted: this frame's accepted detections by id.
+        predicted: this frame's predicted tags.
+        ideal_of: refined ideal-pixel corners by id (unrefined detections are not tracked).
+        verified: ids whose bits were read this frame (searched afresh or re-verified).
+        frame_index: this frame's index.
+    """
+    tracks: dict[int, Track] = {}
+    for tag in predicted:
+        det = accepted.get(tag.tag_id)
+        ideal = ideal_of.get(tag.tag_id)
+        if det is None or ideal is None or not np.all(np.isfinite(tag.ideal_px)):
+            continue
+        previous = old.get(tag.tag_id)
+        fresh = tag.tag_id in verified or previous is None
+        tracks[tag.tag_id] = Track(
+            det.corners_px, ideal, tag.corners_px, tag.ideal_px, det.hamming,
+            det.decision_margin,
+            frame_index if fresh or previous is None else previous.verified_frame)
+    return tracks
+
+
+def remeasure_tracks(gray: Image, pairs: list[tuple[PredictedTag, Track]],
+                     camera: CameraModel, cells: int, config: DetectorConfig,
+                     frame_index: int, stats: Counter[str]
+                     ) -> dict[int, tuple[TagCornerDetection, Corners, bool]]:
+    """Re-measure tracked tags from their last corners moved by the prediction, in one batch.
+
+    The decode is skipped: a track's bits are re-read only every `verify_every_n` frames
+    (its last hamming and margin carried meanwhile); a re-read that fails drops it.
+
+    Args:
+        gray: the frame, mono.
+        pairs: (this frame's prediction, the tag's track) per tracked tag.
+        camera: the lens.
+        cells: the family's tag size in cells.
+        config: detector settings (refine passes, gates, verification period).
+        frame_index: this frame's index.
+        stats: the detector's counters (tracked, track_verified, track_lost_*), updated.
+
+    Returns:
+        By tag id: the detection, its refined ideal-pixel corners, and whether its bits
+        were verified this frame.
+    """
+    out: dict[int, tuple[TagCornerDetection, Corners, bool]] = {}
+    if not pairs:
+        return out
+    # Seeds: last corners moved by the change of the prediction, all tags at once.
+    now_px = np.stack([tag.corners_px for tag, _ in pairs])
+    now_ideal = np.stack([tag.ideal_px for tag, _ in pairs])
+    then = np.array([(t.corners_px, t.corners_ideal, t.predicted_px, t.predicted_ideal)
+                     for _, t in pairs], dtype=float)
+    usable = np.flatnonzero(np.isfinite(now_ideal).all(axis=(1, 2)))
+    if usable.size == 0:
+        return out
+    tracks = [pairs[i][1] for i in usable]
+    ids = [pairs[i][0].tag_id for i in usable]
+    then = then[usable]
+    corners, ideal, ok = refine_corners_ideal(
+        gray, then[:, 0] + (now_px[usable] - then[:, 2]),
+        then[:, 1] + (now_ideal[usable] - then[:, 3]), camera, cells,
+        iterations=config.track_refine_passes, gamma=config.image_gamma)
+    w, h = camera.size
+    inside = np.all((corners >= 0) & (corners <= np.array([w - 1, h - 1])), axis=(1, 2))
+    edges = corners - corners[:, [3, 0, 1, 2]]
+    sides = np.hypot(edges[..., 0], edges[..., 1]).min(axis=1)
+    ok &= inside & (sides >= config.min_side_px)
+    verify = [i for i in np.flatnonzero(ok)
+              if frame_index - tracks[i].verified_frame >= config.verify_every_n]
+    bits = dict(zip(verify, read_tags_bits(gray, corners[verify], config.family,
+                                           [ids[i] for i in verify])))
+    for i in np.flatnonzero(ok):
+        if i in bits:
+            hamming, margin = bits[i]
+            stats["track_verified"] += 1
+            if hamming > config.max_hamming or margin < config.min_decision_margin:
+                stats["track_lost_verify"] += 1
+                continue
+        else:
+            hamming, margin = tracks[i].hamming, tracks[i].decision_margin
+        stats["tracked"] += 1
+        out[ids[i]] = (TagCornerDetection(ids[i], corners[i], config.family, hamming, margin),
+                       ideal[i], i in bits)
+    stats["track_lost_refine"] += int(np.count_nonzero(~ok))
+    return out
