@@ -463,18 +463,37 @@ def render(result: dict[str, Any]) -> str:
                  f"{f['focal_rel_error_pct']:+.2f} %, RMS {f['rms_px']:.2f} px, projections "
                  f"within {f['max_projection_diff_px_0_60deg']:.1f} px over 0-60 deg |")
     ms = result["ms_per_frame"]
+    cpu = result.get("cpu_ms_per_frame", {})
     lines += ["", "ms/frame, median, one thread each, same frames interleaved in one "
-              "process (absolute ms depend on the load above; the ratios are the figure):", "",
-              "| detector | 1280x720 | 1920x1080 | / AprilTag 3 dec 2 at 1080p |",
-              "| --- | --- | --- | --- |"]
+              "process. CPU is the thread's own time (what one core of the boat pays); wall "
+              "adds the waiting a loaded machine imposes (absolute ms depend on the load "
+              "above; the ratios are the figure):", "",
+              "| detector | 1280x720 CPU (wall) | 1920x1080 CPU (wall) | / AprilTag 3 dec 2 "
+              "at 1080p, CPU (wall) |", "| --- | --- | --- | --- |"]
+
     def fmt(value: Any) -> str:
         return f"{value:.1f}" if isinstance(value, int | float) else "n/a"
 
+    def ratio(a: Any, b: Any) -> str:
+        return f"{a / b:.2f}x" if isinstance(a, int | float) and b else "n/a"
+
     ref = ms.get("apriltag3_decimate2", {}).get("1920x1080")
+    ref_cpu = cpu.get("apriltag3_decimate2", {}).get("1920x1080")
     for name, per_res in ms.items():
-        mine = per_res.get("1920x1080")
-        ratio = f"{mine / ref:.2f}x" if ref and isinstance(mine, int | float) else "n/a"
-        lines.append(f"| {name} | {fmt(per_res.get('1280x720'))} | {fmt(mine)} | {ratio} |")
+        c = cpu.get(name, {})
+        lines.append(
+            f"| {name} | {fmt(c.get('1280x720'))} ({fmt(per_res.get('1280x720'))}) | "
+            f"{fmt(c.get('1920x1080'))} ({fmt(per_res.get('1920x1080'))}) | "
+            f"{ratio(c.get('1920x1080'), ref_cpu)} ({ratio(per_res.get('1920x1080'), ref)}) |")
+    track = result.get("tracking_1280x720_15hz")
+    if track:
+        lines += ["", f"ROI tracking at 1280x720, 15 Hz ({track['frames']:.0f} frames, a full "
+                  f"pass on {100 * track['full_frame_share']:.1f} % of them), CPU ms: tracked "
+                  f"frames {track['tracked_frame_cpu_ms']:.2f} median, full passes "
+                  f"{track['full_frame_cpu_ms']:.2f}, **mean over all frames "
+                  f"{track['mean_cpu_ms']:.2f}** (target 3), plain OpenCV "
+                  f"{track['opencv_plain_cpu_ms']:.2f}; recall (tags >= 20 px) "
+                  f"{track['recall_ge_20px']:.3f}."]
     return "\n".join(lines) + "\n"
 
 
