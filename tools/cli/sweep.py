@@ -32,28 +32,44 @@ def build_parser() -> argparse.ArgumentParser:
         prog="berth sweep", description=__doc__.splitlines()[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("job", type=Path, metavar="JOB.yaml", help="the job description")
-    parser.add_argument("--executor", choices=("local", "ray"), default="local",
-                        help="local processes (default) or Ray")
-    parser.add_argument("--jobs", type=int, default=1,
-                        help="local worker processes (default 1: in this process)")
-    parser.add_argument("--address", default=None,
-                        help="Ray cluster address (default: start Ray on this machine)")
+    add_executor_options(parser)
     parser.add_argument("--out", type=Path, default=Path("out/sweep"), metavar="DIR")
     parser.add_argument("--json", action="store_true",
                         help="print items, done, failed, wall_s, executor as JSON")
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run `berth sweep`."""
-    args = build_parser().parse_args(argv)
-    from tools.sweep.executors import SweepError, read_results, run_sweep
-    from tools.sweep.job import load_job
+def add_executor_options(parser: argparse.ArgumentParser) -> None:
+    """Add --executor, --jobs and --address (`berth sweep` and `berth tune` share them)."""
+    parser.add_argument("--executor", choices=("local", "ray"), default="local",
+                        help="local processes (default) or Ray")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="local worker processes (default 1: in this process)")
+    parser.add_argument("--address", default=None,
+                        help="Ray cluster address (default: start Ray on this machine)")
+
+
+def check_executor_options(args: argparse.Namespace) -> None:
+    """Refuse --jobs < 1 and --address without Ray.
+
+    Raises:
+        SweepError: naming the option.
+    """
+    from tools.sweep.executors import SweepError
 
     if args.jobs < 1:
         raise SweepError(f"--jobs must be >= 1, got {args.jobs}")
     if args.address is not None and args.executor != "ray":
         raise SweepError("--address is for --executor ray")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run `berth sweep`."""
+    args = build_parser().parse_args(argv)
+    from tools.sweep.executors import read_results, run_sweep
+    from tools.sweep.job import load_job
+
+    check_executor_options(args)
     check_out_path(args.out, is_dir=True)
     job = load_job(args.job)
     bar = None

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from tools.cli.args import check_out_path
+from tools.cli.sweep import add_executor_options, check_executor_options
 
 EXAMPLE = """examples:
   berth tune datasets/sweeps/tune_small.yaml --jobs 2 --out out/tune
@@ -36,12 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="berth tune", description=__doc__.splitlines()[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("job", type=Path, metavar="JOB.yaml", help="the tune job (kind: tune)")
-    parser.add_argument("--executor", choices=("local", "ray"), default="local",
-                        help="local processes (default) or Ray")
-    parser.add_argument("--jobs", type=int, default=1,
-                        help="local worker processes (default 1: in this process)")
-    parser.add_argument("--address", default=None,
-                        help="Ray cluster address (default: start Ray on this machine)")
+    add_executor_options(parser)
     parser.add_argument("--out", type=Path, default=Path("out/tune"), metavar="DIR")
     parser.add_argument("--json", action="store_true",
                         help="print rows, pareto, items, wall_s, executor as JSON")
@@ -80,14 +76,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth tune`."""
     args = build_parser().parse_args(argv)
     from tags.yamlio import atomic_write_text
-    from tools.sweep.executors import SweepError
     from tools.sweep.page import render_tune
     from tools.sweep.tune import load_tune_job, run_tune
 
-    if args.jobs < 1:
-        raise SweepError(f"--jobs must be >= 1, got {args.jobs}")
-    if args.address is not None and args.executor != "ray":
-        raise SweepError("--address is for --executor ray")
+    check_executor_options(args)
     check_out_path(args.out, is_dir=True)
     job = load_tune_job(args.job)
     bar = None
