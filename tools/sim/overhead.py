@@ -128,9 +128,37 @@ def drone_views(stamps_ns: FloatArray, world: WorldConfig, settings: OverheadSet
             for i, s in enumerate(np.asarray(stamps_ns, dtype=np.int64))]
 
 
+# OpenCV's anti-aliased fill draws a 1 px anti-aliased outline around the polygon, which
+# grows every shape by half a pixel; convex shapes are inset by that much (and circles'
+# radii shrunk) so each drawn edge's 50 % level sits on the true edge, where the truth
+# (the per-frame transform in overhead.csv) says it is.
+_AA_GROWTH_PX = 0.5
+
+
+def _inset(px: FloatArray, amount_px: float) -> FloatArray:
+    """Return a convex polygon (N, 2) with every edge moved `amount_px` inward."""
+    x, y = px[:, 0], px[:, 1]
+    area = 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    edge = np.roll(px, -1, axis=0) - px
+    edge /= np.linalg.norm(edge, axis=1, keepdims=True)
+    # Inward normal of edge i (P_i -> P_i+1): left of the edge for a CCW (area > 0) polygon.
+    inward = np.column_stack([-edge[:, 1], edge[:, 0]]) * (1.0 if area > 0 else -1.0)
+    base = px + amount_px * inward
+    out = np.empty_like(px)
+    for i in range(len(px)):
+        j = i - 1  # vertex i joins edge j = i-1 and edge i
+        # base_j + s d_j = base_i + t d_i, solved for s.
+        m = np.column_stack([edge[j], -edge[i]])
+        s_t = np.linalg.solve(m, base[i] - base[j])
+        out[i] = base[j] + s_t[0] * edge[j]
+    return out
+
+
 def _poly(points_map: FloatArray, affine: FloatArray) -> np.ndarray:
     pts = np.asarray(points_map, dtype=float).reshape(-1, 2)
     px = pts @ affine[:, :2].T + affine[:, 2]
+    if len(px) >= 3:
+        px = _inset(px, _AA_GROWTH_PX)
     # cv2 draws with 4 fractional bits: sub-pixel accurate edges for the blob centroids.
     out: np.ndarray = np.round(px * 16.0).astype(np.int32).reshape(-1, 1, 2)
     return out
@@ -181,7 +209,7 @@ def render_overhead(view: DroneView, world: WorldConfig, boat_xy_heading: tuple[
     # The yellow reference circle on top of the dock, beside the berth.
     centre_px = _poly(circle_position_map(world), affine).reshape(2)
     cv2.circle(image, (int(centre_px[0]), int(centre_px[1])),
-               round(settings.circle_radius_m / settings.metres_per_px * 16),
+               round((settings.circle_radius_m / settings.metres_per_px - _AA_GROWTH_PX) * 16),
                _YELLOW_BGR, -1, cv2.LINE_AA, 4)
     # The hull: a pointed-bow outline around base_link, then the markers.
     x, y, heading = boat_xy_heading
@@ -200,7 +228,7 @@ def render_overhead(view: DroneView, world: WorldConfig, boat_xy_heading: tuple[
     cv2.fillPoly(image, [_poly(to_map(stripe), affine)], _GREEN_BGR, cv2.LINE_AA, 4)
     stern_px = _poly(to_map(np.array([[-0.75 * half_l, 0.0]])), affine).reshape(2)
     cv2.circle(image, (int(stern_px[0]), int(stern_px[1])),
-               round(settings.stern_dot_radius_m / settings.metres_per_px * 16),
+               round((settings.stern_dot_radius_m / settings.metres_per_px - _AA_GROWTH_PX) * 16),
                _PINK_BGR, -1, cv2.LINE_AA, 4)
     # Lighting: global gain x vignette, a sun glare spot, then sensor noise.
     light = _vignette(w, h) * np.float32(view.gain)

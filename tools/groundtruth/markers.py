@@ -1,0 +1,259 @@
+"""Colour markers in an overhead frame: HSV blobs, then sub-pixel centroids by unmixing.
+
+A blob is found by its HSV range on a reduced frame; its centre is then refined at full
+resolution: each pixel of a window around the blob is unmixed between the local background
+colour (the window's rim) and the marker's colour (the blob's core) — an anti-aliased or
+blurred edge pixel is such a linear mix — and the centroid is weighted by the marker
+fraction. That keeps the centre sub-pixel without the bias of a thresholded mask.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from tags.types import FloatArray, Image
+from tools.groundtruth.config import (
+    COLOUR_BGR,
+    BoatMarkers,
+    DropReason,
+    GroundtruthSettings,
+    MarkerSpec,
+)
+
+__all__ = ["Blob", "BoatFix", "Centroid", "find_blobs", "measure_boat", "refine_centroid"]
+
+
+@dataclass(frozen=True)
+class Blob:
+    """A marker candidate: centre (full-resolution px), area (px^2) and bounding box."""
+
+    centre_px: FloatArray
+    area_px: float
+    box_px: tuple[int, int, int, int]  # x0, y0, x1, y1 (exclusive), full resolution
+
+
+@dataclass(frozen=True)
+class Centroid:
+    """A refined marker: centre (px), unmixed area (px^2), chroma contrast, weights.
+
+    `weight` is the marker fraction of each pixel of the window whose top-left pixel is
+    `origin_px` (x, y).
+    """
+
+    centre_px: FloatArray
+    area_px: float
+    contrast: float
+    weight: np.ndarray
+    origin_px: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class BoatFix:
+    """The boat in one frame.
+
+    Attributes:
+        x_m, y_m: base_link in map, m.
+        heading_rad: base_link's yaw in map, rad.
+        stern_px, bow_px: the markers' sub-pixel centres, px.
+        confidence: the weaker marker's confidence, 0..1.
+    """
+
+    x_m: float
+    y_m: float
+    heading_rad: float
+    stern_px: FloatArray
+    bow_px: FloatArray
+    confidence: float
+
+
+def find_blobs(hsv_small: np.ndarray, scale: float, lo: tuple[int, int, int],
+               hi: tuple[int, int, int], min_area_px: float, keep: int = 3) -> list[Blob]:
+    """Return the largest blobs of an HSV range, in full-resolution pixels.
+
+    Args:
+        hsv_small: the reduced frame in HSV.
+        scale: the reduction (full px = small px / scale).
+        lo, hi: the HSV range.
+        min_area_px: smallest blob area at full resolution, px^2.
+        keep: how many candidates to return, largest first.
+    """
+    mask = cv2.inRange(hsv_small, lo, hi)
+    count, _, stats, centres = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    blobs = []
+    for i in range(1, count):
+        area = float(stats[i, cv2.CC_STAT_AREA]) / scale**2
+        if area < min_area_px:
+            continue
+        x, y, w, h = (int(v) for v in stats[i, :4])
+        box = (math.floor(x / scale), math.floor(y / scale), math.ceil((x + w) / scale),
+               math.ceil((y + h) / scale))
+        blobs.append(Blob((np.asarray(centres[i], dtype=float) + 0.5) / scale - 0.5, area, box))
+    blobs.sort(key=lambda b: -b.area_px)
+    return blobs[:keep]
+
+
+def refine_centroid(frame_bgr: Image, blob: Blob, lo: tuple[int, int, int],
+                    hi: tuple[int, int, int], margin_px: int, colour_bgr: FloatArray
+                    ) -> Centroid | None:
+    """Return a blob's sub-pixel centre (px), its unmixed area (px^2) and chroma contrast.
+
+    Each pixel is scored by its chroma along the marker's, s = <p, u> with
+    u = c - mean(c) (c the marker's nominal BGR): adding white light (glare) leaves s
+    unchanged. The score is unmixed between the window's rim (background) and the
+    marker's plateau, w = clip((s - s_bg) / (s_fg - s_bg), 0, 1), and the centre is the
+    w-weighted mean pixel position over the region connected to the blob.
+    """
+    h, w = frame_bgr.shape[:2]
+    pad = margin_px + 2
+    x0, y0 = max(0, blob.box_px[0] - pad), max(0, blob.box_px[1] - pad)
+    x1, y1 = min(w, blob.box_px[2] + pad), min(h, blob.box_px[3] + pad)
+    if x1 - x0 < 4 or y1 - y0 < 4:
+        return None
+    window = frame_bgr[y0:y1, x0:x1].astype(np.float32)
+    axis = np.asarray(colour_bgr, dtype=np.float32)
+    axis = axis - axis.mean()
+    axis /= float(np.linalg.norm(axis))
+    score = window @ axis
+    hsv = cv2.cvtColor(frame_bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
+    in_range = cv2.inRange(hsv, lo, hi)
+    core = cv2.erode(in_range, np.ones((3, 3), np.uint8)) > 0
+    if not np.any(core):
+        core = in_range > 0
+        if not np.any(core):
+            return None
+    rim = np.ones(window.shape[:2], dtype=bool)
+    rim[1:-1, 1:-1] = False
+    s_bg = float(np.median(score[rim]))
+    s_fg = float(np.percentile(score[core], 75))
+    contrast = s_fg - s_bg
+    if contrast < 5.0:
+        return None
+    weight = np.clip((score - s_bg) / contrast, 0.0, 1.0)
+    # Only the region around the blob: another marker or the hull's edge is not it.
+    near = cv2.dilate(in_range, np.ones((2 * margin_px + 1,) * 2, np.uint8))
+    weight = np.where(near > 0, weight, 0.0)
+    total = float(weight.sum())
+    if total <= 0:
+        return None
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    centre = np.array([float((weight * xx).sum()) / total, float((weight * yy).sum()) / total])
+    return Centroid(centre, total, contrast, weight, (x0, y0))
+
+
+def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
+                 B_map_px: FloatArray, markers: BoatMarkers, settings: GroundtruthSettings,
+                 to_ideal_px: Callable[[FloatArray], FloatArray] | None = None
+                 ) -> BoatFix | DropReason:
+    """Find the stern and bow markers and return base_link in map, or why not.
+
+    Args:
+        frame_bgr: the full frame.
+        hsv_small: the frame reduced by `scale`, in HSV.
+        scale: the reduction.
+        B_map_px: 2x3 pixel -> map affine of this frame.
+        markers: the boat's marker layout.
+        settings: thresholds.
+        to_ideal_px: maps (N, 2) image pixels to undistorted pixels (None: no lens model).
+    """
+    px_per_m = 1.0 / math.sqrt(abs(np.linalg.det(B_map_px[:, :2])))
+    found: dict[str, list[Centroid]] = {}
+    for role, spec, reason in (("stern", markers.stern, DropReason.STERN_MARKER),
+                               ("bow", markers.bow, DropReason.BOW_MARKER)):
+        lo, hi = settings.colours[spec.colour]
+        expected_px = spec.area_m2 * px_per_m**2
+        blobs = find_blobs(hsv_small, scale, lo, hi, 0.2 * expected_px)
+        refined = [c for c in (refine_centroid(frame_bgr, blob, lo, hi,
+                                               settings.marker_window_px,
+                                               COLOUR_BGR[spec.colour]) for blob in blobs)
+                   if c is not None and _area_ratio(c.area_px, expected_px) > 0.5]
+        if not refined:
+            return reason
+        found[role] = refined
+    best: tuple[float, Centroid, Centroid] | None = None
+    separation_px = markers.separation_m * px_per_m
+    for stern in found["stern"]:
+        for bow in found["bow"]:
+            distance = float(np.linalg.norm(bow.centre_px - stern.centre_px))
+            error = abs(distance - separation_px) / separation_px
+            if best is None or error < best[0]:
+                best = (error, stern, bow)
+    assert best is not None  # both lists are non-empty
+    error, stern, bow = best
+    if error > settings.max_separation_error:
+        return DropReason.MARKER_GEOMETRY
+    ideal = np.vstack([stern.centre_px, bow.centre_px])
+    if to_ideal_px is not None:
+        ideal = np.asarray(to_ideal_px(ideal), dtype=float)
+    stern_m, bow_m = ideal @ B_map_px[:, :2].T + B_map_px[:, 2]
+    fix = _pose_from_markers(stern_m, bow_m, markers, stern.centre_px, bow.centre_px, 1.0)
+    # Confidence: how fully each marker's known footprint, placed at the measured pose,
+    # is filled with its colour. Glare or shadow washing out part of a marker drags its
+    # centroid toward the rest; the footprint then shows the missing part.
+    inset_m = settings.footprint_inset_px / px_per_m
+    confidence = min(
+        _footprint_fill(stern, markers.stern, fix, B_map_px, inset_m),
+        _footprint_fill(bow, markers.bow, fix, B_map_px, inset_m),
+        min(1.0, stern.contrast / 60.0), min(1.0, bow.contrast / 60.0))
+    if confidence < settings.min_marker_confidence:
+        return DropReason.MARKER_CONFIDENCE
+    return BoatFix(fix.x_m, fix.y_m, fix.heading_rad, fix.stern_px, fix.bow_px, confidence)
+
+
+def _area_ratio(area_px: float, expected_px: float) -> float:
+    ratio = area_px / max(expected_px, 1e-9)
+    return float(min(ratio, 1.0 / ratio)) if ratio > 0 else 0.0
+
+
+def _footprint_fill(centroid: Centroid, spec: MarkerSpec, fix: BoatFix, B_map_px: FloatArray,
+                    inset_m: float) -> float:
+    """Return the mean marker fraction over the marker's footprint shrunk by `inset_m`."""
+    h, w = centroid.weight.shape
+    x0, y0 = centroid.origin_px
+    yy, xx = np.mgrid[y0:y0 + h, x0:x0 + w]
+    pixels = np.column_stack([xx.ravel(), yy.ravel()]).astype(float)
+    in_map = pixels @ B_map_px[:, :2].T + B_map_px[:, 2]
+    c, s = math.cos(fix.heading_rad), math.sin(fix.heading_rad)
+    rel = in_map - np.array([fix.x_m, fix.y_m])
+    # body = R(heading)^T (p - base_link) - marker centre
+    body = np.column_stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]])
+    body -= spec.position_base_m
+    half_x, half_y = 0.5 * spec.size_m[0] - inset_m, 0.5 * spec.size_m[1] - inset_m
+    if half_x <= 0 or half_y <= 0:
+        return 1.0  # too small to judge at this resolution
+    if spec.disc:
+        inside = np.hypot(body[:, 0], body[:, 1]) <= half_x
+    else:
+        inside = (np.abs(body[:, 0]) <= half_x) & (np.abs(body[:, 1]) <= half_y)
+    if not np.any(inside):
+        return 0.0
+    return float(np.mean(centroid.weight.ravel()[inside]))
+
+
+def _pose_from_markers(stern_m: FloatArray, bow_m: FloatArray, markers: BoatMarkers,
+                       stern_px: FloatArray, bow_px: FloatArray, confidence: float) -> BoatFix:
+    """Return base_link from the markers' map positions.
+
+    heading = angle(bow_m - stern_m) - angle(bow_b - stern_b); then
+    p = mean(m_map) - R(heading) mean(m_base), both markers weighted alike.
+    """
+    axis_base = markers.bow.position_base_m - markers.stern.position_base_m
+    axis_map = bow_m - stern_m
+    heading = math.atan2(axis_map[1], axis_map[0]) - math.atan2(axis_base[1], axis_base[0])
+    heading = math.atan2(math.sin(heading), math.cos(heading))
+    c, s = math.cos(heading), math.sin(heading)
+    mid_base = 0.5 * (markers.bow.position_base_m + markers.stern.position_base_m)
+    mid_map = 0.5 * (bow_m + stern_m)
+    x = float(mid_map[0] - (c * mid_base[0] - s * mid_base[1]))
+    y = float(mid_map[1] - (s * mid_base[0] + c * mid_base[1]))
+    return BoatFix(x, y, heading, stern_px, bow_px, confidence)
+
+
+def marker_spec_summary(spec: MarkerSpec) -> str:
+    """Return a short description of a marker for logs and the preview."""
+    x, y = spec.position_base_m
+    return f"{spec.colour} at ({x:+.3f}, {y:+.3f}) m"
