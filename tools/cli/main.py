@@ -26,6 +26,8 @@ VERBS: dict[str, tuple[str, str]] = {
     "dock-sim": ("tools.cli.dock_sim", "simulate docking: plan, follow, write TUM + metrics"),
     "evaluate": ("tools.cli.evaluate", "score a trajectory against truth: APE, RPE, evo's stats"),
     "extrinsics": ("tools.cli.extrinsics", "calibrate T_base_cam and the time offset from truth"),
+    "groundtruth": ("tools.cli.groundtruth",
+                    "truth from a drone's overhead video: pool references + boat markers"),
     "import": ("tools.cli.importer", "turn a TagSLAM example into world/camera/boat/truth files"),
     "live": ("tools.cli.live", "run the estimator and docking on the boat over MAVLink"),
     "map": ("tools.cli.map", "survey tag poses from a recording, anchored by known tags"),

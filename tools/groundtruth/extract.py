@@ -350,7 +350,8 @@ def write_truth(path: Path, poses: FramePoses, offset_s: float, header: str) -> 
         raise ToolError("no frame was measured: nothing to write as truth")
     stamps_ns = np.round((poses.video_time_s[keep] + offset_s) * 1e9).astype(np.int64)
     xyz = np.column_stack([poses.x_m[keep], poses.y_m[keep], np.zeros(int(keep.sum()))])
-    quat = Rotation.from_euler("z", poses.heading_rad[keep]).as_quat()
+    heading = poses.heading_rad[keep]
+    quat = Rotation.from_rotvec(np.column_stack([np.zeros((len(heading), 2)), heading])).as_quat()
     trajectory = Trajectory(stamps_ns, xyz, quat)
     write_tum(path, trajectory, header=header)
     return trajectory

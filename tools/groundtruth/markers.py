@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from tags.frames import wrap_angle
 from tags.types import FloatArray, Image
 from tools.groundtruth.config import (
     COLOUR_BGR,
@@ -244,7 +245,7 @@ def _pose_from_markers(stern_m: FloatArray, bow_m: FloatArray, markers: BoatMark
     axis_base = markers.bow.position_base_m - markers.stern.position_base_m
     axis_map = bow_m - stern_m
     heading = math.atan2(axis_map[1], axis_map[0]) - math.atan2(axis_base[1], axis_base[0])
-    heading = math.atan2(math.sin(heading), math.cos(heading))
+    heading = float(wrap_angle(heading))
     c, s = math.cos(heading), math.sin(heading)
     mid_base = 0.5 * (markers.bow.position_base_m + markers.stern.position_base_m)
     mid_map = 0.5 * (bow_m + stern_m)

@@ -6,6 +6,7 @@ the same rate over the same interval: (Psi(t_k+1 + dt) - Psi(t_k-1 + dt)) / (2 h
 cross-correlation over the whole IMU span finds the basin of dt, then a bounded Brent
 search refines it on the mean square rate difference (bias removed) — the grid-then-Brent
 scheme of `slam.association.estimate_time_offset`, on a scalar signal instead of poses.
+A fine grid (5 ms over +-0.15 s) guards the Brent step from the correlation's blunt peak.
 The uncertainty is the least-squares one: var(dt) = s^2 / (N mean(d rate / dt ^2)).
 """
 
@@ -19,6 +20,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 from scipy.signal import correlate
 
+from tags.frames import wrap_angle
 from tags.types import FloatArray
 from tools.errors import ToolError
 
@@ -95,7 +97,7 @@ def video_yaw_rate(video_time_s: FloatArray, heading_rad: FloatArray, span: int 
     n = 2 * max(1, int(span))
     before, after = psi[:-n], psi[n:]
     ok = np.isfinite(before) & np.isfinite(after)
-    delta = np.angle(np.exp(1j * (after[ok] - before[ok])))
+    delta = np.asarray(wrap_angle(after[ok] - before[ok]), dtype=float)
     t0, t1 = t[:-n][ok], t[n:][ok]
     rate: FloatArray = delta / (t1 - t0)
     return t0, t1, rate
@@ -109,7 +111,7 @@ def _cumulative_yaw(gyro: GyroTrace) -> FloatArray:
 
 
 def synchronise(video_time_s: FloatArray, heading_rad: FloatArray, gyro: GyroTrace,
-                grid_hz: float = 100.0, window_s: float = 0.2) -> SyncResult:
+                grid_hz: float = 100.0, window_s: float = 0.4) -> SyncResult:
     """Estimate t_bag = t_video + offset from the video's headings and the IMU's gyro.
 
     Args:
@@ -164,9 +166,15 @@ def synchronise(video_time_s: FloatArray, heading_rad: FloatArray, gyro: GyroTra
         residual = rate - imu
         return float(np.mean((residual - residual.mean()) ** 2))
 
-    result = minimize_scalar(mean_square, bounds=(coarse - 2 * step, coarse + 2 * step),
+    # The correlation's peak is blunt (its rates are 1-step means, the video's are window
+    # means): scan the exact cost around it, then Brent within a step of the best.
+    fine_step = 0.005
+    grid = coarse + np.arange(-0.15, 0.15 + 0.5 * fine_step, fine_step)
+    costs = np.array([mean_square(float(o)) for o in grid])
+    best = float(grid[int(np.argmin(costs))])
+    result = minimize_scalar(mean_square, bounds=(best - fine_step, best + fine_step),
                              method="bounded", options={"xatol": 1e-6})
-    offset = float(result.x)
+    offset = float(result.x) if float(result.fun) <= float(costs.min()) else best
     s2 = mean_square(offset)
     # Gauss-Newton: cost(dt) ~ s^2 + (dt - dt*)^2 C, C from a parabola fitted to the cost
     # over +-10 ms (a single finite difference is at the mercy of the noise).
