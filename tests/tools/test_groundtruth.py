@@ -157,7 +157,8 @@ def test_the_verb_writes_truth_that_evaluate_reads_and_reports_json(
 
 
 def test_without_an_imu_the_offset_is_null_and_said_so(
-        short_video: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+        sim_dir: Path, short_video: Path, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
     # world.yaml and boat.yaml are found beside the video.
     assert berth(["groundtruth", str(short_video), "--out", str(tmp_path / "gt"),
                   "--json"]) == 0
@@ -167,10 +168,13 @@ def test_without_an_imu_the_offset_is_null_and_said_so(
     assert read_tum(tmp_path / "gt" / "truth.tum").stamps_s[0] == pytest.approx(0.0)
     preview = cv2.VideoCapture(str(tmp_path / "gt" / "preview.mp4"))
     assert int(preview.get(cv2.CAP_PROP_FRAME_COUNT)) == 30
-    # evaluate reads it as it is (here against itself: the format, not the accuracy).
-    truth = str(tmp_path / "gt" / "truth.tum")
-    assert berth(["evaluate", truth, "--truth", truth, "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["matched_poses"] == summary["measured"]
+    # evaluate reads it as written; the video's clock starts at the run's first stamp.
+    start_s = read_tum(sim_dir / "truth.tum").stamps_s[0]
+    assert berth(["evaluate", str(tmp_path / "gt" / "truth.tum"), "--truth",
+                  str(sim_dir / "truth.tum"), "--t-offset", f"{start_s:.9f}", "--json"]) == 0
+    scores = json.loads(capsys.readouterr().out)
+    assert scores["matched_poses"] == summary["measured"]
+    assert scores["ape_translation_m"]["median"] < 0.004
 
 
 def test_a_missing_video_is_one_line_error(tmp_path: Path,
