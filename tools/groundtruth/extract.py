@@ -132,7 +132,7 @@ def measure_frame(frame_bgr: Image, refs: References, markers: BoatMarkers,
     scale = min(1.0, settings.coarse_width_px / w)
     small = (frame_bgr if scale >= 1.0 else
              cv2.resize(frame_bgr, (round(w * scale), round(h * scale)),
-                        interpolation=cv2.INTER_AREA))
+                        interpolation=cv2.INTER_LINEAR))
     hsv_small = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
     tries: list[FloatArray | None] = [predicted, None] if predicted is not None else [None]
     fit: ReferenceFit | DropReason = DropReason.NO_POOL
@@ -147,7 +147,7 @@ def measure_frame(frame_bgr: Image, refs: References, markers: BoatMarkers,
         circle_px = _measure_circle(frame_bgr, A, refs, settings)
         if circle_px is not None and lens is not None:
             circle_px = lens.to_ideal(circle_px)[0]
-        fit = fine_fit(frame_bgr, A, refs, settings, circle_px, lens)
+        fit = fine_fit(frame_bgr, A, refs, settings, circle_px, lens, tracked=guess is not None)
         if isinstance(fit, ReferenceFit):
             break
     if isinstance(fit, DropReason):

@@ -192,7 +192,7 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
         ideal = np.asarray(to_ideal_px(ideal), dtype=float)
     stern_m, bow_m = ideal @ B_map_px[:, :2].T + B_map_px[:, 2]
     fix = _pose_from_markers(stern_m, bow_m, markers, stern.centre_px, bow.centre_px, 1.0)
-    # Confidence: how fully each marker's known footprint, placed at the measured pose,
+    # Confidence: how evenly each marker's known footprint, placed at the measured pose,
     # is filled with its colour. Glare or shadow washing out part of a marker drags its
     # centroid toward the rest; the footprint then shows the missing part.
     inset_m = settings.footprint_inset_px / px_per_m
@@ -212,7 +212,11 @@ def _area_ratio(area_px: float, expected_px: float) -> float:
 
 def _footprint_fill(centroid: Centroid, spec: MarkerSpec, fix: BoatFix, B_map_px: FloatArray,
                     inset_m: float) -> float:
-    """Return the mean marker fraction over the marker's footprint shrunk by `inset_m`."""
+    """Return how evenly the marker fills its footprint (shrunk by `inset_m`), 0..1.
+
+    1 - the largest relative difference between the footprint's halves, or fill / 0.6
+    if the marker is mostly gone.
+    """
     h, w = centroid.weight.shape
     x0, y0 = centroid.origin_px
     yy, xx = np.mgrid[y0:y0 + h, x0:x0 + w]
@@ -230,9 +234,21 @@ def _footprint_fill(centroid: Centroid, spec: MarkerSpec, fix: BoatFix, B_map_px
         inside = np.hypot(body[:, 0], body[:, 1]) <= half_x
     else:
         inside = (np.abs(body[:, 0]) <= half_x) & (np.abs(body[:, 1]) <= half_y)
-    if not np.any(inside):
+    weight = centroid.weight.ravel()
+    if np.count_nonzero(inside) < 4:
         return 0.0
-    return float(np.mean(centroid.weight.ravel()[inside]))
+    fill = float(np.mean(weight[inside]))
+    # A washed-out part drags the centroid only if it is lopsided: compare the halves
+    # either side of the centre along each axis (a uniform loss, e.g. blur, moves nothing).
+    lopsided = 0.0
+    for axis in (0, 1):
+        ahead = inside & (body[:, axis] > 0)
+        behind = inside & (body[:, axis] < 0)
+        if not (np.any(ahead) and np.any(behind)):
+            return 0.0
+        a, b = float(np.mean(weight[ahead])), float(np.mean(weight[behind]))
+        lopsided = max(lopsided, abs(a - b) / max(a + b, 1e-9))
+    return min(1.0 - lopsided, fill / 0.6)
 
 
 def _pose_from_markers(stern_m: FloatArray, bow_m: FloatArray, markers: BoatMarkers,

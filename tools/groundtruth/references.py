@@ -198,22 +198,22 @@ def _crossings(channel: np.ndarray, centres_px: FloatArray, normals_px: FloatArr
         q = (profile - lo[:, None]) / contrast[:, None] - 0.5
     above = q >= 0
     change = above[:, 1:] != above[:, :-1]
-    out = np.full(len(profile), np.nan)
+    change &= (np.abs(contrast) >= min_contrast)[:, None]
     centre = len(steps) // 2
-    for i in np.flatnonzero(np.abs(contrast) >= min_contrast):
-        where = np.flatnonzero(change[i])
-        if len(where) == 0:
-            continue
-        k = int(where[np.argmin(np.abs(where + 0.5 - centre))])
-        q0, q1 = float(q[i, k]), float(q[i, k + 1])
-        frac = q0 / (q0 - q1) if q0 != q1 else 0.5
-        out[i] = float(steps[k]) + 0.5 * frac
+    # The crossing nearest the centre of each profile (another edge may be in reach).
+    distance = np.where(change, np.abs(np.arange(len(steps) - 1) + 0.5 - centre), np.inf)
+    k = np.argmin(distance, axis=1)
+    rows = np.arange(len(profile))
+    q0, q1 = q[rows, k], q[rows, k + 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(q0 != q1, q0 / (q0 - q1), 0.5)
+    out: FloatArray = np.where(np.isfinite(distance[rows, k]), steps[k] + 0.5 * frac, np.nan)
     return out
 
 
 def fine_fit(frame_bgr: Image, A_px_map: FloatArray, refs: References,
              settings: GroundtruthSettings, circle_px: FloatArray | None = None,
-             lens: Lens | None = None) -> ReferenceFit | DropReason:
+             lens: Lens | None = None, tracked: bool = False) -> ReferenceFit | DropReason:
     """Refine a predicted mapping on the full-resolution edges (and the circle).
 
     Args:
@@ -224,6 +224,8 @@ def fine_fit(frame_bgr: Image, A_px_map: FloatArray, refs: References,
         circle_px: the measured circle centre (ideal px), when known.
         lens: the camera's distortion (None: ideal pixels are image pixels); the mapping
             is then to ideal pixels, and the edges are sampled where the lens puts them.
+        tracked: the prediction is the previous frame's fit (close: the short profiles
+            only), not a coarse fit.
 
     Returns:
         The fit, or why the frame has none.
@@ -235,7 +237,9 @@ def fine_fit(frame_bgr: Image, A_px_map: FloatArray, refs: References,
     mirrored = bool(np.linalg.det(A_px_map[:, :2]) < 0)
     rms = math.inf
     used = 0
-    for half_px in (settings.edge_search_px, settings.edge_refine_px):
+    reaches = ((settings.edge_refine_px,) if tracked else
+               (settings.edge_search_px, settings.edge_refine_px))
+    for half_px in reaches:
         centres = points_m @ A[:, :2].T + A[:, 2]
         if lens is not None:
             centres = lens.to_image(centres)

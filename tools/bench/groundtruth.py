@@ -1,0 +1,146 @@
+"""Ground truth from the overhead video against the simulator's own truth.
+
+    berth bench groundtruth --json
+
+Docking runs on benchmark seeds, rendered by `berth sim --overhead` (nadir, drone drift and
+yaw, glare, light wander, mp4v), extracted by `berth groundtruth`'s library call:
+
+- 4K at 10 m: 3840x2160, ground sampling 2 * 10 m * tan(82.1 deg / 2) / 3840 px (the DJI
+  Mini's field of view): position / heading error vs truth.tum (interpolated at each
+  frame's stamp), % of frames measured, frames/s.
+- 1080p at the thesis's 2.8 mm/px: the same, and the sync offset found from the IMU gyro
+  of the run's bag against the truth (the sim stamps frame k at start + k / fps).
+
+Frames/s is extraction only (decode + measure, no preview), one process, under the
+machine's load at the time (recorded).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from tools.bench.seeds import benchmark_seeds
+
+__all__ = ["render", "run"]
+
+HFOV_DEG = 82.1
+ALTITUDE_M = 10.0
+
+
+def _case(name: str, seed: int, width: int, height: int, metres_per_px: float,
+          duration_s: float, sync: bool) -> dict[str, Any]:
+    """Simulate one run with its overhead video, extract the truth, score it."""
+    from planning.world import load_world
+    from slam.trajectory import read_tum
+    from tags.rig import load_rig
+    from tools.groundtruth import (
+        extract_groundtruth,
+        load_circle_centre,
+        load_markers,
+        reference_geometry,
+    )
+    from tools.groundtruth.sync import gyro_from_bag, synchronise
+    from tools.sim.config import SimConfig
+    from tools.sim.overhead import OverheadSettings, circle_position_map
+    from tools.sim.run import run_simulation
+
+    settings = OverheadSettings(width_px=width, height_px=height, metres_per_px=metres_per_px,
+                                altitude_m=ALTITUDE_M)
+    with tempfile.TemporaryDirectory(prefix="berth_gt_") as tmp:
+        sim_dir = Path(tmp) / "sim"
+        run_simulation(SimConfig(seed=seed, duration_s=duration_s, images=False,
+                                 overhead=True, progress=False,
+                                 overhead_settings=settings), sim_dir)
+        world = load_world(sim_dir / "world.yaml")
+        refs = reference_geometry(world, load_circle_centre(sim_dir / "world.yaml",
+                                                            circle_position_map(world)))
+        result = extract_groundtruth(sim_dir / "overhead.mp4", Path(tmp) / "gt", refs,
+                                     load_markers(sim_dir / "boat.yaml"), preview=False)
+        truth = read_tum(sim_dir / "truth.tum")
+        poses = result.poses
+        keep = poses.measured
+        stamps_ns = truth.stamps_ns[0] + np.round(poses.video_time_s[keep] * 1e9).astype(
+            np.int64)
+        yaw = np.unwrap(Rotation.from_quat(truth.orientations_quat_xyzw).as_euler("xyz")[:, 2])
+        x = np.interp(stamps_ns, truth.stamps_ns, truth.positions_xyz[:, 0])
+        y = np.interp(stamps_ns, truth.stamps_ns, truth.positions_xyz[:, 1])
+        psi = np.interp(stamps_ns, truth.stamps_ns, yaw)
+        error_mm = 1000.0 * np.hypot(poses.x_m[keep] - x, poses.y_m[keep] - y)
+        heading_deg = np.degrees(np.abs(np.angle(np.exp(1j * (poses.heading_rad[keep] - psi)))))
+        out: dict[str, Any] = {
+            "name": name, "seed": seed, "size_px": [width, height],
+            "metres_per_px": metres_per_px, "duration_s": duration_s,
+            "frames": result.frames, "measured": result.measured,
+            "dropped": dict(sorted(result.dropped.items())),
+            "measured_pct": 100.0 * result.measured / max(1, result.frames),
+            "position_mm": _stats(error_mm), "heading_deg": _stats(heading_deg),
+            "frames_per_s": result.frames / result.wall_s,
+        }
+        if sync:
+            rig = load_rig(sim_dir / "boat.yaml")
+            gyro = gyro_from_bag(sim_dir / "run.bag",
+                                 np.asarray(rig.T_base_imu.rotation().matrix()))
+            found = synchronise(poses.video_time_s, poses.heading_rad, gyro)
+            out["sync_error_ms"] = 1000.0 * (found.offset_s - truth.stamps_ns[0] * 1e-9)
+            out["sync_sigma_ms"] = 1000.0 * found.sigma_s
+    return out
+
+
+def _stats(values: np.ndarray) -> dict[str, float]:
+    if len(values) == 0:
+        return {"median": math.nan, "p95": math.nan, "max": math.nan}
+    return {"median": float(np.median(values)), "p95": float(np.percentile(values, 95)),
+            "max": float(np.max(values))}
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    """Score the video truth on benchmark seeds: 4K at 10 m and 1080p at 2.8 mm/px."""
+    loadavg_before = list(os.getloadavg())
+    seed_4k, seed_hd = benchmark_seeds(2)
+    gsd_4k = 2.0 * ALTITUDE_M * math.tan(math.radians(HFOV_DEG / 2.0)) / 3840
+    cases = [
+        _case("4K at 10 m", seed_4k, 3840, 2160, gsd_4k, 2.0 if quick else 6.0, False),
+        _case("1080p, 2.8 mm/px", seed_hd, 1920, 1080, 0.0028, 6.0 if quick else 30.0, True),
+    ]
+    return {"cases": cases, "quick": quick, "seeds": [seed_4k, seed_hd],
+            "loadavg_before": loadavg_before, "loadavg_after": list(os.getloadavg())}
+
+
+def render(result: dict[str, Any]) -> str:
+    """Return the markdown section for a `run` result."""
+    lines = [
+        "## ground truth from the overhead video", "",
+        f"`berth bench groundtruth` — seeds {result['seeds']}, load average "
+        f"{result['loadavg_before'][0]:.2f} -> {result['loadavg_after'][0]:.2f}"
+        + (" (quick)" if result.get("quick") else "") + ".", "",
+        "| video | frames | measured | position median / p95 (mm) | heading median / p95 "
+        "(deg) | frames/s | sync error (ms) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for case in result["cases"]:
+        p, h = case["position_mm"], case["heading_deg"]
+        sync = (f"{case['sync_error_ms']:+.1f} (sigma {case['sync_sigma_ms']:.1f})"
+                if "sync_error_ms" in case else "-")
+        lines.append(f"| {case['name']} ({case['duration_s']:g} s) | {case['frames']} | "
+                     f"{case['measured_pct']:.1f} % | {p['median']:.2f} / {p['p95']:.2f} | "
+                     f"{h['median']:.3f} / {h['p95']:.3f} | {case['frames_per_s']:.1f} | "
+                     f"{sync} |")
+    lines += ["", "Targets (issue 15): 4K at 10 m median <= 2.5 mm, heading <= 0.4 deg, "
+              "p95 <= 6 mm / 1 deg; sync within 5 ms (from 60 s of docking); >= 30 frames/s "
+              "at 1080p, >= 10 at 4K."]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    import sys
+
+    from tools.bench.registry import standalone_main
+
+    sys.exit(standalone_main("tools.bench.groundtruth", __doc__ or "", run, render))
