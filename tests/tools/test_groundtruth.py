@@ -12,20 +12,29 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from planning.world import load_world
+from planning.world import default_dataset_dir, load_world
 from slam.trajectory import Trajectory, read_tum
 from tags.rig import load_rig
 from tools.cli.main import main as berth
 from tools.groundtruth import (
+    DropReason,
     GroundtruthResult,
+    GroundtruthSettings,
     extract_groundtruth,
     load_circle_centre,
     load_markers,
+    measure_frame,
     reference_geometry,
 )
+from tools.groundtruth.markers import BoatFix
 from tools.groundtruth.sync import gyro_from_bag, synchronise
 from tools.sim.config import SimConfig
-from tools.sim.overhead import OverheadSettings, circle_position_map
+from tools.sim.overhead import (
+    OverheadSettings,
+    circle_position_map,
+    drone_views,
+    render_overhead,
+)
 from tools.sim.run import run_simulation
 
 SEED = 7  # a development seed
@@ -218,3 +227,27 @@ def test_markers_default_to_the_renderers_and_read_from_boat_yaml(tmp_path: Path
     custom = load_markers(boat)
     assert custom.bow.colour == "pink" and custom.bow.disc
     assert math.isclose(custom.bow.area_m2, math.pi * 0.02**2)
+
+
+@pytest.mark.parametrize("x_m", [0.05, -0.1, -0.25])
+def test_a_boat_under_the_dock_roof_is_dropped_not_guessed(x_m: float) -> None:
+    dataset = default_dataset_dir()
+    world = load_world(dataset / "world.yaml")
+    refs = reference_geometry(world, circle_position_map(world))
+    markers = load_markers(dataset / "boat.yaml")
+    view = drone_views(np.array([0, 3_000_000_000]), world, SETTINGS,
+                       np.random.default_rng(5))[1]
+    pose = (x_m, 0.01, math.pi - 0.02)  # entering the berth bow first
+    results = {}
+    for roof in (False, True):
+        settings = OverheadSettings(**{**SETTINGS.__dict__, "dock_roof": roof})
+        frame = render_overhead(view, world, pose, 0.48, 0.26, settings,
+                                np.random.default_rng(6))
+        results[roof] = measure_frame(frame, refs, markers, GroundtruthSettings(), None)
+    # In the open the same pose is measured, to a few mm (so the drop below is the roof's).
+    fit, boat = results[False]
+    assert isinstance(boat, BoatFix)
+    assert math.hypot(boat.x_m - pose[0], boat.y_m - pose[1]) < 0.005
+    fit, boat = results[True]
+    assert not isinstance(fit, DropReason)  # the references stay in view
+    assert isinstance(boat, DropReason), boat

@@ -213,8 +213,9 @@ def _annotate(frame: Image, fit: ReferenceFit | DropReason, boat: BoatFix | Drop
                 cv2.LINE_AA)
     h, w = out.shape[:2]
     if w > max_width_px:
-        out = cv2.resize(out, (max_width_px, round(h * max_width_px / w)),
-                         interpolation=cv2.INTER_AREA)
+        shrunk: Image = cv2.resize(out, (max_width_px, round(h * max_width_px / w)),
+                                   interpolation=cv2.INTER_AREA)
+        return shrunk
     return out
 
 

@@ -82,7 +82,8 @@ def gyro_from_bag(path: Path, R_base_imu: FloatArray, topic: str | None = None) 
     stamps_ns = np.asarray(stamps, dtype=np.int64)
     order = np.argsort(stamps_ns, kind="stable")
     # float64 seconds of a 2021 epoch stamp resolve 0.24 us: ample for a ms offset.
-    return GyroTrace(stamps_ns[order] * 1e-9, np.asarray(rates)[order])
+    return GyroTrace(np.asarray(stamps_ns[order] * 1e-9, dtype=float),
+                     np.asarray(rates, dtype=float)[order])
 
 
 def video_yaw_rate(video_time_s: FloatArray, heading_rad: FloatArray, span: int = 1
@@ -172,9 +173,11 @@ def synchronise(video_time_s: FloatArray, heading_rad: FloatArray, gyro: GyroTra
     grid = coarse + np.arange(-0.15, 0.15 + 0.5 * fine_step, fine_step)
     costs = np.array([mean_square(float(o)) for o in grid])
     best = float(grid[int(np.argmin(costs))])
-    result = minimize_scalar(mean_square, bounds=(best - fine_step, best + fine_step),
-                             method="bounded", options={"xatol": 1e-6})
-    offset = float(result.x) if float(result.fun) <= float(costs.min()) else best
+    # Brent on the step from the best grid point: its tolerance is relative to x, and an
+    # epoch offset (1.6e9 s) would make it stop at once.
+    result = minimize_scalar(lambda u: mean_square(best + u), bounds=(-fine_step, fine_step),
+                             method="bounded", options={"xatol": 1e-5})
+    offset = best + float(result.x) if float(result.fun) <= float(costs.min()) else best
     s2 = mean_square(offset)
     # Gauss-Newton: cost(dt) ~ s^2 + (dt - dt*)^2 C, C from a parabola fitted to the cost
     # over +-10 ms (a single finite difference is at the mercy of the noise).

@@ -34,6 +34,7 @@ _WATER_BGR = np.array([170.0, 140.0, 60.0])
 _DECK_BGR = (150, 160, 165)
 _DOCK_BGR = (90, 110, 130)
 _HULL_BGR = (235, 235, 230)
+_ROOF_BGR = (70, 70, 80)
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,8 @@ class OverheadSettings:
         drift_std_m: amplitude of the slow horizontal drift, m.
         yaw_drift_rad: amplitude of the slow yaw wander, rad.
         stern_dot_radius_m, circle_radius_m: marker sizes, m.
+        dock_roof: draw a roof over the berth (hard footage: it hides the boat as it
+            docks; the reference circle and the pool edges stay in view).
     """
 
     width_px: int = 1920
@@ -59,6 +62,7 @@ class OverheadSettings:
     yaw_drift_rad: float = math.radians(4.0)
     stern_dot_radius_m: float = 0.03
     circle_radius_m: float = 0.06
+    dock_roof: bool = False
 
 
 @dataclass(frozen=True)
@@ -230,6 +234,11 @@ def render_overhead(view: DroneView, world: WorldConfig, boat_xy_heading: tuple[
     cv2.circle(image, (int(stern_px[0]), int(stern_px[1])),
                round((settings.stern_dot_radius_m / settings.metres_per_px - _AA_GROWTH_PX) * 16),
                _PINK_BGR, -1, cv2.LINE_AA, 4)
+    if settings.dock_roof:
+        # The roof spans the berth and its fingers, from the back wall to the mouth.
+        roof_half_m = dock.half_width_m + dock.finger_thickness_m
+        cv2.fillPoly(image, [_poly(_box(dock.back_x_m, 0.0, -roof_half_m, roof_half_m),
+                                   affine)], _ROOF_BGR, cv2.LINE_AA, 4)
     # Lighting: global gain x vignette, a sun glare spot, then sensor noise.
     light = _vignette(w, h) * np.float32(view.gain)
     out = image.astype(np.float32)
