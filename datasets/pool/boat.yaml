@@ -20,3 +20,8 @@ T_base_imu:
   rotation_xyzw: [0.0, 0.0, 0.0, 1.0]
 imu: {gyro_noise_density: 0.005, accel_noise_density: 0.05, gyro_random_walk: 0.0001,
   accel_random_walk: 0.001}
+# overhead drone video (berth groundtruth): colour markers on the deck, base_link x, y (m);
+# the values `berth sim --overhead` paints (a 3 cm pink dot, a green stripe across the bow).
+overhead_markers:
+  stern: {colour: pink, position: [-0.18, 0.0], radius: 0.03}
+  bow: {colour: green, position: [0.15, 0.0], size: [0.036, 0.208]}

@@ -251,3 +251,24 @@ def test_a_boat_under_the_dock_roof_is_dropped_not_guessed(x_m: float) -> None:
     fit, boat = results[True]
     assert not isinstance(fit, DropReason)  # the references stay in view
     assert isinstance(boat, DropReason), boat
+
+
+@pytest.mark.parametrize("blur_px", [4.0, 25.0])
+def test_a_motion_blurred_frame_is_measured_unbiased_or_dropped(blur_px: float) -> None:
+    dataset = default_dataset_dir()
+    world = load_world(dataset / "world.yaml")
+    refs = reference_geometry(world, circle_position_map(world))
+    markers = load_markers(dataset / "boat.yaml")
+    view = drone_views(np.array([0, 2_000_000_000]), world, SETTINGS,
+                       np.random.default_rng(8))[1]
+    settings = OverheadSettings(**{**SETTINGS.__dict__, "motion_blur_px": blur_px,
+                                   "motion_blur_fraction": 1.0})
+    pose = (1.2, -0.6, 0.7)
+    frame = render_overhead(view, world, pose, 0.48, 0.26, settings, np.random.default_rng(9))
+    _, boat = measure_frame(frame, refs, markers, GroundtruthSettings(), None)
+    if blur_px <= 4.0:
+        # A symmetric smear moves no centroid and no edge's 50 % level.
+        assert isinstance(boat, BoatFix)
+    if isinstance(boat, BoatFix):
+        assert math.hypot(boat.x_m - pose[0], boat.y_m - pose[1]) < 0.005
+        assert abs(math.degrees(math.remainder(boat.heading_rad - pose[2], math.tau))) < 1.0

@@ -51,6 +51,9 @@ class OverheadSettings:
         stern_dot_radius_m, circle_radius_m: marker sizes, m.
         dock_roof: draw a roof over the berth (hard footage: it hides the boat as it
             docks; the reference circle and the pool edges stay in view).
+        motion_blur_px: length of the linear motion blur of a gust-shaken frame, px
+            (0: none; hard footage).
+        motion_blur_fraction: share of frames so shaken (seeded per frame).
     """
 
     width_px: int = 1920
@@ -63,6 +66,8 @@ class OverheadSettings:
     stern_dot_radius_m: float = 0.03
     circle_radius_m: float = 0.06
     dock_roof: bool = False
+    motion_blur_px: float = 0.0
+    motion_blur_fraction: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -244,11 +249,26 @@ def render_overhead(view: DroneView, world: WorldConfig, boat_xy_heading: tuple[
     out = image.astype(np.float32)
     out *= light[:, :, None]
     _add_glare(out, view.glare_u_px, view.glare_v_px, 0.06 * w, 200.0)
+    if settings.motion_blur_px > 0 and noise.random() < settings.motion_blur_fraction:
+        out = _motion_blur(out, settings.motion_blur_px, float(noise.uniform(0.0, math.pi)))
     # A bank of noise frames picked per frame keeps the noise cheap and still random.
     bank = _noise_bank(w, h)
     out += bank[int(noise.integers(len(bank)))]
     frame: Image = np.clip(out, 0, 255).astype(np.uint8)
     return frame
+
+
+def _motion_blur(image: np.ndarray, length_px: float, angle_rad: float) -> np.ndarray:
+    """Return the image smeared along `angle_rad` by a line kernel `length_px` long."""
+    size = 2 * math.ceil(0.5 * length_px) + 1
+    kernel = np.zeros((size, size), dtype=np.float32)
+    c = 0.5 * (size - 1)
+    dx, dy = 0.5 * length_px * math.cos(angle_rad), 0.5 * length_px * math.sin(angle_rad)
+    cv2.line(kernel, (round((c - dx) * 16), round((c - dy) * 16)),
+             (round((c + dx) * 16), round((c + dy) * 16)), 1.0, 1, cv2.LINE_AA, 4)
+    kernel /= float(kernel.sum())
+    out: np.ndarray = cv2.filter2D(image, -1, kernel, borderType=cv2.BORDER_REPLICATE)
+    return out
 
 
 @functools.lru_cache(maxsize=2)
