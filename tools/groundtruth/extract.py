@@ -8,8 +8,12 @@ measured are dropped with their reason, never filled in.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import queue
+import threading
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -219,6 +223,42 @@ def _annotate(frame: Image, fit: ReferenceFit | DropReason, boat: BoatFix | Drop
     return out
 
 
+def _frames(capture: Any, ahead: int = 4) -> Iterator[Image]:
+    """Yield decoded frames, decoding up to `ahead` frames in a thread meanwhile.
+
+    OpenCV releases the GIL while decoding, so decoding overlaps the measuring on a
+    second core; the bounded queue keeps memory to a few frames.
+    """
+    frames: queue.Queue[Image | None] = queue.Queue(maxsize=ahead)
+    stop = threading.Event()
+
+    def decode() -> None:
+        try:
+            while not stop.is_set():
+                ok, frame = capture.read()
+                frames.put(frame if ok else None)
+                if not ok:
+                    return
+        except BaseException:  # the consumer sees the end; the error is OpenCV's
+            frames.put(None)
+            raise
+
+    worker = threading.Thread(target=decode, name="groundtruth-decode", daemon=True)
+    worker.start()
+    try:
+        while True:
+            frame = frames.get()
+            if frame is None:
+                return
+            yield frame
+    finally:
+        stop.set()
+        while worker.is_alive():  # unblock a put() on a full queue
+            with contextlib.suppress(queue.Empty):
+                frames.get_nowait()
+            worker.join(timeout=0.05)
+
+
 def extract_groundtruth(video: Path, out_dir: Path, refs: References, markers: BoatMarkers,
                         settings: GroundtruthSettings | None = None, *,
                         camera: CameraInfo | None = None, fps: float | None = None,
@@ -267,7 +307,8 @@ def extract_groundtruth(video: Path, out_dir: Path, refs: References, markers: B
     rows: dict[str, list[float]] = {"t": [], "x": [], "y": [], "h": []}
     dropped: Counter[str] = Counter()
     lens: _Undistorter | None = None
-    size = (int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+    size = (int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)),
+            int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT)))
     if camera is not None and np.any(np.asarray(camera.D) != 0):
         lens = _Undistorter(camera, size)
     predicted: FloatArray | None = None
@@ -278,10 +319,7 @@ def extract_groundtruth(video: Path, out_dir: Path, refs: References, markers: B
                 total=total, desc="groundtruth", unit="frame", disable=not progress,
                 leave=False) as bar:
             csv.write(_CSV_HEADER + "\n")
-            while True:
-                ok, frame = capture.read()
-                if not ok:
-                    break
+            for frame in _frames(capture):
                 fit, boat = measure_frame(frame, refs, markers, settings, predicted, lens)
                 predicted = fit.A_px_map if isinstance(fit, ReferenceFit) else None
                 t = index / rate
