@@ -272,3 +272,33 @@ def test_a_motion_blurred_frame_is_measured_unbiased_or_dropped(blur_px: float) 
     if isinstance(boat, BoatFix):
         assert math.hypot(boat.x_m - pose[0], boat.y_m - pose[1]) < 0.005
         assert abs(math.degrees(math.remainder(boat.heading_rad - pose[2], math.tau))) < 1.0
+
+
+def test_a_calibrated_lens_is_undone_before_the_fit() -> None:
+    from tags.types import CameraInfo
+    from tools.groundtruth.extract import _Undistorter
+
+    dataset = default_dataset_dir()
+    world = load_world(dataset / "world.yaml")
+    refs = reference_geometry(world, circle_position_map(world))
+    markers = load_markers(dataset / "boat.yaml")
+    view = drone_views(np.array([0, 4_000_000_000]), world, SETTINGS,
+                       np.random.default_rng(10))[1]
+    pose = (1.6, 1.5, -2.4)  # near a corner, where barrel distortion bites
+    ideal = render_overhead(view, world, pose, 0.48, 0.26, SETTINGS, np.random.default_rng(11))
+    w, h = SETTINGS.width_px, SETTINGS.height_px
+    K = np.array([[420.0, 0.0, 0.5 * (w - 1)], [0.0, 420.0, 0.5 * (h - 1)], [0.0, 0.0, 1.0]])
+    D = np.array([-0.12, 0.03, 0.0, 0.0, 0.0])
+    camera = CameraInfo(w, h, K, D, "plumb_bob")
+    # The lens's image: each seen pixel shows the ideal image at its undistorted place.
+    grid = np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1).reshape(-1, 1, 2)
+    source = cv2.undistortPoints(grid.astype(np.float64), K, D, P=K).reshape(h, w, 2)
+    seen = cv2.remap(ideal, source[..., 0].astype(np.float32),
+                     source[..., 1].astype(np.float32), cv2.INTER_LINEAR)
+    errors = {}
+    for name, lens in (("lens", _Undistorter(camera, (w, h))), ("none", None)):
+        _, boat = measure_frame(seen, refs, markers, GroundtruthSettings(), None, lens)
+        errors[name] = (math.hypot(boat.x_m - pose[0], boat.y_m - pose[1])
+                        if isinstance(boat, BoatFix) else math.inf)
+    assert errors["lens"] < 0.004
+    assert errors["none"] > 2.0 * errors["lens"]  # the distortion matters here

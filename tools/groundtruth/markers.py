@@ -175,30 +175,34 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
         if not refined:
             return reason
         found[role] = refined
-    best: tuple[float, Centroid, Centroid] | None = None
+    def ideal(points_px: FloatArray) -> FloatArray:
+        if to_ideal_px is None:
+            return np.asarray(points_px, dtype=float).reshape(-1, 2)
+        return np.asarray(to_ideal_px(np.asarray(points_px, dtype=float).reshape(-1, 2)),
+                          dtype=float)
+
+    best: tuple[float, Centroid, Centroid, FloatArray] | None = None
     separation_px = markers.separation_m * px_per_m
     for stern in found["stern"]:
         for bow in found["bow"]:
-            distance = float(np.linalg.norm(bow.centre_px - stern.centre_px))
+            pair_px = ideal(np.vstack([stern.centre_px, bow.centre_px]))
+            distance = float(np.linalg.norm(pair_px[1] - pair_px[0]))
             error = abs(distance - separation_px) / separation_px
             if best is None or error < best[0]:
-                best = (error, stern, bow)
+                best = (error, stern, bow, pair_px)
     assert best is not None  # both lists are non-empty
-    error, stern, bow = best
+    error, stern, bow, pair_px = best
     if error > settings.max_separation_error:
         return DropReason.MARKER_GEOMETRY
-    ideal = np.vstack([stern.centre_px, bow.centre_px])
-    if to_ideal_px is not None:
-        ideal = np.asarray(to_ideal_px(ideal), dtype=float)
-    stern_m, bow_m = ideal @ B_map_px[:, :2].T + B_map_px[:, 2]
+    stern_m, bow_m = pair_px @ B_map_px[:, :2].T + B_map_px[:, 2]
     fix = _pose_from_markers(stern_m, bow_m, markers, stern.centre_px, bow.centre_px, 1.0)
     # Confidence: how evenly each marker's known footprint, placed at the measured pose,
     # is filled with its colour. Glare or shadow washing out part of a marker drags its
     # centroid toward the rest; the footprint then shows the missing part.
     inset_m = settings.footprint_inset_px / px_per_m
     confidence = min(
-        _footprint_fill(stern, markers.stern, fix, B_map_px, inset_m),
-        _footprint_fill(bow, markers.bow, fix, B_map_px, inset_m),
+        _footprint_fill(stern, markers.stern, fix, B_map_px, inset_m, ideal),
+        _footprint_fill(bow, markers.bow, fix, B_map_px, inset_m, ideal),
         min(1.0, stern.contrast / 60.0), min(1.0, bow.contrast / 60.0))
     if confidence < settings.min_marker_confidence:
         return DropReason.MARKER_CONFIDENCE
@@ -211,7 +215,7 @@ def _area_ratio(area_px: float, expected_px: float) -> float:
 
 
 def _footprint_fill(centroid: Centroid, spec: MarkerSpec, fix: BoatFix, B_map_px: FloatArray,
-                    inset_m: float) -> float:
+                    inset_m: float, ideal: Callable[[FloatArray], FloatArray]) -> float:
     """Return how evenly the marker fills its footprint (shrunk by `inset_m`), 0..1.
 
     1 - the largest relative difference between the footprint's halves, or fill / 0.6
@@ -220,7 +224,7 @@ def _footprint_fill(centroid: Centroid, spec: MarkerSpec, fix: BoatFix, B_map_px
     h, w = centroid.weight.shape
     x0, y0 = centroid.origin_px
     yy, xx = np.mgrid[y0:y0 + h, x0:x0 + w]
-    pixels = np.column_stack([xx.ravel(), yy.ravel()]).astype(float)
+    pixels = ideal(np.column_stack([xx.ravel(), yy.ravel()]).astype(float))
     in_map = pixels @ B_map_px[:, :2].T + B_map_px[:, 2]
     c, s = math.cos(fix.heading_rad), math.sin(fix.heading_rad)
     rel = in_map - np.array([fix.x_m, fix.y_m])
