@@ -302,3 +302,18 @@ def test_a_calibrated_lens_is_undone_before_the_fit() -> None:
                         if isinstance(boat, BoatFix) else math.inf)
     assert errors["lens"] < 0.004
     assert errors["none"] > 2.0 * errors["lens"]  # the distortion matters here
+
+
+def test_out_into_the_runs_own_folder_is_refused_and_its_truth_kept(
+        sim_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    before = (sim_dir / "truth.tum").read_bytes()
+    assert berth(["groundtruth", str(sim_dir / "overhead.mp4"), "--out", str(sim_dir)]) == 1
+    assert "would be overwritten" in capsys.readouterr().err
+    assert (sim_dir / "truth.tum").read_bytes() == before
+
+
+def test_help_shows_an_example(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as stop:
+        berth(["groundtruth", "--help"])
+    assert stop.value.code == 0
+    assert "berth groundtruth out/sim7/overhead.mp4" in capsys.readouterr().out
