@@ -99,7 +99,8 @@ def find_blobs(hsv_small: np.ndarray, scale: float, lo: tuple[int, int, int],
 
 
 def refine_centroid(frame_bgr: Image, blob: Blob, lo: tuple[int, int, int],
-                    hi: tuple[int, int, int], margin_px: int, colour_bgr: FloatArray
+                    hi: tuple[int, int, int], margin_px: int,
+                    colour_bgr: tuple[int, int, int]
                     ) -> Centroid | None:
     """Return a blob's sub-pixel centre (px), its unmixed area (px^2) and chroma contrast.
 
