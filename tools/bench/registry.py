@@ -49,7 +49,7 @@ BENCHES: dict[str, tuple[str, float]] = {
     "live_soak": ("tools.bench.live_soak", 660.0),
     "fg_robust": ("tools.bench.fg_robust", 120.0),
     "docking": ("tools.bench.docking", 900.0),
-    "groundtruth": ("tools.bench.groundtruth", 420.0),
+    "groundtruth": ("tools.bench.groundtruth", 300.0),
 }
 
 

@@ -196,7 +196,7 @@ def _invert(A: FloatArray) -> FloatArray:
 def _annotate(frame: Image, fit: ReferenceFit | DropReason, boat: BoatFix | DropReason | None,
               refs: References, index: int, max_width_px: int) -> Image:
     """Draw the fitted references and the boat on a copy of the frame, then shrink it."""
-    out = frame.copy()
+    out: Image = frame.copy()
     if isinstance(fit, ReferenceFit):
         A = fit.A_px_map
         for start, end in refs.edges_m:
