@@ -10,6 +10,8 @@ yaw, glare, light wander, mp4v), extracted by `berth groundtruth`'s library call
   frame's stamp), % of frames measured, frames/s.
 - 1080p at the thesis's 2.8 mm/px: the same, and the sync offset found from the IMU gyro
   of the run's bag against the truth (the sim stamps frame k at start + k / fps).
+- 1080p hard footage: a roof over the berth (hides the boat as it docks) and an 8 px gust
+  motion blur on 10 % of the frames; frames that cannot be measured must be dropped.
 
 Frames/s is extraction only (decode + measure, no preview), one process, under the
 machine's load at the time (recorded).
@@ -32,10 +34,11 @@ __all__ = ["render", "run"]
 
 HFOV_DEG = 82.1
 ALTITUDE_M = 10.0
+HARD_BLUR_PX = 8.0
 
 
 def _case(name: str, seed: int, width: int, height: int, metres_per_px: float,
-          duration_s: float, sync: bool) -> dict[str, Any]:
+          duration_s: float, sync: bool, hard: bool = False) -> dict[str, Any]:
     """Simulate one run with its overhead video, extract the truth, score it."""
     from planning.world import load_world
     from slam.trajectory import read_tum
@@ -52,7 +55,8 @@ def _case(name: str, seed: int, width: int, height: int, metres_per_px: float,
     from tools.sim.run import run_simulation
 
     settings = OverheadSettings(width_px=width, height_px=height, metres_per_px=metres_per_px,
-                                altitude_m=ALTITUDE_M)
+                                altitude_m=ALTITUDE_M, dock_roof=hard,
+                                motion_blur_px=HARD_BLUR_PX if hard else 0.0)
     with tempfile.TemporaryDirectory(prefix="berth_gt_") as tmp:
         sim_dir = Path(tmp) / "sim"
         run_simulation(SimConfig(seed=seed, duration_s=duration_s, images=False,
@@ -103,13 +107,15 @@ def _stats(values: np.ndarray) -> dict[str, float]:
 def run(quick: bool = False) -> dict[str, Any]:
     """Score the video truth on benchmark seeds: 4K at 10 m and 1080p at 2.8 mm/px."""
     loadavg_before = list(os.getloadavg())
-    seed_4k, seed_hd = benchmark_seeds(2)
+    seed_4k, seed_hd, seed_hard = benchmark_seeds(3)
     gsd_4k = 2.0 * ALTITUDE_M * math.tan(math.radians(HFOV_DEG / 2.0)) / 3840
     cases = [
         _case("4K at 10 m", seed_4k, 3840, 2160, gsd_4k, 2.0 if quick else 6.0, False),
         _case("1080p, 2.8 mm/px", seed_hd, 1920, 1080, 0.0028, 6.0 if quick else 30.0, True),
+        _case("1080p, hard: dock roof + gust blur", seed_hard, 1920, 1080, 0.0028,
+              4.0 if quick else 20.0, False, hard=True),
     ]
-    return {"cases": cases, "quick": quick, "seeds": [seed_4k, seed_hd],
+    return {"cases": cases, "quick": quick, "seeds": [seed_4k, seed_hd, seed_hard],
             "loadavg_before": loadavg_before, "loadavg_after": list(os.getloadavg())}
 
 
@@ -133,8 +139,8 @@ def render(result: dict[str, Any]) -> str:
                      f"{h['median']:.3f} / {h['p95']:.3f} | {case['frames_per_s']:.1f} | "
                      f"{sync} |")
     lines += ["", "Targets (issue 15): 4K at 10 m median <= 2.5 mm, heading <= 0.4 deg, "
-              "p95 <= 6 mm / 1 deg; sync within 5 ms (from 60 s of docking); >= 30 frames/s "
-              "at 1080p, >= 10 at 4K."]
+              "p95 <= 6 mm / 1 deg; every hard option on: median <= 5 mm, >= 95 % measured; sync "
+              "within 5 ms (from 60 s of docking); >= 30 frames/s at 1080p, >= 10 at 4K."]
     return "\n".join(lines)
 
 
