@@ -126,16 +126,18 @@ def render(result: dict[str, Any]) -> str:
         f"`berth bench groundtruth` — seeds {result['seeds']}, load average "
         f"{result['loadavg_before'][0]:.2f} -> {result['loadavg_after'][0]:.2f}"
         + (" (quick)" if result.get("quick") else "") + ".", "",
-        "| video | frames | measured | position median / p95 (mm) | heading median / p95 "
-        "(deg) | frames/s | sync error (ms) |",
-        "|---|---|---|---|---|---|---|",
+        "| video | frames | measured | dropped | position median / p95 (mm) | heading "
+        "median / p95 (deg) | frames/s | sync error (ms) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for case in result["cases"]:
         p, h = case["position_mm"], case["heading_deg"]
         sync = (f"{case['sync_error_ms']:+.1f} (sigma {case['sync_sigma_ms']:.1f})"
                 if "sync_error_ms" in case else "-")
+        dropped = ", ".join(f"{k} {v}" for k, v in case["dropped"].items()) or "-"
         lines.append(f"| {case['name']} ({case['duration_s']:g} s) | {case['frames']} | "
-                     f"{case['measured_pct']:.1f} % | {p['median']:.2f} / {p['p95']:.2f} | "
+                     f"{case['measured_pct']:.1f} % | {dropped} | "
+                     f"{p['median']:.2f} / {p['p95']:.2f} | "
                      f"{h['median']:.3f} / {h['p95']:.3f} | {case['frames_per_s']:.1f} | "
                      f"{sync} |")
     lines += ["", "Targets (issue 15): 4K at 10 m median <= 2.5 mm, heading <= 0.4 deg, "
