@@ -51,6 +51,7 @@ BENCHES: dict[str, tuple[str, float]] = {
     "docking": ("tools.bench.docking", 900.0),
     "docking_render": ("tools.bench.docking_render", 900.0),
     "sweep": ("tools.bench.sweep", 420.0),
+    "groundtruth": ("tools.bench.groundtruth", 300.0),
 }
 
 

@@ -34,6 +34,7 @@ _WATER_BGR = np.array([170.0, 140.0, 60.0])
 _DECK_BGR = (150, 160, 165)
 _DOCK_BGR = (90, 110, 130)
 _HULL_BGR = (235, 235, 230)
+_ROOF_BGR = (70, 70, 80)
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,11 @@ class OverheadSettings:
         drift_std_m: amplitude of the slow horizontal drift, m.
         yaw_drift_rad: amplitude of the slow yaw wander, rad.
         stern_dot_radius_m, circle_radius_m: marker sizes, m.
+        dock_roof: draw a roof over the berth (hard footage: it hides the boat as it
+            docks; the reference circle and the pool edges stay in view).
+        motion_blur_px: length of the linear motion blur of a gust-shaken frame, px
+            (0: none; hard footage).
+        motion_blur_fraction: share of frames so shaken (seeded per frame).
     """
 
     width_px: int = 1920
@@ -59,6 +65,9 @@ class OverheadSettings:
     yaw_drift_rad: float = math.radians(4.0)
     stern_dot_radius_m: float = 0.03
     circle_radius_m: float = 0.06
+    dock_roof: bool = False
+    motion_blur_px: float = 0.0
+    motion_blur_fraction: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -128,9 +137,37 @@ def drone_views(stamps_ns: FloatArray, world: WorldConfig, settings: OverheadSet
             for i, s in enumerate(np.asarray(stamps_ns, dtype=np.int64))]
 
 
+# OpenCV's anti-aliased fill draws a 1 px anti-aliased outline around the polygon, which
+# grows every shape by half a pixel; convex shapes are inset by that much (and circles'
+# radii shrunk) so each drawn edge's 50 % level sits on the true edge, where the truth
+# (the per-frame transform in overhead.csv) says it is.
+_AA_GROWTH_PX = 0.5
+
+
+def _inset(px: FloatArray, amount_px: float) -> FloatArray:
+    """Return a convex polygon (N, 2) with every edge moved `amount_px` inward."""
+    x, y = px[:, 0], px[:, 1]
+    area = 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    edge = np.roll(px, -1, axis=0) - px
+    edge /= np.linalg.norm(edge, axis=1, keepdims=True)
+    # Inward normal of edge i (P_i -> P_i+1): left of the edge for a CCW (area > 0) polygon.
+    inward = np.column_stack([-edge[:, 1], edge[:, 0]]) * (1.0 if area > 0 else -1.0)
+    base = px + amount_px * inward
+    out = np.empty_like(px)
+    for i in range(len(px)):
+        j = i - 1  # vertex i joins edge j = i-1 and edge i
+        # base_j + s d_j = base_i + t d_i, solved for s.
+        m = np.column_stack([edge[j], -edge[i]])
+        s_t = np.linalg.solve(m, base[i] - base[j])
+        out[i] = base[j] + s_t[0] * edge[j]
+    return out
+
+
 def _poly(points_map: FloatArray, affine: FloatArray) -> np.ndarray:
     pts = np.asarray(points_map, dtype=float).reshape(-1, 2)
     px = pts @ affine[:, :2].T + affine[:, 2]
+    if len(px) >= 3:
+        px = _inset(px, _AA_GROWTH_PX)
     # cv2 draws with 4 fractional bits: sub-pixel accurate edges for the blob centroids.
     out: np.ndarray = np.round(px * 16.0).astype(np.int32).reshape(-1, 1, 2)
     return out
@@ -181,7 +218,7 @@ def render_overhead(view: DroneView, world: WorldConfig, boat_xy_heading: tuple[
     # The yellow reference circle on top of the dock, beside the berth.
     centre_px = _poly(circle_position_map(world), affine).reshape(2)
     cv2.circle(image, (int(centre_px[0]), int(centre_px[1])),
-               round(settings.circle_radius_m / settings.metres_per_px * 16),
+               round((settings.circle_radius_m / settings.metres_per_px - _AA_GROWTH_PX) * 16),
                _YELLOW_BGR, -1, cv2.LINE_AA, 4)
     # The hull: a pointed-bow outline around base_link, then the markers.
     x, y, heading = boat_xy_heading
@@ -200,18 +237,38 @@ def render_overhead(view: DroneView, world: WorldConfig, boat_xy_heading: tuple[
     cv2.fillPoly(image, [_poly(to_map(stripe), affine)], _GREEN_BGR, cv2.LINE_AA, 4)
     stern_px = _poly(to_map(np.array([[-0.75 * half_l, 0.0]])), affine).reshape(2)
     cv2.circle(image, (int(stern_px[0]), int(stern_px[1])),
-               round(settings.stern_dot_radius_m / settings.metres_per_px * 16),
+               round((settings.stern_dot_radius_m / settings.metres_per_px - _AA_GROWTH_PX) * 16),
                _PINK_BGR, -1, cv2.LINE_AA, 4)
+    if settings.dock_roof:
+        # The roof spans the berth and its fingers, from the back wall to the mouth.
+        roof_half_m = dock.half_width_m + dock.finger_thickness_m
+        cv2.fillPoly(image, [_poly(_box(dock.back_x_m, 0.0, -roof_half_m, roof_half_m),
+                                   affine)], _ROOF_BGR, cv2.LINE_AA, 4)
     # Lighting: global gain x vignette, a sun glare spot, then sensor noise.
     light = _vignette(w, h) * np.float32(view.gain)
     out = image.astype(np.float32)
     out *= light[:, :, None]
     _add_glare(out, view.glare_u_px, view.glare_v_px, 0.06 * w, 200.0)
+    if settings.motion_blur_px > 0 and noise.random() < settings.motion_blur_fraction:
+        out = _motion_blur(out, settings.motion_blur_px, float(noise.uniform(0.0, math.pi)))
     # A bank of noise frames picked per frame keeps the noise cheap and still random.
     bank = _noise_bank(w, h)
     out += bank[int(noise.integers(len(bank)))]
     frame: Image = np.clip(out, 0, 255).astype(np.uint8)
     return frame
+
+
+def _motion_blur(image: np.ndarray, length_px: float, angle_rad: float) -> np.ndarray:
+    """Return the image smeared along `angle_rad` by a line kernel `length_px` long."""
+    size = 2 * math.ceil(0.5 * length_px) + 1
+    kernel = np.zeros((size, size), dtype=np.float32)
+    c = 0.5 * (size - 1)
+    dx, dy = 0.5 * length_px * math.cos(angle_rad), 0.5 * length_px * math.sin(angle_rad)
+    cv2.line(kernel, (round((c - dx) * 16), round((c - dy) * 16)),
+             (round((c + dx) * 16), round((c + dy) * 16)), 1.0, 1, cv2.LINE_AA, 4)
+    kernel /= float(kernel.sum())
+    out: np.ndarray = cv2.filter2D(image, -1, kernel, borderType=cv2.BORDER_REPLICATE)
+    return out
 
 
 @functools.lru_cache(maxsize=2)
