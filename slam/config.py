@@ -126,6 +126,10 @@ class EstimatorConfig:
             for at most this long, s (then it is believed). Per-tag gates alone let the
             jump in as its offset shrinks and the prediction's covariance grows (30 cm
             errors 1.5 s into a 3 s jump); None disables it.
+        start_hold_s: a start on a bundle frame of pose-only tags (ar_track_alvar bundles)
+            waits until this long of frames agree with the gyro's rotation (a start inside
+            a bundle jump otherwise initialises on the jump; `slam.start_hold`), s; the
+            held frames are then replayed. None starts at the first frame.
         max_viewing_angle_rad: reject tags seen more obliquely than this, rad.
         platform: the platform model (water, ground or free); boat.yaml's `platform`.
         base_height_m: base_link height above the waterline (or floor) at rest, m.
@@ -201,6 +205,7 @@ class EstimatorConfig:
     bundle_corners: bool = True
     mahalanobis_gate: float = 22.46
     bundle_jump_max_s: float | None = 5.0
+    start_hold_s: float | None = 1.5
     max_viewing_angle_rad: float = math.radians(80.0)
     platform: Platform = Platform.WATER
     base_height_m: float = 0.0

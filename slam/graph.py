@@ -6,8 +6,9 @@ This module is the stateful shell: it builds each keyframe, asks the tag paths f
 their factors and solves. `slam.frame_tags` routes each tag of a frame (and says why);
 `slam.corner_tags` (corner projection factors on pinned landmarks and their gate),
 `slam.pose_tags` (IPPE branch gating, pose-only tags, the per-frame PnP prior),
-`slam.bundle_jump` (the ar_track_alvar bundle-jump hypothesis), and `slam.factors`
-(the measurement math and native factors they all use).
+`slam.bundle_jump` (the ar_track_alvar bundle-jump hypothesis), `slam.start_hold` (a
+bundled start held until the gyro confirms it), and `slam.factors` (the measurement
+math and native factors they all use).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from slam.frame_tags import FrameContext, add_frame_tags
 from slam.health import EstimatorHistory, RejectReason, UpdateReport, reasons_tuple
 from slam.keyframes import (
     add_surface_factors,
+    batch_solution,
     fused_truth_intervals,
     initial_priors,
     new_smoother,
@@ -51,12 +53,12 @@ from slam.odometry import (
     low_pass,
     start_odometry,
 )
-from slam.pose_tags import FrameTally
 from slam.relocalize import (
     RelocalizationMonitor,
     RelocalizationSettings,
     disagreeing_pnp_pose,
 )
+from slam.start_hold import HeldEvent, StartHold, held_report
 from slam.trajectory import Trajectory
 from tags.types import (
     FloatArray,
@@ -98,6 +100,7 @@ class FactorGraphEstimator:
                 pose_only_after_s=max(config.relocalize_after_s,
                                       (config.bundle_jump_max_s or 0.0) + 1.0)))
         self._reinitialised_ns: list[int] = []
+        self._hold = StartHold.for_config(config)
         self._rate_filtered: FloatArray | None = None
         self._rate_stamp_ns: int | None = None
         self._imu_params = imu_params(config) if config.use_imu else None
@@ -138,6 +141,8 @@ class FactorGraphEstimator:
         """Add one IMU sample; integrate it into the current preintegration window."""
         if self._config.fuse_imu_orientation:
             self._attitude = imu_attitude_map(sample, self._R_base_imu)
+        if self._hold is not None:
+            self._hold.add_imu(sample)
         if self._imu_params is None:
             return
         if self._preintegrated is None:
@@ -195,10 +200,7 @@ class FactorGraphEstimator:
 
     @property
     def fused_truth_intervals_ns(self) -> list[tuple[int, int]]:
-        """Closed [first, last] stamp intervals of fused truth, one per fused segment.
-
-        Pass them to `slam.metrics.held_out_mask` to score only the held-out poses.
-        """
+        """Closed [first, last] stamp intervals of fused truth (`metrics.held_out_mask`)."""
         return fused_truth_intervals(self._fused_truth_ns, self._t0_ns,
                                      self._config.truth_fusion_segments_s)
 
@@ -213,6 +215,11 @@ class FactorGraphEstimator:
         start = time.perf_counter()
         cpu_start = time.process_time()
         obs = list(observations)
+        if self._hold is not None and self._k < 0 and self._hold.wants(obs):
+            dropped, held = self._hold.add_frame(stamp_ns, obs)
+            for dropped_report in dropped:
+                self._history.append(dropped_report)
+            return held_report(stamp_ns, obs) if held is None else self._replay_held(held)
         if self._k < 0:
             report = self._try_initialise(stamp_ns, obs, start)
         elif stamp_ns <= self._prev_stamp_ns:
@@ -222,6 +229,16 @@ class FactorGraphEstimator:
         report = replace(report, update_cpu_ms=(time.process_time() - cpu_start) * 1e3)
         self._history.append(report)
         return report
+
+    def _replay_held(self, events: list[HeldEvent]) -> UpdateReport:
+        # The start settled (slam.start_hold): initialise at its first frame, replay the rest.
+        self._hold, reports = None, []
+        for stamp_ns, sample, obs in events:
+            if sample is not None:
+                self.add_imu(sample)
+            elif obs is not None:
+                reports.append(self.add_tags(stamp_ns, obs))
+        return reports[-1]
 
     def _try_initialise(self, stamp_ns: int, obs: list[TagObservation],
                         start: float) -> UpdateReport:
@@ -275,15 +292,6 @@ class FactorGraphEstimator:
         self._reinitialised_ns.append(stamp_ns)
         return replace(report, reinitialised=True)
 
-    def _relocalization_pose(self, stamp_ns: int, obs: list[TagObservation], T_pred: Pose3,
-                             P_pred: FloatArray, tally: FrameTally) -> Pose3 | None:
-        if self._relocalizer is None:
-            return None
-        pose_only = not any(o.corners_measured for o in obs)
-        return self._relocalizer.observe(
-            stamp_ns, disagreeing_pnp_pose(obs, T_pred, P_pred, tally, self._config),
-            pose_only)
-
     def _update(self, stamp_ns: int, obs: list[TagObservation], start: float) -> UpdateReport:
         assert self._pose is not None and self._t0_ns is not None
         config = self._config
@@ -332,9 +340,8 @@ class FactorGraphEstimator:
             self._imu_stamp_ns = stamp_ns
 
     def _lost_at(self, stamp_ns: int) -> bool:
-        if self._last_accept_ns is None:
-            return True
-        return (stamp_ns - self._last_accept_ns) * 1e-9 > self._config.lost_after_s
+        return self._last_accept_ns is None or \
+            (stamp_ns - self._last_accept_ns) * 1e-9 > self._config.lost_after_s
 
     def _aided(self) -> bool:
         return self._last_imu is not None or self._odom is not None or bool(self._gps)
@@ -386,7 +393,9 @@ class FactorGraphEstimator:
         tally = add_frame_tags(self._frame, k, t_s, self._prev_t_s, obs, T_pred, P_pred,
                                graph, values, stamps)
         if P_pred is not None:
-            T_reinit = self._relocalization_pose(stamp_ns, obs, T_pred, P_pred, tally)
+            T_reinit = None if self._relocalizer is None else self._relocalizer.observe(
+                stamp_ns, disagreeing_pnp_pose(obs, T_pred, P_pred, tally, config),
+                not any(o.corners_measured for o in obs))
             if T_reinit is None:
                 T_reinit = self._frame.believed_jump_restart(obs)
             if T_reinit is not None:
@@ -476,24 +485,16 @@ class FactorGraphEstimator:
 
     def finish(self) -> Trajectory:
         """Return the causal per-frame trajectory (ONLINE) or the smoothed one (SMOOTHER)."""
+        if self._hold is not None and self._hold.holding:
+            self._replay_held(self._hold.release())
         if self._config.mode is Mode.ONLINE or self._k < 0:
             return Trajectory.from_poses(self._online_ns, self._online_poses)
         if self._batch_graph is not None and self._batch_values is not None:
-            return self._batch_solution()
+            return batch_solution(self._batch_graph, self._batch_values, self._online_ns,
+                                  self._online_poses)
         for key_index, key_ns, _ in self._window:
             self._smoothed[key_index] = (key_ns, self._smoother.calculateEstimatePose3(
                 X(key_index)))
         self._window.clear()
         items = [self._smoothed[i] for i in sorted(self._smoothed)]
         return Trajectory.from_poses([s for s, _ in items], [p for _, p in items])
-
-    def _batch_solution(self) -> Trajectory:
-        # Start the whole-run optimisation from the causal estimates, not the predictions.
-        initial = gtsam.Values(self._batch_values)
-        for i, pose in enumerate(self._online_poses):
-            initial.update(X(i), pose)
-        params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(20)
-        result = gtsam.LevenbergMarquardtOptimizer(self._batch_graph, initial, params).optimize()
-        poses = [result.atPose3(X(i)) for i in range(self._k + 1)]
-        return Trajectory.from_poses(self._online_ns, poses)

@@ -12,6 +12,7 @@ from gtsam.symbol_shorthand import B, V, X
 
 from slam.config import EstimatorConfig
 from slam.factors import surface_height_factor, truth_fused_at, water_surface_prior
+from slam.trajectory import Trajectory
 from tags.types import Pose3, TruthPose
 
 __all__ = ["SURFACE_KEY", "add_surface_factors", "fused_truth_intervals", "initial_priors",
@@ -112,3 +113,22 @@ def fused_truth_intervals(stamps_ns: list[int], start_ns: int | None,
             intervals.append((stamp, stamp))
         last_segment = segment
     return intervals
+
+
+def batch_solution(graph: Any, values: Any, online_ns: list[int], online_poses: list[Pose3]
+                   ) -> Trajectory:
+    """Return the whole-run Levenberg-Marquardt solution of a run's factors as a trajectory.
+
+    Args:
+        graph, values: every factor and initial value of the run.
+        online_ns, online_poses: the causal estimates X(0..), the optimisation's start.
+    """
+    # Start the whole-run optimisation from the causal estimates, not the predictions.
+    initial = gtsam.Values(values)
+    for i, pose in enumerate(online_poses):
+        initial.update(X(i), pose)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(20)
+    result = gtsam.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
+    return Trajectory.from_poses(online_ns, [result.atPose3(X(i))
+                                             for i in range(len(online_poses))])

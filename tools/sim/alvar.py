@@ -349,7 +349,8 @@ def simulate_alvar(stamps_ns: Sequence[int], T_map_cams: Sequence[Pose3], world:
 
     Returns:
         (one report per stamp, the flips that were reported: in bundle mode one event per
-        jumped report, for the reference tag, with the bundle camera's error).
+        tag of each jumped report, the reference tag's first, with the bundle camera's
+        error).
     """
     if mode is AlvarMode.BUNDLE:
         return _simulate_bundle(stamps_ns, T_map_cams, world, camera, regions, noise, rng,
@@ -422,6 +423,7 @@ def _simulate_bundle(stamps_ns: Sequence[int], T_map_cams: Sequence[Pose3],
               and (int(stamp) - episode[1]) * 1e-9 > regions[episode[0]].hold_s):
             episode = None
         reported_from = T_map_cam
+        jumped: tuple[int, float, int] | None = None  # (region, camera error m, reference)
         if episode is not None:
             spec, T_cam_ref = by_id[regions[episode[0]].tag_id]
             mirrored = mirrored_pose(T_cam_ref, spec, camera)
@@ -432,11 +434,7 @@ def _simulate_bundle(stamps_ns: Sequence[int], T_map_cams: Sequence[Pose3],
                                               - np.asarray(T_map_cam.translation())))
                 if jump_range_m[0] <= jump_m <= jump_range_m[1]:
                     reported_from = T_map_cam_jumped
-                    angle = math.degrees(_rotation_angle_rad(
-                        T_cam_ref.rotation().matrix(), mirrored.rotation().matrix()))
-                    events.append(FlipEvent(int(stamp), spec.tag_id, episode[0],
-                                            float(np.linalg.norm(T_cam_ref.translation())),
-                                            angle, jump_m))
+                    jumped = (episode[0], jump_m, spec.tag_id)
         if seen:
             # A bundle reports one camera pose; its markers' poses are tied to it, so the
             # noise is one camera error per frame, 0.5-3 cm by the range of the nearest
@@ -448,12 +446,22 @@ def _simulate_bundle(stamps_ns: Sequence[int], T_map_cams: Sequence[Pose3],
                                      position_std / max(nearest_m, noise.near_m), rng)
         T_cam_map = reported_from.inverse()
         detections = []
-        for spec, _ in seen:
+        wrong = []
+        for spec, T_cam_tag in seen:
             reported = T_cam_map.compose(spec.T_map_tag)
             # A tag the jumped camera would have behind it cannot be reported in front.
             if float(reported.translation()[2]) <= 0.05:
                 continue
             detections.append(TagPoseDetection(spec.tag_id, reported, 0.0))
+            if jumped is not None:
+                # Every tag of a jumped report is wrong (reported from the wrong camera),
+                # so each sighting is a row; the reference's (the mirrored one) first.
+                wrong.append(FlipEvent(int(stamp), spec.tag_id, jumped[0],
+                                       float(np.linalg.norm(T_cam_tag.translation())),
+                                       math.degrees(_rotation_angle_rad(
+                                           T_cam_tag.rotation().matrix(),
+                                           reported.rotation().matrix())), jumped[1]))
+        events += sorted(wrong, key=lambda e: e.tag_id != jumped[2]) if jumped else []
         reports.append(AlvarReport(int(stamp), tuple(detections)))
     return reports, events
 
@@ -483,9 +491,9 @@ def write_flips_csv(path: str, events: Sequence[FlipEvent],
     if mode is AlvarMode.BUNDLE:
         lines.append("# bundle mode: one PnP over all visible tags; every tag of a wrong"
                      " bundle report has a row (same camera_error_m)" if pnp else
-                     "# bundle mode: one row per jumped report; every visible tag was reported"
-                     " from the camera the row's tag's mirrored branch implies"
-                     " (camera_error_m)")
+                     "# bundle mode: every tag of a jumped report has a row (one per sighting),"
+                     " each reported from the camera the reference tag's mirrored branch"
+                     " implies (camera_error_m); the reference (mirrored) tag's row first")
     for i, r in enumerate(regions):
         lines.append(f"# region {i}: tag {r.tag_id} range [{r.range_min_m:.3f}, "
                      f"{r.range_max_m:.3f}] m bearing [{math.degrees(r.bearing_min_rad):.1f}, "
