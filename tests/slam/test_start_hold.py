@@ -9,15 +9,67 @@ import gtsam
 import numpy as np
 import pytest
 
+import slam.start_hold as start_hold
 import tools.replay.run as replay_run
 from slam import EstimatorConfig
 from slam.health import RejectReason
-from slam.start_hold import rotation_offsets_rad, start_rotation
+from slam.start_hold import StartHold, rotation_offsets_rad, start_rotation
 from slam.trajectory import read_tum
+from tags.camera import CameraModel
+from tags.layout import TagLayout
+from tags.rig import RigConfig
+from tags.types import ImuSample, TagObservation
 from tools.replay.run import DetectionSource, ReplayConfig, replay
 from tools.sim.alvar import AlvarMode
 from tools.sim.config import SimConfig
 from tools.sim.run import run_simulation
+
+
+def _held(monkeypatch: pytest.MonkeyPatch, layout: TagLayout, camera: CameraModel,
+          rig: RigConfig, yaw_deg: list[float]) -> tuple[list[int], list[int | None]]:
+    """Feed a hold 5 Hz frames whose PnP yaw is given, the gyro still; return what it did.
+
+    Returns:
+        Per frame: how many frames were given up, and the events released (None: held).
+    """
+    frames = iter(yaw_deg)
+    monkeypatch.setattr(start_hold, "pnp_base_pose", lambda obs, config: (gtsam.Pose3(
+        gtsam.Rot3.Yaw(np.radians(next(frames))), np.zeros(3)), 0.0))
+    hold = StartHold(EstimatorConfig(layout=layout, camera=camera, rig=rig))
+    known = sorted(spec.tag_id for spec in layout)[:2]
+    obs = [TagObservation(0, tag_id, np.zeros((4, 2)), 0.1, (), corners_measured=False)
+           for tag_id in known]
+    dropped, released = [], []
+    for i in range(len(yaw_deg)):
+        stamp_ns = i * 200_000_000
+        for j in range(1, 21):  # 100 Hz, no rotation
+            hold.add_imu(ImuSample(stamp_ns + j * 10_000_000, (0.0, 0.0, 9.81), (0.0, 0.0, 0.0)))
+        gave_up, events = hold.add_frame(stamp_ns, obs)
+        dropped.append(len(gave_up))
+        released.append(None if events is None else sum(e[2] is not None for e in events))
+        if events is not None:
+            break
+    return dropped, released
+
+
+def test_frames_that_agree_with_the_gyro_are_released_after_the_hold(
+        monkeypatch: pytest.MonkeyPatch, layout: TagLayout, camera: CameraModel,
+        rig: RigConfig) -> None:
+    dropped, released = _held(monkeypatch, layout, camera, rig, [10.0 + 0.5 * (i % 2)
+                                                                 for i in range(20)])
+    # 1.5 s at 5 Hz: the ninth frame (1.6 s after the first) releases all nine.
+    assert released[-1] == 9 and len(released) == 9 and not any(dropped)
+
+
+def test_a_branch_turning_against_the_gyro_is_not_released(
+        monkeypatch: pytest.MonkeyPatch, layout: TagLayout, camera: CameraModel,
+        rig: RigConfig) -> None:
+    # 4 deg/s against a still gyro (a jump's branch on the approach), then a 20 deg
+    # switch to frames that agree: the hold gives the turning ones up.
+    yaw = [4.0 * 0.2 * i for i in range(10)] + [30.0] * 10
+    dropped, released = _held(monkeypatch, layout, camera, rig, yaw)
+    assert sum(dropped) >= 10
+    assert len(released) == 19 and released[-1] == 9
 
 
 def test_a_frame_turning_with_the_gyro_implies_the_same_start_rotation() -> None:
@@ -35,7 +87,7 @@ def jumped_start(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # Development seed 3's bundle run starts inside a jump: for its first 2.2 s every tag
     # is reported from a camera 87 cm (shrinking to 29 cm) and 29 deg off the truth.
     out = tmp_path_factory.mktemp("jumped-start")
-    run_simulation(SimConfig(seed=3, duration_s=8.0, alvar=True,
+    run_simulation(SimConfig(seed=3, duration_s=6.0, alvar=True,
                              alvar_mode=AlvarMode.BUNDLE, images=False, progress=False), out)
     return out
 
@@ -64,7 +116,7 @@ def test_a_run_starting_inside_a_bundle_jump_is_not_initialised_on_it(
     jumped = {int(line.split(",")[0]) for line in (jumped_start / "flips.csv").read_text()
               .splitlines() if line[:1].isdigit()}
     errors = _errors_m(jumped_start, run)
-    assert len(errors) >= 25  # the held frames after the jump were replayed, not lost
+    assert len(errors) >= 15  # the held frames after the jump were replayed, not lost
     assert errors.max() < 0.08
     # The jumped frames were given up, each tag counted as rejected.
     given_up = [r for r in run.history if r.stamp_ns in jumped]

@@ -237,3 +237,9 @@ def test_a_bundle_mode_run_records_its_jumps_and_its_mode(tmp_path: Path) -> Non
     assert "bundle mode" in flips_csv
     assert all(0.1 <= float(row.split(",")[-1]) <= 1.0 for row in rows)
     assert json.loads((tmp_path / "sim.json").read_text())["config"]["alvar_mode"] == "bundle"
+    # One row per wrong tag sighting: every tag of a jumped report, the reference first.
+    by_stamp: dict[str, list[int]] = {}
+    for row in rows:
+        by_stamp.setdefault(row.split(",")[0], []).append(int(row.split(",")[1]))
+    assert max(len(ids) for ids in by_stamp.values()) >= 3
+    assert all(len(set(ids)) == len(ids) and ids[0] == 0 for ids in by_stamp.values())

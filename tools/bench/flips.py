@@ -183,8 +183,10 @@ def render(result: dict[str, Any]) -> str:
         "noisy projected corners (no formula; `tools/sim/alvar_pnp.py` documents the noise). "
         "Modes: `independent` = one pose per tag, `bundle` = one camera pose for all tags. "
         "APE translation in cm, median over seeds (worst seed); wrong reports = rows of "
-        "flips.csv summed over seeds (pnp: implied camera > 10 cm or rotation > 10 deg off; "
-        "'as mirror' = nearer the mirrored branch).",
+        "flips.csv summed over seeds, one per wrong tag sighting (bundle: every tag of a "
+        "jumped report; pnp: implied camera > 10 cm or rotation > 10 deg off; 'as mirror' = "
+        "nearer the mirrored branch); correct tags rejected and flips accepted count fg's "
+        "tag sightings against them.",
         "",
         "| source-mode | wrong reports (as mirror) | estimator | RMSE | max | worst 1 s |"
         " x fg RMSE (median, min) |",
