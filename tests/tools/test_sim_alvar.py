@@ -169,7 +169,12 @@ def test_in_bundle_mode_a_flip_moves_the_multi_tag_solution_by_tens_of_centimetr
     reports, events = simulate_alvar(stamps, poses, world, camera, [region], AlvarNoise(),
                                      np.random.default_rng(5), mode=AlvarMode.BUNDLE)
     flipped = {e.stamp_ns for e in events}
-    assert len(flipped) >= 5 and all(e.tag_id == rear.tag_id for e in events)
+    # Every tag of a jumped report is a wrong sighting; the reference's row comes first.
+    first = {}
+    for e in events:
+        first.setdefault(e.stamp_ns, e.tag_id)
+    assert len(flipped) >= 5 and set(first.values()) == {rear.tag_id}
+    assert len(events) > len(flipped)
     errors = _pnp_errors_m(reports, poses, world, camera)
     during = [err for r, err in zip(reports, errors) if r.stamp_ns in flipped]
     outside = [err for r, err in zip(reports, errors) if r.stamp_ns not in flipped]
