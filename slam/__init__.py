@@ -19,6 +19,8 @@ native factors on the per-frame path:
   branch re-solved from their synthesized corners, so a flip is corrected, not dropped;
   an ar_track_alvar bundle jump (most tags rejected, all agreeing on one wrong pose) is
   tracked as a second hypothesis and tags that fit it are held back while it lasts;
+  a start on a bundle frame is held (slam.start_hold) until the frames' rotations
+  turn with the gyro for `start_hold_s` (a jump's do not), then replayed;
 - all tag factors in a robust kernel (Cauchy by default);
 - a platform prior (slam.platform; water or ground: z, roll, pitch at boat.yaml's
   base_height_m, optionally against an estimated surface height; free: none),
