@@ -129,7 +129,9 @@ class EstimatorConfig:
         start_hold_s: a start on a bundle frame of pose-only tags (ar_track_alvar bundles)
             waits until this long of frames agree with the gyro's rotation (a start inside
             a bundle jump otherwise initialises on the jump; `slam.start_hold`), s; the
-            held frames are then replayed. None starts at the first frame.
+            held frames are then replayed (1.5 between 1.0 and 2.0 tried on development
+            seeds 3, 9, 23 and 38, which start inside jumps). None starts at the first
+            frame.
         max_viewing_angle_rad: reject tags seen more obliquely than this, rad.
         platform: the platform model (water, ground or free); boat.yaml's `platform`.
         base_height_m: base_link height above the waterline (or floor) at rest, m.

@@ -4,18 +4,22 @@ A bundle jump reports every tag from one wrong camera (the mirrored branch of on
 so a frame inside it is perfectly self-consistent: a start there initialises on the
 jump, and its tags, the corners and the IMU then fight for seconds (the IMU bias learned
 meanwhile is wrong too). What a jump does not do is turn with the boat: the mirrored
-branch's angle changes with the viewpoint (here 5-12 deg/s on an approach), while the
+branch's angle changes with the viewpoint (2-12 deg/s on an approach), while the
 gyro measures the true turn to a fraction of a degree. So a bundled pose-only start is
-held: the frames' own PnP rotations are compared with the gyro's integrated rotation
-since the first held frame, and the estimator is initialised at that frame only once
-`hold_s` of frames all agreed. A frame that disagrees restarts the hold from itself (a
-jump that ends is a switch the gyro did not see either: whichever side the hold started
-on, it restarts on the side that follows). The held frames and IMU samples are then
-replayed into the estimator, so they get estimates too, late by the hold.
+held: each frame's own PnP rotation, carried back by the gyro's integrated rotation to
+the hold's first stamp, must agree with the other held frames', and the estimator is
+initialised at the window's first frame once `hold_s` of frames agreed. A frame off the
+window's mean by a switch restarts the window at itself (a jump that ends is a switch the
+gyro did not see either: whichever side the hold started on, it restarts on the side that
+follows); a window whose later half drifted from its earlier half (a branch turning
+against the gyro) drops the earlier half and waits on. The held frames and IMU samples
+are then replayed into the estimator, so they get estimates too, late by the hold; the
+frames given up are reported with all their tags rejected. A jump whose branch angle
+holds still for `hold_s` still passes (the bundle-jump tracking then handles it).
 
 A one-tag frame's PnP cannot be trusted for this (its own branch is the ambiguity), so
 it neither confirms nor breaks a hold; a start that never settles is committed after
-`max_s` anyway (the bundle-jump tracking then handles it as before).
+`max_s` (`bundle_jump_max_s`) anyway.
 """
 
 from __future__ import annotations
