@@ -169,7 +169,12 @@ def test_in_bundle_mode_a_flip_moves_the_multi_tag_solution_by_tens_of_centimetr
     reports, events = simulate_alvar(stamps, poses, world, camera, [region], AlvarNoise(),
                                      np.random.default_rng(5), mode=AlvarMode.BUNDLE)
     flipped = {e.stamp_ns for e in events}
-    assert len(flipped) >= 5 and all(e.tag_id == rear.tag_id for e in events)
+    # Every tag of a jumped report is a wrong sighting; the reference's row comes first.
+    first = {}
+    for e in events:
+        first.setdefault(e.stamp_ns, e.tag_id)
+    assert len(flipped) >= 5 and set(first.values()) == {rear.tag_id}
+    assert len(events) > len(flipped)
     errors = _pnp_errors_m(reports, poses, world, camera)
     during = [err for r, err in zip(reports, errors) if r.stamp_ns in flipped]
     outside = [err for r, err in zip(reports, errors) if r.stamp_ns not in flipped]
@@ -237,3 +242,9 @@ def test_a_bundle_mode_run_records_its_jumps_and_its_mode(tmp_path: Path) -> Non
     assert "bundle mode" in flips_csv
     assert all(0.1 <= float(row.split(",")[-1]) <= 1.0 for row in rows)
     assert json.loads((tmp_path / "sim.json").read_text())["config"]["alvar_mode"] == "bundle"
+    # One row per wrong tag sighting: every tag of a jumped report, the reference first.
+    by_stamp: dict[str, list[int]] = {}
+    for row in rows:
+        by_stamp.setdefault(row.split(",")[0], []).append(int(row.split(",")[1]))
+    assert max(len(ids) for ids in by_stamp.values()) >= 3
+    assert all(len(set(ids)) == len(ids) and ids[0] == 0 for ids in by_stamp.values())
