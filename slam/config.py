@@ -171,6 +171,12 @@ class EstimatorConfig:
         initialise_without_tags: start at the first keyframe even with no tag in view
             (attitude from the IMU, position from the first GPS fix or the origin): runs
             aided by odometry / GPS / IMU alone.
+        history_frames: keep only the newest N per-frame records (update reports and
+            the causal trajectory `finish` returns): a live run's window; None keeps
+            the whole run (replay writes it out).
+        rebuild_every_frames: every N keyframes restart the fixed-lag smoother from its
+            own window (iSAM2 keeps an empty slot per removed factor, ~70 a frame);
+            None never (memory then grows with the run).
     """
 
     layout: TagLayout
@@ -227,6 +233,8 @@ class EstimatorConfig:
     ekf_gate: float | None = None
     fuse_imu_orientation: bool = False
     initialise_without_tags: bool = False
+    history_frames: int | None = None
+    rebuild_every_frames: int | None = None
 
     @property
     def surface_prior(self) -> bool:

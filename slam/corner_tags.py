@@ -71,6 +71,7 @@ class CornerLandmarks:
         self._landmark_noise = gtsam.noiseModel.Isotropic.Sigma(3, _LANDMARK_SIGMA_M)
         self.corners_map = {spec.tag_id: spec.corners_map() for spec in config.layout}
         self._last_seen_s: dict[int, float] = {}
+        self._pruned_s = -math.inf
 
     def add(self, k: int, t_s: float, prev_t_s: float, observation: TagObservation,
             graph: Any, values: Any, stamps: dict[int, float], noise: Any = None,
@@ -88,6 +89,7 @@ class CornerLandmarks:
                 whose pose noise shifts the whole tag), rigidly tied to each other;
                 None pins each at the survey. Per-frame landmarks only.
         """
+        self._forget_dropped(prev_t_s)
         corners_map = self.corners_map[observation.tag_id]
         measured_px = self._camera.measurement_px(observation.corners_px)
         noise = self._noise if noise is None else noise
@@ -111,6 +113,19 @@ class CornerLandmarks:
             stamps[key] = t_s
             graph.add(corner_projection_factor(measured_px[c], noise, X(k), key,
                                                self._camera.calibration, self._T_base_cam))
+
+    def _forget_dropped(self, prev_t_s: float) -> None:
+        # Per-frame keys are never seen again once the smoother dropped them: forget
+        # them once a lag, so the bookkeeping is a window too, not one entry per corner
+        # ever seen.
+        if prev_t_s - self._pruned_s < self._config.lag_s:
+            return
+        self._pruned_s = prev_t_s
+        self._last_seen_s = {key: last for key, last in self._last_seen_s.items()
+                             if self._alive(key, prev_t_s)}
+
+    def __len__(self) -> int:
+        return len(self._last_seen_s)
 
     def reset(self) -> None:
         """Forget which landmarks are in the window (the smoother was restarted)."""

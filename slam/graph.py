@@ -58,6 +58,7 @@ from slam.relocalize import (
     disagreeing_pnp_pose,
 )
 from slam.trajectory import Trajectory
+from slam.window import OnlineTrack, rebuild_smoother
 from tags.types import (
     FloatArray,
     GpsFix,
@@ -124,9 +125,8 @@ class FactorGraphEstimator:
         self._odom: OdometryDelta | None = None
         self._attitude: tuple[FloatArray, FloatArray] | None = None
         self._fused_truth_ns: list[int] = []
-        self._history = EstimatorHistory()
-        self._online_ns: list[int] = []
-        self._online_poses: list[Pose3] = []
+        self._history = EstimatorHistory(config.history_frames)
+        self._online = OnlineTrack(config.history_frames)
         self._window: deque[tuple[int, int, float]] = deque()
         self._smoothed: dict[int, tuple[int, Pose3]] = {}
         self._batch_graph: Any = gtsam.NonlinearFactorGraph() if config.smoother_batch else None
@@ -415,6 +415,8 @@ class FactorGraphEstimator:
                 self._bias = self._smoother.calculateEstimateConstantBias(B(k))
             else:
                 velocity = np.zeros(3)
+            if k > 0 and k % (config.rebuild_every_frames or k + 1) == 0:
+                self._smoother = rebuild_smoother(self._smoother, new_smoother(config))
         except RuntimeError as exc:
             raise EstimatorError(f"smoother failed at frame {k} ({stamp_ns} ns): {exc}") from exc
         self._frame.observe_fit(pose)
@@ -431,8 +433,7 @@ class FactorGraphEstimator:
             self._preintegrated = gtsam.PreintegratedCombinedMeasurements(self._imu_params,
                                                                           self._bias)
             self._imu_stamp_ns = stamp_ns
-        self._online_ns.append(stamp_ns)
-        self._online_poses.append(pose)
+        self._online.append(stamp_ns, pose)
         if config.mode is Mode.SMOOTHER:
             self._window.append((k, stamp_ns, t_s))
         lost = self._lost_at(stamp_ns)
@@ -477,7 +478,7 @@ class FactorGraphEstimator:
     def finish(self) -> Trajectory:
         """Return the causal per-frame trajectory (ONLINE) or the smoothed one (SMOOTHER)."""
         if self._config.mode is Mode.ONLINE or self._k < 0:
-            return Trajectory.from_poses(self._online_ns, self._online_poses)
+            return self._online.trajectory()
         if self._batch_graph is not None and self._batch_values is not None:
             return self._batch_solution()
         for key_index, key_ns, _ in self._window:
@@ -490,10 +491,10 @@ class FactorGraphEstimator:
     def _batch_solution(self) -> Trajectory:
         # Start the whole-run optimisation from the causal estimates, not the predictions.
         initial = gtsam.Values(self._batch_values)
-        for i, pose in enumerate(self._online_poses):
+        for i, pose in enumerate(self._online.poses):
             initial.update(X(i), pose)
         params = gtsam.LevenbergMarquardtParams()
         params.setMaxIterations(20)
         result = gtsam.LevenbergMarquardtOptimizer(self._batch_graph, initial, params).optimize()
         poses = [result.atPose3(X(i)) for i in range(self._k + 1)]
-        return Trajectory.from_poses(self._online_ns, poses)
+        return Trajectory.from_poses(list(self._online.stamps_ns), poses)

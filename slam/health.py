@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import enum
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
@@ -75,14 +75,38 @@ def reasons_tuple(counter: Counter[RejectReason]) -> tuple[tuple[RejectReason, i
 
 
 class EstimatorHistory:
-    """Append-only list of UpdateReports with summaries for reports."""
+    """UpdateReports of the newest frames, with whole-run summaries for reports.
 
-    def __init__(self) -> None:
-        self._reports: list[UpdateReport] = []
+    Args:
+        maxlen: keep only the newest `maxlen` reports (a live run's window); the
+            whole-run summaries (accepted, rejected, lost, re-initialisations) are
+            running totals, so they still cover every frame. None keeps every report.
+    """
+
+    def __init__(self, maxlen: int | None = None) -> None:
+        self._reports: deque[UpdateReport] = deque(maxlen=maxlen)
+        self._frames = 0
+        self._accepted = 0
+        self._lost = 0
+        self._rejected: Counter[str] = Counter()
+        # Re-initialisations are rare events; a bound still holds a pathological run.
+        self._reinitialised_ns: deque[int] = deque(maxlen=10_000)
 
     def append(self, report: UpdateReport) -> None:
         """Record one frame."""
         self._reports.append(report)
+        self._frames += 1
+        self._accepted += report.accepted
+        self._lost += bool(report.lost)
+        for reason, count in report.rejected:
+            self._rejected[reason.value] += count
+        if report.reinitialised:
+            self._reinitialised_ns.append(report.stamp_ns)
+
+    @property
+    def frames(self) -> int:
+        """Frames recorded over the whole run (the window may hold fewer)."""
+        return self._frames
 
     def __len__(self) -> int:
         return len(self._reports)
@@ -94,31 +118,27 @@ class EstimatorHistory:
         return self._reports[index]
 
     def update_ms(self) -> FloatArray:
-        """Return every frame's update time, ms."""
+        """Return every kept frame's update time, ms."""
         return np.array([r.update_ms for r in self._reports], dtype=float)
 
     def update_cpu_ms(self) -> FloatArray:
-        """Return every frame's update CPU time, ms."""
+        """Return every kept frame's update CPU time, ms."""
         return np.array([r.update_cpu_ms for r in self._reports], dtype=float)
 
     def rejected_counts(self) -> dict[str, int]:
-        """Return total rejections per reason name."""
-        total: Counter[str] = Counter()
-        for report in self._reports:
-            for reason, count in report.rejected:
-                total[reason.value] += count
-        return dict(total)
+        """Return total rejections per reason name over the run."""
+        return dict(self._rejected)
 
     def accepted_total(self) -> int:
         """Return the number of accepted observations over the run."""
-        return sum(r.accepted for r in self._reports)
+        return self._accepted
 
     def reinitialisation_stamps_ns(self) -> list[int]:
         """Return the stamps of the frames that re-initialised the estimator."""
-        return [r.stamp_ns for r in self._reports if r.reinitialised]
+        return list(self._reinitialised_ns)
 
     def lost_fraction(self) -> float:
-        """Return the fraction of frames flagged lost."""
-        if not self._reports:
+        """Return the fraction of frames flagged lost over the run."""
+        if not self._frames:
             return 0.0
-        return sum(r.lost for r in self._reports) / len(self._reports)
+        return self._lost / self._frames
