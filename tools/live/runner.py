@@ -29,6 +29,7 @@ from control.mavlink import VehicleLink
 from tags.errors import BerthError
 from tags.frames import pose3_to_tq
 from tags.types import ImageFrame, ImuSample, StateEstimate, TagCornerDetection, TagDetections
+from tools.live.commanding import command_tick, control, fence
 from tools.live.config import LiveConfig, LiveMode, ThrustMode
 from tools.live.housekeeping import housekeep
 from tools.live.inputs import IMU_MESSAGES, imu_sample, imu_stamp_ns, vehicle_time_ns
@@ -38,14 +39,16 @@ from tools.live.outputs import (
     odometry_fields,
     propagate,
     quality_pct,
-    thrust_channels,
 )
 from tools.live.recorder import Recorder, TeeWriter
 from tools.live.sources import FrameSource, open_source
 from tools.live.watchdog import Input, Watchdog
 from tools.replay.pipeline import FrameResult
 
-__all__ = ["LiveConfig", "LiveMode", "ThrustMode", "run_live"]
+__all__ = ["LATENCY_STAGES", "LiveConfig", "LiveMode", "ThrustMode", "run_live"]
+
+# The stages of frame-to-command latency, in order (see LiveRunner.stages_ms).
+LATENCY_STAGES = ("to_arrival", "to_estimator", "imu_feed", "estimate", "command")
 
 
 class LiveRunner:
@@ -104,6 +107,9 @@ class LiveRunner:
         self.worker_error: BaseException | None = None
         self.last_imu_ns = 0
         self.fed_imu_ns = 0
+        self.fed_frame_ns = 0
+        # Set by the I/O loop when an input arrives: the estimator thread wakes at once.
+        self.wake = threading.Event()
         self.imu_buffer: deque[ImuSample] = deque(maxlen=5000)
         self.latest: StateEstimate | None = None
         self.was_lost = True
@@ -116,6 +122,11 @@ class LiveRunner:
         self.latency_ms: deque[float] = deque(maxlen=50_000)
         self.cpu_ms: deque[float] = deque(maxlen=50_000)
         self.window: dict[str, list[float]] = {"latency_ms": [], "cpu_ms": []}
+        # Where a commanded frame's latency went (stamp -> arrival -> picked by the
+        # estimator thread -> IMU fed -> estimate -> command sent), ms per stage.
+        self.stages_ms: dict[str, deque[float]] = {
+            name: deque(maxlen=50_000) for name in (*LATENCY_STAGES, "estimate_fg_update")}
+        self._frame_marks_ns: tuple[int, int, int] = (0, 0, 0)
         self.timeline: deque[dict[str, Any]] = deque(maxlen=1440)
         # Compact TUM rows (t, x, y, z, qx, qy, qz, qw) of the online estimates for
         # DIR/estimate.tum: a full StateEstimate each (covariance and all) was ~1 KB a frame.
@@ -127,7 +138,7 @@ class LiveRunner:
                                        "estimator_restarts": 0, "frames_skipped": 0,
                                        "frames": 0,
                                        "imu_received": 0, "imu_out_of_order": 0,
-                                       "frames_late": 0}
+                                       "frames_late": 0, "imu_after_frame": 0}
         self.log_lines: list[str] = []
         self.param_report: list[dict[str, object]] = []
         self.mode_requests = 0
@@ -184,7 +195,7 @@ class LiveRunner:
                 housekeep(self, now, every)
                 self._read_inputs()
                 now = time.monotonic_ns()
-                self._command(now, every)
+                command_tick(self, now, every)
                 self._odometry(now)
                 time.sleep(0.002)
         finally:
@@ -210,6 +221,7 @@ class LiveRunner:
 
         try:
             while not self.stopped:
+                self.wake.clear()
                 fed = self._process_frames()
                 newest = self.pipeline.primary.latest() if self.latest is not None else None
                 if newest is None or (self.latest is not None
@@ -218,7 +230,7 @@ class LiveRunner:
                 self.newest = newest
                 self._control_between_frames(time.monotonic_ns(), every)
                 if not fed:
-                    time.sleep(0.002)
+                    self.wake.wait(0.002)
         except BaseException as exc:  # handed to the I/O loop, which stops and re-raises
             self.worker_error = exc
 
@@ -229,6 +241,7 @@ class LiveRunner:
             self.last_frame_arrival_ns = time.monotonic_ns()
             self.watchdog.on_frame(frame.stamp_ns)
             self.pending.append((self.last_frame_arrival_ns, frame))
+            self.wake.set()
 
     def _on_message(self, stamp: int, message: Any) -> None:
         if self.recorder is not None:
@@ -253,6 +266,7 @@ class LiveRunner:
             # Held until the frames before it are fed: the estimator sees records in
             # stamp order, as `berth replay` feeds the recording.
             self.imu_buffer.append(sample)
+            self.wake.set()
         elif from_vehicle and (vehicle_ns := vehicle_time_ns(message, self.link.clock_map,
                                                              stamp)) is not None:
             self.watchdog.on_vehicle_time(vehicle_ns)
@@ -274,6 +288,11 @@ class LiveRunner:
         """Feed (and record) the buffered IMU samples stamped at or before `until_ns`."""
         while self.imu_buffer and self.imu_buffer[0].stamp_ns <= until_ns:
             sample = self.imu_buffer.popleft()
+            if sample.stamp_ns <= self.fed_frame_ns:
+                # Came after the frame it precedes was fed (see _imu_passed): dropped,
+                # never recorded, so the replay of the recording sees what we saw.
+                self.counts["imu_after_frame"] += 1
+                continue
             self.fed_imu_ns = sample.stamp_ns
             self.pipeline.on_imu(sample)
             if self.recorder is not None:
@@ -289,7 +308,7 @@ class LiveRunner:
                 self.counts["frames_before_imu"] += 1
                 continue
             waited = (now - arrival_ns) * 1e-9
-            if frame.stamp_ns > self.last_imu_ns:
+            if frame.stamp_ns > self.last_imu_ns and not self._imu_passed(frame.stamp_ns):
                 if waited < self.config.frame_wait_s:
                     return False  # wait for the IMU to reach the frame (replay's order)
                 # The IMU did not catch up (stopped or late): a keyframe without IMU
@@ -306,7 +325,10 @@ class LiveRunner:
                 # recording holds only the frames used, so replay matches).
                 self.counts["frames_skipped"] += 1
                 continue
+            picked_ns = time.monotonic_ns()
             self._feed_imu(frame.stamp_ns)
+            self.fed_frame_ns = frame.stamp_ns
+            self._frame_marks_ns = (arrival_ns, picked_ns, time.monotonic_ns())
             self._on_frame(frame)
             return True
         # No frame is waiting: IMU older than any frame still to come goes in. Frames come
@@ -319,6 +341,17 @@ class LiveRunner:
             limit = min(limit, newest + self.watchdog.camera.period_ns // 2)
         self._feed_imu(limit)
         return False
+
+    def _imu_passed(self, stamp_ns: int) -> bool:
+        """True when no IMU sample stamped at or before `stamp_ns` is still to come.
+
+        The next sample is due a period after the newest: when even the shortest recent
+        interval (less 1 ms for the clock mapping) puts it past the frame, the frame
+        need not wait for it (half the frame-to-command latency was this wait, ~P/2).
+        """
+        intervals = list(self.watchdog.imu.intervals_ns)  # one atomic copy
+        return (len(intervals) >= 8 and self.last_imu_ns > 0
+                and stamp_ns < self.last_imu_ns + min(intervals) - 1_000_000)
 
     def _on_frame(self, frame: ImageFrame | TagDetections) -> None:
         cpu0 = time.thread_time()
@@ -347,6 +380,7 @@ class LiveRunner:
                 corners = tuple(TagCornerDetection(o.tag_id, o.corners_px)
                                 for o in result.observations if o.corners_measured)
                 self.recorder.detections(TagDetections(frame.stamp_ns, corners=corners))
+        estimated_ns = time.monotonic_ns()
         report: Any = None if result is None else result.reports.get("fg")
         estimate = getattr(report, "estimate", None)
         self.watchdog.on_estimate(0 if report is None else int(report.accepted),
@@ -362,11 +396,16 @@ class LiveRunner:
         if self.was_lost and not estimate.lost:
             self.reset_counter += 1  # EKF3 accepts the jump of a re-initialisation only so
         self.was_lost = estimate.lost
-        self._fence(estimate)
+        fence(self, estimate)
         if self.allowed and self.config.mode is LiveMode.DOCK \
-                and self._control(estimate, time.monotonic_ns()):
-            self.latency_ms.append((time.monotonic_ns() - frame.stamp_ns) * 1e-6)
+                and control(self, estimate, time.monotonic_ns()):
+            sent_ns = time.monotonic_ns()
+            self.latency_ms.append((sent_ns - frame.stamp_ns) * 1e-6)
             self.window["latency_ms"].append(self.latency_ms[-1])
+            marks = (frame.stamp_ns, *self._frame_marks_ns, estimated_ns, sent_ns)
+            for name, begin_ns, end_ns in zip(LATENCY_STAGES, marks, marks[1:], strict=False):
+                self.stages_ms[name].append((end_ns - begin_ns) * 1e-6)
+            self.stages_ms["estimate_fg_update"].append(float(report.update_ms))
         self.cpu_ms.append((time.thread_time() - cpu0) * 1e3)
         self.window["cpu_ms"].append(self.cpu_ms[-1])
 
@@ -394,7 +433,7 @@ class LiveRunner:
                 and every("control", 1.0 / self.config.command_rate_hz, now)):
             propagated = self._propagated(now)
             if propagated is not None:
-                self._control(propagated, now)
+                control(self, propagated, now)
 
     def _send_odometry(self, estimate: StateEstimate) -> None:
         if not self.link.clock_map.ready:
@@ -406,101 +445,6 @@ class LiveRunner:
                            fields.velocity_covariance, self.reset_counter,
                            quality_pct(estimate.lost, sigma))
         self.counts["odometry_sent"] += 1
-
-    def _fence(self, estimate: StateEstimate) -> None:
-        pool = self.world.pool
-        x, y = (float(v) for v in np.asarray(estimate.T_map_base.translation())[:2])
-        margin = 0.05
-        # The dock lies behind x = 0 (down to back_x), inside the pool box.
-        inside = (pool.x_min_m - margin <= x <= pool.x_max_m + margin
-                  and pool.y_min_m - margin <= y <= pool.y_max_m + margin)
-        if not inside and not self.watchdog.fenced:
-            self.log(f"geofence: estimate ({x:.2f}, {y:.2f}) m outside the pool")
-        self.watchdog.fenced = not inside
-
-    def _control(self, estimate: StateEstimate, now: int) -> bool:
-        """Compute and send a command (estimator thread); True if one was sent."""
-        from control.controllers import (
-            DOCKING_CONTROLLERS,
-            make_controller,
-            make_docking_controller,
-        )
-        from control.simulate import is_docked
-        from control.state import PlanarState
-        from planning.planners import plan_path
-
-        if not self.link.status.armed:
-            self.command = None
-            return False  # a person arms the boat; until then berth commands nothing
-        state = PlanarState.from_state_estimate(estimate)
-        if self.path is None:
-            self.path = plan_path(self.world, (state.x_m, state.y_m, state.heading_rad),
-                                  planner=self.config.planner)
-            self.controller = (
-                make_docking_controller(self.config.controller, self.boat,
-                                        1.0 / self.config.command_rate_hz)
-                if self.config.controller in DOCKING_CONTROLLERS
-                else make_controller(self.config.controller))
-            self.log(f"planned a {self.path.length_m:.2f} m path with {self.config.planner}")
-        speed = math.hypot(state.u_mps, state.v_mps)
-        velocity: tuple[float, float] | None = None
-        if is_docked(state.x_m, state.y_m, state.heading_rad, speed):
-            self.docked_since_ns = self.docked_since_ns or now
-            command = neutral_channels(self.channels)
-            if self.config.thrust is ThrustMode.GUIDED:
-                velocity = (0.0, 0.0)
-        else:
-            self.docked_since_ns = None
-            if self.config.controller in DOCKING_CONTROLLERS:
-                # Health-gated and stepped on the estimate's own clock, as in dock-mc.
-                force, torque = self.controller.command(estimate, self.path, now * 1e-9)
-            else:
-                force, torque = self.controller.compute(state, self.path)
-            if self.config.thrust is ThrustMode.GUIDED:
-                # Outer loop: (F, T) -> a speed and yaw-rate request for ArduPilot's loops.
-                speed_mps = math.copysign(math.sqrt(abs(force) / self.boat.drag[0]), force)
-                velocity = (speed_mps, torque / 0.2)
-            command, _ = thrust_channels(force, torque, self.boat, self.channels)
-        with self.command_lock:
-            # Re-checked under the lock the watchdog's trip takes: no command after a neutral.
-            if not self.allowed:
-                return False
-            if velocity is not None:
-                self.link.velocity_target(velocity[0], velocity[1], now)
-                self.command = None
-            else:
-                self.command = command
-                self.link.rc_override(command)
-            self.counts["commands_sent"] += 1
-        return True
-
-    def _command(self, now: int, every: Any) -> None:
-        if self.config.mode is LiveMode.ESTIMATE_ONLY:
-            return
-        ok = self.watchdog.update(now)
-        with self.command_lock:
-            tripped = self.allowed and not ok
-            self.allowed = ok and self.config.mode is LiveMode.DOCK
-            if not ok or self.config.mode is LiveMode.HOLD:
-                phase = self.watchdog.neutral_phase(now) if not ok else "neutral"
-                self.command = None
-                if phase == "neutral" and (tripped or every("neutral", 0.05, now)):
-                    # GUIDED ignores RC overrides: HOLD is its neutral (a lapsed target
-                    # would loiter instead).
-                    if (self.config.thrust is ThrustMode.GUIDED and not ok
-                            and self.link.status.armed and self.link.status.mode != "HOLD"
-                            and (tripped or every("hold", 0.5, now))):
-                        self.link.set_mode("HOLD")
-                        self.berth_hold = True
-                    self.link.rc_override(neutral_channels(self.channels))
-                    self.counts["neutral_sent"] += 1
-                elif phase == "release" and every("release", 1.0, now):
-                    self.link.rc_override(neutral_channels(self.channels, release=True))
-                return
-            # Refresh the last command between frames at 25 Hz: RC_OVERRIDE_TIME (0.15 s)
-            # must lapse only when the companion is gone.
-            if self.command is not None and every("refresh", 0.04, now):
-                self.link.rc_override(self.command)
 
     def _finished(self, now: int) -> bool:
         hold = self.config.stop_when_docked_s

@@ -53,6 +53,7 @@ def summarize(runner: LiveRunner, start: int) -> dict[str, Any]:
         "duration_s": duration_s,
         "latency_ms": stats(runner.latency_ms),
         "cpu_ms_per_frame": stats(runner.cpu_ms),
+        "latency_stages_ms": {name: stats(values) for name, values in runner.stages_ms.items()},
         "peak_rss_mb": peak_rss_mb(),
         "faults": runner.faults,
         "watchdog_trips": [{"t_s": (t - start) * 1e-9, "inputs": list(inputs), **details}
