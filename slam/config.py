@@ -175,8 +175,11 @@ class EstimatorConfig:
             the causal trajectory `finish` returns): a live run's window; None keeps
             the whole run (replay writes it out).
         rebuild_every_frames: every N keyframes restart the fixed-lag smoother from its
-            own window (iSAM2 keeps an empty slot per removed factor, ~70 a frame);
-            None never (memory then grows with the run).
+            own window: iSAM2 keeps an empty slot per removed factor (~70 a frame,
+            ~20 B each: 70 MB an hour at 15 Hz). One rebuild costs about a batch solve of
+            the window (60-250 ms), so it is rare: 1800 (2 min at 15 Hz) bounds the
+            slots at ~2.5 MB. The default for replay too, so a live run replays to the
+            same estimates (it moves them by < 0.2 mm). None never rebuilds.
     """
 
     layout: TagLayout
@@ -234,7 +237,7 @@ class EstimatorConfig:
     fuse_imu_orientation: bool = False
     initialise_without_tags: bool = False
     history_frames: int | None = None
-    rebuild_every_frames: int | None = None
+    rebuild_every_frames: int | None = 1800
 
     @property
     def surface_prior(self) -> bool:

@@ -86,7 +86,8 @@ def test_smoother_factor_slots_stay_bounded_with_rebuilds(windowed) -> None:
 def test_a_windowed_estimator_tracks_as_well_as_an_unbounded_one(layout, camera, rig,
                                                                  long_run, windowed) -> None:
     estimator, _ = windowed
-    config = EstimatorConfig(layout=layout, camera=camera, rig=rig, lag_s=_LAG_S)
+    config = EstimatorConfig(layout=layout, camera=camera, rig=rig, lag_s=_LAG_S,
+                             rebuild_every_frames=None)
     full = feed_run(make_estimator("fg", config), long_run)
     windowed_poses = estimator.finish()
     tail = full.positions_xyz[-_WINDOW:]

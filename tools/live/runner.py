@@ -42,6 +42,7 @@ from tools.live.outputs import (
 )
 from tools.live.recorder import Recorder, TeeWriter
 from tools.live.sources import FrameSource, open_source
+from tools.live.summary import open_estimate_stream
 from tools.live.watchdog import Input, Watchdog
 from tools.replay.pipeline import FrameResult
 
@@ -49,6 +50,9 @@ __all__ = ["LATENCY_STAGES", "LiveConfig", "LiveMode", "ThrustMode", "run_live"]
 
 # The stages of frame-to-command latency, in order (see LiveRunner.stages_ms).
 LATENCY_STAGES = ("to_arrival", "to_estimator", "imu_feed", "estimate", "command")
+# Per-frame estimator records kept (about a minute at 15 Hz): nothing reads older ones
+# live, and the recording holds the whole run.
+LIVE_HISTORY_FRAMES = 900
 
 
 class LiveRunner:
@@ -82,7 +86,7 @@ class LiveRunner:
         # as replay applies it.
         estimator_config = load_platform(self.paths["boat.yaml"]).apply(EstimatorConfig(
             layout=self.world.tags, camera=camera, rig=self.boat.rig, mode=Mode.ONLINE,
-            use_imu=True))
+            use_imu=True, history_frames=LIVE_HISTORY_FRAMES))
 
         def new_pipeline() -> LocalizationPipeline:
             return LocalizationPipeline(
@@ -128,9 +132,9 @@ class LiveRunner:
             name: deque(maxlen=50_000) for name in (*LATENCY_STAGES, "estimate_fg_update")}
         self._frame_marks_ns: tuple[int, int, int] = (0, 0, 0)
         self.timeline: deque[dict[str, Any]] = deque(maxlen=1440)
-        # Compact TUM rows (t, x, y, z, qx, qy, qz, qw) of the online estimates for
-        # DIR/estimate.tum: a full StateEstimate each (covariance and all) was ~1 KB a frame.
-        self.estimates: deque[tuple[float, ...]] = deque(maxlen=200_000)
+        # The online estimates stream to DIR/estimate.tum.part as TUM rows (renamed to
+        # estimate.tum at the end): kept in memory they grew with the run.
+        self.estimate_tum = open_estimate_stream(config.out_dir)
         self.faults: list[dict[str, Any]] = []
         self.counts: dict[str, int] = {"imu_before_clock": 0, "odometry_sent": 0,
                                        "commands_sent": 0, "neutral_sent": 0,
@@ -389,8 +393,9 @@ class LiveRunner:
             return
         self.latest = estimate
         t_m, q_xyzw = pose3_to_tq(estimate.T_map_base)
-        # Bounded (~3.7 h at 15 Hz): the recording keeps the full run.
-        self.estimates.append((estimate.stamp_ns * 1e-9, *map(float, t_m), *map(float, q_xyzw)))
+        if self.estimate_tum is not None:
+            self.estimate_tum.write(f"{estimate.stamp_ns * 1e-9:.9f} " + " ".join(
+                f"{float(v):.9f}" for v in (*t_m, *q_xyzw)) + "\n")
         if self.recorder is not None:
             self.recorder.estimate(estimate)
         if self.was_lost and not estimate.lost:
@@ -461,6 +466,8 @@ class LiveRunner:
         finally:
             self.link.close()
             self.source.close()
+            if self.estimate_tum is not None:
+                self.estimate_tum.close()
             if self.recorder is not None:
                 self.recorder.close()
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterable
-from typing import TYPE_CHECKING, Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
@@ -83,16 +84,27 @@ def summarize(runner: LiveRunner, start: int) -> dict[str, Any]:
     return result
 
 
+def open_estimate_stream(out_dir: Path | None) -> TextIO | None:
+    """Open DIR/estimate.tum.part for the online estimates (None without --out)."""
+    if out_dir is None:
+        return None
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stream = open(out_dir / "estimate.tum.part", "w", encoding="utf-8")  # noqa: SIM115
+    stream.write("# berth live: online estimates of base_link in map (t x y z qx qy qz qw)\n")
+    return stream
+
+
 def write_outputs(runner: LiveRunner, result: dict[str, Any]) -> None:
-    """Write DIR/estimate.tum (online estimates, TUM) and DIR/live.json, atomically."""
+    """Finish DIR/estimate.tum (streamed, renamed when complete); write DIR/live.json."""
     import json
+    import os
 
     from tags.yamlio import atomic_write_text
 
     if runner.config.out_dir is None:
         return
-    lines = ["# berth live: online estimates of base_link in map (t x y z qx qy qz qw)"]
-    for row in runner.estimates:
-        lines.append(f"{row[0]:.9f} " + " ".join(f"{v:.9f}" for v in row[1:]))
-    atomic_write_text(runner.config.out_dir / "estimate.tum", "\n".join(lines) + "\n")
+    part = runner.config.out_dir / "estimate.tum.part"
+    if runner.estimate_tum is not None and part.exists():
+        runner.estimate_tum.close()  # closed at shutdown already; complete, so renamed
+        os.replace(part, runner.config.out_dir / "estimate.tum")
     atomic_write_text(runner.config.out_dir / "live.json", json.dumps(result, default=str))
