@@ -120,7 +120,8 @@ def run(quick: bool = False, watchdog_scale: float = 1.0,
         "wall_s": time.perf_counter() - wall0,
         "dock": {key: dock.get(key) for key in (
             "docked", "final_position_error_m", "final_heading_error_deg", "latency_ms",
-            "cpu_ms_per_frame", "peak_rss_mb", "clock", "odometry_hz", "counts",
+            "latency_stages_ms", "cpu_ms_per_frame", "peak_rss_mb", "clock", "odometry_hz",
+            "counts",
             "watchdog_trips", "watchdog_jitter_ms", "error")},
         "dock_vehicle": {"odometry_received": dock_sim.get("odometry_received"),
                          "rc_override_received": dock_sim.get("rc_override_received"),
@@ -154,6 +155,9 @@ def render(result: dict[str, Any]) -> str:
         "| --- | --- |",
         f"| frame-to-command latency median / p99 | {latency.get('median', math.nan):.0f} / "
         f"{latency.get('p99', math.nan):.0f} ms |",
+        "| latency by stage, median ms | " + ", ".join(
+            f"{name} {(values or {}).get('median', math.nan):.1f}"
+            for name, values in (dock.get("latency_stages_ms") or {}).items()) + " |",
         f"| CPU per frame median / p99 | {cpu.get('median', math.nan):.1f} / "
         f"{cpu.get('p99', math.nan):.1f} ms |",
         f"| TIMESYNC round trip median / p99 | {rtt.get('median', math.nan):.0f} / "
