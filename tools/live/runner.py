@@ -6,12 +6,13 @@ runs the watchdog (tools/live/watchdog.py: faults detected from events) and its 
 sequence, refreshes the RC overrides, and sends ODOMETRY to EKF3 on a fixed schedule
 (`odometry_rate_hz`) from the estimator's newest estimate carried to the send time
 through the IMU samples that came after it. The estimator thread feeds the *same*
-LocalizationPipeline as `berth replay` in stamp order (a frame waits until the IMU has
-caught up with it, at most `frame_wait_s`, so a recording replays to the same
-estimates), then per estimate in --dock runs the registry's planner (once) and
-controller -> thrust, sent at once (latency). A command is sent only under the lock the
-watchdog's trip takes, so none can follow a neutral. The link serialises sends from both
-threads. berth never arms: it waits for a person to arm. Recording: tools/live/recorder.py.
+LocalizationPipeline as `berth replay` in stamp order (a frame waits until no IMU sample
+before it can still come, at most `frame_wait_s`; one that comes anyway is dropped
+unrecorded, so a recording replays to the same estimates), then per estimate in --dock
+runs the registry's planner (once) and controller -> thrust, sent at once (latency;
+tools/live/commanding.py). A command is sent only under the lock the watchdog's trip
+takes, so none can follow a neutral. The link serialises sends from both threads. berth
+never arms: it waits for a person to arm. Recording: tools/live/recorder.py.
 """
 
 from __future__ import annotations
