@@ -55,3 +55,13 @@ def test_an_imu_sample_arriving_after_its_frame_was_fed_is_dropped() -> None:
     runner._feed_imu(130 * _MS)
     assert runner.pipeline.fed == [125 * _MS]  # type: ignore[attr-defined]
     assert runner.counts["imu_after_frame"] == 1
+
+
+def test_the_per_frame_figures_keep_the_newest_n_in_order() -> None:
+    from tools.live.summary import Ring, stats
+
+    ring = Ring(100)
+    for i in range(1000):
+        ring.append(float(i))
+    assert len(ring) == 100 and list(ring) == [float(i) for i in range(900, 1000)]
+    assert stats(ring)["median"] == 949.5

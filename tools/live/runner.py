@@ -43,7 +43,7 @@ from tools.live.outputs import (
 )
 from tools.live.recorder import Recorder, TeeWriter
 from tools.live.sources import FrameSource, open_source
-from tools.live.summary import open_estimate_stream
+from tools.live.summary import Ring, open_estimate_stream
 from tools.live.watchdog import Input, Watchdog
 from tools.replay.pipeline import FrameResult
 
@@ -123,14 +123,14 @@ class LiveRunner:
         self.controller: Any = None
         self.command: dict[int, int] | None = None
         self.docked_since_ns: int | None = None
-        # Bounded (about an hour at 15 Hz); `timeline` keeps per-window figures for longer.
-        self.latency_ms: deque[float] = deque(maxlen=50_000)
-        self.cpu_ms: deque[float] = deque(maxlen=50_000)
+        # The newest ~55 min at 15 Hz, allocated up front; `timeline` keeps per-minute figures.
+        self.latency_ms = Ring(50_000)
+        self.cpu_ms = Ring(50_000)
         self.window: dict[str, list[float]] = {"latency_ms": [], "cpu_ms": []}
         # Where a commanded frame's latency went (stamp -> arrival -> picked by the
         # estimator thread -> IMU fed -> estimate -> command sent), ms per stage.
-        self.stages_ms: dict[str, deque[float]] = {
-            name: deque(maxlen=50_000) for name in (*LATENCY_STAGES, "estimate_fg_update")}
+        self.stages_ms: dict[str, Ring] = {
+            name: Ring(50_000) for name in (*LATENCY_STAGES, "estimate_fg_update")}
         self._frame_marks_ns: tuple[int, int, int] = (0, 0, 0)
         self.timeline: deque[dict[str, Any]] = deque(maxlen=1440)
         # The online estimates stream to DIR/estimate.tum.part as TUM rows (renamed to
@@ -406,14 +406,16 @@ class LiveRunner:
         if self.allowed and self.config.mode is LiveMode.DOCK \
                 and control(self, estimate, time.monotonic_ns()):
             sent_ns = time.monotonic_ns()
-            self.latency_ms.append((sent_ns - frame.stamp_ns) * 1e-6)
-            self.window["latency_ms"].append(self.latency_ms[-1])
+            latency_ms = (sent_ns - frame.stamp_ns) * 1e-6
+            self.latency_ms.append(latency_ms)
+            self.window["latency_ms"].append(latency_ms)
             marks = (frame.stamp_ns, *self._frame_marks_ns, estimated_ns, sent_ns)
             for name, begin_ns, end_ns in zip(LATENCY_STAGES, marks, marks[1:], strict=False):
                 self.stages_ms[name].append((end_ns - begin_ns) * 1e-6)
             self.stages_ms["estimate_fg_update"].append(float(report.update_ms))
-        self.cpu_ms.append((time.thread_time() - cpu0) * 1e3)
-        self.window["cpu_ms"].append(self.cpu_ms[-1])
+        cpu_ms = (time.thread_time() - cpu0) * 1e3
+        self.cpu_ms.append(cpu_ms)
+        self.window["cpu_ms"].append(cpu_ms)
 
     def _propagated(self, now: int) -> StateEstimate | None:
         """Return the newest estimate carried to `now` through the IMU after it, or None."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
@@ -15,7 +15,32 @@ from tools.procstat import peak_rss_mb
 if TYPE_CHECKING:
     from tools.live.runner import LiveRunner
 
-__all__ = ["stats", "summarize", "write_outputs"]
+__all__ = ["Ring", "open_estimate_stream", "stats", "summarize", "write_outputs"]
+
+
+class Ring:
+    """The newest `size` floats in a buffer allocated (and touched) once: flat RSS.
+
+    A deque of Python floats costs ~32 B a sample and grows until its maxlen; this
+    costs 8 B a sample, all of it at the start.
+    """
+
+    def __init__(self, size: int) -> None:
+        self._values = np.full(size, np.nan)
+        self._count = 0
+
+    def append(self, value: float) -> None:
+        """Add a value, overwriting the oldest once full."""
+        self._values[self._count % self._values.size] = value
+        self._count += 1
+
+    def __len__(self) -> int:
+        return min(self._count, self._values.size)
+
+    def __iter__(self) -> Iterator[float]:
+        n = self._values.size
+        start = self._count % n if self._count > n else 0
+        return iter(np.roll(self._values, -start)[:len(self)].tolist())
 
 
 def stats(values: Iterable[float]) -> dict[str, float]:
