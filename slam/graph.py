@@ -60,6 +60,7 @@ from slam.relocalize import (
 )
 from slam.start_hold import HeldEvent, StartHold, held_report
 from slam.trajectory import Trajectory
+from slam.window import OnlineTrack, rebuild_smoother
 from tags.types import (
     FloatArray,
     GpsFix,
@@ -127,9 +128,8 @@ class FactorGraphEstimator:
         self._odom: OdometryDelta | None = None
         self._attitude: tuple[FloatArray, FloatArray] | None = None
         self._fused_truth_ns: list[int] = []
-        self._history = EstimatorHistory()
-        self._online_ns: list[int] = []
-        self._online_poses: list[Pose3] = []
+        self._history = EstimatorHistory(config.history_frames)
+        self._online = OnlineTrack(config.history_frames)
         self._window: deque[tuple[int, int, float]] = deque()
         self._smoothed: dict[int, tuple[int, Pose3]] = {}
         self._batch_graph: Any = gtsam.NonlinearFactorGraph() if config.smoother_batch else None
@@ -424,6 +424,8 @@ class FactorGraphEstimator:
                 self._bias = self._smoother.calculateEstimateConstantBias(B(k))
             else:
                 velocity = np.zeros(3)
+            if k > 0 and k % (config.rebuild_every_frames or k + 1) == 0:
+                self._smoother = rebuild_smoother(self._smoother, new_smoother(config))
         except RuntimeError as exc:
             raise EstimatorError(f"smoother failed at frame {k} ({stamp_ns} ns): {exc}") from exc
         self._frame.observe_fit(pose)
@@ -440,8 +442,7 @@ class FactorGraphEstimator:
             self._preintegrated = gtsam.PreintegratedCombinedMeasurements(self._imu_params,
                                                                           self._bias)
             self._imu_stamp_ns = stamp_ns
-        self._online_ns.append(stamp_ns)
-        self._online_poses.append(pose)
+        self._online.append(stamp_ns, pose)
         if config.mode is Mode.SMOOTHER:
             self._window.append((k, stamp_ns, t_s))
         lost = self._lost_at(stamp_ns)
@@ -488,10 +489,10 @@ class FactorGraphEstimator:
         if self._hold is not None and self._hold.holding:
             self._replay_held(self._hold.release())
         if self._config.mode is Mode.ONLINE or self._k < 0:
-            return Trajectory.from_poses(self._online_ns, self._online_poses)
+            return self._online.trajectory()
         if self._batch_graph is not None and self._batch_values is not None:
-            return batch_solution(self._batch_graph, self._batch_values, self._online_ns,
-                                  self._online_poses)
+            return batch_solution(self._batch_graph, self._batch_values,
+                                  list(self._online.stamps_ns), list(self._online.poses))
         for key_index, key_ns, _ in self._window:
             self._smoothed[key_index] = (key_ns, self._smoother.calculateEstimatePose3(
                 X(key_index)))

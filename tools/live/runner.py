@@ -6,12 +6,13 @@ runs the watchdog (tools/live/watchdog.py: faults detected from events) and its 
 sequence, refreshes the RC overrides, and sends ODOMETRY to EKF3 on a fixed schedule
 (`odometry_rate_hz`) from the estimator's newest estimate carried to the send time
 through the IMU samples that came after it. The estimator thread feeds the *same*
-LocalizationPipeline as `berth replay` in stamp order (a frame waits until the IMU has
-caught up with it, at most `frame_wait_s`, so a recording replays to the same
-estimates), then per estimate in --dock runs the registry's planner (once) and
-controller -> thrust, sent at once (latency). A command is sent only under the lock the
-watchdog's trip takes, so none can follow a neutral. The link serialises sends from both
-threads. berth never arms: it waits for a person to arm. Recording: tools/live/recorder.py.
+LocalizationPipeline as `berth replay` in stamp order (a frame waits until no IMU sample
+before it can still come, at most `frame_wait_s`; one that comes anyway is dropped
+unrecorded, so a recording replays to the same estimates), then per estimate in --dock
+runs the registry's planner (once) and controller -> thrust, sent at once (latency;
+tools/live/commanding.py). A command is sent only under the lock the watchdog's trip
+takes, so none can follow a neutral. The link serialises sends from both threads. berth
+never arms: it waits for a person to arm. Recording: tools/live/recorder.py.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from control.mavlink import VehicleLink
 from tags.errors import BerthError
 from tags.frames import pose3_to_tq
 from tags.types import ImageFrame, ImuSample, StateEstimate, TagCornerDetection, TagDetections
+from tools.live.commanding import command_tick, control, fence
 from tools.live.config import LiveConfig, LiveMode, ThrustMode
 from tools.live.housekeeping import housekeep
 from tools.live.inputs import IMU_MESSAGES, imu_sample, imu_stamp_ns, vehicle_time_ns
@@ -38,14 +40,20 @@ from tools.live.outputs import (
     odometry_fields,
     propagate,
     quality_pct,
-    thrust_channels,
 )
 from tools.live.recorder import Recorder, TeeWriter
 from tools.live.sources import FrameSource, open_source
+from tools.live.summary import Ring, open_estimate_stream
 from tools.live.watchdog import Input, Watchdog
 from tools.replay.pipeline import FrameResult
 
-__all__ = ["LiveConfig", "LiveMode", "ThrustMode", "run_live"]
+__all__ = ["LATENCY_STAGES", "LiveConfig", "LiveMode", "ThrustMode", "run_live"]
+
+# The stages of frame-to-command latency, in order (see LiveRunner.stages_ms).
+LATENCY_STAGES = ("to_arrival", "to_estimator", "imu_feed", "estimate", "command")
+# Per-frame estimator records kept (about a minute at 15 Hz): nothing reads older ones
+# live, and the recording holds the whole run.
+LIVE_HISTORY_FRAMES = 900
 
 
 class LiveRunner:
@@ -79,7 +87,7 @@ class LiveRunner:
         # as replay applies it.
         estimator_config = load_platform(self.paths["boat.yaml"]).apply(EstimatorConfig(
             layout=self.world.tags, camera=camera, rig=self.boat.rig, mode=Mode.ONLINE,
-            use_imu=True))
+            use_imu=True, history_frames=LIVE_HISTORY_FRAMES))
 
         def new_pipeline() -> LocalizationPipeline:
             return LocalizationPipeline(
@@ -104,6 +112,9 @@ class LiveRunner:
         self.worker_error: BaseException | None = None
         self.last_imu_ns = 0
         self.fed_imu_ns = 0
+        self.fed_frame_ns = 0
+        # Set by the I/O loop when an input arrives: the estimator thread wakes at once.
+        self.wake = threading.Event()
         self.imu_buffer: deque[ImuSample] = deque(maxlen=5000)
         self.latest: StateEstimate | None = None
         self.was_lost = True
@@ -112,14 +123,19 @@ class LiveRunner:
         self.controller: Any = None
         self.command: dict[int, int] | None = None
         self.docked_since_ns: int | None = None
-        # Bounded (about an hour at 15 Hz); `timeline` keeps per-window figures for longer.
-        self.latency_ms: deque[float] = deque(maxlen=50_000)
-        self.cpu_ms: deque[float] = deque(maxlen=50_000)
+        # The newest ~55 min at 15 Hz, allocated up front; `timeline` keeps per-minute figures.
+        self.latency_ms = Ring(50_000)
+        self.cpu_ms = Ring(50_000)
         self.window: dict[str, list[float]] = {"latency_ms": [], "cpu_ms": []}
+        # Where a commanded frame's latency went (stamp -> arrival -> picked by the
+        # estimator thread -> IMU fed -> estimate -> command sent), ms per stage.
+        self.stages_ms: dict[str, Ring] = {
+            name: Ring(50_000) for name in (*LATENCY_STAGES, "estimate_fg_update")}
+        self._frame_marks_ns: tuple[int, int, int] = (0, 0, 0)
         self.timeline: deque[dict[str, Any]] = deque(maxlen=1440)
-        # Compact TUM rows (t, x, y, z, qx, qy, qz, qw) of the online estimates for
-        # DIR/estimate.tum: a full StateEstimate each (covariance and all) was ~1 KB a frame.
-        self.estimates: deque[tuple[float, ...]] = deque(maxlen=200_000)
+        # The online estimates stream to DIR/estimate.tum.part as TUM rows (renamed to
+        # estimate.tum at the end): kept in memory they grew with the run.
+        self.estimate_tum = open_estimate_stream(config.out_dir)
         self.faults: list[dict[str, Any]] = []
         self.counts: dict[str, int] = {"imu_before_clock": 0, "odometry_sent": 0,
                                        "commands_sent": 0, "neutral_sent": 0,
@@ -127,7 +143,7 @@ class LiveRunner:
                                        "estimator_restarts": 0, "frames_skipped": 0,
                                        "frames": 0,
                                        "imu_received": 0, "imu_out_of_order": 0,
-                                       "frames_late": 0}
+                                       "frames_late": 0, "imu_after_frame": 0}
         self.log_lines: list[str] = []
         self.param_report: list[dict[str, object]] = []
         self.mode_requests = 0
@@ -184,7 +200,7 @@ class LiveRunner:
                 housekeep(self, now, every)
                 self._read_inputs()
                 now = time.monotonic_ns()
-                self._command(now, every)
+                command_tick(self, now, every)
                 self._odometry(now)
                 time.sleep(0.002)
         finally:
@@ -210,6 +226,7 @@ class LiveRunner:
 
         try:
             while not self.stopped:
+                self.wake.clear()
                 fed = self._process_frames()
                 newest = self.pipeline.primary.latest() if self.latest is not None else None
                 if newest is None or (self.latest is not None
@@ -218,7 +235,7 @@ class LiveRunner:
                 self.newest = newest
                 self._control_between_frames(time.monotonic_ns(), every)
                 if not fed:
-                    time.sleep(0.002)
+                    self.wake.wait(0.002)
         except BaseException as exc:  # handed to the I/O loop, which stops and re-raises
             self.worker_error = exc
 
@@ -229,6 +246,7 @@ class LiveRunner:
             self.last_frame_arrival_ns = time.monotonic_ns()
             self.watchdog.on_frame(frame.stamp_ns)
             self.pending.append((self.last_frame_arrival_ns, frame))
+            self.wake.set()
 
     def _on_message(self, stamp: int, message: Any) -> None:
         if self.recorder is not None:
@@ -253,6 +271,7 @@ class LiveRunner:
             # Held until the frames before it are fed: the estimator sees records in
             # stamp order, as `berth replay` feeds the recording.
             self.imu_buffer.append(sample)
+            self.wake.set()
         elif from_vehicle and (vehicle_ns := vehicle_time_ns(message, self.link.clock_map,
                                                              stamp)) is not None:
             self.watchdog.on_vehicle_time(vehicle_ns)
@@ -274,6 +293,11 @@ class LiveRunner:
         """Feed (and record) the buffered IMU samples stamped at or before `until_ns`."""
         while self.imu_buffer and self.imu_buffer[0].stamp_ns <= until_ns:
             sample = self.imu_buffer.popleft()
+            if sample.stamp_ns <= self.fed_frame_ns:
+                # Came after the frame it precedes was fed (see _imu_passed): dropped,
+                # never recorded, so the replay of the recording sees what we saw.
+                self.counts["imu_after_frame"] += 1
+                continue
             self.fed_imu_ns = sample.stamp_ns
             self.pipeline.on_imu(sample)
             if self.recorder is not None:
@@ -289,7 +313,7 @@ class LiveRunner:
                 self.counts["frames_before_imu"] += 1
                 continue
             waited = (now - arrival_ns) * 1e-9
-            if frame.stamp_ns > self.last_imu_ns:
+            if frame.stamp_ns > self.last_imu_ns and not self._imu_passed(frame.stamp_ns):
                 if waited < self.config.frame_wait_s:
                     return False  # wait for the IMU to reach the frame (replay's order)
                 # The IMU did not catch up (stopped or late): a keyframe without IMU
@@ -306,7 +330,10 @@ class LiveRunner:
                 # recording holds only the frames used, so replay matches).
                 self.counts["frames_skipped"] += 1
                 continue
+            picked_ns = time.monotonic_ns()
             self._feed_imu(frame.stamp_ns)
+            self.fed_frame_ns = frame.stamp_ns
+            self._frame_marks_ns = (arrival_ns, picked_ns, time.monotonic_ns())
             self._on_frame(frame)
             return True
         # No frame is waiting: IMU older than any frame still to come goes in. Frames come
@@ -319,6 +346,17 @@ class LiveRunner:
             limit = min(limit, newest + self.watchdog.camera.period_ns // 2)
         self._feed_imu(limit)
         return False
+
+    def _imu_passed(self, stamp_ns: int) -> bool:
+        """True when no IMU sample stamped at or before `stamp_ns` is still to come.
+
+        The next sample is due a period after the newest: when even the shortest recent
+        interval (less 1 ms for the clock mapping) puts it past the frame, the frame
+        need not wait for it (half the frame-to-command latency was this wait, ~P/2).
+        """
+        intervals = list(self.watchdog.imu.intervals_ns)  # one atomic copy
+        return (len(intervals) >= 8 and self.last_imu_ns > 0
+                and stamp_ns < self.last_imu_ns + min(intervals) - 1_000_000)
 
     def _on_frame(self, frame: ImageFrame | TagDetections) -> None:
         cpu0 = time.thread_time()
@@ -347,6 +385,7 @@ class LiveRunner:
                 corners = tuple(TagCornerDetection(o.tag_id, o.corners_px)
                                 for o in result.observations if o.corners_measured)
                 self.recorder.detections(TagDetections(frame.stamp_ns, corners=corners))
+        estimated_ns = time.monotonic_ns()
         report: Any = None if result is None else result.reports.get("fg")
         estimate = getattr(report, "estimate", None)
         self.watchdog.on_estimate(0 if report is None else int(report.accepted),
@@ -355,20 +394,28 @@ class LiveRunner:
             return
         self.latest = estimate
         t_m, q_xyzw = pose3_to_tq(estimate.T_map_base)
-        # Bounded (~3.7 h at 15 Hz): the recording keeps the full run.
-        self.estimates.append((estimate.stamp_ns * 1e-9, *map(float, t_m), *map(float, q_xyzw)))
+        if self.estimate_tum is not None:
+            self.estimate_tum.write(f"{estimate.stamp_ns * 1e-9:.9f} " + " ".join(
+                f"{float(v):.9f}" for v in (*t_m, *q_xyzw)) + "\n")
         if self.recorder is not None:
             self.recorder.estimate(estimate)
         if self.was_lost and not estimate.lost:
             self.reset_counter += 1  # EKF3 accepts the jump of a re-initialisation only so
         self.was_lost = estimate.lost
-        self._fence(estimate)
+        fence(self, estimate)
         if self.allowed and self.config.mode is LiveMode.DOCK \
-                and self._control(estimate, time.monotonic_ns()):
-            self.latency_ms.append((time.monotonic_ns() - frame.stamp_ns) * 1e-6)
-            self.window["latency_ms"].append(self.latency_ms[-1])
-        self.cpu_ms.append((time.thread_time() - cpu0) * 1e3)
-        self.window["cpu_ms"].append(self.cpu_ms[-1])
+                and control(self, estimate, time.monotonic_ns()):
+            sent_ns = time.monotonic_ns()
+            latency_ms = (sent_ns - frame.stamp_ns) * 1e-6
+            self.latency_ms.append(latency_ms)
+            self.window["latency_ms"].append(latency_ms)
+            marks = (frame.stamp_ns, *self._frame_marks_ns, estimated_ns, sent_ns)
+            for name, begin_ns, end_ns in zip(LATENCY_STAGES, marks, marks[1:], strict=False):
+                self.stages_ms[name].append((end_ns - begin_ns) * 1e-6)
+            self.stages_ms["estimate_fg_update"].append(float(report.update_ms))
+        cpu_ms = (time.thread_time() - cpu0) * 1e3
+        self.cpu_ms.append(cpu_ms)
+        self.window["cpu_ms"].append(cpu_ms)
 
     def _propagated(self, now: int) -> StateEstimate | None:
         """Return the newest estimate carried to `now` through the IMU after it, or None."""
@@ -394,7 +441,7 @@ class LiveRunner:
                 and every("control", 1.0 / self.config.command_rate_hz, now)):
             propagated = self._propagated(now)
             if propagated is not None:
-                self._control(propagated, now)
+                control(self, propagated, now)
 
     def _send_odometry(self, estimate: StateEstimate) -> None:
         if not self.link.clock_map.ready:
@@ -406,101 +453,6 @@ class LiveRunner:
                            fields.velocity_covariance, self.reset_counter,
                            quality_pct(estimate.lost, sigma))
         self.counts["odometry_sent"] += 1
-
-    def _fence(self, estimate: StateEstimate) -> None:
-        pool = self.world.pool
-        x, y = (float(v) for v in np.asarray(estimate.T_map_base.translation())[:2])
-        margin = 0.05
-        # The dock lies behind x = 0 (down to back_x), inside the pool box.
-        inside = (pool.x_min_m - margin <= x <= pool.x_max_m + margin
-                  and pool.y_min_m - margin <= y <= pool.y_max_m + margin)
-        if not inside and not self.watchdog.fenced:
-            self.log(f"geofence: estimate ({x:.2f}, {y:.2f}) m outside the pool")
-        self.watchdog.fenced = not inside
-
-    def _control(self, estimate: StateEstimate, now: int) -> bool:
-        """Compute and send a command (estimator thread); True if one was sent."""
-        from control.controllers import (
-            DOCKING_CONTROLLERS,
-            make_controller,
-            make_docking_controller,
-        )
-        from control.simulate import is_docked
-        from control.state import PlanarState
-        from planning.planners import plan_path
-
-        if not self.link.status.armed:
-            self.command = None
-            return False  # a person arms the boat; until then berth commands nothing
-        state = PlanarState.from_state_estimate(estimate)
-        if self.path is None:
-            self.path = plan_path(self.world, (state.x_m, state.y_m, state.heading_rad),
-                                  planner=self.config.planner)
-            self.controller = (
-                make_docking_controller(self.config.controller, self.boat,
-                                        1.0 / self.config.command_rate_hz)
-                if self.config.controller in DOCKING_CONTROLLERS
-                else make_controller(self.config.controller))
-            self.log(f"planned a {self.path.length_m:.2f} m path with {self.config.planner}")
-        speed = math.hypot(state.u_mps, state.v_mps)
-        velocity: tuple[float, float] | None = None
-        if is_docked(state.x_m, state.y_m, state.heading_rad, speed):
-            self.docked_since_ns = self.docked_since_ns or now
-            command = neutral_channels(self.channels)
-            if self.config.thrust is ThrustMode.GUIDED:
-                velocity = (0.0, 0.0)
-        else:
-            self.docked_since_ns = None
-            if self.config.controller in DOCKING_CONTROLLERS:
-                # Health-gated and stepped on the estimate's own clock, as in dock-mc.
-                force, torque = self.controller.command(estimate, self.path, now * 1e-9)
-            else:
-                force, torque = self.controller.compute(state, self.path)
-            if self.config.thrust is ThrustMode.GUIDED:
-                # Outer loop: (F, T) -> a speed and yaw-rate request for ArduPilot's loops.
-                speed_mps = math.copysign(math.sqrt(abs(force) / self.boat.drag[0]), force)
-                velocity = (speed_mps, torque / 0.2)
-            command, _ = thrust_channels(force, torque, self.boat, self.channels)
-        with self.command_lock:
-            # Re-checked under the lock the watchdog's trip takes: no command after a neutral.
-            if not self.allowed:
-                return False
-            if velocity is not None:
-                self.link.velocity_target(velocity[0], velocity[1], now)
-                self.command = None
-            else:
-                self.command = command
-                self.link.rc_override(command)
-            self.counts["commands_sent"] += 1
-        return True
-
-    def _command(self, now: int, every: Any) -> None:
-        if self.config.mode is LiveMode.ESTIMATE_ONLY:
-            return
-        ok = self.watchdog.update(now)
-        with self.command_lock:
-            tripped = self.allowed and not ok
-            self.allowed = ok and self.config.mode is LiveMode.DOCK
-            if not ok or self.config.mode is LiveMode.HOLD:
-                phase = self.watchdog.neutral_phase(now) if not ok else "neutral"
-                self.command = None
-                if phase == "neutral" and (tripped or every("neutral", 0.05, now)):
-                    # GUIDED ignores RC overrides: HOLD is its neutral (a lapsed target
-                    # would loiter instead).
-                    if (self.config.thrust is ThrustMode.GUIDED and not ok
-                            and self.link.status.armed and self.link.status.mode != "HOLD"
-                            and (tripped or every("hold", 0.5, now))):
-                        self.link.set_mode("HOLD")
-                        self.berth_hold = True
-                    self.link.rc_override(neutral_channels(self.channels))
-                    self.counts["neutral_sent"] += 1
-                elif phase == "release" and every("release", 1.0, now):
-                    self.link.rc_override(neutral_channels(self.channels, release=True))
-                return
-            # Refresh the last command between frames at 25 Hz: RC_OVERRIDE_TIME (0.15 s)
-            # must lapse only when the companion is gone.
-            if self.command is not None and every("refresh", 0.04, now):
-                self.link.rc_override(self.command)
 
     def _finished(self, now: int) -> bool:
         hold = self.config.stop_when_docked_s
@@ -517,6 +469,8 @@ class LiveRunner:
         finally:
             self.link.close()
             self.source.close()
+            if self.estimate_tum is not None:
+                self.estimate_tum.close()
             if self.recorder is not None:
                 self.recorder.close()
 

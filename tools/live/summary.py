@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable
-from typing import TYPE_CHECKING, Any
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
@@ -14,7 +15,32 @@ from tools.procstat import peak_rss_mb
 if TYPE_CHECKING:
     from tools.live.runner import LiveRunner
 
-__all__ = ["stats", "summarize", "write_outputs"]
+__all__ = ["Ring", "open_estimate_stream", "stats", "summarize", "write_outputs"]
+
+
+class Ring:
+    """The newest `size` floats in a buffer allocated (and touched) once: flat RSS.
+
+    A deque of Python floats costs ~32 B a sample and grows until its maxlen; this
+    costs 8 B a sample, all of it at the start.
+    """
+
+    def __init__(self, size: int) -> None:
+        self._values = np.full(size, np.nan)
+        self._count = 0
+
+    def append(self, value: float) -> None:
+        """Add a value, overwriting the oldest once full."""
+        self._values[self._count % self._values.size] = value
+        self._count += 1
+
+    def __len__(self) -> int:
+        return min(self._count, self._values.size)
+
+    def __iter__(self) -> Iterator[float]:
+        n = self._values.size
+        start = self._count % n if self._count > n else 0
+        return iter(np.roll(self._values, -start)[:len(self)].tolist())
 
 
 def stats(values: Iterable[float]) -> dict[str, float]:
@@ -53,6 +79,7 @@ def summarize(runner: LiveRunner, start: int) -> dict[str, Any]:
         "duration_s": duration_s,
         "latency_ms": stats(runner.latency_ms),
         "cpu_ms_per_frame": stats(runner.cpu_ms),
+        "latency_stages_ms": {name: stats(values) for name, values in runner.stages_ms.items()},
         "peak_rss_mb": peak_rss_mb(),
         "faults": runner.faults,
         "watchdog_trips": [{"t_s": (t - start) * 1e-9, "inputs": list(inputs), **details}
@@ -82,16 +109,27 @@ def summarize(runner: LiveRunner, start: int) -> dict[str, Any]:
     return result
 
 
+def open_estimate_stream(out_dir: Path | None) -> TextIO | None:
+    """Open DIR/estimate.tum.part for the online estimates (None without --out)."""
+    if out_dir is None:
+        return None
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stream = open(out_dir / "estimate.tum.part", "w", encoding="utf-8")  # noqa: SIM115
+    stream.write("# berth live: online estimates of base_link in map (t x y z qx qy qz qw)\n")
+    return stream
+
+
 def write_outputs(runner: LiveRunner, result: dict[str, Any]) -> None:
-    """Write DIR/estimate.tum (online estimates, TUM) and DIR/live.json, atomically."""
+    """Finish DIR/estimate.tum (streamed, renamed when complete); write DIR/live.json."""
     import json
+    import os
 
     from tags.yamlio import atomic_write_text
 
     if runner.config.out_dir is None:
         return
-    lines = ["# berth live: online estimates of base_link in map (t x y z qx qy qz qw)"]
-    for row in runner.estimates:
-        lines.append(f"{row[0]:.9f} " + " ".join(f"{v:.9f}" for v in row[1:]))
-    atomic_write_text(runner.config.out_dir / "estimate.tum", "\n".join(lines) + "\n")
+    part = runner.config.out_dir / "estimate.tum.part"
+    if runner.estimate_tum is not None and part.exists():
+        runner.estimate_tum.close()  # closed at shutdown already; complete, so renamed
+        os.replace(part, runner.config.out_dir / "estimate.tum")
     atomic_write_text(runner.config.out_dir / "live.json", json.dumps(result, default=str))
