@@ -133,8 +133,8 @@ class LiveRunner:
             name: Ring(50_000) for name in (*LATENCY_STAGES, "estimate_fg_update")}
         self._frame_marks_ns: tuple[int, int, int] = (0, 0, 0)
         self.timeline: deque[dict[str, Any]] = deque(maxlen=1440)
-        # The online estimates stream to DIR/estimate.tum.part as TUM rows (renamed to
-        # estimate.tum at the end): kept in memory they grew with the run.
+        # The online estimates stream to DIR/estimate.tum as TUM rows, line by line:
+        # kept in memory they grew with the run, and a crash would lose them all.
         self.estimate_tum = open_estimate_stream(config.out_dir)
         self.faults: list[dict[str, Any]] = []
         self.counts: dict[str, int] = {"imu_before_clock": 0, "odometry_sent": 0,

@@ -110,26 +110,27 @@ def summarize(runner: LiveRunner, start: int) -> dict[str, Any]:
 
 
 def open_estimate_stream(out_dir: Path | None) -> TextIO | None:
-    """Open DIR/estimate.tum.part for the online estimates (None without --out)."""
+    """Open DIR/estimate.tum for the online estimates (None without --out).
+
+    Line-buffered, as `berth replay` streams its own: a runner killed with SIGKILL (or a
+    Jetson losing power) leaves a file `read_tum` parses, every row but the last.
+    """
     if out_dir is None:
         return None
     out_dir.mkdir(parents=True, exist_ok=True)
-    stream = open(out_dir / "estimate.tum.part", "w", encoding="utf-8")  # noqa: SIM115
+    stream = open(out_dir / "estimate.tum", "w", encoding="utf-8", buffering=1)  # noqa: SIM115
     stream.write("# berth live: online estimates of base_link in map (t x y z qx qy qz qw)\n")
     return stream
 
 
 def write_outputs(runner: LiveRunner, result: dict[str, Any]) -> None:
-    """Finish DIR/estimate.tum (streamed, renamed when complete); write DIR/live.json."""
+    """Close DIR/estimate.tum (streamed as the run went); write DIR/live.json."""
     import json
-    import os
 
     from tags.yamlio import atomic_write_text
 
     if runner.config.out_dir is None:
         return
-    part = runner.config.out_dir / "estimate.tum.part"
-    if runner.estimate_tum is not None and part.exists():
-        runner.estimate_tum.close()  # closed at shutdown already; complete, so renamed
-        os.replace(part, runner.config.out_dir / "estimate.tum")
+    if runner.estimate_tum is not None:
+        runner.estimate_tum.close()  # usually closed at shutdown already
     atomic_write_text(runner.config.out_dir / "live.json", json.dumps(result, default=str))
