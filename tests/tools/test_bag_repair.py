@@ -8,8 +8,11 @@ cut is worked out independently of berth's scanner, from the intact bag's own in
 
 from __future__ import annotations
 
+import json
 import logging
 import struct
+import subprocess
+import sys
 import zlib
 from pathlib import Path
 
@@ -152,3 +155,19 @@ def test_a_cut_mcap_reads_back_every_message_that_ended_before_the_cut(
     with AnyReader([fixed]) as reader:
         got = [bytes(data) for _, _, data in reader.messages()]
     assert got == expected and len(got) >= int(0.9 * fraction * len(raw))
+
+
+def test_replay_of_a_cut_bag_completes_with_the_recovery_warning(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cut = _cut(tmp_path, 0.1)
+    out = tmp_path / "replay"
+    done = subprocess.run(
+        [sys.executable, "-m", "tools.cli.main", "replay", str(cut), "--no-mcap", "--json",
+         "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert done.returncode == 0, done.stderr
+    warnings = [line for line in done.stderr.splitlines() if "recovered" in line]
+    assert len(warnings) == 1 and str(cut) in warnings[0] and " s of recording" in warnings[0]
+    metrics = json.loads(done.stdout)
+    # 10 % of the run is about 4 s of it: the replay covered what was recovered.
+    assert metrics["frames"] > 30 and metrics["duration_s"] > 3.0
+    assert (out / "estimate.tum").stat().st_size > 0

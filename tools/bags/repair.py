@@ -85,10 +85,16 @@ class RepairReport:
         """Return the share of the file that was recovered (0..1)."""
         return self.bytes_scanned / self.file_bytes if self.file_bytes else 0.0
 
+    @property
+    def duration_s(self) -> float:
+        """Return the span of the recovered messages, s."""
+        return (self.last_ns - self.first_ns) * 1e-9 if self.messages else 0.0
+
     def describe(self, path: Path | str) -> str:
         """Return one line saying how much of `path` was recovered."""
         return (f"{path}: truncated or unindexed bag; recovered {self.messages} messages "
-                f"on {self.connections} topics up to bag time {self.last_ns * 1e-9:.3f} s "
+                f"on {self.connections} topics, {self.duration_s:.1f} s of recording up to "
+                f"bag time {self.last_ns * 1e-9:.3f} s "
                 f"({_size(self.bytes_scanned)} of {_size(self.file_bytes)})")
 
 

@@ -54,6 +54,7 @@ def main(argv: Sequence[str]) -> int:
                    "messages": report.messages, "topics": report.connections,
                    "bytes_recovered": report.bytes_scanned, "file_bytes": report.file_bytes,
                    "last_bag_time_s": report.last_ns * 1e-9,
+                   "duration_s": report.duration_s,
                    "partial_chunk": report.partial_chunk}, sys.stdout)
         sys.stdout.write("\n")
     else:
