@@ -64,6 +64,12 @@ def validate_camera_info(info: CameraInfo, path: str) -> CameraInfo:
                           f"fx={info.K[0, 0]:g} fy={info.K[1, 1]:g}")
     if info.width <= 0 or info.height <= 0:
         raise ConfigError(path, "image_width", "image size must be > 0")
+    # A principal point off the image projects every tag elsewhere than it is seen: the
+    # run would reject every observation and report only "no pose".
+    cx, cy = float(info.K[0, 2]), float(info.K[1, 2])
+    if not (0.0 <= cx <= info.width and 0.0 <= cy <= info.height):
+        raise ConfigError(path, "camera_matrix", f"principal point cx={cx:g} cy={cy:g} lies "
+                          f"outside the {info.width}x{info.height} image")
     return info
 
 

@@ -64,9 +64,15 @@ class TagLayout:
 def layout_from_fields(fields: Fields) -> TagLayout:
     """Read `tag_family` and `tags:` from an already loaded world.yaml."""
     family = fields.string("tag_family", "tag36h11")
+    from tags.family import APRILTAG_FAMILIES
+
+    if family not in APRILTAG_FAMILIES and not family.startswith("DICT_"):
+        raise fields.error("tag_family", f"unknown family {family!r} (known: "
+                           f"{', '.join(APRILTAG_FAMILIES)} or an OpenCV DICT_* name)")
     raw = fields.raw("tags")
     if not isinstance(raw, list) or not raw:
-        raise fields.error("tags", "expected a non-empty list of {id, size, position, orientation}")
+        raise fields.error("tags", "expected a non-empty list of {id, size, position, "
+                           f"orientation}}, got {str(raw)[:60]!r}")
     specs: dict[int, TagSpec] = {}
     for index, item in enumerate(raw):
         tag = Fields(item, fields.path, f"tags[{index}]")
@@ -75,7 +81,8 @@ def layout_from_fields(fields: Fields) -> TagLayout:
             raise tag.error("id", f"duplicate tag id {tag_id}")
         quat = tag.vector("orientation", 4)
         if abs(float(np.linalg.norm(quat)) - 1.0) > 1e-3:
-            raise tag.error("orientation", "must be a unit quaternion [qx, qy, qz, qw]")
+            raise tag.error("orientation", "must be a unit quaternion [qx, qy, qz, qw], got "
+                            f"norm {float(np.linalg.norm(quat)):g}")
         cov = None
         if tag.has("covariance"):
             cov = tag.vector("covariance", 36).reshape(6, 6)

@@ -31,11 +31,20 @@ def load_yaml(path: str | Path) -> Mapping[str, Any]:
     """
     p = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        raw = Path(path).read_bytes()
     except FileNotFoundError as exc:
         raise ConfigError(p, "", "file not found") from exc
     except OSError as exc:
         raise ConfigError(p, "", f"cannot read ({exc.strerror})") from exc
+    if not raw.strip():
+        raise ConfigError(p, "", "the file is empty")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        # A latin-1 comment or a binary file: say where, so the user can find it.
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(p, f"line {line}", f"not UTF-8 text (byte 0x{raw[exc.start]:02x} "
+                          f"at offset {exc.start}); save the file as UTF-8") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -69,6 +78,12 @@ def atomic_write_text(path: str | Path, text: str) -> None:
 def dump_yaml(path: str | Path, data: Mapping[str, Any]) -> None:
     """Write a mapping as YAML, atomically, keeping key order."""
     atomic_write_text(path, yaml.safe_dump(dict(data), sort_keys=False, default_flow_style=None))
+
+
+def _listed(values: FloatArray, most: int = 12) -> str:
+    """Return values as `[a, b, ...]` for a message (at most `most` of them)."""
+    shown = ", ".join(f"{v:g}" for v in values.ravel()[:most])
+    return f"[{shown}{', ...' if values.size > most else ''}]"
 
 
 class Fields:
@@ -159,5 +174,5 @@ class Fields:
         if length is not None and arr.size != length:
             raise self.error(key, f"expected {length} numbers, got {arr.size}")
         if not np.all(np.isfinite(arr)):
-            raise self.error(key, "values must be finite")
+            raise self.error(key, f"values must be finite, got {_listed(arr)}")
         return arr

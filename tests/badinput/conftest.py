@@ -73,3 +73,28 @@ def assert_one_error(code: int, lines: list[str], *needles: str) -> str:
     for needle in needles:
         assert needle in errors[0], (needle, errors[0])
     return errors[0]
+
+
+@pytest.fixture(scope="session")
+def frame_jpeg(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Return the embedded run's first camera frame that shows tags, as the JPEG it was recorded."""
+    with AnyReader([RUN_BAG]) as reader:
+        conns = [c for c in reader.connections if c.topic.endswith("/compressed")]
+        # Frame 40: the boat is in the pool facing the dock, tags in view.
+        for index, (conn, _, data) in enumerate(reader.messages(connections=conns)):
+            if index == 40:
+                msg = reader.deserialize(data, conn.msgtype)
+                break
+    path = tmp_path_factory.mktemp("frame") / "frame.jpg"
+    path.write_bytes(bytes(msg.data))
+    return path
+
+
+@pytest.fixture(scope="session")
+def frame_png(frame_jpeg: Path) -> Path:
+    """Return the same frame as a PNG (lossless: the decoder's other path)."""
+    import cv2
+
+    path = frame_jpeg.with_suffix(".png")
+    cv2.imwrite(str(path), cv2.imread(str(frame_jpeg), cv2.IMREAD_UNCHANGED))
+    return path
