@@ -88,18 +88,28 @@ def _stamp_ns(text: str) -> int:
 def read_tum(path: str | Path) -> Trajectory:
     """Read a TUM trajectory file (`t x y z qx qy qz qw` per line; `#` comments).
 
-    Rows are sorted by time; exact duplicate stamps keep the first.
+    Rows must be in time order; exact duplicate stamps keep the first.
 
     Raises:
-        TrajectoryError: naming the file and line of the first malformed row.
+        TrajectoryError: naming the file and line of the first malformed row: wrong column
+            count, text, NaN/inf, an implausible value (|x| > 1e7 m, a quaternion norm off
+            [1e-3, 1e3]), a negative stamp or one so large it must be ms/us/ns, or a stamp
+            earlier than the row before (two runs concatenated would interleave).
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        raw = p.read_bytes()
     except OSError as exc:
         raise TrajectoryError(f"{p}: cannot read ({exc.strerror or exc})") from exc
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise TrajectoryError(f"{p}: line {line}: not UTF-8 text (byte "
+                              f"0x{raw[exc.start]:02x} at offset {exc.start})") from None
     rows: list[list[float]] = []
     stamps: list[int] = []
+    previous: tuple[int, int] | None = None  # (line, stamp ns) of the last row
     for lineno, line in enumerate(text.splitlines(), start=1):
         stripped = line.strip()
         if not stripped or stripped.startswith("#"):
@@ -112,22 +122,49 @@ def read_tum(path: str | Path) -> Trajectory:
             values = [float(v) for v in parts]
         except ValueError as exc:
             raise TrajectoryError(f"{p}: line {lineno}: not a number ({exc})") from exc
-        if not all(math.isfinite(v) for v in values):
-            raise TrajectoryError(f"{p}: line {lineno}: NaN or infinite value")
+        _check_row(p, lineno, parts, values)
+        stamp_ns = _stamp_ns(parts[0])
+        if previous is not None and stamp_ns < previous[1]:
+            raise TrajectoryError(f"{p}: line {lineno}: stamp {parts[0]} s is earlier than "
+                                  f"line {previous[0]}'s; rows must be in time order")
+        previous = (lineno, stamp_ns)
         rows.append(values)
-        stamps.append(_stamp_ns(parts[0]))
+        stamps.append(stamp_ns)
     if not rows:
         raise TrajectoryError(f"{p}: no poses")
     data = np.array(rows)
     stamps_ns = np.array(stamps, dtype=np.int64)
-    order = np.argsort(stamps_ns, kind="stable")
-    stamps_ns, data = stamps_ns[order], data[order]
     keep = np.concatenate([[True], np.diff(stamps_ns) > 0])
     quats = data[keep, 4:8]
     norms = np.linalg.norm(quats, axis=1, keepdims=True)
-    if np.any(norms < 1e-9):
-        raise TrajectoryError(f"{p}: a quaternion has zero norm")
     return Trajectory(stamps_ns[keep], data[keep, 1:4], quats / norms)
+
+
+_COLUMNS = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
+# Seconds since 1970 stay below 1e10 until the year 2286: a larger stamp is ms, us or ns.
+_MAX_STAMP_S = 1e10
+# Beyond UTM northings (1e7 m) a position is a unit or parsing mistake, not a pose.
+_MAX_POSITION_M = 1e7
+
+
+def _check_row(path: Path, lineno: int, parts: Sequence[str], values: Sequence[float]) -> None:
+    """Refuse one TUM row whose numbers cannot be a pose (see `read_tum`)."""
+    where = f"{path}: line {lineno}"
+    for name, text, value in zip(_COLUMNS, parts, values, strict=True):
+        if not math.isfinite(value):
+            raise TrajectoryError(f"{where}: NaN or infinite value {name} = {text}")
+    if values[0] < 0:
+        raise TrajectoryError(f"{where}: stamp {parts[0]} s is negative")
+    if values[0] > _MAX_STAMP_S:
+        raise TrajectoryError(f"{where}: stamp {parts[0]} is not seconds (it looks like "
+                              "milliseconds, microseconds or nanoseconds); TUM stamps are s")
+    for name, text, value in zip(_COLUMNS[1:4], parts[1:4], values[1:4], strict=True):
+        if abs(value) > _MAX_POSITION_M:
+            raise TrajectoryError(f"{where}: {name} = {text} m is not a plausible position")
+    norm = math.sqrt(sum(min(abs(v), 1e150) ** 2 for v in values[4:8]))
+    if not 1e-3 <= norm <= 1e3:
+        raise TrajectoryError(f"{where}: quaternion [{', '.join(parts[4:8])}] has norm "
+                              f"{norm:g}; expected a unit quaternion qx qy qz qw")
 
 
 def write_tum(path: str | Path, trajectory: Trajectory, header: str = "") -> None:

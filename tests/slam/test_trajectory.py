@@ -29,12 +29,20 @@ def test_tum_round_trip_keeps_nanosecond_stamps_and_poses(tmp_path: Path) -> Non
     assert again.pose(10).equals(traj.pose(10), 1e-7)
 
 
-def test_rows_out_of_order_are_sorted_and_duplicates_dropped(tmp_path: Path) -> None:
+def test_duplicate_stamps_keep_the_first_row(tmp_path: Path) -> None:
     path = tmp_path / "t.tum"
-    path.write_text("2.0 1 0 0 0 0 0 1\n1.0 0 0 0 0 0 0 1\n2.0 5 0 0 0 0 0 1\n")
+    path.write_text("1.0 0 0 0 0 0 0 1\n2.0 1 0 0 0 0 0 1\n2.0 5 0 0 0 0 0 1\n")
     traj = read_tum(path)
     np.testing.assert_array_equal(traj.stamps_ns, [1_000_000_000, 2_000_000_000])
     assert traj.positions_xyz[1, 0] == 1.0
+
+
+def test_rows_out_of_order_are_refused_not_sorted(tmp_path: Path) -> None:
+    # Sorting would silently interleave two concatenated runs.
+    path = tmp_path / "t.tum"
+    path.write_text("2.0 1 0 0 0 0 0 1\n1.0 0 0 0 0 0 0 1\n")
+    with pytest.raises(TrajectoryError, match="line 2: stamp 1.0 s is earlier than line 1"):
+        read_tum(path)
 
 
 @pytest.mark.parametrize(("text", "needle"), [

@@ -203,6 +203,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     estimate = load_trajectory(args.estimate, topic=args.estimate_topic,
                                tf_frames=args.tf_frames)
     truth = load_trajectory(args.truth, topic=args.truth_topic, tf_frames=args.tf_frames)
+    for path, trajectory in ((args.estimate, estimate), (args.truth, truth)):
+        # One pose scores as a perfect APE of one sample and no RPE: not an answer.
+        if len(trajectory) < 2:
+            raise TrajectoryError(f"{path}: needs at least 2 poses to score, got "
+                                  f"{len(trajectory)} pose")
     lengths = [value for value, percent in args.segments if not percent]
     lengths += segment_lengths_from_fractions(
         truth, [value / 100.0 for value, percent in args.segments if percent])
@@ -218,10 +223,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             association_method=AssociationMethod(args.association),
             max_diff_s=args.t_max_diff)
     except TrajectoryError as err:
+        # The metrics do not know the files: name both, so the line says what was compared.
         hint = _t_offset_hint(estimate, truth, args.t_offset)
-        if hint is None:
-            raise
-        raise TrajectoryError(f"{err}; {hint}") from err
+        tail = f"; {hint}" if hint is not None else ""
+        raise TrajectoryError(f"{args.estimate} vs {args.truth}: {err}{tail}") from err
     result = evaluation.as_dict()
     result["association"] = args.association
     if args.association == "nearest":
