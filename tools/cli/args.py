@@ -14,7 +14,7 @@ from pathlib import Path
 
 from tools.errors import ToolError
 
-__all__ = ["check_out_path", "number"]
+__all__ = ["check_out_path", "count", "number"]
 
 
 def number(flag: str, *, minimum: float = 0.0, strict: bool = True,
@@ -43,6 +43,30 @@ def number(flag: str, *, minimum: float = 0.0, strict: bool = True,
         return value
 
     parse.__name__ = "number"  # argparse names the type in its own messages
+    return parse
+
+
+def count(flag: str, *, minimum: int = 1, maximum: int = 1_000_000) -> Callable[[str], int]:
+    """Return an argparse type for a whole number in [minimum, maximum].
+
+    Args:
+        flag: the option, named in the error (e.g. "--starts").
+        minimum, maximum: the bounds, inclusive.
+
+    Returns:
+        The parser of one value.
+    """
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise ToolError(f"{flag}: expected a whole number, got {text!r}") from None
+        if not minimum <= value <= maximum:
+            raise ToolError(f"{flag}: must be a whole number in [{minimum}, {maximum}], "
+                            f"got {text}")
+        return value
+
+    parse.__name__ = "count"
     return parse
 
 

@@ -33,13 +33,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
     parser.add_argument("--board", required=True, type=parse_board, metavar="COLSxROWS",
                         help="inner corners of the checkerboard")
-    parser.add_argument("--square", required=True, type=number("--square"), metavar="M",
+    parser.add_argument("--square", required=True,
+                        type=number("--square", maximum=10.0), metavar="M",
                         help="square side, m")
     parser.add_argument("--fisheye", action="store_true",
                         help="fit the equidistant (Kannala-Brandt) model")
     parser.add_argument("--k3", action="store_true", help="pinhole: also fit k3")
     parser.add_argument("--tangential", action="store_true", help="pinhole: also fit p1, p2")
-    parser.add_argument("--max-view-rms", type=number("--max-view-rms"), default=3.0, metavar="PX",
+    parser.add_argument("--max-view-rms",
+                        type=number("--max-view-rms", maximum=1000.0), default=3.0, metavar="PX",
                         help="drop views reprojecting worse than this, px")
     parser.add_argument("--out", type=Path, required=True, help="camera_info YAML to write")
     parser.add_argument("--coverage", type=Path, default=None, metavar="PNG",

@@ -37,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="world.yaml with the tag layout (ids and sizes)")
     parser.add_argument("--no-world", action="store_true",
                         help="report every detection (repeats of an id too), all of size --size")
-    parser.add_argument("--size", type=number("--size"), default=None, metavar="M",
+    parser.add_argument("--size", type=number("--size", maximum=10.0), default=None, metavar="M",
                         help="tag size (black square) for --no-world, m")
     parser.add_argument("--family", default=None,
                         help="tag family (default: the world's, else tag36h11)")

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from tags.errors import BerthError
-from tools.cli.args import check_out_path, number
+from tools.cli.args import check_out_path, count, number
 from tools.errors import ToolError
 
 EXAMPLE = """example:
@@ -31,8 +31,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="berth dock-mc", description=__doc__.splitlines()[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--starts", type=int, default=20, help="number of runs (default 20)")
-    parser.add_argument("--seed", type=int, default=0,
+    parser.add_argument("--starts",
+                        type=count("--starts", maximum=100_000),
+                        default=20, help="number of runs (default 20)")
+    parser.add_argument("--seed", type=count("--seed", minimum=0, maximum=2**31 - 1), default=0,
                         help="seed (< 1000 development, >= 1000 benchmark)")
     parser.add_argument("--estimator", default="fg", choices=("fg", "ekf", "pnp", "truth"))
     parser.add_argument("--camera", default="fast", choices=("fast", "render"),
@@ -42,7 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="largest steady drift, m/s (default 0.1)")
     parser.add_argument("--duration", type=number("--duration", maximum=3600.0), default=90.0,
                         metavar="S")
-    parser.add_argument("--jobs", type=int, default=1, help="worker processes")
+    parser.add_argument("--jobs",
+                        type=count("--jobs", maximum=256), default=1, help="worker processes")
     parser.add_argument("--world", type=Path, default=None, help="world.yaml")
     parser.add_argument("--boat", type=Path, default=None, help="boat.yaml")
     parser.add_argument("--out", type=Path, default=Path("out/dock-mc"), metavar="DIR")

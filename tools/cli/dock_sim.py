@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tags.errors import BerthError
+from tools.cli.args import check_out_path, count, number
 
 if TYPE_CHECKING:
     from control.simulate import SimResult
@@ -149,18 +150,25 @@ def build_parser() -> argparse.ArgumentParser:
                         help="path-following K1,K2,K3 (default 0.5,20,5) or "
                              "forward-angle k_p,k_psi")
     parser.add_argument("--planner", default="apf", choices=sorted(PLANNERS))
-    parser.add_argument("--wind", type=float, default=0.0, metavar="MPS",
+    parser.add_argument("--wind",
+                        type=number("--wind", strict=False, maximum=20.0),
+                        default=0.0, metavar="MPS",
                         help="wind drift as a water current, m/s (thesis: up to 0.2)")
-    parser.add_argument("--wind-dir", type=float, default=90.0, metavar="DEG",
+    parser.add_argument("--wind-dir",
+                        type=number("--wind-dir", minimum=-360.0, strict=False, maximum=360.0),
+                        default=90.0, metavar="DEG",
                         help="direction the drift goes, deg CCW from map +x (default 90)")
-    parser.add_argument("--duration", type=float, default=60.0, metavar="S")
-    parser.add_argument("--rate", type=float, default=None, metavar="HZ",
+    parser.add_argument("--duration",
+                        type=number("--duration", maximum=86400.0), default=60.0, metavar="S")
+    parser.add_argument("--rate", type=number("--rate", maximum=1000.0), default=None, metavar="HZ",
                         help="controller rate (default: every 5 ms step; the boat ran 5 Hz)")
     parser.add_argument("--sim-force", action="store_true",
                         help="thesis MATLAB force law 0.75/(1+dist) instead of 0.75/(2+dist)")
     parser.add_argument("--ideal-actuators", action="store_true",
                         help="apply F, T directly (no dead zone, saturation or sag)")
-    parser.add_argument("--seed", type=int, default=None, help="thrust noise seed")
+    parser.add_argument("--seed",
+                        type=count("--seed", minimum=0, maximum=2**31 - 1),
+                        default=None, help="thrust noise seed")
     parser.add_argument("--world", type=Path, default=None, help="world.yaml")
     parser.add_argument("--boat", type=Path, default=None, help="boat.yaml")
     parser.add_argument("--out", type=Path, default=Path("out/dock-sim"), metavar="DIR")
@@ -177,6 +185,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run `berth dock-sim`."""
     args = build_parser().parse_args(argv)
     args.argv = None if argv is None else list(argv)
+    inputs = [p for p in (args.world, args.boat) if p is not None]
+    check_out_path(args.out, is_dir=True, inputs=inputs)
     from control.boat import load_boat
     from control.docking import run_docking, wind_current
     from planning.world import default_dataset_dir, load_world

@@ -50,16 +50,6 @@ def _t_offset(text: str) -> float | None:
     return value
 
 
-def _positive_seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError("expected seconds, e.g. 0.01") from exc
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError("expected a finite, non-negative number of seconds")
-    return value
-
-
 def _rpe_delta(text: str) -> tuple[float, str]:
     match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*(m|f|frames?)?\s*", text)
     if match is None or float(match.group(1)) <= 0:
@@ -117,7 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--t-offset", type=_t_offset, default=0.0, metavar="auto|SECONDS",
                         help="seconds added to the estimate stamps; `auto` searches for the "
                              "offset minimising the APE translation RMSE (default 0)")
-    parser.add_argument("--t-offset-search", type=number("--t-offset-search", strict=False),
+    parser.add_argument("--t-offset-search",
+                        type=number("--t-offset-search", strict=False, maximum=1e6),
                         default=1.0, metavar="S",
                         help="half width of the --t-offset auto search, s (default 1)")
     parser.add_argument("--association", choices=["interpolate", "nearest"],
@@ -125,10 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help="interpolate (default): the truth interpolated at every "
                              "estimate stamp; nearest: evo's nearest stamp within "
                              "--t-max-diff, no interpolation")
-    parser.add_argument("--t-max-diff", type=_positive_seconds, default=0.01, metavar="S",
+    parser.add_argument("--t-max-diff", type=number("--t-max-diff", strict=False, maximum=1e6),
+                        default=0.01, metavar="S",
                         help="largest stamp difference of a nearest pair, s (default 0.01, "
                              "as evo; only with --association nearest)")
-    parser.add_argument("--max-gap", type=number("--max-gap", strict=False),
+    parser.add_argument("--max-gap", type=number("--max-gap", strict=False, maximum=1e6),
                         default=0.2, metavar="S",
                         help="longest truth gap to interpolate across, s (default 0.2; "
                              "interpolated association only)")

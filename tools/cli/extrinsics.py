@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from tools.cli.args import check_out_path, number
+from tools.cli.args import check_out_path, count, number
 
 if TYPE_CHECKING:
     from slam.extrinsics import CameraFix, ExtrinsicsConfig, ExtrinsicsResult
@@ -177,11 +177,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--world", type=Path, help="world.yaml (tag layout)")
     parser.add_argument("--camera", type=Path, help="camera_info YAML or Kalibr camchain")
     parser.add_argument("--boat", type=Path, help="boat.yaml in use (prior T_base_cam)")
-    parser.add_argument("--every", type=int, default=1, metavar="N",
+    parser.add_argument("--every", type=count("--every", maximum=1_000_000), default=1, metavar="N",
                         help="use every N-th image (default 1)")
-    parser.add_argument("--max-duration", type=number("--max-duration"), metavar="S",
+    parser.add_argument("--max-duration", type=number("--max-duration", maximum=1e7), metavar="S",
                         help="use only the first S seconds of images")
-    parser.add_argument("--search", type=number("--search", strict=False), default=0.5, metavar="S",
+    parser.add_argument("--search",
+                        type=number("--search", strict=False, maximum=3600.0),
+                        default=0.5, metavar="S",
                         help="search the time offset over +-S seconds (default 0.5; 0: none)")
     parser.add_argument("--out", type=Path, metavar="boat.yaml",
                         help="write the boat.yaml with the calibrated T_base_cam")

@@ -8,6 +8,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from tools.cli.args import check_out_path, count, number
+
 EXAMPLE = """\
 examples:
   berth live --print-params                  # the ArduRover parameters berth needs
@@ -64,7 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--boat", type=Path, help="boat.yaml (default datasets/pool)")
     parser.add_argument("--imu", choices=["HIGHRES_IMU", "SCALED_IMU", "RAW_IMU"],
                         default="HIGHRES_IMU", help="IMU message to request")
-    parser.add_argument("--imu-rate", type=float, default=50.0, help="IMU rate, Hz (50)")
+    parser.add_argument("--imu-rate",
+                        type=number("--imu-rate", maximum=1000.0),
+                        default=50.0, help="IMU rate, Hz (50)")
     parser.add_argument("--signing-key", type=Path, help="MAVLink2 signing key (mode 0600)")
     parser.add_argument("--allow-unsigned", action="store_true",
                         help="accept unsigned messages while signing")
@@ -73,18 +77,21 @@ def build_parser() -> argparse.ArgumentParser:
                         "while disarmed) and exit")
     parser.add_argument("--no-set-mode", action="store_true",
                         help="never ask for MANUAL/GUIDED (a person sets the mode)")
-    parser.add_argument("--frame-every", type=int, default=5,
+    parser.add_argument("--frame-every", type=count("--frame-every", maximum=10_000), default=5,
                         help="record every Nth camera image as JPEG (5)")
-    parser.add_argument("--segment-s", type=float, default=1.0,
+    parser.add_argument("--segment-s", type=number("--segment-s", maximum=3600.0), default=1.0,
                         help="recording segment length, s (the most a crash loses)")
-    parser.add_argument("--max-record-mb", type=float, default=2000.0,
+    parser.add_argument("--max-record-mb",
+                        type=number("--max-record-mb", maximum=1e7), default=2000.0,
                         help="recording size bound, MB (oldest segments deleted)")
-    parser.add_argument("--watchdog-scale", type=float, default=1.0, metavar="K",
+    parser.add_argument("--watchdog-scale",
+                        type=number("--watchdog-scale", maximum=100.0), default=1.0, metavar="K",
                         help="multiply the watchdog's margins (a frame or IMU sample 40 ms "
                         "past its period, judged against another stream's clock; link "
                         "silence 0.5 s) by K (default 1, also on a loaded machine: the "
                         "jitter --json reports is what to set them from)")
-    parser.add_argument("--max-duration", type=float, default=60.0, metavar="S",
+    parser.add_argument("--max-duration",
+                        type=number("--max-duration", maximum=1e7), default=60.0, metavar="S",
                         help="stop after S seconds (default 60)")
     parser.add_argument("--keep-going", action="store_true",
                         help="do not stop once docked")
@@ -98,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str]) -> int:
     """Run `berth live`."""
     args = build_parser().parse_args(argv)
+    if args.out is not None:
+        inputs = [p for p in (args.world, args.camera, args.boat) if p is not None]
+        check_out_path(args.out, is_dir=True, inputs=inputs)
     from tools.live.params import format_parameters
 
     if args.print_params:

@@ -20,7 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from tools.cli.args import check_out_path, number
+from tools.cli.args import check_out_path, count, number
 
 EXAMPLE = "berth map run.bag --anchor-tags 1 2 --world world.yaml --out surveyed.yaml"
 
@@ -36,11 +36,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--world", type=Path, help="world.yaml (default: datasets/pool)")
     parser.add_argument("--camera", type=Path,
                         help="camera.yaml (default: the bag's camera_info, else datasets/pool)")
-    parser.add_argument("--tag-size", type=number("--tag-size"), default=None,
+    parser.add_argument("--tag-size", type=number("--tag-size", maximum=10.0), default=None,
                         help="side of tags not in the world, m (default: the anchors' size)")
-    parser.add_argument("--corner-offset", type=float, default=0.5,
+    parser.add_argument("--corner-offset",
+                        type=number("--corner-offset", strict=False, maximum=10.0), default=0.5,
                         help="subtracted from apriltag_msgs corners, px (AprilRobotics: 0.5)")
-    parser.add_argument("--max-frames", type=int, default=600,
+    parser.add_argument("--max-frames", type=count("--max-frames", maximum=10_000_000), default=600,
                         help="frames in the adjustment (evenly subsampled)")
     parser.add_argument("--image-topic", help="image topic override")
     parser.add_argument("--tags-topic", help="apriltag_msgs topic override")

@@ -89,9 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="choose a topic: image, camera_info, imu, gps, truth, tags, odom")
     parser.add_argument("--align", choices=[a.value for a in Alignment], default="none",
                         help="alignment before scoring (default none: tags define the map)")
-    parser.add_argument("--fuse-truth-segments", type=number("--fuse-truth-segments"), metavar="S",
+    parser.add_argument("--fuse-truth-segments",
+                        type=number("--fuse-truth-segments", maximum=1e7), metavar="S",
                         help="fuse truth in alternating S-second segments, score the others")
-    parser.add_argument("--corner-offset", type=float, default=0.5, metavar="PX",
+    parser.add_argument("--corner-offset",
+                        type=number("--corner-offset", strict=False, maximum=10.0),
+                        default=0.5, metavar="PX",
                         help="pixel-centre offset of precomputed apriltag_msgs corners: 0.5 "
                         "(default) for apriltag_ros / AprilRobotics detectors and berth's "
                         "own estimate.mcap, 0 for detectors in OpenCV's convention")
@@ -103,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="with several estimators: own (default) steers each one's ROI "
                         "detection by its own prediction (one detection per estimator); "
                         "none detects once per frame, unsteered, for all")
-    parser.add_argument("--max-duration", type=number("--max-duration"), metavar="S",
+    parser.add_argument("--max-duration", type=number("--max-duration", maximum=1e7), metavar="S",
                         help="stop after S seconds of bag")
     parser.add_argument("--no-mcap", action="store_true", help="skip estimate.mcap")
     parser.add_argument("--out", type=Path, metavar="DIR", help="output directory")

@@ -8,7 +8,7 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
-from tools.cli.args import check_out_path, number
+from tools.cli.args import check_out_path, count, number
 from tools.errors import ToolError
 
 EXAMPLE = """\
@@ -51,9 +51,14 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", choices=[s.value for s in Scenario], default="docking",
                         help="what the boat does (default docking)")
-    parser.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
-    parser.add_argument("--duration", type=number("--duration"), default=40.0, help="run length, s")
-    parser.add_argument("--fps", type=number("--fps"), default=15.0, help="camera rate, Hz")
+    parser.add_argument("--seed",
+                        type=count("--seed", minimum=0, maximum=2**31 - 1),
+                        default=0, help="run seed (default 0)")
+    parser.add_argument("--duration",
+                        type=number("--duration", maximum=86400.0),
+                        default=40.0, help="run length, s")
+    parser.add_argument("--fps",
+                        type=number("--fps", maximum=1000.0), default=15.0, help="camera rate, Hz")
     parser.add_argument("--resolution", type=_resolution, default=(1280, 720),
                         help="camera image size WxH (default 1280x720)")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
@@ -79,8 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--start", type=lambda t: _floats(t, 3, "start"),
                         help="start pose X,Y,HEADING (m, m, rad)")
     parser.add_argument("--dataset", type=Path, help="folder with world/camera/boat.yaml")
-    parser.add_argument("--jpeg-quality", type=int, default=80, help="JPEG quality 1-100")
-    parser.add_argument("--workers", type=int, default=1,
+    parser.add_argument("--jpeg-quality",
+                        type=count("--jpeg-quality", maximum=100),
+                        default=80, help="JPEG quality 1-100")
+    parser.add_argument("--workers", type=count("--workers", maximum=256), default=1,
                         help="render processes (same pixels for any count; default 1)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     return parser

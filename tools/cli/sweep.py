@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from tools.cli.args import check_out_path
+from tools.cli.args import check_out_path, count
 
 EXAMPLE = """examples:
   berth sweep datasets/sweeps/docking_small.yaml --jobs 2 --out out/sweep
@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("job", type=Path, metavar="JOB.yaml", help="the job description")
     parser.add_argument("--executor", choices=("local", "ray"), default="local",
                         help="local processes (default) or Ray")
-    parser.add_argument("--jobs", type=int, default=1,
+    parser.add_argument("--jobs", type=count("--jobs", maximum=256), default=1,
                         help="local worker processes (default 1: in this process)")
     parser.add_argument("--address", default=None,
                         help="Ray cluster address (default: start Ray on this machine)")

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from tags.errors import BerthError
+from tools.cli.args import count, number
 
 EXAMPLE = """example:
   berth sysid out/sysid.csv --excite --seed 3 --duration 60      # simulate, then fit
@@ -42,23 +43,33 @@ def build_parser() -> argparse.ArgumentParser:
                         help="dock-sim runs: fit the true or the estimated poses")
     parser.add_argument("--input", default="auto", choices=("auto", "throttle", "thrust"),
                         help="command columns (auto: throttles when present)")
-    parser.add_argument("--pose-rate", type=float, default=None, metavar="HZ",
+    parser.add_argument("--pose-rate",
+                        type=number("--pose-rate", maximum=10_000.0), default=None, metavar="HZ",
                         help="keep poses at about this rate (default: all)")
-    parser.add_argument("--battery-elapsed", type=float, default=0.0, metavar="S",
+    parser.add_argument("--battery-elapsed",
+                        type=number("--battery-elapsed", strict=False, maximum=1e6),
+                        default=0.0, metavar="S",
                         help="battery running time at t_s = 0, s (the sag clock)")
-    parser.add_argument("--segment", type=float, default=5.0, metavar="S",
+    parser.add_argument("--segment",
+                        type=number("--segment", maximum=1e6), default=5.0, metavar="S",
                         help="multiple-shooting segment length, s")
-    parser.add_argument("--pose-sigma", type=float, default=0.01, metavar="M")
-    parser.add_argument("--heading-sigma", type=float, default=0.01, metavar="RAD")
+    parser.add_argument("--pose-sigma",
+                        type=number("--pose-sigma", maximum=1e3), default=0.01, metavar="M")
+    parser.add_argument("--heading-sigma",
+                        type=number("--heading-sigma", maximum=10.0), default=0.01, metavar="RAD")
     parser.add_argument("--no-current", action="store_true", help="do not fit a water current")
     parser.add_argument("--loss", default="linear", choices=("linear", "soft_l1", "huber"),
                         help="robust loss for logs with outliers (estimate flips)")
     parser.add_argument("--excite", action="store_true",
                         help="first simulate an excitation run of --boat into LOG")
-    parser.add_argument("--seed", type=int, default=0, help="--excite: seed")
-    parser.add_argument("--duration", type=float, default=60.0, metavar="S",
+    parser.add_argument("--seed",
+                        type=count("--seed", minimum=0, maximum=2**31 - 1),
+                        default=0, help="--excite: seed")
+    parser.add_argument("--duration",
+                        type=number("--duration", maximum=86400.0), default=60.0, metavar="S",
                         help="--excite: length, s")
-    parser.add_argument("--excite-rate", type=float, default=5.0, metavar="HZ",
+    parser.add_argument("--excite-rate",
+                        type=number("--excite-rate", maximum=10_000.0), default=5.0, metavar="HZ",
                         help="--excite: pose rate, Hz")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     return parser

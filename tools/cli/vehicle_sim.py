@@ -9,6 +9,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from tools.cli.args import check_out_path, count, number
+
 EXAMPLE = """\
 examples:
   berth vehicle-sim --listen udp:127.0.0.1:14550
@@ -32,14 +34,19 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--listen", default="udp:127.0.0.1:14550",
                         help="endpoint to listen on: udp:HOST:PORT or tcp:HOST:PORT")
-    parser.add_argument("--camera-port", type=int, help="camera channel UDP port")
+    parser.add_argument("--camera-port",
+                        type=count("--camera-port", maximum=65535), help="camera channel UDP port")
     parser.add_argument("--world", type=Path, help="world.yaml (default datasets/pool)")
     parser.add_argument("--boat", type=Path, help="boat.yaml (default datasets/pool)")
     parser.add_argument("--camera", type=Path, help="camera.yaml (default datasets/pool)")
     parser.add_argument("--start", default="1.5,0.0,3.14159", metavar="X,Y,HEADING",
                         help="base_link start pose, m, m, rad (default 1.5,0,pi)")
-    parser.add_argument("--camera-rate", type=float, default=15.0, help="frames/s (15)")
-    parser.add_argument("--noise-px", type=float, default=0.5, help="corner noise, px")
+    parser.add_argument("--camera-rate",
+                        type=number("--camera-rate", maximum=1000.0),
+                        default=15.0, help="frames/s (15)")
+    parser.add_argument("--noise-px",
+                        type=number("--noise-px", strict=False, maximum=1000.0),
+                        default=0.5, help="corner noise, px")
     parser.add_argument("--preset", choices=["ardurover", "berth"], default="ardurover",
                         help="starting parameters (default ArduRover's)")
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
@@ -49,14 +56,19 @@ def build_parser() -> argparse.ArgumentParser:
                         help="accept unsigned messages while signing")
     parser.add_argument("--fault", action="append", default=[], metavar="KIND@START:DUR",
                         help="inject a fault (repeatable)")
-    parser.add_argument("--clock-drift-ppm", type=float, default=0.0,
+    parser.add_argument("--clock-drift-ppm",
+                        type=number("--clock-drift-ppm", minimum=-1e5, strict=False, maximum=1e5),
+                        default=0.0,
                         help="autopilot clock rate error, ppm")
-    parser.add_argument("--max-duration", type=float, default=60.0, metavar="S",
+    parser.add_argument("--max-duration",
+                        type=number("--max-duration", maximum=1e7), default=60.0, metavar="S",
                         help="stop after S seconds (default 60)")
     parser.add_argument("--no-rc-receiver", action="store_true",
                         help="no RC receiver: a lapsed override keeps its value until a "
                         "failsafe (ArduPilot's behaviour; default: a transmitter at trim)")
-    parser.add_argument("--seed", type=int, default=0, help="noise seed")
+    parser.add_argument("--seed",
+                        type=count("--seed", minimum=0, maximum=2**31 - 1),
+                        default=0, help="noise seed")
     parser.add_argument("--truth", type=Path, metavar="FILE.tum",
                         help="write base_link truth at each camera frame's stamp (TUM)")
     parser.add_argument("--json", action="store_true", help="print a summary object at exit")
@@ -66,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str]) -> int:
     """Run `berth vehicle-sim`."""
     args = build_parser().parse_args(argv)
+    if args.truth is not None:
+        check_out_path(args.truth, is_dir=False, flag="--truth")
     import numpy as np
 
     from control.boat import load_boat
