@@ -72,9 +72,16 @@ def load_image_gray(path: str | Path) -> Image:
     data = np.fromfile(str(path), dtype=np.uint8) if Path(path).is_file() else None
     if data is None:
         raise DetectionError(f"{path}: no such image file")
-    image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE)
+    if data.size == 0:
+        # OpenCV asserts (a C++ traceback) on an empty buffer instead of returning None.
+        raise DetectionError(f"{path}: empty file (0 bytes), not an image")
+    try:
+        image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE)
+    except cv2.error as exc:
+        raise DetectionError(f"{path}: cannot decode image ({data.size} bytes)") from exc
     if image is None:
-        raise DetectionError(f"{path}: cannot decode image")
+        raise DetectionError(f"{path}: cannot decode image ({data.size} bytes; not a "
+                             "JPEG/PNG OpenCV can read, or cut off)")
     return np.asarray(image)
 
 

@@ -441,7 +441,9 @@ def repair_bag(source: Path, target: Path) -> RepairReport:
         return repair_mcap(source, target)
     if is_ros1(source):
         return repair_ros1(source, target)
-    raise BagError(f"{source}: neither a ROS1 bag nor an MCAP file")
+    if source.is_file() and source.stat().st_size == 0:
+        raise BagError(f"{source}: empty file (0 bytes), not a bag")
+    raise BagError(f"{source}: not a ROS1 bag or an MCAP file (no '#ROSBAG V2.0' or MCAP magic)")
 
 
 _COPIES: dict[tuple[str, int, int], tuple[Path, RepairReport]] = {}
