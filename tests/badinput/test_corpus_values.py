@@ -7,6 +7,8 @@ the value, before the verb does any work or creates its output.
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -84,3 +86,68 @@ def test_a_bad_number_is_refused_before_any_work(argv: list[str], flag: str, val
     code, lines = run_berth(full, capsys)
     assert_one_error(code, lines, flag, value)
     assert not out.exists(), f"{out} was created"
+
+
+# Usage errors argparse finds itself: a missing argument, a bad choice, a malformed value.
+USAGE: list[tuple[list[str], tuple[str, ...]]] = [
+    (["replay"], ("replay", "required", "BAG")),
+    (["replay", BAG, "--estimator", "kalman", "--out", "{out}"], ("kalman",)),
+    (["replay", BAG, "--mode", "sideways", "--out", "{out}"], ("--mode", "sideways")),
+    (["replay", BAG, "--topic", "imu", "--out", "{out}"], ("--topic", "KIND=/topic")),
+    (["evaluate", TUM], ("evaluate", "--truth")),
+    (["evaluate", TUM, "--truth", TUM, "--align", "se4", "--plot", "{out}"], ("--align", "se4")),
+    (["evaluate", TUM, "--truth", TUM, "--rpe-delta", "2.5", "--plot", "{out}"],
+     ("--rpe-delta", "whole number")),
+    (["evaluate", TUM, "--truth", TUM, "--rpe-delta", "-3m", "--plot", "{out}"],
+     ("--rpe-delta",)),
+    (["evaluate", TUM, "--truth", TUM, "--segments", "10,-5", "--plot", "{out}"],
+     ("--segments", "-5")),
+    (["evaluate", TUM, "--truth", TUM, "--exclude", "5:1", "--plot", "{out}"],
+     ("--exclude", "END")),
+    (["evaluate", TUM, "--truth", TUM, "--tf-frames", "map", "--plot", "{out}"],
+     ("--tf-frames", "PARENT,CHILD")),
+    (["evaluate", TUM, "--truth", TUM, "--t-offset", "soon", "--plot", "{out}"],
+     ("--t-offset", "auto")),
+    (["plan", "--start", "1.0,2.0", "--out", "{out}"], ("--start", "3 numbers")),
+    (["plan", "--start", "nan,0,0", "--out", "{out}"], ("--start", "nan")),
+    (["dock-sim", "--start", "1,0,0", "--planner", "astar", "--out", "{out}"],
+     ("--planner", "astar")),
+    (["sim", "--resolution", "1280by720", "--out", "{out}"], ("resolution", "WxH")),
+    (["sim", "--resolution", "0x720", "--out", "{out}"], ("resolution", "0x720")),
+    (["sim", "--start", "1,2", "--out", "{out}"], ("start", "3")),
+    (["calibrate", TUM, "--board", "9by6", "--square", "0.02", "--out", "{out}"],
+     ("--board", "9by6")),
+    (["calibrate", TUM, "--board", "0x6", "--square", "0.02", "--out", "{out}"],
+     ("--board", "0x6")),
+    (["bag"], ("bag", "COMMAND")),
+    (["bag", "mend", BAG, "{out}"], ("mend",)),
+    (["map", BAG, "--out", "{out}"], ("--anchor-tags",)),
+    (["map", BAG, "--anchor-tags", "zero", "--out", "{out}"], ("--anchor-tags", "zero")),
+]
+
+
+@pytest.mark.parametrize(("argv", "needles"),
+                         [pytest.param(a, n, id=" ".join([*a[:1], n[0]])) for a, n in USAGE])
+def test_a_usage_error_is_one_line(argv: list[str], needles: tuple[str, ...], tmp_path: Path,
+                                   capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    full = [str(out) if part == "{out}" else part for part in argv]
+    code, lines = run_berth(full, capsys)
+    assert_one_error(code, lines, *needles)
+    assert not out.exists(), f"{out} was created"
+
+
+# The in-process runs above are faithful only if the installed command behaves the same:
+# a sample through a real process (stderr, exit code, nothing written).
+SAMPLE = [CASES[0], CASES[37], CASES[120], CASES[-1]]
+
+
+@pytest.mark.parametrize(("argv", "flag", "value"), SAMPLE)
+def test_the_berth_process_prints_the_same_one_line(argv: list[str], flag: str, value: str,
+                                                    tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    full = [str(out) if part == "{out}" else part for part in argv] + [f"{flag}={value}"]
+    done = subprocess.run([sys.executable, "-m", "tools.cli.main", *full], capture_output=True,
+                          text=True, timeout=120, cwd=RUN_DIR.parents[1])
+    assert_one_error(done.returncode, done.stderr.splitlines(), flag, value)
+    assert done.stdout == "" and not out.exists()

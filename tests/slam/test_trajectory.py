@@ -41,7 +41,7 @@ def test_rows_out_of_order_are_refused_not_sorted(tmp_path: Path) -> None:
     # Sorting would silently interleave two concatenated runs.
     path = tmp_path / "t.tum"
     path.write_text("2.0 1 0 0 0 0 0 1\n1.0 0 0 0 0 0 0 1\n")
-    with pytest.raises(TrajectoryError, match="line 2: stamp 1.0 s is earlier than line 1"):
+    with pytest.raises(TrajectoryError, match=r"line 2: stamp 1\.0 s is earlier than line 1"):
         read_tum(path)
 
 

@@ -98,7 +98,7 @@ def test_a_benchmark_runs_in_its_own_process_by_default(tmp_path: Path) -> None:
     # name must come back as that part's error, not crash the run.
     doc = registry.run_benches([], quick=True)
     assert doc["isolated"] is True and doc["benches"] == {}
-    with pytest.raises(Exception, match=r"exited 2: .*invalid choice: 'no-such-bench'"):
+    with pytest.raises(Exception, match=r"exited 1: .*invalid choice: 'no-such-bench'"):
         registry._run_isolated("no-such-bench", quick=True)
 
 

@@ -184,11 +184,12 @@ def test_evaluate_disjoint_trajectories_is_a_one_line_error(
 
 
 def test_evaluate_rejects_a_fractional_frame_delta(
-        pair: tuple[Path, Path, Trajectory, Trajectory]) -> None:
+        pair: tuple[Path, Path, Trajectory, Trajectory],
+        capsys: pytest.CaptureFixture[str]) -> None:
     est, truth, _, _ = pair
-    with pytest.raises(SystemExit) as exit_info:
-        berth(["evaluate", str(est), "--truth", str(truth), "--rpe-delta", "2.5"])
-    assert exit_info.value.code == 2
+    assert berth(["evaluate", str(est), "--truth", str(truth), "--rpe-delta", "2.5"]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "--rpe-delta" in err[0] and "whole number" in err[0]
 
 
 def test_report_verb_prints_the_summary_and_writes_the_page(

@@ -6,15 +6,31 @@ A bad value here is a user error like a bad file: one line `berth: error: ...`, 
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import NoReturn
 
 from tools.errors import ToolError
 
-__all__ = ["check_out_path", "count", "number"]
+__all__ = ["BerthParser", "check_out_path", "count", "number"]
+
+
+class BerthParser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one `berth: error:` line and exit 1.
+
+    argparse prints the whole usage and exits 2; a missing argument or an invalid
+    choice is a user error like any other, so it is raised as a `ToolError` that
+    `tools.cli.main` prints as one line (`--help` still prints the usage).
+    """
+
+    def error(self, message: str) -> NoReturn:
+        """Raise the usage error as a ToolError naming the verb."""
+        verb = self.prog.removeprefix("berth ")
+        raise ToolError(f"{verb}: {message} (see `{self.prog} --help`)")
 
 
 def number(flag: str, *, minimum: float = 0.0, strict: bool = True,

@@ -8,6 +8,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from tools.cli.args import BerthParser
+
 EXAMPLE = """\
 examples:
   berth bag repair run.bag.active run.bag      # a recorder killed mid-run
@@ -24,7 +26,7 @@ verbs read such files directly, with one warning; repair writes the copy once.
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of `berth bag`."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth bag", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

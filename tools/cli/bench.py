@@ -8,6 +8,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from tools.cli.args import BerthParser
 from tools.errors import ToolError
 
 EXAMPLE = """examples:
@@ -28,7 +29,7 @@ def _names() -> list[str]:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the `berth bench` argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth bench", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("name", choices=["all", "render", *_names()], metavar="NAME",

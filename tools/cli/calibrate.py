@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from tools.cli.args import check_out_path, number
+from tools.cli.args import BerthParser, check_out_path, number
 
 EXAMPLE = """example:
   berth calibrate calib/IMG_*.JPG --board 7x5 --square 0.03 --out camera.yaml
@@ -22,12 +22,14 @@ def parse_board(text: str) -> tuple[int, int]:
         cols, rows = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected COLSxROWS like 7x5, got {text!r}") from None
+    if cols < 2 or rows < 2:
+        raise argparse.ArgumentTypeError(f"needs at least 2x2 inner corners, got {text}")
     return cols, rows
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the calibrate argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth calibrate", description=__doc__.splitlines()[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("images", nargs="+", type=Path, metavar="IMAGE")

@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from tools.cli.args import check_out_path
+from tools.cli.args import BerthParser, check_out_path
 
 EXAMPLE = """\
 example:
@@ -19,7 +19,7 @@ example:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of `berth demo`."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth demo", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--bag", type=Path, help="another run to use instead of the embedded one")

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from tools.cli.args import number
+from tools.cli.args import BerthParser, number
 
 EXAMPLE = """example:
   berth detect frame.png --json
@@ -25,7 +25,7 @@ _BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the detect argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth detect", description=__doc__.splitlines()[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("inputs", nargs="+", type=Path, metavar="IMAGE|BAG",

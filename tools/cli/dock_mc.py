@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from tags.errors import BerthError
-from tools.cli.args import check_out_path, count, number
+from tools.cli.args import BerthParser, check_out_path, count, number
 from tools.errors import ToolError
 
 EXAMPLE = """example:
@@ -28,7 +28,7 @@ class DockMcError(BerthError):
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the dock-mc argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth dock-mc", description=__doc__.splitlines()[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--starts",

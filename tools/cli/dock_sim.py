@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from tags.errors import BerthError
-from tools.cli.args import check_out_path, count, number
+from tools.cli.args import BerthParser, check_out_path, count, number
 
 if TYPE_CHECKING:
     from control.simulate import SimResult
@@ -140,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     from control.controllers import CONTROLLERS
     from planning.planners import PLANNERS
 
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth dock-sim", description=__doc__.splitlines()[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--start", required=True, type=parse_start, metavar="X,Y,HEADING",

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from tools.cli.args import number
+from tools.cli.args import BerthParser, number
 
 EXAMPLE = """\
 examples:
@@ -95,7 +95,7 @@ def _frames(text: str) -> tuple[str, str]:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the `berth evaluate` argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth evaluate", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("estimate", type=Path, metavar="ESTIMATE",

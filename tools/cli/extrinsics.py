@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from tools.cli.args import check_out_path, count, number
+from tools.cli.args import BerthParser, check_out_path, count, number
 
 if TYPE_CHECKING:
     from slam.extrinsics import CameraFix, ExtrinsicsConfig, ExtrinsicsResult
@@ -168,7 +168,7 @@ def write_boat_yaml(source: Path, out: Path, T_base_cam: Pose3) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of `berth extrinsics`."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth extrinsics", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bag", type=Path, metavar="BAG", help="bag with camera images")

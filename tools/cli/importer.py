@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from tools.cli.args import check_out_path
+from tools.cli.args import BerthParser, check_out_path
 
 EXAMPLE = """\
 example (a moving camera among tags of which only some are surveyed):
@@ -32,7 +32,7 @@ FORMATS = ("tagslam",)
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the verb's parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth import", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("format", choices=FORMATS, help="what the folder holds")

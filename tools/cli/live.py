@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from tools.cli.args import check_out_path, count, number
+from tools.cli.args import BerthParser, check_out_path, count, number
 
 EXAMPLE = """\
 examples:
@@ -40,7 +40,7 @@ with SETUP_SIGNING, checks it answers signed, and exits; later runs pass the sam
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of `berth live`."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth live", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--connect", default="udp:127.0.0.1:14550",

@@ -20,14 +20,14 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from tools.cli.args import check_out_path, count, number
+from tools.cli.args import BerthParser, check_out_path, count, number
 
 EXAMPLE = "berth map run.bag --anchor-tags 1 2 --world world.yaml --out surveyed.yaml"
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the verb's parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth map", description=__doc__, epilog=f"example:\n  {EXAMPLE}",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bags", nargs="+", type=Path, help="bag file(s) or ROS2 bag dirs")

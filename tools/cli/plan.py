@@ -7,7 +7,7 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
-from tools.cli.args import check_out_path
+from tools.cli.args import BerthParser, check_out_path
 from tools.cli.dock_sim import parse_start
 
 EXAMPLE = """example:
@@ -20,7 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     """Return the plan argument parser."""
     from planning.planners import PLANNERS
 
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth plan", description=__doc__.splitlines()[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--start", required=True, type=parse_start, metavar="X,Y,HEADING",

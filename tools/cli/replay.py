@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from tools.cli.args import check_out_path, number
+from tools.cli.args import BerthParser, check_out_path, number
 
 EXAMPLE = """\
 examples:
@@ -54,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     from slam.alignment import Alignment
     from tools.replay.run import DetectionSource, RoiSteering
 
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth replay", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("bags", nargs="+", type=Path, metavar="BAG",

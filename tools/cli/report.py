@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from tools.cli.args import check_out_path
+from tools.cli.args import BerthParser, check_out_path
 
 EXAMPLE = """\
 examples:
@@ -22,7 +22,7 @@ health.csv (see tools/report/rundir.py). The PNGs are written beside the HTML.
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the `berth report` argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth report", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("run_dirs", type=Path, nargs="+", metavar="DIR",

@@ -8,7 +8,7 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
-from tools.cli.args import check_out_path, count, number
+from tools.cli.args import BerthParser, check_out_path, count, number
 from tools.errors import ToolError
 
 EXAMPLE = """\
@@ -46,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     """Return the `berth sim` argument parser."""
     from tools.sim.config import AlvarMode, FlipSource, Scenario
 
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth sim", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenario", choices=[s.value for s in Scenario], default="docking",

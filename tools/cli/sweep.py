@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from tools.cli.args import check_out_path, count
+from tools.cli.args import BerthParser, check_out_path, count
 
 EXAMPLE = """examples:
   berth sweep datasets/sweeps/docking_small.yaml --jobs 2 --out out/sweep
@@ -28,7 +28,7 @@ then recorded as failed with its error; Ctrl-C keeps every finished result (exit
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the sweep argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth sweep", description=__doc__.splitlines()[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("job", type=Path, metavar="JOB.yaml", help="the job description")

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from tags.errors import BerthError
-from tools.cli.args import count, number
+from tools.cli.args import BerthParser, count, number
 
 EXAMPLE = """example:
   berth sysid out/sysid.csv --excite --seed 3 --duration 60      # simulate, then fit
@@ -33,7 +33,7 @@ class SysidArgumentError(BerthError):
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the sysid argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth sysid", description=__doc__.splitlines()[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("log", type=Path, metavar="LOG", help="CSV or dock-sim run directory")

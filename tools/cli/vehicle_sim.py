@@ -9,7 +9,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from tools.cli.args import check_out_path, count, number
+from tools.cli.args import BerthParser, check_out_path, count, number
 
 EXAMPLE = """\
 examples:
@@ -29,7 +29,7 @@ camera-blind, imu-stop, link-loss.
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of `berth vehicle-sim`."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth vehicle-sim", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--listen", default="udp:127.0.0.1:14550",
