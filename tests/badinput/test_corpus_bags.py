@@ -8,6 +8,7 @@ tests/tools/test_bag_repair.py.)
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from pathlib import Path
 
@@ -37,8 +38,8 @@ DAMAGE: list[tuple[str, Callable[[bytes], bytes], tuple[str, ...]]] = [
      ("not readable",)),
 ]
 
-# replay without images or IMU still exits 0 today (camera-only, or no observations):
-# reported in issue 12's follow-up, not yet an error, so only detect is held to it here.
+# detect needs images; replay fuses what the bag has (see choose_fusion) and says so in
+# metrics.json "fused", checked by the test after this one.
 MISSING: list[tuple[str, tuple[str, ...], tuple[str, ...]]] = [
     ("no-images", ("/csi_cam_0/image_raw/compressed", "/ar_pose_marker"), ("image",)),
     ("no-camera-topics", ("/csi_cam_0/image_raw/compressed", "/csi_cam_0/camera_info",
@@ -90,3 +91,18 @@ def test_a_bag_without_a_needed_topic_is_refused(verb: str, drop: tuple[str, ...
     code, lines = run_berth(_verbs(bag, out)[verb], capsys)
     assert_one_error(code, lines, str(bag), *needles)
     assert not out.exists()
+
+
+@pytest.mark.parametrize(("drop", "absent"), [
+    pytest.param(("/csi_cam_0/image_raw/compressed", "/ar_pose_marker"), "tags", id="no-images"),
+    pytest.param(("/mavros/imu/data_raw",), "imu", id="no-imu"),
+])
+def test_replay_of_a_bag_missing_a_sensor_says_what_it_fused(
+        drop: tuple[str, ...], absent: str, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    bag = short_bag(tmp_path / "partial.bag", duration_s=0.5, drop_topics=drop)
+    out = tmp_path / "out"
+    code, _ = run_berth(_verbs(bag, out)["replay"] + ["--json"], capsys)
+    assert code == 0
+    fused = json.loads((out / "metrics.json").read_text())["fused"].split("+")
+    assert absent not in fused and fused
