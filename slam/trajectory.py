@@ -104,8 +104,8 @@ def read_tum(path: str | Path) -> Trajectory:
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        line = raw.count(b"\n", 0, exc.start) + 1
-        raise TrajectoryError(f"{p}: line {line}: not UTF-8 text (byte "
+        bad_line = raw.count(b"\n", 0, exc.start) + 1
+        raise TrajectoryError(f"{p}: line {bad_line}: not UTF-8 text (byte "
                               f"0x{raw[exc.start]:02x} at offset {exc.start})") from None
     rows: list[list[float]] = []
     stamps: list[int] = []
