@@ -97,7 +97,11 @@ def load_world(path: str | Path) -> WorldConfig:
         raise pool.error("x_range", "the pool must contain the map origin (the dock mouth)")
     dock = fields.sub("dock")
     obstacles = []
-    for index, item in enumerate(fields.raw("virtual_obstacles", [])):
+    listed = fields.raw("virtual_obstacles", [])
+    if not isinstance(listed, list):
+        raise fields.error("virtual_obstacles", f"expected a list of {{centre, radius}}, got "
+                           f"{str(listed)[:40]!r}")
+    for index, item in enumerate(listed):
         obs = Fields(item, path, f"virtual_obstacles[{index}]")
         cx, cy = (float(v) for v in obs.vector("centre", 2))
         obstacles.append(SemicircleObstacle(cx, cy, obs.number("radius", positive=True)))

@@ -34,6 +34,10 @@ DAMAGE: list[tuple[str, Callable[[bytes], bytes], tuple[str, ...]]] = [
     ("magic-only", lambda good: good[:13], ("no complete message",)),
     ("cut-in-file-header", lambda good: good[:40], ("no complete message",)),
     ("magic-flipped", _flip(0, 4), ("not a",)),
+    # Cut, and every connection record damaged (found by the fuzzer: a KeyError, then).
+    ("cut-with-damaged-connections",
+     lambda good: good[: len(good) * 6 // 10].replace(b"md5sum=", b"md5sux="),
+     ("no complete message",)),
     ("mcap-magic-then-garbage", lambda good: b"\x89MCAP0\r\n" + bytes(range(256)) * 8,
      ("not readable",)),
 ]
@@ -106,3 +110,18 @@ def test_replay_of_a_bag_missing_a_sensor_says_what_it_fused(
     assert code == 0
     fused = json.loads((out / "metrics.json").read_text())["fused"].split("+")
     assert absent not in fused and fused
+
+
+def test_a_bag_with_a_damaged_index_is_read_with_one_warning(
+        good_bag: bytes, tmp_path: Path, caplog: pytest.LogCaptureFixture,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    # The index lives at the end of a ROS1 bag: damaged, the records before it still hold
+    # every message, and the scan that reads cut-off bags recovers them.
+    bag = tmp_path / "bad.bag"
+    bag.write_bytes(_flip(-300, 0)(good_bag))
+    out = tmp_path / "out"
+    with caplog.at_level("WARNING"):
+        code, _ = run_berth(["detect", str(bag), "--json"], capsys)
+    warnings = [r.getMessage() for r in caplog.records if "recovered" in r.getMessage()]
+    assert code == 0 and len(warnings) == 1 and str(bag) in warnings[0], warnings
+    assert not out.exists()

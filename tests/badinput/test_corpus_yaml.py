@@ -217,3 +217,29 @@ def test_detect_refuses_a_bad_camera(mutation: Mutation, needles: tuple[str, ...
     out = tmp_path / "drawn"
     _refused(["detect", str(frame_png), "--camera", str(bad), "--draw", str(out)],
              bad, out, needles, capsys)
+
+
+# The planner's part of world.yaml (pool, dock, obstacles), read by `berth plan`.
+WORLD_PLANNING: list[tuple[str, Mutation, tuple[str, ...]]] = [
+    ("no-pool", _set("pool", _DELETE), ("pool", "missing")),
+    ("pool-range-reversed", _set("pool.x_range", [2.0, -0.5]), ("x_range",)),
+    ("pool-range-text", _set("pool.x_range", "wide"), ("x_range", "wide")),
+    ("pool-range-nan", _set("pool.y_range", [NAN, 2.5]), ("y_range", "nan")),
+    ("inflation-negative", _set("pool.inflation", -0.3), ("inflation", "-0.3")),
+    ("obstacles-null", _set("virtual_obstacles", None), ("virtual_obstacles", "None")),
+    ("obstacles-text", _set("virtual_obstacles", "none"), ("virtual_obstacles", "none")),
+    ("obstacle-radius-negative", _set("virtual_obstacles.0.radius", -0.35), ("radius", "-0.35")),
+    ("obstacle-centre-short", _set("virtual_obstacles.0.centre", [0.0]), ("centre", "1")),
+    ("no-dock", _set("dock", _DELETE), ("dock", "missing")),
+    ("dock-half-width-zero", _set("dock.half_width", 0.0), ("half_width", "0")),
+]
+
+
+@pytest.mark.parametrize(("mutation", "needles"),
+                         [pytest.param(m, n, id=f"world.yaml-{c}") for c, m, n in WORLD_PLANNING])
+def test_plan_refuses_a_bad_world(mutation: Mutation, needles: tuple[str, ...], tmp_path: Path,
+                                  capsys: pytest.CaptureFixture[str]) -> None:
+    bad = _bad_yaml(tmp_path, "world.yaml", mutation)
+    out = tmp_path / "path.csv"
+    _refused(["plan", "--start", "1.5,0,3.14", "--world", str(bad), "--out", str(out)],
+             bad, out, needles, capsys)

@@ -166,8 +166,10 @@ def test_replay_of_a_cut_bag_completes_with_the_recovery_warning(
          "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert done.returncode == 0, done.stderr
     warnings = [line for line in done.stderr.splitlines() if "recovered" in line]
-    assert len(warnings) == 1 and str(cut) in warnings[0] and " s of recording" in warnings[0]
+    assert len(warnings) == 1 and str(cut) in warnings[0]
     metrics = json.loads(done.stdout)
+    recovered_s = float(warnings[0].split(" s of recording")[0].rsplit(" ", 1)[-1])
+    assert abs(recovered_s - metrics["duration_s"]) < 0.5, warnings[0]
     # 10 % of the run is about 4 s of it: the replay covered what was recovered.
     assert metrics["frames"] > 30 and metrics["duration_s"] > 3.0
     assert (out / "estimate.tum").stat().st_size > 0

@@ -15,6 +15,7 @@ rosbags' writer; `recovered_copy` keeps one repaired temporary copy per damaged 
 from __future__ import annotations
 
 import bz2
+import contextlib
 import logging
 import mmap
 import os
@@ -153,7 +154,26 @@ def _records(buffer: bytes | memoryview,
         pos = end
 
 
+class _DamagedRecordError(Exception):
+    """A record whose fields cannot be parsed: the scan ends before it."""
+
+
 def _connection(fields: dict[str, bytes], data: memoryview) -> RecoveredConnection:
+    try:
+        return _parse_connection(fields, data)
+    except (KeyError, IndexError, ValueError, struct.error) as err:  # UnicodeDecodeError too
+        raise _DamagedRecordError(f"connection record: {err!r}") from err
+
+
+def _message_key(fields: dict[str, bytes]) -> tuple[int, int]:
+    """Return (connection id, time ns) of a message-data record."""
+    try:
+        return int(struct.unpack("<I", fields["conn"])[0]), _time_ns(fields["time"])
+    except (KeyError, struct.error) as err:
+        raise _DamagedRecordError(f"message record: {err!r}") from err
+
+
+def _parse_connection(fields: dict[str, bytes], data: memoryview) -> RecoveredConnection:
     info = _fields(bytes(data))
     latching = info.get("latching")
     return RecoveredConnection(
@@ -186,7 +206,10 @@ def _chunk_payload(compression: bytes, data: memoryview, complete: bool) -> byte
     if compression == b"lz4" and complete:
         import lz4.frame
 
-        return bytes(lz4.frame.decompress(bytes(data)))
+        try:
+            return bytes(lz4.frame.decompress(bytes(data)))
+        except RuntimeError:  # lz4's error for damaged frames
+            return b""
     return b""
 
 
@@ -204,10 +227,16 @@ def scan_ros1(path: Path) -> Iterator[tuple[str, Any]]:
     if not is_ros1(path):
         raise BagError(f"{path}: not a ROS1 bag (no '#ROSBAG V2.0' magic)")
     try:
-        with path.open("rb") as stream, mmap.mmap(stream.fileno(), 0,
-                                                  access=mmap.ACCESS_READ) as mapped:
+        with path.open("rb") as stream:
             # The map pages the file in as the scan goes: a large bag is not loaded whole.
-            yield from _scan(memoryview(mapped))
+            mapped = mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ)
+            try:
+                yield from _scan(memoryview(mapped))
+            finally:
+                # A record view still referenced (by a traceback) makes close() fail:
+                # that must not mask the real error; the map is freed with the last view.
+                with contextlib.suppress(BufferError):
+                    mapped.close()
     except (OSError, ValueError) as err:
         raise BagError(f"{path}: cannot read ({err})") from err
 
@@ -225,47 +254,54 @@ def _scan(content: memoryview) -> Iterator[tuple[str, Any]]:
         for fields, data, end in _records(payload):
             if end < 0:
                 return
-            op = fields.get("op", b"\x00")[0]
-            if op == _OP_CONNECTION:
+            op = fields.get("op", b"\x00")[:1]
+            if op == bytes([_OP_CONNECTION]):
                 conn = _connection(fields, data)
                 if conn.conn_id not in connections:
                     connections[conn.conn_id] = conn
                     yield "connection", conn
-            elif op == _OP_MSG_DATA:
-                conn_id = struct.unpack("<I", fields["conn"])[0]
+            elif op == bytes([_OP_MSG_DATA]):
+                conn_id, time_ns = _message_key(fields)
                 if conn_id not in connections:
                     continue
-                time_ns = _time_ns(fields["time"])
                 messages += 1
-                first_ns = time_ns if messages == 1 else min(first_ns, time_ns)
+                # Latched messages (/tf_static) may carry time 0: the span starts at the
+                # first real stamp.
+                if time_ns > 0:
+                    first_ns = time_ns if first_ns == 0 else min(first_ns, time_ns)
                 last_ns = max(last_ns, time_ns)
                 if base >= 0:
                     scanned = base + end
                 yield "message", (conn_id, time_ns, bytes(data))
 
-    for fields, data, end in _records(content, len(ROS1_MAGIC)):
-        op = fields.get("op", b"\x00")[0]
-        complete = end >= 0
-        if op == _OP_CHUNK:
-            payload = _chunk_payload(fields.get("compression", b"none"), data, complete)
-            # Uncompressed partial chunks map bytes one to one: count what was recovered.
-            base = (len(content) - len(data)) if not complete and fields.get(
-                "compression") == b"none" else -1
-            yield from inner(payload, base)
-            if not complete:
-                partial = True
+    try:
+        for fields, data, end in _records(content, len(ROS1_MAGIC)):
+            op = fields.get("op", b"\x00")[:1]
+            complete = end >= 0
+            if op == bytes([_OP_CHUNK]):
+                payload = _chunk_payload(fields.get("compression", b"none"), data, complete)
+                # Uncompressed partial chunks map bytes one to one: count what was recovered.
+                base = (len(content) - len(data)) if not complete and fields.get(
+                    "compression") == b"none" else -1
+                yield from inner(payload, base)
+                if not complete:
+                    partial = True
+                    break
+                scanned = end
+            elif op == bytes([_OP_CONNECTION]) and complete:
+                conn = _connection(fields, data)
+                if conn.conn_id not in connections:
+                    connections[conn.conn_id] = conn
+                    yield "connection", conn
+                scanned = end
+            elif complete:
+                scanned = end
+            else:
                 break
-            scanned = end
-        elif op == _OP_CONNECTION and complete:
-            conn = _connection(fields, data)
-            if conn.conn_id not in connections:
-                connections[conn.conn_id] = conn
-                yield "connection", conn
-            scanned = end
-        elif complete:
-            scanned = end
-        else:
-            break
+    except _DamagedRecordError as err:
+        # Bytes damaged in mid-file: what came before is kept, as after a cut.
+        _LOG.debug("scan stopped at a damaged record: %s", err)
+        partial = True
     yield "report", RepairReport(messages, len(connections), scanned, len(content), first_ns,
                                  last_ns, partial)
 
