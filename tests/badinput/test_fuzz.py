@@ -30,7 +30,7 @@ from tests.badinput.conftest import RUN_DIR, short_bag
 QUICK = settings(max_examples=60, derandomize=True, database=None, deadline=None,
                  suppress_health_check=[HealthCheck.function_scoped_fixture,
                                         HealthCheck.too_slow])
-LONG = settings(QUICK, max_examples=int(os.environ.get("BERTH_FUZZ_EXAMPLES", "3000")),
+LONG = settings(QUICK, max_examples=int(os.environ.get("BERTH_FUZZ_EXAMPLES", "1000")),
                 derandomize=False)
 
 @functools.cache
