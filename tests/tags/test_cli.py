@@ -57,4 +57,7 @@ def test_calibrate_writes_camera_yaml_and_coverage_and_prints_json(tmp_path, cap
 def test_bench_lists_its_benchmarks_and_refuses_unknown_ones(capsys) -> None:
     assert berth(["bench", "--help"]) == 0
     assert "tags" in capsys.readouterr().out
-    assert berth(["bench", "nonsense"]) == 2
+    # A usage error is a user error like any other: one line, exit 1.
+    assert berth(["bench", "nonsense"]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("berth: error: bench:") and "nonsense" in err[0]
