@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from tools.cli.args import check_out_path, number
+from tools.cli.args import BerthParser, check_out_path, number
 
 EXAMPLE = """example:
   berth calibrate calib/IMG_*.JPG --board 7x5 --square 0.03 --out camera.yaml
@@ -22,24 +22,28 @@ def parse_board(text: str) -> tuple[int, int]:
         cols, rows = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected COLSxROWS like 7x5, got {text!r}") from None
+    if cols < 2 or rows < 2:
+        raise argparse.ArgumentTypeError(f"needs at least 2x2 inner corners, got {text}")
     return cols, rows
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the calibrate argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth calibrate", description=__doc__.splitlines()[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
     parser.add_argument("--board", required=True, type=parse_board, metavar="COLSxROWS",
                         help="inner corners of the checkerboard")
-    parser.add_argument("--square", required=True, type=number("--square"), metavar="M",
+    parser.add_argument("--square", required=True,
+                        type=number("--square", maximum=10.0), metavar="M",
                         help="square side, m")
     parser.add_argument("--fisheye", action="store_true",
                         help="fit the equidistant (Kannala-Brandt) model")
     parser.add_argument("--k3", action="store_true", help="pinhole: also fit k3")
     parser.add_argument("--tangential", action="store_true", help="pinhole: also fit p1, p2")
-    parser.add_argument("--max-view-rms", type=number("--max-view-rms"), default=3.0, metavar="PX",
+    parser.add_argument("--max-view-rms",
+                        type=number("--max-view-rms", maximum=1000.0), default=3.0, metavar="PX",
                         help="drop views reprojecting worse than this, px")
     parser.add_argument("--out", type=Path, required=True, help="camera_info YAML to write")
     parser.add_argument("--coverage", type=Path, default=None, metavar="PNG",

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from tools.cli.args import number
+from tools.cli.args import BerthParser, number
 
 EXAMPLE = """example:
   berth detect frame.png --json
@@ -25,7 +25,7 @@ _BAG_SUFFIXES = (".bag", ".mcap", ".db3")
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the detect argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth detect", description=__doc__.splitlines()[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("inputs", nargs="+", type=Path, metavar="IMAGE|BAG",
@@ -37,7 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="world.yaml with the tag layout (ids and sizes)")
     parser.add_argument("--no-world", action="store_true",
                         help="report every detection (repeats of an id too), all of size --size")
-    parser.add_argument("--size", type=number("--size"), default=None, metavar="M",
+    parser.add_argument("--size", type=number("--size", maximum=10.0), default=None, metavar="M",
                         help="tag size (black square) for --no-world, m")
     parser.add_argument("--family", default=None,
                         help="tag family (default: the world's, else tag36h11)")

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from tools.cli.args import number
+from tools.cli.args import BerthParser, number
 
 EXAMPLE = """\
 examples:
@@ -47,16 +47,6 @@ def _t_offset(text: str) -> float | None:
         raise argparse.ArgumentTypeError("expected `auto` or seconds, e.g. 0.05") from exc
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError("the offset must be finite")
-    return value
-
-
-def _positive_seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError("expected seconds, e.g. 0.01") from exc
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError("expected a finite, non-negative number of seconds")
     return value
 
 
@@ -105,7 +95,7 @@ def _frames(text: str) -> tuple[str, str]:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the `berth evaluate` argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth evaluate", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("estimate", type=Path, metavar="ESTIMATE",
@@ -117,7 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--t-offset", type=_t_offset, default=0.0, metavar="auto|SECONDS",
                         help="seconds added to the estimate stamps; `auto` searches for the "
                              "offset minimising the APE translation RMSE (default 0)")
-    parser.add_argument("--t-offset-search", type=number("--t-offset-search", strict=False),
+    parser.add_argument("--t-offset-search",
+                        type=number("--t-offset-search", strict=False, maximum=1e6),
                         default=1.0, metavar="S",
                         help="half width of the --t-offset auto search, s (default 1)")
     parser.add_argument("--association", choices=["interpolate", "nearest"],
@@ -125,10 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help="interpolate (default): the truth interpolated at every "
                              "estimate stamp; nearest: evo's nearest stamp within "
                              "--t-max-diff, no interpolation")
-    parser.add_argument("--t-max-diff", type=_positive_seconds, default=0.01, metavar="S",
+    parser.add_argument("--t-max-diff", type=number("--t-max-diff", strict=False, maximum=1e6),
+                        default=0.01, metavar="S",
                         help="largest stamp difference of a nearest pair, s (default 0.01, "
                              "as evo; only with --association nearest)")
-    parser.add_argument("--max-gap", type=number("--max-gap", strict=False),
+    parser.add_argument("--max-gap", type=number("--max-gap", strict=False, maximum=1e6),
                         default=0.2, metavar="S",
                         help="longest truth gap to interpolate across, s (default 0.2; "
                              "interpolated association only)")
@@ -203,6 +195,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     estimate = load_trajectory(args.estimate, topic=args.estimate_topic,
                                tf_frames=args.tf_frames)
     truth = load_trajectory(args.truth, topic=args.truth_topic, tf_frames=args.tf_frames)
+    for path, trajectory in ((args.estimate, estimate), (args.truth, truth)):
+        # One pose scores as a perfect APE of one sample and no RPE: not an answer.
+        if len(trajectory) < 2:
+            raise TrajectoryError(f"{path}: needs at least 2 poses to score, got "
+                                  f"{len(trajectory)} pose")
     lengths = [value for value, percent in args.segments if not percent]
     lengths += segment_lengths_from_fractions(
         truth, [value / 100.0 for value, percent in args.segments if percent])
@@ -218,10 +215,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             association_method=AssociationMethod(args.association),
             max_diff_s=args.t_max_diff)
     except TrajectoryError as err:
+        # The metrics do not know the files: name both, so the line says what was compared.
         hint = _t_offset_hint(estimate, truth, args.t_offset)
-        if hint is None:
-            raise
-        raise TrajectoryError(f"{err}; {hint}") from err
+        tail = f"; {hint}" if hint is not None else ""
+        raise TrajectoryError(f"{args.estimate} vs {args.truth}: {err}{tail}") from err
     result = evaluation.as_dict()
     result["association"] = args.association
     if args.association == "nearest":

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from tools.cli.args import check_out_path, number
+from tools.cli.args import BerthParser, check_out_path, number
 from tools.errors import ToolError
 
 EXAMPLE = """\
@@ -40,7 +40,7 @@ world.yaml and boat.yaml default to those beside the video, then datasets/pool.
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the `berth groundtruth` argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth groundtruth", description=__doc__, epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("video", type=Path, help="the overhead video (mp4, mov, ...)")
@@ -53,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--imu-bag", type=Path,
                         help="a bag whose IMU gyro the video is synchronised to")
     parser.add_argument("--imu-topic", help="IMU topic in --imu-bag (default: by type)")
-    parser.add_argument("--time-offset", type=float, default=0.0,
+    parser.add_argument("--time-offset", type=number("--time-offset", minimum=-1e9,
+                                                     maximum=1e10), default=0.0,
                         help="without --imu-bag: stamp of the first frame, s (default 0)")
     parser.add_argument("--sync-window", type=number("--sync-window"), default=0.4,
                         help="yaw-rate averaging window of the sync, s (default 0.4)")

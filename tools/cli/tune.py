@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from tools.cli.args import check_out_path
+from tools.cli.args import BerthParser, check_out_path
 from tools.cli.sweep import add_executor_options, check_executor_options
 
 EXAMPLE = """examples:
@@ -33,7 +33,7 @@ them, then score the chosen gains with `berth dock-mc --seed 1000` or later.
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the tune argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = BerthParser(
         prog="berth tune", description=__doc__.splitlines()[0], epilog=EXAMPLE,
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("job", type=Path, metavar="JOB.yaml", help="the tune job (kind: tune)")
