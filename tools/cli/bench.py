@@ -12,7 +12,7 @@ from tools.cli.args import BerthParser
 from tools.errors import ToolError
 
 EXAMPLE = """examples:
-  berth bench all --json                 # every benchmark -> bench/results.json (~12 min)
+  berth bench all --json                 # every benchmark -> bench/results.json (~70 min)
   berth bench all --quick --json         # smoke test, seconds to a minute
   berth bench all --only flips,slam --json --out /tmp/r.json
   berth bench render                     # bench/results.json -> BENCHMARKS.md
