@@ -173,6 +173,12 @@ def test_kill_9_loses_at_most_a_second_of_recording(tmp_path: Path) -> None:
     for item in BagSource(tuple(segments)).records():
         last_ns = max(last_ns, item.stamp_ns)
     assert (killed_ns - last_ns) * 1e-9 <= 1.0
+    # The online estimates were streamed too: the killed run's estimate.tum parses, and
+    # holds the frames of the recording (15 Hz for the >= 6 s the segments cover).
+    from slam.trajectory import read_tum
+
+    estimates = read_tum(tmp_path / "live" / "estimate.tum")
+    assert len(estimates) >= 60
 
 
 @pytest.mark.slow
