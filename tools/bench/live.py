@@ -179,13 +179,8 @@ def render(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv: Sequence[str]) -> int:
-    """Run `berth bench live [--quick] [--json]`."""
-    quick = "--quick" in argv
-    result = run(quick=quick)
-    if "--json" in argv:
-        json.dump(result, sys.stdout, default=str)
-        sys.stdout.write("\n")
-    else:
-        sys.stdout.write(render(result))
-    return 0
+def main(argv: Sequence[str] | None = None) -> int:
+    """Print the section as markdown (or one JSON object with --json)."""
+    from tools.bench.registry import standalone_main
+
+    return standalone_main("tools.bench.live", __doc__ or "", run, render, argv)

@@ -12,10 +12,8 @@ received them, and the watchdog's trips (false ones on a fault-free run).
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -126,16 +124,12 @@ def render(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv: Sequence[str]) -> int:
-    """Run the soak: `python -m tools.bench.live_soak [--quick] [--json]`."""
-    result = run(quick="--quick" in argv)
-    if "--json" in argv:
-        json.dump(result, sys.stdout, default=str)
-        sys.stdout.write("\n")
-    else:
-        sys.stdout.write(render(result))
-    return 0
+def main(argv: Sequence[str] | None = None) -> int:
+    """Print the section as markdown (or one JSON object with --json)."""
+    from tools.bench.registry import standalone_main
+
+    return standalone_main("tools.bench.live_soak", __doc__ or "", run, render, argv)
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1:]))
+    raise SystemExit(main())

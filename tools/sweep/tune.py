@@ -224,16 +224,17 @@ def run_tune(job: TuneJob, out_dir: Path, *, executor: str = "local", jobs: int 
     ray_here = start_ray(address) if executor == "ray" else False
     try:
         def fly(batch: list[tuple[str, str, Any]]) -> list[TrialRow]:
-            items = [i for _, c, g in batch for i in _items(job, c, g)]
-            done = run_sweep(items, out_dir, executor=executor, jobs=jobs, address=address,
-                             progress=progress)
+            per_row = [_items(job, c, g) for _, c, g in batch]
+            done = run_sweep([i for items in per_row for i in items], out_dir,
+                             executor=executor, jobs=jobs, address=address, progress=progress)
             outcome.items += done.items
             outcome.ran += done.ran
             outcome.skipped += done.skipped
             outcome.wall_s += done.wall_s
             outcome.interrupted |= done.interrupted
             records = read_results(out_dir / RESULTS)
-            return [_row(n, c, g, _items(job, c, g), records) for n, c, g in batch]
+            return [_row(n, c, g, items, records)
+                    for (n, c, g), items in zip(batch, per_row)]
 
         defaults = DockGains()
         default_gains = {k: float(getattr(defaults, k)) for k in job.space}
