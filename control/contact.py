@@ -20,6 +20,7 @@ never reach a wall are bit-identical with or without walls.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -126,6 +127,16 @@ def hull_outline_m(x_m: float, y_m: float, heading_rad: float, length_m: float,
         x_m, y_m, heading_rad: base_link pose in map (the hull is centred on it).
         length_m, beam_m: hull size, m.
     """
+    body = _outline_body(length_m, beam_m)
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
+    # p_map = p_base + R(psi) p_body
+    out: FloatArray = body @ np.array([[c, s], [-s, c]]) + np.array([x_m, y_m])
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _outline_body(length_m: float, beam_m: float) -> FloatArray:
+    """Probe points along the hull outline in the body frame (cached: the hull is fixed)."""
     half_l, half_b = 0.5 * length_m, 0.5 * beam_m
     corners = np.array([[half_l, half_b], [-half_l, half_b], [-half_l, -half_b],
                         [half_l, -half_b]])
@@ -134,11 +145,9 @@ def hull_outline_m(x_m: float, y_m: float, heading_rad: float, length_m: float,
         count = max(1, math.ceil(float(np.linalg.norm(b - a)) / _OUTLINE_SPACING_M))
         fractions = np.arange(count)[:, None] / count
         points.append(a + fractions * (b - a))
-    body = np.concatenate(points)
-    c, s = math.cos(heading_rad), math.sin(heading_rad)
-    # p_map = p_base + R(psi) p_body
-    out: FloatArray = body @ np.array([[c, s], [-s, c]]) + np.array([x_m, y_m])
-    return out
+    body: FloatArray = np.concatenate(points)
+    body.setflags(write=False)
+    return body
 
 
 def find_contacts(x_m: float, y_m: float, heading_rad: float, length_m: float,
@@ -150,13 +159,19 @@ def find_contacts(x_m: float, y_m: float, heading_rad: float, length_m: float,
         length_m, beam_m: hull size, m.
         walls: the pool and its solid blocks.
     """
-    reach = 0.5 * math.hypot(length_m, beam_m)
-    # Cheap rejection: most steps are far from every wall.
-    near_pool = (x_m - reach < walls.x_min_m or x_m + reach > walls.x_max_m
-                 or y_m - reach < walls.y_min_m or y_m + reach > walls.y_max_m)
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
+    half_l, half_b = 0.5 * length_m, 0.5 * beam_m
+    # Cheap rejection: most steps are far from every wall. The hull rectangle's own
+    # axis-aligned extent (not its circumscribed circle) keeps a boat lying in the slot
+    # between the dock's blocks from probing its outline every step; any outline point
+    # in a block, and any block corner inside the hull, lies inside this extent.
+    reach_x = half_l * abs(c) + half_b * abs(s)
+    reach_y = half_l * abs(s) + half_b * abs(c)
+    near_pool = (x_m - reach_x < walls.x_min_m or x_m + reach_x > walls.x_max_m
+                 or y_m - reach_y < walls.y_min_m or y_m + reach_y > walls.y_max_m)
     near_boxes = [box for box in walls.boxes
-                  if box.x_min_m - reach < x_m < box.x_max_m + reach
-                  and box.y_min_m - reach < y_m < box.y_max_m + reach]
+                  if box.x_min_m - reach_x <= x_m <= box.x_max_m + reach_x
+                  and box.y_min_m - reach_y <= y_m <= box.y_max_m + reach_y]
     if not near_pool and not near_boxes:
         return []
     outline = hull_outline_m(x_m, y_m, heading_rad, length_m, beam_m)
@@ -169,8 +184,6 @@ def find_contacts(x_m: float, y_m: float, heading_rad: float, length_m: float,
                                   (py - walls.y_max_m, (0.0, -1.0))):
                 if depth > 0.0:
                     contacts.append(ContactPoint((float(px), float(py)), normal, float(depth)))
-    c, s = math.cos(heading_rad), math.sin(heading_rad)
-    half_l, half_b = 0.5 * length_m, 0.5 * beam_m
     for box in near_boxes:
         for px, py in outline:
             if box.x_min_m < px < box.x_max_m and box.y_min_m < py < box.y_max_m:

@@ -55,6 +55,15 @@ __all__ = [
 ]
 
 
+def _floats(values: FloatArray | tuple[float, ...]) -> list[float]:
+    """Python floats of a small vector (the simulator's inner loop: ndarray.tolist is the
+    cheapest unpacking, and gives the same values as float() element by element)."""
+    if isinstance(values, np.ndarray):
+        out: list[float] = values.tolist()
+        return out
+    return [float(value) for value in values]
+
+
 def derivatives(state6: FloatArray, tau3: FloatArray, boat: BoatConfig,
                 current_mps: tuple[float, float] | FloatArray = (0.0, 0.0)) -> FloatArray:
     """Return d/dt of the cg state under a body wrench.
@@ -70,12 +79,18 @@ def derivatives(state6: FloatArray, tau3: FloatArray, boat: BoatConfig,
         (x', y', psi', u', v', r'): map velocity, yaw rate and the time derivatives of
         the body velocity components (m/s, rad/s, m/s^2, rad/s^2).
     """
-    _, _, psi, u, v, r = (float(value) for value in state6)
-    force_x, force_y, torque_z = (float(value) for value in tau3)
+    return np.array(_derivatives(_floats(state6), _floats(tau3), boat,
+                                 float(current_mps[0]), float(current_mps[1])))
+
+
+def _derivatives(state6: list[float], tau3: list[float], boat: BoatConfig,
+                 current_x: float, current_y: float) -> list[float]:
+    """`derivatives` on Python floats (RK4's inner call; small numpy arrays cost more)."""
+    _, _, psi, u, v, r = state6
+    force_x, force_y, torque_z = tau3
     m, izz = boat.mass_kg, boat.izz_kgm2
     d1, d2, d3, d4, d5 = boat.drag
     c, s = math.cos(psi), math.sin(psi)
-    current_x, current_y = float(current_mps[0]), float(current_mps[1])
     # Drag sees the velocity through the water: body velocity minus the current in body.
     ur = u - (c * current_x + s * current_y)
     vr = v - (-s * current_x + c * current_y)
@@ -84,7 +99,7 @@ def derivatives(state6: FloatArray, tau3: FloatArray, boat: BoatConfig,
     dv = (force_y - m * u * r - d2 * abs(vr) * vr - d3 * abs(vr) * r) / m
     dr = (torque_z - d4 * abs(r) * vr - d5 * abs(r) * r) / izz
     # [x', y'] = R(psi) [u, v]: the thesis's J(theta) after the NED -> FLU sign map.
-    return np.array([c * u - s * v, s * u + c * v, r, du, dv, dr])
+    return [c * u - s * v, s * u + c * v, r, du, dv, dr]
 
 
 def derivatives_batch(states6: FloatArray, tau3: FloatArray, mass_kg: float, izz_kgm2: float,
@@ -137,12 +152,19 @@ def step(state6: FloatArray, tau3: FloatArray, boat: BoatConfig, dt_s: float,
     """
     if not (math.isfinite(dt_s) and dt_s > 0):
         raise ControlError(f"time step must be > 0 s, got {dt_s}")
-    x = np.asarray(state6, dtype=float)
-    k1 = derivatives(x, tau3, boat, current_mps)
-    k2 = derivatives(x + 0.5 * dt_s * k1, tau3, boat, current_mps)
-    k3 = derivatives(x + 0.5 * dt_s * k2, tau3, boat, current_mps)
-    k4 = derivatives(x + dt_s * k3, tau3, boat, current_mps)
-    out: FloatArray = x + dt_s / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    # On Python floats, in the order numpy would evaluate the vector expressions, so the
+    # result is bit-identical to the array form and several times cheaper for 6 elements.
+    x = _floats(state6)
+    tau = _floats(tau3)
+    cx, cy = float(current_mps[0]), float(current_mps[1])
+    half = 0.5 * dt_s
+    k1 = _derivatives(x, tau, boat, cx, cy)
+    k2 = _derivatives([a + half * b for a, b in zip(x, k1)], tau, boat, cx, cy)
+    k3 = _derivatives([a + half * b for a, b in zip(x, k2)], tau, boat, cx, cy)
+    k4 = _derivatives([a + dt_s * b for a, b in zip(x, k3)], tau, boat, cx, cy)
+    sixth = dt_s / 6.0
+    out: FloatArray = np.array([a + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                                for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)])
     return out
 
 
@@ -156,7 +178,7 @@ def cg_to_base(state6_cg: FloatArray, boat: BoatConfig) -> FloatArray:
     Returns:
         (x, y, psi, u, v, r) of base_link.
     """
-    x, y, psi, u, v, r = (float(value) for value in state6_cg)
+    x, y, psi, u, v, r = _floats(state6_cg)
     ox, oy = float(boat.cg_offset_m[0]), float(boat.cg_offset_m[1])
     c, s = math.cos(psi), math.sin(psi)
     # p_base = p_cg + R(psi) (-o);  v_base = v_cg + omega x (-o) = (u + r oy, v - r ox).
@@ -166,7 +188,7 @@ def cg_to_base(state6_cg: FloatArray, boat: BoatConfig) -> FloatArray:
 
 def base_to_cg(state6_base: FloatArray, boat: BoatConfig) -> FloatArray:
     """Return the cg state of a base_link state (inverse of `cg_to_base`)."""
-    x, y, psi, u, v, r = (float(value) for value in state6_base)
+    x, y, psi, u, v, r = _floats(state6_base)
     ox, oy = float(boat.cg_offset_m[0]), float(boat.cg_offset_m[1])
     c, s = math.cos(psi), math.sin(psi)
     return np.array([x + (c * ox - s * oy), y + (s * ox + c * oy), psi,

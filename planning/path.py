@@ -60,6 +60,11 @@ class Path:
     heading_rad: FloatArray
     s_m: FloatArray = field(init=False, repr=False)
     curvature_1pm: FloatArray = field(init=False, repr=False)
+    # Segment vectors and squared lengths, cached for closest_point (called every control
+    # step of a docking run).
+    _dx: FloatArray = field(init=False, repr=False, compare=False)
+    _dy: FloatArray = field(init=False, repr=False, compare=False)
+    _seg_len2: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         x = np.asarray(self.x_m, dtype=float)
@@ -82,6 +87,10 @@ class Path:
         object.__setattr__(self, "heading_rad", np.asarray(wrap_angle(heading), dtype=float))
         object.__setattr__(self, "s_m", s)
         object.__setattr__(self, "curvature_1pm", curvature)
+        dx, dy = np.diff(x), np.diff(y)
+        object.__setattr__(self, "_dx", dx)
+        object.__setattr__(self, "_dy", dy)
+        object.__setattr__(self, "_seg_len2", dx * dx + dy * dy)
 
     def __len__(self) -> int:
         return len(self.x_m)
@@ -102,7 +111,7 @@ class Path:
         Position is interpolated linearly between samples; heading on the shorter arc.
         """
         s = min(max(s_m, 0.0), self.length_m)
-        i = int(np.clip(np.searchsorted(self.s_m, s, side="right") - 1, 0, len(self) - 2))
+        i = min(max(int(np.searchsorted(self.s_m, s, side="right")) - 1, 0), len(self) - 2)
         t = (s - self.s_m[i]) / (self.s_m[i + 1] - self.s_m[i])
         x = self.x_m[i] + t * (self.x_m[i + 1] - self.x_m[i])
         y = self.y_m[i] + t * (self.y_m[i + 1] - self.y_m[i])
@@ -118,8 +127,7 @@ class Path:
         earliest arc length.
         """
         x0, y0 = self.x_m[:-1], self.y_m[:-1]
-        dx, dy = np.diff(self.x_m), np.diff(self.y_m)
-        seg_len2 = dx * dx + dy * dy
+        dx, dy, seg_len2 = self._dx, self._dy, self._seg_len2
         # Projection parameter of the query on each segment, clamped to the segment.
         t = np.clip(((x_m - x0) * dx + (y_m - y0) * dy) / seg_len2, 0.0, 1.0)
         px, py = x0 + t * dx, y0 + t * dy

@@ -74,6 +74,10 @@ def wrap_angle(angle_rad: float | FloatArray) -> float | FloatArray:
         The equivalent angle(s) in [-pi, pi), rad.
     """
     # (a + pi) mod 2pi - pi keeps the branch cut at +pi, consistently for arrays.
+    if type(angle_rad) is float:
+        # Python's float % follows np.mod exactly (sign of the divisor, same fmod); this
+        # path is the control loop's, thousands of calls a second.
+        return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
     wrapped = np.mod(np.asarray(angle_rad, dtype=float) + math.pi, 2.0 * math.pi) - math.pi
     if np.ndim(wrapped) == 0:
         return float(wrapped)

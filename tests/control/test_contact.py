@@ -122,3 +122,44 @@ def test_a_docking_run_that_never_touches_a_wall_is_identical_with_walls(
     assert free.docked and not walled.wall_contact.any()
     assert np.array_equal(free.x_m, walled.x_m) and np.array_equal(free.psi_rad,
                                                                    walled.psi_rad)
+
+
+def _touches(outline: np.ndarray, walls: Walls) -> bool:
+    """Whether any hull probe point is outside the pool or inside a block (brute force)."""
+    outside = ((outline[:, 0] < walls.x_min_m) | (outline[:, 0] > walls.x_max_m)
+               | (outline[:, 1] < walls.y_min_m) | (outline[:, 1] > walls.y_max_m))
+    inside = [(box.x_min_m < outline[:, 0]) & (outline[:, 0] < box.x_max_m)
+              & (box.y_min_m < outline[:, 1]) & (outline[:, 1] < box.y_max_m)
+              for box in walls.boxes]
+    return bool(outside.any() or np.any(inside))
+
+
+def test_the_cheap_rejection_never_hides_a_contact(boat: BoatConfig,
+                                                   world: WorldConfig) -> None:
+    # find_contacts skips the outline when the hull's extent is clear of every wall; any
+    # pose whose outline pokes into a wall or block must still report a contact. Poses are
+    # drawn where the rejection is decided: near the pool walls and the dock's blocks, at
+    # every heading.
+    from control.contact import hull_outline_m
+
+    walls = walls_from_world(world)
+    rng = np.random.default_rng(3)
+    reach = 0.5 * math.hypot(boat.length_m, boat.beam_m)
+    touching = 0
+    for _ in range(4000):
+        x = float(rng.uniform(walls.x_min_m - 0.05, walls.x_max_m + 0.05))
+        y = float(rng.uniform(walls.y_min_m - 0.05, walls.y_max_m + 0.05))
+        psi = float(rng.uniform(-math.pi, math.pi))
+        near = (min(x - walls.x_min_m, walls.x_max_m - x, y - walls.y_min_m,
+                    walls.y_max_m - y) < reach
+                or any(box.x_min_m - reach < x < box.x_max_m + reach
+                       and box.y_min_m - reach < y < box.y_max_m + reach
+                       for box in walls.boxes))
+        if not near:
+            continue
+        outline = hull_outline_m(x, y, psi, boat.length_m, boat.beam_m)
+        expected = _touches(outline, walls)
+        touching += expected
+        if expected:
+            assert find_contacts(x, y, psi, boat.length_m, boat.beam_m, walls), (x, y, psi)
+    assert touching > 200
