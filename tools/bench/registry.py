@@ -45,12 +45,13 @@ BENCHES: dict[str, tuple[str, float]] = {
     "flips": ("tools.bench.flips", 300.0),
     "rig": ("tools.bench.rig", 60.0),
     "jetson": ("tools.bench.jetson_budget", 60.0),
+    "replay_speed": ("tools.bench.replay_speed", 900.0),
     "live": ("tools.bench.live", 120.0),
     "live_soak": ("tools.bench.live_soak", 660.0),
     "fg_robust": ("tools.bench.fg_robust", 120.0),
     "docking": ("tools.bench.docking", 900.0),
     "docking_render": ("tools.bench.docking_render", 900.0),
-    "sweep": ("tools.bench.sweep", 420.0),
+    "sweep": ("tools.bench.sweep", 1500.0),
     "groundtruth": ("tools.bench.groundtruth", 300.0),
 }
 

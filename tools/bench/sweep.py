@@ -3,7 +3,7 @@
     berth bench sweep --json
     python -m tools.bench.sweep
 
-Docking: the same N truth-in-the-loop docking starts (benchmark seed 1000, drift up to
+Docking: the same 1000 truth-in-the-loop docking starts (benchmark seed 1000, drift up to
 0.1 m/s, 60 s runs; the true state stands in for the fast camera, so the figure is the
 executors' overhead and scaling, not the estimator's cost) through `run_sweep` with the
 local executor at --jobs 1 and 2 and with Ray (started first; its start-up is timed on its
@@ -34,6 +34,9 @@ from tools.bench.seeds import FIRST_BENCHMARK_SEED
 TIMING_KEYS = {"wall_s", "realtime_factor", "update_ms", "update_cpu_ms", "peak_rss_mb",
                "process", "process_wide", "detect_ms", "cpu_s"}
 """Keys that measure the run rather than its result (excluded from the identity checks)."""
+
+DOCKING_STARTS = 1000
+"""Issue 16's size: a 1000-start docking sweep (~10 min of one core for truth runs here)."""
 
 
 def _results(out: Path) -> dict[str, dict[str, Any]]:
@@ -149,7 +152,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     load_before = list(os.getloadavg())
     with tempfile.TemporaryDirectory(prefix="berth-bench-sweep-") as tmp:
         root = Path(tmp)
-        docking = _docking(8 if quick else 48, root / "dock")
+        docking = _docking(8 if quick else DOCKING_STARTS, root / "dock")
         archive = _archive(4 if quick else 20, root / "rescore")
     return {"quick": quick, "docking": docking, "archive": archive, "cpus": os.cpu_count(),
             "load_average_before": load_before, "load_average": list(os.getloadavg())}

@@ -159,6 +159,7 @@ def run_loop(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
     delay_steps = max(0, round(config.camera_delay_s / dt))
     wave_phase = float(rng_wave.uniform(0, 2 * math.pi))
     wave_dir = float(rng_wave.uniform(-math.pi, math.pi))
+    wave_cos, wave_sin = math.cos(wave_dir), math.sin(wave_dir)
 
     pipeline = estimator = cam = None
     if config.estimator != "truth":
@@ -187,9 +188,12 @@ def run_loop(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
         t = k * dt
         stamp_ns = round(t * 1e9)
         base = cg_to_base(state_cg, boat)
-        current = np.array(config.current_mps) + config.wave_amplitude_mps * math.sin(
-            2 * math.pi * t / config.wave_period_s + wave_phase) * np.array(
-            [math.cos(wave_dir), math.sin(wave_dir)])
+        # Steady drift plus the wave's orbital velocity along wave_dir (Python floats: the
+        # loop's cost is per step, and small arrays cost more than the arithmetic).
+        wave = config.wave_amplitude_mps * math.sin(
+            2 * math.pi * t / config.wave_period_s + wave_phase)
+        current = (float(config.current_mps[0]) + wave * wave_cos,
+                   float(config.current_mps[1]) + wave * wave_sin)
         if pipeline is not None:
             wrench_now = thrusts_to_wrench(*_plant_thrust(boat, throttles, t, None), boat)
             d_cg = derivatives(state_cg, wrench_now, boat, current)
