@@ -1,6 +1,6 @@
 """berth against AprilTag 3 on the real swatbotics mapping photos (the development set).
 
-The hallway photos are held out: they are only run by `tools/bench/tags_vs_apriltag3.py`.
+The hallway photos are held out: they are only run by `tools/bench/photos.py`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from tags.detect import DetectorConfig, TagDetector, load_image_gray
 from tags.layout import TagLayout, TagSpec
 from tags.synthetic import SyntheticTag, render_tags, textured_background
 from tests.tags.conftest import PHOTOS
-from tools.bench.tags_vs_apriltag3 import _camera, compare_photo
+from tools.bench.photos import _camera, compare_photo
 
 # The photos with the most tags (4 to 6 each), and both kinds of hard case.
 BUSY = ["IMG_1410.JPG", "IMG_1414.JPG", "IMG_1419.JPG", "IMG_1423.JPG", "IMG_1451.JPG",

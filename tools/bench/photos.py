@@ -1,15 +1,19 @@
-"""Detection on real photos: the tuned-on set (development data) and the held-out set.
+"""Detection on real photos: berth beside AprilTag 3 and OpenCV, photo by photo.
 
     berth bench photos --json
 
-- development data: the 72 swatbotics `mapping_feb_2014` photos with hand-labelled id sets.
-  berth's detector was tuned on them, so the exact-id-set count says it fits them, not
-  that it generalises.
-- held-out data: the 5 swatbotics `hallway` photos, never tuned on and without labels.
-  berth and AprilTag 3 (pupil-apriltags, decimate 1, one thread) run on the same photos;
-  the figure is the tags each finds and their agreement (ids both find, ids only one
-  finds, and the corner distance on common ids, order-free: the smallest mean distance
-  over the 8 corner orderings, so corner conventions do not enter).
+For every real AprilTag photo in `../shared/realdata/swatbotics_apriltag` — the 72
+`mapping_feb_2014` photos (development data: the detector was tuned on them) and the 5
+`hallway` photos (held out: never tuned on) — berth with no world layout (every detection,
+repeats of an id included), AprilTag 3 (pupil-apriltags, decimate 1, one thread) and plain
+OpenCV aruco run on the same image. Detections are matched by id and position; per set the
+figures are the tags each finds, the tags AprilTag 3 finds that berth misses (issue 13:
+none, photo by photo), and berth's corner distance from AprilTag 3's after the pixel-centre
+convention and corner order are aligned (`tags.family.apriltag3_to_official`; target
+<= 0.3 px), with berth's edges located in linear light (its default, image_gamma 2.2) and
+on the encoded grey levels as AprilTag 3 does (image_gamma 1.0). The mapping photos also
+carry hand-labelled id sets: the exact-id-set count says the detector fits the data it was
+tuned on, not that it generalises.
 """
 
 from __future__ import annotations
@@ -21,18 +25,23 @@ import cv2
 import numpy as np
 
 from tags.camera import CameraModel
-from tags.detect import TagDetector, load_image_gray
-from tags.family import aruco_dictionary
+from tags.detect import DetectorConfig, TagDetector, load_image_gray
+from tags.family import apriltag3_to_official, aruco_dictionary, to_official_corners
 from tags.types import CameraInfo, Corners
 from tools.bench.registry import ROOT
 
-__all__ = ["HALLWAY", "MAPPING", "render", "run"]
+__all__ = ["HALLWAY", "MAPPING", "compare_photo", "render", "run"]
 
 REALDATA = ROOT / ".." / "shared" / "realdata" / "swatbotics_apriltag"
 MAPPING = REALDATA / "mapping_feb_2014"
 HALLWAY = REALDATA / "hallway"
+SETS = {"mapping_feb_2014 (development)": MAPPING, "hallway (held out)": HALLWAY}
 # The author's intrinsics for this phone at 816x612 (landscape); portrait swaps them.
+# Intrinsics only matter for the pose, not for which tags are found.
 _FX, _FY, _CX, _CY = 765.00, 764.18, 393.72, 304.66
+MATCH_PX = 10.0
+# berth's default locates edges in linear light (2.2); AprilTag 3 on the encoded values (1).
+IMAGE_GAMMAS = (2.2, 1.0)
 
 
 def _camera(width: int, height: int) -> CameraModel:
@@ -43,156 +52,182 @@ def _camera(width: int, height: int) -> CameraModel:
     return CameraModel(CameraInfo(width, height, K, np.zeros(5), "plumb_bob"))
 
 
-class _Detectors:
-    """berth (one per image size), plain OpenCV and AprilTag 3 (if installed)."""
-
-    def __init__(self) -> None:
-        self._berth: dict[tuple[int, int], TagDetector] = {}
-        self.plain = cv2.aruco.ArucoDetector(aruco_dictionary("tag36h11"))
-        try:
-            from tools.bench.tags import _apriltag3
-
-            self.apriltag3: Any = _apriltag3(1.0)
-        except ImportError:
-            self.apriltag3 = None
-
-    def berth(self, image: np.ndarray) -> dict[int, Corners]:
-        height, width = image.shape[:2]
-        if (width, height) not in self._berth:
-            self._berth[(width, height)] = TagDetector(_camera(width, height), None,
-                                                       default_size_m=0.1)
-        return {d.tag_id: d.corners_px for d in self._berth[(width, height)]
-                .detect_corners(image)}
-
-    def opencv(self, image: np.ndarray) -> set[int]:
-        ids = self.plain.detectMarkers(image)[1]
-        return set() if ids is None else {int(v) for v in np.asarray(ids).ravel()}
-
-    def at3(self, image: np.ndarray) -> dict[int, Corners] | None:
-        if self.apriltag3 is None:
-            return None
-        return {int(d.tag_id): np.asarray(d.corners, dtype=float)
-                for d in self.apriltag3.detect(image)}
+def _match(reference: list[tuple[int, Corners]], found: list[tuple[int, Corners]]
+           ) -> list[tuple[int, Corners, Corners | None]]:
+    """Pair each reference tag with the found tag of its id nearest to it (or None)."""
+    used: set[int] = set()
+    out = []
+    for tag_id, corners in reference:
+        best, best_d = None, MATCH_PX
+        for index, (other_id, other) in enumerate(found):
+            if other_id != tag_id or index in used:
+                continue
+            d = float(np.linalg.norm(other.mean(axis=0) - corners.mean(axis=0)))
+            if d < best_d:
+                best, best_d = index, d
+        if best is not None:
+            used.add(best)
+        out.append((tag_id, corners, None if best is None else found[best][1]))
+    return out
 
 
-def _order_free(a: Corners, b: Corners) -> tuple[float, np.ndarray]:
-    """Return (smallest mean corner distance px, mean a - b offset px) over b's 8 orders."""
-    a = np.asarray(a, dtype=float).reshape(4, 2)
-    b = np.asarray(b, dtype=float).reshape(4, 2)
-    orders = [np.roll(b, k, axis=0) for k in range(4)]
-    orders += [np.roll(b[::-1], k, axis=0) for k in range(4)]
-    best = min(orders, key=lambda o: float(np.linalg.norm(a - o, axis=1).mean()))
-    return float(np.linalg.norm(a - best, axis=1).mean()), (a - best).mean(axis=0)
+def compare_photo(image: Any, berth: TagDetector, apriltag3: Any,
+                  opencv: cv2.aruco.ArucoDetector) -> dict[str, Any]:
+    """Detect one photo with the three detectors; return counts, misses, corner distances."""
+    found_berth = [(d.tag_id, d.corners_px) for d in berth.detect_corners(image)]
+    found_at3 = [(int(d.tag_id), apriltag3_to_official(np.asarray(d.corners)))
+                 for d in apriltag3.detect(image)]
+    corners, ids, _ = opencv.detectMarkers(image)
+    found_cv = [] if ids is None else [
+        (int(i), to_official_corners(np.asarray(c, dtype=float).reshape(4, 2)))
+        for c, i in zip(corners, np.asarray(ids).ravel())]
+    pairs = _match(found_at3, found_berth)
+    distances = [float(np.max(np.linalg.norm(b - a, axis=1)))
+                 for _, a, b in pairs if b is not None]
+    offsets = [np.mean(b - a, axis=0) for _, a, b in pairs if b is not None]
+    return {
+        "apriltag3": len(found_at3), "berth": len(found_berth), "opencv": len(found_cv),
+        "ids": {"apriltag3": sorted(i for i, _ in found_at3),
+                "berth": sorted(i for i, _ in found_berth),
+                "opencv": sorted(i for i, _ in found_cv)},
+        "berth_missing_apriltag3": sorted(i for i, _, b in pairs if b is None),
+        "opencv_missing_apriltag3": sorted(
+            i for i, _, b in _match(found_at3, found_cv) if b is None),
+        "corner_max_px": distances,
+        "mean_offset_px": np.mean(offsets, axis=0).tolist() if offsets else None,
+    }
 
 
-def development(detectors: _Detectors) -> dict[str, Any]:
-    """Exact id sets on the labelled mapping photos (the detector was tuned on them)."""
-    if not MAPPING.is_dir():
-        return {"error": f"{MAPPING} not found"}
+def _labels() -> dict[str, set[int]]:
     labels = {}
     for line in (MAPPING / "groundtruth.txt").read_text().splitlines():
         if line.strip():
             name, *label_ids = line.split()
             labels[name] = {int(v) for v in label_ids}
-    exact = {"berth": 0, "opencv_plain": 0, "apriltag3": 0}
-    extra_ids = {"berth": 0, "opencv_plain": 0, "apriltag3": 0}
-    for name, wanted in sorted(labels.items()):
-        image = load_image_gray(MAPPING / name)
-        at3 = detectors.at3(image)
-        found = {"berth": set(detectors.berth(image)), "opencv_plain": detectors.opencv(image),
-                 "apriltag3": set(at3) if at3 is not None else set()}
-        for key, ids in found.items():
+    return labels
+
+
+def _exact_id_sets(photos: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Hand-labelled id sets of the mapping photos against each detector's ids."""
+    labels = _labels()
+    exact = {k: 0 for k in ("berth", "apriltag3", "opencv")}
+    extra = dict(exact)
+    for name, wanted in labels.items():
+        if name not in photos:
+            continue
+        for key in exact:
+            ids = set(photos[name]["ids"][key])
             exact[key] += ids == wanted
-            extra_ids[key] += len(ids - wanted)
-    if detectors.apriltag3 is None:
-        del exact["apriltag3"], extra_ids["apriltag3"]
-    return {"photos": len(labels), "exact_id_sets": exact, "extra_ids": extra_ids}
-
-
-def held_out(detectors: _Detectors) -> dict[str, Any]:
-    """Tags berth and AprilTag 3 find on the unlabelled hallway photos, and agreement."""
-    if not HALLWAY.is_dir():
-        return {"error": f"{HALLWAY} not found"}
-    rows = []
-    distances: list[float] = []
-    offsets: list[np.ndarray] = []
-    for path in sorted(HALLWAY.glob("*.jpg")):
-        image = load_image_gray(path)
-        berth = detectors.berth(image)
-        at3 = detectors.at3(image)
-        row: dict[str, Any] = {"photo": path.name, "berth": sorted(berth),
-                               "opencv_plain": sorted(detectors.opencv(image))}
-        if at3 is not None:
-            common = sorted(set(berth) & set(at3))
-            pairs = [_order_free(berth[i], at3[i]) for i in common]
-            px = [p for p, _ in pairs]
-            distances += px
-            offsets += [o for _, o in pairs]
-            row.update({"apriltag3": sorted(at3), "both": common,
-                        "only_berth": sorted(set(berth) - set(at3)),
-                        "only_apriltag3": sorted(set(at3) - set(berth)),
-                        "corner_px_mean": float(np.mean(px)) if px else float("nan")})
-        rows.append(row)
-    totals = {key: sum(len(r.get(key, [])) for r in rows)
-              for key in ("berth", "opencv_plain", "apriltag3", "both", "only_berth",
-                          "only_apriltag3")}
-    return {"photos": len(rows), "rows": rows, "totals": totals,
-            "corner_px_median": float(np.median(distances)) if distances else float("nan"),
-            "corner_px_max": float(np.max(distances)) if distances else float("nan"),
-            "mean_offset_berth_minus_apriltag3_px": (np.mean(offsets, axis=0).tolist()
-                                                     if offsets else None)}
+            extra[key] += len(ids - wanted)
+    return {"labelled": sum(1 for n in labels if n in photos), "exact": exact,
+            "extra_ids": extra}
 
 
 def run(quick: bool = False) -> dict[str, Any]:
-    """Run both photo sets (quick: the held-out set only)."""
+    """Compare the detectors on both photo sets (quick: 8 photos of each); JSON-ready."""
+    import pupil_apriltags
+
     cv2.setNumThreads(1)
-    loadavg_before = list(os.getloadavg())
-    from tools.bench.tags import _release_apriltag3
-
-    detectors = _Detectors()
+    load_before = list(os.getloadavg())
+    apriltag3 = pupil_apriltags.Detector(families="tag36h11", nthreads=1, quad_decimate=1.0)
+    opencv = cv2.aruco.ArucoDetector(aruco_dictionary("tag36h11"))
+    out: dict[str, Any] = {}
     try:
-        return {"development": {} if quick else development(detectors),
-                "held_out": held_out(detectors),
-                "apriltag3_available": detectors.apriltag3 is not None,
-                "loadavg_before": loadavg_before, "loadavg_after": list(os.getloadavg())}
+        for label, folder in SETS.items():
+            if not folder.is_dir():
+                out[label] = {"error": f"{folder} not found"}
+                continue
+            paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".jpg", ".png"))
+            if quick:
+                paths = paths[:8]
+            for gamma in IMAGE_GAMMAS:
+                detectors: dict[tuple[int, int], TagDetector] = {}
+                photos = {}
+                for path in paths:
+                    image = load_image_gray(path)
+                    size = (image.shape[1], image.shape[0])
+                    if size not in detectors:
+                        detectors[size] = TagDetector(_camera(*size), None,
+                                                      DetectorConfig(image_gamma=gamma),
+                                                      default_size_m=0.1)
+                    photos[path.name] = compare_photo(image, detectors[size], apriltag3,
+                                                      opencv)
+                summary = _summary(photos)
+                if folder == MAPPING and (MAPPING / "groundtruth.txt").exists():
+                    summary["labels"] = _exact_id_sets(photos)
+                out[f"{label}, berth image_gamma {gamma}"] = summary
     finally:
-        _release_apriltag3()  # else the process aborts at exit (tools.bench.tags)
+        apriltag3.tag_detector_ptr = None  # pupil-labs/apriltags#65: skip the crashing __del__
+    return {"sets": out, "quick": quick, "loadavg_before": load_before,
+            "loadavg_after": list(os.getloadavg()), "match_px": MATCH_PX,
+            "apriltag3": {"quad_decimate": 1.0, "nthreads": 1}}
 
 
-def _xy(held: dict[str, Any]) -> str:
-    offset = held.get("mean_offset_berth_minus_apriltag3_px")
-    return "n/a" if offset is None else f"({offset[0]:+.2f}, {offset[1]:+.2f})"
+def _summary(photos: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    distances = np.array([d for p in photos.values() for d in p["corner_max_px"]])
+    return {
+        "photos": len(photos),
+        "tags": {k: int(sum(p[k] for p in photos.values()))
+                 for k in ("apriltag3", "berth", "opencv")},
+        "apriltag3_tags_berth_misses": int(sum(len(p["berth_missing_apriltag3"])
+                                               for p in photos.values())),
+        "apriltag3_tags_opencv_misses": int(sum(len(p["opencv_missing_apriltag3"])
+                                                for p in photos.values())),
+        "photos_berth_misses_some": sorted(n for n, p in photos.items()
+                                           if p["berth_missing_apriltag3"]),
+        "corner_max_px_vs_apriltag3": {
+            "median": float(np.median(distances)) if distances.size else None,
+            "p95": float(np.percentile(distances, 95)) if distances.size else None,
+            "max": float(distances.max()) if distances.size else None,
+            "over_0_3": int(np.count_nonzero(distances > 0.3)),
+            "matched": int(distances.size)},
+        "per_photo": photos,
+    }
 
 
 def render(result: dict[str, Any]) -> str:
-    """Return the markdown section for a `run` result."""
-    lines = ["## tags: real photos", "",
-             "`berth bench photos`. AprilTag 3 = pupil-apriltags, decimate 1, one thread."]
-    h = result["held_out"]
-    if "error" in h:
-        lines += ["", f"Held-out photos missing: {h['error']}."]
-    else:
-        t = h["totals"]
-        lines += ["", f"**Held-out** (evaluation): {h['photos']} swatbotics `hallway` photos, "
-                  "never tuned on, no labels. Tags found (sum over photos): berth "
-                  f"{t['berth']}, AprilTag 3 {t['apriltag3']}, plain OpenCV "
-                  f"{t['opencv_plain']}; found by both {t['both']}, only berth "
-                  f"{t['only_berth']}, only AprilTag 3 {t['only_apriltag3']}. Corner "
-                  f"agreement on common tags (order-free mean corner distance): median "
-                  f"{h['corner_px_median']:.2f} px, max {h['corner_px_max']:.2f} px; mean "
-                  f"offset berth - AprilTag 3 {_xy(h)} px (a convention offset shows "
-                  "here, not as disagreement).", "",
-                  "| photo | berth ids | AprilTag 3 ids | only berth | only AprilTag 3 |",
-                  "| --- | --- | --- | --- | --- |"]
-        for r in h["rows"]:
-            lines.append(f"| {r['photo']} | {len(r['berth'])} | {len(r.get('apriltag3', []))} "
-                         f"| {r.get('only_berth', [])} | {r.get('only_apriltag3', [])} |")
-    d = result["development"]
-    if d and "error" not in d:
-        e = d["exact_id_sets"]
-        lines += ["", f"**Development data** (the detector was tuned on these): of the "
-                  f"{d['photos']} labelled `mapping_feb_2014` photos, exact id sets: berth "
-                  f"{e['berth']}, AprilTag 3 {e.get('apriltag3', 'n/a')}, plain OpenCV "
-                  f"{e['opencv_plain']}; extra (unlabelled) ids: "
-                  + ", ".join(f"{k} {v}" for k, v in d["extra_ids"].items()) + "."]
+    """Return the markdown section for BENCHMARKS.md."""
+    lines = ["## tags: real photos, berth beside AprilTag 3 and OpenCV, photo by photo", "",
+             "`berth bench photos` — berth with no world layout; AprilTag 3 = "
+             "pupil-apriltags, decimate 1, one thread; corners compared after aligning "
+             "AprilTag 3's pixel-centre convention and corner order; 1-min load "
+             f"{result['loadavg_before'][0]:.2f} -> {result['loadavg_after'][0]:.2f}.", "",
+             "| set | photos | AprilTag 3 tags | berth tags | OpenCV tags | AT3 tags berth "
+             "misses (photos) | AT3 tags OpenCV misses | corner dist. median / p95 / max px "
+             "| > 0.3 px |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    labelled = []
+    for label, s in result["sets"].items():
+        if "error" in s:
+            lines.append(f"| {label} | {s['error']} |")
+            continue
+        c = s["corner_max_px_vs_apriltag3"]
+        where = ", ".join(s["photos_berth_misses_some"]) or "none"
+        lines.append(
+            f"| {label} | {s['photos']} | {s['tags']['apriltag3']} | {s['tags']['berth']} | "
+            f"{s['tags']['opencv']} | {s['apriltag3_tags_berth_misses']} ({where}) | "
+            f"{s['apriltag3_tags_opencv_misses']} | {_fmt(c['median'])} / {_fmt(c['p95'])} / "
+            f"{_fmt(c['max'])} | {c['over_0_3']} of {c['matched']} |")
+        if "labels" in s:
+            e = s["labels"]
+            labelled.append(f"{label}: exact id sets of {e['labelled']} labelled photos — "
+                            + ", ".join(f"{k} {v}" for k, v in e["exact"].items())
+                            + "; extra (unlabelled) ids — "
+                            + ", ".join(f"{k} {v}" for k, v in e["extra_ids"].items()))
+    lines += ["", "Targets (issue 13): berth finds every tag AprilTag 3 finds, photo by "
+              "photo, with corners within 0.3 px. The mapping set is development data "
+              "(the detector was tuned on it); the hallway set is held out.", ""]
+    lines += [f"- {text}." for text in labelled]
     return "\n".join(lines) + "\n"
+
+
+def _fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
+if __name__ == "__main__":
+    import sys
+
+    from tools.bench.registry import standalone_main
+
+    sys.exit(standalone_main("tools.bench.photos", __doc__ or "", run, render))

@@ -39,7 +39,7 @@ BENCHES: dict[str, tuple[str, float]] = {
     "table5": ("tools.bench.table5", 40.0),
     "sysid": ("tools.bench.sysid", 60.0),
     "tags": ("tools.bench.tags", 90.0),
-    "photos": ("tools.bench.photos", 45.0),
+    "photos": ("tools.bench.photos", 120.0),
     "sim": ("tools.bench.sim", 45.0),
     "slam": ("tools.bench.slam", 200.0),
     "flips": ("tools.bench.flips", 300.0),

@@ -378,7 +378,7 @@ def _run(quick: bool, seed: int) -> dict[str, Any]:
     """Run the whole benchmark and return the JSON-ready result.
 
     Rendered and synthetic frames use a benchmark seed (>= 1000, never tuned on); the real
-    photos are in `tools.bench.photos` (development and held-out sets).
+    photos are in `tools.bench.photos` (development and held-out sets, beside AprilTag 3).
     """
     cv2.setNumThreads(1)
     started = time.perf_counter()
