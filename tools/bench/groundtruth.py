@@ -8,7 +8,7 @@ yaw, glare, light wander, mp4v), extracted by `berth groundtruth`'s library call
 - 4K at 10 m: 3840x2160, ground sampling 2 * 10 m * tan(82.1 deg / 2) / 3840 px (the DJI
   Mini's field of view): position / heading error vs truth.tum (interpolated at each
   frame's stamp), % of frames measured, frames/s.
-- 1080p at the thesis's 2.8 mm/px: the same, and the sync offset found from the IMU gyro
+- 1080p at the thesis's 2.8 mm/px, 60 s: the same, and the sync offset found from the IMU gyro
   of the run's bag against the truth (the sim stamps frame k at start + k / fps).
 - 1080p hard footage: a roof over the berth (hides the boat as it docks) and an 8 px gust
   motion blur on 10 % of the frames; frames that cannot be measured must be dropped.
@@ -111,7 +111,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     gsd_4k = 2.0 * ALTITUDE_M * math.tan(math.radians(HFOV_DEG / 2.0)) / 3840
     cases = [
         _case("4K at 10 m", seed_4k, 3840, 2160, gsd_4k, 2.0 if quick else 6.0, False),
-        _case("1080p, 2.8 mm/px", seed_hd, 1920, 1080, 0.0028, 6.0 if quick else 30.0, True),
+        # 60 s: issue 15 states the sync target for 60 s of docking.
+        _case("1080p, 2.8 mm/px", seed_hd, 1920, 1080, 0.0028, 6.0 if quick else 60.0, True),
         _case("1080p, hard: dock roof + gust blur", seed_hard, 1920, 1080, 0.0028,
               4.0 if quick else 20.0, False, hard=True),
     ]
