@@ -8,11 +8,11 @@ import pytest
 from slam.alignment import Alignment, SimilarityTransform, align, yaw_alignment
 from slam.association import associate, interpolate_trajectory, slerp_xyzw
 from slam.errors import TrajectoryError
+from slam.evaluation import evaluate
 from slam.metrics import (
     DeltaUnit,
     ErrorStats,
     absolute_pose_errors,
-    evaluate,
     held_out_mask,
     max_window_rms,
     relative_pose_errors,

@@ -9,7 +9,8 @@ import pytest
 
 from slam.alignment import Alignment
 from slam.association import interpolate_trajectory
-from slam.metrics import DeltaUnit, ErrorStats, evaluate, relative_pose_errors
+from slam.evaluation import evaluate
+from slam.metrics import DeltaUnit, ErrorStats, relative_pose_errors
 from slam.trajectory import Trajectory
 from tests.slam.metrics_fixtures import boat_truth, noisy_copy
 

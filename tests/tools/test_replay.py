@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from slam.metrics import evaluate
+from slam.evaluation import evaluate
 from slam.trajectory import read_tum
 from tools.bags import BagSource, TopicKind
 from tools.cli.main import main as berth

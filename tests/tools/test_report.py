@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from slam.association import interpolate_trajectory
-from slam.metrics import evaluate
+from slam.evaluation import evaluate
 from slam.trajectory import Trajectory, read_tum
 from tags.frames import quat_xyzw_from_rot
 from tools.report import build_report, read_run_dir, score_run, write_run_dir

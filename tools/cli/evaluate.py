@@ -189,7 +189,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from slam.alignment import Alignment
     from slam.association import AssociationMethod
     from slam.errors import TrajectoryError
-    from slam.metrics import DeltaUnit, evaluate, segment_lengths_from_fractions
+    from slam.evaluation import evaluate
+    from slam.metrics import DeltaUnit, segment_lengths_from_fractions
     from tools.report.trajectories import load_trajectory
 
     estimate = load_trajectory(args.estimate, topic=args.estimate_topic,

@@ -85,7 +85,7 @@ def excluded_intervals_ns(intervals_ns: Sequence[tuple[int, int]], first_ns: int
                           last_ns: int) -> list[tuple[int, int]]:
     """Return the closed intervals of [first_ns, last_ns] outside `intervals_ns`.
 
-    The complement, in the form `slam.metrics.evaluate` excludes (`fused_intervals_ns`).
+    The complement, in the form `slam.evaluation.evaluate` excludes (`fused_intervals_ns`).
     """
     out = []
     cursor = first_ns

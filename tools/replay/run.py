@@ -43,8 +43,8 @@ from slam import (
     make_estimator,
 )
 from slam.alignment import Alignment
+from slam.evaluation import evaluate
 from slam.health import EstimatorHistory
-from slam.metrics import evaluate
 from slam.platform import load_platform
 from slam.trajectory import Trajectory, read_tum
 from tags.layout import TagLayout, load_tag_layout

@@ -1,7 +1,7 @@
 """Build the ground-truth comparison report from replay output directories.
 
 `build_report` reads each run directory (`tools.report.rundir`), re-scores its
-estimate against its truth with `slam.metrics.evaluate` (so that every number and every
+estimate against its truth with `slam.evaluation.evaluate` (so that every number and every
 figure on the page comes from the same computation, and a metrics.json that disagrees is
 flagged rather than trusted), draws the figures (`tools.report.figures`) and writes one
 self-contained HTML page with the PNGs embedded, plus the PNGs beside it.
@@ -21,7 +21,8 @@ import numpy as np
 
 from slam.alignment import Alignment
 from slam.errors import TrajectoryError
-from slam.metrics import Evaluation, evaluate, segment_lengths_from_fractions
+from slam.evaluation import Evaluation, evaluate
+from slam.metrics import segment_lengths_from_fractions
 from slam.trajectory import Trajectory
 from tags.yamlio import atomic_write_text
 from tools.report import html
