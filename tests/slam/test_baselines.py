@@ -6,7 +6,7 @@ import gtsam
 import numpy as np
 
 from slam import EstimatorConfig, RejectReason, make_estimator
-from slam.baselines import ekf_predict, ekf_update_pose
+from slam.ekf_math import ekf_predict, ekf_update_pose
 from slam.runner import feed_run, score_against_truth
 
 
