@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tools.replay.run import PROCESS_WIDE_KEYS, DetectionSource, ReplayConfig, replay
+from tools.replay.outputs import PROCESS_WIDE_KEYS
+from tools.replay.run import DetectionSource, ReplayConfig, replay
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCKING = ROOT / "datasets" / "pool_docking" / "run.bag"

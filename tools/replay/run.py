@@ -21,29 +21,24 @@ run early: the figures then cover the part that ran.
 from __future__ import annotations
 
 import enum
-import math
 import sys
 import time
 from collections import Counter
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from slam import (
     EstimatorConfig,
     Mode,
     Platform,
-    RejectReason,
     RobustKernel,
     TagFactorKind,
     make_estimator,
 )
 from slam.alignment import Alignment
-from slam.evaluation import evaluate
 from slam.health import EstimatorHistory
 from slam.platform import load_platform
 from slam.trajectory import Trajectory, read_tum
@@ -53,13 +48,10 @@ from tags.types import (
     ImageFrame,
     ImuSample,
     OdometryMeasurement,
-    StateEstimate,
-    TagCornerDetection,
     TagDetections,
 )
 from tools.bags import BagSource, BagWriter, StampSource, TopicKind, decode_image
 from tools.errors import ToolError
-from tools.procstat import peak_rss_mb
 from tools.replay.aiding import (
     KEYFRAME_EVERY_S,
     Sensor,
@@ -76,15 +68,20 @@ from tools.replay.held_out import (
     refuse_smoother,
 )
 from tools.replay.inputs import camera_for_bag, input_file
+from tools.replay.outputs import (
+    SlimFrame,
+    open_writers,
+    out_dirs,
+    record_frame,
+    run_metrics,
+    write_outputs,
+)
 from tools.replay.pipeline import FrameResult, LocalizationPipeline
 from tools.replay.stream import RunStream
 from tools.stop import StopRequest
 
-__all__ = ["PROCESS_WIDE_KEYS", "DetectionSource", "EstimatorRun", "ReplayConfig",
+__all__ = ["DetectionSource", "EstimatorRun", "ReplayConfig",
            "ReplayResult", "RoiSteering", "replay"]
-
-PROCESS_WIDE_KEYS = ("wall_s", "realtime_factor", "peak_rss_mb", "detect_ms")
-"""metrics.json keys measured over the whole replay process, not one estimator."""
 
 # Header and bag time further apart than this are counted (`stamp_skew:<topic>`), s.
 _STAMP_SKEW_WARN_S = 1.0
@@ -208,14 +205,6 @@ def _truth(config: ReplayConfig, source: BagSource) -> tuple[Trajectory | None, 
     return Trajectory.from_poses(stamps, poses), f"{bag}:{source.topic(TopicKind.TRUTH)}"
 
 
-def _stats(values: Sequence[float]) -> dict[str, float]:
-    if not values:
-        return {"median": math.nan, "p99": math.nan, "max": math.nan}
-    arr = np.asarray(values, dtype=float)
-    return {"median": float(np.median(arr)), "p99": float(np.percentile(arr, 99)),
-            "max": float(np.max(arr))}
-
-
 class _Progress:
     """A tqdm bar over bag seconds, with the realtime factor; silent when disabled."""
 
@@ -332,15 +321,15 @@ def replay(config: ReplayConfig, stop: StopRequest | None = None) -> ReplayResul
         fuse_odometry=fusion.has(Sensor.ODOM),
         keyframe_every_s=None if fusion.tags else KEYFRAME_EVERY_S)
 
-    out_dirs = _out_dirs(config)
+    dirs = out_dirs(config)
     with ExitStack() as stack:
         # estimate.tum and health.csv grow as the run goes (tools.replay.stream); opened
         # first so that on an error they are removed last, with the folders they made.
-        streams = {name: stack.enter_context(RunStream(out)) for name, out in out_dirs.items()}
+        streams = {name: stack.enter_context(RunStream(out)) for name, out in dirs.items()}
         # Each writer is atomic: on an error it removes its partial file.
-        writers = _open_writers(config, out_dirs, stack)
+        writers = open_writers(config, dirs, stack)
         return _run(config, source, pipeline, estimators, detectors, (writers, streams),
-                    out_dirs, truth, stop or StopRequest(),
+                    dirs, truth, stop or StopRequest(),
                     use_precomputed, use_imu,
                     {"world": str(world_path) if fusion.tags else "", "truth": truth_from,
                      "camera": camera_from, "boat": str(boat_path), "gps_origin": gps_from,
@@ -352,7 +341,7 @@ def _run(
     config: ReplayConfig, source: BagSource, pipeline: LocalizationPipeline,
     estimators: Mapping[str, Any], detectors: Mapping[str, Any],
     outputs: tuple[Mapping[str, BagWriter], Mapping[str, RunStream]],
-    out_dirs: Mapping[str, Path], truth: Trajectory | None, stop: StopRequest,
+    dirs: Mapping[str, Path], truth: Trajectory | None, stop: StopRequest,
     use_precomputed: bool,
     use_imu: bool, inputs: Mapping[str, str], lag_s: float,
 ) -> ReplayResult:
@@ -364,7 +353,7 @@ def _run(
         duration_s = min(duration_s, config.max_duration_s)
     progress = _Progress(config.progress, duration_s)
     stop_ns: int | None = None
-    frames: list[_SlimFrame] = []
+    frames: list[SlimFrame] = []
     first_ns = last_ns = None
     wall0 = time.perf_counter()
     try:
@@ -396,11 +385,11 @@ def _run(
             elif item.kind is TopicKind.GPS:
                 result = pipeline.on_gps(record)  # type: ignore[arg-type]
             if result is not None:
-                _record_frame(result, frames, writers, streams)
+                record_frame(result, frames, writers, streams)
             progress.update(item.stamp_ns)
         last = pipeline.finish()
         if last is not None:
-            _record_frame(last, frames, writers, streams)
+            record_frame(last, frames, writers, streams)
     finally:
         progress.close()
     wall_s = time.perf_counter() - wall0
@@ -432,7 +421,7 @@ def _run(
         if detector is not None:
             for key, value in detector.stats.items():
                 estimator_counts[f"detector:{key}"] += value
-        metrics = _metrics(name, config, estimator, frames, estimator_counts, wall_s,
+        metrics = run_metrics(name, config, estimator, frames, estimator_counts, wall_s,
                            bag_duration_s, trajectory, truth, excluded)
         metrics.update(inputs, bag=[str(b) for b in config.bags],
                        detections="precomputed" if use_precomputed else "images",
@@ -441,10 +430,10 @@ def _run(
                        interrupted=stop.signum is not None,
                        label=f"{name} ({config.mode.value}"
                              f"{', ' + config.label if config.label else ''})")
-        out = out_dirs.get(name)
+        out = dirs.get(name)
         if out is not None:
             streams[name].close()
-            _write_outputs(out, name, trajectory, metrics, truth, estimator, writers.get(name))
+            write_outputs(out, name, trajectory, metrics, truth, estimator, writers.get(name))
         runs.append(EstimatorRun(name, trajectory, metrics, out, estimator.history))
     return ReplayResult(tuple(runs), dict(counts), wall_s, bag_duration_s,
                         interrupted=stop.signum is not None)
@@ -463,138 +452,3 @@ def _held_out_exclusions(segment_s: float, lag_s: float, estimators: Mapping[str
         check_no_truth_fused_near(getattr(estimator, "fused_truth_stamps_ns", ()), scored,
                                   lag_s)
     return excluded_intervals_ns(scored, min(first_ns, start_ns), last_ns)
-
-
-def _record_frame(result: FrameResult, frames: list[_SlimFrame],
-                  writers: Mapping[str, BagWriter], streams: Mapping[str, RunStream]) -> None:
-    frames.append(_slim(result))
-    for name, stream in streams.items():
-        report = result.reports.get(name)
-        if report is not None:
-            stream.write(report)
-    for name, writer in writers.items():
-        _write_frame(writer, result, name)
-
-
-@dataclass(frozen=True)
-class _SlimFrame:
-    stamp_ns: int
-    detect_ms: float
-
-
-def _slim(result: FrameResult) -> _SlimFrame:
-    # Keep per-frame numbers only: observations and images would grow without bound.
-    return _SlimFrame(result.stamp_ns, result.detect_ms)
-
-
-def _out_dirs(config: ReplayConfig) -> dict[str, Path]:
-    if config.out_dir is None:
-        return {}
-    if len(config.estimators) == 1:
-        return {config.estimators[0]: config.out_dir}
-    return {name: config.out_dir / name for name in config.estimators}
-
-
-def _open_writers(config: ReplayConfig, out_dirs: Mapping[str, Path],
-                  stack: ExitStack) -> dict[str, BagWriter]:
-    writers: dict[str, BagWriter] = {}
-    if not config.write_mcap:
-        return writers
-    for name, out in out_dirs.items():
-        out.mkdir(parents=True, exist_ok=True)
-        writers[name] = stack.enter_context(BagWriter(out / "estimate.mcap", overwrite=True))
-    return writers
-
-
-def _write_frame(writer: BagWriter, result: FrameResult, name: str) -> None:
-    report: Any = result.reports.get(name)
-    estimate: StateEstimate | None = getattr(report, "estimate", None)
-    if estimate is not None:
-        writer.write_pose_with_covariance("/berth/pose", estimate)
-        writer.write_odometry("/berth/odom", estimate)
-        writer.write_tf(estimate.stamp_ns, [("map", "base_link", estimate.T_map_base)])
-    observations = result.observations_by_estimator.get(name, ())
-    if observations:
-        corners = tuple(TagCornerDetection(o.tag_id, o.corners_px, hamming=o.hamming,
-                                           decision_margin=o.decision_margin)
-                        for o in observations if o.corners_measured)
-        if corners:
-            writer.write_apriltag_detections(
-                "/berth/tag_detections", TagDetections(result.stamp_ns, corners=corners,
-                                                       frame_id="csi_cam_0_optical"))
-
-
-def _metrics(
-    name: str, config: ReplayConfig, estimator: Any, frames: Sequence[_SlimFrame],
-    counts: Mapping[str, int], wall_s: float, duration_s: float, trajectory: Trajectory,
-    truth: Trajectory | None, fused: list[tuple[int, int]] | None,
-) -> dict[str, Any]:
-    history = estimator.history
-    rejected = history.rejected_counts()
-    reinitialised = [int(s) for s in history.reinitialisation_stamps_ns()]
-    realtime_factor = duration_s / wall_s if wall_s > 0 else math.inf
-    peak_rss = peak_rss_mb()
-    metrics: dict[str, Any] = {
-        "estimator": name,
-        "mode": config.mode.value,
-        "tag_factor": config.tag_factor.value if name == "fg" else None,
-        "robust_kernel": config.robust_kernel.value if name == "fg" else None,
-        "frames": int(counts.get("frames", 0)),
-        "imu_samples": int(counts.get("imu_samples", 0)),
-        "tag_observations": int(counts.get("tag_observations", 0)),
-        "observations_accepted": int(history.accepted_total()),
-        "observations_rejected": int(sum(rejected.values())),
-        "rejected_by_reason": rejected,
-        "lost_fraction": float(history.lost_fraction()),
-        "reinitialisations": {"count": len(reinitialised), "stamps_ns": reinitialised},
-        "duration_s": duration_s,
-        "wall_s": wall_s,
-        "realtime_factor": realtime_factor,
-        # The estimator's own clock (its UpdateReport), not the pipeline's around it.
-        "update_ms": _stats(list(history.update_ms())),
-        "update_cpu_ms": _stats([v for v in history.update_cpu_ms() if math.isfinite(v)]),
-        "detect_ms": _stats([f.detect_ms for f in frames if f.detect_ms > 0]),
-        "peak_rss_mb": peak_rss,
-        "process_wide": list(PROCESS_WIDE_KEYS),
-        "process": {"estimators": list(config.estimators), "wall_s": wall_s,
-                    "realtime_factor": realtime_factor, "peak_rss_mb": peak_rss,
-                    "detect_passes": int(counts.get("detect_passes", 0))},
-        "stamp_skew_over_1s": {k.partition(":")[2]: v for k, v in counts.items()
-                               if k.startswith("stamp_skew:")},
-        "skipped": {k: v for k, v in counts.items()
-                    if k not in ("frames", "imu_samples", "tag_observations", "detect_passes")
-                    and not k.startswith("stamp_skew:")},
-    }
-    if truth is None:
-        metrics["matched_poses"] = 0
-        return metrics
-    evaluation = evaluate(trajectory, truth, alignment=config.alignment,
-                          fused_intervals_ns=fused)
-    metrics.update(evaluation.as_dict())
-    metrics["duration_s"] = duration_s
-    return metrics
-
-
-def _write_outputs(out: Path, name: str, trajectory: Trajectory, metrics: Mapping[str, Any],
-                   truth: Trajectory | None, estimator: Any, writer: BagWriter | None) -> None:
-    from tools.report.rundir import Health, write_run_dir
-
-    history = list(estimator.history)
-    stamps = np.array([r.stamp_ns for r in history], dtype=np.int64)
-    health = Health(
-        t_s=np.asarray(stamps, dtype=np.float64) * 1e-9,
-        accepted=np.array([r.accepted for r in history], dtype=np.int64),
-        rejected=np.array([r.rejected_total for r in history], dtype=np.int64),
-        rejected_flip=np.array([dict(r.rejected).get(RejectReason.FLIP_BRANCH, 0)
-                                for r in history], dtype=np.int64),
-        lost=np.array([r.lost for r in history], dtype=bool),
-        update_ms=np.array([r.update_ms for r in history], dtype=float),
-        reinitialised=np.array([r.reinitialised for r in history], dtype=bool),
-    )
-    if writer is not None:
-        step = max(1, len(trajectory) // 2000)
-        poses = [(int(trajectory.stamps_ns[i]), trajectory.pose(i))
-                 for i in range(0, len(trajectory), step)]
-        writer.write_path("/berth/path", int(trajectory.stamps_ns[-1]), poses)
-    write_run_dir(out, trajectory, metrics, truth=truth, health=health)
-    del name
