@@ -87,16 +87,7 @@ def ekf_update_pose(P: FloatArray, p: FloatArray, R: Mat3, p_meas: FloatArray, R
     H[0:3, 0:3] = np.eye(3)
     H[3:6, 6:9] = np.eye(3)
     Rn = np.diag([sigma_m**2] * 3 + [sigma_rad**2] * 3)
-    S = H @ P @ H.T + Rn
-    S_inv = np.linalg.inv(S)
-    d2 = float(r @ S_inv @ r)
-    if gate is not None and d2 > gate:
-        return None, P, d2
-    # K = P H^T S^-1;  dx = K r;  P = (I - K H) P
-    K = P @ H.T @ S_inv
-    dx = K @ r
-    P_next = (np.eye(15) - K @ H) @ P
-    return dx, 0.5 * (P_next + P_next.T), d2
+    return ekf_update(P, r, H, Rn, gate)
 
 
 def ekf_update(P: FloatArray, r: FloatArray, H: FloatArray, noise: FloatArray,
