@@ -266,3 +266,26 @@ def test_health_csv_with_bag_clock_times_is_kept_as_is(tmp_path: Path) -> None:
     health = read_health_csv(path, t0_s=1_700_000_000.0)
     assert health.t_s.tolist() == [1_700_000_000.5]
     assert health.lost.tolist() == [True]
+
+
+def test_one_estimate_scored_against_two_truths_is_told_apart_by_folder_and_truth(
+        tmp_path: Path) -> None:
+    # issue 15's page: a run scored against the simulator's truth beside the same run
+    # scored against the video-derived truth. Same estimator and label in both folders.
+    from tools.report.build import score_runs
+
+    truth = docking_truth(duration_s=6.0)
+    video = Trajectory(truth.stamps_ns, truth.positions_xyz + 0.002,
+                       truth.orientations_quat_xyzw)
+    estimate, health = fake_estimate(truth, np.random.default_rng(5), 0.01, [])
+    dirs = []
+    for name, reference, source in (("fg_sim", truth, "/runs/sim7/truth.tum"),
+                                    ("fg_video", video, "/runs/gt7/truth.tum")):
+        metrics = {"estimator": "fg", "mode": "online", "label": "fg (online)",
+                   "truth": source}
+        dirs.append(write_run_dir(tmp_path / name, estimate, metrics, truth=reference,
+                                  health=health))
+    labels = [run.label for run in score_runs(dirs)]
+    assert labels == ["fg (online) — fg_sim", "fg (online) — fg_video"]
+    html = build_report(dirs, tmp_path / "report.html").read_text()
+    assert "sim7/truth.tum" in html and "gt7/truth.tum" in html

@@ -241,11 +241,17 @@ def build_report(run_dirs: Sequence[str | Path], out_html: str | Path) -> Path:
 
 
 def _unique_labels(runs: list[ScoredRun]) -> list[ScoredRun]:
+    """Labels that tell runs apart: a shared label gets each run's folder name (the same
+    estimator scored against two truths, say), then a number if the folders match too."""
+    shared = {r.label for r in runs if sum(o.label == r.label for o in runs) > 1}
     seen: dict[str, int] = {}
     out = []
     for run in runs:
-        count = seen.get(run.label, 0)
-        seen[run.label] = count + 1
-        label = run.label if count == 0 else f"{run.label} #{count + 1}"
+        label = run.label
+        if label in shared and run.run.path.name not in label:
+            label = f"{label} — {run.run.path.name}"
+        count = seen.get(label, 0)
+        seen[label] = count + 1
+        label = label if count == 0 else f"{label} #{count + 1}"
         out.append(ScoredRun(run.run, label, run.colour, run.evaluation, run.notes))
     return out

@@ -198,11 +198,20 @@ def _stats_table(rows: Sequence[RunRow]) -> str:
 
 
 _DETAIL_KEYS = (("estimator", "estimator"), ("mode", "mode"), ("bag", "bag"),
+                ("truth", "scored against"),
                 ("frames", "frames"), ("imu_samples", "IMU samples"),
                 ("tag_observations", "tag observations"),
                 ("observations_rejected", "observations rejected"),
                 ("duration_s", "duration (s)"), ("wall_s", "wall time (s)"),
                 ("realtime_factor", "realtime factor"))
+
+
+def _truth_name(source: str) -> str:
+    """The reference's folder and file, or bag and topic (metrics.json `truth`)."""
+    if source.endswith(".tum"):
+        return "/".join(Path(source).parts[-2:])
+    bag, _, topic = source.rpartition(":/")
+    return f"{Path(bag).name}:/{topic}" if bag else source
 
 
 def _details_table(rows: Sequence[RunRow]) -> str:
@@ -215,6 +224,8 @@ def _details_table(rows: Sequence[RunRow]) -> str:
             value = row.metrics.get(key)
             if key == "bag":
                 value = ", ".join(Path(name).name for name in bag_names(row.metrics)) or None
+            elif key == "truth" and isinstance(value, str) and value:
+                value = _truth_name(value)
             cells.append(f"<td class='l'>{_esc(value)}</td>" if isinstance(value, str)
                          else f"<td>{_num(value)}</td>")
         update = row.metrics.get("update_ms")
