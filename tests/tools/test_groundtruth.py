@@ -317,3 +317,69 @@ def test_help_shows_an_example(capsys: pytest.CaptureFixture[str]) -> None:
         berth(["groundtruth", "--help"])
     assert stop.value.code == 0
     assert "berth groundtruth out/sim7/overhead.mp4" in capsys.readouterr().out
+
+
+def test_cloud_shadows_lie_on_the_ground_and_move_with_the_wind() -> None:
+    from tools.sim.overhead import DroneView, cloud_shadow
+
+    settings = OverheadSettings(**{**SETTINGS.__dict__, "cloud_shadow_depth": 0.5})
+    still = DroneView(0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0)
+    light = cloud_shadow(still, settings)
+    assert light.shape == (SETTINGS.height_px, SETTINGS.width_px)
+    assert light.min() < 0.6 and light.max() > 0.99  # shadowed and sunlit ground in view
+    # 2 s later with the drone moved by the wind's own displacement, the image is the same:
+    # the shadows are carried over the ground by the wind and do not follow the drone.
+    dt_s, wind = 2.0, settings.cloud_wind_mps
+    dx, dy = wind * dt_s * math.cos(math.pi / 6), wind * dt_s * math.sin(math.pi / 6)
+    later = DroneView(int(dt_s * 1e9), 1.0 + dx, dy, 0.0, 1.0, 0.0, 0.0)
+    assert np.abs(cloud_shadow(later, settings) - light).max() < 0.02
+    # ... while a drone that stays put sees them move.
+    assert np.abs(cloud_shadow(DroneView(int(dt_s * 1e9), 1.0, 0.0, 0.0, 1.0, 0.0, 0.0),
+                               settings) - light).max() > 0.1
+
+
+@pytest.mark.parametrize("hard", [{"cloud_shadow_depth": 0.5}, {"jpeg_quality": 40},
+                                  {"cloud_shadow_depth": 0.5, "jpeg_quality": 40}])
+def test_a_frame_under_cloud_shadow_or_compressed_is_measured_unbiased_or_dropped(
+        hard: dict[str, float]) -> None:
+    dataset = default_dataset_dir()
+    world = load_world(dataset / "world.yaml")
+    refs = reference_geometry(world, circle_position_map(world))
+    markers = load_markers(dataset / "boat.yaml")
+    settings = OverheadSettings(width_px=1920, height_px=1080, metres_per_px=0.0028, **hard)
+    rng = np.random.default_rng(21)
+    measured = 0
+    for i in range(12):
+        view = drone_views(np.array([0, int(i * 1.7e9)]), world, settings,
+                           np.random.default_rng(i))[1]
+        pose = (float(rng.uniform(0.3, 1.8)), float(rng.uniform(-1.5, 1.5)),
+                float(rng.uniform(-3.0, 3.0)))
+        frame = render_overhead(view, world, pose, 0.48, 0.26, settings,
+                                np.random.default_rng(100 + i))
+        _, boat = measure_frame(frame, refs, markers, GroundtruthSettings(), None)
+        if isinstance(boat, BoatFix):
+            measured += 1
+            assert math.hypot(boat.x_m - pose[0], boat.y_m - pose[1]) < 0.004
+    assert measured >= 8  # most frames survive: the shadows do not blind the extractor
+
+
+def test_the_references_and_markers_are_found_at_half_the_light() -> None:
+    # A cloud's shadow halves the light: hue and saturation stay, only brightness drops,
+    # so the colour ranges must not demand bright pixels (they once asked V >= 120 of the
+    # yellow circle and lost it here).
+    import dataclasses
+
+    dataset = default_dataset_dir()
+    world = load_world(dataset / "world.yaml")
+    refs = reference_geometry(world, circle_position_map(world))
+    markers = load_markers(dataset / "boat.yaml")
+    settings = OverheadSettings(width_px=1920, height_px=1080, metres_per_px=0.0028)
+    view = drone_views(np.array([0, 2_000_000_000]), world, settings,
+                       np.random.default_rng(8))[1]
+    pose = (1.2, -0.6, 0.7)
+    frame = render_overhead(dataclasses.replace(view, gain=0.5), world, pose, 0.48, 0.26,
+                            settings, np.random.default_rng(9))
+    fit, boat = measure_frame(frame, refs, markers, GroundtruthSettings(), None)
+    assert not isinstance(fit, DropReason), fit
+    assert isinstance(boat, BoatFix), boat
+    assert math.hypot(boat.x_m - pose[0], boat.y_m - pose[1]) < 0.002

@@ -10,8 +10,10 @@ yaw, glare, light wander, mp4v), extracted by `berth groundtruth`'s library call
   frame's stamp), % of frames measured, frames/s.
 - 1080p at the thesis's 2.8 mm/px, 60 s: the same, and the sync offset found from the IMU gyro
   of the run's bag against the truth (the sim stamps frame k at start + k / fps).
-- 1080p hard footage: a roof over the berth (hides the boat as it docks) and an 8 px gust
-  motion blur on 10 % of the frames; frames that cannot be measured must be dropped.
+- 1080p hard footage, every hard option of the renderer on (`tools.sim.overhead.hard_footage`):
+  a roof over the berth (hides the boat as it docks), an 8 px gust motion blur on 10 % of
+  the frames, cloud shadows taking half the light, JPEG q40 blocking; frames that cannot
+  be measured must be dropped.
 
 Frames/s is extraction only (decode + measure, no preview), one process, under the
 machine's load at the time (recorded).
@@ -34,7 +36,6 @@ __all__ = ["render", "run"]
 
 HFOV_DEG = 82.1
 ALTITUDE_M = 10.0
-HARD_BLUR_PX = 8.0
 
 
 def _case(name: str, seed: int, width: int, height: int, metres_per_px: float,
@@ -51,12 +52,13 @@ def _case(name: str, seed: int, width: int, height: int, metres_per_px: float,
     )
     from tools.groundtruth.sync import gyro_from_bag, synchronise
     from tools.sim.config import SimConfig
-    from tools.sim.overhead import OverheadSettings, circle_position_map
+    from tools.sim.overhead import OverheadSettings, circle_position_map, hard_footage
     from tools.sim.run import run_simulation
 
     settings = OverheadSettings(width_px=width, height_px=height, metres_per_px=metres_per_px,
-                                altitude_m=ALTITUDE_M, dock_roof=hard,
-                                motion_blur_px=HARD_BLUR_PX if hard else 0.0)
+                                altitude_m=ALTITUDE_M)
+    if hard:
+        settings = hard_footage(settings)
     with tempfile.TemporaryDirectory(prefix="berth_gt_") as tmp:
         sim_dir = Path(tmp) / "sim"
         run_simulation(SimConfig(seed=seed, duration_s=duration_s, images=False,
@@ -113,7 +115,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         _case("4K at 10 m", seed_4k, 3840, 2160, gsd_4k, 2.0 if quick else 6.0, False),
         # 60 s: issue 15 states the sync target for 60 s of docking.
         _case("1080p, 2.8 mm/px", seed_hd, 1920, 1080, 0.0028, 6.0 if quick else 60.0, True),
-        _case("1080p, hard: dock roof + gust blur", seed_hard, 1920, 1080, 0.0028,
+        _case("1080p, hard: roof, blur, clouds, JPEG q40", seed_hard, 1920, 1080, 0.0028,
               4.0 if quick else 20.0, False, hard=True),
     ]
     return {"cases": cases, "quick": quick, "seeds": [seed_4k, seed_hd, seed_hard],

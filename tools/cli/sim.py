@@ -78,6 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="bag format (default ros1)")
     parser.add_argument("--overhead", action="store_true",
                         help="also write the overhead drone video (overhead.mp4)")
+    parser.add_argument("--overhead-hard", action="store_true",
+                        help="hard overhead footage: dock roof, gust blur, cloud shadows, "
+                             "JPEG q40 blocking (implies --overhead)")
     parser.add_argument("--k1", type=float, help="K1 of the path-following controller")
     parser.add_argument("--gains", type=lambda t: _floats(t, 3, "gains"),
                         help="K1,K2,K3 of the path-following controller")
@@ -99,6 +102,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     check_out_path(args.out, is_dir=True)
     from tools.bags.msgdefs import BagFormat
     from tools.sim.config import AlvarMode, FlipSource, Scenario, SimConfig
+    from tools.sim.overhead import OverheadSettings, hard_footage
     from tools.sim.run import run_simulation
     from tools.sim.world import TABLE3_K2_K3
 
@@ -114,7 +118,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         resolution=args.resolution, alvar=args.alvar,
         alvar_mode=AlvarMode(args.alvar_mode), alvar_flips=FlipSource(args.alvar_flips),
         images=not args.no_images,
-        bag_format=BagFormat(args.format), overhead=args.overhead, gains=gains,
+        bag_format=BagFormat(args.format), overhead=args.overhead or args.overhead_hard,
+        overhead_settings=(hard_footage(OverheadSettings()) if args.overhead_hard
+                           else OverheadSettings()),
+        gains=gains,
         start_xy_heading=args.start, dataset_dir=args.dataset,
         jpeg_quality=args.jpeg_quality, workers=args.workers, progress=True)
     summary = run_simulation(config, args.out)

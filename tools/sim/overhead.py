@@ -10,6 +10,7 @@ written beside the video, so ground-truth extraction can be checked against the 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Callable
@@ -24,8 +25,8 @@ from tags.types import FloatArray, Image
 from tags.yamlio import atomic_write_text
 from tools.errors import ToolError
 
-__all__ = ["DroneView", "OverheadSettings", "circle_position_map", "drone_views", "render_overhead",
-           "write_overhead_video"]
+__all__ = ["DroneView", "OverheadSettings", "circle_position_map", "cloud_shadow", "drone_views",
+           "hard_footage", "render_overhead", "write_overhead_video"]
 
 _YELLOW_BGR = (0, 230, 255)
 _PINK_BGR = (180, 60, 255)
@@ -54,6 +55,13 @@ class OverheadSettings:
         motion_blur_px: length of the linear motion blur of a gust-shaken frame, px
             (0: none; hard footage).
         motion_blur_fraction: share of frames so shaken (seeded per frame).
+        cloud_shadow_depth: light lost in the darkest cloud shadow, 0-1 (0: clear sky;
+            hard footage). Shadows are soft patches 1.5-4 m across that the wind carries
+            over the pool at `cloud_wind_mps`; `cloud_seed` draws their shapes.
+        cloud_wind_mps, cloud_seed: their drift speed (along map +x rotated by 30 deg) and
+            shape seed.
+        jpeg_quality: every frame round-trips through JPEG at this quality before the
+            video encoder (block and ringing artefacts of a drone's recording; 0: off).
     """
 
     width_px: int = 1920
@@ -68,6 +76,22 @@ class OverheadSettings:
     dock_roof: bool = False
     motion_blur_px: float = 0.0
     motion_blur_fraction: float = 0.1
+    cloud_shadow_depth: float = 0.0
+    cloud_wind_mps: float = 0.4
+    cloud_seed: int = 0
+    jpeg_quality: int = 0
+
+
+def hard_footage(settings: OverheadSettings) -> OverheadSettings:
+    """Return `settings` with every hard-footage option of the simulator on.
+
+    For `berth sim --overhead-hard` and the groundtruth benchmark's hard case: the dock
+    roof, gust blur on 10 % of the frames, cloud shadows that take half the light, JPEG
+    q40 blocking. Not simulated: a tilted (non-nadir) camera and a rolling shutter.
+    """
+    return dataclasses.replace(settings, dock_roof=True, motion_blur_px=8.0,
+                               motion_blur_fraction=0.1, cloud_shadow_depth=0.5,
+                               jpeg_quality=40)
 
 
 @dataclass(frozen=True)
@@ -244,8 +268,10 @@ def render_overhead(view: DroneView, world: WorldConfig, boat_xy_heading: tuple[
         roof_half_m = dock.half_width_m + dock.finger_thickness_m
         cv2.fillPoly(image, [_poly(_box(dock.back_x_m, 0.0, -roof_half_m, roof_half_m),
                                    affine)], _ROOF_BGR, cv2.LINE_AA, 4)
-    # Lighting: global gain x vignette, a sun glare spot, then sensor noise.
+    # Lighting: global gain x vignette (x cloud shadows), a sun glare spot, then sensor noise.
     light = _vignette(w, h) * np.float32(view.gain)
+    if settings.cloud_shadow_depth > 0:
+        light = light * cloud_shadow(view, settings)
     out = image.astype(np.float32)
     out *= light[:, :, None]
     _add_glare(out, view.glare_u_px, view.glare_v_px, 0.06 * w, 200.0)
@@ -255,7 +281,52 @@ def render_overhead(view: DroneView, world: WorldConfig, boat_xy_heading: tuple[
     bank = _noise_bank(w, h)
     out += bank[int(noise.integers(len(bank)))]
     frame: Image = np.clip(out, 0, 255).astype(np.uint8)
+    if settings.jpeg_quality > 0:
+        ok, data = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY,
+                                                int(settings.jpeg_quality)])
+        decoded = cv2.imdecode(data, cv2.IMREAD_COLOR) if ok else None
+        if decoded is not None:
+            frame = np.asarray(decoded, dtype=np.uint8)
     return frame
+
+
+@functools.lru_cache(maxsize=4)
+def _cloud_waves(seed: int) -> tuple[FloatArray, FloatArray]:
+    """Wave vectors (rad/m, (6, 2)) and phases of the seeded cloud-shadow field."""
+    rng = np.random.default_rng(seed)
+    wavelength = rng.uniform(1.5, 4.0, 6)
+    direction = rng.uniform(0.0, math.pi, 6)
+    k = (2.0 * math.pi / wavelength)[:, None] * np.column_stack([np.cos(direction),
+                                                                  np.sin(direction)])
+    return k, rng.uniform(0.0, 2.0 * math.pi, 6)
+
+
+def cloud_shadow(view: DroneView, settings: OverheadSettings, step_px: int = 8
+                 ) -> np.ndarray:
+    """Return the (h, w) light factor of the cloud shadows on the ground at this frame.
+
+    The field lives in map coordinates (shadows lie on the ground and move with the wind,
+    not with the drone): a sum of six seeded plane waves, soft-thresholded into patches,
+    evaluated every `step_px` pixels and interpolated (shadows have no sharp edges).
+    """
+    h, w = settings.height_px, settings.width_px
+    affine = view.map_to_pixel(settings)
+    inverse = np.linalg.inv(affine[:, :2])
+    us, vs = np.meshgrid(np.arange(0, w + step_px, step_px, dtype=float),
+                         np.arange(0, h + step_px, step_px, dtype=float))
+    uv = np.stack([us - affine[0, 2], vs - affine[1, 2]], axis=-1)
+    xy = uv @ inverse.T
+    t_s = view.stamp_ns * 1e-9
+    wind = settings.cloud_wind_mps * np.array([math.cos(math.pi / 6), math.sin(math.pi / 6)])
+    k, phases = _cloud_waves(settings.cloud_seed)
+    field = np.mean(np.sin((xy - wind * t_s) @ k.T + phases), axis=-1)
+    patch = np.clip((field - 0.05) / 0.3, 0.0, 1.0)
+    patch = patch * patch * (3.0 - 2.0 * patch)  # smoothstep: soft shadow edges
+    coarse = (1.0 - settings.cloud_shadow_depth * patch).astype(np.float32)
+    fine = cv2.resize(coarse, (coarse.shape[1] * step_px, coarse.shape[0] * step_px),
+                      interpolation=cv2.INTER_LINEAR)
+    out: np.ndarray = fine[:h, :w]
+    return out
 
 
 def _motion_blur(image: np.ndarray, length_px: float, angle_rad: float) -> np.ndarray:
