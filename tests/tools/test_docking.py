@@ -15,7 +15,7 @@ from planning.world import default_dataset_dir, load_world
 from tags.camera import CameraModel
 from tags.camera_yaml import load_camera_info
 from tags.frames import pose2d_to_pose3
-from tools.docking.camera import FastCamera, FastCameraNoise
+from tools.docking.camera import FastCamera, FastCameraNoise, tag_view
 from tools.docking.loop import LoopConfig, run_loop
 from tools.docking.montecarlo import McConfig, run_monte_carlo, sample_runs, summarize
 
@@ -192,3 +192,32 @@ def test_rendered_camera_in_the_loop_detects_the_tags_the_boat_sees() -> None:
     with pytest.raises(ValueError, match="camera_kind"):
         run_loop(LoopConfig((1.2, 0.1, 3.0), estimator="fg", duration_s=0.1,
                             camera_kind="drawn"), WORLD, BOAT, camera=CAMERA)
+
+
+@pytest.mark.slow
+def test_the_fast_camera_expects_as_many_tags_as_the_detector_finds_in_rendered_frames(
+) -> None:
+    # The fast camera stands in for render + detect in every Monte Carlo run, so its
+    # detection model must agree with berth's detector on rendered frames. Its parameters
+    # were fitted on development seed 11; this checks seed 13's docking poses. The
+    # expectation (sum of detection probabilities) needs no random draws.
+    from tools.docking.render_camera import RenderCamera
+    from tools.sim.alvar import visible_tags
+
+    noise = FastCameraNoise()
+    render = RenderCamera.for_world(WORLD, CAMERA, BOAT.rig.T_base_cam, 13)
+    runs = sample_runs(McConfig(starts=2, seed=13, estimator="truth"), WORLD, BOAT)
+    expected = found = 0.0
+    for spec in runs:
+        rows = run_loop(LoopConfig(spec.start, estimator="truth", seed=spec.seed,
+                                   duration_s=40.0), WORLD, BOAT).rows
+        for i in range(0, len(rows["t_s"]), 40):
+            T_map_cam = pose2d_to_pose3(float(rows["x_m"][i]), float(rows["y_m"][i]),
+                                        float(rows["psi_rad"][i])).compose(BOAT.rig.T_base_cam)
+            found += len(render.observe(int(rows["t_s"][i] * 1e9), T_map_cam,
+                                        float(rows["r_radps"][i]), 0.0))
+            for spec_t, T_cam_tag in visible_tags(T_map_cam, WORLD, CAMERA, noise.visibility):
+                _, side_px, angle_deg = tag_view(CAMERA, T_cam_tag, spec_t.size_m)
+                expected += noise.detection_probability(side_px, angle_deg)
+    assert found > 100
+    assert abs(expected - found) / found < 0.1, (expected, found)

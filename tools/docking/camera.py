@@ -1,13 +1,22 @@
 """The fast camera of the closed loop: tag corners projected through the lens, with errors.
 
-Per frame, from the true camera pose (`tools.sim.alvar.visible_tags` decides what is
-seen: range, size >= min_side_px, view angle, inside the image):
+Per frame, from the true camera pose (`tools.sim.alvar.visible_tags` decides what could
+be seen: range, inside the image, a loose size and angle bound):
+
+- detection: a tag is found with probability
+  (1 - dropout_probability) * sigmoid((side - side50) / side_scale)
+  * sigmoid((angle50 - angle) / angle_scale), side its shortest projected side in px and
+  angle its view angle off the tag's normal. The four parameters were fitted (maximum
+  likelihood) to berth's detector on rendered, JPEG-compressed frames along 6 docking
+  runs of development seed 11 (1881 tag-frames: half-detection at 12.8 px and at 66 deg);
+  the earlier hard cut-offs (10 px, 75 deg, 3 % dropout) saw 1.23x the tags the detector
+  found. Checked on development seed 12 (`berth bench docking_render` compares the two
+  paths on benchmark seeds);
 
 - corner noise: isotropic Gaussian, `corner_sigma_px` (the detector's measured corner
   noise on rendered frames is a few tenths of a pixel) grown by motion blur;
 - dropouts: a tag is lost when the blur (yaw rate x focal length x exposure plus the
-  image speed of translation) exceeds `max_blur_px`, and at random with
-  `dropout_probability` (glare, a wave crest);
+  image speed of translation) exceeds `max_blur_px`;
 - false detections: with `false_rate_per_frame` a decoded id from the layout at a random
   place and size in the image (the estimators must gate it);
 - flips, two mechanisms: (1) IPPE on the *noisy* corners (`tags.pose.solve_tag_ippe`)
@@ -36,7 +45,7 @@ from tags.pose import solve_tag_ippe
 from tags.types import Pose3, TagObservation
 from tools.sim.alvar import AlvarNoise, FlipRegion, make_flip_regions, visible_tags
 
-__all__ = ["FastCamera", "FastCameraNoise"]
+__all__ = ["FastCamera", "FastCameraNoise", "tag_view"]
 
 
 @dataclass(frozen=True)
@@ -47,19 +56,45 @@ class FastCameraNoise:
         corner_sigma_px: corner noise at rest, px.
         exposure_s: exposure time, s (sets the blur).
         max_blur_px: tags are lost above this blur, px.
-        dropout_probability: random per-tag loss per frame.
+        dropout_probability: per-tag loss per frame of a large, frontal tag.
+        side50_px, side_scale_px: shortest projected side at which half the tags are
+            found, and the width of that transition, px.
+        angle50_deg, angle_scale_deg: the same for the view angle, deg.
         false_rate_per_frame: probability of one false detection per frame.
         mirrored_flips: draw ar_track_alvar mirrored-branch regions.
-        visibility: range/size/angle limits (tools.sim.alvar).
+        visibility: hard range/size/angle bounds before the soft ones (tools.sim.alvar).
     """
 
     corner_sigma_px: float = 0.4
     exposure_s: float = 0.008
     max_blur_px: float = 6.0
-    dropout_probability: float = 0.03
+    dropout_probability: float = 0.04
+    side50_px: float = 12.8
+    side_scale_px: float = 3.3
+    angle50_deg: float = 66.0
+    angle_scale_deg: float = 5.6
     false_rate_per_frame: float = 0.01
     mirrored_flips: bool = True
-    visibility: AlvarNoise = field(default_factory=AlvarNoise)
+    visibility: AlvarNoise = field(default_factory=lambda: AlvarNoise(
+        min_side_px=6.0, max_view_angle_rad=math.radians(85.0)))
+
+    def detection_probability(self, side_px: float, angle_deg: float) -> float:
+        """Return the chance a visible tag of this size and view angle is found."""
+        size = 1.0 / (1.0 + math.exp(-(side_px - self.side50_px) / self.side_scale_px))
+        angle = 1.0 / (1.0 + math.exp(-(self.angle50_deg - angle_deg) / self.angle_scale_deg))
+        return (1.0 - self.dropout_probability) * size * angle
+
+
+def tag_view(camera: CameraModel, T_cam_tag: Pose3, size_m: float
+             ) -> tuple[np.ndarray, float, float]:
+    """Return a tag's projected corners (4x2 px), shortest side (px) and view angle (deg)."""
+    corners_cam = np.array([T_cam_tag.transformFrom(p) for p in tag_corners_in_tag_frame(size_m)])
+    projected = np.asarray(camera.project(corners_cam), dtype=float)
+    side_px = float(np.linalg.norm(projected - np.roll(projected, 1, axis=0), axis=1).min())
+    t_cam = np.asarray(T_cam_tag.translation())
+    normal = np.asarray(T_cam_tag.rotation().matrix())[:, 2]
+    cos_view = float(normal @ (-t_cam / np.linalg.norm(t_cam)))
+    return projected, side_px, math.degrees(math.acos(min(1.0, max(-1.0, cos_view))))
 
 
 @dataclass
@@ -103,13 +138,12 @@ class FastCamera:
             if blur > noise.max_blur_px:
                 self._count("blurred")
                 continue
-            if rng.random() < noise.dropout_probability:
+            projected, side_px, angle_deg = tag_view(self.camera, T_cam_tag, spec.size_m)
+            if rng.random() >= noise.detection_probability(side_px, angle_deg):
                 self._count("dropped")
                 continue
-            corners_cam = np.array([T_cam_tag.transformFrom(p)
-                                    for p in tag_corners_in_tag_frame(spec.size_m)])
             sigma = math.hypot(noise.corner_sigma_px, 0.3 * blur)
-            corners = self.camera.project(corners_cam) + rng.normal(0.0, sigma, (4, 2))
+            corners = projected + rng.normal(0.0, sigma, (4, 2))
             solutions = solve_tag_ippe(corners, spec.size_m, self.camera)
             if not solutions:
                 continue
