@@ -160,6 +160,12 @@ class EstimatorConfig:
             does at least one: its constant-velocity guess is far poorer than the IMU's).
         shared_landmarks: one landmark per tag corner for the whole window (True) or
             fresh pinned landmarks per frame (False, cheaper: they are leaves).
+        corner_landmark_window_s: per-frame pinned corner landmarks leave the smoother
+            this long after their keyframe (their projection factors then stay as one
+            marginal on that pose until it leaves); None keeps them the whole lag. Kept
+            40 a frame for 3 s they are ~90 % of the smoother's variables and ~40 % of
+            fg's CPU per frame (dev seed 7), while their factors are relinearized, if
+            ever, within the first frames (0.3 s: RMSE unchanged on dev seeds 3, 7, 9).
         covariance_every_frames: recompute the pose marginal covariance every N frames
             (it costs as much as the update itself); in between the last one is reused
             (3: a third of fg's CPU per frame saved, RMSE unchanged on pool_docking).
@@ -236,6 +242,7 @@ class EstimatorConfig:
     truth_fusion_segments_s: float | None = None
     extra_iterations: int = 0
     shared_landmarks: bool = False
+    corner_landmark_window_s: float | None = 0.3
     covariance_every_frames: int = 3
     relinearize_threshold: float = 0.05
     smoother_batch: bool = False

@@ -15,7 +15,7 @@ import numpy as np
 from gtsam.symbol_shorthand import L, X
 
 from slam.config import EstimatorConfig
-from slam.factors import CornerCamera, corner_noise, corner_projection_factor
+from slam.factors import CornerCamera, corner_factor_type, corner_noise
 from tags.camera import CameraModel
 from tags.types import FloatArray, Pose3, TagObservation
 
@@ -47,9 +47,9 @@ def predict_corners_px(observations: list[TagObservation], corners_map: dict[int
 def corner_rms_px(predicted_px: FloatArray, measured_px: FloatArray) -> float:
     """Return the RMS distance of measured corners from predicted ones, px (inf if none)."""
     residual = predicted_px - measured_px
-    if not np.all(np.isfinite(residual)):
-        return math.inf
-    return float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))
+    # One reduction instead of isfinite/sum/mean: a NaN or inf corner makes it non-finite.
+    squared = float(np.vdot(residual, residual))
+    return math.sqrt(squared / len(residual)) if math.isfinite(squared) else math.inf
 
 
 class CornerLandmarks:
@@ -69,6 +69,7 @@ class CornerLandmarks:
         self._noise = corner_noise(config.corner_sigma_px, config.robust_kernel,
                                    config.robust_k)
         self._landmark_noise = gtsam.noiseModel.Isotropic.Sigma(3, _LANDMARK_SIGMA_M)
+        self._factor_type = corner_factor_type(camera.calibration)
         self.corners_map = {spec.tag_id: spec.corners_map() for spec in config.layout}
         self._last_seen_s: dict[int, float] = {}
         self._pruned_s = -math.inf
@@ -92,6 +93,7 @@ class CornerLandmarks:
         self._forget_dropped(prev_t_s)
         corners_map = self.corners_map[observation.tag_id]
         measured_px = self._camera.measurement_px(observation.corners_px)
+        pose_key = X(k)
         noise = self._noise if noise is None else noise
         shift_noise = None if shift_sigma_m is None or self._config.shared_landmarks else \
             gtsam.noiseModel.Isotropic.Sigma(3, shift_sigma_m)
@@ -110,9 +112,21 @@ class CornerLandmarks:
                 values.insert(key, corners_map[c])
                 graph.add(gtsam.PriorFactorPoint3(key, corners_map[c], self._landmark_noise))
             self._last_seen_s[key] = t_s
-            stamps[key] = t_s
-            graph.add(corner_projection_factor(measured_px[c], noise, X(k), key,
-                                               self._camera.calibration, self._T_base_cam))
+            stamps[key] = t_s if shift_noise is not None else self._stamp_s(t_s)
+            # corner_projection_factor's factor, its class chosen once (per-frame cost)
+            graph.add(self._factor_type(measured_px[c], noise, pose_key, key,
+                                        self._camera.calibration, False, False,
+                                        self._T_base_cam))
+
+    def _stamp_s(self, t_s: float) -> float:
+        # The smoother marginalizes keys older than (latest - lag): a per-frame pinned
+        # landmark stamped (window - lag) earlier leaves `corner_landmark_window_s` after
+        # its frame (never in the update that adds it: + 1 us).
+        window_s = self._config.corner_landmark_window_s
+        if self._config.shared_landmarks or window_s is None \
+                or window_s >= self._config.lag_s:
+            return t_s
+        return t_s - self._config.lag_s + window_s + 1e-6
 
     def _forget_dropped(self, prev_t_s: float) -> None:
         # Per-frame keys are never seen again once the smoother dropped them: forget

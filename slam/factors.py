@@ -28,6 +28,7 @@ __all__ = [
     "calibration_of",
     "choose_branch",
     "corner_camera",
+    "corner_factor_type",
     "corner_gate_px",
     "corner_noise",
     "corner_projection_factor",
@@ -37,6 +38,7 @@ __all__ = [
     "pnp_base_pose",
     "pose_innovation",
     "pose_measurement_sigmas",
+    "prediction_sigmas",
     "robust_noise",
     "surface_height_factor",
     "tilt_from_specific_force",
@@ -250,7 +252,13 @@ def corner_camera(camera: CameraModel) -> CornerCamera:
                             camera)
 
 
-def corner_gate_px(floor_px: float, P_pred: FloatArray, range_m: float,
+def prediction_sigmas(P_pred: FloatArray) -> tuple[float, float]:
+    """Return the largest rotation and translation sigmas of a 6x6 covariance (rad, m)."""
+    variances = np.diag(P_pred)
+    return math.sqrt(float(variances[:3].max())), math.sqrt(float(variances[3:].max()))
+
+
+def corner_gate_px(floor_px: float, sigmas: tuple[float, float], range_m: float,
                    focal_px: float) -> float:
     """Return the corner-innovation gate of a tag: a floor, widened by the prediction.
 
@@ -259,14 +267,22 @@ def corner_gate_px(floor_px: float, P_pred: FloatArray, range_m: float,
 
     Args:
         floor_px: the gate with a perfect prediction, px.
-        P_pred: 6x6 prediction covariance (rot, trans).
+        sigmas: the prediction's `prediction_sigmas` (rad, m), once per frame.
         range_m: camera to tag, m.
         focal_px: focal length, px.
     """
-    sigma_rot = math.sqrt(float(np.max(np.diag(P_pred)[:3])))
-    sigma_trans = math.sqrt(float(np.max(np.diag(P_pred)[3:])))
+    sigma_rot, sigma_trans = sigmas
     # gate = floor + 3 f (s_rot + s_t / r)
     return floor_px + 3.0 * focal_px * (sigma_rot + sigma_trans / max(range_m, 0.1))
+
+
+def corner_factor_type(calibration: Any) -> Any:
+    """Return the native projection factor class of a calibration (choose it once)."""
+    if isinstance(calibration, gtsam.Cal3Fisheye):
+        return gtsam.GenericProjectionFactorCal3Fisheye
+    if isinstance(calibration, gtsam.Cal3DS2):
+        return gtsam.GenericProjectionFactorCal3DS2
+    return gtsam.GenericProjectionFactorCal3_S2
 
 
 def corner_projection_factor(pixel: FloatArray, noise: Any, pose_key: int, point_key: int,
@@ -285,12 +301,7 @@ def corner_projection_factor(pixel: FloatArray, noise: Any, pose_key: int, point
         T_base_cam: camera optical frame in base_link, or None.
     """
     pixel_2 = np.asarray(pixel, dtype=float).reshape(2)
-    if isinstance(calibration, gtsam.Cal3Fisheye):
-        factor_type: Any = gtsam.GenericProjectionFactorCal3Fisheye
-    elif isinstance(calibration, gtsam.Cal3DS2):
-        factor_type = gtsam.GenericProjectionFactorCal3DS2
-    else:
-        factor_type = gtsam.GenericProjectionFactorCal3_S2
+    factor_type = corner_factor_type(calibration)
     if T_base_cam is None:
         return factor_type(pixel_2, noise, pose_key, point_key, calibration, False, False)
     return factor_type(pixel_2, noise, pose_key, point_key, calibration, False, False,

@@ -42,6 +42,7 @@ from slam.factors import (
     corner_gate_px,
     corner_noise,
     pnp_base_pose,
+    prediction_sigmas,
     robust_noise,
     with_mirror_branch,
 )
@@ -315,6 +316,7 @@ def add_frame_tags(context: FrameContext, k: int, t_s: float, prev_t_s: float,
     ambiguous: list[PoseTag] = []
     pose_only_tags = sum(not o.corners_measured and o.tag_id in config.layout for o in obs)
     as_bundle = context.bundled and pose_only_tags > 1
+    sigmas = None if P_pred is None else prediction_sigmas(P_pred)
     predicted_px = {} if landmarks is None else predict_corners_px(
         obs, landmarks.corners_map, T_pred.compose(context.T_base_cam), config.camera)
     for o in obs:
@@ -336,8 +338,8 @@ def add_frame_tags(context: FrameContext, k: int, t_s: float, prev_t_s: float,
             sigma_px = config.corner_sigma_px if o.corners_measured \
                 else context.noise.sigma_px(side_px(o))
             tally.innovations.append(rms / sigma_px)
-            if P_pred is not None and rms > corner_gate_px(
-                    config.corner_gate_px, P_pred, o.range_m, context.focal_px):
+            if sigmas is not None and rms > corner_gate_px(
+                    config.corner_gate_px, sigmas, o.range_m, context.focal_px):
                 tally.reject(RejectReason.REPROJECTION, o.tag_id)
                 continue
             landmarks.add(k, t_s, prev_t_s, o, graph, values, stamps,

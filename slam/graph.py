@@ -401,16 +401,13 @@ class FactorGraphEstimator:
             if T_reinit is not None:
                 return self._reinitialise(stamp_ns, t_s, obs, T_reinit, start)
         self._add_boat_factors(k, stamp_ns, t_s, T_pred, graph, stamps)
-        key_stamps: Any = gtsam.FixedLagSmootherKeyTimestampMap()
-        for key, stamp in stamps.items():
-            key_stamps.insert((key, stamp))
         if self._batch_graph is not None and self._batch_values is not None:
             self._batch_graph.push_back(graph)
             self._batch_values.insert(values)
         try:
             if config.mode is Mode.SMOOTHER and not initial:
                 self._write_out_leaving(t_s)
-            self._smoother.update(graph, values, key_stamps)
+            self._smoother.update(graph, values, stamps)
             extra = config.extra_iterations if self._imu_params is not None \
                 else max(1, config.extra_iterations)
             for _ in range(extra):
