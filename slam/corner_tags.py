@@ -97,22 +97,24 @@ class CornerLandmarks:
         noise = self._noise if noise is None else noise
         shift_noise = None if shift_sigma_m is None or self._config.shared_landmarks else \
             gtsam.noiseModel.Isotropic.Sigma(3, shift_sigma_m)
-        for c in range(4):
-            key = self._key(k, observation.tag_id, c)
+        # Values.insert dispatches on the type in Python; insertPoint3 does not.
+        insert = values.insertPoint3
+        stamp_s = t_s if shift_noise is not None else self._stamp_s(t_s)
+        keys = [self._key(k, observation.tag_id, c) for c in range(4)]
+        for c, key in enumerate(keys):
             if shift_noise is not None and c > 0:
                 # marginalising the common shift s ~ N(0, s^2 I): corners' noise s^2 11^T
-                values.insert(key, corners_map[c])
+                insert(key, corners_map[c])
                 graph.add(gtsam.BetweenFactorPoint3(
-                    self._key(k, observation.tag_id, 0), key, corners_map[c] - corners_map[0],
-                    self._landmark_noise))
+                    keys[0], key, corners_map[c] - corners_map[0], self._landmark_noise))
             elif shift_noise is not None:
-                values.insert(key, corners_map[c])
+                insert(key, corners_map[c])
                 graph.add(gtsam.PriorFactorPoint3(key, corners_map[c], shift_noise))
             elif not self._alive(key, prev_t_s):
-                values.insert(key, corners_map[c])
+                insert(key, corners_map[c])
                 graph.add(gtsam.PriorFactorPoint3(key, corners_map[c], self._landmark_noise))
             self._last_seen_s[key] = t_s
-            stamps[key] = t_s if shift_noise is not None else self._stamp_s(t_s)
+            stamps[key] = stamp_s
             # corner_projection_factor's factor, its class chosen once (per-frame cost)
             graph.add(self._factor_type(measured_px[c], noise, pose_key, key,
                                         self._camera.calibration, False, False,

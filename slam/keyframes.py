@@ -12,6 +12,7 @@ from gtsam.symbol_shorthand import B, V, X
 
 from slam.config import EstimatorConfig
 from slam.factors import surface_height_factor, truth_fused_at, water_surface_prior
+from slam.smoother import FixedLagSmoother
 from slam.trajectory import Trajectory
 from tags.types import Pose3, TruthPose
 
@@ -22,8 +23,8 @@ SURFACE_KEY = int(gtsam.symbol("w", 0))
 """Key of the estimated surface (waterline) height in map, m (`water_plane_sigma_m`)."""
 
 
-def new_smoother(config: EstimatorConfig) -> Any:
-    """Return an empty IncrementalFixedLagSmoother with berth's iSAM2 settings."""
+def new_smoother(config: EstimatorConfig) -> FixedLagSmoother:
+    """Return an empty fixed-lag smoother (`slam.smoother`) with berth's iSAM2 settings."""
     isam_params = gtsam.ISAM2Params()
     # Camera-only guesses are poorer; relinearizing finer is what made tagslam_test
     # agree with TagSLAM to 2 mm (with the IMU it costs 1.8x CPU for nothing).
@@ -31,7 +32,7 @@ def new_smoother(config: EstimatorConfig) -> Any:
         config.relinearize_threshold if config.use_imu
         else min(config.relinearize_threshold, 0.001))
     isam_params.relinearizeSkip = 1
-    return gtsam.IncrementalFixedLagSmoother(config.lag_s, isam_params)
+    return FixedLagSmoother(config.lag_s, isam_params)
 
 
 def initial_priors(k: int, t_s: float, T_map_base: Pose3, bias: Any, with_imu: bool,

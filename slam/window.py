@@ -58,7 +58,7 @@ def rebuild_smoother(smoother: Any, fresh: Any) -> Any:
     solves the same problem; only iSAM2's empty slots are gone.
 
     Args:
-        smoother: a gtsam.IncrementalFixedLagSmoother in use.
+        smoother: a `slam.smoother.FixedLagSmoother` in use.
         fresh: a new one with the same parameters.
     """
     factors = smoother.getFactors()
@@ -66,8 +66,5 @@ def rebuild_smoother(smoother: Any, fresh: Any) -> Any:
     for i in range(factors.size()):
         if factors.exists(i):
             graph.add(factors.at(i))
-    stamps: Any = gtsam.FixedLagSmootherKeyTimestampMap()
-    for key, stamp in smoother.timestamps().items():
-        stamps.insert((key, stamp))
-    fresh.update(graph, smoother.calculateEstimate(), stamps)
+    fresh.update(graph, smoother.calculateEstimate(), smoother.timestamps())
     return fresh

@@ -1,0 +1,125 @@
+"""A fixed-lag iSAM2 smoother whose newest states are eliminated last.
+
+gtsam's IncrementalFixedLagSmoother orders every update with two groups only (the keys to
+marginalize first, all others after), so iSAM2 drops its own "new keys last" rule: the
+window's chain came out eliminated newest-first, its root at the oldest keyframe. Every
+update then re-eliminated the whole chain (the new factors touch its bottom), and the
+newest pose's marginal covariance needed a separator marginal per keyframe (~40).
+Here the new keys go last, so the newest keyframe is the root, an update re-eliminates
+the top of the tree and the leaving keys are leaves at its bottom: ~35 % less CPU per fg
+frame at the same estimates (dev seed 7, to 1e-6 m). The interface is the subset of
+IncrementalFixedLagSmoother's that berth uses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import gtsam
+
+__all__ = ["FixedLagSmoother"]
+
+# Ordering groups: eliminated first (leaving), the rest of the window, this update's keys.
+_LEAVING, _WINDOW, _NEW = 0, 1, 2
+
+
+class FixedLagSmoother:
+    """iSAM2 over the keys of the last `lag_s` seconds, marginalizing older ones.
+
+    Args:
+        lag_s: keys stamped earlier than (latest stamp - lag_s) are marginalized.
+        params: gtsam.ISAM2Params.
+    """
+
+    def __init__(self, lag_s: float, params: Any) -> None:
+        self._isam: Any = gtsam.ISAM2(params)
+        self._lag_s = lag_s
+        self._stamps_s: dict[int, float] = {}
+        self._latest_s = float("-inf")
+        self._result: Any = None
+
+    def update(self, graph: Any = None, values: Any = None,
+               stamps: Mapping[int, float] | None = None) -> Any:
+        """Add factors, values and key times (s); solve; marginalize keys out of the lag.
+
+        Returns:
+            The iSAM2 update's gtsam.ISAM2Result.
+
+        Raises:
+            RuntimeError: gtsam's, if the system is indeterminate.
+        """
+        graph = gtsam.NonlinearFactorGraph() if graph is None else graph
+        values = gtsam.Values() if values is None else values
+        new = dict(stamps or {})
+        self._stamps_s.update(new)
+        if new:
+            self._latest_s = max(self._latest_s, max(new.values()))
+        cutoff_s = self._latest_s - self._lag_s
+        groups: Any = gtsam.KeyGroupMap()
+        leaving: list[int] = []
+        for key, stamp_s in self._stamps_s.items():
+            if stamp_s < cutoff_s:
+                leaving.append(key)
+                groups.insert2(key, _LEAVING)
+            else:
+                groups.insert2(key, _NEW if key in new else _WINDOW)
+        self._result = self._isam.update(graph, values, [], groups)
+        if leaving:
+            self._marginalize(leaving, groups)
+        return self._result
+
+    def _marginalize(self, leaving: list[int], groups: Any) -> None:
+        try:
+            self._isam.marginalizeLeaves(_key_list(leaving))
+        except RuntimeError:
+            # Not all leaves (an ordering from before they were the oldest): re-eliminate
+            # the whole window with the leaving keys first, then they are.
+            self._isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), [], groups,
+                              None, _key_list(list(self._stamps_s)))
+            self._isam.marginalizeLeaves(_key_list(leaving))
+        for key in leaving:
+            del self._stamps_s[key]
+
+    def timestamps(self) -> dict[int, float]:
+        """Return the key times of the window, s."""
+        return dict(self._stamps_s)
+
+    def calculateEstimate(self) -> Any:
+        """Return the current estimate of every key (gtsam.Values)."""
+        return self._isam.calculateEstimate()
+
+    def calculateEstimatePose3(self, key: int) -> Any:
+        """Return a pose key's estimate."""
+        return self._isam.calculateEstimatePose3(key)
+
+    def calculateEstimateVector(self, key: int) -> Any:
+        """Return a vector key's estimate."""
+        return self._isam.calculateEstimateVector(key)
+
+    def calculateEstimateConstantBias(self, key: int) -> Any:
+        """Return an IMU bias key's estimate."""
+        return self._isam.calculateEstimateConstantBias(key)
+
+    def calculateEstimateDouble(self, key: int) -> float:
+        """Return a scalar key's estimate."""
+        return float(self._isam.calculateEstimateDouble(key))
+
+    def marginalCovariance(self, key: int) -> Any:
+        """Return a key's marginal covariance (its tangent space)."""
+        return self._isam.marginalCovariance(key)
+
+    def getFactors(self) -> Any:
+        """Return the smoother's factor graph (empty slots included)."""
+        return self._isam.getFactorsUnsafe()
+
+    def getISAM2Result(self) -> Any:
+        """Return the last update's gtsam.ISAM2Result."""
+        return self._result
+
+
+def _key_list(keys: list[int]) -> Any:
+    out = gtsam.KeyList()
+    for key in keys:
+        out.push_back(key)
+    return out
