@@ -113,6 +113,10 @@ class FixedLagSmoother:
         """Return the smoother's factor graph (empty slots included)."""
         return self._isam.getFactorsUnsafe()
 
+    def getISAM2(self) -> Any:
+        """Return the underlying gtsam.ISAM2."""
+        return self._isam
+
     def getISAM2Result(self) -> Any:
         """Return the last update's gtsam.ISAM2Result."""
         return self._result
