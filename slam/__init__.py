@@ -7,12 +7,12 @@ tag-map estimation, and trajectory metrics.
     estimator.latest(); trajectory = estimator.finish(); estimator.history
 
 Design (`fg`, slam.graph): per camera frame a keyframe (X = T_map_base, V, B) on an
-IncrementalFixedLagSmoother (lag 3 s), CombinedImuFactor between keyframes, and only
-native factors on the per-frame path:
+fixed-lag iSAM2 (slam.smoother, lag 3 s, the newest keyframe at the root of the Bayes
+tree), CombinedImuFactor between keyframes, and only native factors on the per-frame path:
 - corners: GenericProjectionFactorCal3Fisheye/Cal3DS2 (or Cal3_S2 on undistorted
   corners for lenses Cal3DS2 cannot hold) with body_P_sensor = T_base_cam, on per-frame
   corner landmarks pinned by 0.1 mm priors (leaves, eliminated at once: half the cost of
-  landmarks shared across the window);
+  landmarks shared across the window), marginalized 0.3 s after their frame;
 - pose: PriorFactorPose3 from the IPPE branch that passes a chi-square gate against the
   IMU prediction, noise from range / tag size and obliquity; an ambiguous tag whose two
   branches both pass is dropped; pose-only (ar_track_alvar) tags also get the mirrored
