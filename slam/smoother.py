@@ -56,25 +56,43 @@ class FixedLagSmoother:
         if new:
             self._latest_s = max(self._latest_s, max(new.values()))
         cutoff_s = self._latest_s - self._lag_s
-        groups: Any = gtsam.KeyGroupMap()
-        leaving: list[int] = []
-        for key, stamp_s in self._stamps_s.items():
-            if stamp_s < cutoff_s:
-                leaving.append(key)
-                groups.insert2(key, _LEAVING)
-            else:
-                groups.insert2(key, _NEW if key in new else _WINDOW)
+        leaving = [key for key, stamp_s in self._stamps_s.items() if stamp_s < cutoff_s]
+        groups = self._ordering_groups(leaving, new)
         self._result = self._isam.update(graph, values, [], groups)
         if leaving:
-            self._marginalize(leaving, groups)
+            self._marginalize(leaving)
         return self._result
 
-    def _marginalize(self, leaving: list[int], groups: Any) -> None:
+    def _ordering_groups(self, leaving: list[int], new: Mapping[int, float]) -> Any:
+        # CCOLAMD wants every group below the number of variables it orders, and iSAM2
+        # passes it only the affected ones: the new keys and at least the one old key
+        # they hang on. So three groups only when two or more keys are new, two for one,
+        # and iSAM2's own ordering while nothing is new, everything is, or the window
+        # is tiny.
+        if not new or len(new) == len(self._stamps_s) or len(self._stamps_s) < 3:
+            return None
+        three = bool(leaving) and len(new) >= 2
+        first = set(leaving)
+        groups: Any = gtsam.KeyGroupMap()
+        for key in self._stamps_s:
+            if key in new:
+                groups.insert2(key, _NEW if three else _WINDOW)
+            elif key in first or not three:
+                groups.insert2(key, _LEAVING)
+            else:
+                groups.insert2(key, _WINDOW)
+        return groups
+
+    def _marginalize(self, leaving: list[int]) -> None:
         try:
             self._isam.marginalizeLeaves(_key_list(leaving))
         except RuntimeError:
             # Not all leaves (an ordering from before they were the oldest): re-eliminate
             # the whole window with the leaving keys first, then they are.
+            first = set(leaving)
+            groups: Any = gtsam.KeyGroupMap()
+            for key in self._stamps_s:
+                groups.insert2(key, _LEAVING if key in first else _WINDOW)
             self._isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), [], groups,
                               None, _key_list(list(self._stamps_s)))
             self._isam.marginalizeLeaves(_key_list(leaving))

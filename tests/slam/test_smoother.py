@@ -13,6 +13,7 @@ from gtsam.symbol_shorthand import X
 import slam.graph
 from slam import EstimatorConfig, make_estimator
 from slam.keyframes import new_smoother
+from slam.smoother import FixedLagSmoother
 from slam.synthetic import SyntheticConfig, make_run
 from tags.types import ImuSample
 
@@ -84,3 +85,61 @@ def test_the_newest_pose_sits_at_the_root(runs) -> None:
     assert max(ours) <= 2
     # gtsam's two-group ordering puts it deep (the check can tell).
     assert max(reference) > 10
+
+
+def _chain(smoother: FixedLagSmoother, frames: int) -> None:
+    # One new pose per update (a camera-only keyframe with no tag), 10 Hz, odometry.
+    noise = gtsam.noiseModel.Isotropic.Sigma(6, 0.1)
+    step = gtsam.Pose3(gtsam.Rot3(), np.array([0.1, 0.0, 0.0]))
+    for i in range(frames):
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        if i == 0:
+            graph.add(gtsam.PriorFactorPose3(X(0), gtsam.Pose3(), noise))
+        else:
+            graph.add(gtsam.BetweenFactorPose3(X(i - 1), X(i), step, noise))
+        values.insert(X(i), gtsam.Pose3())
+        smoother.update(graph, values, {X(i): 0.1 * i})
+        smoother.update()
+
+
+def test_one_new_key_per_update_runs_past_the_lag() -> None:
+    smoother = FixedLagSmoother(1.0, gtsam.ISAM2Params())
+    _chain(smoother, 40)
+    assert len(smoother.timestamps()) == 11
+    assert np.allclose(smoother.calculateEstimatePose3(X(39)).translation(), [3.9, 0.0, 0.0])
+
+
+class _FailsOnce:
+    """An ISAM2 whose first marginalizeLeaves refuses (keys not leaves)."""
+
+    def __init__(self, isam: Any) -> None:
+        self._isam, self.refused = isam, 0
+
+    def marginalizeLeaves(self, keys: Any) -> None:
+        if not self.refused:
+            self.refused += 1
+            raise RuntimeError("Requesting to marginalize variables that are not leaves")
+        self._isam.marginalizeLeaves(keys)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._isam, name)
+
+
+def test_keys_that_are_not_leaves_are_reordered_then_marginalized() -> None:
+    # Relinearizing every update (berth's setting), so the extra re-elimination does
+    # not shift which later update relinearizes.
+    params = gtsam.ISAM2Params()
+    params.relinearizeSkip = 1
+    plain, refusing = (FixedLagSmoother(1.0, params) for _ in range(2))
+    refusing._isam = _FailsOnce(refusing._isam)  # type: ignore[assignment]
+    _chain(plain, 30)
+    _chain(refusing, 30)
+    assert refusing._isam.refused == 1  # type: ignore[attr-defined]
+    assert refusing.timestamps() == plain.timestamps()
+    # The refused keys did leave (marginalizing them moves no estimate: only this tells).
+    assert refusing.calculateEstimate().size() == len(plain.timestamps())
+    for key in plain.timestamps():
+        assert np.allclose(refusing.calculateEstimatePose3(key).translation(),
+                           plain.calculateEstimatePose3(key).translation(), atol=1e-9)
+    assert np.allclose(refusing.marginalCovariance(X(29)), plain.marginalCovariance(X(29)),
+                       atol=1e-9)
