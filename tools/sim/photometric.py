@@ -26,8 +26,10 @@ __all__ = [
     "ShadowStrip",
     "add_sensor_noise",
     "decode_jpeg",
+    "develop_rows",
     "encode_jpeg",
     "exposure_at",
+    "frame_kernels",
     "make_tag_shadows",
     "motion_blur",
     "optical_blur",
@@ -274,9 +276,20 @@ def motion_blur(image: F32Array, yaw_rate_radps: float, exposure_time_s: float,
         exposure_time_s: shutter time, s.
         focal_px: focal length, px.
     """
+    kernel = _motion_kernel(yaw_rate_radps, exposure_time_s, focal_px)
+    if kernel is None:
+        return image
+    out = cv2.filter2D(image, -1, kernel.astype(np.float32).reshape(1, -1),
+                       borderType=cv2.BORDER_REPLICATE)
+    return np.asarray(out, dtype=np.float32)
+
+
+def _motion_kernel(yaw_rate_radps: float, exposure_time_s: float,
+                   focal_px: float) -> FloatArray | None:
+    # A box of |yaw rate| x exposure x focal length px; None below a quarter pixel.
     length_px = abs(yaw_rate_radps) * exposure_time_s * focal_px
     if length_px < 0.25:
-        return image
+        return None
     taps = math.ceil(length_px) | 1  # odd, so the blur stays centred
     kernel = np.ones(taps, dtype=np.float32)
     # Trim both end taps so the kernel's total length is exactly length_px.
@@ -284,8 +297,82 @@ def motion_blur(image: F32Array, yaw_rate_radps: float, exposure_time_s: float,
     if taps > 1:
         kernel[0] = kernel[-1] = max(end, 0.0)
     kernel /= kernel.sum()
-    out = cv2.filter2D(image, -1, kernel.reshape(1, -1), borderType=cv2.BORDER_REPLICATE)
-    return np.asarray(out, dtype=np.float32)
+    return kernel.astype(np.float64)
+
+
+def frame_kernels(config: PhotometricConfig, yaw_rate_radps: float, focal_px: float,
+                  gain: float) -> tuple[F32Array, F32Array]:
+    """Return one frame's separable (horizontal, vertical) filter: PSF, motion and gain.
+
+    The lens' Gaussian (as `optical_blur`: OpenCV's kernel size for float images)
+    convolved along rows with the yaw-rate box (as `motion_blur`), and the exposure
+    gain: all linear, so one separable pass applies the three.
+
+    Args:
+        config: blur sigma and shutter time.
+        yaw_rate_radps: camera yaw rate during the exposure, rad/s.
+        focal_px: focal length, px.
+        gain: exposure gain (linear).
+    """
+    horizontal = vertical = np.ones(1)
+    sigma = config.optical_blur_px
+    if sigma > 0:
+        size = round(sigma * 4 * 2 + 1) | 1
+        horizontal = vertical = cv2.getGaussianKernel(size, sigma).reshape(-1)
+    motion = _motion_kernel(yaw_rate_radps, config.exposure_time_s, focal_px)
+    if motion is not None:
+        horizontal = np.convolve(horizontal, motion)
+    return horizontal.astype(np.float32), (vertical * gain).astype(np.float32)
+
+
+def develop_rows(planes: F32Array, width: int, rows: tuple[int, int],
+                 kernels: tuple[F32Array, F32Array], noise_seed: int,
+                 config: PhotometricConfig, out: Image) -> None:
+    """Turn rows [r0, r1) of linear radiance into 8-bit pixels of `out`, in place.
+
+    Filter (`frame_kernels`), shot and read noise (as `add_sensor_noise`, OpenCV's
+    generator seeded with `noise_seed`), tone curve (as `to_uint8`). A band reads the
+    kernel's reach of rows beyond its own, so bands give the pixels the whole frame
+    would and can develop on several threads at once.
+
+    Args:
+        planes: (3, H W) linear BGR radiance, one row per channel.
+        width: image width, px.
+        rows: the band [r0, r1).
+        kernels: the frame's (horizontal, vertical) filter.
+        noise_seed: seeds this band's noise.
+        config: full well, read noise, tone curve.
+        out: (H, W, 3) uint8 image the band is written into.
+    """
+    height = planes.shape[1] // width
+    r0, r1 = rows
+    horizontal, vertical = kernels
+    halo = vertical.size // 2
+    top, bottom = max(0, r0 - halo), min(height, r1 + halo)
+    image = cv2.merge([plane[top * width: bottom * width].reshape(-1, width)
+                       for plane in planes])
+    if horizontal.size > 1 or vertical.size > 1:
+        image = cv2.sepFilter2D(image, -1, horizontal, vertical,
+                                borderType=cv2.BORDER_REFLECT_101)
+    elif vertical[0] != 1.0:
+        image *= vertical[0]
+    image = np.ascontiguousarray(image[r0 - top: r1 - top], dtype=np.float32)
+    if not (config.full_well_e >= 1e11 and config.read_noise_e == 0):
+        noise = np.empty_like(image)
+        cv2.setRNGSeed(int(noise_seed))
+        cv2.randn(noise.reshape(r1 - r0, -1), 0.0, 1.0)
+        # sigma(s) = sqrt(s full_well + read^2) / full_well, in place.
+        variance = np.maximum(image, np.float32(0.0))
+        variance *= np.float32(1.0 / config.full_well_e)
+        variance += np.float32((config.read_noise_e / config.full_well_e) ** 2)
+        np.sqrt(variance, out=variance)
+        noise *= variance
+        image += noise
+    scale = np.float32((1 << _LUT_BITS) - 1)
+    image *= scale
+    image += np.float32(0.5)
+    np.clip(image, 0, scale, out=image)
+    np.take(_tone_lut(float(config.tone_gamma)), image.astype(np.uint16), out=out[r0:r1])
 
 
 def add_sensor_noise(image: F32Array, rng: np.random.Generator,

@@ -1,10 +1,12 @@
 """The bow camera: ray-cast frames of the pool through the fisheye, and their truth.
 
-`Renderer` precomputes every pixel's ray through the lens once; a frame then costs one
-rotation of the ray bundle, two open3d casts (environment, tags), shading, and 4x4
-supersampling of the pixels on an edge (tag cells, silhouettes) so that tag corners are
-area-sampled rather than staircased. `visible_tags` gives the true corner pixels that
-detector accuracy is measured against.
+`Renderer` precomputes every pixel's ray through the lens once (`pixels.PixelRays`); a
+frame then costs one rotation of the ray bundle, the casts (the open-water shortcut,
+open3d for the rest, tags), shading, and supersampling of the pixels on an edge: 4x4 on
+tags so that corners are area-sampled rather than staircased, 2x2 on silhouettes. The
+frame runs in row chunks on a small thread pool (numpy, OpenCV and open3d release the
+GIL), and the sensor (blur, noise, tone curve) in row bands likewise. `visible_tags`
+gives the true corner pixels that detector accuracy is measured against.
 
 Run `python -m tools.sim.render --bench` for frames/s at 1280x720 and 1920x1080.
 """
@@ -12,16 +14,15 @@ Run `python -m tools.sim.render --bench` for frames/s at 1280x720 and 1920x1080.
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import itertools
 import json
 import math
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TypeVar
 
 import cv2
 import gtsam
@@ -35,14 +36,20 @@ from tags.types import Corners, Image, Pose3
 from tools.errors import ToolError
 from tools.sim.photometric import (
     PhotometricConfig,
-    add_sensor_noise,
+    develop_rows,
     exposure_at,
+    frame_kernels,
     make_tag_shadows,
-    motion_blur,
-    optical_blur,
-    to_uint8,
 )
-from tools.sim.rays import LensField, lens_field, pixel_grid, project_rays, unproject_pixels
+from tools.sim.pixels import (
+    TAG_LABEL_BASE,
+    PixelRays,
+    edge_pixels,
+    pixel_rays,
+    rotate,
+    subpixel_offsets,
+)
+from tools.sim.rays import LensField, lens_field, project_rays
 from tools.sim.scene import Hits, Material, RaycastScene, build_scene
 from tools.sim.shading import LightingConfig, make_textures, shade
 
@@ -50,12 +57,18 @@ __all__ = ["Renderer", "TagTruth", "main"]
 
 F32Array = npt.NDArray[np.float32]
 BoolArray = npt.NDArray[np.bool_]
+I64Array = npt.NDArray[np.int64]
+_Item = TypeVar("_Item")
 
 # Samples per side of a pixel on a tag edge (4x4, multi-jittered: 17 coverage levels
 # for any edge, 1/16 px steps for edges along the pixel grid).
 _SUPERSAMPLE = 4
 # Shadow rays start this far off the surface so they do not re-hit it, m.
 _SHADOW_BIAS_M = 2e-3
+# Supersampled pixels per job, and image rows per sensor band: pieces small enough to
+# balance two threads and stay in cache, large enough that Python's share is small.
+_EDGE_PIXELS_PER_JOB = 4096
+_SENSOR_BAND_ROWS = 48
 
 
 @dataclass(frozen=True)
@@ -78,14 +91,15 @@ class TagTruth:
     view_angle_rad: float
 
 
-def _subpixel_offsets(count: int) -> tuple[F32Array, F32Array]:
-    # count x count multi-jittered offsets in (-0.5, 0.5) px (Chiu, Shirley, Wang 1994):
-    # stratified in the coarse grid, and every sample in its own one of count^2 columns
-    # and rows, so edges along the pixel grid resolve to 1/count^2 px, not 1/count.
-    i, j = np.meshgrid(np.arange(count), np.arange(count), indexing="ij")
-    du = (i + (j + 0.5) / count) / count - 0.5
-    dv = (j + (i + 0.5) / count) / count - 0.5
-    return du.reshape(-1).astype(np.float32), dv.reshape(-1).astype(np.float32)
+@dataclass(frozen=True)
+class _Frame:
+    """One frame's pose and the buffers its chunks fill (shared by the workers)."""
+
+    R_map_cam: F32Array
+    origin_map: F32Array
+    stamp_ns: int
+    planes: F32Array
+    labels: npt.NDArray[np.int16]
 
 
 class Renderer:
@@ -100,7 +114,8 @@ class Renderer:
             clean frames).
         lighting: sun, sky and gradient.
         max_field_angle_rad: the lens' half field of view; pixels beyond are black.
-        threads: worker threads for the primary pass (capped at the CPU count).
+        threads: worker threads for a frame (capped at the CPU count); any count gives
+            the same pixels.
 
     Raises:
         ToolError: for a camera without pixels or an invalid field angle.
@@ -127,46 +142,32 @@ class Renderer:
         self.photometric = photometric or PhotometricConfig()
         self.lighting = lighting or LightingConfig()
         self.field: LensField = lens_field(camera, max_field_angle_rad)
-        self.scene = RaycastScene(build_scene(world))
+        self._threads = max(1, min(threads, os.cpu_count() or 1))
+        # With our own workers, each open3d cast stays on its worker's core.
+        self.scene = RaycastScene(build_scene(world), nthreads=1 if self._threads > 1 else 0)
         static_rng = np.random.default_rng([self.seed, 0x5CE])
         self._textures = make_textures(static_rng)
         self._shadows = make_tag_shadows(world.tags, static_rng, self.photometric)
-        # Rays of the pixels inside the image circle only ("valid" pixels), stored as
-        # (3, N) component rows so per-pixel maths runs on contiguous arrays.
-        self._valid_index, self._rays_cam, self._drays_du, self._drays_dv = self._pixel_rays()
-        # Natural fisheye falloff, strongest at the rim of the field.
-        theta = np.arccos(np.clip(self._rays_cam[2], -1.0, 1.0))
-        falloff = 1.0 - self.photometric.vignetting * (theta / self.field.max_theta_rad) ** 2
-        self._vignette = np.clip(falloff, 0.0, 1.0).astype(np.float32)
-        self._threads = max(1, min(threads, os.cpu_count() or 1))
+        self.pixels: PixelRays = pixel_rays(camera, self.field, self.photometric.vignetting)
+        self._chunks = self.pixels.chunks()
+        self._bands = [(r, min(r + _SENSOR_BAND_ROWS, height))
+                       for r in range(0, height, _SENSOR_BAND_ROWS)]
         self._pool = ThreadPoolExecutor(self._threads) if self._threads > 1 else None
-        self._sub_fine = _subpixel_offsets(_SUPERSAMPLE)
-        self._sub_coarse = _subpixel_offsets(2)
+        self._sub_fine = subpixel_offsets(_SUPERSAMPLE)
+        self._sub_coarse = subpixel_offsets(2)
 
-    # -- rays ------------------------------------------------------------------------
-
-    def _pixel_rays(self) -> tuple[npt.NDArray[np.int64], F32Array, F32Array, F32Array]:
-        width, height = self.camera.size
-        pixels = pixel_grid(width, height).reshape(-1, 2).astype(np.float64)
-        rays, valid = unproject_pixels(self.camera, pixels, self.field)
-        index = np.nonzero(valid)[0]
-        pixels = pixels[index]
-        # Sub-pixel rays come from a first-order expansion about the pixel centre; the
-        # lens' second derivative over a quarter pixel moves a ray by < 1e-3 px.
-        derivatives = []
-        for step in ((0.5, 0.0), (0.0, 0.5)):
-            plus, ok_plus = unproject_pixels(self.camera, pixels + step, self.field)
-            minus, ok_minus = unproject_pixels(self.camera, pixels - step, self.field)
-            derivative = plus - minus
-            derivative[~(ok_plus & ok_minus)] = 0.0
-            derivatives.append(np.ascontiguousarray(derivative.T, dtype=np.float32))
-        rays_valid = np.ascontiguousarray(rays[index].T, dtype=np.float32)
-        return index, rays_valid, derivatives[0], derivatives[1]
+    def _map(self, work: Callable[[_Item], None], items: Iterable[_Item]) -> None:
+        # Every item on the pool (or here); results are written into shared buffers.
+        if self._pool is None:
+            for item in items:
+                work(item)
+        else:
+            for _ in self._pool.map(work, items):
+                pass
 
     @staticmethod
     def _rotate(R: F32Array, v: F32Array) -> F32Array:
-        # R v for (3, N) component rows: nine fused row operations, no (N, 3) matmul.
-        return np.stack([R[i, 0] * v[0] + R[i, 1] * v[1] + R[i, 2] * v[2] for i in range(3)])
+        return rotate(R, v)
 
     def _T_map_cam(self, T_map_base: Pose3) -> tuple[F32Array, F32Array]:
         T = T_map_base.compose(self.T_base_cam)
@@ -176,9 +177,10 @@ class Renderer:
     # -- rendering -------------------------------------------------------------------
 
     def _shade_rays(self, origin_map: F32Array, dirs_map: F32Array, stamp_ns: int,
-                    tag_candidates: npt.NDArray[np.int64] | None = None
+                    tag_candidates: I64Array | None = None, hits: Hits | None = None
                     ) -> tuple[F32Array, Hits]:
-        hits = self.scene.cast(origin_map, dirs_map, tag_candidates)
+        if hits is None:
+            hits = self.scene.cast(origin_map, dirs_map, tag_candidates)
         sun_visible = None
         if self.lighting.sun_shadows:
             sun = self.lighting.sun_direction_map
@@ -229,24 +231,47 @@ class Renderer:
                 mask[y0: y1 + 1, x0: x1 + 1] = True
         return mask.reshape(-1)
 
-    def _shade_parallel(self, origin_map: F32Array, dirs_map: F32Array, stamp_ns: int,
-                        tag_candidates: npt.NDArray[np.int64]) -> tuple[F32Array, Hits]:
-        # numpy and open3d release the GIL on big arrays: shading the top and bottom of
-        # the frame on two threads keeps both cores busy through the numpy passes.
-        if self._pool is None:
-            return self._shade_rays(origin_map, dirs_map, stamp_ns, tag_candidates)
-        n = dirs_map.shape[1]
-        cuts = np.linspace(0, n, self._threads + 1).astype(int)
-        jobs = []
-        for lo, hi in itertools.pairwise(cuts):
-            part = tag_candidates[(tag_candidates >= lo) & (tag_candidates < hi)] - lo
-            jobs.append(self._pool.submit(self._shade_rays, origin_map, dirs_map[:, lo:hi],
-                                          stamp_ns, part))
-        results = [job.result() for job in jobs]
-        radiance = np.concatenate([r for r, _ in results], axis=1)
-        hits = Hits(*(np.concatenate([getattr(h, f.name) for _, h in results])
-                      for f in dataclasses.fields(Hits)))
-        return radiance, hits
+    def _primary(self, frame: _Frame, chunk: tuple[int, int], candidates: BoolArray) -> None:
+        # One chunk of rows: cast and shade the pixel centres, label what they see.
+        lo, hi = chunk
+        dirs = rotate(frame.R_map_cam, self.pixels.rays_cam[:, lo:hi])
+        radiance, hits = self._shade_rays(frame.origin_map, dirs, frame.stamp_ns,
+                                          np.flatnonzero(candidates[lo:hi]))
+        np.multiply(radiance, self.pixels.vignette[lo:hi], out=frame.planes[:, lo:hi])
+        labels = np.where(hits.tag_index >= 0,
+                          TAG_LABEL_BASE + 2 * hits.tag_index + hits.white, hits.material)
+        labels[~self.pixels.valid[lo:hi]] = -1
+        frame.labels[lo:hi] = labels
+
+    def _supersample(self, frame: _Frame, pixels: I64Array, kind: str) -> None:
+        # Average sub-pixel rays: "cells" land on the one tag all neighbours see,
+        # "outline" may hit anything, "silhouette" has no tag within a pixel.
+        du, dv = self._sub_coarse if kind == "silhouette" else self._sub_fine
+        k = du.size
+        dirs = rotate(frame.R_map_cam, self.pixels.sub_rays(pixels, du, dv))
+        hits = None
+        if kind == "cells":
+            tag_index = np.repeat((frame.labels[pixels] - TAG_LABEL_BASE) >> 1, k)
+            hits = self.scene.cast_onto_tags(frame.origin_map, dirs, tag_index)
+        no_tags = np.zeros(0, dtype=np.int64) if kind == "silhouette" else None
+        radiance, _ = self._shade_rays(frame.origin_map, dirs, frame.stamp_ns, no_tags, hits)
+        mean = radiance.reshape(3, pixels.size, k).mean(axis=2)
+        frame.planes[:, pixels] = mean * self.pixels.vignette[pixels]
+
+    def _radiance_planes(self, T_map_base: Pose3, stamp_ns: int) -> F32Array:
+        # (3, H W) antialiased, vignetted radiance: primary chunks, then edge pixels.
+        width, height = self.camera.size
+        R, origin = self._T_map_cam(T_map_base)
+        frame = _Frame(R, origin, int(stamp_ns), np.empty((3, width * height), np.float32),
+                       np.empty(width * height, np.int16))
+        candidates = self._tag_candidate_mask(T_map_base)
+        self._map(lambda chunk: self._primary(frame, chunk, candidates), self._chunks)
+        edges = edge_pixels(frame.labels.reshape(height, width))
+        jobs = [(piece, kind) for pixels, kind in zip(edges, ("cells", "outline", "silhouette"))
+                for piece in np.array_split(pixels, max(1, -(-pixels.size // _EDGE_PIXELS_PER_JOB)))
+                if piece.size]
+        self._map(lambda job: self._supersample(frame, *job), jobs)
+        return frame.planes
 
     def radiance(self, T_map_base: Pose3, stamp_ns: int) -> F32Array:
         """Return the antialiased scene radiance (H, W, 3) BGR, linear, before the sensor.
@@ -256,52 +281,9 @@ class Renderer:
             stamp_ns: time, ns (water ripples move).
         """
         width, height = self.camera.size
-        R, origin = self._T_map_cam(T_map_base)
-        dirs = self._rotate(R, self._rays_cam)
-        candidates = np.nonzero(self._tag_candidate_mask(T_map_base)[self._valid_index])[0]
-        radiance, hits = self._shade_parallel(origin, dirs, stamp_ns, candidates)
-        tag_edges, other_edges = self._edge_pixels(hits)
-        # Tag cells get 4x4 samples (corner accuracy); silhouettes 2x2 (looks only).
-        no_tags = np.zeros(0, dtype=np.int64)
-        for edges, (sub_du, sub_dv), tag_rays in ((tag_edges, self._sub_fine, None),
-                                                  (other_edges, self._sub_coarse, no_tags)):
-            if edges.size == 0:
-                continue
-            k = sub_du.size
-            # Sub-ray r(du, dv) = r + du dr/du + dv dr/dv, normalised, then into map.
-            sub = (self._rays_cam[:, edges, None]
-                   + sub_du[None, None, :] * self._drays_du[:, edges, None]
-                   + sub_dv[None, None, :] * self._drays_dv[:, edges, None]).reshape(3, -1)
-            sub /= np.sqrt(sub[0] * sub[0] + sub[1] * sub[1] + sub[2] * sub[2])
-            # Silhouette pixels have no tag within a pixel: skip the tag scene for them.
-            sub_radiance, _ = self._shade_rays(origin, self._rotate(R, sub), stamp_ns,
-                                               tag_rays)
-            radiance[:, edges] = sub_radiance.reshape(3, edges.size, k).mean(axis=2)
-        radiance *= self._vignette[None, :]
-        planes = np.zeros((3, height * width), dtype=np.float32)
-        planes[:, self._valid_index] = radiance
-        image = cv2.merge([plane.reshape(height, width) for plane in planes])
-        return np.asarray(image, dtype=np.float32)
-
-    def _edge_pixels(self, hits: Hits) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]:
-        # Returns (tag edges, other edges) as indices into the valid pixels.
-        width, height = self.camera.size
-        # Label = what the pixel centre sees; a pixel whose 8-neighbourhood sees anything
-        # else straddles an edge and gets supersampled. Outside the image circle: -1.
-        # Labels stay below 2^15 (16 + 2 x tags), so int16 holds them.
-        flat = np.full(width * height, -1, dtype=np.int32)
-        flat[self._valid_index] = np.where(hits.tag_index >= 0,
-                                           16 + 2 * hits.tag_index + hits.white,
-                                           hits.material.astype(np.int32))
-        label = flat.reshape(height, width).astype(np.int16)
-        # A pixel is on an edge when its 3x3 neighbourhood's largest and smallest labels
-        # differ (OpenCV's morphology runs this in SIMD over the whole frame).
-        kernel = np.ones((3, 3), dtype=np.uint8)
-        edge = cv2.dilate(label, kernel) != cv2.erode(label, kernel)
-        near_tag = cv2.dilate((label >= 16).astype(np.uint8), kernel) > 0
-        flat_edge = edge.reshape(-1)[self._valid_index]
-        flat_tag = near_tag.reshape(-1)[self._valid_index]
-        return np.nonzero(flat_edge & flat_tag)[0], np.nonzero(flat_edge & ~flat_tag)[0]
+        planes = self._radiance_planes(T_map_base, stamp_ns)
+        return np.asarray(cv2.merge([plane.reshape(height, width) for plane in planes]),
+                          dtype=np.float32)
 
     def render(self, T_map_base: Pose3, stamp_ns: int, yaw_rate_radps: float = 0.0,
                exposure: float = 1.0) -> Image:
@@ -327,14 +309,17 @@ class Renderer:
         if not exposure > 0:
             raise ToolError(f"exposure must be positive, got {exposure}")
         config = self.photometric
-        image = self.radiance(T_map_base, stamp_ns)
-        image *= np.float32(exposure * exposure_at(stamp_ns, config, self.seed))
-        image = optical_blur(image, config.optical_blur_px)
-        image = motion_blur(image, yaw_rate_radps, config.exposure_time_s,
-                            float(self.camera.K[0, 0]))
+        width, height = self.camera.size
+        planes = self._radiance_planes(T_map_base, stamp_ns)
+        kernels = frame_kernels(config, yaw_rate_radps, float(self.camera.K[0, 0]),
+                                exposure * exposure_at(stamp_ns, config, self.seed))
         rng = np.random.default_rng([self.seed, int(stamp_ns) & 0xFFFFFFFFFFFFFFFF])
-        image = add_sensor_noise(image, rng, config)
-        return to_uint8(image, config.tone_gamma)
+        seeds = rng.integers(0, 2**31 - 1, size=len(self._bands))
+        image = np.empty((height, width, 3), dtype=np.uint8)
+        self._map(lambda band: develop_rows(planes, width, self._bands[band], kernels,
+                                            int(seeds[band]), config, image),
+                  range(len(self._bands)))
+        return image
 
     # -- truth -----------------------------------------------------------------------
 

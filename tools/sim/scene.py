@@ -360,6 +360,11 @@ class RaycastScene:
             self._bitmaps = bitmaps
             self._cells = np.array([q.white_cells.shape[0] for q in mesh.tags], dtype=np.int32)
             self._cell_m = np.array([q.cell_m for q in mesh.tags], dtype=np.float32)
+        # open3d builds its acceleration structure on the first cast; do it here so that
+        # threads casting at once never race to build it.
+        probe = _tensor(np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0]], dtype=np.float32))
+        self._env.cast_rays(probe, nthreads=1)
+        self._tags.cast_rays(probe, nthreads=1)
 
     def cast(self, origin_map: F32Array, directions_map: F32Array,
              tag_candidates: npt.NDArray[np.int64] | None = None) -> Hits:
@@ -459,6 +464,30 @@ class RaycastScene:
         local = np.einsum("nji,nj->ni", self._R_map_tag[ids][:, :, :2],
                           points - self._t_map_tag[ids])
         white[rows] = self._white_at(ids, local)
+
+    def cast_onto_tags(self, origin_map: F32Array, directions_map: F32Array,
+                       tag_index: I32Array) -> Hits:
+        """Intersect rays with the planes of tags they are known to hit.
+
+        For sub-pixel rays of a pixel whose neighbours all see one tag: no ray caster,
+        just the plane, t = n . (c - o) / (n . d), and the cell the point falls in.
+
+        Args:
+            origin_map: (3,) the common ray origin, m.
+            directions_map: (3, N) unit directions.
+            tag_index: (N,) index into `SceneMesh.tags` of the tag each ray hits.
+        """
+        o = np.asarray(origin_map, dtype=np.float32).reshape(3)
+        R = self._R_map_tag[tag_index]
+        offset = self._t_map_tag[tag_index] - o
+        d = np.ascontiguousarray(np.asarray(directions_map, dtype=np.float32).T)
+        normal = np.ascontiguousarray(R[:, :, 2])
+        t = np.einsum("ij,ij->i", normal, offset) / np.einsum("ij,ij->i", normal, d)
+        # p_tag = R_map_tag^T (o + t d - t_map_tag); only x, y matter on the quad.
+        local = np.einsum("nji,nj->ni", R[:, :, :2], t[:, None] * d - offset)
+        n = t.size
+        return Hits(t.astype(np.float32), np.full(n, Material.TAG, dtype=np.uint8), normal,
+                    np.asarray(tag_index, dtype=np.int32), self._white_at(tag_index, local))
 
     def _white_at(self, ids: npt.NDArray[np.int64], local_xy: F32Array) -> BoolArray:
         # Cell (row, col) of a tag-frame point: columns run with +x, rows down from +y.
