@@ -20,8 +20,9 @@ from tags.types import Pose3, TagObservation
 from tools.errors import ToolError
 from tools.sim.photometric import PhotometricConfig, decode_jpeg, encode_jpeg
 from tools.sim.rays import lens_field, pixel_grid, project_rays, unproject_pixels
+from tools.sim.pixels import rotate
 from tools.sim.render import Renderer
-from tools.sim.scene import RaycastScene
+from tools.sim.scene import Material, RaycastScene
 from tools.sim.shading import LightingConfig
 
 DATASET = "datasets/pool"
@@ -255,10 +256,14 @@ def test_open_water_shortcut_agrees_with_the_ray_caster(
         T_map_cam = pose2d_to_pose3(x, y, heading, z_m=0.02).compose(rig.T_base_cam)
         R = np.asarray(T_map_cam.rotation().matrix(), dtype=np.float32)
         origin = np.asarray(T_map_cam.translation(), dtype=np.float32)
-        dirs = Renderer._rotate(R, renderer._rays_cam)
+        dirs = rotate(R, renderer.pixels.rays_cam)
         fast, slow = scene.cast(origin, dirs), full.cast(origin, dirs)
         np.testing.assert_array_equal(fast.material, slow.material)
         np.testing.assert_array_equal(fast.tag_index, slow.tag_index)
         finite = np.isfinite(slow.t_m)
         np.testing.assert_array_equal(np.isfinite(fast.t_m), finite)
         np.testing.assert_allclose(fast.t_m[finite], slow.t_m[finite], rtol=1e-4, atol=1e-5)
+        # Faces are lit alike from both sides, so a normal may differ in sign only.
+        hit = slow.material != Material.NONE
+        np.testing.assert_allclose(np.abs(fast.normal_map[hit]), np.abs(slow.normal_map[hit]),
+                                   atol=1e-5)

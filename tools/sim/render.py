@@ -165,10 +165,6 @@ class Renderer:
             for _ in self._pool.map(work, items):
                 pass
 
-    @staticmethod
-    def _rotate(R: F32Array, v: F32Array) -> F32Array:
-        return rotate(R, v)
-
     def _T_map_cam(self, T_map_base: Pose3) -> tuple[F32Array, F32Array]:
         T = T_map_base.compose(self.T_base_cam)
         return (np.asarray(T.rotation().matrix(), dtype=np.float32),

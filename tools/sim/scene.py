@@ -105,18 +105,21 @@ class OpenWater:
     there misses the dock, sees water or sky: nothing else is in the box. Tags are
     covered because each lies within `_MOUNT_TOLERANCE_M` of a wall or a dock face (the
     pool is shrunk and the dock grown by more than that); `build_scene` leaves this out
-    when some tag is elsewhere.
+    when some tag is elsewhere. Likewise a ray that leaves the box through a wall, and
+    misses the dock on the way, hits that wall (tags on it are cast for separately).
 
     Attributes:
         x_range_m, y_range_m: the pool shrunk by a margin, m.
         wall_height_m: height of the walls' top, m.
         dock_boxes_m: (B, 2, 3) boxes round the dock, (min corner, max corner), m.
+        walls_m: the walls themselves, (x_min, x_max, y_min, y_max), m.
     """
 
     x_range_m: tuple[float, float]
     y_range_m: tuple[float, float]
     wall_height_m: float
     dock_boxes_m: FloatArray
+    walls_m: tuple[float, float, float, float]
 
     def resolve(self, origin_map: npt.NDArray[np.floating[Any]], directions_map: F32Array
                 ) -> tuple[BoolArray, BoolArray, F32Array] | None:
@@ -145,17 +148,53 @@ class OpenWater:
         clear = (down | up) & (px > x0) & (px < x1) & (py > y0) & (py < y1)
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = (np.float32(1.0) / dx, np.float32(1.0) / dy, inv_z)
+        clear &= self._misses_dock((ox, oy, oz), inv, t)
+        return clear & down, clear & up, t
+
+    def wall_hits(self, origin_map: npt.NDArray[np.floating[Any]], directions_map: F32Array
+                  ) -> tuple[BoolArray, F32Array, F32Array]:
+        """Find the rays (from an origin `resolve` accepts) that provably hit a wall.
+
+        Args:
+            origin_map: (3,) ray origin inside the box, m.
+            directions_map: (3, N) unit directions.
+
+        Returns:
+            (hit, t_m, normal_map): the mask, and for every ray the distance to and the
+            inward (N, 3) normal of the wall it would leave the pool through.
+        """
+        ox, oy, oz = (float(v) for v in origin_map)
+        x_min, x_max, y_min, y_max = self.walls_m
+        dx, dy, dz = directions_map
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = (np.float32(1.0) / dx, np.float32(1.0) / dy, np.float32(1.0) / dz)
+        # Distance to each pair's plane ahead (inf along it): |plane - o| / |d|.
+        t_x = np.where(dx > 0, np.float32(x_max - ox), np.float32(ox - x_min)) * np.abs(inv[0])
+        t_y = np.where(dy > 0, np.float32(y_max - oy), np.float32(oy - y_min)) * np.abs(inv[1])
+        t_z = np.where(dz > 0, np.float32(self.wall_height_m - oz), np.float32(oz))
+        t_z *= np.abs(inv[2])
+        x_wall = t_x <= t_y
+        t = np.minimum(t_x, t_y)
+        hit = (t < t_z) & self._misses_dock((ox, oy, oz), inv, t)
+        normal = np.zeros((dx.size, 3), dtype=np.float32)
+        normal[:, 0] = np.where(x_wall, -np.sign(dx), np.float32(0.0))
+        normal[:, 1] = np.where(x_wall, np.float32(0.0), -np.sign(dy))
+        return hit, t, normal
+
+    def _misses_dock(self, origin: tuple[float, float, float],
+                     inv: tuple[F32Array, F32Array, F32Array], t: F32Array) -> BoolArray:
+        # Slab test per box: the segment [0, t] enters every slab before it leaves any.
+        clear = np.ones(t.shape, dtype=bool)
         for lo, hi in self.dock_boxes_m:
-            # Slab test: the segment [0, t] enters every slab before it leaves any.
             t_in = np.zeros_like(t)
             t_out = t.copy()
-            for axis, o in enumerate((ox, oy, oz)):
+            for axis, o in enumerate(origin):
                 a = (np.float32(lo[axis] - o)) * inv[axis]
                 b = (np.float32(hi[axis] - o)) * inv[axis]
                 np.maximum(t_in, np.minimum(a, b), out=t_in)
                 np.minimum(t_out, np.maximum(a, b), out=t_out)
             clear &= ~(t_in <= t_out)
-        return clear & down, clear & up, t
+        return clear
 
 
 @dataclass(frozen=True)
@@ -257,7 +296,8 @@ def _open_water(world: WorldConfig, tags: tuple[TagQuad, ...]) -> OpenWater | No
          [front + margin, d.face_half_width_m + margin, d.height_m + margin]],
     ])
     shortcut = OpenWater((p.x_min_m + margin, p.x_max_m - margin),
-                         (p.y_min_m + margin, p.y_max_m - margin), p.wall_height_m, boxes)
+                         (p.y_min_m + margin, p.y_max_m - margin), p.wall_height_m, boxes,
+                         (p.x_min_m, p.x_max_m, p.y_min_m, p.y_max_m))
     for quad in tags:
         h = quad.half_extent_m
         corners = np.array([[sx * h, sy * h, 0.0, 1.0] for sx in (-1, 1) for sy in (-1, 1)])
@@ -319,8 +359,10 @@ def _tensor(array: Any) -> Any:
 def _rays(origin: F32Array, directions: F32Array, rows: npt.NDArray[np.int64]) -> Any:
     # open3d's (M, 6) ray layout: origin then direction, for the selected rays.
     rays = np.empty((rows.size, 6), dtype=np.float32)
-    rays[:, :3] = origin
-    rays[:, 3:] = directions[:, rows].T
+    for axis in range(3):
+        # Column by column: a gather per component beats transposing a (3, M) gather.
+        rays[:, axis] = origin[axis]
+        rays[:, 3 + axis] = directions[axis][rows]
     return _tensor(rays)
 
 
@@ -389,19 +431,20 @@ class RaycastScene:
             raise ToolError(f"need a (3,) origin and (3, N) directions, got {origin.shape} "
                             f"and {directions.shape}")
         n = directions.shape[1]
-        t_env = np.full(n, np.inf, dtype=np.float32)
-        material = np.zeros(n, dtype=np.uint8)
+        # Normals default to up (the water's); the ray caster and tags overwrite theirs.
         normal = np.zeros((n, 3), dtype=np.float32)
-        shortcut = (self.mesh.open_water.resolve(origin, directions)
-                    if self.mesh.open_water is not None else None)
-        if shortcut is None:
+        normal[:, 2] = 1.0
+        open_water = self.mesh.open_water
+        shortcut = open_water.resolve(origin, directions) if open_water is not None else None
+        if open_water is None or shortcut is None:
             rest = np.arange(n)
+            t_env = np.full(n, np.inf, dtype=np.float32)
+            material = np.zeros(n, dtype=np.uint8)
         else:
             water, sky, t_water = shortcut
-            t_env[water] = t_water[water]
-            material[water] = Material.WATER
-            normal[water, 2] = 1.0
-            rest = np.nonzero(~(water | sky))[0]
+            t_env = np.where(water, t_water, np.float32(np.inf))
+            material = np.where(water, np.uint8(Material.WATER), np.uint8(Material.NONE))
+            rest = np.flatnonzero(~(water | sky))
             if tag_candidates is None:
                 tag_candidates = rest
             else:
@@ -409,6 +452,12 @@ class RaycastScene:
                 unresolved = np.zeros(n, dtype=bool)
                 unresolved[rest] = True
                 tag_candidates = tag_candidates[unresolved[tag_candidates]]
+            wall, t_wall, normal_wall = open_water.wall_hits(origin, directions[:, rest])
+            rows = rest[wall]
+            t_env[rows] = t_wall[wall]
+            material[rows] = Material.WALL
+            normal[rows] = normal_wall[wall]
+            rest = rest[~wall]
         if rest.size:
             env = self._env.cast_rays(_rays(origin, directions, rest), nthreads=self._nthreads)
             t_env[rest] = env["t_hit"].numpy()
