@@ -237,14 +237,16 @@ def shadow_factor(points_map: F32Array, normals_map: F32Array,
         inside = np.abs(points_map[axis] - origin[axis]) < depth
         for other in {0, 1, 2} - {axis}:
             inside &= np.abs(points_map[other] - origin[other]) < reach
-        rows = np.nonzero(inside)[0]
+        rows = np.flatnonzero(inside)
         if rows.size == 0:
             continue
-        offset = points_map[:, rows] - origin[:, None]
+        # Row-wise gathers: numpy picks columns of a (3, N) block far slower.
+        offset = np.take(points_map, rows, axis=1) - origin[:, None]
         along_map = np.cross(normal, strip.across_map.astype(np.float32))
-        keep = ((np.abs(normal @ offset) < 0.02) & (normal @ normals_map[:, rows] > 0.9)
+        keep = ((np.abs(normal @ offset) < 0.02)
+                & (normal @ np.take(normals_map, rows, axis=1) > 0.9)
                 & (np.abs(along_map @ offset) < _SHADOW_REACH_M))
-        rows, offset = rows[keep], offset[:, keep]
+        rows, offset = rows[keep], np.take(offset, np.flatnonzero(keep), axis=1)
         across = np.abs(strip.across_map.astype(np.float32) @ offset)
         # Coverage 1 inside, 0 outside, linear across a penumbra centred on the edge.
         coverage = np.clip((strip.half_width_m - across) / strip.penumbra_m + 0.5, 0.0, 1.0)

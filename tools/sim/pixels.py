@@ -70,9 +70,11 @@ class PixelRays:
         about the pixel centre (the lens' second derivative over half a pixel moves a
         ray by < 1e-3 px).
         """
-        sub = (self.rays_cam[:, pixels, None]
-               + du[None, None, :] * self.drays_du[:, pixels, None]
-               + dv[None, None, :] * self.drays_dv[:, pixels, None]).reshape(3, -1)
+        def at(rays: F32Array) -> F32Array:
+            return np.take(rays, pixels, axis=1)[:, :, None]
+
+        sub = (at(self.rays_cam) + du[None, None, :] * at(self.drays_du)
+               + dv[None, None, :] * at(self.drays_dv)).reshape(3, -1)
         sub /= np.sqrt(sub[0] * sub[0] + sub[1] * sub[1] + sub[2] * sub[2])
         return sub
 

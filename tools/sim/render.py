@@ -184,7 +184,7 @@ class Renderer:
             rows = np.nonzero(hits.material != Material.NONE)[0]
             sun_visible = np.ones(dirs_map.shape[1], dtype=bool)
             if rows.size:
-                points = origin_map + hits.t_m[rows, None] * dirs_map[:, rows].T
+                points = origin_map + hits.t_m[rows, None] * np.take(dirs_map, rows, axis=1).T
                 side = np.sign(hits.normal_map[rows] @ sun)[:, None]
                 points += _SHADOW_BIAS_M * side * hits.normal_map[rows]
                 sun_visible[rows] = ~self.scene.occluded(points, np.broadcast_to(sun, points.shape))
@@ -252,7 +252,9 @@ class Renderer:
         no_tags = np.zeros(0, dtype=np.int64) if kind == "silhouette" else None
         radiance, _ = self._shade_rays(frame.origin_map, dirs, frame.stamp_ns, no_tags, hits)
         mean = radiance.reshape(3, pixels.size, k).mean(axis=2)
-        frame.planes[:, pixels] = mean * self.pixels.vignette[pixels]
+        mean *= self.pixels.vignette[pixels]
+        for plane, values in zip(frame.planes, mean):
+            plane[pixels] = values
 
     def _radiance_planes(self, T_map_base: Pose3, stamp_ns: int) -> F32Array:
         # (3, H W) antialiased, vignetted radiance: primary chunks, then edge pixels.

@@ -395,6 +395,7 @@ class RaycastScene:
         if mesh.tags:
             self._R_map_tag = np.stack([q.T_map_tag[:3, :3] for q in mesh.tags]).astype(np.float32)
             self._t_map_tag = np.stack([q.T_map_tag[:3, 3] for q in mesh.tags]).astype(np.float32)
+            self._normal_tag = np.ascontiguousarray(self._R_map_tag[:, :, 2])
             side = max(q.white_cells.shape[0] for q in mesh.tags)
             bitmaps = np.ones((len(mesh.tags), side, side), dtype=bool)
             for i, q in enumerate(mesh.tags):
@@ -452,7 +453,8 @@ class RaycastScene:
                 unresolved = np.zeros(n, dtype=bool)
                 unresolved[rest] = True
                 tag_candidates = tag_candidates[unresolved[tag_candidates]]
-            wall, t_wall, normal_wall = open_water.wall_hits(origin, directions[:, rest])
+            wall, t_wall, normal_wall = open_water.wall_hits(origin,
+                                                              np.take(directions, rest, axis=1))
             rows = rest[wall]
             t_env[rows] = t_wall[wall]
             material[rows] = Material.WALL
@@ -498,24 +500,22 @@ class RaycastScene:
         rows = candidates[hit]
         ids = tag["geometry_ids"].numpy()[hit].astype(np.int64)
         t_tag = t_tag[hit]
-        ray_dirs = directions[:, rows].T
-        normal_tag = self._R_map_tag[ids, :, 2]
+        at_origin, along = self._tag_frame(origin, np.take(directions, rows, axis=1), ids)
         # The along-ray gap between a tag and its wall grows as 1/cos(incidence).
-        cos_in = np.abs(np.einsum("ij,ij->i", normal_tag, ray_dirs))
-        wins = t_tag <= t_env[rows] + _MOUNT_TOLERANCE_M / np.maximum(cos_in, 0.05)
-        rows, ids, t_tag, normal_tag = rows[wins], ids[wins], t_tag[wins], normal_tag[wins]
-        t_env[rows] = t_tag
+        cos_in = np.abs(along[2])
+        wins = np.flatnonzero(
+            t_tag <= t_env[rows] + _MOUNT_TOLERANCE_M / np.maximum(cos_in, 0.05))
+        white_hit = self._white_at(ids, at_origin[0] + t_tag * along[0],
+                                   at_origin[1] + t_tag * along[1])
+        rows, ids = rows[wins], ids[wins]
+        t_env[rows] = t_tag[wins]
         material[rows] = Material.TAG
-        normal[rows] = normal_tag
+        normal[rows] = np.take(self._normal_tag, ids, axis=0)
         tag_index[rows] = ids
-        points = origin + t_tag[:, None] * ray_dirs[wins]
-        # p_tag = R_map_tag^T (p_map - t_map_tag); only x, y matter on the quad.
-        local = np.einsum("nji,nj->ni", self._R_map_tag[ids][:, :, :2],
-                          points - self._t_map_tag[ids])
-        white[rows] = self._white_at(ids, local)
+        white[rows] = white_hit[wins]
 
     def cast_onto_tags(self, origin_map: F32Array, directions_map: F32Array,
-                       tag_index: I32Array) -> Hits:
+                       tag_index: npt.NDArray[np.integer[Any]]) -> Hits:
         """Intersect rays with the planes of tags they are known to hit.
 
         For sub-pixel rays of a pixel whose neighbours all see one tag: no ray caster,
@@ -526,24 +526,35 @@ class RaycastScene:
             directions_map: (3, N) unit directions.
             tag_index: (N,) index into `SceneMesh.tags` of the tag each ray hits.
         """
-        o = np.asarray(origin_map, dtype=np.float32).reshape(3)
-        R = self._R_map_tag[tag_index]
-        offset = self._t_map_tag[tag_index] - o
-        d = np.ascontiguousarray(np.asarray(directions_map, dtype=np.float32).T)
-        normal = np.ascontiguousarray(R[:, :, 2])
-        t = np.einsum("ij,ij->i", normal, offset) / np.einsum("ij,ij->i", normal, d)
-        # p_tag = R_map_tag^T (o + t d - t_map_tag); only x, y matter on the quad.
-        local = np.einsum("nji,nj->ni", R[:, :, :2], t[:, None] * d - offset)
-        n = t.size
-        return Hits(t.astype(np.float32), np.full(n, Material.TAG, dtype=np.uint8), normal,
-                    np.asarray(tag_index, dtype=np.int32), self._white_at(tag_index, local))
+        ids = np.asarray(tag_index, dtype=np.int64)
+        at_origin, along = self._tag_frame(origin_map, directions_map, ids)
+        t = -at_origin[2] / along[2]
+        white = self._white_at(ids, at_origin[0] + t * along[0], at_origin[1] + t * along[1])
+        return Hits(t, np.full(t.size, Material.TAG, dtype=np.uint8),
+                    np.take(self._normal_tag, ids, axis=0), ids.astype(np.int32), white)
 
-    def _white_at(self, ids: npt.NDArray[np.int64], local_xy: F32Array) -> BoolArray:
+    def _tag_frame(self, origin_map: F32Array, directions_map: F32Array,
+                   ids: npt.NDArray[np.int64]) -> tuple[list[F32Array], list[F32Array]]:
+        # For each tag axis a (x, y, normal) and ray: a . (o - t_map_tag) and a . d, so
+        # that the ray's point at t has tag-frame coordinate a . (o - c) + t a . d.
+        origin = np.asarray(origin_map, dtype=np.float32).reshape(3)
+        axes = self._R_map_tag.transpose(0, 2, 1)
+        at_origin = np.einsum("tac,tc->ta", axes, origin - self._t_map_tag)
+        along = []
+        for a in range(3):
+            total = np.take(axes[:, a, 0], ids) * directions_map[0]
+            total += np.take(axes[:, a, 1], ids) * directions_map[1]
+            total += np.take(axes[:, a, 2], ids) * directions_map[2]
+            along.append(total)
+        return [np.take(at_origin[:, a], ids) for a in range(3)], along
+
+    def _white_at(self, ids: npt.NDArray[np.int64], x_m: F32Array, y_m: F32Array) -> BoolArray:
         # Cell (row, col) of a tag-frame point: columns run with +x, rows down from +y.
         cells = self._cells[ids]
-        half = 0.5 * cells * self._cell_m[ids]
-        col = np.floor((local_xy[:, 0] + half) / self._cell_m[ids]).astype(np.int64)
-        row = np.floor((half - local_xy[:, 1]) / self._cell_m[ids]).astype(np.int64)
+        cell_m = self._cell_m[ids]
+        half = 0.5 * cells * cell_m
+        col = np.floor((x_m + half) / cell_m).astype(np.int64)
+        row = np.floor((half - y_m) / cell_m).astype(np.int64)
         np.clip(col, 0, cells - 1, out=col)
         np.clip(row, 0, cells - 1, out=row)
         return np.asarray(self._bitmaps[ids, row, col], dtype=bool)

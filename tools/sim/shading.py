@@ -155,33 +155,36 @@ def shade(
     material = hits.material
     out = np.empty((3, material.size), dtype=np.float32)
     ox, oy, oz = (np.float32(v) for v in np.asarray(origin_map).reshape(3))
-    dx, dy, dz = directions_map
+    dz = directions_map[2]
     sun = lighting.sun_direction_map
     gx = np.float32(lighting.gradient_per_m * math.cos(lighting.gradient_azimuth_rad))
     gy = np.float32(lighting.gradient_per_m * math.sin(lighting.gradient_azimuth_rad))
-    miss = np.nonzero(material == Material.NONE)[0]
-    if miss.size:
-        out[:, miss] = _sky_level(dz[miss])[None, :] * _SKY_BGR[:, None]
-    water = np.nonzero(material == Material.WATER)[0]
+    # Sky behind every ray first (cheaper than picking the misses out); hits overwrite
+    # it. Channel by channel: numpy scatters one row far faster than a (3, N) block.
+    level = _sky_level(dz)
+    for c in range(3):
+        np.multiply(level, _SKY_BGR[c], out=out[c])
+    water = np.flatnonzero(material == Material.WATER)
     if water.size:
         t = hits.t_m[water]
-        wx, wy, wz = dx[water], dy[water], dz[water]
+        wx, wy, wz = np.take(directions_map, water, axis=1)
         px, py = ox + t * wx, oy + t * wy
         # Illumination grows along one map direction (sun from one side, far trees, ...).
         gradient = np.clip(1.0 + gx * px + gy * py, 0.4, 1.8)
         sunlit = np.ones(water.size, dtype=bool) if sun_visible is None else sun_visible[water]
         irradiance = gradient * (lighting.sky_irradiance
                                  + np.float32(lighting.sun_irradiance * float(sun[2])) * sunlit)
-        out[:, water] = _water(px, py, wx, wy, wz, stamp_ns, lighting, textures,
-                               irradiance.astype(np.float32), sunlit)
-    solid = np.nonzero(material > Material.WATER)[0]
+        body, sky = _water(px, py, wx, wy, wz, stamp_ns, lighting, textures,
+                           irradiance.astype(np.float32), sunlit)
+        for c in range(3):
+            out[c][water] = _WATER_BGR[c] * body + _SKY_BGR[c] * sky
+    solid = np.flatnonzero(material > Material.WATER)
     if solid.size == 0:
         return out
     t = hits.t_m[solid]
-    sx, sy, sz = dx[solid], dy[solid], dz[solid]
+    sx, sy, sz = np.take(directions_map, solid, axis=1)
     points = np.stack([ox + t * sx, oy + t * sy, oz + t * sz])
-    normals = np.stack([hits.normal_map[solid, 0], hits.normal_map[solid, 1],
-                        hits.normal_map[solid, 2]])
+    normals = np.ascontiguousarray(np.take(hits.normal_map, solid, axis=0).T)
     # Light both sides of a face alike: turn its normal toward the viewer.
     toward = sx * normals[0] + sy * normals[1] + sz * normals[2]
     normals *= np.where(toward > 0, np.float32(-1.0), np.float32(1.0))[None, :]
@@ -190,26 +193,30 @@ def shade(
     if sun_visible is not None:
         cos_sun *= sun_visible[solid]
     gradient = np.clip(1.0 + gx * points[0] + gy * points[1], 0.4, 1.8)
-    irradiance = (lighting.sky_irradiance + lighting.sun_irradiance * cos_sun) * gradient
+    texture = (lighting.sky_irradiance + lighting.sun_irradiance * cos_sun) * gradient
     if shadows:
-        irradiance *= shadow_factor(points, normals, shadows)
-    # Texture coordinates from the two map axes spanning the face (its normal's
-    # dominant axis): walls facing x use (y, z), walls facing y use (x, z), tops (x, y).
-    a = np.where(np.abs(normals[0]) > 0.7, points[1], points[0])
-    b = np.where(np.abs(normals[2]) > 0.7, points[1], points[2])
-    b *= _STRETCH[kind]
-    texture = _sample(textures, a, b)
-    texture *= _CONTRAST[kind]
-    texture += np.float32(1.0)
-    texture *= irradiance
+        texture *= shadow_factor(points, normals, shadows)
+    if np.any(kind != Material.TAG):
+        # Texture coordinates from the two map axes spanning the face (its normal's
+        # dominant axis): walls facing x use (y, z), walls facing y use (x, z), tops
+        # (x, y). Tags have no texture (contrast 0): a frame of tag samples skips it.
+        a = np.where(np.abs(normals[0]) > 0.7, points[1], points[0])
+        b = np.where(np.abs(normals[2]) > 0.7, points[1], points[2])
+        b *= _STRETCH[kind]
+        grain = _sample(textures, a, b)
+        grain *= _CONTRAST[kind]
+        grain += np.float32(1.0)
+        texture *= grain
     code = _SOLID_CODE[kind] + hits.white[solid]
-    out[:, solid] = _PALETTE[:, code] * texture[None, :]
+    for c in range(3):
+        out[c][solid] = _PALETTE[c].take(code) * texture
     return out
 
 
 def _water(px: F32Array, py: F32Array, dx: F32Array, dy: F32Array, dz: F32Array,
            stamp_ns: int, lighting: LightingConfig, textures: SurfaceTextures,
-           irradiance: F32Array, sunlit: npt.NDArray[np.bool_]) -> F32Array:
+           irradiance: F32Array, sunlit: npt.NDArray[np.bool_]) -> tuple[F32Array, F32Array]:
+    # Returns the water body's and the reflected sky's shares of the radiance.
     t_s = (stamp_ns % 3_600_000_000_000) * 1e-9
     # Ripple height h = sum a_i sin(k_i . p - w_i t + phi_i) with a_i k_i = slope scale;
     # the surface normal is (-dh/dx, -dh/dy, 1) normalised.
@@ -245,4 +252,4 @@ def _water(px: F32Array, py: F32Array, dx: F32Array, dy: F32Array, dz: F32Array,
     near = np.nonzero((cos_glint > 0.97) & sunlit)[0]
     if near.size:
         sky[near] += cos_glint[near] ** 300 * (lighting.sun_glint * fresnel[near])
-    return _WATER_BGR[:, None] * body[None, :] + _SKY_BGR[:, None] * sky[None, :]
+    return body, sky
