@@ -19,8 +19,8 @@ from tags.rig import RigConfig, load_rig
 from tags.types import Pose3, TagObservation
 from tools.errors import ToolError
 from tools.sim.photometric import PhotometricConfig, decode_jpeg, encode_jpeg
-from tools.sim.rays import lens_field, pixel_grid, project_rays, unproject_pixels
 from tools.sim.pixels import rotate
+from tools.sim.rays import lens_field, pixel_grid, project_rays, unproject_pixels
 from tools.sim.render import Renderer
 from tools.sim.scene import Material, RaycastScene
 from tools.sim.shading import LightingConfig
@@ -265,5 +265,5 @@ def test_open_water_shortcut_agrees_with_the_ray_caster(
         np.testing.assert_allclose(fast.t_m[finite], slow.t_m[finite], rtol=1e-4, atol=1e-5)
         # Faces are lit alike from both sides, so a normal may differ in sign only.
         hit = slow.material != Material.NONE
-        np.testing.assert_allclose(np.abs(fast.normal_map[hit]), np.abs(slow.normal_map[hit]),
+        np.testing.assert_allclose(np.abs(fast.normal_map[:, hit]), np.abs(slow.normal_map[:, hit]),
                                    atol=1e-5)

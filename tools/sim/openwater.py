@@ -86,7 +86,7 @@ class OpenWater:
 
         Returns:
             (hit, t_m, normal_map): the mask, and for every ray the distance to and the
-            inward (N, 3) normal of the wall it would leave the pool through.
+            inward (3, N) normal of the wall it would leave the pool through.
         """
         ox, oy, oz = (float(v) for v in origin_map)
         x_min, x_max, y_min, y_max = self.walls_m
@@ -101,9 +101,9 @@ class OpenWater:
         x_wall = t_x <= t_y
         t = np.minimum(t_x, t_y)
         hit = (t < t_z) & self._misses_dock((ox, oy, oz), inv, t)
-        normal = np.zeros((dx.size, 3), dtype=np.float32)
-        normal[:, 0] = np.where(x_wall, -np.sign(dx), np.float32(0.0))
-        normal[:, 1] = np.where(x_wall, np.float32(0.0), -np.sign(dy))
+        normal = np.zeros((3, dx.size), dtype=np.float32)
+        normal[0] = np.where(x_wall, -np.sign(dx), np.float32(0.0))
+        normal[1] = np.where(x_wall, np.float32(0.0), -np.sign(dy))
         return hit, t, normal
 
     def _misses_dock(self, origin: tuple[float, float, float],

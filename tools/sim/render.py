@@ -185,8 +185,9 @@ class Renderer:
             sun_visible = np.ones(dirs_map.shape[1], dtype=bool)
             if rows.size:
                 points = origin_map + hits.t_m[rows, None] * np.take(dirs_map, rows, axis=1).T
-                side = np.sign(hits.normal_map[rows] @ sun)[:, None]
-                points += _SHADOW_BIAS_M * side * hits.normal_map[rows]
+                normals = np.take(hits.normal_map, rows, axis=1).T
+                side = np.sign(normals @ sun)[:, None]
+                points += _SHADOW_BIAS_M * side * normals
                 sun_visible[rows] = ~self.scene.occluded(points, np.broadcast_to(sun, points.shape))
         radiance = shade(hits, origin_map, dirs_map, stamp_ns, self.lighting, self._textures,
                          self._shadows, sun_visible)

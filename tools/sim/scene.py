@@ -239,8 +239,8 @@ class Hits:
     Attributes:
         t_m: (N,) distance along the (unit) ray, m; inf on a miss.
         material: (N,) uint8 `Material`.
-        normal_map: (N, 3) unit surface normal in map (either side: shading flips it
-            toward the viewer).
+        normal_map: (3, N) unit surface normal in map, one row per component (either
+            side: shading flips it toward the viewer).
         tag_index: (N,) index into `SceneMesh.tags`, -1 where no tag was hit.
         white: (N,) True where a tag hit lands on a white cell.
     """
@@ -296,7 +296,7 @@ class RaycastScene:
         if mesh.tags:
             self._R_map_tag = np.stack([q.T_map_tag[:3, :3] for q in mesh.tags]).astype(np.float32)
             self._t_map_tag = np.stack([q.T_map_tag[:3, 3] for q in mesh.tags]).astype(np.float32)
-            self._normal_tag = np.ascontiguousarray(self._R_map_tag[:, :, 2])
+            self._normal_tag = np.ascontiguousarray(self._R_map_tag[:, :, 2].T)
             side = max(q.white_cells.shape[0] for q in mesh.tags)
             bitmaps = np.ones((len(mesh.tags), side, side), dtype=bool)
             for i, q in enumerate(mesh.tags):
@@ -334,8 +334,8 @@ class RaycastScene:
                             f"and {directions.shape}")
         n = directions.shape[1]
         # Normals default to up (the water's); the ray caster and tags overwrite theirs.
-        normal = np.zeros((n, 3), dtype=np.float32)
-        normal[:, 2] = 1.0
+        normal = np.zeros((3, n), dtype=np.float32)
+        normal[2] = 1.0
         open_water = self.mesh.open_water
         shortcut = open_water.resolve(origin, directions) if open_water is not None else None
         if open_water is None or shortcut is None:
@@ -359,14 +359,17 @@ class RaycastScene:
             rows = rest[wall]
             t_env[rows] = t_wall[wall]
             material[rows] = Material.WALL
-            normal[rows] = normal_wall[wall]
+            for component, values in zip(normal, normal_wall):
+                component[rows] = values[wall]
             rest = rest[~wall]
         if rest.size:
             env = self._env.cast_rays(_rays(origin, directions, rest), nthreads=self._nthreads)
             t_env[rest] = env["t_hit"].numpy()
             # open3d marks a miss with the invalid id (2^32 - 1); +1 wraps it to index 0.
             material[rest] = self._material_of[env["geometry_ids"].numpy() + np.uint32(1)]
-            normal[rest] = env["primitive_normals"].numpy()
+            normals = env["primitive_normals"].numpy()
+            for axis, component in enumerate(normal):
+                component[rest] = normals[:, axis]
         tag_index = np.full(n, -1, dtype=np.int32)
         white = np.zeros(n, dtype=bool)
         if self.mesh.tags:
@@ -411,7 +414,8 @@ class RaycastScene:
         rows, ids = rows[wins], ids[wins]
         t_env[rows] = t_tag[wins]
         material[rows] = Material.TAG
-        normal[rows] = np.take(self._normal_tag, ids, axis=0)
+        for component, values in zip(normal, self._normal_tag):
+            component[rows] = np.take(values, ids)
         tag_index[rows] = ids
         white[rows] = white_hit[wins]
 
@@ -432,7 +436,7 @@ class RaycastScene:
         t = -at_origin[2] / along[2]
         white = self._white_at(ids, at_origin[0] + t * along[0], at_origin[1] + t * along[1])
         return Hits(t, np.full(t.size, Material.TAG, dtype=np.uint8),
-                    np.take(self._normal_tag, ids, axis=0), ids.astype(np.int32), white)
+                    np.take(self._normal_tag, ids, axis=1), ids.astype(np.int32), white)
 
     def _tag_frame(self, origin_map: F32Array, directions_map: F32Array,
                    ids: npt.NDArray[np.int64]) -> tuple[list[F32Array], list[F32Array]]:

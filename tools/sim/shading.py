@@ -184,7 +184,7 @@ def shade(
     t = hits.t_m[solid]
     sx, sy, sz = np.take(directions_map, solid, axis=1)
     points = np.stack([ox + t * sx, oy + t * sy, oz + t * sz])
-    normals = np.ascontiguousarray(np.take(hits.normal_map, solid, axis=0).T)
+    normals = np.take(hits.normal_map, solid, axis=1)
     # Light both sides of a face alike: turn its normal toward the viewer.
     toward = sx * normals[0] + sy * normals[1] + sz * normals[2]
     normals *= np.where(toward > 0, np.float32(-1.0), np.float32(1.0))[None, :]
