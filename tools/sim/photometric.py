@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cache
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -22,6 +23,7 @@ from tags.types import FloatArray, Image
 from tools.errors import ToolError
 
 __all__ = [
+    "FrameFilter",
     "PhotometricConfig",
     "ShadowStrip",
     "add_sensor_noise",
@@ -29,7 +31,7 @@ __all__ = [
     "develop_rows",
     "encode_jpeg",
     "exposure_at",
-    "frame_kernels",
+    "frame_filter",
     "make_tag_shadows",
     "motion_blur",
     "optical_blur",
@@ -302,13 +304,23 @@ def _motion_kernel(yaw_rate_radps: float, exposure_time_s: float,
     return kernel.astype(np.float64)
 
 
-def frame_kernels(config: PhotometricConfig, yaw_rate_radps: float, focal_px: float,
-                  gain: float) -> tuple[F32Array, F32Array]:
-    """Return one frame's separable (horizontal, vertical) filter: PSF, motion and gain.
+class FrameFilter(NamedTuple):
+    """One frame's linear filtering: lens PSF, motion blur and exposure gain.
 
-    The lens' Gaussian (as `optical_blur`: OpenCV's kernel size for float images)
-    convolved along rows with the yaw-rate box (as `motion_blur`), and the exposure
-    gain: all linear, so one separable pass applies the three.
+    Attributes:
+        psf: the lens' separable Gaussian taps (as `optical_blur`), None for none.
+        motion: the horizontal motion-blur taps (as `motion_blur`), None for none.
+        gain: exposure gain (linear).
+    """
+
+    psf: F32Array | None
+    motion: F32Array | None
+    gain: float
+
+
+def frame_filter(config: PhotometricConfig, yaw_rate_radps: float, focal_px: float,
+                 gain: float) -> FrameFilter:
+    """Return the filtering `optical_blur`, `motion_blur` and a gain would apply.
 
     Args:
         config: blur sigma and shutter time.
@@ -316,49 +328,51 @@ def frame_kernels(config: PhotometricConfig, yaw_rate_radps: float, focal_px: fl
         focal_px: focal length, px.
         gain: exposure gain (linear).
     """
-    horizontal = vertical = np.ones(1)
+    psf = None
     sigma = config.optical_blur_px
     if sigma > 0:
-        size = round(sigma * 4 * 2 + 1) | 1
-        horizontal = vertical = cv2.getGaussianKernel(size, sigma).reshape(-1)
+        # OpenCV's own kernel size for a float image's Gaussian.
+        psf = cv2.getGaussianKernel(round(sigma * 4 * 2 + 1) | 1, sigma).reshape(-1)
     motion = _motion_kernel(yaw_rate_radps, config.exposure_time_s, focal_px)
-    if motion is not None:
-        horizontal = np.convolve(horizontal, motion)
-    return horizontal.astype(np.float32), (vertical * gain).astype(np.float32)
+    return FrameFilter(None if psf is None else psf.astype(np.float32),
+                       None if motion is None else motion.astype(np.float32), float(gain))
 
 
-def develop_rows(planes: F32Array, width: int, rows: tuple[int, int],
-                 kernels: tuple[F32Array, F32Array], noise_seed: int,
-                 config: PhotometricConfig, out: Image) -> None:
+def develop_rows(planes: F32Array, width: int, rows: tuple[int, int], frame: FrameFilter,
+                 noise_seed: int, config: PhotometricConfig, out: Image) -> None:
     """Turn rows [r0, r1) of linear radiance into 8-bit pixels of `out`, in place.
 
-    Filter (`frame_kernels`), shot and read noise (as `add_sensor_noise`, OpenCV's
-    generator seeded with `noise_seed`), tone curve (as `to_uint8`). A band reads the
-    kernel's reach of rows beyond its own, so bands give the pixels the whole frame
-    would and can develop on several threads at once.
+    Gain and lens blur (the gain folded into the Gaussian's vertical taps), motion blur,
+    shot and read noise (as `add_sensor_noise`, OpenCV's generator seeded with
+    `noise_seed`), tone curve (as `to_uint8`). A band reads the blur's reach of rows
+    beyond its own, so bands give the pixels the whole frame would and can develop on
+    several threads at once.
 
     Args:
         planes: (3, H W) linear BGR radiance, one row per channel.
         width: image width, px.
         rows: the band [r0, r1).
-        kernels: the frame's (horizontal, vertical) filter.
+        frame: the frame's filtering.
         noise_seed: seeds this band's noise.
         config: full well, read noise, tone curve.
         out: (H, W, 3) uint8 image the band is written into.
     """
     height = planes.shape[1] // width
     r0, r1 = rows
-    horizontal, vertical = kernels
-    halo = vertical.size // 2
+    halo = 0 if frame.psf is None else frame.psf.size // 2
     top, bottom = max(0, r0 - halo), min(height, r1 + halo)
     image = cv2.merge([plane[top * width: bottom * width].reshape(-1, width)
                        for plane in planes])
-    if horizontal.size > 1 or vertical.size > 1:
-        image = cv2.sepFilter2D(image, -1, horizontal, vertical,
+    if frame.psf is not None:
+        image = cv2.sepFilter2D(image, -1, frame.psf, frame.psf * np.float32(frame.gain),
                                 borderType=cv2.BORDER_REFLECT_101)
-    elif vertical[0] != 1.0:
-        image *= vertical[0]
-    image = np.ascontiguousarray(image[r0 - top: r1 - top], dtype=np.float32)
+    elif frame.gain != 1.0:
+        image *= np.float32(frame.gain)
+    image = image[r0 - top: r1 - top]
+    if frame.motion is not None:
+        image = cv2.filter2D(image, -1, frame.motion.reshape(1, -1),
+                             borderType=cv2.BORDER_REPLICATE)
+    image = np.ascontiguousarray(image, dtype=np.float32)
     if not (config.full_well_e >= 1e11 and config.read_noise_e == 0):
         noise = np.empty_like(image)
         cv2.setRNGSeed(int(noise_seed))

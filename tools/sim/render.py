@@ -38,7 +38,7 @@ from tools.sim.photometric import (
     PhotometricConfig,
     develop_rows,
     exposure_at,
-    frame_kernels,
+    frame_filter,
     make_tag_shadows,
 )
 from tools.sim.pixels import (
@@ -310,12 +310,12 @@ class Renderer:
         config = self.photometric
         width, height = self.camera.size
         planes = self._radiance_planes(T_map_base, stamp_ns)
-        kernels = frame_kernels(config, yaw_rate_radps, float(self.camera.K[0, 0]),
-                                exposure * exposure_at(stamp_ns, config, self.seed))
+        sensor = frame_filter(config, yaw_rate_radps, float(self.camera.K[0, 0]),
+                              exposure * exposure_at(stamp_ns, config, self.seed))
         rng = np.random.default_rng([self.seed, int(stamp_ns) & 0xFFFFFFFFFFFFFFFF])
         seeds = rng.integers(0, 2**31 - 1, size=len(self._bands))
         image = np.empty((height, width, 3), dtype=np.uint8)
-        self._map(lambda band: develop_rows(planes, width, self._bands[band], kernels,
+        self._map(lambda band: develop_rows(planes, width, self._bands[band], sensor,
                                             int(seeds[band]), config, image),
                   range(len(self._bands)))
         return image
