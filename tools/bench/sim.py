@@ -9,7 +9,10 @@
   true camera.
 - IMU drift: the simulated IMU (boat.yaml noise) integrated from the true initial state
   over 5 s of a docking run, 20 benchmark noise seeds, without and with turn-on bias.
-- render speed: frames/s at 1280x720 (render + JPEG, one process).
+- render speed: frames/s at 1280x720, the renderer alone (two threads, realistic sensor,
+  a short arc of poses toward the dock), with wall and CPU ms per frame: CPU time is the
+  honest figure when other jobs share the machine. The pose-accuracy rate above mixes
+  render, JPEG and detection.
 """
 
 from __future__ import annotations
@@ -38,6 +41,8 @@ __all__ = ["render", "run"]
 
 POSES = 40
 IMU_SEEDS = 20
+RENDER_FRAMES = 30
+RENDER_THREADS = 2
 # An IMU mounted rotated and off base_link, so the lever-arm terms are exercised too.
 T_BASE_IMU = gtsam.Pose3(gtsam.Rot3.Ypr(0.3, 0.1, -0.2), np.array([0.05, -0.03, 0.04]))
 
@@ -107,6 +112,32 @@ def render_pose_accuracy(count: int, seed: int) -> dict[str, Any]:
             "render_fps": (len(errors_m) + failed) / wall_s if wall_s > 0 else float("nan")}
 
 
+def render_speed(frames: int, seed: int) -> dict[str, Any]:
+    """Time the renderer alone at 1280x720 on two threads: frames/s, wall and CPU ms."""
+    from tools.sim.render import Renderer
+
+    dataset = default_dataset_dir()
+    camera = CameraModel(load_camera_info(dataset / "camera.yaml"))
+    renderer = Renderer(load_world(dataset / "world.yaml"), camera,
+                        load_rig(dataset / "boat.yaml").T_base_cam, seed=seed,
+                        threads=RENDER_THREADS)
+    # An arc toward the dock (tags, walls, water and sky all in view), turning at 0.3 rad/s.
+    poses = [pose2d_to_pose3(1.2 - 0.04 * i, 0.3 * math.sin(0.2 * i), math.pi + 0.05 * i)
+             for i in range(frames + 1)]
+    renderer.render(poses[0], 0, yaw_rate_radps=0.3)
+    loadavg = list(os.getloadavg())
+    wall, cpu = time.perf_counter(), time.process_time()
+    for i, pose in enumerate(poses[1:], start=1):
+        renderer.render(pose, i * 66_666_667, yaw_rate_radps=0.3)
+    wall_s, cpu_s = time.perf_counter() - wall, time.process_time() - cpu
+    width, height = camera.size
+    return {"frames": frames, "seed": seed, "threads": renderer.threads,
+            "resolution": f"{width}x{height}", "fps": frames / wall_s,
+            "wall_ms_per_frame": 1000.0 * wall_s / frames,
+            "cpu_ms_per_frame": 1000.0 * cpu_s / frames,
+            "loadavg_before": loadavg, "loadavg_after": list(os.getloadavg())}
+
+
 def imu_drift(seeds: tuple[int, ...]) -> dict[str, Any]:
     """5 s dead-reckoning drift of the simulated IMU on a docking run, per noise seed."""
     from tools.sim.config import SimConfig, Subsystem, subsystem_rngs
@@ -153,6 +184,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     cv2.setNumThreads(1)
     return {"render_pose": render_pose_accuracy(4 if quick else POSES, FIRST_BENCHMARK_SEED),
             "imu_drift": imu_drift(benchmark_seeds(4 if quick else IMU_SEEDS)),
+            "render_speed": render_speed(6 if quick else RENDER_FRAMES, FIRST_BENCHMARK_SEED),
             "loadavg_before": loadavg_before, "loadavg_after": list(os.getloadavg())}
 
 
@@ -160,6 +192,14 @@ def render(result: dict[str, Any]) -> str:
     """Return the markdown section for a `run` result."""
     p, d = result["render_pose"], result["imu_drift"]
     nb, wb = d["no_bias"], d["with_turn_on_bias"]
+    speed = result.get("render_speed")
+    speed_line = [] if speed is None else [
+        f"- Renderer alone at {speed['resolution']} ({speed['threads']} threads, "
+        f"{speed['frames']} frames, seed {speed['seed']}): {speed['fps']:.1f} frames/s, "
+        f"{speed['wall_ms_per_frame']:.0f} ms wall and {speed['cpu_ms_per_frame']:.0f} ms "
+        f"CPU per frame (load average {speed['loadavg_before'][0]:.2f} -> "
+        f"{speed['loadavg_after'][0]:.2f}; under load the CPU time is the figure to "
+        "compare)."]
     return "\n".join([
         "## simulator against its truth", "",
         f"`berth bench sim` — load average {result['loadavg_before'][0]:.2f} -> "
@@ -175,4 +215,4 @@ def render(result: dict[str, Any]) -> str:
         f"{d['motion_seed']}, {len(d['seeds'])} noise seeds {d['seeds'][0]}-{d['seeds'][-1]}): "
         f"noise-free {1000 * d['noise_free_m']:.2f} mm; with boat.yaml noise and random walk "
         f"median {nb['median_m']:.2f} m (p90 {nb['p90_m']:.2f} m); with turn-on bias too "
-        f"median {wb['median_m']:.2f} m (p90 {wb['p90_m']:.2f} m).", ""])
+        f"median {wb['median_m']:.2f} m (p90 {wb['p90_m']:.2f} m).", *speed_line, ""])

@@ -156,6 +156,11 @@ class Renderer:
         self._sub_fine = subpixel_offsets(_SUPERSAMPLE)
         self._sub_coarse = subpixel_offsets(2)
 
+    @property
+    def threads(self) -> int:
+        """Worker threads a frame runs on."""
+        return self._threads
+
     def _map(self, work: Callable[[_Item], None], items: Iterable[_Item]) -> None:
         # Every item on the pool (or here); results are written into shared buffers.
         if self._pool is None:
