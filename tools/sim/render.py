@@ -65,9 +65,9 @@ _Item = TypeVar("_Item")
 _SUPERSAMPLE = 4
 # Shadow rays start this far off the surface so they do not re-hit it, m.
 _SHADOW_BIAS_M = 2e-3
-# Supersampled pixels per job, and image rows per sensor band: pieces small enough to
+# Sub-pixel rays per supersampling job, and image rows per sensor band: pieces small enough to
 # balance two threads and stay in cache, large enough that Python's share is small.
-_EDGE_PIXELS_PER_JOB = 4096
+_EDGE_RAYS_PER_JOB = 1 << 14
 _SENSOR_BAND_ROWS = 48
 
 
@@ -271,9 +271,14 @@ class Renderer:
         candidates = self._tag_candidate_mask(T_map_base)
         self._map(lambda chunk: self._primary(frame, chunk, candidates), self._chunks)
         edges = edge_pixels(frame.labels.reshape(height, width))
-        jobs = [(piece, kind) for pixels, kind in zip(edges, ("cells", "outline", "silhouette"))
-                for piece in np.array_split(pixels, max(1, -(-pixels.size // _EDGE_PIXELS_PER_JOB)))
-                if piece.size]
+        # Costliest kind first (outlines go through the ray caster 16 times a pixel), so
+        # that the last jobs, while the other thread idles, are short.
+        jobs = []
+        for pixels, kind, samples in ((edges.tag_outline, "outline", 16),
+                                      (edges.tag_cells, "cells", 16),
+                                      (edges.silhouettes, "silhouette", 4)):
+            pieces = max(1, -(-pixels.size * samples // _EDGE_RAYS_PER_JOB))
+            jobs += [(piece, kind) for piece in np.array_split(pixels, pieces) if piece.size]
         self._map(lambda job: self._supersample(frame, *job), jobs)
         return frame.planes
 
