@@ -32,9 +32,11 @@ __all__ = [
     "encode_jpeg",
     "exposure_at",
     "frame_filter",
+    "has_sensor_noise",
     "make_tag_shadows",
     "motion_blur",
     "optical_blur",
+    "sensor_normals",
     "shadow_factor",
     "to_uint8",
 ]
@@ -339,21 +341,21 @@ def frame_filter(config: PhotometricConfig, yaw_rate_radps: float, focal_px: flo
 
 
 def develop_rows(planes: F32Array, width: int, rows: tuple[int, int], frame: FrameFilter,
-                 noise_seed: int, config: PhotometricConfig, out: Image) -> None:
+                 normals: F32Array | None, config: PhotometricConfig, out: Image) -> None:
     """Turn rows [r0, r1) of linear radiance into 8-bit pixels of `out`, in place.
 
     Gain and lens blur (the gain folded into the Gaussian's vertical taps), motion blur,
-    shot and read noise (as `add_sensor_noise`, OpenCV's generator seeded with
-    `noise_seed`), tone curve (as `to_uint8`). A band reads the blur's reach of rows
-    beyond its own, so bands give the pixels the whole frame would and can develop on
-    several threads at once.
+    shot and read noise (as `add_sensor_noise`), tone curve (as `to_uint8`). A band
+    reads the blur's reach of rows beyond its own, so bands give the pixels the whole
+    frame would and can develop on several threads at once.
 
     Args:
         planes: (3, H W) linear BGR radiance, one row per channel.
         width: image width, px.
         rows: the band [r0, r1).
         frame: the frame's filtering.
-        noise_seed: seeds this band's noise.
+        normals: (H, W 3) standard normals of the whole frame (`sensor_normals`), None
+            for a sensor without noise; the band's rows are scaled in place.
         config: full well, read noise, tone curve.
         out: (H, W, 3) uint8 image the band is written into.
     """
@@ -373,10 +375,8 @@ def develop_rows(planes: F32Array, width: int, rows: tuple[int, int], frame: Fra
         image = cv2.filter2D(image, -1, frame.motion.reshape(1, -1),
                              borderType=cv2.BORDER_REPLICATE)
     image = np.ascontiguousarray(image, dtype=np.float32)
-    if not (config.full_well_e >= 1e11 and config.read_noise_e == 0):
-        noise = np.empty_like(image)
-        cv2.setRNGSeed(int(noise_seed))
-        cv2.randn(noise.reshape(r1 - r0, -1), 0.0, 1.0)
+    if normals is not None:
+        noise = normals[r0:r1].reshape(image.shape)
         # sigma(s) = sqrt(s full_well + read^2) / full_well, in place.
         variance = np.maximum(image, np.float32(0.0))
         variance *= np.float32(1.0 / config.full_well_e)
@@ -402,20 +402,33 @@ def add_sensor_noise(image: F32Array, rng: np.random.Generator,
         rng: randomness.
         config: full well and read noise.
     """
-    if config.full_well_e >= 1e11 and config.read_noise_e == 0:
+    if not has_sensor_noise(config):
         return image
     variance = np.maximum(image, 0.0) * np.float32(1.0 / config.full_well_e)
     variance += np.float32((config.read_noise_e / config.full_well_e) ** 2)
-    # OpenCV's generator, seeded from `rng`, draws normals 3x faster than numpy's; seeding
-    # it right before use keeps the frame a pure function of `rng`.
-    flat = np.empty(image.size, dtype=np.float32)
-    cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
-    # One row per image row: OpenCV treats a 3-channel array's scalar std per channel.
-    cv2.randn(flat.reshape(image.shape[0], -1), 0.0, 1.0)
-    noise = flat.reshape(image.shape)
+    noise = sensor_normals(int(rng.integers(0, 2**31 - 1)), image.shape[0], image.size)
+    noise = noise.reshape(image.shape)
     noise *= np.sqrt(variance)
     noise += image
     return noise
+
+
+def has_sensor_noise(config: PhotometricConfig) -> bool:
+    """Return False for a sensor whose noise is negligible (`PhotometricConfig.ideal`)."""
+    return not (config.full_well_e >= 1e11 and config.read_noise_e == 0)
+
+
+def sensor_normals(seed: int, rows: int, count: int) -> F32Array:
+    """Return (rows, count / rows) standard normals, a pure function of `seed`.
+
+    OpenCV's generator draws normals 3x faster than numpy's; it is thread-local, so
+    seeding it right before use, on the same thread, keeps the result a function of the
+    seed alone. One row per image row: OpenCV treats a 3-channel array's std per channel.
+    """
+    normals = np.empty((rows, count // rows), dtype=np.float32)
+    cv2.setRNGSeed(int(seed))
+    cv2.randn(normals, 0.0, 1.0)
+    return normals
 
 
 def to_uint8(image: F32Array, gamma: float = 2.2) -> Image:

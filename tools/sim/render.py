@@ -20,7 +20,7 @@ import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TypeVar
 
@@ -39,7 +39,9 @@ from tools.sim.photometric import (
     develop_rows,
     exposure_at,
     frame_filter,
+    has_sensor_noise,
     make_tag_shadows,
+    sensor_normals,
 )
 from tools.sim.pixels import (
     TAG_LABEL_BASE,
@@ -59,6 +61,7 @@ F32Array = npt.NDArray[np.float32]
 BoolArray = npt.NDArray[np.bool_]
 I64Array = npt.NDArray[np.int64]
 _Item = TypeVar("_Item")
+_Result = TypeVar("_Result")
 
 # Samples per side of a pixel on a tag edge (4x4, multi-jittered: 17 coverage levels
 # for any edge, 1/16 px steps for edges along the pixel grid).
@@ -160,6 +163,14 @@ class Renderer:
     def threads(self) -> int:
         """Worker threads a frame runs on."""
         return self._threads
+
+    def _submit(self, work: Callable[..., _Result], *args: object) -> Future[_Result]:
+        # One job on the pool (or run here, as a finished future).
+        if self._pool is not None:
+            return self._pool.submit(work, *args)
+        done: Future[_Result] = Future()
+        done.set_result(work(*args))
+        return done
 
     def _map(self, work: Callable[[_Item], None], items: Iterable[_Item]) -> None:
         # Every item on the pool (or here); results are written into shared buffers.
@@ -319,15 +330,19 @@ class Renderer:
             raise ToolError(f"exposure must be positive, got {exposure}")
         config = self.photometric
         width, height = self.camera.size
+        # The noise does not depend on the image: draw it on a worker meanwhile.
+        rng = np.random.default_rng([self.seed, int(stamp_ns) & 0xFFFFFFFFFFFFFFFF])
+        normals: Future[F32Array] | None = None
+        if has_sensor_noise(config):
+            noise_seed = int(rng.integers(0, 2**31 - 1))
+            normals = self._submit(sensor_normals, noise_seed, height, height * width * 3)
         planes = self._radiance_planes(T_map_base, stamp_ns)
+        noise = None if normals is None else normals.result()
         sensor = frame_filter(config, yaw_rate_radps, float(self.camera.K[0, 0]),
                               exposure * exposure_at(stamp_ns, config, self.seed))
-        rng = np.random.default_rng([self.seed, int(stamp_ns) & 0xFFFFFFFFFFFFFFFF])
-        seeds = rng.integers(0, 2**31 - 1, size=len(self._bands))
         image = np.empty((height, width, 3), dtype=np.uint8)
-        self._map(lambda band: develop_rows(planes, width, self._bands[band], sensor,
-                                            int(seeds[band]), config, image),
-                  range(len(self._bands)))
+        self._map(lambda band: develop_rows(planes, width, band, sensor, noise, config, image),
+                  self._bands)
         return image
 
     # -- truth -----------------------------------------------------------------------

@@ -404,39 +404,54 @@ class RaycastScene:
         rows = candidates[hit]
         ids = tag["geometry_ids"].numpy()[hit].astype(np.int64)
         t_tag = t_tag[hit]
-        at_origin, along = self._tag_frame(origin, np.take(directions, rows, axis=1), ids)
+        ray_dirs = np.take(directions, rows, axis=1).T
+        normal_tag = self._R_map_tag[ids, :, 2]
         # The along-ray gap between a tag and its wall grows as 1/cos(incidence).
-        cos_in = np.abs(along[2])
-        wins = np.flatnonzero(
-            t_tag <= t_env[rows] + _MOUNT_TOLERANCE_M / np.maximum(cos_in, 0.05))
-        white_hit = self._white_at(ids, at_origin[0] + t_tag * along[0],
-                                   at_origin[1] + t_tag * along[1])
-        rows, ids = rows[wins], ids[wins]
-        t_env[rows] = t_tag[wins]
+        cos_in = np.abs(np.einsum("ij,ij->i", normal_tag, ray_dirs))
+        wins = t_tag <= t_env[rows] + _MOUNT_TOLERANCE_M / np.maximum(cos_in, 0.05)
+        rows, ids, t_tag = rows[wins], ids[wins], t_tag[wins]
+        t_env[rows] = t_tag
         material[rows] = Material.TAG
         for component, values in zip(normal, self._normal_tag):
             component[rows] = np.take(values, ids)
         tag_index[rows] = ids
-        white[rows] = white_hit[wins]
+        white[rows] = self._white_of(origin, ray_dirs[wins], t_tag, ids)
 
     def cast_onto_tags(self, origin_map: F32Array, directions_map: F32Array,
                        tag_index: npt.NDArray[np.integer[Any]]) -> Hits:
-        """Intersect rays with the planes of tags they are known to hit.
+        """Cast rays known to hit a tag against the tags alone (no environment, no shortcut).
 
-        For sub-pixel rays of a pixel whose neighbours all see one tag: no ray caster,
-        just the plane, t = n . (c - o) / (n . d), and the cell the point falls in.
+        For sub-pixel rays of a pixel whose neighbours all see one tag. A ray that grazes
+        past the quad's rim in float lands on the plane of the tag it was given.
 
         Args:
             origin_map: (3,) the common ray origin, m.
             directions_map: (3, N) unit directions.
             tag_index: (N,) index into `SceneMesh.tags` of the tag each ray hits.
         """
-        ids = np.asarray(tag_index, dtype=np.int64)
-        at_origin, along = self._tag_frame(origin_map, directions_map, ids)
-        t = -at_origin[2] / along[2]
-        white = self._white_at(ids, at_origin[0] + t * along[0], at_origin[1] + t * along[1])
-        return Hits(t, np.full(t.size, Material.TAG, dtype=np.uint8),
+        origin = np.asarray(origin_map, dtype=np.float32).reshape(3)
+        n = directions_map.shape[1]
+        tag = self._tags.cast_rays(_rays(origin, directions_map, np.arange(n)),
+                                   nthreads=self._nthreads)
+        t = np.array(tag["t_hit"].numpy(), dtype=np.float32)
+        ids = tag["geometry_ids"].numpy().astype(np.int64)
+        miss = np.flatnonzero(~np.isfinite(t))
+        if miss.size:
+            ids[miss] = np.asarray(tag_index, dtype=np.int64)[miss]
+            at_origin, along = self._tag_frame(origin, np.take(directions_map, miss, axis=1),
+                                               ids[miss])
+            t[miss] = -at_origin[2] / along[2]
+        white = self._white_of(origin, np.ascontiguousarray(directions_map.T), t, ids)
+        return Hits(t, np.full(n, Material.TAG, dtype=np.uint8),
                     np.take(self._normal_tag, ids, axis=1), ids.astype(np.int32), white)
+
+    def _white_of(self, origin: F32Array, ray_dirs: F32Array, t_m: F32Array,
+                  ids: npt.NDArray[np.int64]) -> BoolArray:
+        # p_tag = R_map_tag^T (o + t d - t_map_tag); only x, y matter on the quad.
+        points = origin + t_m[:, None] * ray_dirs
+        local = np.einsum("nji,nj->ni", self._R_map_tag[ids][:, :, :2],
+                          points - self._t_map_tag[ids])
+        return self._white_at(ids, local[:, 0], local[:, 1])
 
     def _tag_frame(self, origin_map: F32Array, directions_map: F32Array,
                    ids: npt.NDArray[np.int64]) -> tuple[list[F32Array], list[F32Array]]:
