@@ -73,7 +73,7 @@ class PixelRays:
         def at(rays: F32Array) -> F32Array:
             return np.take(rays, pixels, axis=1)[:, :, None]
 
-        sub = (at(self.rays_cam) + du[None, None, :] * at(self.drays_du)
+        sub: F32Array = (at(self.rays_cam) + du[None, None, :] * at(self.drays_du)
                + dv[None, None, :] * at(self.drays_dv)).reshape(3, -1)
         sub /= np.sqrt(sub[0] * sub[0] + sub[1] * sub[1] + sub[2] * sub[2])
         return sub

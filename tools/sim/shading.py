@@ -252,4 +252,4 @@ def _water(px: F32Array, py: F32Array, dx: F32Array, dy: F32Array, dz: F32Array,
     near = np.nonzero((cos_glint > 0.97) & sunlit)[0]
     if near.size:
         sky[near] += cos_glint[near] ** 300 * (lighting.sun_glint * fresnel[near])
-    return body, sky
+    return np.asarray(body, dtype=np.float32), sky
