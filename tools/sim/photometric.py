@@ -228,6 +228,10 @@ def shadow_factor(points_map: F32Array, normals_map: F32Array,
         shadows: the bands.
     """
     light = np.ones(points_map.shape[1], dtype=np.float32)
+    if points_map.shape[1] == 0:
+        return light
+    # The points' bounding box: a band whose reach misses it costs nothing more.
+    low, high = points_map.min(axis=1), points_map.max(axis=1)
     for strip in shadows:
         normal = strip.normal_map.astype(np.float32)
         origin = strip.origin_map.astype(np.float32)
@@ -238,10 +242,15 @@ def shadow_factor(points_map: F32Array, normals_map: F32Array,
         n_axis = float(abs(normal[axis]))
         reach = _SHADOW_REACH_M + 0.02
         depth = (0.02 + reach * math.sqrt(max(0.0, 1.0 - n_axis**2))) / n_axis
-        inside = np.abs(points_map[axis] - origin[axis]) < depth
+        bound = np.full(3, reach, dtype=np.float32)
+        bound[axis] = depth
+        if np.any((origin + bound < low) | (origin - bound > high)):
+            continue
+        # The plane's axis first (it rules out all but one wall), then the others on
+        # what is left.
+        rows = np.flatnonzero(np.abs(points_map[axis] - origin[axis]) < depth)
         for other in {0, 1, 2} - {axis}:
-            inside &= np.abs(points_map[other] - origin[other]) < reach
-        rows = np.flatnonzero(inside)
+            rows = rows[np.abs(np.take(points_map[other], rows) - origin[other]) < reach]
         if rows.size == 0:
             continue
         # Row-wise gathers: numpy picks columns of a (3, N) block far slower.
