@@ -419,10 +419,11 @@ class RaycastScene:
 
     def cast_onto_tags(self, origin_map: F32Array, directions_map: F32Array,
                        tag_index: npt.NDArray[np.integer[Any]]) -> Hits:
-        """Cast rays known to hit a tag against the tags alone (no environment, no shortcut).
+        """Intersect rays with the planes of tags they are known to hit.
 
-        For sub-pixel rays of a pixel whose neighbours all see one tag. A ray that grazes
-        past the quad's rim in float lands on the plane of the tag it was given.
+        For sub-pixel rays of a pixel whose neighbours all see one tag: no ray caster,
+        just the plane, t = n . (c - o) / (n . d), and the cell the point falls in (found
+        as `cast` finds it, so that a sample on a cell edge falls the same way).
 
         Args:
             origin_map: (3,) the common ray origin, m.
@@ -431,16 +432,9 @@ class RaycastScene:
         """
         origin = np.asarray(origin_map, dtype=np.float32).reshape(3)
         n = directions_map.shape[1]
-        tag = self._tags.cast_rays(_rays(origin, directions_map, np.arange(n)),
-                                   nthreads=self._nthreads)
-        t = np.array(tag["t_hit"].numpy(), dtype=np.float32)
-        ids = tag["geometry_ids"].numpy().astype(np.int64)
-        miss = np.flatnonzero(~np.isfinite(t))
-        if miss.size:
-            ids[miss] = np.asarray(tag_index, dtype=np.int64)[miss]
-            at_origin, along = self._tag_frame(origin, np.take(directions_map, miss, axis=1),
-                                               ids[miss])
-            t[miss] = -at_origin[2] / along[2]
+        ids = np.asarray(tag_index, dtype=np.int64)
+        at_origin, along = self._tag_frame(origin, directions_map, ids)
+        t = -at_origin[2] / along[2]
         white = self._white_of(origin, np.ascontiguousarray(directions_map.T), t, ids)
         return Hits(t, np.full(n, Material.TAG, dtype=np.uint8),
                     np.take(self._normal_tag, ids, axis=1), ids.astype(np.int32), white)
