@@ -91,14 +91,15 @@ def test_frame_matches_the_original_renderer(renderers: dict[bool, Renderer],
 
 
 def test_chunking_does_not_change_a_pixel(renderers: dict[bool, Renderer]) -> None:
-    # Thin row chunks (and so many more tag and supersampling batches) than the default.
+    # Thin row chunks (and so many more tag and supersampling batches) than the default,
+    # from a pose where tags are cast for a few boxes of pixels, not the whole frame.
     renderer = renderers[False]
-    default = _render(renderer, CASES[1])
+    default = _render(renderer, CASES[0])
     chunks = renderer._chunks
     try:
         renderer._chunks = renderer.pixels.chunks(pixels=7 * SIZE[0])
         assert len(renderer._chunks) > 20
-        assert np.array_equal(_render(renderer, CASES[1]), default)
+        assert np.array_equal(_render(renderer, CASES[0]), default)
     finally:
         renderer._chunks = chunks
 
