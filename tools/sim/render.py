@@ -225,19 +225,20 @@ class Renderer:
             points_map = local @ quad.T_map_tag[:3, :3].T + quad.T_map_tag[:3, 3]
             points_cam = points_map @ R.T + t
             theta = np.arctan2(np.hypot(points_cam[:, 0], points_cam[:, 1]), points_cam[:, 2])
-            seen = theta < self.field.max_theta_rad + 0.1
-            if not np.any(seen):
+            if not np.any(theta < self.field.max_theta_rad + 0.1):
                 continue
             pixels = project_rays(self.camera, points_cam).reshape(9, 9, 2)
+            if np.any(theta > math.pi - 0.2) or not np.all(np.isfinite(pixels)):
+                # Near straight behind the lens the mapping runs off: the whole frame.
+                mask[:] = True
+                continue
+            # A fisheye maps on continuously past its field, so the box round every
+            # sample's pixel (seen or not) holds the part of the quad that is seen.
             step = max(float(np.max(np.linalg.norm(np.diff(pixels, axis=0), axis=-1))),
                        float(np.max(np.linalg.norm(np.diff(pixels, axis=1), axis=-1))))
-            inside = pixels.reshape(-1, 2)[seen]
-            lo = np.floor(inside.min(axis=0) - step - 2.0).astype(int)
-            hi = np.ceil(inside.max(axis=0) + step + 2.0).astype(int)
-            if not np.all(np.isfinite(pixels)) or np.any(~seen):
-                # Part of the quad is beyond the field: grow to the image edge it faces.
-                lo = np.minimum(lo, 0) if np.any(~seen) else lo
-                hi = np.maximum(hi, (width, height)) if np.any(~seen) else hi
+            samples = pixels.reshape(-1, 2)
+            lo = np.floor(samples.min(axis=0) - step - 2.0).astype(int)
+            hi = np.ceil(samples.max(axis=0) + step + 2.0).astype(int)
             x0, y0 = max(lo[0], 0), max(lo[1], 0)
             x1, y1 = min(hi[0], width - 1), min(hi[1], height - 1)
             if x0 <= x1 and y0 <= y1:
