@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cache
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -22,15 +23,20 @@ from tags.types import FloatArray, Image
 from tools.errors import ToolError
 
 __all__ = [
+    "FrameFilter",
     "PhotometricConfig",
     "ShadowStrip",
     "add_sensor_noise",
     "decode_jpeg",
+    "develop_rows",
     "encode_jpeg",
     "exposure_at",
+    "frame_filter",
+    "has_sensor_noise",
     "make_tag_shadows",
     "motion_blur",
     "optical_blur",
+    "sensor_normals",
     "shadow_factor",
     "to_uint8",
 ]
@@ -222,6 +228,10 @@ def shadow_factor(points_map: F32Array, normals_map: F32Array,
         shadows: the bands.
     """
     light = np.ones(points_map.shape[1], dtype=np.float32)
+    if points_map.shape[1] == 0:
+        return light
+    # The points' bounding box: a band whose reach misses it costs nothing more.
+    low, high = points_map.min(axis=1), points_map.max(axis=1)
     for strip in shadows:
         normal = strip.normal_map.astype(np.float32)
         origin = strip.origin_map.astype(np.float32)
@@ -232,17 +242,24 @@ def shadow_factor(points_map: F32Array, normals_map: F32Array,
         n_axis = float(abs(normal[axis]))
         reach = _SHADOW_REACH_M + 0.02
         depth = (0.02 + reach * math.sqrt(max(0.0, 1.0 - n_axis**2))) / n_axis
-        inside = np.abs(points_map[axis] - origin[axis]) < depth
+        bound = np.full(3, reach, dtype=np.float32)
+        bound[axis] = depth
+        if np.any((origin + bound < low) | (origin - bound > high)):
+            continue
+        # The plane's axis first (it rules out all but one wall), then the others on
+        # what is left.
+        rows = np.flatnonzero(np.abs(points_map[axis] - origin[axis]) < depth)
         for other in {0, 1, 2} - {axis}:
-            inside &= np.abs(points_map[other] - origin[other]) < reach
-        rows = np.nonzero(inside)[0]
+            rows = rows[np.abs(np.take(points_map[other], rows) - origin[other]) < reach]
         if rows.size == 0:
             continue
-        offset = points_map[:, rows] - origin[:, None]
+        # Row-wise gathers: numpy picks columns of a (3, N) block far slower.
+        offset = np.take(points_map, rows, axis=1) - origin[:, None]
         along_map = np.cross(normal, strip.across_map.astype(np.float32))
-        keep = ((np.abs(normal @ offset) < 0.02) & (normal @ normals_map[:, rows] > 0.9)
+        keep = ((np.abs(normal @ offset) < 0.02)
+                & (normal @ np.take(normals_map, rows, axis=1) > 0.9)
                 & (np.abs(along_map @ offset) < _SHADOW_REACH_M))
-        rows, offset = rows[keep], offset[:, keep]
+        rows, offset = rows[keep], np.take(offset, np.flatnonzero(keep), axis=1)
         across = np.abs(strip.across_map.astype(np.float32) @ offset)
         # Coverage 1 inside, 0 outside, linear across a penumbra centred on the edge.
         coverage = np.clip((strip.half_width_m - across) / strip.penumbra_m + 0.5, 0.0, 1.0)
@@ -274,9 +291,20 @@ def motion_blur(image: F32Array, yaw_rate_radps: float, exposure_time_s: float,
         exposure_time_s: shutter time, s.
         focal_px: focal length, px.
     """
+    kernel = _motion_kernel(yaw_rate_radps, exposure_time_s, focal_px)
+    if kernel is None:
+        return image
+    out = cv2.filter2D(image, -1, kernel.astype(np.float32).reshape(1, -1),
+                       borderType=cv2.BORDER_REPLICATE)
+    return np.asarray(out, dtype=np.float32)
+
+
+def _motion_kernel(yaw_rate_radps: float, exposure_time_s: float,
+                   focal_px: float) -> FloatArray | None:
+    # A box of |yaw rate| x exposure x focal length px; None below a quarter pixel.
     length_px = abs(yaw_rate_radps) * exposure_time_s * focal_px
     if length_px < 0.25:
-        return image
+        return None
     taps = math.ceil(length_px) | 1  # odd, so the blur stays centred
     kernel = np.ones(taps, dtype=np.float32)
     # Trim both end taps so the kernel's total length is exactly length_px.
@@ -284,8 +312,92 @@ def motion_blur(image: F32Array, yaw_rate_radps: float, exposure_time_s: float,
     if taps > 1:
         kernel[0] = kernel[-1] = max(end, 0.0)
     kernel /= kernel.sum()
-    out = cv2.filter2D(image, -1, kernel.reshape(1, -1), borderType=cv2.BORDER_REPLICATE)
-    return np.asarray(out, dtype=np.float32)
+    return kernel.astype(np.float64)
+
+
+class FrameFilter(NamedTuple):
+    """One frame's linear filtering: lens PSF, motion blur and exposure gain.
+
+    Attributes:
+        psf: the lens' separable Gaussian taps (as `optical_blur`), None for none.
+        motion: the horizontal motion-blur taps (as `motion_blur`), None for none.
+        gain: exposure gain (linear).
+    """
+
+    psf: F32Array | None
+    motion: F32Array | None
+    gain: float
+
+
+def frame_filter(config: PhotometricConfig, yaw_rate_radps: float, focal_px: float,
+                 gain: float) -> FrameFilter:
+    """Return the filtering `optical_blur`, `motion_blur` and a gain would apply.
+
+    Args:
+        config: blur sigma and shutter time.
+        yaw_rate_radps: camera yaw rate during the exposure, rad/s.
+        focal_px: focal length, px.
+        gain: exposure gain (linear).
+    """
+    psf = None
+    sigma = config.optical_blur_px
+    if sigma > 0:
+        # OpenCV's own kernel size for a float image's Gaussian.
+        psf = cv2.getGaussianKernel(round(sigma * 4 * 2 + 1) | 1, sigma).reshape(-1)
+    motion = _motion_kernel(yaw_rate_radps, config.exposure_time_s, focal_px)
+    return FrameFilter(None if psf is None else psf.astype(np.float32),
+                       None if motion is None else motion.astype(np.float32), float(gain))
+
+
+def develop_rows(planes: F32Array, width: int, rows: tuple[int, int], frame: FrameFilter,
+                 normals: F32Array | None, config: PhotometricConfig, out: Image) -> None:
+    """Turn rows [r0, r1) of linear radiance into 8-bit pixels of `out`, in place.
+
+    Gain and lens blur (the gain folded into the Gaussian's vertical taps), motion blur,
+    shot and read noise (as `add_sensor_noise`), tone curve (as `to_uint8`). A band
+    reads the blur's reach of rows beyond its own, so bands give the pixels the whole
+    frame would and can develop on several threads at once.
+
+    Args:
+        planes: (3, H W) linear BGR radiance, one row per channel.
+        width: image width, px.
+        rows: the band [r0, r1).
+        frame: the frame's filtering.
+        normals: (H, W 3) standard normals of the whole frame (`sensor_normals`), None
+            for a sensor without noise; the band's rows are scaled in place.
+        config: full well, read noise, tone curve.
+        out: (H, W, 3) uint8 image the band is written into.
+    """
+    height = planes.shape[1] // width
+    r0, r1 = rows
+    halo = 0 if frame.psf is None else frame.psf.size // 2
+    top, bottom = max(0, r0 - halo), min(height, r1 + halo)
+    image = cv2.merge([plane[top * width: bottom * width].reshape(-1, width)
+                       for plane in planes])
+    if frame.psf is not None:
+        image = cv2.sepFilter2D(image, -1, frame.psf, frame.psf * np.float32(frame.gain),
+                                borderType=cv2.BORDER_REFLECT_101)
+    elif frame.gain != 1.0:
+        image *= np.float32(frame.gain)
+    image = image[r0 - top: r1 - top]
+    if frame.motion is not None:
+        image = cv2.filter2D(image, -1, frame.motion.reshape(1, -1),
+                             borderType=cv2.BORDER_REPLICATE)
+    image = np.ascontiguousarray(image, dtype=np.float32)
+    if normals is not None:
+        noise = normals[r0:r1].reshape(image.shape)
+        # sigma(s) = sqrt(s full_well + read^2) / full_well, in place.
+        variance = np.maximum(image, np.float32(0.0))
+        variance *= np.float32(1.0 / config.full_well_e)
+        variance += np.float32((config.read_noise_e / config.full_well_e) ** 2)
+        np.sqrt(variance, out=variance)
+        noise *= variance
+        image += noise
+    scale = np.float32((1 << _LUT_BITS) - 1)
+    image *= scale
+    image += np.float32(0.5)
+    np.clip(image, 0, scale, out=image)
+    np.take(_tone_lut(float(config.tone_gamma)), image.astype(np.uint16), out=out[r0:r1])
 
 
 def add_sensor_noise(image: F32Array, rng: np.random.Generator,
@@ -299,20 +411,33 @@ def add_sensor_noise(image: F32Array, rng: np.random.Generator,
         rng: randomness.
         config: full well and read noise.
     """
-    if config.full_well_e >= 1e11 and config.read_noise_e == 0:
+    if not has_sensor_noise(config):
         return image
     variance = np.maximum(image, 0.0) * np.float32(1.0 / config.full_well_e)
     variance += np.float32((config.read_noise_e / config.full_well_e) ** 2)
-    # OpenCV's generator, seeded from `rng`, draws normals 3x faster than numpy's; seeding
-    # it right before use keeps the frame a pure function of `rng`.
-    flat = np.empty(image.size, dtype=np.float32)
-    cv2.setRNGSeed(int(rng.integers(0, 2**31 - 1)))
-    # One row per image row: OpenCV treats a 3-channel array's scalar std per channel.
-    cv2.randn(flat.reshape(image.shape[0], -1), 0.0, 1.0)
-    noise = flat.reshape(image.shape)
+    noise = sensor_normals(int(rng.integers(0, 2**31 - 1)), image.shape[0], image.size)
+    noise = noise.reshape(image.shape)
     noise *= np.sqrt(variance)
     noise += image
     return noise
+
+
+def has_sensor_noise(config: PhotometricConfig) -> bool:
+    """Return False for a sensor whose noise is negligible (`PhotometricConfig.ideal`)."""
+    return not (config.full_well_e >= 1e11 and config.read_noise_e == 0)
+
+
+def sensor_normals(seed: int, rows: int, count: int) -> F32Array:
+    """Return (rows, count / rows) standard normals, a pure function of `seed`.
+
+    OpenCV's generator draws normals 3x faster than numpy's; it is thread-local, so
+    seeding it right before use, on the same thread, keeps the result a function of the
+    seed alone. One row per image row: OpenCV treats a 3-channel array's std per channel.
+    """
+    normals = np.empty((rows, count // rows), dtype=np.float32)
+    cv2.setRNGSeed(int(seed))
+    cv2.randn(normals, 0.0, 1.0)
+    return normals
 
 
 def to_uint8(image: F32Array, gamma: float = 2.2) -> Image:

@@ -25,8 +25,10 @@ from planning.world import WorldConfig
 from tags.family import family_size_cells, official_tag_image
 from tags.types import FloatArray
 from tools.errors import ToolError
+from tools.sim.openwater import OpenWater
 
-__all__ = ["Hits", "Material", "RaycastScene", "SceneMesh", "Surface", "TagQuad", "build_scene"]
+__all__ = ["Hits", "Material", "OpenWater", "RaycastScene", "SceneMesh", "Surface", "TagQuad",
+           "build_scene"]
 
 F32Array = npt.NDArray[np.float32]
 I32Array = npt.NDArray[np.int32]
@@ -94,68 +96,6 @@ class TagQuad:
     def half_extent_m(self) -> float:
         """Half the side of the printed square including its quiet zone, m."""
         return float(0.5 * self.cell_m * self.white_cells.shape[0])
-
-
-@dataclass(frozen=True)
-class OpenWater:
-    """What lets most rays skip the ray caster: the pool is a box with only the dock in it.
-
-    From a camera inside the walls and below their top, a ray that reaches the water
-    plane (going down) or the walls' top plane (going up) inside the pool, and whose path
-    there misses the dock, sees water or sky: nothing else is in the box. Tags are
-    covered because each lies within `_MOUNT_TOLERANCE_M` of a wall or a dock face (the
-    pool is shrunk and the dock grown by more than that); `build_scene` leaves this out
-    when some tag is elsewhere.
-
-    Attributes:
-        x_range_m, y_range_m: the pool shrunk by a margin, m.
-        wall_height_m: height of the walls' top, m.
-        dock_boxes_m: (B, 2, 3) boxes round the dock, (min corner, max corner), m.
-    """
-
-    x_range_m: tuple[float, float]
-    y_range_m: tuple[float, float]
-    wall_height_m: float
-    dock_boxes_m: FloatArray
-
-    def resolve(self, origin_map: npt.NDArray[np.floating[Any]], directions_map: F32Array
-                ) -> tuple[BoolArray, BoolArray, F32Array] | None:
-        """Find the rays that provably hit the water or nothing.
-
-        Args:
-            origin_map: (3,) ray origin, m.
-            directions_map: (3, N) unit directions.
-
-        Returns:
-            (water, sky, t_water_m): masks of rays that see water / sky and the distance
-            to the water; None when the origin is outside the box (no shortcut then).
-        """
-        ox, oy, oz = (float(v) for v in origin_map)
-        (x0, x1), (y0, y1), h = self.x_range_m, self.y_range_m, self.wall_height_m
-        if not (x0 < ox < x1 and y0 < oy < y1 and 0.0 < oz < h):
-            return None
-        dx, dy, dz = directions_map
-        down = dz < -1e-6
-        up = dz > 1e-6
-        # Distance to the plane the ray leaves the box through: water (z = 0) or top.
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv_z = np.float32(1.0) / dz
-        t = np.where(down, np.float32(-oz) * inv_z, np.float32(h - oz) * inv_z)
-        px, py = ox + t * dx, oy + t * dy
-        clear = (down | up) & (px > x0) & (px < x1) & (py > y0) & (py < y1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = (np.float32(1.0) / dx, np.float32(1.0) / dy, inv_z)
-        for lo, hi in self.dock_boxes_m:
-            # Slab test: the segment [0, t] enters every slab before it leaves any.
-            t_in = np.zeros_like(t)
-            t_out = t.copy()
-            for axis, o in enumerate((ox, oy, oz)):
-                a = (np.float32(lo[axis] - o)) * inv[axis]
-                b = (np.float32(hi[axis] - o)) * inv[axis]
-                np.maximum(t_in, np.minimum(a, b), out=t_in)
-                np.minimum(t_out, np.maximum(a, b), out=t_out)
-            clear &= ~(t_in <= t_out)
-        return clear & down, clear & up, t
 
 
 @dataclass(frozen=True)
@@ -257,7 +197,8 @@ def _open_water(world: WorldConfig, tags: tuple[TagQuad, ...]) -> OpenWater | No
          [front + margin, d.face_half_width_m + margin, d.height_m + margin]],
     ])
     shortcut = OpenWater((p.x_min_m + margin, p.x_max_m - margin),
-                         (p.y_min_m + margin, p.y_max_m - margin), p.wall_height_m, boxes)
+                         (p.y_min_m + margin, p.y_max_m - margin), p.wall_height_m, boxes,
+                         (p.x_min_m, p.x_max_m, p.y_min_m, p.y_max_m))
     for quad in tags:
         h = quad.half_extent_m
         corners = np.array([[sx * h, sy * h, 0.0, 1.0] for sx in (-1, 1) for sy in (-1, 1)])
@@ -298,8 +239,8 @@ class Hits:
     Attributes:
         t_m: (N,) distance along the (unit) ray, m; inf on a miss.
         material: (N,) uint8 `Material`.
-        normal_map: (N, 3) unit surface normal in map (either side: shading flips it
-            toward the viewer).
+        normal_map: (3, N) unit surface normal in map, one row per component (either
+            side: shading flips it toward the viewer).
         tag_index: (N,) index into `SceneMesh.tags`, -1 where no tag was hit.
         white: (N,) True where a tag hit lands on a white cell.
     """
@@ -319,8 +260,10 @@ def _tensor(array: Any) -> Any:
 def _rays(origin: F32Array, directions: F32Array, rows: npt.NDArray[np.int64]) -> Any:
     # open3d's (M, 6) ray layout: origin then direction, for the selected rays.
     rays = np.empty((rows.size, 6), dtype=np.float32)
-    rays[:, :3] = origin
-    rays[:, 3:] = directions[:, rows].T
+    for axis in range(3):
+        # Column by column: a gather per component beats transposing a (3, M) gather.
+        rays[:, axis] = origin[axis]
+        rays[:, 3 + axis] = directions[axis][rows]
     return _tensor(rays)
 
 
@@ -353,6 +296,7 @@ class RaycastScene:
         if mesh.tags:
             self._R_map_tag = np.stack([q.T_map_tag[:3, :3] for q in mesh.tags]).astype(np.float32)
             self._t_map_tag = np.stack([q.T_map_tag[:3, 3] for q in mesh.tags]).astype(np.float32)
+            self._normal_tag = np.ascontiguousarray(self._R_map_tag[:, :, 2].T)
             side = max(q.white_cells.shape[0] for q in mesh.tags)
             bitmaps = np.ones((len(mesh.tags), side, side), dtype=bool)
             for i, q in enumerate(mesh.tags):
@@ -360,6 +304,11 @@ class RaycastScene:
             self._bitmaps = bitmaps
             self._cells = np.array([q.white_cells.shape[0] for q in mesh.tags], dtype=np.int32)
             self._cell_m = np.array([q.cell_m for q in mesh.tags], dtype=np.float32)
+        # open3d builds its acceleration structure on the first cast; do it here so that
+        # threads casting at once never race to build it.
+        probe = _tensor(np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0]], dtype=np.float32))
+        self._env.cast_rays(probe, nthreads=1)
+        self._tags.cast_rays(probe, nthreads=1)
 
     def cast(self, origin_map: F32Array, directions_map: F32Array,
              tag_candidates: npt.NDArray[np.int64] | None = None) -> Hits:
@@ -384,19 +333,20 @@ class RaycastScene:
             raise ToolError(f"need a (3,) origin and (3, N) directions, got {origin.shape} "
                             f"and {directions.shape}")
         n = directions.shape[1]
-        t_env = np.full(n, np.inf, dtype=np.float32)
-        material = np.zeros(n, dtype=np.uint8)
-        normal = np.zeros((n, 3), dtype=np.float32)
-        shortcut = (self.mesh.open_water.resolve(origin, directions)
-                    if self.mesh.open_water is not None else None)
-        if shortcut is None:
+        # Normals default to up (the water's); the ray caster and tags overwrite theirs.
+        normal = np.zeros((3, n), dtype=np.float32)
+        normal[2] = 1.0
+        open_water = self.mesh.open_water
+        shortcut = open_water.resolve(origin, directions) if open_water is not None else None
+        if open_water is None or shortcut is None:
             rest = np.arange(n)
+            t_env = np.full(n, np.inf, dtype=np.float32)
+            material = np.zeros(n, dtype=np.uint8)
         else:
             water, sky, t_water = shortcut
-            t_env[water] = t_water[water]
-            material[water] = Material.WATER
-            normal[water, 2] = 1.0
-            rest = np.nonzero(~(water | sky))[0]
+            t_env = np.where(water, t_water, np.float32(np.inf))
+            material = np.where(water, np.uint8(Material.WATER), np.uint8(Material.NONE))
+            rest = np.flatnonzero(~(water | sky))
             if tag_candidates is None:
                 tag_candidates = rest
             else:
@@ -404,12 +354,22 @@ class RaycastScene:
                 unresolved = np.zeros(n, dtype=bool)
                 unresolved[rest] = True
                 tag_candidates = tag_candidates[unresolved[tag_candidates]]
+            wall, t_wall, normal_wall = open_water.wall_hits(origin,
+                                                              np.take(directions, rest, axis=1))
+            rows = rest[wall]
+            t_env[rows] = t_wall[wall]
+            material[rows] = Material.WALL
+            for component, values in zip(normal, normal_wall):
+                component[rows] = values[wall]
+            rest = rest[~wall]
         if rest.size:
             env = self._env.cast_rays(_rays(origin, directions, rest), nthreads=self._nthreads)
             t_env[rest] = env["t_hit"].numpy()
             # open3d marks a miss with the invalid id (2^32 - 1); +1 wraps it to index 0.
             material[rest] = self._material_of[env["geometry_ids"].numpy() + np.uint32(1)]
-            normal[rest] = env["primitive_normals"].numpy()
+            normals = env["primitive_normals"].numpy()
+            for axis, component in enumerate(normal):
+                component[rest] = normals[:, axis]
         tag_index = np.full(n, -1, dtype=np.int32)
         white = np.zeros(n, dtype=bool)
         if self.mesh.tags:
@@ -444,28 +404,71 @@ class RaycastScene:
         rows = candidates[hit]
         ids = tag["geometry_ids"].numpy()[hit].astype(np.int64)
         t_tag = t_tag[hit]
-        ray_dirs = directions[:, rows].T
+        ray_dirs = np.take(directions, rows, axis=1).T
         normal_tag = self._R_map_tag[ids, :, 2]
         # The along-ray gap between a tag and its wall grows as 1/cos(incidence).
         cos_in = np.abs(np.einsum("ij,ij->i", normal_tag, ray_dirs))
         wins = t_tag <= t_env[rows] + _MOUNT_TOLERANCE_M / np.maximum(cos_in, 0.05)
-        rows, ids, t_tag, normal_tag = rows[wins], ids[wins], t_tag[wins], normal_tag[wins]
+        rows, ids, t_tag = rows[wins], ids[wins], t_tag[wins]
         t_env[rows] = t_tag
         material[rows] = Material.TAG
-        normal[rows] = normal_tag
+        for component, values in zip(normal, self._normal_tag):
+            component[rows] = np.take(values, ids)
         tag_index[rows] = ids
-        points = origin + t_tag[:, None] * ray_dirs[wins]
-        # p_tag = R_map_tag^T (p_map - t_map_tag); only x, y matter on the quad.
+        white[rows] = self._white_of(origin, ray_dirs[wins], t_tag, ids)
+
+    def cast_onto_tags(self, origin_map: F32Array, directions_map: F32Array,
+                       tag_index: npt.NDArray[np.integer[Any]]) -> Hits:
+        """Intersect rays with the planes of tags they are known to hit.
+
+        For sub-pixel rays of a pixel whose neighbours all see one tag: no ray caster,
+        just the plane, t = n . (c - o) / (n . d), and the cell the point falls in (found
+        as `cast` finds it, so that a sample on a cell edge falls the same way).
+
+        Args:
+            origin_map: (3,) the common ray origin, m.
+            directions_map: (3, N) unit directions.
+            tag_index: (N,) index into `SceneMesh.tags` of the tag each ray hits.
+        """
+        origin = np.asarray(origin_map, dtype=np.float32).reshape(3)
+        n = directions_map.shape[1]
+        ids = np.asarray(tag_index, dtype=np.int64)
+        at_origin, along = self._tag_frame(origin, directions_map, ids)
+        t = -at_origin[2] / along[2]
+        white = self._white_of(origin, np.ascontiguousarray(directions_map.T), t, ids)
+        return Hits(t, np.full(n, Material.TAG, dtype=np.uint8),
+                    np.take(self._normal_tag, ids, axis=1), ids.astype(np.int32), white)
+
+    def _white_of(self, origin: F32Array, ray_dirs: F32Array, t_m: F32Array,
+                  ids: npt.NDArray[np.int64]) -> BoolArray:
+        # p_tag = R_map_tag^T (o + t d - t_map_tag); only x, y matter on the quad.
+        points = origin + t_m[:, None] * ray_dirs
         local = np.einsum("nji,nj->ni", self._R_map_tag[ids][:, :, :2],
                           points - self._t_map_tag[ids])
-        white[rows] = self._white_at(ids, local)
+        return self._white_at(ids, local[:, 0], local[:, 1])
 
-    def _white_at(self, ids: npt.NDArray[np.int64], local_xy: F32Array) -> BoolArray:
+    def _tag_frame(self, origin_map: F32Array, directions_map: F32Array,
+                   ids: npt.NDArray[np.int64]) -> tuple[list[F32Array], list[F32Array]]:
+        # For each tag axis a (x, y, normal) and ray: a . (o - t_map_tag) and a . d, so
+        # that the ray's point at t has tag-frame coordinate a . (o - c) + t a . d.
+        origin = np.asarray(origin_map, dtype=np.float32).reshape(3)
+        axes = self._R_map_tag.transpose(0, 2, 1)
+        at_origin = np.einsum("tac,tc->ta", axes, origin - self._t_map_tag)
+        along = []
+        for a in range(3):
+            total = np.take(axes[:, a, 0], ids) * directions_map[0]
+            total += np.take(axes[:, a, 1], ids) * directions_map[1]
+            total += np.take(axes[:, a, 2], ids) * directions_map[2]
+            along.append(total)
+        return [np.take(at_origin[:, a], ids) for a in range(3)], along
+
+    def _white_at(self, ids: npt.NDArray[np.int64], x_m: F32Array, y_m: F32Array) -> BoolArray:
         # Cell (row, col) of a tag-frame point: columns run with +x, rows down from +y.
         cells = self._cells[ids]
-        half = 0.5 * cells * self._cell_m[ids]
-        col = np.floor((local_xy[:, 0] + half) / self._cell_m[ids]).astype(np.int64)
-        row = np.floor((half - local_xy[:, 1]) / self._cell_m[ids]).astype(np.int64)
+        cell_m = self._cell_m[ids]
+        half = 0.5 * cells * cell_m
+        col = np.floor((x_m + half) / cell_m).astype(np.int64)
+        row = np.floor((half - y_m) / cell_m).astype(np.int64)
         np.clip(col, 0, cells - 1, out=col)
         np.clip(row, 0, cells - 1, out=row)
         return np.asarray(self._bitmaps[ids, row, col], dtype=bool)
