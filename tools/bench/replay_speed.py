@@ -35,8 +35,8 @@ CACHE = ROOT / "out" / "bench_cache" / "replay_speed"
 
 # name: (resolution, fps, images, duration_s, target realtime factor)
 CASES: dict[str, tuple[tuple[int, int], float, bool, float, float]] = {
-    "1080p30_images": ((1920, 1080), 30.0, True, 20.0, 1.5),
-    "720p15_images": ((1280, 720), 15.0, True, 30.0, 6.0),
+    "1080p30_images": ((1920, 1080), 30.0, True, 10.0, 1.5),
+    "720p15_images": ((1280, 720), 15.0, True, 20.0, 6.0),
     "precomputed": ((1280, 720), 15.0, False, 300.0, 200.0),
 }
 QUICK_DURATION_S = {"1080p30_images": 3.0, "720p15_images": 4.0, "precomputed": 40.0}
