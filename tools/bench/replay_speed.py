@@ -14,8 +14,8 @@ The speed is the recording's length over the replay's wall time (`realtime_facto
 run's metrics.json: the streaming loop, bag open to last message, without interpreter
 start-up); peak RSS is the replay process's high-water mark. The recordings are rendered
 once and kept under `out/bench_cache/replay_speed/` (rendering a 1080p run takes minutes;
-its pixels depend only on the seed and the code, and the cache key names both the seed
-and the commit of tools/sim, so a renderer change re-renders).
+its pixels depend only on the seed and the code, and the cache key names the seed and
+the content of tools/sim, the lens model and the dataset, so a renderer change re-renders).
 """
 
 from __future__ import annotations
@@ -43,14 +43,16 @@ QUICK_DURATION_S = {"1080p30_images": 3.0, "720p15_images": 4.0, "precomputed": 
 
 
 def _sim_version() -> str:
-    """Last commit touching the simulator (the rendered pixels depend on it)."""
+    """Content hash of what the rendered pixels depend on: the simulator and the lens model
+    (git tree/blob ids, so a commit elsewhere keeps the cache)."""
     try:
-        out = subprocess.run(["git", "-C", str(ROOT), "log", "-1", "--format=%h", "--",
-                              "tools/sim", "tags"], capture_output=True, text=True,
-                             check=True, timeout=30).stdout.strip()
+        out = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD:tools/sim",
+                              "HEAD:tags/camera.py", "HEAD:datasets/pool"],
+                             capture_output=True, text=True, check=True,
+                             timeout=30).stdout.split()
     except (OSError, subprocess.SubprocessError):
-        out = ""
-    return out or "nogit"
+        out = []
+    return "-".join(h[:7] for h in out) or "nogit"
 
 
 def _recording(name: str, duration_s: float, seed: int) -> Path:
