@@ -21,12 +21,18 @@ Edit = Callable[[str, Any, int], "tuple[Any, int] | None"]
 
 
 def short_bag(out: Path, duration_s: float = 2.0, edit: Edit | None = None,
-              drop_topics: tuple[str, ...] = ()) -> Path:
-    """Write the first `duration_s` of the embedded run to `out`, each message edited."""
+              drop_topics: tuple[str, ...] = (), chunk_bytes: int | None = None) -> Path:
+    """Write the first `duration_s` of the embedded run to `out`, each message edited.
+
+    `chunk_bytes` starts a new chunk after that many bytes (rosbags' default: 1 MiB).
+    """
     with AnyReader([RUN_BAG]) as reader:
         first_ns = min(ns for _, ns, _ in reader.messages() if ns > 0)
         stop_ns = first_ns + int(duration_s * 1e9)
-        with Writer(out) as writer:
+        writer = Writer(out)
+        if chunk_bytes is not None:
+            writer.chunk_threshold = chunk_bytes
+        with writer:
             connections = {}
             for conn in reader.connections:
                 if conn.topic in drop_topics:

@@ -2,8 +2,9 @@
 
 `inventory` lists topics, types, counts and the time span (`berth info`, error messages);
 `open_bag` opens one file with rosbags' AnyReader, turning every read failure into a
-`BagError` naming the file, and reads a cut-off ROS1 or MCAP file from a repaired copy
-(see `tools.bags.repair`).
+`BagError` naming the file, and reads a cut-off ROS1 or MCAP file, or a ROS1 bag whose
+index disagrees with its chunks (`tools.bags.index_check`), from a repaired copy (see
+`tools.bags.repair`).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from rosbags.rosbag2 import ReaderError as Rosbag2ReaderError
 from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 
+from tools.bags.index_check import index_problem
 from tools.bags.records import TopicKind
 from tools.bags.repair import is_mcap, is_ros1, recovered_copy
 from tools.bags.topics import kind_of_type
@@ -93,6 +95,20 @@ def open_bag(path: Path) -> Iterator[AnyReader]:
         except READ_ERRORS as reopen_err:
             raise BagError(f"{path}: not a readable bag ({one_line(err)}); the recovered "
                            f"copy is not readable either ({one_line(reopen_err)})") from err
+    else:
+        problem = index_problem(path, reader.readers[0]) if is_ros1(path) else None
+        if problem is not None:
+            # The index opened but does not describe the chunks: read what they hold.
+            reader.close()
+            recovered, _ = recovered_copy(path, reason=f"index disagrees with the chunks "
+                                                       f"({problem})")
+            reader = AnyReader([recovered])
+            try:
+                reader.open()
+            except READ_ERRORS as reopen_err:
+                raise BagError(f"{path}: the index disagrees with the chunks ({problem}) and "
+                               f"the recovered copy is not readable ({one_line(reopen_err)})"
+                               ) from reopen_err
     try:
         yield reader
     finally:

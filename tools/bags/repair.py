@@ -91,9 +91,9 @@ class RepairReport:
         """Return the span of the recovered messages, s."""
         return (self.last_ns - self.first_ns) * 1e-9 if self.messages else 0.0
 
-    def describe(self, path: Path | str) -> str:
-        """Return one line saying how much of `path` was recovered."""
-        return (f"{path}: truncated or unindexed bag; recovered {self.messages} messages "
+    def describe(self, path: Path | str, reason: str = "truncated or unindexed bag") -> str:
+        """Return one line saying why `path` was scanned and how much was recovered."""
+        return (f"{path}: {reason}; recovered {self.messages} messages "
                 f"on {self.connections} topics, {self.duration_s:.1f} s of recording up to "
                 f"bag time {self.last_ns * 1e-9:.3f} s "
                 f"({_size(self.bytes_scanned)} of {_size(self.file_bytes)})")
@@ -486,11 +486,12 @@ _COPIES: dict[tuple[str, int, int], tuple[Path, RepairReport]] = {}
 _COPY_DIR: tempfile.TemporaryDirectory[str] | None = None
 
 
-def recovered_copy(path: Path) -> tuple[Path, RepairReport]:
+def recovered_copy(path: Path, reason: str | None = None) -> tuple[Path, RepairReport]:
     """Return a repaired temporary copy of a damaged ROS1 or MCAP bag (once per file version).
 
-    The first call per file logs one warning saying how much was recovered; the copies
-    live in one temporary directory removed when the process exits.
+    The first call per file logs one warning saying why (`reason`, default: truncated or
+    unindexed) and how much was recovered; the copies live in one temporary directory
+    removed when the process exits.
 
     Raises:
         BagError: as `repair_ros1`.
@@ -504,7 +505,8 @@ def recovered_copy(path: Path) -> tuple[Path, RepairReport]:
         suffix = ".mcap" if is_mcap(path) else ".bag"
         target = Path(_COPY_DIR.name) / f"{len(_COPIES)}-{path.stem}{suffix}"
         report = repair_bag(path, target)
+        described = report.describe(path) if reason is None else report.describe(path, reason)
         _LOG.warning("%s; reading what was recovered (`berth bag repair` writes a copy)",
-                     report.describe(path))
+                     described)
         _COPIES[key] = (target, report)
     return _COPIES[key]
