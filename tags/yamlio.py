@@ -45,16 +45,61 @@ def load_yaml(path: str | Path) -> Mapping[str, Any]:
         line = raw.count(b"\n", 0, exc.start) + 1
         raise ConfigError(p, f"line {line}", f"not UTF-8 text (byte 0x{raw[exc.start]:02x} "
                           f"at offset {exc.start}); save the file as UTF-8") from None
+    loader: yaml.SafeLoader | None = None
     try:
-        data = yaml.safe_load(text)
+        loader = yaml.SafeLoader(text)  # checks the characters: may raise YAMLError
+        data = loader.get_single_data()
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "parse"
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise ConfigError(p, where, f"malformed YAML: {problem}") from exc
+    except (ValueError, OverflowError, RecursionError) as exc:
+        # PyYAML lets these through for a \U escape past U+10FFFF, a date such as
+        # 2001-02-30, `!!float abc`, or thousands of nested brackets (found by fuzzing).
+        where, value = _locate(text, loader.get_mark().line + 1 if loader else 1)
+        problem = ("nested too deeply" if isinstance(exc, RecursionError)
+                   else " ".join(str(exc).split()))
+        if value in problem:
+            value = ""
+        detail = f"{problem}: {value}" if value else problem
+        raise ConfigError(p, where, f"malformed YAML: {detail}"[:300]) from None
+    finally:
+        if loader is not None:
+            loader.dispose()
     if not isinstance(data, Mapping):
         raise ConfigError(p, "", "expected a mapping at the top level")
     return data
+
+
+def _locate(text: str, stopped_line: int) -> tuple[str, str]:
+    """Return ("line N", repr of the value) of the scalar PyYAML could not construct.
+
+    Args:
+        text: the document.
+        stopped_line: the line where the loader stopped (1-based): right for a bad
+            escape, which the scanner meets; a bad value is found by constructing each
+            scalar of the composed document alone.
+    """
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except (yaml.YAMLError, ValueError, OverflowError, RecursionError):
+        lines = text.splitlines()
+        shown = lines[stopped_line - 1].strip() if 0 < stopped_line <= len(lines) else ""
+        return f"line {stopped_line}", repr(shown[:60])
+    stack = [root] if root is not None else []
+    while stack:
+        node = stack.pop()
+        if isinstance(node, yaml.ScalarNode):
+            try:
+                yaml.SafeLoader("").construct_object(node)
+            except (ValueError, OverflowError, yaml.YAMLError):
+                return f"line {node.start_mark.line + 1}", repr(node.value[:60])
+        elif isinstance(node, yaml.MappingNode):
+            stack.extend(item for pair in reversed(node.value) for item in reversed(pair))
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend(reversed(node.value))
+    return f"line {stopped_line}", "''"
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:

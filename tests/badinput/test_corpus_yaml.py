@@ -130,6 +130,15 @@ TEXT: list[tuple[str, Callable[[bytes], bytes], tuple[str, ...]]] = [
     ("latin-1", lambda good: "# r\u00e9glage du bassin\n".encode("latin-1") + good, ("UTF-8",)),
     ("top-level-list", lambda good: b"- 1\n- 2\n", ("mapping",)),
     ("utf-16", lambda good: good.decode().encode("utf-16"), ("UTF-8",)),
+    # Found by the fuzzer (tests/badinput/fuzz.py): PyYAML raised ValueError or
+    # RecursionError, a traceback, for these.
+    ("escape-past-unicode", lambda good: good + b'\nnote: "\\U02081255"\n',
+     ("line", "U02081255")),
+    ("impossible-date", lambda good: good + b"\nsurveyed: 2001-02-30\n",
+     ("line", "2001-02-30")),
+    ("float-tag-on-text", lambda good: good + b"\nscale: !!float abc\n", ("line", "abc")),
+    ("nested-too-deep", lambda good: good + b"\nx: " + b"[" * 3000 + b"]" * 3000 + b"\n",
+     ("line", "nested too deeply")),
 ]
 
 
