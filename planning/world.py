@@ -94,7 +94,8 @@ def load_world(path: str | Path) -> WorldConfig:
     x_min, x_max = (float(v) for v in pool.vector("x_range", 2))
     y_min, y_max = (float(v) for v in pool.vector("y_range", 2))
     if not (x_min < 0 < x_max and y_min < 0 < y_max):
-        raise pool.error("x_range", "the pool must contain the map origin (the dock mouth)")
+        raise pool.error("x_range", "the pool must contain the map origin (the dock mouth), "
+                         f"got x_range [{x_min:g}, {x_max:g}], y_range [{y_min:g}, {y_max:g}]")
     dock = fields.sub("dock")
     obstacles = []
     listed = fields.raw("virtual_obstacles", [])

@@ -9,7 +9,7 @@ import numpy as np
 
 from tags.errors import ConfigError
 from tags.types import CameraInfo
-from tags.yamlio import Fields, dump_yaml, load_yaml
+from tags.yamlio import Fields, dump_yaml, listed, load_yaml
 
 __all__ = ["DISTORTION_MODELS", "camera_info_to_yaml", "load_camera_info", "save_camera_info",
            "validate_camera_info"]
@@ -53,7 +53,7 @@ def validate_camera_info(info: CameraInfo, path: str) -> CameraInfo:
         else:
             raise ConfigError(path, "distortion_coefficients",
                               f"{info.distortion_model} takes {counts} coefficients, "
-                              f"got {info.D.size}")
+                              f"got {info.D.size}: {listed(info.D)}")
     if not (np.all(np.isfinite(info.K)) and np.all(np.isfinite(info.D))):
         field = "camera_matrix" if not np.all(np.isfinite(info.K)) else "distortion_coefficients"
         values = info.K if field == "camera_matrix" else info.D

@@ -11,7 +11,7 @@ import numpy as np
 
 from tags.frames import pose3_from_tq, pose3_to_tq, tag_corners_in_tag_frame
 from tags.types import FloatArray, Pose3
-from tags.yamlio import Fields, load_yaml
+from tags.yamlio import Fields, listed, load_yaml
 
 __all__ = ["TagLayout", "TagSpec", "layout_from_fields", "layout_to_yaml", "load_tag_layout"]
 
@@ -82,7 +82,7 @@ def layout_from_fields(fields: Fields) -> TagLayout:
         quat = tag.vector("orientation", 4)
         if abs(float(np.linalg.norm(quat)) - 1.0) > 1e-3:
             raise tag.error("orientation", "must be a unit quaternion [qx, qy, qz, qw], got "
-                            f"norm {float(np.linalg.norm(quat)):g}")
+                            f"{listed(quat)} (norm {float(np.linalg.norm(quat)):g})")
         cov = None
         if tag.has("covariance"):
             cov = tag.vector("covariance", 36).reshape(6, 6)

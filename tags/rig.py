@@ -16,7 +16,7 @@ import numpy as np
 from tags.errors import ConfigError
 from tags.frames import pose3_from_tq, pose3_to_tq
 from tags.types import Pose3
-from tags.yamlio import Fields, load_yaml
+from tags.yamlio import Fields, listed, load_yaml
 
 __all__ = ["ImuNoise", "RigConfig", "load_rig", "pose_to_yaml", "rig_from_fields"]
 
@@ -58,7 +58,8 @@ def _pose(fields: Fields, key: str) -> Pose3:
     quat = sub.vector("rotation_xyzw", 4)
     if abs(float(np.linalg.norm(quat)) - 1.0) > 1e-3:
         norm = float(np.linalg.norm(quat))
-        raise sub.error("rotation_xyzw", f"must be a unit quaternion (norm {norm:.4f})")
+        raise sub.error("rotation_xyzw", f"must be a unit quaternion, got {listed(quat)} "
+                        f"(norm {norm:.4f})")
     return pose3_from_tq(translation, quat)
 
 

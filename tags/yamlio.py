@@ -19,6 +19,7 @@ __all__ = [
     "Fields",
     "atomic_write_text",
     "dump_yaml",
+    "listed",
     "load_yaml",
 ]
 
@@ -53,6 +54,11 @@ def load_yaml(path: str | Path) -> Mapping[str, Any]:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "parse"
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        context, context_mark = getattr(exc, "context", None), getattr(exc, "context_mark", None)
+        if context and context_mark is not None and mark is not None and (
+                context_mark.line != mark.line):
+            # An unclosed bracket is found at the end of the file: name where it opened.
+            problem = f"{problem} ({context} opened at line {context_mark.line + 1})"
         raise ConfigError(p, where, f"malformed YAML: {problem}") from exc
     except (ValueError, OverflowError, RecursionError) as exc:
         # PyYAML lets these through for a \U escape past U+10FFFF, a date such as
@@ -68,7 +74,8 @@ def load_yaml(path: str | Path) -> Mapping[str, Any]:
         if loader is not None:
             loader.dispose()
     if not isinstance(data, Mapping):
-        raise ConfigError(p, "", "expected a mapping at the top level")
+        raise ConfigError(p, "", f"expected a mapping at the top level, got a "
+                          f"{type(data).__name__}: {str(data)[:60]!r}")
     return data
 
 
@@ -125,7 +132,7 @@ def dump_yaml(path: str | Path, data: Mapping[str, Any]) -> None:
     atomic_write_text(path, yaml.safe_dump(dict(data), sort_keys=False, default_flow_style=None))
 
 
-def _listed(values: FloatArray, most: int = 12) -> str:
+def listed(values: FloatArray, most: int = 12) -> str:
     """Return values as `[a, b, ...]` for a message (at most `most` of them)."""
     shown = ", ".join(f"{v:g}" for v in values.ravel()[:most])
     return f"[{shown}{', ...' if values.size > most else ''}]"
@@ -217,7 +224,7 @@ class Fields:
         except (TypeError, ValueError) as exc:
             raise self.error(key, f"expected a list of numbers, got {value!r}") from exc
         if length is not None and arr.size != length:
-            raise self.error(key, f"expected {length} numbers, got {arr.size}")
+            raise self.error(key, f"expected {length} numbers, got {arr.size}: {listed(arr)}")
         if not np.all(np.isfinite(arr)):
-            raise self.error(key, f"values must be finite, got {_listed(arr)}")
+            raise self.error(key, f"values must be finite, got {listed(arr)}")
         return arr

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import os
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -76,8 +78,17 @@ def assert_one_error(code: int, lines: list[str], *needles: str) -> str:
     assert code == 1, lines
     errors = [line for line in lines if line.startswith("berth: error:")]
     assert len(errors) == 1 and len(lines) == 1, lines
+    if os.environ.get("BERTH_CORPUS_LOG"):
+        with open(os.environ["BERTH_CORPUS_LOG"], "a") as log:
+            log.write(json.dumps([os.environ.get("PYTEST_CURRENT_TEST", ""), errors[0],
+                                  needles]) + "\n")
+    # A value needle ("0", "-1") must match the message itself, not a digit of a path.
+    paths = [n for n in needles if "/" in n and n in errors[0]]
+    message = errors[0]
+    for path in sorted(paths, key=len, reverse=True):
+        message = message.replace(path, "<path>")
     for needle in needles:
-        assert needle in errors[0], (needle, errors[0])
+        assert needle in (errors[0] if needle in paths else message), (needle, errors[0])
     return errors[0]
 
 

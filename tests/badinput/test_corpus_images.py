@@ -28,15 +28,17 @@ def _resized(width: int, height: int) -> Callable[[Path], bytes]:
 
 # (case id, bytes from the good image, needles besides the file name)
 CASES: list[tuple[str, Callable[[Path], bytes], tuple[str, ...]]] = [
-    ("zero-bytes", lambda good: b"", ("empty",)),
-    ("garbage", lambda good: bytes(range(256)) * 64, ("decode",)),
-    ("text", lambda good: b"not an image\n" * 10, ("decode",)),
-    ("cut-in-half", lambda good: good.read_bytes()[: good.stat().st_size // 2], ("decode",)),
-    ("header-only", lambda good: good.read_bytes()[:64], ("decode",)),
-    ("bytes-flipped", lambda good: bytes(b ^ 0xFF for b in good.read_bytes()), ("decode",)),
-    ("half-size", _resized(640, 360), ("640x360", "1280x720")),
-    ("portrait", _resized(720, 1280), ("720x1280", "1280x720")),
-    ("one-pixel", _resized(1, 1), ("1x1", "1280x720")),
+    ("zero-bytes", lambda good: b"", ('empty', '0 bytes')),
+    ("garbage", lambda good: bytes(range(256)) * 64, ('decode', '{size} bytes')),
+    ("text", lambda good: b"not an image\n" * 10, ('decode', '{size} bytes')),
+    ("cut-in-half", lambda good: good.read_bytes()[: good.stat().st_size // 2],
+     ('decode', '{size} bytes')),
+    ("header-only", lambda good: good.read_bytes()[:64], ('decode', '{size} bytes')),
+    ("bytes-flipped", lambda good: bytes(b ^ 0xFF for b in good.read_bytes()),
+     ('decode', '{size} bytes')),
+    ("half-size", _resized(640, 360), ('image is 640x360', 'camera 1280x720')),
+    ("portrait", _resized(720, 1280), ('image is 720x1280', 'camera 1280x720')),
+    ("one-pixel", _resized(1, 1), ('image is 1x1', 'camera 1280x720')),
 ]
 
 
@@ -51,6 +53,8 @@ def test_detect_refuses_a_bad_image(kind: str, make: Callable[[Path], bytes],
     out = tmp_path / "drawn"
     code, lines = run_berth(["detect", str(bad), "--camera", str(RUN_DIR / "camera.yaml"),
                              "--draw", str(out), "--json"], capsys)
+    # {size}: the bad file's size, the one thing a file that does not decode is.
+    needles = tuple(n.format(size=bad.stat().st_size) for n in needles)
     assert_one_error(code, lines, str(bad), *needles)
     assert not out.exists()
 

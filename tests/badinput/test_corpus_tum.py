@@ -69,27 +69,28 @@ def _one_pose(rows: Rows) -> bytes:
 CASES: list[tuple[str, Callable[[Rows], bytes], tuple[str, ...]]] = [
     ("empty", lambda rows: b"", ("no poses",)),
     ("comments-only", lambda rows: b"# t x y z qx qy qz qw\n", ("no poses",)),
-    ("seven-columns", _drop_column, ("line 2", "8 columns", "7")),
-    ("three-columns", lambda rows: _text([r[:3] for r in rows]), ("line 2", "3")),
-    ("nine-columns", lambda rows: _text([[*r, "1"] for r in rows]), ("line 2", "9")),
-    ("text-value", _edit_row(10, 2, "north"), ("line 12", "north")),
-    ("text-stamp", _edit_row(0, 0, "yesterday"), ("line 2", "yesterday")),
-    ("nan-position", _edit_row(5, 1, "nan"), ("line 7", "nan")),
-    ("inf-quaternion", _edit_row(5, 7, "inf"), ("line 7", "inf")),
-    ("huge-position", _edit_row(7, 1, "1e300"), ("line 9", "1e300")),
-    ("huge-quaternion", _edit_row(7, 4, "1e300"), ("line 9", "1e300")),
+    ("seven-columns", _drop_column, ('line 2', '8 columns', 'got 7')),
+    ("three-columns", lambda rows: _text([r[:3] for r in rows]), ('line 2', '8 columns', 'got 3')),
+    ("nine-columns", lambda rows: _text([[*r, "1"] for r in rows]),
+     ('line 2', '8 columns', 'got 9')),
+    ("text-value", _edit_row(10, 2, "north"), ('line 12', "'north'")),
+    ("text-stamp", _edit_row(0, 0, "yesterday"), ('line 2', "'yesterday'")),
+    ("nan-position", _edit_row(5, 1, "nan"), ('line 7', 'x = nan')),
+    ("inf-quaternion", _edit_row(5, 7, "inf"), ('line 7', 'qw = inf')),
+    ("huge-position", _edit_row(7, 1, "1e300"), ('line 9', 'x = 1e300')),
+    ("huge-quaternion", _edit_row(7, 4, "1e300"), ('line 9', '[1e300,')),
     ("zero-quaternion", lambda rows: _text([[*r[:4], "0", "0", "0", "0"] for r in rows]),
-     ("line 2", "quaternion")),
-    ("stamps-backwards", _swap, ("line 202", "earlier")),
-    ("stamps-milliseconds", _milliseconds, ("line 2", "milliseconds")),
-    ("stamp-negative", _edit_row(0, 0, "-5.0"), ("line 2", "-5")),
-    ("binary", lambda rows: bytes(range(256)) * 8, ("UTF-8",)),
-    ("latin-1-comment", _latin1, ("UTF-8", "line 1")),
+     ('line 2', 'quaternion [0, 0, 0, 0]')),
+    ("stamps-backwards", _swap, ('line 203', 'stamp {stamp_200} s', 'line 202')),
+    ("stamps-milliseconds", _milliseconds, ('line 2', 'stamp {stamp_0_ms}', 'milliseconds')),
+    ("stamp-negative", _edit_row(0, 0, "-5.0"), ('line 2', 'stamp -5.0 s')),
+    ("binary", lambda rows: bytes(range(256)) * 8, ('line 2', 'byte 0x80 at offset 128')),
+    ("latin-1-comment", _latin1, ('line 1', 'byte 0xe9 at offset 26')),
 ]
 
 NO_OVERLAP: list[tuple[str, Callable[[Rows], bytes], tuple[str, ...]]] = [
-    ("an-hour-later", _shift(3600.0), ("overlap",)),
-    ("one-pose", _one_pose, ("pose",)),
+    ("an-hour-later", _shift(3600.0), ('overlap', '{stamp_0_late}..')),
+    ("one-pose", _one_pose, ('at least 2 poses', 'got 1 pose')),
 ]
 
 
@@ -109,6 +110,12 @@ def test_evaluate_refuses_a_bad_trajectory(role: str, make: Callable[[Rows], byt
     bad = tmp_path / "bad.tum"
     bad.write_bytes(make(_rows()))
     estimate, truth = (bad, good) if role == "estimate" else (good, bad)
+    # Values the cases put in the file: named by {placeholder}.
+    rows = _rows()
+    values = {"stamp_200": f"{float(rows[200][0]):.9f}",
+              "stamp_0_ms": str(round(float(rows[0][0]) * 1000)),
+              "stamp_0_late": f"{float(rows[0][0]) + 3600:.3f}"}
+    needles = tuple(n.format(**values) if "{" in n else n for n in needles)
     argv, plot = _evaluate(estimate, truth, tmp_path)
     code, lines = run_berth([*argv, "--json"], capsys)
     assert_one_error(code, lines, str(bad), *needles)

@@ -7,6 +7,7 @@ the value, before the verb does any work or creates its output.
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -84,45 +85,52 @@ def test_a_bad_number_is_refused_before_any_work(argv: list[str], flag: str, val
     out = tmp_path / "out"
     full = [str(out) if part == "{out}" else part for part in argv] + [f"{flag}={value}"]
     code, lines = run_berth(full, capsys)
-    assert_one_error(code, lines, flag, value)
+    line = assert_one_error(code, lines, flag, value)
+    assert_names_value(line, value)
     assert not out.exists(), f"{out} was created"
+
+
+def assert_names_value(line: str, value: str) -> None:
+    """Assert the message ends by quoting the bad value (`got 0`, `got '2.5'`), not a bound."""
+    assert re.search(rf"got '?{re.escape(value)}'?$", line), (value, line)
 
 
 # Usage errors argparse finds itself: a missing argument, a bad choice, a malformed value.
 USAGE: list[tuple[list[str], tuple[str, ...]]] = [
     (["replay"], ("replay", "required", "BAG")),
-    (["replay", BAG, "--estimator", "kalman", "--out", "{out}"], ("kalman",)),
-    (["replay", BAG, "--mode", "sideways", "--out", "{out}"], ("--mode", "sideways")),
-    (["replay", BAG, "--topic", "imu", "--out", "{out}"], ("--topic", "KIND=/topic")),
+    (["replay", BAG, "--estimator", "kalman", "--out", "{out}"], ("estimator kalman",)),
+    (["replay", BAG, "--mode", "sideways", "--out", "{out}"], ("--mode", "'sideways'")),
+    (["replay", BAG, "--topic", "imu", "--out", "{out}"], ("--topic", "KIND=/topic", "got 'imu'")),
     (["evaluate", TUM], ("evaluate", "--truth")),
-    (["evaluate", TUM, "--truth", TUM, "--align", "se4", "--plot", "{out}"], ("--align", "se4")),
+    (["evaluate", TUM, "--truth", TUM, "--align", "se4", "--plot", "{out}"], ("--align", "'se4'")),
     (["evaluate", TUM, "--truth", TUM, "--rpe-delta", "2.5", "--plot", "{out}"],
-     ("--rpe-delta", "whole number")),
+     ("--rpe-delta", "whole number", "got '2.5'")),
     (["evaluate", TUM, "--truth", TUM, "--rpe-delta", "-3m", "--plot", "{out}"],
      ("--rpe-delta",)),
     (["evaluate", TUM, "--truth", TUM, "--segments", "10,-5", "--plot", "{out}"],
-     ("--segments", "-5")),
+     ("--segments", "'-5'")),
     (["evaluate", TUM, "--truth", TUM, "--exclude", "5:1", "--plot", "{out}"],
-     ("--exclude", "END")),
+     ("--exclude", "END", "got '5:1'")),
     (["evaluate", TUM, "--truth", TUM, "--tf-frames", "map", "--plot", "{out}"],
-     ("--tf-frames", "PARENT,CHILD")),
+     ("--tf-frames", "PARENT,CHILD", "got 'map'")),
     (["evaluate", TUM, "--truth", TUM, "--t-offset", "soon", "--plot", "{out}"],
-     ("--t-offset", "auto")),
-    (["plan", "--start", "1.0,2.0", "--out", "{out}"], ("--start", "3 numbers")),
-    (["plan", "--start", "nan,0,0", "--out", "{out}"], ("--start", "nan")),
+     ("--t-offset", "auto", "got 'soon'")),
+    (["plan", "--start", "1.0,2.0", "--out", "{out}"], ("--start", "3 numbers", "'1.0,2.0'")),
+    (["plan", "--start", "nan,0,0", "--out", "{out}"], ("--start", "got 'nan,0,0'")),
     (["dock-sim", "--start", "1,0,0", "--planner", "astar", "--out", "{out}"],
-     ("--planner", "astar")),
-    (["sim", "--resolution", "1280by720", "--out", "{out}"], ("resolution", "WxH")),
-    (["sim", "--resolution", "0x720", "--out", "{out}"], ("resolution", "0x720")),
-    (["sim", "--start", "1,2", "--out", "{out}"], ("start", "3")),
+     ("--planner", "'astar'")),
+    (["sim", "--resolution", "1280by720", "--out", "{out}"],
+     ("resolution", "WxH", "got '1280by720'")),
+    (["sim", "--resolution", "0x720", "--out", "{out}"], ("resolution 0x720",)),
+    (["sim", "--start", "1,2", "--out", "{out}"], ("start", "3 finite numbers", "got '1,2'")),
     (["calibrate", TUM, "--board", "9by6", "--square", "0.02", "--out", "{out}"],
-     ("--board", "9by6")),
+     ("--board", "got '9by6'")),
     (["calibrate", TUM, "--board", "0x6", "--square", "0.02", "--out", "{out}"],
-     ("--board", "0x6")),
+     ("--board", "got 0x6")),
     (["bag"], ("bag", "COMMAND")),
-    (["bag", "mend", BAG, "{out}"], ("mend",)),
+    (["bag", "mend", BAG, "{out}"], ("COMMAND", "'mend'")),
     (["map", BAG, "--out", "{out}"], ("--anchor-tags",)),
-    (["map", BAG, "--anchor-tags", "zero", "--out", "{out}"], ("--anchor-tags", "zero")),
+    (["map", BAG, "--anchor-tags", "zero", "--out", "{out}"], ("--anchor-tags", "'zero'")),
 ]
 
 
@@ -149,5 +157,6 @@ def test_the_berth_process_prints_the_same_one_line(argv: list[str], flag: str, 
     full = [str(out) if part == "{out}" else part for part in argv] + [f"{flag}={value}"]
     done = subprocess.run([sys.executable, "-m", "tools.cli.main", *full], capture_output=True,
                           text=True, timeout=120, cwd=RUN_DIR.parents[1])
-    assert_one_error(done.returncode, done.stderr.splitlines(), flag, value)
+    assert_names_value(assert_one_error(done.returncode, done.stderr.splitlines(), flag, value),
+                       value)
     assert done.stdout == "" and not out.exists()

@@ -44,19 +44,21 @@ def _t_offset(text: str) -> float | None:
     try:
         value = float(text)
     except ValueError as exc:
-        raise argparse.ArgumentTypeError("expected `auto` or seconds, e.g. 0.05") from exc
+        raise argparse.ArgumentTypeError(f"expected `auto` or seconds, e.g. 0.05, got {text!r}"
+                                         ) from exc
     if not math.isfinite(value):
-        raise argparse.ArgumentTypeError("the offset must be finite")
+        raise argparse.ArgumentTypeError(f"the offset must be finite, got {text!r}")
     return value
 
 
 def _rpe_delta(text: str) -> tuple[float, str]:
     match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+)\s*(m|f|frames?)?\s*", text)
     if match is None or float(match.group(1)) <= 0:
-        raise argparse.ArgumentTypeError("expected frames (10) or metres (0.5m), positive")
+        raise argparse.ArgumentTypeError(
+            f"expected frames (10) or metres (0.5m), positive, got {text!r}")
     value, unit = float(match.group(1)), match.group(2) or "frames"
     if unit != "m" and not value.is_integer():
-        raise argparse.ArgumentTypeError("a delta in frames must be a whole number")
+        raise argparse.ArgumentTypeError(f"a delta in frames must be a whole number, got {text!r}")
     return value, ("m" if unit == "m" else "frames")
 
 
@@ -80,16 +82,16 @@ def _interval(text: str) -> tuple[float, float]:
     try:
         start, end = (float(v) for v in text.split(":"))
     except ValueError as exc:
-        raise argparse.ArgumentTypeError("expected START:END in seconds") from exc
+        raise argparse.ArgumentTypeError(f"expected START:END in seconds, got {text!r}") from exc
     if not end >= start:
-        raise argparse.ArgumentTypeError("END must not be before START")
+        raise argparse.ArgumentTypeError(f"END must not be before START, got {text!r}")
     return start, end
 
 
 def _frames(text: str) -> tuple[str, str]:
     parts = [p.strip() for p in text.split(",")]
     if len(parts) != 2 or not all(parts):
-        raise argparse.ArgumentTypeError("expected PARENT,CHILD, e.g. map,base_link")
+        raise argparse.ArgumentTypeError(f"expected PARENT,CHILD, e.g. map,base_link, got {text!r}")
     return parts[0], parts[1]
 
 

@@ -44,7 +44,8 @@ skipped and counted in metrics.json `skipped` (e.g. "nan:/imu/data": 2) with a w
 def _topic_override(text: str) -> tuple[str, str]:
     kind, sep, topic = text.partition("=")
     if not sep or not topic.startswith("/"):
-        raise argparse.ArgumentTypeError("expected KIND=/topic, e.g. imu=/mavros/imu/data")
+        raise argparse.ArgumentTypeError(
+            f"expected KIND=/topic, e.g. imu=/mavros/imu/data, got {text!r}")
     return kind, topic
 
 

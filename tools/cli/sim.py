@@ -28,9 +28,10 @@ def _floats(text: str, count: int, what: str) -> tuple[float, ...]:
     try:
         values = tuple(float(v) for v in text.split(","))
     except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"{what}: expected {count} numbers a,b,c") from exc
+        raise argparse.ArgumentTypeError(f"{what}: expected {count} numbers a,b,c, got {text!r}"
+                                         ) from exc
     if len(values) != count or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"{what}: expected {count} finite numbers")
+        raise argparse.ArgumentTypeError(f"{what}: expected {count} finite numbers, got {text!r}")
     return values
 
 
@@ -38,7 +39,8 @@ def _resolution(text: str) -> tuple[int, int]:
     try:
         width, height = (int(v) for v in text.lower().split("x"))
     except ValueError as exc:
-        raise argparse.ArgumentTypeError("resolution: expected WxH, e.g. 1280x720") from exc
+        raise argparse.ArgumentTypeError(f"resolution: expected WxH, e.g. 1280x720, got {text!r}"
+                                         ) from exc
     return width, height
 
 
