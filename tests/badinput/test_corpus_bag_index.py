@@ -24,13 +24,13 @@ from tools.bags.repair import _records
 from tools.errors import BagError
 
 # The middle one of the bag's chunks is damaged (so chunks remain on both sides).
-CHUNK_BYTES = 48_000
+CHUNK_BYTES = 16_000
 
 
 @pytest.fixture(scope="module")
 def intact(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Return a 0.4 s bag of the embedded run written in chunks of ~48 kB."""
-    return short_bag(tmp_path_factory.mktemp("index") / "intact.bag", duration_s=0.4,
+    """Return a 0.2 s bag of the embedded run written in chunks of ~16 kB."""
+    return short_bag(tmp_path_factory.mktemp("index") / "intact.bag", duration_s=0.2,
                      chunk_bytes=CHUNK_BYTES)
 
 
@@ -108,6 +108,15 @@ CASES = ["header-index_pos-low", "header-index_pos-high", "header-conn_count-sma
          "connection-md5sum", "connection-definition"]
 
 
+# One case per kind of damage runs by default (each case reads the bag four ways, ~0.6 s);
+# `pytest -m slow` runs every one.
+DEFAULT = {"header-index_pos-low", "header-chunk_count-smaller", "index-data-conn-to-another",
+           "index-data-conn-to-none", "index-data-entry-offset", "chunk-info-pair-count",
+           "connection-conn", "connection-topic"}
+PARAMS = [pytest.param(case, id=case, marks=() if case in DEFAULT else pytest.mark.slow)
+          for case in CASES]
+
+
 def _messages(path: Path) -> list[tuple[str, str, int, bytes]]:
     with open_bag(path) as reader:
         return [(c.topic, c.msgtype, ns, bytes(d)) for c, ns, d in reader.messages()]
@@ -132,9 +141,18 @@ def _records_of(path: Path) -> list[tuple[int, str, str]]:
     return [(r.stamp_ns, r.kind.value, r.topic) for r in BagSource(path)]
 
 
-@pytest.mark.parametrize("case", CASES)
+@pytest.fixture(scope="module")
+def reference(intact: Path) -> dict[str, object]:
+    """Return what berth and rosbags read from the intact bag."""
+    return {"messages": sorted(_messages(intact)), "records": _records_of(intact),
+            "counts": {t.topic: t.count for t in inventory(intact).topics},
+            "rosbags": _rosbags_view(intact)}
+
+
+@pytest.mark.parametrize("case", PARAMS)
 def test_a_flipped_index_byte_gives_the_intact_messages_or_one_error(
-        case: str, intact: Path, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+        case: str, intact: Path, reference: dict[str, object], tmp_path: Path,
+        caplog: pytest.LogCaptureFixture) -> None:
     good = intact.read_bytes()
     offset, mask = _positions(good)[case]
     damaged = bytearray(good)
@@ -144,27 +162,28 @@ def test_a_flipped_index_byte_gives_the_intact_messages_or_one_error(
     with caplog.at_level(logging.WARNING):
         try:
             got = _messages(bag)
-            records = _records_of(bag)
-            counts = {t.topic: t.count for t in inventory(bag).topics}
+            source = BagSource(bag)
+            records = [(r.stamp_ns, r.kind.value, r.topic) for r in source]
+            counts = {t.topic: t.count for t in source.inventory.topics}
         except BagError as err:
             assert "\n" not in str(err) and str(bag) in str(err), str(err)
             return
     warnings = [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
-    assert sorted(got) == sorted(_messages(intact)), f"{case}: different messages"
-    assert records == _records_of(intact)
-    assert counts == {t.topic: t.count for t in inventory(intact).topics}
+    assert sorted(got) == reference["messages"], f"{case}: different messages"
+    assert records == reference["records"]
+    assert counts == reference["counts"]
     named = [w for w in warnings if str(bag) in w]
-    if _rosbags_view(bag) != _rosbags_view(intact):
+    if _rosbags_view(bag) != reference["rosbags"]:
         # The damage changed what rosbags reads: berth must have noticed and said so once.
         assert len(named) == 1, (case, warnings)
     else:
         assert len(named) <= 1, warnings  # a field rosbags ignores (a later record's ver)
 
 
-def test_most_cases_change_what_rosbags_reads(intact: Path, tmp_path: Path) -> None:
+def test_most_cases_change_what_rosbags_reads(intact: Path, reference: dict[str, object],
+                                              tmp_path: Path) -> None:
     # The corpus must exercise the check: rosbags alone reads these wrongly or fails.
     good = intact.read_bytes()
-    reference = _rosbags_view(intact)
     changed = []
     for case, (offset, mask) in _positions(good).items():
         damaged = bytearray(good)
@@ -172,7 +191,7 @@ def test_most_cases_change_what_rosbags_reads(intact: Path, tmp_path: Path) -> N
         bag = tmp_path / f"{case}.bag"
         bag.write_bytes(bytes(damaged))
         view = _rosbags_view(bag)
-        if view != reference:
+        if view != reference["rosbags"]:
             changed.append((case, isinstance(view, str)))
     silent = [case for case, raised in changed if not raised]
     assert len(changed) >= len(CASES) - 3, changed
