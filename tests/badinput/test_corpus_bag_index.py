@@ -79,6 +79,9 @@ def _positions(data: bytes) -> dict[str, tuple[int, int]]:
         "index-data-conn-to-none": (_field(data, index_data[1], b"conn") + 1, 0xFF),
         "index-data-count": (_field(data, index_data[1], b"count"), 0x01),
         "index-data-version": (_field(data, index_data[1], b"ver"), 0x02),
+        # Record lengths between two chunks: a scan of the records loses its way here.
+        "index-data-header-length": (index_data[1], 0x01),
+        "index-data-data-length": (index_data[2] - 4, 0x01),
         "index-data-entry-sec": (entries, 0x01),
         "index-data-entry-nsec": (entries + 5, 0x10),
         "index-data-entry-offset": (entries + 8, 0x04),
@@ -101,6 +104,7 @@ def _positions(data: bytes) -> dict[str, tuple[int, int]]:
 CASES = ["header-index_pos-low", "header-index_pos-high", "header-conn_count-smaller",
          "header-chunk_count-smaller", "header-chunk_count-zero", "index-data-conn-to-another",
          "index-data-conn-to-none", "index-data-count", "index-data-version",
+         "index-data-header-length", "index-data-data-length",
          "index-data-entry-sec", "index-data-entry-nsec", "index-data-entry-offset",
          "index-data-entry-offset-high", "chunk-info-chunk_pos", "chunk-info-start_time",
          "chunk-info-end_time", "chunk-info-count", "chunk-info-pair-conn",
@@ -111,7 +115,8 @@ CASES = ["header-index_pos-low", "header-index_pos-high", "header-conn_count-sma
 # One case per kind of damage runs by default (each case reads the bag four ways, ~0.6 s);
 # `pytest -m slow` runs every one.
 DEFAULT = {"header-index_pos-low", "header-chunk_count-smaller", "index-data-conn-to-another",
-           "index-data-conn-to-none", "index-data-entry-offset", "chunk-info-pair-count",
+           "index-data-conn-to-none", "index-data-entry-offset", "index-data-data-length",
+           "chunk-info-pair-count",
            "connection-conn", "connection-topic"}
 PARAMS = [pytest.param(case, id=case, marks=() if case in DEFAULT else pytest.mark.slow)
           for case in CASES]
@@ -194,7 +199,7 @@ def test_most_cases_change_what_rosbags_reads(intact: Path, reference: dict[str,
         if view != reference["rosbags"]:
             changed.append((case, isinstance(view, str)))
     silent = [case for case, raised in changed if not raised]
-    assert len(changed) >= len(CASES) - 3, changed
+    assert len(changed) >= len(CASES) - 4, changed
     assert len(silent) >= 8, silent  # wrong answers with no error, without berth's check
 
 

@@ -18,6 +18,7 @@ import contextlib
 import mmap
 from collections import Counter, defaultdict
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,15 +27,32 @@ from rosbags.typesys.msg import normalize_msgtype
 
 from tools.bags.repair import ROS1_MAGIC, _chunk_payload, _fields, _records
 
-__all__ = ["index_problem"]
+__all__ = ["IndexProblem", "header_index_pos", "index_problem"]
 
 _OP_INDEX_DATA, _OP_CHUNK, _OP_CONNECTION = b"\x04", b"\x05", b"\x07"
 
+
+
+@dataclass(frozen=True)
+class IndexProblem:
+    """A disagreement between the index and the chunks, and what a scan must recover.
+
+    Attributes:
+        what: one phrase naming the field and file offset that disagree.
+        index_pos: where the bag header says the index starts (the chunks end there).
+        indexed_messages: how many messages the index lists.
+    """
+
+    what: str
+    index_pos: int
+    indexed_messages: int
+
+
 # One check per file version: BagSource opens a bag once per pass.
-_CHECKED: dict[tuple[str, int, int], str | None] = {}
+_CHECKED: dict[tuple[str, int, int], IndexProblem | None] = {}
 
 
-def index_problem(path: Path, reader: Any) -> str | None:
+def index_problem(path: Path, reader: Any) -> IndexProblem | None:
     """Return the first disagreement between a ROS1 bag's index and its chunks, or None.
 
     Args:
@@ -43,22 +61,38 @@ def index_problem(path: Path, reader: Any) -> str | None:
             `connections`, `chunk_infos`, `chunks`, `indexes`).
 
     Returns:
-        One phrase naming the field and file offset that disagree, or None when the index
-        describes the chunks exactly.
+        The first disagreement, or None when the index describes the chunks exactly, or
+        when a chunk itself is damaged (data, not index: reading it fails, naming the bag
+        time, as without this check).
     """
     stat = path.stat()
     key = (str(path.resolve()), stat.st_size, stat.st_mtime_ns)
     if key not in _CHECKED:
         with path.open("rb") as stream:
-            if stat.st_size == 0:
-                return "empty file"
             mapped = mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ)
             try:
-                _CHECKED[key] = _compare(memoryview(mapped), reader)
+                content = memoryview(mapped)
+                what = _compare(content, reader)
+                _CHECKED[key] = None if what is None else IndexProblem(
+                    what, _index_pos(content),
+                    sum(len(entries) for entries in reader.indexes.values()))
             finally:
                 with contextlib.suppress(BufferError):
                     mapped.close()
     return _CHECKED[key]
+
+
+def header_index_pos(path: Path) -> int:
+    """Return where a ROS1 bag's header says its index starts (0 when unreadable)."""
+    with path.open("rb") as stream:
+        return _index_pos(memoryview(stream.read(8192)))
+
+
+def _index_pos(content: memoryview) -> int:
+    """Return the bag header's index_pos (0 when unreadable)."""
+    for fields, _, _ in _records(content, len(ROS1_MAGIC)):
+        return int.from_bytes(fields.get("index_pos", b"")[:8], "little")
+    return 0
 
 
 def _chunks(content: memoryview) -> Iterator[tuple[int, dict[str, bytes], memoryview]]:
@@ -83,13 +117,15 @@ def _compare(content: memoryview, reader: Any) -> str | None:
     alias: dict[tuple[int, int], int] = {}
     for chunk_pos, fields, data in _chunks(content):
         payload = _chunk_payload(fields.get("compression", b"none"), data, complete=True)
+        if data and not payload:
+            return None  # a compressed chunk that does not decompress: data damage
         counts: Counter[int] = Counter()
         first_ns, last_ns = 2**63 - 1, 0
         offset = 0
         preceding: list[int] = []
         for inner, inner_data, end in _records(payload):
             if end < 0:
-                return f"chunk at offset {chunk_pos} ends inside a record"
+                return None  # damage inside the chunk: the reader meets it at its bag time
             op = inner.get("op", b"")[:1]
             if op == b"\x02" and "conn" in inner and len(inner.get("time", b"")) == 8:
                 conn_id = int.from_bytes(inner["conn"][:4], "little")

@@ -25,7 +25,7 @@ from rosbags.rosbag2 import ReaderError as Rosbag2ReaderError
 from rosbags.serde import SerdeError
 from rosbags.typesys import TypesysError
 
-from tools.bags.index_check import index_problem
+from tools.bags.index_check import header_index_pos, index_problem
 from tools.bags.records import TopicKind
 from tools.bags.repair import is_mcap, is_ros1, recovered_copy
 from tools.bags.topics import kind_of_type
@@ -84,8 +84,12 @@ def open_bag(path: Path) -> Iterator[AnyReader]:
             raise BagError(f"{path}: not a readable bag ({one_line(err)})") from err
         # A ROS1 bag without a usable index (cut off, or `rosbag record`'s *.bag.active)
         # or an MCAP file cut off mid-chunk: read what a scan of its records recovers.
+        # A file whose header points at an index inside it was written whole: a scan
+        # that stops before that point lost its way at damage, it did not reach a cut.
+        index_pos = header_index_pos(path) if is_ros1(path) else 0
+        whole = 0 < index_pos <= path.stat().st_size
         try:
-            recovered, _ = recovered_copy(path)
+            recovered, _ = recovered_copy(path, require=(index_pos if whole else 0, 0))
         except BagError as scan_err:
             raise BagError(f"{path}: not a readable bag ({one_line(err)}); recovery "
                            f"failed: {scan_err}") from err
@@ -100,13 +104,16 @@ def open_bag(path: Path) -> Iterator[AnyReader]:
         if problem is not None:
             # The index opened but does not describe the chunks: read what they hold.
             reader.close()
-            recovered, _ = recovered_copy(path, reason=f"index disagrees with the chunks "
-                                                       f"({problem})")
+            # A scan that stops before the index, or finds fewer messages than it lists,
+            # lost its way too (a record length damaged between chunks): refuse.
+            recovered, _ = recovered_copy(
+                path, reason=f"index disagrees with the chunks ({problem.what})",
+                require=(problem.index_pos, problem.indexed_messages))
             reader = AnyReader([recovered])
             try:
                 reader.open()
             except READ_ERRORS as reopen_err:
-                raise BagError(f"{path}: the index disagrees with the chunks ({problem}) and "
+                raise BagError(f"{path}: the index disagrees with the chunks ({problem.what}) and "
                                f"the recovered copy is not readable ({one_line(reopen_err)})"
                                ) from reopen_err
     try:

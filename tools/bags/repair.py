@@ -486,12 +486,13 @@ _COPIES: dict[tuple[str, int, int], tuple[Path, RepairReport]] = {}
 _COPY_DIR: tempfile.TemporaryDirectory[str] | None = None
 
 
-def recovered_copy(path: Path, reason: str | None = None) -> tuple[Path, RepairReport]:
+def recovered_copy(path: Path, reason: str | None = None,
+                   require: tuple[int, int] = (0, 0)) -> tuple[Path, RepairReport]:
     """Return a repaired temporary copy of a damaged ROS1 or MCAP bag (once per file version).
 
     The first call per file logs one warning saying why (`reason`, default: truncated or
     unindexed) and how much was recovered; the copies live in one temporary directory
-    removed when the process exits.
+    removed when the process exits. `require` is (bytes, messages) the scan must reach.
 
     Raises:
         BagError: as `repair_ros1`.
@@ -505,6 +506,12 @@ def recovered_copy(path: Path, reason: str | None = None) -> tuple[Path, RepairR
         suffix = ".mcap" if is_mcap(path) else ".bag"
         target = Path(_COPY_DIR.name) / f"{len(_COPIES)}-{path.stem}{suffix}"
         report = repair_bag(path, target)
+        if report.bytes_scanned < require[0] or report.messages < require[1]:
+            target.unlink(missing_ok=True)
+            raise BagError(f"{path}: {reason or 'index unreadable'}, and a scan of the records "
+                           f"stops at offset "
+                           f"{report.bytes_scanned} of {require[0]} with {report.messages} "
+                           f"of {require[1]} messages")
         described = report.describe(path) if reason is None else report.describe(path, reason)
         _LOG.warning("%s; reading what was recovered (`berth bag repair` writes a copy)",
                      described)
