@@ -49,7 +49,7 @@ CORPUS_DIR = Path(__file__).resolve().parent / "fuzz_corpus"
 YAML_NAMES = ("world.yaml", "camera.yaml", "boat.yaml")
 # The corpus is committed: keep it small (the issue asks for well under 300 kB in all).
 MAX_CORPUS_BYTES_PER_TARGET = 60_000
-MAX_CORPUS_FILES_PER_TARGET = {"bag": 30}
+MAX_CORPUS_FILES_PER_TARGET = {"bag": 40}
 # One example taking longer than this is a hang, kept as a crash.
 EXAMPLE_TIMEOUT_S = 20
 
@@ -102,7 +102,7 @@ _KEEP: list[tempfile.TemporaryDirectory[str]] = []
 
 @functools.cache
 def seed_bytes(name: str) -> bytes:
-    """Return a seed: a dataset file, the run's first JPEG frame, or a 0.3 s bag of the run.
+    """Return a seed: a dataset file, the run's first JPEG frame, or a short bag of the run.
 
     Raises:
         KeyError: unknown seed name.
@@ -119,11 +119,15 @@ def seed_bytes(name: str) -> bytes:
             for conn, _, data in reader.messages(connections=conns):
                 return bytes(reader.deserialize(data, conn.msgtype).data)
         raise KeyError("the embedded run has no compressed image")
-    if name == "bag":
+    if name in ("bag", "bag-chunked"):
         from tests.badinput.conftest import short_bag
 
-        # Deterministic: the same first 0.3 s of the run, written by rosbags' Writer.
-        return short_bag(_scratch() / "seed.bag", duration_s=0.3).read_bytes()
+        # Deterministic: the same first 0.3 s of the run, written by rosbags' Writer; the
+        # chunked one (0.2 s in ~16 kB chunks) has an index worth damaging.
+        if name == "bag":
+            return short_bag(_scratch() / "seed.bag", duration_s=0.3).read_bytes()
+        return short_bag(_scratch() / "seed-chunked.bag", duration_s=0.2,
+                         chunk_bytes=16_000).read_bytes()
     raise KeyError(name)
 
 
@@ -304,7 +308,8 @@ def strategy(target: str) -> st.SearchStrategy[FuzzInput]:
             st.binary(max_size=64).map(lambda tail: FuzzInput("frame", 600, (), tail)))
     if target == "bag":
         return st.one_of(
-            damaged("bag", hot=(0.9, 0.97)), st.binary(max_size=200).map(_raw),
+            damaged("bag", hot=(0.9, 0.97)), damaged("bag-chunked", hot=(0.5, 0.9, 0.97)),
+            st.binary(max_size=200).map(_raw),
             st.binary(max_size=200).map(lambda tail: _raw(b"#ROSBAG V2.0\n" + tail)))
     raise KeyError(target)
 
@@ -418,7 +423,7 @@ def _signature(err: BaseException) -> str:
 
 
 def fuzz(target: str, seconds: float, folder: Path = CORPUS_DIR, save: bool = True,
-         batch: int = 200, trace: bool = True) -> FuzzReport:
+         batch: int = 200, trace: bool = True, grow: bool = True) -> FuzzReport:
     """Fuzz one target for `seconds` of wall time; keep new-coverage inputs and crashes.
 
     Args:
@@ -427,7 +432,8 @@ def fuzz(target: str, seconds: float, folder: Path = CORPUS_DIR, save: bool = Tr
         folder: the corpus folder (one sub-folder per target).
         save: keep inputs in `folder`; False only reports.
         batch: examples per Hypothesis run.
-        trace: measure coverage (keep new-arc inputs and mutate them).
+        trace: measure coverage (keep new-arc inputs).
+        grow: also mutate kept inputs (False: fresh inputs only, for comparison).
 
     Returns:
         The report (examples run, arcs seen, inputs kept, crashes by signature).
@@ -467,7 +473,7 @@ def fuzz(target: str, seconds: float, folder: Path = CORPUS_DIR, save: bool = Tr
     try:
         while time.monotonic() - start < seconds:
             fresh = strategy(target)
-            grown = st.sampled_from(list(kept)).flatmap(mutated) if kept else fresh
+            grown = st.sampled_from(list(kept)).flatmap(mutated) if kept and grow else fresh
             inputs = st.one_of(fresh, grown)
 
             @settings(max_examples=batch, database=None, deadline=None, derandomize=False,
@@ -508,11 +514,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-save", action="store_true", help="keep nothing")
     parser.add_argument("--no-trace", action="store_true",
                         help="no coverage: plain Hypothesis, for comparison")
+    parser.add_argument("--no-grow", action="store_true",
+                        help="measure coverage but never mutate kept inputs (comparison)")
     args = parser.parse_args(argv)
     # The readers' warnings (a recovered bag, a skipped message) are expected here.
     logging.disable(logging.WARNING)
     report = fuzz(args.target, args.seconds, args.corpus, save=not args.no_save,
-                  trace=not args.no_trace)
+                  trace=not args.no_trace, grow=not args.no_grow)
     print(json.dumps({**report.__dict__, "loadavg": os.getloadavg()}))
     return 1 if report.crashes else 0
 
