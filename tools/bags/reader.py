@@ -17,7 +17,9 @@ Compressed images stay encoded: `decode_image` decodes them when the consumer wa
 A ROS1 bag whose index is missing or unreadable (cut off by a power loss, or `rosbag
 record`'s *.bag.active), or an MCAP file cut off mid-chunk, is read up to its last
 complete message from a repaired temporary copy (`tools.bags.repair`), with one warning
-that says how much was recovered.
+that says how much was recovered. So is a ROS1 bag whose index disagrees with its chunks
+(a flipped byte: `tools.bags.index_check`), whose scan must then recover every message;
+a whole bag whose scan stops short is refused with one line.
 """
 
 from __future__ import annotations
