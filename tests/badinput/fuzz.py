@@ -1,4 +1,4 @@
-"""Fuzz berth's readers of user files: targets, inputs, a saved corpus and a timed driver.
+"""Fuzz berth's readers of user files: the targets, their inputs and the saved corpus.
 
 Targets: `tum` (slam.trajectory.read_tum), `yaml` (world, camera and boat loaders),
 `image` (tags.detect.load_image_gray and tools.bags.decode_image) and `bag`
@@ -9,36 +9,24 @@ An input is a `FuzzInput`: a seed (the embedded run's own files, regenerated at 
 so no binary is committed) cut somewhere, with a few bytes overwritten and a tail added.
 A whole bag or JPEG never goes to disk: the corpus holds these small edits as JSON.
 
-The driver (`python -m tests.badinput.fuzz --target bag --seconds 600`) runs Hypothesis in
-batches until the wall time is spent, traces which lines of berth, rosbags and PyYAML
-each example runs, and keeps the inputs that reach a line pair (arc) no earlier input did
-in `tests/badinput/fuzz_corpus/<target>/`; later batches also mutate kept inputs, so the
-search grows from what reached new code. Crashes are kept as `crash-*.json` and printed;
-`test_fuzz.py` replays every kept file in the default test run.
+The timed, coverage-guided driver is `tests.badinput.fuzz_run` (`python -m
+tests.badinput.fuzz_run --target bag --seconds 600`); it keeps the inputs that reach new
+code, and crashers, in `tests/badinput/fuzz_corpus/<target>/`, which `test_fuzz.py`
+replays in the default test run.
 """
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import functools
 import hashlib
 import json
-import logging
-import os
-import signal
-import sys
 import tempfile
-import time
-import traceback
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import yaml
-from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from tags.errors import BerthError
@@ -50,8 +38,6 @@ YAML_NAMES = ("world.yaml", "camera.yaml", "boat.yaml")
 # The corpus is committed: keep it small (the issue asks for well under 300 kB in all).
 MAX_CORPUS_BYTES_PER_TARGET = 60_000
 MAX_CORPUS_FILES_PER_TARGET = {"bag": 40}
-# One example taking longer than this is a hang, kept as a crash.
-EXAMPLE_TIMEOUT_S = 20
 
 
 @dataclass(frozen=True)
@@ -343,187 +329,7 @@ def save_input(target: str, item: FuzzInput, prefix: str, folder: Path = CORPUS_
     return path
 
 
-# ---- coverage ---------------------------------------------------------------------------
-
-class ArcTracer:
-    """Collect (file, previous line, line) arcs run in the files under some folders."""
-
-    def __init__(self, roots: tuple[str, ...]) -> None:
-        self.roots = roots
-        self.arcs: set[tuple[str, int, int]] = set()
-        self._wanted: dict[str, bool] = {}
-
-    def _trace_call(self, frame: FrameType, event: str, arg: object) -> Any:
-        filename = frame.f_code.co_filename
-        wanted = self._wanted.get(filename)
-        if wanted is None:
-            wanted = self._wanted[filename] = filename.startswith(self.roots)
-        if not wanted:
-            return None
-        previous = -1
-        arcs = self.arcs
-
-        def trace_line(frame: FrameType, event: str, arg: object) -> Any:
-            nonlocal previous
-            if event == "line":
-                arcs.add((filename, previous, frame.f_lineno))
-                previous = frame.f_lineno
-            return trace_line
-
-        return trace_line
-
-    def run(self, call: Callable[[], None]) -> set[tuple[str, int, int]]:
-        """Run `call` traced; return the arcs it ran (its exception propagates)."""
-        self.arcs = set()
-        sys.settrace(self._trace_call)
-        try:
-            call()
-        finally:
-            sys.settrace(None)
-        return self.arcs
-
-
-def _trace_roots() -> tuple[str, ...]:
-    import rosbags.rosbag1
-
-    roots = [str(ROOT / pkg) + os.sep for pkg in ("slam", "tags", "tools", "control",
-                                                   "planning")]
-    roots.append(str(Path(rosbags.rosbag1.__file__).parents[1]) + os.sep)  # a namespace package
-    roots.append(str(Path(yaml.__file__).parent) + os.sep)
-    return tuple(roots)
-
-
-# ---- the driver -------------------------------------------------------------------------
-
-@dataclass
-class FuzzReport:
-    """What one timed run did."""
-
-    target: str
-    seconds: float = 0.0
-    examples: int = 0
-    arcs: int = 0
-    kept: int = 0
-    crashes: dict[str, str] = field(default_factory=dict)
-    """Crash signature (type and innermost frame) -> the kept file."""
-
-
-class _TimeoutError(Exception):
-    pass
-
-
-def _on_alarm(signum: int, frame: FrameType | None) -> None:
-    raise _TimeoutError(f"one example ran longer than {EXAMPLE_TIMEOUT_S} s")
-
-
-def _signature(err: BaseException) -> str:
-    frames = traceback.extract_tb(err.__traceback__)
-    where = f"{Path(frames[-1].filename).name}:{frames[-1].lineno}" if frames else "?"
-    return f"{type(err).__name__} at {where}"
-
-
-def fuzz(target: str, seconds: float, folder: Path = CORPUS_DIR, save: bool = True,
-         batch: int = 200, trace: bool = True, grow: bool = True) -> FuzzReport:
-    """Fuzz one target for `seconds` of wall time; keep new-coverage inputs and crashes.
-
-    Args:
-        target: a key of `TARGETS`.
-        seconds: wall time, s (the batch in progress finishes).
-        folder: the corpus folder (one sub-folder per target).
-        save: keep inputs in `folder`; False only reports.
-        batch: examples per Hypothesis run.
-        trace: measure coverage (keep new-arc inputs).
-        grow: also mutate kept inputs (False: fresh inputs only, for comparison).
-
-    Returns:
-        The report (examples run, arcs seen, inputs kept, crashes by signature).
-    """
-    report = FuzzReport(target)
-    tracer = ArcTracer(_trace_roots())
-    seen: set[tuple[str, int, int]] = set()
-    kept = load_corpus(target, folder)
-    for item in kept:  # the saved corpus is the starting coverage
-        # An unfixed crasher raises here; the replay test reports it.
-        with contextlib.suppress(Exception):
-            seen |= tracer.run(lambda item=item: run_target(target, item))  # type: ignore[misc]
-    start = time.monotonic()
-    previous_alarm = signal.signal(signal.SIGALRM, _on_alarm)
-
-    def one(item: FuzzInput) -> None:
-        report.examples += 1
-        signal.alarm(EXAMPLE_TIMEOUT_S)
-        try:
-            arcs = tracer.run(lambda: run_target(target, item)) if trace else set()
-        except Exception as err:
-            signal.alarm(0)
-            signature = _signature(err)
-            if signature not in report.crashes:
-                path = save_input(target, item, "crash", folder) if save else None
-                report.crashes[signature] = str(path)
-                print(f"crash: {signature}: {err!r:.300}\n  input: {item.to_json()[:300]}",
-                      file=sys.stderr, flush=True)
-            return
-        signal.alarm(0)
-        if arcs - seen:
-            seen.update(arcs)
-            if save and save_input(target, item, "cov", folder) is not None:
-                report.kept += 1
-            kept.append(item)
-
-    try:
-        while time.monotonic() - start < seconds:
-            fresh = strategy(target)
-            grown = st.sampled_from(list(kept)).flatmap(mutated) if kept and grow else fresh
-            inputs = st.one_of(fresh, grown)
-
-            @settings(max_examples=batch, database=None, deadline=None, derandomize=False,
-                      phases=[Phase.generate],
-                      suppress_health_check=list(HealthCheck))
-            @given(inputs)
-            def run_batch(item: FuzzInput) -> None:
-                if time.monotonic() - start < seconds:
-                    one(item)
-
-            run_batch()
-    finally:
-        signal.signal(signal.SIGALRM, previous_alarm)
-    report.seconds = time.monotonic() - start
-    report.arcs = len(seen)
-    return report
-
-
 def replay(target: str, folder: Path = CORPUS_DIR) -> Iterator[tuple[Path, FuzzInput]]:
     """Yield the kept inputs of a target with their files."""
     for path in corpus_files(target, folder):
         yield path, FuzzInput.from_json(path.read_text())
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Run the fuzz driver from the command line.
-
-    Example:
-        nice -n 19 python -m tests.badinput.fuzz --target bag --seconds 600
-    """
-    parser = argparse.ArgumentParser(
-        prog="python -m tests.badinput.fuzz", description=main.__doc__,
-        epilog="example: nice -n 19 python -m tests.badinput.fuzz --target tum --seconds 600",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--target", choices=sorted(TARGETS), required=True)
-    parser.add_argument("--seconds", type=float, default=60.0, help="wall time (s)")
-    parser.add_argument("--corpus", type=Path, default=CORPUS_DIR)
-    parser.add_argument("--no-save", action="store_true", help="keep nothing")
-    parser.add_argument("--no-trace", action="store_true",
-                        help="no coverage: plain Hypothesis, for comparison")
-    parser.add_argument("--no-grow", action="store_true",
-                        help="measure coverage but never mutate kept inputs (comparison)")
-    args = parser.parse_args(argv)
-    # The readers' warnings (a recovered bag, a skipped message) are expected here.
-    logging.disable(logging.WARNING)
-    report = fuzz(args.target, args.seconds, args.corpus, save=not args.no_save,
-                  trace=not args.no_trace, grow=not args.no_grow)
-    print(json.dumps({**report.__dict__, "loadavg": os.getloadavg()}))
-    return 1 if report.crashes else 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

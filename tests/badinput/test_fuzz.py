@@ -5,7 +5,7 @@ image decoders, the bag reader). The default run replays every kept input of
 `tests/badinput/fuzz_corpus/` (what earlier long runs found reaching new code, and the
 crashers found, fixed and kept as regressions) and runs a short deterministic fuzz of
 each target. `BERTH_FUZZ_SECONDS=600 pytest -m slow tests/badinput/test_fuzz.py` runs each
-target that long, coverage-guided; `python -m tests.badinput.fuzz --target bag --seconds
+target that long, coverage-guided; `python -m tests.badinput.fuzz_run --target bag --seconds
 600` does the same and adds what it finds to the corpus.
 """
 
@@ -21,11 +21,11 @@ from tests.badinput.fuzz import (
     TARGETS,
     FuzzInput,
     corpus_files,
-    fuzz,
     replay,
     run_target,
     strategy,
 )
+from tests.badinput.fuzz_run import fuzz
 
 QUICK = settings(max_examples=40, derandomize=True, database=None, deadline=None,
                  suppress_health_check=[HealthCheck.too_slow])
