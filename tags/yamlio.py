@@ -63,7 +63,8 @@ def load_yaml(path: str | Path) -> Mapping[str, Any]:
     except (ValueError, OverflowError, RecursionError) as exc:
         # PyYAML lets these through for a \U escape past U+10FFFF, a date such as
         # 2001-02-30, `!!float abc`, or thousands of nested brackets (found by fuzzing).
-        where, value = _locate(text, loader.get_mark().line + 1 if loader else 1)
+        where, value = _locate(text, loader.get_mark().line + 1 if loader else 1,
+                               construct=not isinstance(exc, RecursionError))
         problem = ("nested too deeply" if isinstance(exc, RecursionError)
                    else " ".join(str(exc).split()))
         if value in problem:
@@ -79,7 +80,7 @@ def load_yaml(path: str | Path) -> Mapping[str, Any]:
     return data
 
 
-def _locate(text: str, stopped_line: int) -> tuple[str, str]:
+def _locate(text: str, stopped_line: int, construct: bool = True) -> tuple[str, str]:
     """Return ("line N", repr of the value) of the scalar PyYAML could not construct.
 
     Args:
@@ -87,13 +88,18 @@ def _locate(text: str, stopped_line: int) -> tuple[str, str]:
         stopped_line: the line where the loader stopped (1-based): right for a bad
             escape, which the scanner meets; a bad value is found by constructing each
             scalar of the composed document alone.
+        construct: look for the bad scalar (False when composing fails anyway, as for
+            too deep nesting: composing again would only cost seconds).
     """
+    lines = text.splitlines()
+    shown = lines[stopped_line - 1].strip() if 0 < stopped_line <= len(lines) else ""
+    stopped = f"line {stopped_line}", repr(shown[:60])
+    if not construct:
+        return stopped
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
     except (yaml.YAMLError, ValueError, OverflowError, RecursionError):
-        lines = text.splitlines()
-        shown = lines[stopped_line - 1].strip() if 0 < stopped_line <= len(lines) else ""
-        return f"line {stopped_line}", repr(shown[:60])
+        return stopped
     stack = [root] if root is not None else []
     while stack:
         node = stack.pop()

@@ -147,7 +147,7 @@ TEXT: list[tuple[str, Callable[[bytes], bytes], tuple[str, ...]]] = [
      ('line {appended}', "'2001-02-30'")),
     ("float-tag-on-text", lambda good: good + b"\nscale: !!float abc\n",
      ('line {appended}', "'abc'")),
-    ("nested-too-deep", lambda good: good + b"\nx: " + b"[" * 3000 + b"]" * 3000 + b"\n",
+    ("nested-too-deep", lambda good: good + b"\nx: " + b"[" * 1500 + b"]" * 1500 + b"\n",
      ('line {appended}', 'nested too deeply', "'x: [[[")),
 ]
 
