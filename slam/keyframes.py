@@ -12,7 +12,7 @@ from gtsam.symbol_shorthand import B, V, X
 
 from slam.config import EstimatorConfig
 from slam.factors import surface_height_factor, truth_fused_at, water_surface_prior
-from slam.smoother import FixedLagSmoother
+from slam.smoother import FixedLagSmoother, GtsamFixedLagSmoother
 from slam.trajectory import Trajectory
 from tags.types import Pose3, TruthPose
 
@@ -23,7 +23,7 @@ SURFACE_KEY = int(gtsam.symbol("w", 0))
 """Key of the estimated surface (waterline) height in map, m (`water_plane_sigma_m`)."""
 
 
-def new_smoother(config: EstimatorConfig) -> FixedLagSmoother:
+def new_smoother(config: EstimatorConfig) -> FixedLagSmoother | GtsamFixedLagSmoother:
     """Return an empty fixed-lag smoother (`slam.smoother`) with berth's iSAM2 settings."""
     isam_params = gtsam.ISAM2Params()
     # Camera-only guesses are poorer; relinearizing finer is what made tagslam_test
@@ -32,6 +32,8 @@ def new_smoother(config: EstimatorConfig) -> FixedLagSmoother:
         config.relinearize_threshold if config.use_imu
         else min(config.relinearize_threshold, 0.001))
     isam_params.relinearizeSkip = 1
+    if config.surface_prior and config.water_plane_sigma_m is not None:
+        return GtsamFixedLagSmoother(config.lag_s, isam_params)
     return FixedLagSmoother(config.lag_s, isam_params)
 
 

@@ -140,6 +140,69 @@ class FixedLagSmoother:
         return self._result
 
 
+class GtsamFixedLagSmoother:
+    """gtsam's IncrementalFixedLagSmoother behind `FixedLagSmoother`'s interface.
+
+    Used while the surface height is a graph variable (`water_plane_sigma_m`): with that
+    key refreshed every keyframe, `FixedLagSmoother` loses the newest pose from iSAM2's
+    delta ("x21 is not in this VectorValues", found by `berth bench fg_robust` on this
+    stop's merge; not yet understood), so that variant keeps gtsam's own smoother.
+    """
+
+    def __init__(self, lag_s: float, params: Any) -> None:
+        self._smoother = gtsam.IncrementalFixedLagSmoother(lag_s, params)
+
+    def update(self, graph: Any = None, values: Any = None,
+               stamps: Mapping[int, float] | None = None) -> Any:
+        """Add factors, values and key times (s); solve; marginalize keys out of the lag."""
+        key_stamps: Any = gtsam.FixedLagSmootherKeyTimestampMap()
+        for key, stamp in (stamps or {}).items():
+            key_stamps.insert((key, stamp))
+        return self._smoother.update(
+            gtsam.NonlinearFactorGraph() if graph is None else graph,
+            gtsam.Values() if values is None else values, key_stamps)
+
+    def timestamps(self) -> dict[int, float]:
+        """Return the key times of the window, s."""
+        return {int(k): float(v) for k, v in self._smoother.timestamps().items()}
+
+    def calculateEstimate(self) -> Any:
+        """Return the current estimate of every key (gtsam.Values)."""
+        return self._smoother.calculateEstimate()
+
+    def calculateEstimatePose3(self, key: int) -> Any:
+        """Return a pose key's estimate."""
+        return self._smoother.calculateEstimatePose3(key)
+
+    def calculateEstimateVector(self, key: int) -> Any:
+        """Return a vector key's estimate."""
+        return self._smoother.calculateEstimateVector(key)
+
+    def calculateEstimateConstantBias(self, key: int) -> Any:
+        """Return an IMU bias key's estimate."""
+        return self._smoother.calculateEstimateConstantBias(key)
+
+    def calculateEstimateDouble(self, key: int) -> float:
+        """Return a scalar key's estimate."""
+        return float(self._smoother.calculateEstimate().atDouble(key))
+
+    def marginalCovariance(self, key: int) -> Any:
+        """Return a key's marginal covariance (its tangent space)."""
+        return self._smoother.marginalCovariance(key)
+
+    def getFactors(self) -> Any:
+        """Return the smoother's factor graph (empty slots included)."""
+        return self._smoother.getFactors()
+
+    def getISAM2(self) -> Any:
+        """Return the underlying gtsam.ISAM2."""
+        return self._smoother.getISAM2()
+
+    def getISAM2Result(self) -> Any:
+        """Return the last update's gtsam.ISAM2Result."""
+        return self._smoother.getISAM2Result()
+
+
 def _key_list(keys: list[int]) -> Any:
     out = gtsam.KeyList()
     for key in keys:

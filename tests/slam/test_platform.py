@@ -132,3 +132,18 @@ def test_free_platform_follows_a_hand_held_camera_that_water_prior_pulls_down(
                                if int(s) in truth and s > 1e9)
     assert errors[Platform.FREE] < 0.01
     assert errors[Platform.WATER] > 3 * errors[Platform.FREE]
+
+
+@pytest.mark.parametrize("seed", [3, 7])
+def test_fg_with_the_surface_height_as_a_variable_runs_to_the_end(layout, camera, rig,
+                                                                  seed) -> None:
+    # slam.smoother.FixedLagSmoother lost the newest pose from iSAM2's delta on these
+    # runs when the surface-height key is refreshed every keyframe (this stop's merge;
+    # the benchmark found it); that variant keeps gtsam's smoother until it is understood.
+    from slam import TagFactorKind
+
+    run = make_run(layout, camera, rig, SyntheticConfig(duration_s=8.0, seed=seed,
+                                                        base_height_m=0.03))
+    config = EstimatorConfig(layout=layout, camera=camera, rig=rig,
+                             tag_factor=TagFactorKind.POSE, water_plane_sigma_m=0.1)
+    assert abs(_z_bias_m(make_estimator("fg", config), run)) < 0.004
