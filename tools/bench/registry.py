@@ -51,7 +51,7 @@ BENCHES: dict[str, tuple[str, float]] = {
     "fg_robust": ("tools.bench.fg_robust", 120.0),
     "docking": ("tools.bench.docking", 900.0),
     "docking_render": ("tools.bench.docking_render", 900.0),
-    "sweep": ("tools.bench.sweep", 1500.0),
+    "sweep": ("tools.bench.sweep", 2100.0),
     "groundtruth": ("tools.bench.groundtruth", 300.0),
 }
 
