@@ -10,8 +10,9 @@ be seen: range, inside the image, a loose size and angle bound):
   likelihood) to berth's detector on rendered, JPEG-compressed frames along 6 docking
   runs of development seed 11 (1881 tag-frames: half-detection at 12.8 px and at 66 deg);
   the earlier hard cut-offs (10 px, 75 deg, 3 % dropout) saw 1.23x the tags the detector
-  found. Checked on development seed 12 (`berth bench docking_render` compares the two
-  paths on benchmark seeds);
+  found. On development seed 12 the model expects 1.08x the tags found (the old rule
+  1.26x); `python -m tools.docking.camera_fit` refits or checks it, and `berth bench
+  docking_render` compares the two paths on benchmark seeds;
 
 - corner noise: isotropic Gaussian, `corner_sigma_px` (the detector's measured corner
   noise on rendered frames is a few tenths of a pixel) grown by motion blur;
