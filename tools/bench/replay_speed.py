@@ -65,13 +65,15 @@ def _recording(name: str, duration_s: float, seed: int) -> Path:
     if (folder / "done").exists():
         return folder
     partial = folder.with_name(folder.name + ".partial")
+    import shutil
+
+    if partial.exists():  # an interrupted render: start it again
+        shutil.rmtree(partial)
     config = SimConfig(seed=seed, duration_s=duration_s, fps=fps, resolution=resolution,
                        images=images, alvar=not images, progress=False)
     run_simulation(config, partial)
     (partial / "done").write_text("ok\n")
     if folder.exists():
-        import shutil
-
         shutil.rmtree(folder)
     partial.rename(folder)
     return folder
