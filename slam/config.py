@@ -86,6 +86,13 @@ class EstimatorConfig:
         lost_after_s: declare `lost` when no tag was accepted for this long, s.
         lost_position_sigma_m: the EKF baseline also declares `lost` once its position
             sigma (dead reckoning) exceeds this, m.
+        seen_max_sigma_m: a keyframe counts as seen for `lost_after_s` only when its tags
+            pin the position: a lone pose-only tag looser than this does not, m (an 8 cm
+            tag at 1.5 m reported with 0.17 m sigma kept fg "seen" while its IMU ran 2 m
+            off through an ar_track_alvar bundle jump).
+        seen_max_gps_sigma_m: likewise for a GNSS fix, horizontal sigma, m: a consumer
+            receiver's 1.5 m (the thesis's, and the simulator's, whose error wanders over
+            45 s) bounds nothing over the seconds a pool boat dead reckons; 0.5 m does.
         lost_speed_sigma_mps: while lost, a zero-velocity prior of this sigma bounds the
             IMU's dead-reckoning drift (a pool boat cannot outrun ~0.5 m/s; without it
             20 s of docking with no tag in view drifted 12 m); None disables it.
@@ -205,6 +212,8 @@ class EstimatorConfig:
     lag_s: float = 3.0
     lost_after_s: float = 1.0
     lost_position_sigma_m: float = 0.25
+    seen_max_sigma_m: float = 0.1
+    seen_max_gps_sigma_m: float = 1.0
     lost_speed_sigma_mps: float | None = 0.2
     corner_sigma_px: float = 1.0
     corner_gate_px: float = 40.0

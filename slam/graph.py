@@ -53,6 +53,7 @@ from slam.odometry import (
     low_pass,
     start_odometry,
 )
+from slam.pose_tags import seen_by_tags
 from slam.relocalize import (
     RelocalizationMonitor,
     RelocalizationSettings,
@@ -426,7 +427,7 @@ class FactorGraphEstimator:
         except RuntimeError as exc:
             raise EstimatorError(f"smoother failed at frame {k} ({stamp_ns} ns): {exc}") from exc
         self._frame.observe_fit(pose)
-        if tally.accepted:
+        if seen_by_tags(tally, config.seen_max_sigma_m):
             self._last_accept_ns = stamp_ns
         self._prev2_t_s = self._prev_t_s
         self._prev_t_s = t_s

@@ -333,8 +333,8 @@ def aiding_factors(key_previous: int | None, key: int, stamp_ns: int,
         velocity: (velocity key, predicted R_map_base) for the velocity form, or None.
 
     Returns:
-        (factors, the odometry delta restarted at this keyframe, whether odometry or
-        GNSS constrained the keyframe).
+        (factors, the odometry delta restarted at this keyframe, whether odometry or a
+        GNSS fix within `seen_max_gps_sigma_m` constrained the keyframe).
     """
     factors: list[Any] = []
     aided = False
@@ -358,7 +358,8 @@ def aiding_factors(key_previous: int | None, key: int, stamp_ns: int,
         fix = fixes.popleft()
         if abs(fix.stamp_ns - stamp_ns) <= 100_000_000:
             factors.append(gps_factor(key, fix, config.gps_origin, config.gps_sigma_m))
-            aided = True
+            _, sigmas = gps_position_map(fix, config.gps_origin, config.gps_sigma_m)
+            aided = aided or float(np.max(sigmas[:2])) <= config.seen_max_gps_sigma_m
     return factors, odometry, aided
 
 

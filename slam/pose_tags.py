@@ -28,7 +28,7 @@ from slam.health import RejectReason
 from tags.types import FloatArray, Pose3, TagObservation
 
 __all__ = ["FRAME_PNP_SIGMA_M", "FRAME_PNP_SIGMA_RAD", "FrameTally", "add_pose_only_factors",
-           "add_pose_tag"]
+           "add_pose_tag", "seen_by_tags"]
 
 # Noise of the frame pose from a multi-tag PnP on pose-only tags (rad, m).
 FRAME_PNP_SIGMA_RAD = 0.01
@@ -65,6 +65,20 @@ class FrameTally:
         """Count one rejected tag."""
         self.rejected[reason] += 1
         self.rejected_ids.append(tag_id)
+
+
+def seen_by_tags(tally: FrameTally, max_sigma_m: float) -> bool:
+    """Return whether a frame's accepted tags pin the position (it counts for `lost`).
+
+    Corner tags and two or more pose-path tags do (a multi-tag PnP); a lone pose-only
+    tag does only if its translation sigma is within `max_sigma_m`: an 8 cm tag at
+    1.5 m (sigma 0.17 m) left fg dead reckoning 2 m off while it counted as seen.
+    """
+    if tally.accepted == 0:
+        return False
+    if tally.accepted > len(tally.pose_only) or len(tally.pose_only) >= 2:
+        return True
+    return min(float(np.min(t.sigmas[3:])) for t in tally.pose_only) <= max_sigma_m
 
 
 def add_pose_tag(k: int, observation: TagObservation, T_map_tag: Pose3, T_base_cam: Pose3,

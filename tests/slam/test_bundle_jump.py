@@ -43,11 +43,14 @@ def _jump_errors_m(out: Path, monkeypatch: pytest.MonkeyPatch, **config: object)
     return np.linalg.norm(estimate.positions_xyz[window] - truth.positions_xyz[index], axis=1)
 
 
-def test_a_three_second_bundle_jump_moves_fg_by_less_than_eight_centimetres(
+def test_a_three_second_bundle_jump_moves_fg_by_less_than_nine_centimetres(
         bundle_run: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     errors = _jump_errors_m(bundle_run, monkeypatch)
     assert len(errors) >= 15
-    assert errors.max() < 0.08
+    # 6.6 cm before seen_max_sigma_m: the lone surviving tag no longer counts as seen, so
+    # the zero-speed prior of a lost keyframe holds the moving boat back (8.3 cm here),
+    # the price of bounding seed 15's 2 m run-away (tests/slam/test_seen.py).
+    assert errors.max() < 0.09
 
 
 def test_without_jump_tracking_the_shrinking_jump_passes_the_per_tag_gates(

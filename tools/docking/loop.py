@@ -340,7 +340,7 @@ def _metrics(rows: dict[str, np.ndarray], path: Path, docked_at: float, arrival_
     elif docked_at > 90.0:
         cause = "docked after 90 s"
     elif arrival_speed > ARRIVAL_SPEED_TOL_MPS:
-        cause = f"arrived at {arrival_speed:.2f} m/s"
+        cause = f"arrived too fast at {arrival_speed:.2f} m/s"
     elif contacts_before:
         cause = "touched a wall on the way in"
     elif not held:
