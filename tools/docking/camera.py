@@ -44,7 +44,7 @@ from tags.camera import CameraModel
 from tags.frames import tag_corners_in_tag_frame
 from tags.pose import solve_tag_ippe
 from tags.types import Pose3, TagObservation
-from tools.sim.alvar import AlvarNoise, FlipRegion, make_flip_regions, visible_tags
+from tools.sim.alvar import AlvarNoise, FlipRegion, make_flip_regions, visible_tag_views
 
 __all__ = ["FastCamera", "FastCameraNoise", "tag_view"]
 
@@ -86,11 +86,17 @@ class FastCameraNoise:
         return (1.0 - self.dropout_probability) * size * angle
 
 
-def tag_view(camera: CameraModel, T_cam_tag: Pose3, size_m: float
-             ) -> tuple[np.ndarray, float, float]:
-    """Return a tag's projected corners (4x2 px), shortest side (px) and view angle (deg)."""
-    corners_cam = np.array([T_cam_tag.transformFrom(p) for p in tag_corners_in_tag_frame(size_m)])
-    projected = np.asarray(camera.project(corners_cam), dtype=float)
+def tag_view(camera: CameraModel, T_cam_tag: Pose3, size_m: float,
+             projected: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
+    """Return a tag's projected corners (4x2 px), shortest side (px) and view angle (deg).
+
+    Args:
+        projected: the corners already projected (`visible_tag_views`), or None.
+    """
+    if projected is None:
+        corners_cam = np.array([T_cam_tag.transformFrom(p)
+                                for p in tag_corners_in_tag_frame(size_m)])
+        projected = np.asarray(camera.project(corners_cam), dtype=float)
     side_px = float(np.linalg.norm(projected - np.roll(projected, 1, axis=0), axis=1).min())
     t_cam = np.asarray(T_cam_tag.translation())
     normal = np.asarray(T_cam_tag.rotation().matrix())[:, 2]
@@ -132,14 +138,14 @@ class FastCamera:
         t_s = stamp_ns * 1e-9
         cam_xy = np.asarray(T_map_cam.translation())[:2]
         out: list[TagObservation] = []
-        for spec, T_cam_tag in visible_tags(T_map_cam, self.world, self.camera,
-                                            noise.visibility):
+        for spec, T_cam_tag, pixels in visible_tag_views(T_map_cam, self.world, self.camera,
+                                                         noise.visibility):
             depth = float(np.asarray(T_cam_tag.translation())[2])
             blur = fx * noise.exposure_s * (abs(yaw_rate_radps) + speed_mps / max(depth, 0.1))
             if blur > noise.max_blur_px:
                 self._count("blurred")
                 continue
-            projected, side_px, angle_deg = tag_view(self.camera, T_cam_tag, spec.size_m)
+            projected, side_px, angle_deg = tag_view(self.camera, T_cam_tag, spec.size_m, pixels)
             if rng.random() >= noise.detection_probability(side_px, angle_deg):
                 self._count("dropped")
                 continue

@@ -58,7 +58,7 @@ __all__ = [
     "make_flip_regions",
     "mirrored_pose",
     "simulate_alvar",
-    "visible_tags",
+    "visible_tag_views", "visible_tags",
     "write_flips_csv",
 ]
 
@@ -291,9 +291,20 @@ def visible_tags(T_map_cam: Pose3, world: WorldConfig, camera: CameraModel,
     projected side is at least `min_side_px`. Occlusion is not modelled here (the dock's
     fingers hide little from the pool side).
     """
+    return [(spec, T_cam_tag) for spec, T_cam_tag, _ in
+            visible_tag_views(T_map_cam, world, camera, noise)]
+
+
+def visible_tag_views(T_map_cam: Pose3, world: WorldConfig, camera: CameraModel,
+                      noise: AlvarNoise) -> list[tuple[TagSpec, Pose3, FloatArray]]:
+    """Return `visible_tags` with each tag's projected corners (4x2 px) beside it.
+
+    Every candidate's corners are projected in one call (the per-tag calls were most of
+    a fast-camera docking run's projection cost).
+    """
     T_cam_map = T_map_cam.inverse()
     width, height = camera.size
-    out = []
+    candidates = []
     for spec in sorted(world.tags, key=lambda s: s.tag_id):
         T_cam_tag = T_cam_map.compose(spec.T_map_tag)
         t = np.asarray(T_cam_tag.translation())
@@ -303,9 +314,14 @@ def visible_tags(T_map_cam: Pose3, world: WorldConfig, camera: CameraModel,
         normal = np.asarray(T_cam_tag.rotation().matrix())[:, 2]
         if float(normal @ (-t / distance)) < math.cos(noise.max_view_angle_rad):
             continue
-        local = tag_corners_in_tag_frame(spec.size_m)
-        corners = np.array([T_cam_tag.transformFrom(p) for p in local])
-        pixels = camera.project(corners)
+        candidates.append((spec, T_cam_tag))
+    if not candidates:
+        return []
+    corners = np.array([T_cam_tag.transformFrom(p) for spec, T_cam_tag in candidates
+                        for p in tag_corners_in_tag_frame(spec.size_m)])
+    projected = np.asarray(camera.project(corners), dtype=float).reshape(-1, 4, 2)
+    out = []
+    for (spec, T_cam_tag), pixels in zip(candidates, projected, strict=True):
         if not np.all(np.isfinite(pixels)):
             continue
         if (np.any(pixels < 2.0) or np.any(pixels[:, 0] > width - 3.0)
@@ -314,7 +330,7 @@ def visible_tags(T_map_cam: Pose3, world: WorldConfig, camera: CameraModel,
         sides = np.linalg.norm(pixels - np.roll(pixels, 1, axis=0), axis=1)
         if float(sides.min()) < noise.min_side_px:
             continue
-        out.append((spec, T_cam_tag))
+        out.append((spec, T_cam_tag, pixels))
     return out
 
 
