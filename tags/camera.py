@@ -24,7 +24,7 @@ from tags.errors import CameraModelError
 from tags.types import CameraInfo, FloatArray
 
 __all__ = ["CameraModel", "kannala_brandt_distort", "kannala_brandt_max_angle",
-           "kannala_brandt_undistort"]
+           "kannala_brandt_undistort", "plane_homography"]
 
 _ZERO3 = np.zeros(3)
 _MODELS = ("plumb_bob", "rational_polynomial", "equidistant")
@@ -365,3 +365,23 @@ class CameraModel:
         info = CameraInfo(width, height, K, self.D.copy(), self.info.distortion_model,
                           self.info.frame_id)
         return CameraModel(info)
+
+
+def plane_homography(K: FloatArray, R_cam_map: FloatArray, t_cam_map_m: FloatArray,
+                     height_m: float = 0.0) -> FloatArray:
+    """Return the 3x3 homography taking (x, y, 1) on the map plane z = height to ideal pixels.
+
+    Args:
+        K: 3x3 intrinsic matrix, px.
+        R_cam_map, t_cam_map_m: the camera's pose, X_cam = R_cam_map X_map + t_cam_map (m).
+        height_m: height of the plane above map z = 0, m.
+
+    Returns:
+        H with p ~ H (x, y, 1) (ideal pixels, OpenCV convention), scaled to H[2, 2] = 1.
+    """
+    R = np.asarray(R_cam_map, dtype=float)
+    # X_cam = x r1 + y r2 + (h r3 + t): the plane's points are a 2-D linear family.
+    columns = np.column_stack([R[:, 0], R[:, 1], height_m * R[:, 2]
+                               + np.asarray(t_cam_map_m, dtype=float).reshape(3)])
+    H: FloatArray = np.asarray(K, dtype=float) @ columns
+    return H / H[2, 2]

@@ -5,6 +5,7 @@ The boat's colour markers come from boat.yaml's optional `overhead_markers` sect
     overhead_markers:
       stern: {colour: pink, position: [-0.18, 0.0], radius: 0.03}   # base_link x, y, m
       bow: {colour: green, position: [0.15, 0.0], size: [0.036, 0.208]}  # along x, y
+      height: 0.1   # the deck above the water, m (optional, default 0; per marker too)
 
 Missing, they default to what `berth sim --overhead` paints (a pink dot at -0.375 L and
 a green stripe centred at +0.3125 L on the centreline, L the boat's length). The yellow
@@ -22,9 +23,14 @@ import numpy as np
 
 from tags.types import FloatArray
 from tags.yamlio import Fields, load_yaml
+from tools.groundtruth.plane import MappingModel
 
-__all__ = ["COLOURS", "COLOUR_BGR", "BoatMarkers", "DropReason", "GroundtruthSettings",
-           "MarkerSpec", "References", "load_circle_centre", "load_markers"]
+__all__ = ["COLOURS", "COLOUR_BGR", "READOUT_KEY", "BoatMarkers", "DropReason",
+           "GroundtruthSettings", "MarkerSpec", "References", "load_circle_centre",
+           "load_markers", "load_readout_s"]
+
+READOUT_KEY = "rolling_shutter_readout_s"
+"""A camera YAML's optional key: the rolling shutter's readout time, s (absent: 0, global)."""
 
 
 class DropReason(str, Enum):
@@ -38,6 +44,7 @@ class DropReason(str, Enum):
     BOW_MARKER = "bow_marker"
     MARKER_GEOMETRY = "marker_geometry"
     MARKER_CONFIDENCE = "marker_confidence"
+    SHUTTER_MOTION = "shutter_motion"  # rolling shutter: no measured neighbour frame
 
 
 COLOURS: dict[str, tuple[tuple[int, int, int], tuple[int, int, int]]] = {
@@ -61,12 +68,14 @@ class MarkerSpec:
         position_base_m: its centre in base_link (x forward, y left), m.
         size_m: its extent along base_link x and y (a disc: its diameter twice), m.
         disc: a round dot (else a rectangle aligned with base_link).
+        height_m: its height above the water plane, m (parallax under a tilted camera).
     """
 
     colour: str
     position_base_m: FloatArray
     size_m: tuple[float, float]
     disc: bool
+    height_m: float = 0.0
 
     @property
     def area_m2(self) -> float:
@@ -119,6 +128,10 @@ class GroundtruthSettings:
         footprint_inset_px: a marker's footprint is shrunk by this before its fill is
             measured (its anti-aliased rim is not a wash-out), px.
         max_separation_error: largest relative error of the stern-bow distance.
+        mapping: the water plane -> image model (a similarity is right for a nadir
+            camera only; auto picks it per frame unless the homography fits better).
+        similarity_tolerance_px: auto keeps the similarity while the homography explains
+            less than this much more of the edges, sqrt((RSS_s - RSS_h) / n), px.
     """
 
     water_hsv_lo: tuple[int, int, int] = (85, 90, 50)
@@ -143,6 +156,8 @@ class GroundtruthSettings:
     preview_width_px: int = 960
     colours: dict[str, tuple[tuple[int, int, int], tuple[int, int, int]]] = field(
         default_factory=lambda: dict(COLOURS))
+    mapping: MappingModel = MappingModel.AUTO
+    similarity_tolerance_px: float = 0.3
 
 
 def load_markers(path: str | Path) -> BoatMarkers:
@@ -162,6 +177,8 @@ def load_markers(path: str | Path) -> BoatMarkers:
         "bow": ("green", (0.625 * half_l, 0.0), (0.15 * half_l, 1.6 * half_b), False),
     }
     section = fields.sub("overhead_markers", {})
+    # The deck's height above the water (both markers), unless a marker gives its own.
+    deck_m = section.number("height", 0.0, lo=0.0) if section.has("height") else 0.0
     specs = {}
     for role, (colour, position, size, disc) in defaults.items():
         item = section.sub(role, {})
@@ -175,7 +192,8 @@ def load_markers(path: str | Path) -> BoatMarkers:
             if min(sx, sy) <= 0:
                 raise item.error("size", "both sides must be > 0")
             size, disc = (sx, sy), False
-        specs[role] = MarkerSpec(name, np.asarray(xy, dtype=float), size, disc)
+        height = item.number("height", lo=0.0) if item.has("height") else deck_m
+        specs[role] = MarkerSpec(name, np.asarray(xy, dtype=float), size, disc, float(height))
     markers = BoatMarkers(stern=specs["stern"], bow=specs["bow"])
     if markers.separation_m < 0.05:
         raise section.error("bow", "the bow and stern markers must be >= 5 cm apart")
@@ -193,3 +211,15 @@ def load_circle_centre(path: str | Path, default_m: FloatArray) -> FloatArray:
         return np.asarray(default_m, dtype=float)
     out: FloatArray = np.asarray(fields.sub("overhead_circle").vector("centre", 2), dtype=float)
     return out
+
+
+def load_readout_s(path: str | Path) -> float:
+    """Return a camera YAML's rolling-shutter readout (`rolling_shutter_readout_s`), s; 0 if absent.
+
+    Raises:
+        ConfigError: naming the file and field.
+    """
+    fields = Fields(load_yaml(path), path)
+    if not fields.has(READOUT_KEY):
+        return 0.0
+    return fields.number(READOUT_KEY, lo=0.0, hi=1.0)

@@ -33,7 +33,9 @@ from tools.groundtruth.config import (
     References,
 )
 from tools.groundtruth.markers import Blob, BoatFix, measure_boat, refine_centroid
+from tools.groundtruth.plane import PlaneMap, project
 from tools.groundtruth.references import Lens, ReferenceFit, coarse_fit, fine_fit
+from tools.groundtruth.shutter import FrameRecord, ShutterAligner
 
 __all__ = ["FramePoses", "GroundtruthResult", "extract_groundtruth", "measure_frame",
            "write_truth"]
@@ -115,9 +117,16 @@ class _Undistorter:
         return result
 
 
+def scaled_intrinsics(info: CameraInfo, size_px: tuple[int, int]) -> FloatArray:
+    """Return the camera's K rescaled from its calibrated size to the video's, px."""
+    sx, sy = size_px[0] / info.width, size_px[1] / info.height
+    out: FloatArray = np.diag([sx, sy, 1.0]) @ np.asarray(info.K, dtype=float)
+    return out
+
+
 def measure_frame(frame_bgr: Image, refs: References, markers: BoatMarkers,
                   settings: GroundtruthSettings, predicted: FloatArray | None,
-                  lens: Lens | None = None
+                  lens: Lens | None = None, K: FloatArray | None = None
                   ) -> tuple[ReferenceFit | DropReason, BoatFix | DropReason | None]:
     """Measure one frame: the reference fit, then (if it succeeded) the boat.
 
@@ -126,8 +135,10 @@ def measure_frame(frame_bgr: Image, refs: References, markers: BoatMarkers,
         refs: the fixed references.
         markers: the boat's markers.
         settings: thresholds.
-        predicted: the previous frame's map -> pixel affine (None: search afresh).
+        predicted: the previous frame's map -> pixel homography (None: search afresh).
         lens: the camera's distortion (None: none).
+        K: the camera's intrinsics at the frame's size (None: unknown; markers above the
+            water then map as if on it).
 
     Returns:
         (the reference fit or why not, the boat or why not; None if the references failed).
@@ -141,32 +152,32 @@ def measure_frame(frame_bgr: Image, refs: References, markers: BoatMarkers,
     tries: list[FloatArray | None] = [predicted, None] if predicted is not None else [None]
     fit: ReferenceFit | DropReason = DropReason.NO_POOL
     for guess in tries:
-        A = guess
-        if A is None:
+        H = guess
+        if H is None:
             coarse = coarse_fit(small, scale, refs, settings)
             if isinstance(coarse, DropReason):
                 fit = coarse
                 continue
-            A = coarse
-        circle_px = _measure_circle(frame_bgr, A, refs, settings)
+            H = coarse
+        circle_px = _measure_circle(frame_bgr, H, refs, settings)
         if circle_px is not None and lens is not None:
             circle_px = lens.to_ideal(circle_px)[0]
-        fit = fine_fit(frame_bgr, A, refs, settings, circle_px, lens, tracked=guess is not None)
+        fit = fine_fit(frame_bgr, H, refs, settings, circle_px, lens, tracked=guess is not None)
         if isinstance(fit, ReferenceFit):
             break
     if isinstance(fit, DropReason):
         return fit, None
-    B = _invert(fit.A_px_map)
-    boat = measure_boat(frame_bgr, hsv_small, scale, B, markers, settings,
+    plane = PlaneMap.from_fit(fit.H_px_map, K, np.vstack([refs.corners_m, refs.circle_m[None]]))
+    boat = measure_boat(frame_bgr, hsv_small, scale, plane, markers, settings,
                         None if lens is None else lens.to_ideal)
     return fit, boat
 
 
-def _measure_circle(frame_bgr: Image, A: FloatArray, refs: References,
+def _measure_circle(frame_bgr: Image, H: FloatArray, refs: References,
                     settings: GroundtruthSettings) -> FloatArray | None:
     """Return the yellow circle's sub-pixel centre near its predicted place, or None."""
-    centre = A[:, :2] @ refs.circle_m + A[:, 2]
-    px_per_m = math.sqrt(abs(np.linalg.det(A[:, :2])))
+    centre = project(H, refs.circle_m)[0]
+    px_per_m = PlaneMap(H).px_per_m(refs.circle_m)
     reach = int(max(6.0, settings.circle_search_m * px_per_m))
     u, v = round(float(centre[0])), round(float(centre[1]))
     h, w = frame_bgr.shape[:2]
@@ -187,20 +198,13 @@ def _measure_circle(frame_bgr: Image, A: FloatArray, refs: References,
     return None if result is None else result.centre_px
 
 
-def _invert(A: FloatArray) -> FloatArray:
-    R = np.linalg.inv(A[:, :2])
-    out: FloatArray = np.hstack([R, -(R @ A[:, 2:3])])
-    return out
-
-
 def _annotate(frame: Image, fit: ReferenceFit | DropReason, boat: BoatFix | DropReason | None,
               refs: References, index: int, max_width_px: int) -> Image:
     """Draw the fitted references and the boat on a copy of the frame, then shrink it."""
     out: Image = frame.copy()
     if isinstance(fit, ReferenceFit):
-        A = fit.A_px_map
         for start, end in refs.edges_m:
-            p0, p1 = (A[:, :2] @ p + A[:, 2] for p in (start, end))
+            p0, p1 = project(fit.H_px_map, np.vstack([start, end]))
             cv2.line(out, (round(p0[0]), round(p0[1])), (round(p1[0]), round(p1[1])),
                      (0, 255, 0), 1, cv2.LINE_AA)
     if isinstance(boat, BoatFix):
@@ -262,7 +266,8 @@ def _frames(capture: Any, ahead: int = 4) -> Iterator[Image]:
 def extract_groundtruth(video: Path, out_dir: Path, refs: References, markers: BoatMarkers,
                         settings: GroundtruthSettings | None = None, *,
                         camera: CameraInfo | None = None, fps: float | None = None,
-                        preview: bool = True, progress: bool = False) -> GroundtruthResult:
+                        readout_s: float = 0.0, preview: bool = True,
+                        progress: bool = False) -> GroundtruthResult:
     """Measure every frame of an overhead video; write quality.csv and preview.mp4.
 
     truth.tum is written by `write_truth` once the time offset is known.
@@ -273,8 +278,11 @@ def extract_groundtruth(video: Path, out_dir: Path, refs: References, markers: B
         refs: the fixed references.
         markers: the boat's markers.
         settings: thresholds (default: `GroundtruthSettings()`).
-        camera: the drone camera's intrinsics (None: an undistorted frame).
+        camera: the drone camera's intrinsics (None: an undistorted frame, and markers
+            above the water mapped as if on it).
         fps: frame rate override, Hz (None: the container's).
+        readout_s: the rolling shutter's readout time, s (0: a global shutter); each
+            pose is then at its frame's middle row's time.
         preview: write the annotated preview video.
         progress: show a tqdm bar on stderr.
 
@@ -311,6 +319,8 @@ def extract_groundtruth(video: Path, out_dir: Path, refs: References, markers: B
             int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT)))
     if camera is not None and np.any(np.asarray(camera.D) != 0):
         lens = _Undistorter(camera, size)
+    K = None if camera is None else scaled_intrinsics(camera, size)
+    aligner = ShutterAligner(readout_s, size[1], markers)
     predicted: FloatArray | None = None
     clock = time.perf_counter()
     index = 0
@@ -320,24 +330,11 @@ def extract_groundtruth(video: Path, out_dir: Path, refs: References, markers: B
                 leave=False) as bar:
             csv.write(_CSV_HEADER + "\n")
             for frame in _frames(capture):
-                fit, boat = measure_frame(frame, refs, markers, settings, predicted, lens)
-                predicted = fit.A_px_map if isinstance(fit, ReferenceFit) else None
+                fit, boat = measure_frame(frame, refs, markers, settings, predicted, lens, K)
+                predicted = fit.H_px_map if isinstance(fit, ReferenceFit) else None
                 t = index / rate
-                reason = (fit if isinstance(fit, DropReason) else
-                          boat if isinstance(boat, DropReason) else None)
-                rms = f"{fit.rms_px:.4f}" if isinstance(fit, ReferenceFit) else ""
-                samples = str(fit.samples) if isinstance(fit, ReferenceFit) else ""
-                if isinstance(boat, BoatFix) and reason is None:
-                    pose = (boat.x_m, boat.y_m, boat.heading_rad)
-                    csv.write(f"{index},{t:.6f},1,,{rms},{samples},{boat.confidence:.3f},"
-                              f"{pose[0]:.6f},{pose[1]:.6f},{pose[2]:.6f}\n")
-                else:
-                    pose = (math.nan, math.nan, math.nan)
-                    dropped[reason.value if reason is not None else "unknown"] += 1
-                    csv.write(f"{index},{t:.6f},0,{reason.value if reason else ''},{rms},"
-                              f"{samples},,,,\n")
-                for key, value in zip("txyh", (t, *pose)):
-                    rows[key].append(value)
+                for record in aligner.push(FrameRecord(index, t, t, fit, boat)):
+                    _write_record(csv, record, rows, dropped)
                 if preview:
                     shown = _annotate(frame, fit, boat, refs, index, settings.preview_width_px)
                     if writer is None:
@@ -349,6 +346,8 @@ def extract_groundtruth(video: Path, out_dir: Path, refs: References, markers: B
                     writer.write(shown)
                 index += 1
                 bar.update(1)
+            for record in aligner.flush():
+                _write_record(csv, record, rows, dropped)
     finally:
         capture.release()
         if writer is not None:
@@ -367,6 +366,26 @@ def extract_groundtruth(video: Path, out_dir: Path, refs: References, markers: B
     return GroundtruthResult(frames=index, measured=measured, dropped=dict(dropped), fps=rate,
                              size_px=size, poses=poses, files=files,
                              wall_s=time.perf_counter() - clock)
+
+
+def _write_record(csv: Any, record: FrameRecord, rows: dict[str, list[float]],
+                  dropped: Counter[str]) -> None:
+    """Write one frame's quality row and keep its pose (NaN if dropped)."""
+    fit, boat, t, index = record.fit, record.boat, record.time_s, record.index
+    reason = (fit if isinstance(fit, DropReason) else
+              boat if isinstance(boat, DropReason) else None)
+    rms = f"{fit.rms_px:.4f}" if isinstance(fit, ReferenceFit) else ""
+    samples = str(fit.samples) if isinstance(fit, ReferenceFit) else ""
+    if isinstance(boat, BoatFix) and reason is None:
+        pose = (boat.x_m, boat.y_m, boat.heading_rad)
+        csv.write(f"{index},{t:.6f},1,,{rms},{samples},{boat.confidence:.3f},"
+                  f"{pose[0]:.6f},{pose[1]:.6f},{pose[2]:.6f}\n")
+    else:
+        pose = (math.nan, math.nan, math.nan)
+        dropped[reason.value if reason is not None else "unknown"] += 1
+        csv.write(f"{index},{t:.6f},0,{reason.value if reason else ''},{rms},{samples},,,,\n")
+    for key, value in zip("txyh", (t, *pose)):
+        rows[key].append(value)
 
 
 def write_truth(path: Path, poses: FramePoses, offset_s: float, header: str) -> Trajectory:

@@ -9,6 +9,7 @@ fraction. That keeps the centre sub-pixel without the bias of a thresholded mask
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -25,8 +26,10 @@ from tools.groundtruth.config import (
     GroundtruthSettings,
     MarkerSpec,
 )
+from tools.groundtruth.plane import PlaneMap
 
-__all__ = ["Blob", "BoatFix", "Centroid", "find_blobs", "measure_boat", "refine_centroid"]
+__all__ = ["Blob", "BoatFix", "Centroid", "find_blobs", "measure_boat", "pose_from_markers",
+           "refine_centroid"]
 
 
 @dataclass(frozen=True)
@@ -60,8 +63,10 @@ class BoatFix:
     Attributes:
         x_m, y_m: base_link in map, m.
         heading_rad: base_link's yaw in map, rad.
-        stern_px, bow_px: the markers' sub-pixel centres, px.
+        stern_px, bow_px: the markers' sub-pixel centres, image px (their rows time a
+            rolling shutter's exposure).
         confidence: the weaker marker's confidence, 0..1.
+        stern_m, bow_m: the markers' centres in map (x, y), m.
     """
 
     x_m: float
@@ -70,6 +75,8 @@ class BoatFix:
     stern_px: FloatArray
     bow_px: FloatArray
     confidence: float
+    stern_m: FloatArray
+    bow_m: FloatArray
 
 
 def find_blobs(hsv_small: np.ndarray, scale: float, lo: tuple[int, int, int],
@@ -148,7 +155,7 @@ def refine_centroid(frame_bgr: Image, blob: Blob, lo: tuple[int, int, int],
 
 
 def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
-                 B_map_px: FloatArray, markers: BoatMarkers, settings: GroundtruthSettings,
+                 plane: PlaneMap, markers: BoatMarkers, settings: GroundtruthSettings,
                  to_ideal_px: Callable[[FloatArray], FloatArray] | None = None
                  ) -> BoatFix | DropReason:
     """Find the stern and bow markers and return base_link in map, or why not.
@@ -157,12 +164,13 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
         frame_bgr: the full frame.
         hsv_small: the frame reduced by `scale`, in HSV.
         scale: the reduction.
-        B_map_px: 2x3 pixel -> map affine of this frame.
+        plane: this frame's plane <-> pixel mapping (each marker maps at its height).
         markers: the boat's marker layout.
         settings: thresholds.
         to_ideal_px: maps (N, 2) image pixels to undistorted pixels (None: no lens model).
     """
-    px_per_m = 1.0 / math.sqrt(abs(np.linalg.det(B_map_px[:, :2])))
+    px_per_m = plane.px_per_m(plane.to_map(np.array([[0.5 * frame_bgr.shape[1],
+                                                      0.5 * frame_bgr.shape[0]]]))[0])
     found: dict[str, list[Centroid]] = {}
     for role, spec, reason in (("stern", markers.stern, DropReason.STERN_MARKER),
                                ("bow", markers.bow, DropReason.BOW_MARKER)):
@@ -195,19 +203,20 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
     error, stern, bow, pair_px = best
     if error > settings.max_separation_error:
         return DropReason.MARKER_GEOMETRY
-    stern_m, bow_m = pair_px @ B_map_px[:, :2].T + B_map_px[:, 2]
-    fix = _pose_from_markers(stern_m, bow_m, markers, stern.centre_px, bow.centre_px, 1.0)
+    stern_m = plane.to_map(pair_px[:1], markers.stern.height_m)[0]
+    bow_m = plane.to_map(pair_px[1:], markers.bow.height_m)[0]
+    fix = pose_from_markers(stern_m, bow_m, markers, stern.centre_px, bow.centre_px, 1.0)
     # Confidence: how evenly each marker's known footprint, placed at the measured pose,
     # is filled with its colour. Glare or shadow washing out part of a marker drags its
     # centroid toward the rest; the footprint then shows the missing part.
     inset_m = settings.footprint_inset_px / px_per_m
     confidence = min(
-        _footprint_fill(stern, markers.stern, fix, B_map_px, inset_m, ideal),
-        _footprint_fill(bow, markers.bow, fix, B_map_px, inset_m, ideal),
+        _footprint_fill(stern, markers.stern, fix, plane, inset_m, ideal),
+        _footprint_fill(bow, markers.bow, fix, plane, inset_m, ideal),
         min(1.0, stern.contrast / 60.0), min(1.0, bow.contrast / 60.0))
     if confidence < settings.min_marker_confidence:
         return DropReason.MARKER_CONFIDENCE
-    return BoatFix(fix.x_m, fix.y_m, fix.heading_rad, fix.stern_px, fix.bow_px, confidence)
+    return dataclasses.replace(fix, confidence=confidence)
 
 
 def _area_ratio(area_px: float, expected_px: float) -> float:
@@ -215,7 +224,7 @@ def _area_ratio(area_px: float, expected_px: float) -> float:
     return float(min(ratio, 1.0 / ratio)) if ratio > 0 else 0.0
 
 
-def _footprint_fill(centroid: Centroid, spec: MarkerSpec, fix: BoatFix, B_map_px: FloatArray,
+def _footprint_fill(centroid: Centroid, spec: MarkerSpec, fix: BoatFix, plane: PlaneMap,
                     inset_m: float, ideal: Callable[[FloatArray], FloatArray]) -> float:
     """Return how evenly the marker fills its footprint (shrunk by `inset_m`), 0..1.
 
@@ -226,7 +235,7 @@ def _footprint_fill(centroid: Centroid, spec: MarkerSpec, fix: BoatFix, B_map_px
     x0, y0 = centroid.origin_px
     yy, xx = np.mgrid[y0:y0 + h, x0:x0 + w]
     pixels = ideal(np.column_stack([xx.ravel(), yy.ravel()]).astype(float))
-    in_map = pixels @ B_map_px[:, :2].T + B_map_px[:, 2]
+    in_map = plane.to_map(pixels, spec.height_m)
     c, s = math.cos(fix.heading_rad), math.sin(fix.heading_rad)
     rel = in_map - np.array([fix.x_m, fix.y_m])
     # body = R(heading)^T (p - base_link) - marker centre
@@ -256,7 +265,7 @@ def _footprint_fill(centroid: Centroid, spec: MarkerSpec, fix: BoatFix, B_map_px
     return min(1.0 - lopsided, fill / 0.6)
 
 
-def _pose_from_markers(stern_m: FloatArray, bow_m: FloatArray, markers: BoatMarkers,
+def pose_from_markers(stern_m: FloatArray, bow_m: FloatArray, markers: BoatMarkers,
                        stern_px: FloatArray, bow_px: FloatArray, confidence: float) -> BoatFix:
     """Return base_link from the markers' map positions.
 
@@ -272,7 +281,8 @@ def _pose_from_markers(stern_m: FloatArray, bow_m: FloatArray, markers: BoatMark
     mid_map = 0.5 * (bow_m + stern_m)
     x = float(mid_map[0] - (c * mid_base[0] - s * mid_base[1]))
     y = float(mid_map[1] - (s * mid_base[0] + c * mid_base[1]))
-    return BoatFix(x, y, heading, stern_px, bow_px, confidence)
+    return BoatFix(x, y, heading, stern_px, bow_px, confidence,
+                   np.asarray(stern_m, dtype=float), np.asarray(bow_m, dtype=float))
 
 
 def marker_spec_summary(spec: MarkerSpec) -> str:

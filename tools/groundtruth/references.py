@@ -4,9 +4,9 @@ The references are what never moves: the pool's four water edges, the dock's fac
 the yellow circle on the dock. A coarse fit (water blob's rectangle + circle, RANSAC
 similarity at quarter resolution) seeds a fine fit: the predicted edges are sampled
 across at full resolution, each profile's 50 % crossing found to sub-pixel (exact for an
-anti-aliased step edge), and the pixel -> map similarity solved by linear least squares
-on point-to-line distances (the residual is linear in the similarity's four parameters),
-twice, with outlier samples (the boat over an edge, glare) rejected.
+anti-aliased step edge), and the pixel -> map homography (or, for a nadir camera only, a
+similarity) fitted on the point-to-line distances (`tools.groundtruth.plane`), twice,
+with outlier samples (the boat over an edge, glare) rejected.
 """
 
 from __future__ import annotations
@@ -21,6 +21,13 @@ import numpy as np
 from planning.world import WorldConfig
 from tags.types import FloatArray, Image
 from tools.groundtruth.config import DropReason, GroundtruthSettings, References
+from tools.groundtruth.plane import (
+    MappingModel,
+    fit_homography,
+    fit_similarity,
+    line_residual_px,
+    project,
+)
 
 __all__ = ["Lens", "ReferenceFit", "coarse_fit", "fine_fit", "reference_geometry"]
 
@@ -46,13 +53,13 @@ class ReferenceFit:
     """The mapping of one frame.
 
     Attributes:
-        A_px_map: 2x3 affine (a similarity) taking map (x, y, 1), m, to pixels (u, v).
+        H_px_map: 3x3 homography taking map (x, y, 1) on the water, m, to ideal px.
         rms_px: RMS point-to-line residual of the inlier samples, px.
         samples: edge samples used (inliers).
         circle_px: the yellow circle's measured centre, px (NaN if not seen).
     """
 
-    A_px_map: FloatArray
+    H_px_map: FloatArray
     rms_px: float
     samples: int
     circle_px: FloatArray
@@ -102,7 +109,12 @@ def _blob_centre(mask: np.ndarray) -> FloatArray | None:
 
 def coarse_fit(small_bgr: Image, scale: float, refs: References,
                settings: GroundtruthSettings) -> FloatArray | DropReason:
-    """Return a rough map -> full-resolution pixel similarity, or why there is none.
+    """Return a rough map -> full-resolution pixel homography, or why there is none.
+
+    A similarity first (corners of the water's bounding box and the circle, RANSAC, the
+    box's turn chosen by the circle), then, for a tilted view, the homography through
+    the hull's points nearest the box corners (the pool's corners) and the circle, kept
+    only if it reprojects them all within the RANSAC threshold.
 
     Args:
         small_bgr: the frame reduced by `scale` (full px = small px / scale).
@@ -111,7 +123,7 @@ def coarse_fit(small_bgr: Image, scale: float, refs: References,
         settings: colour thresholds.
 
     Returns:
-        The 2x3 affine, or the drop reason.
+        The 3x3 homography, or the drop reason.
     """
     hsv = cv2.cvtColor(small_bgr, cv2.COLOR_BGR2HSV)
     water = cv2.inRange(hsv, settings.water_hsv_lo, settings.water_hsv_hi)
@@ -153,7 +165,24 @@ def coarse_fit(small_bgr: Image, scale: float, refs: References,
             best = (score, affine)
     if best is None:
         return DropReason.NO_POOL
-    out: FloatArray = np.hstack([best[1][:, :2] @ mirror, best[1][:, 2:3]]).astype(float)
+    similarity = np.vstack([np.hstack([best[1][:, :2] @ mirror, best[1][:, 2:3]]),
+                            [0.0, 0.0, 1.0]]).astype(float)
+    if settings.mapping is MappingModel.SIMILARITY:
+        return similarity
+    # The pool's corners: the hull points nearest the similarity's predicted corners.
+    hull = cv2.convexHull(biggest).reshape(-1, 2).astype(float)
+    hull = (hull + 0.5) / scale - 0.5
+    predicted = project(similarity, refs.corners_m)
+    nearest = hull[np.argmin(np.linalg.norm(hull[None] - predicted[:, None], axis=2), axis=1)]
+    map_pts = np.vstack([refs.corners_m, refs.circle_m[None]])
+    image_pts = np.vstack([nearest, circle[None]])
+    H, _ = cv2.findHomography(map_pts, image_pts, 0)
+    if H is None or not np.all(np.isfinite(H)):
+        return similarity
+    miss = np.linalg.norm(project(H, map_pts) - image_pts, axis=1)
+    if float(np.max(miss)) > settings.coarse_ransac_px:
+        return similarity
+    out: FloatArray = np.asarray(H, dtype=float) / float(H[2, 2])
     return out
 
 
@@ -162,11 +191,13 @@ def _signed_area(polygon: FloatArray) -> float:
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
-def _edge_samples(refs: References, A_px_map: FloatArray, spacing_px: float
-                  ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Return sample points in map (N, 2), their edge's map normal (N, 2) and offset (N,)."""
-    points, normals, offsets = [], [], []
-    scale_px_per_m = math.sqrt(abs(np.linalg.det(A_px_map[:, :2])))
+def _edge_samples(refs: References, H_px_map: FloatArray, spacing_px: float
+                  ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Return sample points in map (N, 2), their edge's map normal (N, 2), offset (N,)
+    and direction (N, 2)."""
+    points, normals, offsets, directions = [], [], [], []
+    H = H_px_map / H_px_map[2, 2]
+    scale_px_per_m = math.sqrt(abs(np.linalg.det(H[:2, :2])))
     for start, end in refs.edges_m:
         length_m = float(np.linalg.norm(end - start))
         count = max(2, int(length_m * scale_px_per_m / spacing_px))
@@ -176,8 +207,10 @@ def _edge_samples(refs: References, A_px_map: FloatArray, spacing_px: float
         normal = np.array([-direction[1], direction[0]])
         points.append(pts)
         normals.append(np.repeat(normal[None], count, axis=0))
+        directions.append(np.repeat(direction[None], count, axis=0))
         offsets.append(np.full(count, float(normal @ start)))
-    return np.vstack(points), np.vstack(normals), np.concatenate(offsets)
+    return (np.vstack(points), np.vstack(normals), np.concatenate(offsets),
+            np.vstack(directions))
 
 
 def _crossings(channel: np.ndarray, centres_px: FloatArray, normals_px: FloatArray,
@@ -211,16 +244,16 @@ def _crossings(channel: np.ndarray, centres_px: FloatArray, normals_px: FloatArr
     return out
 
 
-def fine_fit(frame_bgr: Image, A_px_map: FloatArray, refs: References,
+def fine_fit(frame_bgr: Image, H_px_map: FloatArray, refs: References,
              settings: GroundtruthSettings, circle_px: FloatArray | None = None,
              lens: Lens | None = None, tracked: bool = False) -> ReferenceFit | DropReason:
     """Refine a predicted mapping on the full-resolution edges (and the circle).
 
     Args:
         frame_bgr: the full frame.
-        A_px_map: the predicted map -> pixel similarity.
+        H_px_map: the predicted map -> ideal pixel homography.
         refs: the fixed references.
-        settings: sampling and rejection thresholds.
+        settings: sampling and rejection thresholds, and the mapping model.
         circle_px: the measured circle centre (ideal px), when known.
         lens: the camera's distortion (None: ideal pixels are image pixels); the mapping
             is then to ideal pixels, and the edges are sampled where the lens puts them.
@@ -232,18 +265,23 @@ def fine_fit(frame_bgr: Image, A_px_map: FloatArray, refs: References,
     """
     channel = np.ascontiguousarray(frame_bgr[:, :, 2]).astype(np.float32)
     h, w = channel.shape
-    points_m, normals_m, offsets_m = _edge_samples(refs, A_px_map, settings.edge_spacing_px)
-    A = A_px_map
-    mirrored = bool(np.linalg.det(A_px_map[:, :2]) < 0)
+    points_m, normals_m, offsets_m, directions_m = _edge_samples(refs, H_px_map,
+                                                                 settings.edge_spacing_px)
+    H = H_px_map
+    mirrored = bool(np.linalg.det(H_px_map[:2, :2]) * H_px_map[2, 2] < 0)
     rms = math.inf
     used = 0
     reaches = ((settings.edge_refine_px,) if tracked else
                (settings.edge_search_px, settings.edge_refine_px))
     for half_px in reaches:
-        centres = points_m @ A[:, :2].T + A[:, 2]
+        centres = project(H, points_m)
+        # The edge's image direction at each sample (a homography bends no line).
+        tangents = project(H, points_m + 0.01 * directions_m) - centres
         if lens is not None:
+            tangents = lens.to_image(centres + tangents)
             centres = lens.to_image(centres)
-        normals_px = normals_m @ A[:, :2].T
+            tangents -= centres
+        normals_px = np.column_stack([-tangents[:, 1], tangents[:, 0]])
         normals_px /= np.linalg.norm(normals_px, axis=1, keepdims=True)
         inside = ((centres[:, 0] > half_px) & (centres[:, 0] < w - 1 - half_px)
                   & (centres[:, 1] > half_px) & (centres[:, 1] < h - 1 - half_px))
@@ -257,69 +295,53 @@ def fine_fit(frame_bgr: Image, A_px_map: FloatArray, refs: References,
         if lens is not None:
             measured = lens.to_ideal(measured)
         keep = np.ones(len(measured), dtype=bool)
+        model = (MappingModel.SIMILARITY if settings.mapping is MappingModel.SIMILARITY
+                 else MappingModel.HOMOGRAPHY)
         for _ in range(3):
-            B, residual_px = _solve_pixel_to_map(measured[keep], normals_m[ok][keep],
-                                                 offsets_m[ok][keep], circle_px, refs,
-                                                 settings.circle_weight, mirrored)
-            all_residual = _residual_px(B, measured, normals_m[ok], offsets_m[ok])
+            G = _solve(measured[keep], normals_m[ok][keep], offsets_m[ok][keep], circle_px,
+                       refs, settings, model, mirrored, refine=False)
+            all_residual = line_residual_px(G, measured, normals_m[ok], offsets_m[ok])
             spread = max(settings.edge_outlier_px,
-                         3.0 * 1.4826 * float(np.median(np.abs(residual_px))))
+                         3.0 * 1.4826 * float(np.median(np.abs(all_residual[keep]))))
             new_keep = np.abs(all_residual) <= spread
             if np.count_nonzero(new_keep) < settings.min_edge_samples:
                 return DropReason.REFERENCE_EDGES
             if np.array_equal(new_keep, keep):
                 break
             keep = new_keep
-        A = _invert(B)
-        final = _residual_px(B, measured[keep], normals_m[ok][keep], offsets_m[ok][keep])
+        inliers = (measured[keep], normals_m[ok][keep], offsets_m[ok][keep])
+        if settings.mapping is MappingModel.AUTO:
+            similarity = _solve(*inliers, circle_px, refs, settings, MappingModel.SIMILARITY,
+                                mirrored, refine=False)
+            if _perspective_px(similarity, G, *inliers) < settings.similarity_tolerance_px:
+                model, G = MappingModel.SIMILARITY, similarity
+        if model is MappingModel.HOMOGRAPHY and half_px == reaches[-1]:
+            G = _solve(*inliers, circle_px, refs, settings, model, mirrored, refine=True)
+        H = np.linalg.inv(G)
+        H = H / H[2, 2]
+        final = line_residual_px(G, measured[keep], normals_m[ok][keep], offsets_m[ok][keep])
         rms = float(np.sqrt(np.mean(final**2)))
         used = int(np.count_nonzero(keep))
     if rms > settings.max_reference_rms_px:
         return DropReason.REFERENCE_ERROR
     circle = np.full(2, np.nan) if circle_px is None else circle_px
-    return ReferenceFit(A_px_map=A, rms_px=rms, samples=used, circle_px=circle)
+    return ReferenceFit(H_px_map=H, rms_px=rms, samples=used, circle_px=circle)
 
 
-def _solve_pixel_to_map(points_px: FloatArray, normals_m: FloatArray, offsets_m: FloatArray,
-                        circle_px: FloatArray | None, refs: References, circle_weight: float,
-                        mirrored: bool) -> tuple[FloatArray, FloatArray]:
-    """Solve the pixel -> map similarity B from points on known lines (and the circle).
-
-    Mirrored (a view from above): B = [[a, b, tx], [b, -a, ty]], and each sample gives
-    n . (B u) = d, linear in (a, b, tx, ty):
-    a (nx u - ny v) + b (nx v + ny u) + nx tx + ny ty = d. Not mirrored:
-    B = [[a, -b, tx], [b, a, ty]] and a (nx u + ny v) + b (ny u - nx v) + ... = d.
-    The circle adds B u_c = c (two rows).
-    """
-    u, v = points_px[:, 0], points_px[:, 1]
-    nx, ny = normals_m[:, 0], normals_m[:, 1]
-    if mirrored:
-        rows = [np.column_stack([nx * u - ny * v, nx * v + ny * u, nx, ny])]
-    else:
-        rows = [np.column_stack([nx * u + ny * v, ny * u - nx * v, nx, ny])]
-    rhs = [offsets_m]
-    if circle_px is not None and np.all(np.isfinite(circle_px)):
-        cu, cv_ = float(circle_px[0]), float(circle_px[1])
-        circle_rows = (np.array([[cu, cv_, 1.0, 0.0], [-cv_, cu, 0.0, 1.0]]) if mirrored
-                       else np.array([[cu, -cv_, 1.0, 0.0], [cv_, cu, 0.0, 1.0]]))
-        rows.append(circle_weight * circle_rows)
-        rhs.append(circle_weight * np.asarray(refs.circle_m, dtype=float))
-    params, *_ = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)
-    a, b, tx, ty = (float(p) for p in params)
-    B: FloatArray = (np.array([[a, b, tx], [b, -a, ty]]) if mirrored
-                     else np.array([[a, -b, tx], [b, a, ty]]))
-    return B, _residual_px(B, points_px, normals_m, offsets_m)
+def _perspective_px(G_similarity: FloatArray, G_homography: FloatArray, points_px: FloatArray,
+                    normals_m: FloatArray, offsets_m: FloatArray) -> float:
+    """Return what the homography explains beyond the similarity: sqrt((RSS_s - RSS_h) / n), px."""
+    rss_s = float(np.sum(line_residual_px(G_similarity, points_px, normals_m, offsets_m) ** 2))
+    rss_h = float(np.sum(line_residual_px(G_homography, points_px, normals_m, offsets_m) ** 2))
+    return math.sqrt(max(0.0, rss_s - rss_h) / max(1, len(points_px)))
 
 
-def _residual_px(B: FloatArray, points_px: FloatArray, normals_m: FloatArray,
-                 offsets_m: FloatArray) -> FloatArray:
-    mapped = points_px @ B[:, :2].T + B[:, 2]
-    scale_m_per_px = math.sqrt(abs(np.linalg.det(B[:, :2])))
-    out: FloatArray = (np.sum(mapped * normals_m, axis=1) - offsets_m) / scale_m_per_px
-    return out
-
-
-def _invert(B: FloatArray) -> FloatArray:
-    R = np.linalg.inv(B[:, :2])
-    out: FloatArray = np.hstack([R, -(R @ B[:, 2:3])])
-    return out
+def _solve(points_px: FloatArray, normals_m: FloatArray, offsets_m: FloatArray,
+           circle_px: FloatArray | None, refs: References, settings: GroundtruthSettings,
+           model: MappingModel, mirrored: bool, refine: bool) -> FloatArray:
+    """Return the pixel -> map G of a mapping model (similarity or homography)."""
+    if model is MappingModel.SIMILARITY:
+        return fit_similarity(points_px, normals_m, offsets_m, circle_px, refs.circle_m,
+                              settings.circle_weight, mirrored)
+    return fit_homography(points_px, normals_m, offsets_m, circle_px, refs.circle_m,
+                          settings.circle_weight, refine)

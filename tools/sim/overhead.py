@@ -2,31 +2,34 @@
 
 A DJI Mini SE hovered over the pool; a bright yellow circle sat on the dock, a pink dot on
 the boat's stern and a green stripe on its bow; colour filtering in HSV found the blobs,
-at 2.8 mm per pixel. This is a top-down 2-D rasteriser of that view (cv2 polygons on a
-map-to-pixel similarity transform): the drone drifts and yaws slowly, the sun makes a
-moving glare spot, and the light level wanders. Each frame's map -> pixel transform is
-written beside the video, so ground-truth extraction can be checked against the truth.
+at 2.8 mm per pixel. This is a rasteriser of that view (cv2 polygons through a pinhole
+camera's plane homographies: the pool and dock on the water plane, the hull and its
+markers on the deck plane `marker_height_m` above it): the drone drifts and yaws slowly,
+the sun makes a moving glare spot, and the light level wanders. The camera may be tilted
+off nadir, and may read its rows out over `readout_s` (a rolling shutter: the moving boat
+is drawn row band by row band at each band's time; the slowly drifting drone is held at
+the frame's time). Each frame's water-plane homography and whether both markers are in
+view (not under the roof) are written beside the video, so ground-truth extraction can be
+checked against the truth.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from planning.world import WorldConfig
-from tags.types import FloatArray, Image
-from tags.yamlio import atomic_write_text
-from tools.errors import ToolError
+from tags.camera import plane_homography
+from tags.types import CameraInfo, FloatArray, Image
+from tools.sim.overhead_effects import add_glare, motion_blur, noise_bank, shadow_field, vignette
 
 __all__ = ["DroneView", "OverheadSettings", "circle_position_map", "cloud_shadow", "drone_views",
-           "hard_footage", "render_overhead", "write_overhead_video"]
+           "hard_footage", "markers_visible", "overhead_camera_info", "render_overhead"]
 
 _YELLOW_BGR = (0, 230, 255)
 _PINK_BGR = (180, 60, 255)
@@ -45,8 +48,9 @@ class OverheadSettings:
     Attributes:
         width_px, height_px: video size, px.
         fps: frame rate, Hz (the thesis extracted 30 Hz).
-        metres_per_px: ground sampling distance, m/px (2.8 mm).
-        altitude_m: nominal drone height (recorded; the rasteriser is orthographic), m.
+        metres_per_px: ground sampling distance of a nadir view, m/px (2.8 mm): the focal
+            length is altitude_m / metres_per_px px.
+        altitude_m: drone height above the water, m.
         drift_std_m: amplitude of the slow horizontal drift, m.
         yaw_drift_rad: amplitude of the slow yaw wander, rad.
         stern_dot_radius_m, circle_radius_m: marker sizes, m.
@@ -62,6 +66,13 @@ class OverheadSettings:
             shape seed.
         jpeg_quality: every frame round-trips through JPEG at this quality before the
             video encoder (block and ringing artefacts of a drone's recording; 0: off).
+        tilt_pitch_deg, tilt_roll_deg: the camera turned off nadir about its own x (image
+            rows) and y (image columns) axes, deg; the gimbal keeps the view's centre on
+            the drone's drift point, so the pool stays in view (hard footage).
+        marker_height_m: height of the deck (hull and markers) above the water, m
+            (0: drawn on the water plane, no parallax).
+        readout_s: rolling-shutter readout, s: row r is exposed at the frame's time
+            + readout_s * r / height_px (0: a global shutter; hard footage).
     """
 
     width_px: int = 1920
@@ -80,6 +91,15 @@ class OverheadSettings:
     cloud_wind_mps: float = 0.4
     cloud_seed: int = 0
     jpeg_quality: int = 0
+    tilt_pitch_deg: float = 0.0
+    tilt_roll_deg: float = 0.0
+    marker_height_m: float = 0.0
+    readout_s: float = 0.0
+
+    @property
+    def tilted(self) -> bool:
+        """Return whether the camera looks off nadir."""
+        return self.tilt_pitch_deg != 0.0 or self.tilt_roll_deg != 0.0
 
 
 def hard_footage(settings: OverheadSettings) -> OverheadSettings:
@@ -87,11 +107,27 @@ def hard_footage(settings: OverheadSettings) -> OverheadSettings:
 
     For `berth sim --overhead-hard` and the groundtruth benchmark's hard case: the dock
     roof, gust blur on 10 % of the frames, cloud shadows that take half the light, JPEG
-    q40 blocking. Not simulated: a tilted (non-nadir) camera and a rolling shutter.
+    q40 blocking, the camera tilted 10 deg (8 pitch, 6 roll) with the markers 0.1 m above
+    the water, and a 30 ms rolling-shutter readout.
     """
     return dataclasses.replace(settings, dock_roof=True, motion_blur_px=8.0,
                                motion_blur_fraction=0.1, cloud_shadow_depth=0.5,
-                               jpeg_quality=40)
+                               jpeg_quality=40, tilt_pitch_deg=8.0, tilt_roll_deg=6.0,
+                               marker_height_m=0.1, readout_s=0.03)
+
+
+def overhead_camera_info(settings: OverheadSettings) -> CameraInfo:
+    """Return the drone camera's intrinsics (an ideal pinhole, f = altitude / GSD)."""
+    f_px = settings.altitude_m / settings.metres_per_px
+    K = np.array([[f_px, 0.0, 0.5 * (settings.width_px - 1)],
+                  [0.0, f_px, 0.5 * (settings.height_px - 1)], [0.0, 0.0, 1.0]])
+    return CameraInfo(settings.width_px, settings.height_px, K, np.zeros(5), "plumb_bob",
+                      "overhead_camera")
+
+
+# The nadir camera's optical axes in the drone's FLU frame: x right (-left), y toward the
+# image bottom (backward, as image up is the drone's forward), z down.
+_R_DRONE_NADIR = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
 @dataclass(frozen=True)
@@ -114,12 +150,35 @@ class DroneView:
     glare_u_px: float
     glare_v_px: float
 
+    def camera_pose(self, settings: OverheadSettings) -> tuple[FloatArray, FloatArray]:
+        """Return the camera's pose (R_cam_map, t_cam_map_m): X_cam = R X_map + t.
+
+        R_map_cam = Rz(yaw) R_drone_nadir R_tilt, R_tilt the pitch about optical x then
+        the roll about optical y; the optical axis passes through (x_m, y_m, 0), the
+        camera at altitude_m.
+        """
+        R_tilt = Rotation.from_euler("xy", [settings.tilt_pitch_deg, settings.tilt_roll_deg],
+                                     degrees=True).as_matrix()
+        R_map_cam = Rotation.from_euler("z", self.yaw_rad).as_matrix() @ _R_DRONE_NADIR @ R_tilt
+        axis = R_map_cam[:, 2]
+        centre = (np.array([self.x_m, self.y_m, 0.0])
+                  - (settings.altitude_m / -axis[2]) * axis)
+        R_cam_map: FloatArray = R_map_cam.T
+        t_cam_map: FloatArray = -R_cam_map @ centre
+        return R_cam_map, t_cam_map
+
+    def homography(self, settings: OverheadSettings, height_m: float = 0.0) -> FloatArray:
+        """Return the 3x3 homography taking map (x, y, 1) on the plane z = height_m to px."""
+        R, t = self.camera_pose(settings)
+        return plane_homography(overhead_camera_info(settings).K, R, t, height_m)
+
     def map_to_pixel(self, settings: OverheadSettings) -> FloatArray:
-        """Return the 2x3 affine mapping map (x, y, 1) to pixels (u, v).
+        """Return the 2x3 affine mapping map (x, y, 1) to pixels (u, v) of a nadir view.
 
         Image up is the drone's forward direction (map +x when yaw is 0), image right
         is its right (map -y): u = cu - (q_y / s), v = cv - (q_x / s) with
-        q = R(-yaw) (p - c).
+        q = R(-yaw) (p - c). Exact for an untilted camera on the water plane (where
+        `homography` equals it); the tilted view needs `homography`.
         """
         s = settings.metres_per_px
         c, sn = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
@@ -187,14 +246,45 @@ def _inset(px: FloatArray, amount_px: float) -> FloatArray:
     return out
 
 
-def _poly(points_map: FloatArray, affine: FloatArray) -> np.ndarray:
-    pts = np.asarray(points_map, dtype=float).reshape(-1, 2)
-    px = pts @ affine[:, :2].T + affine[:, 2]
+def _project(points_map: FloatArray, H_px_map: FloatArray) -> FloatArray:
+    pts = np.asarray(points_map, dtype=float).reshape(-1, 1, 2)
+    out: FloatArray = cv2.perspectiveTransform(pts, H_px_map).reshape(-1, 2)
+    return out
+
+
+def _poly(points_map: FloatArray, H_px_map: FloatArray, row_offset_px: int = 0) -> np.ndarray:
+    px = _project(points_map, H_px_map)
     if len(px) >= 3:
         px = _inset(px, _AA_GROWTH_PX)
+    px[:, 1] -= row_offset_px
     # cv2 draws with 4 fractional bits: sub-pixel accurate edges for the blob centroids.
     out: np.ndarray = np.round(px * 16.0).astype(np.int32).reshape(-1, 1, 2)
     return out
+
+
+# A disc is drawn as a 64-gon (its image under a tilted view is an ellipse): the radius
+# is short by r (1 - cos(pi / 64)) = 0.1 %, the centre unbiased.
+_DISC = np.column_stack([np.cos(np.linspace(0.0, 2.0 * math.pi, 64, endpoint=False)),
+                         np.sin(np.linspace(0.0, 2.0 * math.pi, 64, endpoint=False))])
+
+
+def _disc(centre_m: FloatArray, radius_m: float) -> FloatArray:
+    out: FloatArray = np.asarray(centre_m, dtype=float).reshape(1, 2) + radius_m * _DISC
+    return out
+
+
+def _fill(image: Image, shape_m: FloatArray, H_px_map: FloatArray, colour: tuple[int, int, int],
+          radius_m: float = 0.0, row_offset_px: int = 0) -> None:
+    """Fill a polygon, or (radius_m > 0, shape_m its centre) a disc, anti-aliased."""
+    if radius_m > 0.0 and np.all(np.abs(H_px_map[2, :2]) < 1e-12):
+        # A nadir view: an exact circle (the image of a disc under a similarity).
+        centre = _poly(shape_m, H_px_map, row_offset_px).reshape(2)
+        scale = math.sqrt(abs(float(np.linalg.det(H_px_map[:2, :2]))) / H_px_map[2, 2])
+        cv2.circle(image, (int(centre[0]), int(centre[1])),
+                   round((radius_m * scale - _AA_GROWTH_PX) * 16), colour, -1, cv2.LINE_AA, 4)
+        return
+    polygon = _disc(shape_m, radius_m) if radius_m > 0.0 else shape_m
+    cv2.fillPoly(image, [_poly(polygon, H_px_map, row_offset_px)], colour, cv2.LINE_AA, 4)
 
 
 def _box(x0: float, x1: float, y0: float, y1: float) -> FloatArray:
@@ -209,76 +299,112 @@ def circle_position_map(world: WorldConfig) -> FloatArray:
     return np.array([x, y])
 
 
-def render_overhead(view: DroneView, world: WorldConfig, boat_xy_heading: tuple[float, float,
-                    float], boat_length_m: float, boat_beam_m: float,
-                    settings: OverheadSettings, noise: np.random.Generator) -> Image:
-    """Rasterise one overhead frame (BGR uint8).
+def _boat_shapes(pose: FloatArray, boat_length_m: float, boat_beam_m: float,
+                 settings: OverheadSettings, dot_polygon: bool = True
+                 ) -> list[tuple[FloatArray, tuple[int, int, int]]]:
+    """Return the hull, the bow stripe and the stern dot in map (polygons, m) with colours.
 
-    Args:
-        view: the drone at this frame.
-        world: pool and dock.
-        boat_xy_heading: base_link (x m, y m, heading rad) in map.
-        boat_length_m, boat_beam_m: hull size, m.
-        settings: camera settings.
-        noise: generator for sensor noise.
+    With `dot_polygon` False the dot is its centre (1, 2), to be drawn as a disc.
     """
-    h, w = settings.height_px, settings.width_px
-    affine = view.map_to_pixel(settings)
-    image = np.empty((h, w, 3), dtype=np.uint8)
-    image[:] = (120, 125, 120)  # grass and paving around the pool
-    pool, dock = world.pool, world.dock
-    margin = 0.25
-    cv2.fillPoly(image, [_poly(_box(pool.x_min_m - margin, pool.x_max_m + margin,
-                                    pool.y_min_m - margin, pool.y_max_m + margin), affine)],
-                 _DECK_BGR, cv2.LINE_AA, 4)
-    cv2.fillPoly(image, [_poly(_box(pool.x_min_m, pool.x_max_m, pool.y_min_m, pool.y_max_m),
-                               affine)], tuple(int(v) for v in _WATER_BGR), cv2.LINE_AA, 4)
-    # The dock: a block from the wall to the mouth (x = 0) with the berth cut out of it.
-    water = tuple(int(v) for v in _WATER_BGR)
-    cv2.fillPoly(image, [_poly(_box(pool.x_min_m, 0.0, -dock.face_half_width_m,
-                                    dock.face_half_width_m), affine)], _DOCK_BGR, cv2.LINE_AA, 4)
-    cv2.fillPoly(image, [_poly(_box(dock.back_x_m, 0.0, -dock.half_width_m, dock.half_width_m),
-                               affine)], water, cv2.LINE_AA, 4)
-    # The yellow reference circle on top of the dock, beside the berth.
-    centre_px = _poly(circle_position_map(world), affine).reshape(2)
-    cv2.circle(image, (int(centre_px[0]), int(centre_px[1])),
-               round((settings.circle_radius_m / settings.metres_per_px - _AA_GROWTH_PX) * 16),
-               _YELLOW_BGR, -1, cv2.LINE_AA, 4)
-    # The hull: a pointed-bow outline around base_link, then the markers.
-    x, y, heading = boat_xy_heading
+    x, y, heading = (float(v) for v in pose)
     c, s = math.cos(heading), math.sin(heading)
     half_l, half_b = 0.5 * boat_length_m, 0.5 * boat_beam_m
-    hull_body = np.array([[-half_l, -half_b], [0.6 * half_l, -half_b], [half_l, 0.0],
-                          [0.6 * half_l, half_b], [-half_l, half_b]])
     rot = np.array([[c, -s], [s, c]])
 
     def to_map(body: FloatArray) -> FloatArray:
         out: FloatArray = np.asarray(body) @ rot.T + np.array([x, y])
         return out
 
-    cv2.fillPoly(image, [_poly(to_map(hull_body), affine)], _HULL_BGR, cv2.LINE_AA, 4)
+    hull = np.array([[-half_l, -half_b], [0.6 * half_l, -half_b], [half_l, 0.0],
+                     [0.6 * half_l, half_b], [-half_l, half_b]])
     stripe = _box(0.55 * half_l, 0.7 * half_l, -0.8 * half_b, 0.8 * half_b)
-    cv2.fillPoly(image, [_poly(to_map(stripe), affine)], _GREEN_BGR, cv2.LINE_AA, 4)
-    stern_px = _poly(to_map(np.array([[-0.75 * half_l, 0.0]])), affine).reshape(2)
-    cv2.circle(image, (int(stern_px[0]), int(stern_px[1])),
-               round((settings.stern_dot_radius_m / settings.metres_per_px - _AA_GROWTH_PX) * 16),
-               _PINK_BGR, -1, cv2.LINE_AA, 4)
+    dot = np.array([[-0.75 * half_l, 0.0]])
+    if dot_polygon:
+        dot = _disc(dot[0], settings.stern_dot_radius_m)
+    return [(to_map(hull), _HULL_BGR), (to_map(stripe), _GREEN_BGR), (to_map(dot), _PINK_BGR)]
+
+
+def _roof_m(world: WorldConfig) -> FloatArray:
+    """Return the roof over the berth and its fingers, back wall to mouth, in map (m)."""
+    dock = world.dock
+    roof_half_m = dock.half_width_m + dock.finger_thickness_m
+    return _box(dock.back_x_m, 0.0, -roof_half_m, roof_half_m)
+
+
+def markers_visible(view: DroneView, world: WorldConfig, pose: FloatArray, boat_length_m: float,
+                    boat_beam_m: float, settings: OverheadSettings) -> bool:
+    """Return whether both markers lie wholly in the frame and clear of the roof (the truth).
+
+    Args:
+        view: the drone at this frame.
+        world: pool and dock (the roof's place).
+        pose: base_link (x m, y m, heading rad) in map at the frame's time.
+        boat_length_m, boat_beam_m: hull size, m.
+        settings: camera settings (size, tilt, marker height, roof on or off).
+    """
+    H_deck = view.homography(settings, settings.marker_height_m)
+    roof_px = _project(_roof_m(world), view.homography(settings)).astype(np.float32)
+    w, h = settings.width_px, settings.height_px
+    for marker_m, _ in _boat_shapes(np.asarray(pose), boat_length_m, boat_beam_m, settings)[1:]:
+        px = _project(marker_m, H_deck)
+        if np.any(px < 1.0) or np.any(px[:, 0] > w - 2.0) or np.any(px[:, 1] > h - 2.0):
+            return False
+        if settings.dock_roof:
+            overlap, _ = cv2.intersectConvexConvex(px.astype(np.float32), roof_px)
+            if overlap > 0.0:
+                return False
+    return True
+
+
+def render_overhead(view: DroneView, world: WorldConfig, boat_xy_heading: tuple[float, float,
+                    float] | FloatArray, boat_length_m: float, boat_beam_m: float,
+                    settings: OverheadSettings, noise: np.random.Generator) -> Image:
+    """Rasterise one overhead frame (BGR uint8).
+
+    Args:
+        view: the drone at this frame.
+        world: pool and dock.
+        boat_xy_heading: base_link (x m, y m, heading rad) in map at the frame's time; or,
+            for a rolling shutter, (K, 3) such poses at K >= 2 times evenly spread from the
+            frame's time to that + settings.readout_s (heading unwrapped).
+        boat_length_m, boat_beam_m: hull size, m.
+        settings: camera settings.
+        noise: generator for sensor noise.
+    """
+    h, w = settings.height_px, settings.width_px
+    H_water = view.homography(settings)
+    image = np.empty((h, w, 3), dtype=np.uint8)
+    image[:] = (120, 125, 120)  # grass and paving around the pool
+    pool, dock = world.pool, world.dock
+    margin = 0.25
+    cv2.fillPoly(image, [_poly(_box(pool.x_min_m - margin, pool.x_max_m + margin,
+                                    pool.y_min_m - margin, pool.y_max_m + margin), H_water)],
+                 _DECK_BGR, cv2.LINE_AA, 4)
+    cv2.fillPoly(image, [_poly(_box(pool.x_min_m, pool.x_max_m, pool.y_min_m, pool.y_max_m),
+                               H_water)], tuple(int(v) for v in _WATER_BGR), cv2.LINE_AA, 4)
+    # The dock: a block from the wall to the mouth (x = 0) with the berth cut out of it.
+    water = tuple(int(v) for v in _WATER_BGR)
+    cv2.fillPoly(image, [_poly(_box(pool.x_min_m, 0.0, -dock.face_half_width_m,
+                                    dock.face_half_width_m), H_water)], _DOCK_BGR,
+                 cv2.LINE_AA, 4)
+    cv2.fillPoly(image, [_poly(_box(dock.back_x_m, 0.0, -dock.half_width_m, dock.half_width_m),
+                               H_water)], water, cv2.LINE_AA, 4)
+    # The yellow reference circle on top of the dock, beside the berth.
+    _fill(image, circle_position_map(world), H_water, _YELLOW_BGR, settings.circle_radius_m)
+    _draw_boat(image, view, np.atleast_2d(np.asarray(boat_xy_heading, dtype=float)),
+               boat_length_m, boat_beam_m, settings)
     if settings.dock_roof:
-        # The roof spans the berth and its fingers, from the back wall to the mouth.
-        roof_half_m = dock.half_width_m + dock.finger_thickness_m
-        cv2.fillPoly(image, [_poly(_box(dock.back_x_m, 0.0, -roof_half_m, roof_half_m),
-                                   affine)], _ROOF_BGR, cv2.LINE_AA, 4)
+        cv2.fillPoly(image, [_poly(_roof_m(world), H_water)], _ROOF_BGR, cv2.LINE_AA, 4)
     # Lighting: global gain x vignette (x cloud shadows), a sun glare spot, then sensor noise.
-    light = _vignette(w, h) * np.float32(view.gain)
+    light = vignette(w, h) * np.float32(view.gain)
     if settings.cloud_shadow_depth > 0:
         light = light * cloud_shadow(view, settings)
     out = image.astype(np.float32)
     out *= light[:, :, None]
-    _add_glare(out, view.glare_u_px, view.glare_v_px, 0.06 * w, 200.0)
+    add_glare(out, view.glare_u_px, view.glare_v_px, 0.06 * w, 200.0)
     if settings.motion_blur_px > 0 and noise.random() < settings.motion_blur_fraction:
-        out = _motion_blur(out, settings.motion_blur_px, float(noise.uniform(0.0, math.pi)))
-    # A bank of noise frames picked per frame keeps the noise cheap and still random.
-    bank = _noise_bank(w, h)
+        out = motion_blur(out, settings.motion_blur_px, float(noise.uniform(0.0, math.pi)))
+    bank = noise_bank(w, h)
     out += bank[int(noise.integers(len(bank)))]
     frame: Image = np.clip(out, 0, 255).astype(np.uint8)
     if settings.jpeg_quality > 0:
@@ -290,118 +416,42 @@ def render_overhead(view: DroneView, world: WorldConfig, boat_xy_heading: tuple[
     return frame
 
 
-@functools.lru_cache(maxsize=4)
-def _cloud_waves(seed: int) -> tuple[FloatArray, FloatArray]:
-    """Wave vectors (rad/m, (6, 2)) and phases of the seeded cloud-shadow field."""
-    rng = np.random.default_rng(seed)
-    wavelength = rng.uniform(1.5, 4.0, 6)
-    direction = rng.uniform(0.0, math.pi, 6)
-    k = (2.0 * math.pi / wavelength)[:, None] * np.column_stack([np.cos(direction),
-                                                                  np.sin(direction)])
-    return k, rng.uniform(0.0, 2.0 * math.pi, 6)
+# Rows per band of a rolling-shutter frame: the boat (<= 2 m/s) moves < 0.1 mm within one.
+_BAND_ROWS = 4
+
+
+def _draw_boat(image: Image, view: DroneView, poses: FloatArray, boat_length_m: float,
+               boat_beam_m: float, settings: OverheadSettings) -> None:
+    """Draw the hull and its markers, band by band at each band's time if rolling."""
+    H_deck = view.homography(settings, settings.marker_height_m)
+
+    def draw(target: Image, pose: FloatArray, row_offset_px: int) -> None:
+        shapes = _boat_shapes(pose, boat_length_m, boat_beam_m, settings, dot_polygon=False)
+        for i, (shape_m, colour) in enumerate(shapes):
+            _fill(target, shape_m, H_deck, colour,
+                  settings.stern_dot_radius_m if i == 2 else 0.0, row_offset_px)
+
+    if len(poses) < 2 or settings.readout_s <= 0.0:
+        draw(image, poses[0], 0)
+        return
+    h = settings.height_px
+    # The rows the boat can reach during the readout: the hull's image at every pose.
+    rows = np.concatenate([_project(_boat_shapes(p, boat_length_m, boat_beam_m,
+                                                 settings)[0][0], H_deck)[:, 1] for p in poses])
+    first = max(0, math.floor(float(rows.min())) - 2)
+    last = min(h, math.ceil(float(rows.max())) + 3)
+    sample_s = np.linspace(0.0, settings.readout_s, len(poses))
+    for r0 in range(first - first % _BAND_ROWS, last, _BAND_ROWS):
+        r1 = min(h, r0 + _BAND_ROWS)
+        # Row r is exposed at readout * r / h: the band at its middle row's time.
+        t_s = settings.readout_s * 0.5 * (r0 + r1 - 1) / h
+        pose = np.array([np.interp(t_s, sample_s, poses[:, i]) for i in range(3)])
+        draw(image[r0:r1], pose, r0)
 
 
 def cloud_shadow(view: DroneView, settings: OverheadSettings, step_px: int = 8
                  ) -> np.ndarray:
-    """Return the (h, w) light factor of the cloud shadows on the ground at this frame.
-
-    The field lives in map coordinates (shadows lie on the ground and move with the wind,
-    not with the drone): a sum of six seeded plane waves, soft-thresholded into patches,
-    evaluated every `step_px` pixels and interpolated (shadows have no sharp edges).
-    """
-    h, w = settings.height_px, settings.width_px
-    affine = view.map_to_pixel(settings)
-    inverse = np.linalg.inv(affine[:, :2])
-    us, vs = np.meshgrid(np.arange(0, w + step_px, step_px, dtype=float),
-                         np.arange(0, h + step_px, step_px, dtype=float))
-    uv = np.stack([us - affine[0, 2], vs - affine[1, 2]], axis=-1)
-    xy = uv @ inverse.T
-    t_s = view.stamp_ns * 1e-9
-    wind = settings.cloud_wind_mps * np.array([math.cos(math.pi / 6), math.sin(math.pi / 6)])
-    k, phases = _cloud_waves(settings.cloud_seed)
-    field = np.mean(np.sin((xy - wind * t_s) @ k.T + phases), axis=-1)
-    patch = np.clip((field - 0.05) / 0.3, 0.0, 1.0)
-    patch = patch * patch * (3.0 - 2.0 * patch)  # smoothstep: soft shadow edges
-    coarse = (1.0 - settings.cloud_shadow_depth * patch).astype(np.float32)
-    fine = cv2.resize(coarse, (coarse.shape[1] * step_px, coarse.shape[0] * step_px),
-                      interpolation=cv2.INTER_LINEAR)
-    out: np.ndarray = fine[:h, :w]
-    return out
-
-
-def _motion_blur(image: np.ndarray, length_px: float, angle_rad: float) -> np.ndarray:
-    """Return the image smeared along `angle_rad` by a line kernel `length_px` long."""
-    size = 2 * math.ceil(0.5 * length_px) + 1
-    kernel = np.zeros((size, size), dtype=np.float32)
-    c = 0.5 * (size - 1)
-    dx, dy = 0.5 * length_px * math.cos(angle_rad), 0.5 * length_px * math.sin(angle_rad)
-    cv2.line(kernel, (round((c - dx) * 16), round((c - dy) * 16)),
-             (round((c + dx) * 16), round((c + dy) * 16)), 1.0, 1, cv2.LINE_AA, 4)
-    kernel /= float(kernel.sum())
-    out: np.ndarray = cv2.filter2D(image, -1, kernel, borderType=cv2.BORDER_REPLICATE)
-    return out
-
-
-@functools.lru_cache(maxsize=2)
-def _vignette(width: int, height: int) -> np.ndarray:
-    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
-    out: np.ndarray = (1.0 - 0.25 * (((xx - width / 2) / (width / 2)) ** 2
-                                     + ((yy - height / 2) / (height / 2)) ** 2))
-    return out.astype(np.float32)
-
-
-@functools.lru_cache(maxsize=2)
-def _noise_bank(width: int, height: int, count: int = 6, std: float = 3.0
-                ) -> tuple[np.ndarray, ...]:
-    rng = np.random.default_rng(20211220)
-    return tuple(rng.standard_normal((height, width, 1), dtype=np.float32) * np.float32(std)
-                 for _ in range(count))
-
-
-def _add_glare(out: np.ndarray, u_px: float, v_px: float, sigma_px: float, peak: float
-               ) -> None:
-    """Add a Gaussian glare spot in place, only over the window where it is visible."""
-    h, w = out.shape[:2]
-    reach = 3.0 * sigma_px
-    u0, u1 = max(0, int(u_px - reach)), min(w, int(u_px + reach) + 1)
-    v0, v1 = max(0, int(v_px - reach)), min(h, int(v_px + reach) + 1)
-    if u0 >= u1 or v0 >= v1:
-        return
-    yy, xx = np.mgrid[v0:v1, u0:u1].astype(np.float32)
-    spot = peak * np.exp(-((xx - u_px) ** 2 + (yy - v_px) ** 2) / np.float32(sigma_px**2))
-    out[v0:v1, u0:u1] += spot[:, :, None]
-
-
-def write_overhead_video(path: Path, csv_path: Path, views: list[DroneView],
-                         frame_for: Callable[[DroneView], Image],
-                         settings: OverheadSettings) -> None:
-    """Encode the frames as an MP4 (mp4v) and write the drone's pose per frame as CSV.
-
-    Args:
-        path: the .mp4 to write.
-        csv_path: the per-frame drone pose CSV.
-        views: the drone per frame.
-        frame_for: renders the frame of a view.
-        settings: size and rate.
-
-    Raises:
-        ToolError: if OpenCV cannot open an mp4v writer.
-    """
-    partial = path.with_name(f".{path.name}.partial.mp4")
-    writer = cv2.VideoWriter(str(partial), cv2.VideoWriter.fourcc(*"mp4v"), settings.fps,
-                             (settings.width_px, settings.height_px))
-    if not writer.isOpened():
-        raise ToolError(f"{path}: OpenCV cannot write mp4v video")
-    rows = ["frame,stamp_ns,drone_x_m,drone_y_m,drone_z_m,drone_yaw_rad,metres_per_px,"
-            "a11,a12,a13,a21,a22,a23"]
-    try:
-        for index, view in enumerate(views):
-            writer.write(frame_for(view))
-            a = view.map_to_pixel(settings).reshape(-1)
-            rows.append(f"{index},{view.stamp_ns},{view.x_m:.6f},{view.y_m:.6f},"
-                        f"{settings.altitude_m:.3f},{view.yaw_rad:.8f},"
-                        f"{settings.metres_per_px:.6f}," + ",".join(f"{v:.8f}" for v in a))
-    finally:
-        writer.release()
-    partial.replace(path)
-    atomic_write_text(csv_path, "\n".join(rows) + "\n")
+    """Return the (h, w) light factor of the cloud shadows on the ground at this frame."""
+    return shadow_field(view.homography(settings), view.stamp_ns,
+                        (settings.width_px, settings.height_px), settings.cloud_shadow_depth,
+                        settings.cloud_wind_mps, settings.cloud_seed, step_px)

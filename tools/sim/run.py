@@ -7,6 +7,7 @@
     world.yaml, boat.yaml, camera.yaml (scaled to the rendered resolution)
     flips.csv            (--alvar) every wrong (flipped) alvar report
     overhead.mp4, overhead.csv   (--overhead) the drone video and its per-frame pose
+    overhead_camera.yaml (--overhead) the drone camera (with its rolling-shutter readout)
     sim.json             the config and the summary
 
 Every random draw comes from `SeedSequence(seed)` split per subsystem; rendering in
@@ -53,7 +54,8 @@ from tools.sim.alvar import (
 from tools.sim.alvar_pnp import simulate_alvar_pnp
 from tools.sim.config import TOPICS, SimConfig, SimSummary, Subsystem, subsystem_rngs
 from tools.sim.motion import BodyMotion, MotionModel, make_bobbing
-from tools.sim.overhead import drone_views, render_overhead, write_overhead_video
+from tools.sim.overhead import drone_views, markers_visible, render_overhead
+from tools.sim.overhead_files import write_overhead_sidecars, write_overhead_video
 from tools.sim.sensors import drone_truth, gps_fixes, imu_samples, simulate_imu_errors
 from tools.sim.world import PlanarRun, simulate_world
 
@@ -304,26 +306,33 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
     if config.overhead:
         settings = config.overhead_settings
         over_rel = keep(sample_stamps_ns(settings.fps, duration))
-        over_motion = model.evaluate(over_rel * 1e-9)
+        # Poses over each frame's readout (one, at the frame's time, for a global shutter):
+        # a rolling-shutter frame draws the boat row band by row band between them.
+        readout_s = np.linspace(0.0, settings.readout_s, 7 if settings.readout_s > 0 else 1)
+        over_motion = model.evaluate((over_rel[:, None] * 1e-9 + readout_s[None]).reshape(-1))
+        over_poses = np.column_stack([over_motion.position_map_m[:, :2],
+                                      over_motion.euler_rpy_rad[:, 2]]).reshape(
+                                          len(over_rel), len(readout_s), 3)
         views = drone_views(over_rel + t0, world, settings, rngs[Subsystem.OVERHEAD])
         index = {view.stamp_ns: i for i, view in enumerate(views)}
         noise_rng = rngs[Subsystem.OVERHEAD_NOISE]
         boat = inputs.boat
 
         def frame_for(view: Any) -> Any:
-            i = index[view.stamp_ns]
-            pose = (float(over_motion.position_map_m[i, 0]),
-                    float(over_motion.position_map_m[i, 1]),
-                    float(over_motion.euler_rpy_rad[i, 2]))
-            return render_overhead(view, world, pose, boat.length_m, boat.beam_m, settings,
-                                   noise_rng)
+            poses = over_poses[index[view.stamp_ns]]
+            return render_overhead(view, world, poses if len(poses) > 1 else poses[0],
+                                   boat.length_m, boat.beam_m, settings, noise_rng)
+
+        def visible_for(view: Any) -> bool:
+            return markers_visible(view, world, over_poses[index[view.stamp_ns], 0],
+                                   boat.length_m, boat.beam_m, settings)
 
         files["overhead"] = out / "overhead.mp4"
         files["overhead_csv"] = out / "overhead.csv"
         write_overhead_video(files["overhead"], files["overhead_csv"],
                              list(tqdm(views, desc="overhead", unit="frame",
                                        disable=not config.progress, leave=False)),
-                             frame_for, settings)
+                             frame_for, settings, visible_for)
     wall["overhead"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
@@ -341,6 +350,12 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
         files[name.split(".")[0]] = target
     files["camera"] = out / "camera.yaml"
     save_camera_info(files["camera"], camera.info)
+    if config.overhead:
+        files["overhead_camera"] = out / "overhead_camera.yaml"
+        copied = Path(inputs.dataset_dir / "boat.yaml").resolve() != files["boat"].resolve()
+        # The dataset's own boat.yaml is never rewritten (a run written into its folder).
+        write_overhead_sidecars(files["overhead_camera"], files["boat"] if copied else None,
+                                config.overhead_settings)
     if config.alvar:
         files["flips"] = flips_path
     files["summary"] = out / "sim.json"
