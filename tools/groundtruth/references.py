@@ -111,10 +111,9 @@ def coarse_fit(small_bgr: Image, scale: float, refs: References,
                settings: GroundtruthSettings) -> FloatArray | DropReason:
     """Return a rough map -> full-resolution pixel homography, or why there is none.
 
-    A similarity first (corners of the water's bounding box and the circle, RANSAC, the
-    box's turn chosen by the circle), then, for a tilted view, the homography through
-    the hull's points nearest the box corners (the pool's corners) and the circle, kept
-    only if it reprojects them all within the RANSAC threshold.
+    The homography through the pool's four seen corners if the circle confirms it (any
+    camera attitude), else a similarity (corners of the water's bounding box and the
+    circle, RANSAC, the box's turn chosen by the circle: a nadir view with a corner cut).
 
     Args:
         small_bgr: the frame reduced by `scale` (full px = small px / scale).
@@ -163,27 +162,39 @@ def coarse_fit(small_bgr: Image, scale: float, refs: References,
         score = float(np.sum(np.minimum(miss, 4.0 * settings.coarse_ransac_px)))
         if best is None or score < best[0]:
             best = (score, affine)
+    if settings.mapping is not MappingModel.SIMILARITY:
+        tilted = _corner_homography(biggest, scale, box, circle, refs, settings)
+        if tilted is not None:
+            return tilted
     if best is None:
         return DropReason.NO_POOL
-    similarity = np.vstack([np.hstack([best[1][:, :2] @ mirror, best[1][:, 2:3]]),
-                            [0.0, 0.0, 1.0]]).astype(float)
-    if settings.mapping is MappingModel.SIMILARITY:
-        return similarity
-    # The pool's corners: the hull points nearest the similarity's predicted corners.
-    hull = cv2.convexHull(biggest).reshape(-1, 2).astype(float)
-    hull = (hull + 0.5) / scale - 0.5
-    predicted = project(similarity, refs.corners_m)
-    nearest = hull[np.argmin(np.linalg.norm(hull[None] - predicted[:, None], axis=2), axis=1)]
-    map_pts = np.vstack([refs.corners_m, refs.circle_m[None]])
-    image_pts = np.vstack([nearest, circle[None]])
-    H, _ = cv2.findHomography(map_pts, image_pts, 0)
-    if H is None or not np.all(np.isfinite(H)):
-        return similarity
-    miss = np.linalg.norm(project(H, map_pts) - image_pts, axis=1)
-    if float(np.max(miss)) > settings.coarse_ransac_px:
-        return similarity
-    out: FloatArray = np.asarray(H, dtype=float) / float(H[2, 2])
+    out: FloatArray = np.vstack([np.hstack([best[1][:, :2] @ mirror, best[1][:, 2:3]]),
+                                 [0.0, 0.0, 1.0]]).astype(float)
     return out
+
+
+def _corner_homography(contour: np.ndarray, scale: float, box: FloatArray, circle: FloatArray,
+                       refs: References, settings: GroundtruthSettings) -> FloatArray | None:
+    """Return the homography through the pool's four seen corners, or None.
+
+    The corners are the water hull's points nearest the bounding box's corners; of the
+    box's four turns the one whose homography (exact on the corners) puts the circle
+    within the RANSAC threshold of where it is seen wins. None if none does (a corner
+    cut by the frame or glare: the similarity's RANSAC copes with that).
+    """
+    hull = cv2.convexHull(contour).reshape(-1, 2).astype(float)
+    hull = (hull + 0.5) / scale - 0.5
+    nearest = hull[np.argmin(np.linalg.norm(hull[None] - box[:, None], axis=2), axis=1)]
+    best: tuple[float, FloatArray] | None = None
+    for turn in range(4):
+        image_pts = np.roll(nearest, -turn, axis=0).astype(np.float32)
+        H = cv2.getPerspectiveTransform(refs.corners_m.astype(np.float32), image_pts)
+        if H is None or not np.all(np.isfinite(H)) or abs(float(H[2, 2])) < 1e-12:
+            continue
+        miss = float(np.linalg.norm(project(H, refs.circle_m) - circle))
+        if miss < settings.coarse_ransac_px and (best is None or miss < best[0]):
+            best = (miss, np.asarray(H, dtype=float) / float(H[2, 2]))
+    return None if best is None else best[1]
 
 
 def _signed_area(polygon: FloatArray) -> float:
