@@ -117,8 +117,9 @@ def _case(name: str, seed: int, width: int, height: int, metres_per_px: float,
             if visible is not None and len(visible) == result.frames:
                 measured = result.poses.measured
                 out["visible_frames"] = int(np.count_nonzero(visible))
-                out["measured_of_visible_pct"] = (100.0 * np.count_nonzero(measured & visible)
-                                                  / max(1, np.count_nonzero(visible)))
+                out["measured_of_visible_pct"] = (
+                    100.0 * int(np.count_nonzero(measured & visible))
+                    / max(1, int(np.count_nonzero(visible))))
                 out["measured_not_visible"] = int(np.count_nonzero(measured & ~visible))
             if sync and not rows:
                 rig = load_rig(sim_dir / "boat.yaml")

@@ -28,6 +28,9 @@ examples:
   berth evaluate out/replay/estimate.tum --truth out/gt7/truth.tum
   berth groundtruth drone.mp4 --world world.yaml --boat boat.yaml --camera mini_se.yaml \\
       --time-offset 1639008000.0 --no-preview --json --out out/gt
+  berth sim --seed 7 --no-images --overhead-hard --out out/hard7
+  berth groundtruth out/hard7/overhead.mp4 --camera out/hard7/overhead_camera.yaml \\
+      --out out/gt_hard7
 
 writes DIR/truth.tum (base_link in map, z = 0 on the water), quality.csv (per frame:
 reference RMS px, marker confidence, why dropped), preview.mp4 (annotated; --no-preview
@@ -35,6 +38,9 @@ skips it) and groundtruth.json. Stamps: frame index / fps + offset, the offset f
 matching the video's yaw rate to the IMU gyro of --imu-bag (t_bag = t_video + offset),
 else --time-offset (default 0: video time, not synchronised).
 world.yaml and boat.yaml default to those beside the video, then datasets/pool.
+A tilted camera needs --camera (its pose carries the deck markers, boat.yaml
+overhead_markers.height above the water, to the map; without it they map as if on
+the water); the rolling-shutter readout comes from --readout-ms or the camera YAML.
 """
 
 
@@ -60,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="yaw-rate averaging window of the sync, s (default 0.4)")
     parser.add_argument("--fps", type=number("--fps"),
                         help="frame rate, Hz (default: the container's)")
+    parser.add_argument("--readout-ms", type=number("--readout-ms", strict=False, maximum=1000.0),
+                        help="rolling-shutter readout, ms: each marker is stamped with its "
+                             "row's time and both brought to the middle row's (default: the "
+                             "camera YAML's rolling_shutter_readout_s, else 0: global shutter)")
     parser.add_argument("--no-preview", action="store_true",
                         help="do not write the annotated preview.mp4")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -100,6 +110,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         reference_geometry,
         write_truth,
     )
+    from tools.groundtruth.config import load_readout_s
     from tools.groundtruth.sync import gyro_from_bag, synchronise
     from tools.sim.overhead import circle_position_map
 
@@ -112,20 +123,25 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     refs = reference_geometry(world, load_circle_centre(world_path, circle_position_map(world)))
     markers = load_markers(boat_path)
     camera = None
+    readout_s = 0.0
     if args.camera is not None:
         if not args.camera.is_file():
             raise ToolError(f"{args.camera}: no such file")
         camera = load_camera_info(args.camera)
+        readout_s = load_readout_s(args.camera)
+    if args.readout_ms is not None:
+        readout_s = 1e-3 * float(args.readout_ms)
     if args.imu_bag is not None and not args.imu_bag.exists():
         raise ToolError(f"{args.imu_bag}: no such bag")
     out: Path = args.out
     progress = not args.json and sys.stderr.isatty()
     result = extract_groundtruth(video, out, refs, markers, camera=camera, fps=args.fps,
-                                 preview=not args.no_preview, progress=progress)
+                                 readout_s=readout_s, preview=not args.no_preview,
+                                 progress=progress)
     summary: dict[str, Any] = {
         "video": str(video), "frames": result.frames, "measured": result.measured,
         "dropped": dict(sorted(result.dropped.items())),
-        "fps": result.fps, "size_px": list(result.size_px),
+        "fps": result.fps, "size_px": list(result.size_px), "readout_s": readout_s,
         "frames_per_s": result.frames / result.wall_s if result.wall_s > 0 else math.nan,
     }
     if result.measured == 0:
@@ -150,7 +166,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     truth_path = out / "truth.tum"
     write_truth(truth_path, result.poses, offset,
                 header=f"berth groundtruth {video.name}: base_link in map, "
-                       f"t = frame / {result.fps:g} + {offset:.9f} s")
+                       f"t = frame / {result.fps:g} + {offset:.9f} s"
+                       + (f" + {readout_s * (result.size_px[1] - 1) / (2 * result.size_px[1]):.6f}"
+                          f" s (the middle row of a "
+                          f"{1000 * readout_s:g} ms readout)" if readout_s > 0 else ""))
     files = {name: str(path) for name, path in result.files.items()}
     files["truth"] = str(truth_path)
     files["summary"] = str(out / "groundtruth.json")

@@ -82,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="also write the overhead drone video (overhead.mp4)")
     parser.add_argument("--overhead-hard", action="store_true",
                         help="hard overhead footage: dock roof, gust blur, cloud shadows, "
-                             "JPEG q40 blocking (implies --overhead)")
+                             "JPEG q40 blocking, a 10 deg tilted camera, a 30 ms rolling "
+                             "shutter (implies --overhead; writes overhead_camera.yaml)")
     parser.add_argument("--k1", type=float, help="K1 of the path-following controller")
     parser.add_argument("--gains", type=lambda t: _floats(t, 3, "gains"),
                         help="K1,K2,K3 of the path-following controller")

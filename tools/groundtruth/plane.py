@@ -100,7 +100,8 @@ def fit_homography(points_px: FloatArray, normals_m: FloatArray, offsets_m: Floa
     if refine:
         G_norm = _refine(G_norm, T, points_px, lines_m, circle, circle_weight)
     G: FloatArray = G_norm @ T
-    return G / G[2, 2]
+    out: FloatArray = G / G[2, 2]
+    return out
 
 
 def _refine(G_norm: FloatArray, T: FloatArray, points_px: FloatArray, lines_m: FloatArray,
@@ -111,12 +112,14 @@ def _refine(G_norm: FloatArray, T: FloatArray, points_px: FloatArray, lines_m: F
     def residuals(params: FloatArray) -> FloatArray:
         G = np.append(params, 1.0).reshape(3, 3) @ T
         lines_px = lines_m @ G
-        r = (np.sum(lines_px * pts, axis=1) / np.hypot(lines_px[:, 0], lines_px[:, 1]))
+        r: FloatArray = (np.sum(lines_px * pts, axis=1)
+                         / np.hypot(lines_px[:, 0], lines_px[:, 1]))
         if circle is None:
             return r
-        H = np.linalg.inv(G)
+        H: FloatArray = np.asarray(np.linalg.inv(G), dtype=float)
         miss = project(H, circle[1])[0] - circle[0]
-        return np.concatenate([r, circle_weight * miss])
+        out: FloatArray = np.concatenate([r, circle_weight * miss])
+        return out
 
     solution = least_squares(residuals, G_norm.reshape(-1)[:8], method="lm", xtol=1e-10,
                              ftol=1e-10, max_nfev=200)
@@ -214,7 +217,8 @@ class PlaneMap:
 
     def to_map(self, points_px: FloatArray, height_m: float = 0.0) -> FloatArray:
         """Return (N, 2) map points (m) on the plane z = height_m seen at ideal pixels."""
-        return project(np.linalg.inv(self.homography(height_m)), points_px)
+        G: FloatArray = np.asarray(np.linalg.inv(self.homography(height_m)), dtype=float)
+        return project(G, points_px)
 
     def to_image(self, points_m: FloatArray, height_m: float = 0.0) -> FloatArray:
         """Return (N, 2) ideal pixels of map points on the plane z = height_m."""

@@ -328,7 +328,7 @@ def fine_fit(frame_bgr: Image, H_px_map: FloatArray, refs: References,
                 model, G = MappingModel.SIMILARITY, similarity
         if model is MappingModel.HOMOGRAPHY and half_px == reaches[-1]:
             G = _solve(*inliers, circle_px, refs, settings, model, mirrored, refine=True)
-        H = np.linalg.inv(G)
+        H = np.asarray(np.linalg.inv(G), dtype=float)
         H = H / H[2, 2]
         final = line_residual_px(G, measured[keep], normals_m[ok][keep], offsets_m[ok][keep])
         rms = float(np.sqrt(np.mean(final**2)))
