@@ -245,3 +245,23 @@ def test_a_rolling_shutter_clip_is_unsheared_by_the_row_stamps(
     # per-row stamp dropped) gives ~15 mm again.
     assert corrected[0] < 3.5, corrected
     assert ignored[0] > 8.0, ignored
+
+
+def test_the_sims_camera_yaml_and_boat_yaml_tell_the_extractor_what_was_drawn(
+        tmp_path: Path) -> None:
+    from tags.camera_yaml import load_camera_info
+    from tools.groundtruth.config import load_readout_s
+    from tools.sim.overhead_files import write_overhead_sidecars
+
+    boat = tmp_path / "boat.yaml"
+    boat.write_text((default_dataset_dir() / "boat.yaml").read_text())
+    settings = dataclasses.replace(TILTED, readout_s=READOUT_S)
+    write_overhead_sidecars(tmp_path / "overhead_camera.yaml", boat, settings)
+    camera = load_camera_info(tmp_path / "overhead_camera.yaml")
+    # f = altitude / ground sampling: the nadir view's 8.4 mm pixels at 8 m.
+    assert camera.K[0, 0] == pytest.approx(8.0 / 0.0084)
+    assert (camera.width, camera.height) == (640, 360)
+    assert load_readout_s(tmp_path / "overhead_camera.yaml") == pytest.approx(READOUT_S)
+    markers = load_markers(boat)
+    assert markers.stern.height_m == markers.bow.height_m == pytest.approx(0.1)
+    assert load_markers(default_dataset_dir() / "boat.yaml").bow.height_m == 0.0

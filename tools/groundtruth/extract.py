@@ -1,9 +1,10 @@
 """Turn an overhead video into truth: per frame the references, then the boat.
 
 `extract_groundtruth(...)` reads the video frame by frame (memory: one frame plus a
-few floats per frame), writes quality.csv as it goes, and truth.tum (base_link in map)
-and preview.mp4 atomically at the end. Frames whose references or markers cannot be
-measured are dropped with their reason, never filled in.
+few floats per frame), writes quality.csv as it goes (one frame late under a rolling
+shutter, whose markers are brought to one time with the neighbouring frames), and
+truth.tum (base_link in map) and preview.mp4 atomically at the end. Frames whose
+references or markers cannot be measured are dropped with their reason, never filled in.
 """
 
 from __future__ import annotations
@@ -89,9 +90,7 @@ class _Undistorter:
     """Pixel <-> ideal (undistorted, same K) pixel for a calibrated lens."""
 
     def __init__(self, info: CameraInfo, size_px: tuple[int, int]) -> None:
-        K = np.asarray(info.K, dtype=float)
-        sx, sy = size_px[0] / info.width, size_px[1] / info.height
-        self.K = np.diag([sx, sy, 1.0]) @ K
+        self.K = scaled_intrinsics(info, size_px)
         self.D = np.asarray(info.D, dtype=float)
         self.fisheye = info.distortion_model == "equidistant"
 
