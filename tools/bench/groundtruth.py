@@ -226,8 +226,10 @@ def render(result: dict[str, Any]) -> str:
                      f"{h['median']:.3f} / {h['p95']:.3f} | {case['frames_per_s']:.1f} | "
                      f"{sync} |")
     lines += ["", "Measured of visible: the share of the frames in which the renderer's truth "
-              "has both markers in view and clear of the dock roof (a hidden boat is dropped, "
-              "never guessed).",
+              "has both markers wholly in view and clear of the dock roof (a hidden boat is "
+              "dropped, never guessed; sun glare washing a marker out is not counted as "
+              "hiding it). Measured while hidden: frames measured although a marker was at "
+              "least partly under the roof.",
               "", "Targets (issue 15): 4K at 10 m median <= 2.5 mm, heading <= 0.4 deg, "
               "p95 <= 6 mm / 1 deg; every hard option on: median <= 5 mm, >= 95 % measured; sync "
               "within 5 ms (from 60 s of docking); >= 30 frames/s at 1080p, >= 10 at 4K."]
