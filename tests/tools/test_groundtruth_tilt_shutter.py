@@ -36,7 +36,7 @@ from tools.sim.overhead import (
 
 SMALL = OverheadSettings(width_px=640, height_px=360, metres_per_px=0.0084)
 TILTED = dataclasses.replace(SMALL, tilt_pitch_deg=8.0, tilt_roll_deg=6.0, marker_height_m=0.1)
-# Development poses (none of them under the roof), seeds < 1000 throughout.
+# Development poses (none of them under the roof); every seed here is a development seed.
 POSES = [(1.2, -0.6, 0.7), (0.9, 1.4, -2.0), (1.6, 0.3, 2.9), (0.5, -1.6, 1.4)]
 
 

@@ -167,6 +167,9 @@ def measure_frame(frame_bgr: Image, refs: References, markers: BoatMarkers,
     if isinstance(fit, DropReason):
         return fit, None
     plane = PlaneMap.from_fit(fit.H_px_map, K, np.vstack([refs.corners_m, refs.circle_m[None]]))
+    raised = markers.stern.height_m != 0.0 or markers.bow.height_m != 0.0
+    if K is not None and raised and plane.R_cam_map is None:
+        return DropReason.REFERENCE_ERROR, None  # no pose: the deck's parallax cannot be undone
     boat = measure_boat(frame_bgr, hsv_small, scale, plane, markers, settings,
                         None if lens is None else lens.to_ideal)
     return fit, boat
