@@ -52,7 +52,7 @@ BENCHES: dict[str, tuple[str, float]] = {
     "docking": ("tools.bench.docking", 900.0),
     "docking_render": ("tools.bench.docking_render", 900.0),
     "sweep": ("tools.bench.sweep", 2100.0),
-    "groundtruth": ("tools.bench.groundtruth", 300.0),
+    "groundtruth": ("tools.bench.groundtruth", 600.0),
 }
 
 
