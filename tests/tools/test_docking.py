@@ -52,7 +52,7 @@ def test_fast_camera_loses_tags_to_motion_blur() -> None:
 def test_mirrored_flip_region_swaps_the_branches() -> None:
     T_map_cam = pose2d_to_pose3(1.2, 0.0, math.pi).compose(BOAT.rig.T_base_cam)
     cam_xy = np.asarray(T_map_cam.translation())[:2]
-    from tools.sim.alvar import FlipRegion
+    from tools.sim.flip_regions import FlipRegion
 
     r = float(np.hypot(*cam_xy))
     region = FlipRegion(0, r - 0.1, r + 0.1, -1.0, 1.0, 2.0)

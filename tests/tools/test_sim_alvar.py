@@ -24,13 +24,11 @@ from tools.sim.alvar import (
     AlvarMode,
     AlvarNoise,
     AlvarReport,
-    FlipRegion,
-    make_bundle_flip_regions,
-    make_flip_regions,
     mirrored_pose,
     simulate_alvar,
     visible_tags,
 )
+from tools.sim.flip_regions import FlipRegion, make_bundle_flip_regions, make_flip_regions
 
 DATASET = default_dataset_dir()
 

@@ -44,7 +44,8 @@ from tags.camera import CameraModel
 from tags.frames import tag_corners_in_tag_frame
 from tags.pose import solve_tag_ippe
 from tags.types import Pose3, TagObservation
-from tools.sim.alvar import AlvarNoise, FlipRegion, make_flip_regions, visible_tag_views
+from tools.sim.alvar import AlvarNoise, visible_tag_views
+from tools.sim.flip_regions import FlipRegion, make_flip_regions
 
 __all__ = ["FastCamera", "FastCameraNoise", "tag_view"]
 

@@ -3,10 +3,11 @@
 The thesis (State Estimation, Figures 18-19) saw ar_track_alvar report, for seconds at a
 time and at the *same places* in the pool, a pose that was "a rotation around the rear AR
 tag": the other branch of the planar-pose ambiguity. We reproduce that mechanism exactly:
-in flip regions (annular sectors around the dock mouth, drawn once per seed and world,
-one always at a fixed distance band for the rear tag), the reported T_cam_tag of the
-region's tag is the *mirrored* IPPE solution (`tags.pose.solve_tag_ippe` on the true,
-noise-free projected corners: the branch that is not the truth). Once started, a flip
+in flip regions (`tools.sim.flip_regions`: annular sectors around the dock mouth, drawn
+once per seed and world, one always at a fixed distance band for the rear tag), the
+reported T_cam_tag of the region's tag is the *mirrored* IPPE solution
+(`tags.pose.solve_tag_ippe` on the true, noise-free projected corners: the branch that is
+not the truth). Once started, a flip
 holds for a drawn number of seconds while the tag stays in view, so jumps last seconds
 as in the thesis. Outside flips, poses carry 0.5-3 cm of noise growing with range.
 
@@ -44,6 +45,7 @@ from tags.layout import TagSpec
 from tags.pose import solve_tag_ippe
 from tags.types import FloatArray, Pose3, TagPoseDetection
 from tags.yamlio import atomic_write_text
+from tools.sim.flip_regions import FlipRegion
 
 __all__ = [
     "BUNDLE_MAX_JUMP_M",
@@ -52,10 +54,7 @@ __all__ = [
     "AlvarNoise",
     "AlvarReport",
     "FlipEvent",
-    "FlipRegion",
     "FlipSource",
-    "make_bundle_flip_regions",
-    "make_flip_regions",
     "mirrored_pose",
     "simulate_alvar",
     "visible_tag_views", "visible_tags",
@@ -129,32 +128,6 @@ class AlvarNoise:
 
 
 @dataclass(frozen=True)
-class FlipRegion:
-    """Where one tag's reported pose flips: an annular sector around the dock mouth.
-
-    Attributes:
-        tag_id: the tag that flips there.
-        range_min_m, range_max_m: distance band of the camera from the map origin, m.
-        bearing_min_rad, bearing_max_rad: bearing band (atan2(y, x) of the camera), rad.
-        hold_s: once started, the flip lasts at least this long while the tag is seen, s.
-    """
-
-    tag_id: int
-    range_min_m: float
-    range_max_m: float
-    bearing_min_rad: float
-    bearing_max_rad: float
-    hold_s: float
-
-    def contains(self, x_m: float, y_m: float) -> bool:
-        """Return True if the camera at (x, y) in map is inside the region."""
-        distance = math.hypot(x_m, y_m)
-        bearing = math.atan2(y_m, x_m)
-        return (self.range_min_m <= distance <= self.range_max_m
-                and self.bearing_min_rad <= bearing <= self.bearing_max_rad)
-
-
-@dataclass(frozen=True)
 class FlipEvent:
     """One reported mirrored pose (a row of flips.csv).
 
@@ -186,75 +159,6 @@ class AlvarReport:
 
     stamp_ns: int
     detections: tuple[TagPoseDetection, ...]
-
-
-def _rear_tag(world: WorldConfig) -> TagSpec:
-    """Return the tag nearest the centre of the dock's back wall (the thesis's "rear tag")."""
-    back = np.array([world.dock.back_x_m, 0.0])
-    return min(world.tags, key=lambda spec: float(np.linalg.norm(
-        np.asarray(spec.T_map_tag.translation())[:2] - back)))
-
-
-def make_flip_regions(world: WorldConfig, rng: np.random.Generator, extra_regions: int = 3
-                      ) -> tuple[FlipRegion, ...]:
-    """Draw the flip regions of a world for one seed.
-
-    The first region is the thesis's signature case: the rear tag flipping over a band at
-    a fixed distance from the dock, across the approach. The others pick random tags,
-    distance bands and bearing sectors in the pool side of the map.
-
-    Args:
-        world: the pool and tag layout.
-        rng: the flip-region generator.
-        extra_regions: how many random regions to add after the rear-tag band.
-    """
-    rear = _rear_tag(world)
-    centre_range = float(rng.uniform(1.0, 1.5))
-    width = float(rng.uniform(0.3, 0.45))
-    regions = [FlipRegion(rear.tag_id, centre_range - 0.5 * width, centre_range + 0.5 * width,
-                          math.radians(-50.0), math.radians(50.0),
-                          float(rng.uniform(1.5, 3.0)))]
-    tag_ids = sorted(spec.tag_id for spec in world.tags)
-    for _ in range(extra_regions):
-        tag_id = int(tag_ids[int(rng.integers(len(tag_ids)))])
-        r0 = float(rng.uniform(0.6, 2.2))
-        w = float(rng.uniform(0.2, 0.4))
-        b0 = float(rng.uniform(math.radians(-70.0), math.radians(70.0)))
-        half = 0.5 * float(rng.uniform(math.radians(20.0), math.radians(45.0)))
-        regions.append(FlipRegion(tag_id, r0, r0 + w, b0 - half, b0 + half,
-                                  float(rng.uniform(1.0, 3.0))))
-    return tuple(regions)
-
-
-def make_bundle_flip_regions(world: WorldConfig, rng: np.random.Generator,
-                             extra_regions: int = 8) -> tuple[FlipRegion, ...]:
-    """Draw the flip regions of a world for one seed in bundle mode.
-
-    Every region's reference is the rear tag (the thesis's "rotation around the rear AR
-    tag"): the signature band across the approach at a fixed distance, as in
-    `make_flip_regions`, then `extra_regions` wider annular sectors on the pool side, so
-    that a run spends several seconds (10-25 % of the time the rear tag is seen on the
-    approach) inside jump episodes.
-
-    Args:
-        world: the pool and tag layout.
-        rng: the flip-region generator.
-        extra_regions: how many random sectors to add after the signature band.
-    """
-    rear = _rear_tag(world)
-    centre_range = float(rng.uniform(1.0, 1.5))
-    width = float(rng.uniform(0.3, 0.45))
-    regions = [FlipRegion(rear.tag_id, centre_range - 0.5 * width, centre_range + 0.5 * width,
-                          math.radians(-50.0), math.radians(50.0),
-                          float(rng.uniform(1.5, 3.0)))]
-    for _ in range(extra_regions):
-        r0 = float(rng.uniform(0.3, 1.9))
-        w = float(rng.uniform(0.3, 0.6))
-        b0 = float(rng.uniform(math.radians(-60.0), math.radians(60.0)))
-        half = 0.5 * float(rng.uniform(math.radians(40.0), math.radians(80.0)))
-        regions.append(FlipRegion(rear.tag_id, r0, r0 + w, b0 - half, b0 + half,
-                                  float(rng.uniform(2.0, 4.0))))
-    return tuple(regions)
 
 
 def _rotation_angle_rad(R_a: FloatArray, R_b: FloatArray) -> float:

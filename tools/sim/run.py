@@ -44,15 +44,13 @@ from tools.errors import ToolError
 from tools.sim.alvar import (
     AlvarMode,
     AlvarReport,
-    FlipRegion,
     FlipSource,
-    make_bundle_flip_regions,
-    make_flip_regions,
     simulate_alvar,
     write_flips_csv,
 )
 from tools.sim.alvar_pnp import simulate_alvar_pnp
 from tools.sim.config import TOPICS, SimConfig, SimSummary, Subsystem, subsystem_rngs
+from tools.sim.flip_regions import FlipRegion, make_bundle_flip_regions, make_flip_regions
 from tools.sim.motion import BodyMotion, MotionModel, make_bobbing
 from tools.sim.overhead import drone_views, markers_visible, render_overhead
 from tools.sim.overhead_files import write_overhead_sidecars, write_overhead_video
