@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import dataclass
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -41,6 +40,7 @@ from tags.family import (
     official_families,
     to_official_corners,
 )
+from tags.images import to_gray
 from tags.layout import TagLayout
 from tags.pose import observe_tags
 from tags.rectify import PerspectiveView, make_perspective_view
@@ -63,36 +63,7 @@ __all__ = [
     "DetectorConfig",
     "RectifiedViews",
     "TagDetector",
-    "load_image_gray",
 ]
-
-def load_image_gray(path: str | Path) -> Image:
-    """Read an image file as 8-bit grey.
-
-    Raises:
-        DetectionError: naming the file if it is missing or cannot be decoded.
-    """
-    data = np.fromfile(str(path), dtype=np.uint8) if Path(path).is_file() else None
-    if data is None:
-        raise DetectionError(f"{path}: no such image file")
-    if data.size == 0:
-        # OpenCV asserts (a C++ traceback) on an empty buffer instead of returning None.
-        raise DetectionError(f"{path}: empty file (0 bytes), not an image")
-    try:
-        image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE)
-    except cv2.error as exc:
-        raise DetectionError(f"{path}: cannot decode image ({data.size} bytes)") from exc
-    if image is None:
-        raise DetectionError(f"{path}: cannot decode image ({data.size} bytes; not a "
-                             "JPEG/PNG OpenCV can read, or cut off)")
-    return np.asarray(image)
-
-
-def _gray(image: Image) -> Image:
-    if image.ndim == 3:
-        return np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
-    return np.ascontiguousarray(image)
-
 
 @dataclass(frozen=True)
 class _Candidate:
@@ -261,7 +232,7 @@ class TagDetector:
         Raises:
             DetectionError: if the image size differs from the camera's.
         """
-        gray = _gray(image)
+        gray = to_gray(image)
         h, w = gray.shape[:2]
         if (w, h) != self.camera.size:
             raise DetectionError(f"image is {w}x{h}, the camera model {self.camera.size}")

@@ -1,7 +1,7 @@
 """Fuzz berth's readers of user files: the targets, their inputs and the saved corpus.
 
 Targets: `tum` (slam.trajectory.read_tum), `yaml` (world, camera and boat loaders),
-`image` (tags.detect.load_image_gray and tools.bags.decode_image) and `bag`
+`image` (tags.images.load_image_gray and tools.bags.decode_image) and `bag`
 (tools.bags.BagSource). Only a result or a `BerthError` with a one-line message may come
 out of a target; anything else is a crash (a traceback for the user).
 
@@ -148,7 +148,7 @@ def _read_yaml(item: FuzzInput) -> None:
 
 
 def _read_image(item: FuzzInput) -> None:
-    from tags.detect import load_image_gray
+    from tags.images import load_image_gray
     from tags.types import ImageFrame
     from tools.bags import decode_image
 

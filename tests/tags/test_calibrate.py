@@ -14,8 +14,8 @@ from tags.calibrate import (
     coverage_image,
 )
 from tags.camera import CameraModel
-from tags.detect import load_image_gray
 from tags.errors import CalibrationError
+from tags.images import load_image_gray
 from tags.synthetic import random_board_pose, render_checkerboard, textured_background
 from tests.tags.conftest import PHOTOS
 

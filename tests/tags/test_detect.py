@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from tags.camera import CameraModel
-from tags.detect import DetectorConfig, RectifiedViews, TagDetector, load_image_gray
+from tags.detect import DetectorConfig, RectifiedViews, TagDetector
 from tags.errors import DetectionError
+from tags.images import load_image_gray
 from tags.layout import TagLayout, TagSpec
 from tags.synthetic import SyntheticTag, render_tags, textured_background
 from tags.types import CameraInfo

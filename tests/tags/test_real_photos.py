@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from tags.camera import CameraModel
-from tags.detect import DetectorConfig, TagDetector, load_image_gray
+from tags.detect import DetectorConfig, TagDetector
+from tags.images import load_image_gray
 from tags.layout import TagLayout, TagSpec
 from tags.synthetic import SyntheticTag, render_tags, textured_background
 from tests.tags.conftest import PHOTOS

@@ -25,8 +25,9 @@ import cv2
 import numpy as np
 
 from tags.camera import CameraModel
-from tags.detect import DetectorConfig, TagDetector, load_image_gray
+from tags.detect import DetectorConfig, TagDetector
 from tags.family import apriltag3_to_official, aruco_dictionary, to_official_corners
+from tags.images import load_image_gray
 from tags.types import CameraInfo, Corners
 from tools.bench.registry import ROOT
 

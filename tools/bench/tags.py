@@ -32,8 +32,9 @@ import numpy as np
 from tags.calibrate import CalibrationModel, Checkerboard, calibrate_camera
 from tags.camera import CameraModel
 from tags.camera_yaml import load_camera_info
-from tags.detect import TagDetector, load_image_gray
+from tags.detect import TagDetector
 from tags.family import aruco_dictionary
+from tags.images import load_image_gray
 from tags.layout import TagLayout, TagSpec
 from tags.synthetic import (
     random_board_pose,

@@ -61,7 +61,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from tags.calibrate import CalibrationModel, Checkerboard, calibrate_camera, coverage_image
     from tags.camera_yaml import save_camera_info
-    from tags.detect import load_image_gray
+    from tags.images import load_image_gray
     from tags.types import CameraInfo
 
     board = Checkerboard(args.board[0], args.board[1], args.square)

@@ -67,7 +67,7 @@ def _frames_from_bag(path: Path, topic: str | None) -> tuple[Iterator[tuple[str,
 
 
 def _frames_from_images(paths: Sequence[Path]) -> Iterator[tuple[str, int, Any]]:
-    from tags.detect import load_image_gray
+    from tags.images import load_image_gray
 
     for index, path in enumerate(paths):
         yield str(path), index, load_image_gray(path)
