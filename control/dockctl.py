@@ -45,8 +45,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from control.allocation import allocate
 from control.boat import BoatConfig
+from control.drift import DriftObserver
 from control.health import Health, estimate_health
+from control.hold import HoldGains, HoldInput, hold_command
 from control.state import PlanarState
 from planning.path import Path
 from tags.frames import wrap_angle
@@ -150,6 +153,11 @@ class DockController:
     _lost_since_s: float | None = field(default=None, init=False, repr=False)
     _backing: bool = field(default=False, init=False, repr=False)
     _v_filt: tuple[float, float] | None = field(default=None, init=False, repr=False)
+    observer: DriftObserver = field(default_factory=DriftObserver)
+    hold: HoldGains | None = field(default_factory=HoldGains)
+    boat: BoatConfig | None = field(default=None, repr=False)
+    _holding: bool = field(default=False, init=False, repr=False)
+    _force_n: float = field(default=0.0, init=False, repr=False)
 
     @classmethod
     def for_boat(cls, boat: BoatConfig, period_s: float = 0.05,
@@ -161,7 +169,8 @@ class DockController:
         """
         return cls(gains=gains or DockGains(), mass_kg=boat.mass_kg, izz_kgm2=boat.izz_kgm2,
                    surge_drag_d1=boat.drag[0], sway_drag_d2=boat.drag[1],
-                   cg_x_m=float(boat.cg_offset_m[0]), period_s=period_s)
+                   cg_x_m=float(boat.cg_offset_m[0]), period_s=period_s,
+                   observer=DriftObserver.for_boat(boat), boat=boat)
 
     @property
     def gains_tuple(self) -> tuple[float, ...]:
@@ -170,7 +179,14 @@ class DockController:
         return g.converge_1pm, g.zeta, g.heading_wn_radps, g.heading_zeta
 
     def reset(self) -> None:
-        """Clear filters and integrals (start of a run, or after a replan)."""
+        """Clear filters, integrals and the drift estimate (start of a run)."""
+        self.on_replan()
+        self.observer.reset()
+        self._force_n = 0.0
+
+    def on_replan(self) -> None:
+        """Clear filters and integrals but keep the drift estimate (the water is the same)."""
+        self._holding = False
         self._t_s = None
         self._e_int = 0.0
         self._r_filt = 0.0
@@ -219,8 +235,14 @@ class DockController:
         # The course is the cg's: base_link's sway carries r x (its lever to the cg),
         # which at docking speeds is as large as the velocity itself while turning.
         v_cg = state.v_mps + self.cg_x_m * self._r_filt
+        current_x, current_y = self.observer.update((state.u_mps, v_cg), state.heading_rad,
+                                                    self._r_filt, self._force_n, dt)
         vx = c * state.u_mps - s * v_cg
         vy = s * state.u_mps + c * v_cg
+        if self.hold is not None and not self._backing:
+            held = self._hold(state, (vx, vy), (current_x, current_y), path, remaining, now)
+            if held is not None:
+                return held
         # The course law's gain on the course angle is ~8 rad/rad: low-pass the velocity
         # (the course itself turns at ~0.1 rad/s, so a few tenths of a second cost little).
         if self._v_filt is None:
@@ -231,6 +253,10 @@ class DockController:
                             self._v_filt[1] + gamma * (vy - self._v_filt[1]))
         vx, vy = self._v_filt
         speed = math.hypot(vx, vy)
+        # Through the water: the flow on the hull, hence the authority, is the boat's.
+        water_x, water_y = vx - current_x, vy - current_y
+        water_speed = math.hypot(water_x, water_y)
+        steer_speed = min(speed, water_speed)
         terminal = remaining < g.terminal_m
 
         if g.go_around_min_m < remaining < g.go_around_m and abs(e) > g.go_around_offset_m:
@@ -246,15 +272,16 @@ class DockController:
             # Reversing along the axis: the bow keeps the axis, the stern leads; a
             # heading change moves the stern the other way, hence the sign.
             heading_ref = path_heading + math.atan2(e, 4 * g.lookahead_m)
-        elif speed < g.course_speed_mps:
+        elif steer_speed < g.course_speed_mps:
             # In the berth a slow boat keeps the axis: pointing the bow at the path
             # there only turns the hull under a velocity it keeps (sway).
             heading_ref = end_heading if terminal else los
         else:
-            heading_ref = self._course_heading(vx, vy, speed, e, path_heading,
-                                               closest.curvature_1pm, terminal, dt)
+            heading_ref = self._course_heading(vx, vy, speed, water_x, water_y, e,
+                                               path_heading, closest.curvature_1pm,
+                                               terminal, dt)
             # Blend into the LOS reference at low speed, where the course is noise.
-            weight = min(1.0, (speed - g.course_speed_mps) / g.course_speed_mps)
+            weight = min(1.0, (steer_speed - g.course_speed_mps) / g.course_speed_mps)
             low = end_heading if terminal else los
             heading_ref = low + weight * float(wrap_angle(heading_ref - low))
         if terminal and not self._backing:
@@ -273,16 +300,22 @@ class DockController:
         if self._backing:
             speed_ref = -g.back_off_speed_mps
         self.debug = (heading_ref, heading_error, e, remaining, speed_ref)
-        force = self._surge(speed_ref, state.u_mps, dt)
+        # The surge drag sees the speed through the water: the current along the hull.
+        current_u = c * current_x + s * current_y
+        force = self._surge(speed_ref, state.u_mps, current_u, dt)
+        self._applied(force, torque)
         return force, torque
 
-    def _course_heading(self, vx: float, vy: float, speed: float, e: float,
-                        path_heading: float, curvature_1pm: float, terminal: bool,
-                        dt: float) -> float:
-        """Return the heading whose offset from the course makes the lateral force wanted.
+    def _course_heading(self, vx: float, vy: float, speed: float, water_x: float,
+                        water_y: float, e: float, path_heading: float, curvature_1pm: float,
+                        terminal: bool, dt: float) -> float:
+        """Return the heading whose offset from the water course makes the force wanted.
 
         Args:
-            vx, vy, speed: cg velocity over ground in map and its norm, m/s.
+            vx, vy, speed: cg velocity over ground in map and its norm, m/s (the path
+                and its gains are over ground).
+            water_x, water_y: cg velocity through the water in map, m/s (the flow on the
+                hull: the bow is offset from it, which crabs into a current).
         """
         g = self.gains
         course = math.atan2(vy, vx)
@@ -297,11 +330,15 @@ class DockController:
                                - g.integral_1pm2 * self._e_int)
         # The path normal and the velocity normal differ by the course error; project.
         a_perp = a_n * math.cos(float(wrap_angle(course - path_heading)))
-        force_n = self.mass_kg * a_perp
+        # The flow's force is normal to the water velocity, which is the ground velocity
+        # turned by the crab angle beta: its share normal to the track is cos(beta).
+        water_course = math.atan2(water_y, water_x)
+        crab = float(wrap_angle(course - water_course))
+        force_n = self.mass_kg * a_perp / max(0.5, math.cos(crab))
         # At a steady speed the thrust and the surge drag both lie along the hull and
         # cancel sideways too: the lateral force is the flow on the hull alone,
-        # D2 V^2 sin(delta) |sin(delta)|.
-        drag = self.sway_drag_d2 * speed * speed
+        # D2 W^2 sin(delta) |sin(delta)|, W the speed through the water.
+        drag = self.sway_drag_d2 * (water_x * water_x + water_y * water_y)
         ratio = abs(force_n) / drag if drag > 1e-12 else 1.0
         # sqrt has an infinite gain at zero, which turned estimate noise into rudder
         # chatter: below `linear_slip_rad` the map is the tangent line instead.
@@ -309,7 +346,54 @@ class DockController:
         sin_delta = ratio / knee if ratio < knee * knee else math.sqrt(ratio)
         delta = math.asin(min(1.0, sin_delta))
         delta = math.copysign(min(delta, g.max_slip_rad), force_n)
-        return course + delta
+        return water_course + delta
+
+    def _hold(self, state: PlanarState, velocity: tuple[float, float],
+              current: tuple[float, float], path: Path, remaining: float, now_s: float
+              ) -> tuple[float, float] | None:
+        """Return (F, T) holding the dock point against the drift, or None off the berth.
+
+        Args:
+            velocity, current: cg velocity over ground and the drift estimate in map, m/s.
+        """
+        assert self.hold is not None
+        end_x, end_y, end_heading = path.end_pose
+        ct, st = math.cos(end_heading), math.sin(end_heading)
+        dx, dy = state.x_m - end_x, state.y_m - end_y
+        along, lateral = ct * dx + st * dy, -st * dx + ct * dy
+        if remaining < self.hold.enter_m and abs(lateral) < self.gains.go_around_offset_m:
+            self._holding = True
+        elif remaining > self.hold.enter_m + 0.1:
+            self._holding = False
+        if not self._holding:
+            return None
+        view = HoldInput(along, lateral, ct * velocity[0] + st * velocity[1],
+                         -st * velocity[0] + ct * velocity[1],
+                         ct * current[0] + st * current[1], -st * current[0] + ct * current[1],
+                         now_s)
+        offset, rate, accel, force = hold_command(view, self.mass_kg, self.surge_drag_d1,
+                                                  self.sway_drag_d2, self.hold)
+        g = self.gains
+        heading_error = float(wrap_angle(end_heading + offset - state.heading_rad))
+        wn, zeta, izz = g.heading_wn_radps, g.heading_zeta, self.izz_kgm2
+        torque = izz * (accel + wn * wn * heading_error + 2 * zeta * wn * (rate - self._r_filt))
+        torque = min(g.max_torque_nm, max(-g.max_torque_nm, torque))
+        self.debug = (end_heading + offset, heading_error, lateral, remaining, 0.0)
+        self._applied(force, torque)
+        return force, torque
+
+    def _applied(self, force_n: float, torque_nm: float) -> None:
+        """Remember the surge force the motors will make of (F, T), for the observer.
+
+        A turn on the spot saturates the pair and the allocation gives torque priority:
+        the force the hull feels can be a fraction of the request, and a drift observer
+        fed the request reads the difference as a current.
+        """
+        if self.boat is None:
+            self._force_n = force_n
+            return
+        out = allocate(force_n, torque_nm, self.boat)
+        self._force_n = out.left_n + out.right_n
 
     def _corner_speed(self, path: Path, s_m: float) -> float:
         """Return the speed that lets the boat stop on the next sharp corner, m/s.
@@ -353,9 +437,11 @@ class DockController:
             ref *= 0.5
         return ref
 
-    def _surge(self, speed_ref_mps: float, u_mps: float, dt: float) -> float:
+    def _surge(self, speed_ref_mps: float, u_mps: float, current_u_mps: float,
+               dt: float) -> float:
         g = self.gains
-        feedforward = self.surge_drag_d1 * abs(speed_ref_mps) * speed_ref_mps
+        water_ref = speed_ref_mps - current_u_mps
+        feedforward = self.surge_drag_d1 * abs(water_ref) * water_ref
         error = speed_ref_mps - u_mps
         wanted = feedforward + g.speed_kp * error + self._u_int_n
         saturated = abs(wanted) >= g.max_force_n

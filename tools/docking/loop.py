@@ -241,7 +241,7 @@ def run_loop(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
                     # the estimator's own recovery decide what the boat does meanwhile.
                     replan_failures += 1
                 else:
-                    ctrl.reset()
+                    getattr(ctrl, "on_replan", ctrl.reset)()
                     replans += 1
             force, torque = ctrl.compute(est_state, path, t, health)
             voltage = battery_voltage_v(boat.motor, t)

@@ -1,0 +1,139 @@
+"""Holding the docked pose against a drift: dynamic holding by thrust vectoring (pure law).
+
+Twin thrusters push only along the hull, and a hull at rest over ground in a current feels
+the flow alone: statically the boat can hold only with its bow on the current's line
+(weathervaning). Within the docked tolerance (the bow within a few degrees of the dock
+axis) the lateral force must come from the thrust's own sideways share, F sin(delta) for a
+bow `delta` off the axis, and that needs a surge force to tilt. So the law dithers the
+surge (the dock point's reference moves `dither_m` back and forth, period `dither_period_s`)
+and turns the bow with the planned force, so that F sin(delta) always points one way.
+
+In the dock frame (t along the dock axis into the berth, l to its left):
+
+    a_t = a_ref + wn_t^2 (p_ref - p_t) + 2 zeta wn_t (v_ref - v_t)    (along-axis PD)
+    f_l = m (-wn_l^2 e - 2 zeta wn_l e') - D_l(0)                     (lateral force wanted)
+    F_p(t) = m a_ref(t) - D_t(v_ref(t))                                (planned surge force)
+    delta(t) = f_l F_p(t) / <F_p^2>,  |delta| <= max_offset
+
+so the mean lateral force <F sin delta> ~ f_l: the offset's sign follows the surge
+force's (the weathervane's steady offset when the drift along the axis needs a steady
+thrust, a flip per half period when the dither dominates). D is the drag on the
+water-relative velocity (control.dynamics) with the drift estimate; the dither's size
+grows with |f_l|, so a boat in still water sits still. The yaw reference's rate and
+acceleration are returned for the heading loop's feedforward: the bow flips twice per
+period, faster than a PD on the error alone follows.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["HoldGains", "HoldInput", "hold_command"]
+
+
+@dataclass(frozen=True)
+class HoldGains:
+    """Tuning of `hold_command` (development seeds < 1000 only).
+
+    Attributes:
+        enter_m: the hold starts when the dock point is this close along the axis, m.
+        along_wn_radps, along_zeta: along-axis position loop.
+        lateral_wn_radps, lateral_zeta: lateral position loop.
+        max_offset_rad: largest bow offset from the dock axis (inside the 5 deg docked
+            tolerance), rad.
+        dither_m: largest along-axis dither amplitude, m.
+        dither_period_s: its period (the bow flips twice per period: yaw authority), s.
+        dither_full_n: lateral force wanted for the full dither amplitude, N.
+        dither_from_m: the dither grows from zero at this distance along the axis, m.
+        max_force_n: surge force limit, N.
+    """
+
+    enter_m: float = 0.12
+    along_wn_radps: float = 1.0
+    along_zeta: float = 1.0
+    lateral_wn_radps: float = 0.6
+    lateral_zeta: float = 1.0
+    max_offset_rad: float = math.radians(4.0)
+    dither_m: float = 0.02
+    dither_period_s: float = 2.0
+    dither_full_n: float = 0.004
+    dither_from_m: float = 0.06
+    max_force_n: float = 1.5
+
+
+@dataclass(frozen=True)
+class HoldInput:
+    """The boat in the dock frame (t along the axis into the berth, l left of it).
+
+    Attributes:
+        along_m, lateral_m: base_link position from the dock point, m.
+        along_mps, lateral_mps: velocity over ground, m/s.
+        current_along_mps, current_lateral_mps: the drift estimate, m/s.
+        t_s: time, s (phase of the dither).
+    """
+
+    along_m: float
+    lateral_m: float
+    along_mps: float
+    lateral_mps: float
+    current_along_mps: float
+    current_lateral_mps: float
+    t_s: float
+
+
+_GRID = 33
+
+
+def _planned(state: HoldInput, amplitude_m: float, t_s: float, mass_kg: float,
+             surge_drag_d1: float, gains: HoldGains) -> tuple[float, float, float, float]:
+    """Return (p_ref m, v_ref m/s, a_ref m/s^2, planned surge force N) of the dither at t."""
+    omega = 2 * math.pi / gains.dither_period_s
+    phase = omega * t_s
+    p_ref, v_ref = amplitude_m * math.sin(phase), amplitude_m * omega * math.cos(phase)
+    a_ref = -amplitude_m * omega * omega * math.sin(phase)
+    water = v_ref - state.current_along_mps
+    return p_ref, v_ref, a_ref, mass_kg * a_ref + surge_drag_d1 * abs(water) * water
+
+
+def hold_command(state: HoldInput, mass_kg: float, surge_drag_d1: float, sway_drag_d2: float,
+                 gains: HoldGains) -> tuple[float, float, float, float]:
+    """Return the hold's bow offset from the dock axis and surge force (module doc).
+
+    Args:
+        state: the boat and the drift in the dock frame.
+        mass_kg: m; surge_drag_d1, sway_drag_d2: D1, D2 (boat.yaml).
+        gains: the tuning.
+
+    Returns:
+        (offset rad, its rate rad/s, its acceleration rad/s^2, surge force N).
+    """
+    g = gains
+    m = mass_kg
+    wn_l, wn_t = g.lateral_wn_radps, g.along_wn_radps
+    # The flow's lateral push on a hull along the axis: -D2 |w_l| w_l.
+    w_l = state.lateral_mps - state.current_lateral_mps
+    flow_l = -sway_drag_d2 * abs(w_l) * w_l
+    lateral_n = m * (-wn_l * wn_l * state.lateral_m
+                     - 2 * g.lateral_zeta * wn_l * state.lateral_mps) - flow_l
+    # No dither on the way in: it would add its speed to the arrival's.
+    closeness = max(0.0, 1.0 - abs(state.along_m) / g.dither_from_m)
+    amplitude = g.dither_m * closeness * min(1.0, abs(lateral_n) / g.dither_full_n)
+    omega = 2 * math.pi / g.dither_period_s
+    # <F_p^2> over a period: the steady part squared plus half the dither's squared.
+    steady = _planned(state, 0.0, 0.0, m, surge_drag_d1, g)[3]
+    mean_square = steady * steady + 0.5 * (m * amplitude * omega * omega) ** 2 + 1e-6
+    offsets = []
+    for dt_s in (-0.05, 0.0, 0.05):
+        force_p = _planned(state, amplitude, state.t_s + dt_s, m, surge_drag_d1, g)[3]
+        offsets.append(max(-g.max_offset_rad,
+                           min(g.max_offset_rad, lateral_n * force_p / mean_square)))
+    offset = offsets[1]
+    rate = (offsets[2] - offsets[0]) / 0.1
+    accel = (offsets[2] - 2 * offsets[1] + offsets[0]) / 0.0025
+    p_ref, v_ref, a_ref, _ = _planned(state, amplitude, state.t_s, m, surge_drag_d1, g)
+    a_t = (a_ref + wn_t * wn_t * (p_ref - state.along_m)
+           + 2 * g.along_zeta * wn_t * (v_ref - state.along_mps))
+    water_t = state.along_mps - state.current_along_mps
+    force = (m * a_t + surge_drag_d1 * abs(water_t) * water_t) / math.cos(offset)
+    return offset, rate, accel, max(-g.max_force_n, min(g.max_force_n, force))
