@@ -291,7 +291,11 @@ class DockController:
         heading_error = float(wrap_angle(heading_ref - state.heading_rad))
 
         wn, zeta, izz = g.heading_wn_radps, g.heading_zeta, self.izz_kgm2
-        r_ref = closest.curvature_1pm * max(state.u_mps, 0.0)
+        # A sharp corner is taken stopped, turning on the spot: its curvature (tens of
+        # 1/m) times a creep speed is no yaw rate to follow but a kick into a limit cycle.
+        kappa = closest.curvature_1pm if abs(closest.curvature_1pm) < g.corner_curvature_1pm \
+            else 0.0
+        r_ref = kappa * max(state.u_mps, 0.0)
         torque = izz * (wn * wn * heading_error + 2 * zeta * wn * (r_ref - self._r_filt))
         torque = min(g.max_torque_nm, max(-g.max_torque_nm, torque))
 

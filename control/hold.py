@@ -49,7 +49,7 @@ class HoldGains:
         max_force_n: surge force limit, N.
     """
 
-    enter_m: float = 0.12
+    enter_m: float = 0.25
     along_wn_radps: float = 1.0
     along_zeta: float = 1.0
     lateral_wn_radps: float = 0.6
@@ -120,20 +120,25 @@ def hold_command(state: HoldInput, mass_kg: float, surge_drag_d1: float, sway_dr
     closeness = max(0.0, 1.0 - abs(state.along_m) / g.dither_from_m)
     amplitude = g.dither_m * closeness * min(1.0, abs(lateral_n) / g.dither_full_n)
     omega = 2 * math.pi / g.dither_period_s
-    # <F_p^2> over a period: the steady part squared plus half the dither's squared.
-    steady = _planned(state, 0.0, 0.0, m, surge_drag_d1, g)[3]
-    mean_square = steady * steady + 0.5 * (m * amplitude * omega * omega) ** 2 + 1e-6
-    offsets = []
-    for dt_s in (-0.05, 0.0, 0.05):
-        force_p = _planned(state, amplitude, state.t_s + dt_s, m, surge_drag_d1, g)[3]
-        offsets.append(max(-g.max_offset_rad,
-                           min(g.max_offset_rad, lateral_n * force_p / mean_square)))
-    offset = offsets[1]
-    rate = (offsets[2] - offsets[0]) / 0.1
-    accel = (offsets[2] - 2 * offsets[1] + offsets[0]) / 0.0025
-    p_ref, v_ref, a_ref, _ = _planned(state, amplitude, state.t_s, m, surge_drag_d1, g)
+    p_ref, v_ref, a_ref, planned = _planned(state, amplitude, state.t_s, m, surge_drag_d1, g)
     a_t = (a_ref + wn_t * wn_t * (p_ref - state.along_m)
            + 2 * g.along_zeta * wn_t * (v_ref - state.along_mps))
     water_t = state.along_mps - state.current_along_mps
-    force = (m * a_t + surge_drag_d1 * abs(water_t) * water_t) / math.cos(offset)
+    force = m * a_t + surge_drag_d1 * abs(water_t) * water_t
+    # <F^2> over a period: the steady part squared plus half the dither's squared; the
+    # force now when it is larger (braking on the way in tilts like the dither does).
+    steady = _planned(state, 0.0, 0.0, m, surge_drag_d1, g)[3]
+    mean_square = max(force * force,
+                      steady * steady + 0.5 * (m * amplitude * omega * omega) ** 2) + 1e-6
+    offsets = []
+    for dt_s in (-0.05, 0.0, 0.05):
+        # The feedback part held, the dither's planned part moved along.
+        ahead = force + _planned(state, amplitude, state.t_s + dt_s, m, surge_drag_d1, g)[3] \
+            - planned
+        offsets.append(max(-g.max_offset_rad,
+                           min(g.max_offset_rad, lateral_n * ahead / mean_square)))
+    offset = offsets[1]
+    rate = (offsets[2] - offsets[0]) / 0.1
+    accel = (offsets[2] - 2 * offsets[1] + offsets[0]) / 0.0025
+    force /= math.cos(offset)
     return offset, rate, accel, max(-g.max_force_n, min(g.max_force_n, force))
