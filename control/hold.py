@@ -29,7 +29,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["HoldGains", "HoldInput", "hold_command"]
+import numpy as np
+
+from control.boat import BoatConfig
+from control.motor import MotorSide, max_thrust_n
+from tags.frames import wrap_angle
+
+__all__ = ["HoldGains", "HoldInput", "HoldLimit", "hold_command", "hold_limit", "holdable"]
 
 
 @dataclass(frozen=True)
@@ -142,3 +148,76 @@ def hold_command(state: HoldInput, mass_kg: float, surge_drag_d1: float, sway_dr
     accel = (offsets[2] - 2 * offsets[1] + offsets[0]) / 0.0025
     force /= math.cos(offset)
     return offset, rate, accel, max(-g.max_force_n, min(g.max_force_n, force))
+
+
+@dataclass(frozen=True)
+class HoldLimit:
+    """What the boat's actuators allow a hold within the docked tolerance (`hold_limit`).
+
+    Attributes:
+        lateral_force_n: largest mean lateral force a dynamic hold can make, N.
+        lateral_current_mps: the normal current whose drag D2 c^2 that force balances, m/s.
+        period_s: the dither period that makes it, s.
+        flip_s: time to swing the bow from -tol to +tol at full torque, s.
+        force_n, torque_nm: the weaker direction's full surge force and yaw torque.
+    """
+
+    lateral_force_n: float
+    lateral_current_mps: float
+    period_s: float
+    flip_s: float
+    force_n: float
+    torque_nm: float
+
+
+def hold_limit(boat: BoatConfig, position_tol_m: float = 0.05,
+               heading_tol_rad: float = math.radians(5.0)) -> HoldLimit:
+    """Return the largest lateral drift a hold inside the docked tolerance can stand.
+
+    A bang-bang dynamic hold, the most the thrusters can do within the tolerance: the surge
+    force switches between +-F (the weaker direction's full thrust of the pair) every half
+    period P/2, so the boat swings +-A = F P^2 / (32 m) along the axis (A <= the position
+    tolerance), and the bow swings between +-tol so that F sin(tol) always points across
+    the axis; each swing takes t_f = 2 sqrt(2 tol Izz / T_max) at the weaker full torque,
+    and counting nothing while it swings the mean lateral force is
+
+        f(P) = min(F, 32 m A / P^2) sin(tol) (1 - t_f / P),
+
+    maximised over P. That balances the sway drag D2 c_n^2 of a normal current c_n. It is
+    an estimate, not a proof: it ignores the yaw damping (small), the thrust lost to torque
+    during a swing (it happens while F changes sign) and the lateral force the swing itself
+    makes (not zero), and it assumes the state is known exactly.
+
+    Args:
+        boat: mass, inertia, drag, motors and thruster separation (boat.yaml).
+        position_tol_m: the docked position tolerance, m.
+        heading_tol_rad: the docked heading tolerance, rad.
+    """
+    left = max_thrust_n(boat.motor, MotorSide.LEFT)
+    right = max_thrust_n(boat.motor, MotorSide.RIGHT)
+    force = min(left[1] + right[1], -(left[0] + right[0]))
+    # Torque at zero net force, each sense limited by one motor's reverse (control.allocation).
+    torque = min(min(right[1], -left[0]), min(-right[0], left[1])) * boat.thruster_separation_m
+    flip = 2.0 * math.sqrt(2.0 * heading_tol_rad * boat.izz_kgm2 / torque)
+    best, best_period = 0.0, math.nan
+    for period in np.linspace(flip, 10.0, 400)[1:]:
+        swing_force = min(force, 32.0 * boat.mass_kg * position_tol_m / period ** 2)
+        lateral = swing_force * math.sin(heading_tol_rad) * (1.0 - flip / period)
+        if lateral > best:
+            best, best_period = lateral, float(period)
+    return HoldLimit(float(best), math.sqrt(best / boat.drag[1]), best_period, flip, force, torque)
+
+
+def holdable(current_mps: tuple[float, float], limit: HoldLimit, dock_heading_rad: float,
+             heading_tol_rad: float = math.radians(5.0)) -> bool:
+    """Return True if a perfect controller could hold the berth in this drift (`hold_limit`).
+
+    The bow may weathervane by up to the heading tolerance toward the current's line
+    (either way along the axis: the thrust balances the drag along the hull), which leaves
+    the normal current c_n = |c| sin(max(0, angle - tol)) for the dynamic hold to beat.
+    """
+    speed = math.hypot(*current_mps)
+    angle = abs(float(wrap_angle(math.atan2(current_mps[1], current_mps[0]) - dock_heading_rad)))
+    angle = min(angle, math.pi - angle)
+    normal = speed * math.sin(max(0.0, angle - heading_tol_rad))
+    return normal <= limit.lateral_current_mps

@@ -26,9 +26,12 @@ from control.boat import BoatConfig
 from control.contact import find_contacts, walls_from_world
 from planning.world import WorldConfig
 
-__all__ = ["McConfig", "RunSpec", "run_monte_carlo", "sample_runs", "summarize"]
+__all__ = ["McConfig", "RunSpec", "hold_bound", "passive_drift_limit_mps", "run_monte_carlo",
+           "sample_runs", "summarize"]
 
 SEED_STRIDE = 100003
+DOCK_HEADING_RAD = math.pi
+"""The docked heading (tools.docking.loop's success test: bow into the berth, along -x)."""
 
 
 @dataclass(frozen=True)
@@ -202,3 +205,44 @@ def _causes(runs: Sequence[dict[str, Any]]) -> dict[str, int]:
 def with_estimator(config: McConfig, estimator: str) -> McConfig:
     """Return the same Monte Carlo with another estimator in the loop (same starts)."""
     return replace(config, estimator=estimator)
+
+
+def passive_drift_limit_mps(boat: BoatConfig, position_tol_m: float = 0.05,
+                            hold_s: float = 10.0) -> float:
+    """Return the normal current a hull left to drift crosses the tolerance in `hold_s`.
+
+    From rest at one edge, m v' = D2 (c - v)^2 gives y(t) = (m / D2) ln cosh(t / tau) with
+    tau = m / (D2 c): crossing 2 tol in hold_s needs c <= (m / D2) acosh(e^(2 tol D2 / m)) / T.
+    """
+    m, d2 = boat.mass_kg, boat.drag[1]
+    return m / d2 * math.acosh(math.exp(2 * position_tol_m * d2 / m)) / hold_s
+
+
+def hold_bound(runs: Sequence[dict[str, Any]], boat: BoatConfig) -> dict[str, Any]:
+    """Return how many runs a perfect controller could hold, per lateral-drift bin.
+
+    `dynamic`: `control.hold.holdable` (weathervane within the heading tolerance, then a
+    bang-bang dynamic hold: an estimate of the thrusters' limit, see `hold_limit`);
+    `static`: weathervane, then the 10 s passive drift across the position tolerance
+    (`passive_drift_limit_mps`), what a controller without a dynamic hold can reach.
+    """
+    from control.hold import hold_limit, holdable
+
+    limit = hold_limit(boat)
+    passive = replace(limit, lateral_current_mps=passive_drift_limit_mps(boat))
+    bins = []
+    for lo, hi in itertools.pairwise(LATERAL_DRIFT_BINS_MPS):
+        inside = [r for r in runs if lo <= abs(float(r["current_mps"][1])) < hi]
+        currents = [(float(r["current_mps"][0]), float(r["current_mps"][1])) for r in inside]
+        bins.append({"lateral_drift_mps": [lo, None if math.isinf(hi) else hi],
+                     "starts": len(inside),
+                     "docked": sum(1 for r in inside if r.get("success")),
+                     "dynamic": sum(holdable(c, limit, DOCK_HEADING_RAD) for c in currents),
+                     "static": sum(holdable(c, passive, DOCK_HEADING_RAD) for c in currents)})
+    total = max(1, len(runs))
+    return {"bins": bins,
+            "dynamic_rate": sum(b["dynamic"] for b in bins) / total,
+            "static_rate": sum(b["static"] for b in bins) / total,
+            "dynamic_limit_mps": limit.lateral_current_mps,
+            "static_limit_mps": passive.lateral_current_mps,
+            "dynamic_period_s": limit.period_s}
