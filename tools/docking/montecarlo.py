@@ -230,7 +230,7 @@ def hold_bound(runs: Sequence[dict[str, Any]], boat: BoatConfig) -> dict[str, An
 
     limit = hold_limit(boat)
     passive = replace(limit, lateral_current_mps=passive_drift_limit_mps(boat))
-    bins = []
+    bins: list[dict[str, Any]] = []
     for lo, hi in itertools.pairwise(LATERAL_DRIFT_BINS_MPS):
         inside = [r for r in runs if lo <= abs(float(r["current_mps"][1])) < hi]
         currents = [(float(r["current_mps"][0]), float(r["current_mps"][1])) for r in inside]
@@ -241,8 +241,8 @@ def hold_bound(runs: Sequence[dict[str, Any]], boat: BoatConfig) -> dict[str, An
                      "static": sum(holdable(c, passive, DOCK_HEADING_RAD) for c in currents)})
     total = max(1, len(runs))
     return {"bins": bins,
-            "dynamic_rate": sum(b["dynamic"] for b in bins) / total,
-            "static_rate": sum(b["static"] for b in bins) / total,
+            "dynamic_rate": sum(int(b["dynamic"]) for b in bins) / total,
+            "static_rate": sum(int(b["static"]) for b in bins) / total,
             "dynamic_limit_mps": limit.lateral_current_mps,
             "static_limit_mps": passive.lateral_current_mps,
             "dynamic_period_s": limit.period_s}
