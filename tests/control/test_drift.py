@@ -1,0 +1,67 @@
+"""The drift observer (control/drift.py) and the hold's physics (control/hold.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from control.boat import load_boat
+from control.drift import DriftObserver
+from control.dynamics import base_to_cg, step
+from control.hold import hold_limit, holdable
+from planning.world import default_dataset_dir
+
+BOAT = load_boat(default_dataset_dir() / "boat.yaml")
+
+
+def _observe(current_mps: tuple[float, float], duration_s: float) -> tuple[float, float]:
+    """Drive the plant through a slow S-turn in a current; return the observer's estimate."""
+    observer = DriftObserver.for_boat(BOAT)
+    state = base_to_cg(np.array([0.0, 0.0, 0.3, 0.0, 0.0, 0.0]), BOAT)
+    dt, control_every = 0.005, 10
+    estimate = (0.0, 0.0)
+    for k in range(round(duration_s / dt)):
+        force, torque = 0.15, 0.01 * math.sin(0.3 * k * dt)
+        if k % control_every == 0:
+            estimate = observer.update((float(state[3]), float(state[4])), float(state[2]),
+                                       float(state[5]), force, dt * control_every)
+        state = step(state, np.array([force, 0.0, torque]), BOAT, dt, current_mps)
+    return estimate
+
+
+def test_observer_converges_to_the_current_the_hull_moves_through() -> None:
+    # The boat starts at rest over ground, so at first it believes the water still; only
+    # the drag on its way through the water tells the current apart from its own speed.
+    estimate = _observe((0.03, -0.04), 25.0)
+    assert estimate == pytest.approx((0.03, -0.04), abs=0.003)
+
+
+def test_observer_reads_still_water_as_still() -> None:
+    estimate = _observe((0.0, 0.0), 15.0)
+    assert math.hypot(*estimate) < 0.002
+
+
+def test_a_hold_beats_a_lateral_drift_the_passive_hull_cannot() -> None:
+    limit = hold_limit(BOAT)
+    # Bang-bang with a period of about two bow swings, a few cm/s of lateral drift.
+    assert 1.0 < limit.period_s / limit.flip_s < 3.0
+    assert 0.03 < limit.lateral_current_mps < 0.1
+    # The limit balances the sway drag of the normal current it reports.
+    assert BOAT.drag[1] * limit.lateral_current_mps ** 2 == pytest.approx(limit.lateral_force_n)
+    # A stricter heading tolerance leaves less tilt for the thrust.
+    assert hold_limit(BOAT, heading_tol_rad=math.radians(2.0)).lateral_force_n \
+        < limit.lateral_force_n
+
+
+def test_a_current_along_the_dock_axis_is_held_by_weathervaning() -> None:
+    limit = hold_limit(BOAT)
+    strong = 2 * limit.lateral_current_mps
+    # Along the axis (either way) nothing is left across the hull; across it all is.
+    assert holdable((strong, 0.0), limit, math.pi)
+    assert holdable((-strong, 0.0), limit, math.pi)
+    assert not holdable((0.0, strong), limit, math.pi)
+    # Turning the bow 5 deg into a current 4 deg off the axis leaves none across.
+    angle = math.radians(4.0)
+    assert holdable((strong * math.cos(angle), strong * math.sin(angle)), limit, math.pi)
