@@ -102,9 +102,21 @@ def test_yaw_rate_noise_is_not_turned_into_torque() -> None:
 
 
 def test_arrival_is_slow_and_stops_on_the_dock_point() -> None:
+    # Closed loop on the plant (still water): in at 0.1 m/s from 0.3 m, the hold's
+    # along-axis loop brakes, arrives slowly and stays on the dock point.
+    from control.dynamics import base_to_cg, cg_to_base, step
+
     controller = _controller()
-    for x in (0.06, 0.03, 0.02):
-        controller.compute(PlanarState(x, 0.0, math.pi, u_mps=0.04), APPROACH, None)
-        assert 0 < controller.debug[4] <= 0.05
-    controller.compute(PlanarState(-0.01, 0.0, math.pi), APPROACH, None)
-    assert controller.debug[4] <= 0.0
+    state = base_to_cg(np.array([0.3, 0.0, math.pi, 0.1, 0.0, 0.0]), BOAT)
+    arrival = []
+    for k in range(round(15.0 / 0.05)):
+        base = cg_to_base(state, BOAT)
+        force, torque = controller.compute(PlanarState.from_array(base), APPROACH, k * 0.05)
+        if abs(base[0]) < 0.05:
+            arrival.append(abs(float(base[3])))
+        for _ in range(10):
+            state = step(state, np.array([force, 0.0, torque]), BOAT, 0.005)
+    base = cg_to_base(state, BOAT)
+    assert arrival and max(arrival) < 0.05
+    assert math.hypot(base[0], base[1]) < 0.01
+    assert abs(base[3]) < 0.01
