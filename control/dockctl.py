@@ -379,7 +379,7 @@ class DockController:
                                                   self.sway_drag_d2, self.hold)
         g = self.gains
         heading_error = float(wrap_angle(end_heading + offset - state.heading_rad))
-        wn, zeta, izz = g.heading_wn_radps, g.heading_zeta, self.izz_kgm2
+        wn, zeta, izz = self.hold.heading_wn_radps, g.heading_zeta, self.izz_kgm2
         torque = izz * (accel + wn * wn * heading_error + 2 * zeta * wn * (rate - self._r_filt))
         torque = min(g.max_torque_nm, max(-g.max_torque_nm, torque))
         self.debug = (end_heading + offset, heading_error, lateral, remaining, 0.0)

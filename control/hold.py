@@ -53,6 +53,7 @@ class HoldGains:
         dither_full_n: lateral force wanted for the full dither amplitude, N.
         dither_from_m: the dither grows from zero at this distance along the axis, m.
         max_force_n: surge force limit, N.
+        heading_wn_radps: the yaw loop's natural frequency in the hold, rad/s.
     """
 
     enter_m: float = 0.25
@@ -64,8 +65,9 @@ class HoldGains:
     dither_m: float = 0.02
     dither_period_s: float = 2.0
     dither_full_n: float = 0.004
-    dither_from_m: float = 0.06
+    dither_from_m: float = 0.1
     max_force_n: float = 1.5
+    heading_wn_radps: float = 2.5
 
 
 @dataclass(frozen=True)
@@ -141,8 +143,10 @@ def hold_command(state: HoldInput, mass_kg: float, surge_drag_d1: float, sway_dr
         # The feedback part held, the dither's planned part moved along.
         ahead = force + _planned(state, amplitude, state.t_s + dt_s, m, surge_drag_d1, g)[3] \
             - planned
-        offsets.append(max(-g.max_offset_rad,
-                           min(g.max_offset_rad, lateral_n * ahead / mean_square)))
+        # A soft clip: the bow's reference is swung twice a period and a hard clip's
+        # corners would ask the yaw loop for torque spikes it does not have.
+        offsets.append(g.max_offset_rad * math.tanh(lateral_n * ahead / mean_square
+                                                    / g.max_offset_rad))
     offset = offsets[1]
     rate = (offsets[2] - offsets[0]) / 0.1
     accel = (offsets[2] - 2 * offsets[1] + offsets[0]) / 0.0025
