@@ -27,7 +27,7 @@ def run(quick: bool = False, starts: int | None = None, jobs: int = 2,
     """Run the Monte Carlo per drift level and estimator on the benchmark starts."""
     from control.boat import load_boat
     from planning.world import default_dataset_dir, load_world
-    from tools.docking.montecarlo import McConfig, run_monte_carlo, summarize
+    from tools.docking.montecarlo import McConfig, hold_bound, run_monte_carlo, summarize
 
     dataset = default_dataset_dir()
     world = load_world(dataset / "world.yaml")
@@ -48,6 +48,8 @@ def run(quick: bool = False, starts: int | None = None, jobs: int = 2,
             summary["wall_s"] = time.perf_counter() - start
             summary["cpu_s_per_run"] = [r.get("cpu_s") for r in runs]
             table["results"][name] = summary
+            # The starts and drifts are the same for every estimator: one bound per table.
+            table.setdefault("hold_bound", hold_bound(runs, boat))
         out["tables"].append(table)
     out["loadavg_end"] = list(os.getloadavg())
     return out
@@ -87,6 +89,18 @@ def render(result: dict[str, Any]) -> str:
                 f"{'-' if arrival is None else f'{arrival:.3f}'} | "
                 f"{_fmt(s['cross_track_rmse_m'], 'median', 100)} | {s['wall_contacts']} | "
                 f"{bins} | {causes} | {s['wall_s']:.0f} |")
+        bound = table.get("hold_bound")
+        if bound and table["max_drift_mps"] > 0:
+            dynamic = ", ".join(f"{b['dynamic']}/{b['starts']}" for b in bound["bins"])
+            static = ", ".join(f"{b['static']}/{b['starts']}" for b in bound["bins"])
+            lines += ["", "Where physics stops a hold (`tools.docking.montecarlo.hold_bound`, "
+                      "these drifts): a perfect controller could hold "
+                      f"{100 * bound['dynamic_rate']:.0f} % ({dynamic} by bin) with a bang-bang "
+                      "dynamic hold (thrust tilted within the 5 deg tolerance, normal drift up "
+                      f"to {100 * bound['dynamic_limit_mps']:.1f} cm/s, an estimate), "
+                      f"{100 * bound['static_rate']:.0f} % ({static}) with weathervaning and "
+                      "passive drift alone (up to "
+                      f"{100 * bound['static_limit_mps']:.1f} cm/s across the axis)."]
         lines.append("")
     return "\n".join(lines)
 
