@@ -34,6 +34,15 @@ This law controls the *course* through the lateral force that the heading offset
   again;
 - estimate health: LOST holds (no surge, damp the rotation), then backs off slowly after
   `back_off_after_s`; DEGRADED halves the speed.
+- drift: the flow on the hull is the *water-relative* velocity W = V - c. A drift
+  observer (control/drift.py: the no-current model driven by the allocated surge force,
+  against the estimate's ground velocity) gives c; the course law's lateral force is
+  D2 W^2 sin(delta)|sin(delta)| about the water course (the bow crabs into a cross
+  current), and the surge feedforward is D1 on the water-relative surge speed;
+- hold: from `HoldGains.enter_m` before the dock point, control/hold.py replaces the
+  course law and the speed profile: an along-axis PD onto the dock point, and lateral
+  force from tilting the thrust within the docked tolerance, with a surge dither when
+  the steady thrust is too small to tilt (`hold = None` turns it off).
 
 The controller has state (filters, integrals): one per run, `reset` clears it.
 """
