@@ -6,6 +6,9 @@ Modules:
     motor        throttle <-> thrust (dead zone, right-motor asymmetry, battery sag)
     state        PlanarState, the record controllers consume
     controllers  path-following and forward-angle controllers, CONTROLLERS registry
+    dockctl      the default docking controller (slip-aware course law, drift, hold)
+    drift        DriftObserver: the water's drift from the model vs the ground velocity
+    hold         holding the docked pose against a drift; hold_limit, the physical bound
     simulate     simulate_closed_loop, SimResult, SimMetrics
     contact      hull-wall contact of the simulation (pool walls, dock blocks)
     docking      run_docking: plan + controller + simulation in one call
