@@ -248,10 +248,6 @@ class DockController:
                                                     self._r_filt, self._force_n, dt)
         vx = c * state.u_mps - s * v_cg
         vy = s * state.u_mps + c * v_cg
-        if self.hold is not None and not self._backing:
-            held = self._hold(state, (vx, vy), (current_x, current_y), path, remaining, now)
-            if held is not None:
-                return held
         # The course law's gain on the course angle is ~8 rad/rad: low-pass the velocity
         # (the course itself turns at ~0.1 rad/s, so a few tenths of a second cost little).
         if self._v_filt is None:
@@ -260,6 +256,11 @@ class DockController:
             gamma = dt / (g.velocity_filter_tau_s + dt) if dt > 0 else 0.0
             self._v_filt = (self._v_filt[0] + gamma * (vx - self._v_filt[0]),
                             self._v_filt[1] + gamma * (vy - self._v_filt[1]))
+        if self.hold is not None and not self._backing:
+            held = self._hold(state, (vx, vy), self._v_filt, (current_x, current_y), path,
+                              remaining, now)
+            if held is not None:
+                return held
         vx, vy = self._v_filt
         speed = math.hypot(vx, vy)
         # Through the water: the flow on the hull, hence the authority, is the boat's.
@@ -362,12 +363,15 @@ class DockController:
         return water_course + delta
 
     def _hold(self, state: PlanarState, velocity: tuple[float, float],
-              current: tuple[float, float], path: Path, remaining: float, now_s: float
-              ) -> tuple[float, float] | None:
+              smooth: tuple[float, float], current: tuple[float, float], path: Path,
+              remaining: float, now_s: float) -> tuple[float, float] | None:
         """Return (F, T) holding the dock point against the drift, or None off the berth.
 
         Args:
-            velocity, current: cg velocity over ground and the drift estimate in map, m/s.
+            velocity, smooth: cg velocity over ground in map and its low-pass, m/s (the
+                lateral loop reads the low-pass: an estimator's velocity noise would
+                swing the bow; the along-axis loop tracks the dither and cannot wait).
+            current: the drift estimate in map, m/s.
         """
         assert self.hold is not None
         end_x, end_y, end_heading = path.end_pose
@@ -381,7 +385,7 @@ class DockController:
         if not self._holding:
             return None
         view = HoldInput(along, lateral, ct * velocity[0] + st * velocity[1],
-                         -st * velocity[0] + ct * velocity[1],
+                         -st * smooth[0] + ct * smooth[1],
                          ct * current[0] + st * current[1], -st * current[0] + ct * current[1],
                          now_s)
         offset, rate, accel, force = hold_command(view, self.mass_kg, self.surge_drag_d1,

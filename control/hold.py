@@ -51,6 +51,7 @@ class HoldGains:
         dither_m: largest along-axis dither amplitude, m.
         dither_period_s: its period (the bow flips twice per period: yaw authority), s.
         dither_full_n: lateral force wanted for the full dither amplitude, N.
+        dither_deadband_n: no dither below this steady lateral need, N.
         dither_from_m: the dither grows from zero at this distance along the axis, m.
         max_force_n: surge force limit, N.
         heading_wn_radps: the yaw loop's natural frequency in the hold, rad/s.
@@ -65,6 +66,7 @@ class HoldGains:
     dither_m: float = 0.02
     dither_period_s: float = 2.0
     dither_full_n: float = 0.004
+    dither_deadband_n: float = 0.0005
     dither_from_m: float = 0.1
     max_force_n: float = 1.5
     heading_wn_radps: float = 2.5
@@ -126,7 +128,11 @@ def hold_command(state: HoldInput, mass_kg: float, surge_drag_d1: float, sway_dr
                      - 2 * g.lateral_zeta * wn_l * state.lateral_mps) - flow_l
     # No dither on the way in: it would add its speed to the arrival's.
     closeness = max(0.0, 1.0 - abs(state.along_m) / g.dither_from_m)
-    amplitude = g.dither_m * closeness * min(1.0, abs(lateral_n) / g.dither_full_n)
+    # Sized by the steady need (the drift's push and the offset), not the damping term:
+    # an estimator's velocity noise would otherwise keep a still-water hold dithering.
+    need_n = (sway_drag_d2 * state.current_lateral_mps ** 2
+              + m * wn_l * wn_l * abs(state.lateral_m) - g.dither_deadband_n)
+    amplitude = g.dither_m * closeness * min(1.0, max(0.0, need_n) / g.dither_full_n)
     omega = 2 * math.pi / g.dither_period_s
     p_ref, v_ref, a_ref, planned = _planned(state, amplitude, state.t_s, m, surge_drag_d1, g)
     a_t = (a_ref + wn_t * wn_t * (p_ref - state.along_m)
