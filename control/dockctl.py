@@ -166,6 +166,7 @@ class DockController:
     hold: HoldGains | None = field(default_factory=HoldGains)
     boat: BoatConfig | None = field(default=None, repr=False)
     _holding: bool = field(default=False, init=False, repr=False)
+    _tilt_n: float | None = field(default=None, init=False, repr=False)
     _force_n: float = field(default=0.0, init=False, repr=False)
 
     @classmethod
@@ -196,6 +197,7 @@ class DockController:
     def on_replan(self) -> None:
         """Clear filters and integrals but keep the drift estimate (the water is the same)."""
         self._holding = False
+        self._tilt_n = None
         self._t_s = None
         self._e_int = 0.0
         self._r_filt = 0.0
@@ -383,13 +385,18 @@ class DockController:
         elif remaining > self.hold.enter_m + 0.1:
             self._holding = False
         if not self._holding:
+            self._tilt_n = None
             return None
         view = HoldInput(along, lateral, ct * velocity[0] + st * velocity[1],
                          -st * smooth[0] + ct * smooth[1],
                          ct * current[0] + st * current[1], -st * current[0] + ct * current[1],
-                         now_s)
-        offset, rate, accel, force = hold_command(view, self.mass_kg, self.surge_drag_d1,
-                                                  self.sway_drag_d2, self.hold)
+                         now_s, self._tilt_n)
+        offset, rate, accel, force, feedback = hold_command(
+            view, self.mass_kg, self.surge_drag_d1, self.sway_drag_d2, self.hold)
+        dt = self.period_s
+        if self._tilt_n is None:
+            self._tilt_n = feedback
+        self._tilt_n += dt / (self.hold.tilt_filter_tau_s + dt) * (feedback - self._tilt_n)
         g = self.gains
         heading_error = float(wrap_angle(end_heading + offset - state.heading_rad))
         wn, zeta, izz = self.hold.heading_wn_radps, g.heading_zeta, self.izz_kgm2

@@ -55,6 +55,7 @@ class HoldGains:
         dither_from_m: the dither grows from zero at this distance along the axis, m.
         max_force_n: surge force limit, N.
         heading_wn_radps: the yaw loop's natural frequency in the hold, rad/s.
+        tilt_filter_tau_s: low-pass of the feedback force the tilt follows, s.
     """
 
     enter_m: float = 0.25
@@ -70,6 +71,7 @@ class HoldGains:
     dither_from_m: float = 0.1
     max_force_n: float = 1.5
     heading_wn_radps: float = 2.5
+    tilt_filter_tau_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,8 @@ class HoldInput:
         along_mps, lateral_mps: velocity over ground, m/s.
         current_along_mps, current_lateral_mps: the drift estimate, m/s.
         t_s: time, s (phase of the dither).
+        tilt_feedback_n: the feedback share of the surge force, low-passed by the caller,
+            that the bow's tilt follows (None: this call's own), N.
     """
 
     along_m: float
@@ -90,6 +94,7 @@ class HoldInput:
     current_along_mps: float
     current_lateral_mps: float
     t_s: float
+    tilt_feedback_n: float | None = None
 
 
 _GRID = 33
@@ -107,7 +112,7 @@ def _planned(state: HoldInput, amplitude_m: float, t_s: float, mass_kg: float,
 
 
 def hold_command(state: HoldInput, mass_kg: float, surge_drag_d1: float, sway_drag_d2: float,
-                 gains: HoldGains) -> tuple[float, float, float, float]:
+                 gains: HoldGains) -> tuple[float, float, float, float, float]:
     """Return the hold's bow offset from the dock axis and surge force (module doc).
 
     Args:
@@ -116,7 +121,8 @@ def hold_command(state: HoldInput, mass_kg: float, surge_drag_d1: float, sway_dr
         gains: the tuning.
 
     Returns:
-        (offset rad, its rate rad/s, its acceleration rad/s^2, surge force N).
+        (offset rad, its rate rad/s, its acceleration rad/s^2, surge force N, the
+        force's feedback share N for the caller's low-pass).
     """
     g = gains
     m = mass_kg
@@ -139,16 +145,21 @@ def hold_command(state: HoldInput, mass_kg: float, surge_drag_d1: float, sway_dr
            + 2 * g.along_zeta * wn_t * (v_ref - state.along_mps))
     water_t = state.along_mps - state.current_along_mps
     force = m * a_t + surge_drag_d1 * abs(water_t) * water_t
+    # The bow tilts with the planned dither force plus the feedback's low-pass: the
+    # feedback itself carries the estimate's velocity noise, and a tilt that follows a
+    # force's noisy sign makes a lateral force of random sign.
+    feedback = force - planned
+    tilt_feedback = feedback if state.tilt_feedback_n is None else state.tilt_feedback_n
+    tilt_now = planned + tilt_feedback
     # <F^2> over a period: the steady part squared plus half the dither's squared; the
     # force now when it is larger (braking on the way in tilts like the dither does).
-    steady = _planned(state, 0.0, 0.0, m, surge_drag_d1, g)[3]
-    mean_square = max(force * force,
+    steady = _planned(state, 0.0, 0.0, m, surge_drag_d1, g)[3] + tilt_feedback
+    mean_square = max(tilt_now * tilt_now,
                       steady * steady + 0.5 * (m * amplitude * omega * omega) ** 2) + 1e-6
     offsets = []
     for dt_s in (-0.05, 0.0, 0.05):
-        # The feedback part held, the dither's planned part moved along.
-        ahead = force + _planned(state, amplitude, state.t_s + dt_s, m, surge_drag_d1, g)[3] \
-            - planned
+        ahead = _planned(state, amplitude, state.t_s + dt_s, m, surge_drag_d1, g)[3] \
+            + tilt_feedback
         # A soft clip: the bow's reference is swung twice a period and a hard clip's
         # corners would ask the yaw loop for torque spikes it does not have.
         offsets.append(g.max_offset_rad * math.tanh(lateral_n * ahead / mean_square
@@ -157,7 +168,7 @@ def hold_command(state: HoldInput, mass_kg: float, surge_drag_d1: float, sway_dr
     rate = (offsets[2] - offsets[0]) / 0.1
     accel = (offsets[2] - 2 * offsets[1] + offsets[0]) / 0.0025
     force /= math.cos(offset)
-    return offset, rate, accel, max(-g.max_force_n, min(g.max_force_n, force))
+    return offset, rate, accel, max(-g.max_force_n, min(g.max_force_n, force)), feedback
 
 
 @dataclass(frozen=True)
