@@ -56,6 +56,8 @@ class HoldGains:
         max_force_n: surge force limit, N.
         heading_wn_radps: the yaw loop's natural frequency in the hold, rad/s.
         tilt_filter_tau_s: low-pass of the feedback force the tilt follows, s.
+        tilt_floor_n: a force this small is not tilted at full offset (a boat at rest in
+            still water would swing its bow on the estimate's noise), N.
     """
 
     enter_m: float = 0.25
@@ -72,6 +74,7 @@ class HoldGains:
     max_force_n: float = 1.5
     heading_wn_radps: float = 2.5
     tilt_filter_tau_s: float = 0.5
+    tilt_floor_n: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -155,7 +158,8 @@ def hold_command(state: HoldInput, mass_kg: float, surge_drag_d1: float, sway_dr
     # force now when it is larger (braking on the way in tilts like the dither does).
     steady = _planned(state, 0.0, 0.0, m, surge_drag_d1, g)[3] + tilt_feedback
     mean_square = max(tilt_now * tilt_now,
-                      steady * steady + 0.5 * (m * amplitude * omega * omega) ** 2) + 1e-6
+                      steady * steady + 0.5 * (m * amplitude * omega * omega) ** 2) \
+        + g.tilt_floor_n ** 2
     offsets = []
     for dt_s in (-0.05, 0.0, 0.05):
         ahead = _planned(state, amplitude, state.t_s + dt_s, m, surge_drag_d1, g)[3] \
