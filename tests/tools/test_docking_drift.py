@@ -15,7 +15,7 @@ from tools.docking.montecarlo import hold_bound, passive_drift_limit_mps
 DATASET = default_dataset_dir()
 WORLD = load_world(DATASET / "world.yaml")
 BOAT = load_boat(DATASET / "boat.yaml")
-# A development start (seed < 1000) in 1.2 cm/s of drift across the dock axis: before the
+# A development start and seed (3) in 1.2 cm/s of drift across the dock axis: before the
 # drift observer and the hold, the boat docked and was carried onto the finger.
 START = (1.2, 0.3, 2.5)
 CROSS_DRIFT_MPS = (0.0, 0.012)
