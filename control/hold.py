@@ -10,7 +10,7 @@ and turns the bow with the planned force, so that F sin(delta) always points one
 
 In the dock frame (t along the dock axis into the berth, l to its left):
 
-    a_t = a_ref + wn_t^2 (p_ref - p_t) + 2 zeta wn_t (v_ref - v_t)    (along-axis PD)
+    a_t = a_ref + 2 zeta wn_t (v_ref + sat(wn_t (p_ref - p_t) / 2 zeta) - v_t)  (along PD)
     f_l = m (-wn_l^2 e - 2 zeta wn_l e') - D_l(0)                     (lateral force wanted)
     F_p(t) = m a_ref(t) - D_t(v_ref(t))                                (planned surge force)
     delta(t) = f_l F_p(t) / <F_p^2>,  |delta| <= max_offset
@@ -45,6 +45,9 @@ class HoldGains:
     Attributes:
         enter_m: the hold starts when the dock point is this close along the axis, m.
         along_wn_radps, along_zeta: along-axis position loop.
+        arrival_speed_mps: its largest closing speed in still water, m/s.
+        arrival_per_drift, max_arrival_speed_mps: the closing speed's growth with the
+            lateral drift beyond 5 mm/s (the observer's wave ripple) and its cap.
         lateral_wn_radps, lateral_zeta: lateral position loop.
         max_offset_rad: largest bow offset from the dock axis (inside the 5 deg docked
             tolerance), rad.
@@ -52,6 +55,7 @@ class HoldGains:
         dither_period_s: its period (the bow flips twice per period: yaw authority), s.
         dither_full_n: lateral force wanted for the full dither amplitude, N.
         dither_deadband_n: no dither below this steady lateral need, N.
+        dither_deadband_m: nor for a lateral offset below this, m.
         dither_from_m: the dither grows from zero at this distance along the axis, m.
         max_force_n: surge force limit, N.
         heading_wn_radps: the yaw loop's natural frequency in the hold, rad/s.
@@ -63,6 +67,9 @@ class HoldGains:
     enter_m: float = 0.25
     along_wn_radps: float = 1.0
     along_zeta: float = 1.0
+    arrival_speed_mps: float = 0.04
+    arrival_per_drift: float = 2.0
+    max_arrival_speed_mps: float = 0.08
     lateral_wn_radps: float = 0.6
     lateral_zeta: float = 1.0
     max_offset_rad: float = math.radians(4.0)
@@ -70,6 +77,7 @@ class HoldGains:
     dither_period_s: float = 2.0
     dither_full_n: float = 0.004
     dither_deadband_n: float = 0.0005
+    dither_deadband_m: float = 0.015
     dither_from_m: float = 0.1
     max_force_n: float = 1.5
     heading_wn_radps: float = 2.5
@@ -139,13 +147,20 @@ def hold_command(state: HoldInput, mass_kg: float, surge_drag_d1: float, sway_dr
     closeness = max(0.0, 1.0 - abs(state.along_m) / g.dither_from_m)
     # Sized by the steady need (the drift's push and the offset), not the damping term:
     # an estimator's velocity noise would otherwise keep a still-water hold dithering.
-    need_n = (sway_drag_d2 * state.current_lateral_mps ** 2
-              + m * wn_l * wn_l * abs(state.lateral_m) - g.dither_deadband_n)
+    need_n = (sway_drag_d2 * state.current_lateral_mps ** 2 - g.dither_deadband_n
+              + m * wn_l * wn_l * max(0.0, abs(state.lateral_m) - g.dither_deadband_m))
     amplitude = g.dither_m * closeness * min(1.0, max(0.0, need_n) / g.dither_full_n)
     omega = 2 * math.pi / g.dither_period_s
     p_ref, v_ref, a_ref, planned = _planned(state, amplitude, state.t_s, m, surge_drag_d1, g)
-    a_t = (a_ref + wn_t * wn_t * (p_ref - state.along_m)
-           + 2 * g.along_zeta * wn_t * (v_ref - state.along_mps))
+    # The PD as a velocity loop with its position term clipped: in from enter_m the
+    # boat closes at no more than the arrival speed.
+    # A cross drift pushes the boat toward a finger all the while it crawls in: come in
+    # faster then (the arrival limit is 0.1 m/s).
+    limit = min(g.max_arrival_speed_mps, g.arrival_speed_mps
+                + g.arrival_per_drift * max(0.0, abs(state.current_lateral_mps) - 0.005))
+    closing = wn_t / (2 * g.along_zeta) * (p_ref - state.along_m)
+    closing = max(-limit, min(limit, closing))
+    a_t = a_ref + 2 * g.along_zeta * wn_t * (v_ref + closing - state.along_mps)
     water_t = state.along_mps - state.current_along_mps
     force = m * a_t + surge_drag_d1 * abs(water_t) * water_t
     # The bow tilts with the planned dither force plus the feedback's low-pass: the
