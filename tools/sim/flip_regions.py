@@ -52,6 +52,15 @@ def rear_tag(world: WorldConfig) -> TagSpec:
         np.asarray(spec.T_map_tag.translation())[:2] - back)))
 
 
+def _signature_band(world: WorldConfig, rng: np.random.Generator) -> FlipRegion:
+    """Return the thesis's signature region: the rear tag over a band across the approach."""
+    rear = rear_tag(world)
+    centre_range = float(rng.uniform(1.0, 1.5))
+    width = float(rng.uniform(0.3, 0.45))
+    return FlipRegion(rear.tag_id, centre_range - 0.5 * width, centre_range + 0.5 * width,
+                      math.radians(-50.0), math.radians(50.0), float(rng.uniform(1.5, 3.0)))
+
+
 def make_flip_regions(world: WorldConfig, rng: np.random.Generator, extra_regions: int = 3
                       ) -> tuple[FlipRegion, ...]:
     """Draw the flip regions of a world for one seed.
@@ -65,12 +74,7 @@ def make_flip_regions(world: WorldConfig, rng: np.random.Generator, extra_region
         rng: the flip-region generator.
         extra_regions: how many random regions to add after the rear-tag band.
     """
-    rear = rear_tag(world)
-    centre_range = float(rng.uniform(1.0, 1.5))
-    width = float(rng.uniform(0.3, 0.45))
-    regions = [FlipRegion(rear.tag_id, centre_range - 0.5 * width, centre_range + 0.5 * width,
-                          math.radians(-50.0), math.radians(50.0),
-                          float(rng.uniform(1.5, 3.0)))]
+    regions = [_signature_band(world, rng)]
     tag_ids = sorted(spec.tag_id for spec in world.tags)
     for _ in range(extra_regions):
         tag_id = int(tag_ids[int(rng.integers(len(tag_ids)))])
@@ -98,17 +102,12 @@ def make_bundle_flip_regions(world: WorldConfig, rng: np.random.Generator,
         rng: the flip-region generator.
         extra_regions: how many random sectors to add after the signature band.
     """
-    rear = rear_tag(world)
-    centre_range = float(rng.uniform(1.0, 1.5))
-    width = float(rng.uniform(0.3, 0.45))
-    regions = [FlipRegion(rear.tag_id, centre_range - 0.5 * width, centre_range + 0.5 * width,
-                          math.radians(-50.0), math.radians(50.0),
-                          float(rng.uniform(1.5, 3.0)))]
+    regions = [_signature_band(world, rng)]
     for _ in range(extra_regions):
         r0 = float(rng.uniform(0.3, 1.9))
         w = float(rng.uniform(0.3, 0.6))
         b0 = float(rng.uniform(math.radians(-60.0), math.radians(60.0)))
         half = 0.5 * float(rng.uniform(math.radians(40.0), math.radians(80.0)))
-        regions.append(FlipRegion(rear.tag_id, r0, r0 + w, b0 - half, b0 + half,
+        regions.append(FlipRegion(regions[0].tag_id, r0, r0 + w, b0 - half, b0 + half,
                                   float(rng.uniform(2.0, 4.0))))
     return tuple(regions)
