@@ -161,3 +161,16 @@ def test_the_flip_benchmark_runs_end_to_end_on_a_development_seed() -> None:
         for name in ("fg", "ekf", "pnp"):
             assert 0.0 < row[name]["rmse_m"] <= row[name]["max_m"]
     assert "mirror-bundle" in render(result)
+
+
+def test_the_groundtruth_table_renders_a_case_that_measured_no_frame() -> None:
+    # The similarity forced on a tilted view drops every frame: no error statistics.
+    from tools.bench.groundtruth import render
+
+    empty = {"name": "tilted, similarity forced", "duration_s": 10.0, "frames": 301,
+             "measured": 0, "measured_pct": 0.0, "dropped": {"reference_edges": 301},
+             "position_mm": {"median": None, "p95": None, "max": None},
+             "heading_deg": {"median": None, "p95": None, "max": None}, "frames_per_s": 128.8}
+    text = render({"seeds": [7], "loadavg_before": [1.0], "loadavg_after": [1.0],
+                   "cases": [empty]})
+    assert "| 0.0 % | - | reference_edges 301 | - | - | 128.8 | - |" in text

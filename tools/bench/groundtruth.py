@@ -220,11 +220,15 @@ def render(result: dict[str, Any]) -> str:
         of_visible = (f"{case['measured_of_visible_pct']:.1f} % of {case['visible_frames']} "
                       f"({case['measured_not_visible']} measured while hidden)"
                       if "measured_of_visible_pct" in case else "-")
+        # A case that measured no frame (the similarity forced on a tilted view) has no
+        # error statistics.
+        position = (f"{p['median']:.2f} / {p['p95']:.2f}" if p and p.get("median") is not None
+                    else "-")
+        heading = (f"{h['median']:.3f} / {h['p95']:.3f}" if h and h.get("median") is not None
+                   else "-")
         lines.append(f"| {case['name']} ({case['duration_s']:g} s) | {case['frames']} | "
                      f"{case['measured_pct']:.1f} % | {of_visible} | {dropped} | "
-                     f"{p['median']:.2f} / {p['p95']:.2f} | "
-                     f"{h['median']:.3f} / {h['p95']:.3f} | {case['frames_per_s']:.1f} | "
-                     f"{sync} |")
+                     f"{position} | {heading} | {case['frames_per_s']:.1f} | {sync} |")
     lines += ["", "Measured of visible: the share of the frames in which the renderer's truth "
               "has both markers wholly in view and clear of the dock roof (a hidden boat is "
               "dropped, never guessed; sun glare washing a marker out is not counted as "
