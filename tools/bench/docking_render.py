@@ -95,10 +95,15 @@ def render(result: dict[str, Any]) -> str:
                 f"{r['final_heading_error_deg']:.1f} | {_cm(r['estimate_error_median_m'])} / "
                 f"{_cm(r['estimate_error_max_m'])} | {r['tags_per_frame']:.1f} | "
                 f"{r['cpu_s']:.0f} |")
-    d = result["docked"]
-    lines += ["", f"Docked: fast {d['fast']}/{result['starts']}, render {d['render']}/"
-              f"{result['starts']} (target: render within 2 points of fast over 20 starts; "
-              f"{result['starts']} starts is a spot check, not that measurement).", ""]
+    d, n = result["docked"], result["starts"]
+    if n >= 20:
+        gap = 100.0 * (d["fast"] - d["render"]) / n
+        verdict = (f"{gap:+.0f} points: {'met' if abs(gap) <= 2.0 else '**missed**'}; one "
+                   f"run in {n} is {100.0 / n:.0f} points")
+    else:
+        verdict = f"{n} starts is a spot check, not that measurement"
+    lines += ["", f"Docked: fast {d['fast']}/{n}, render {d['render']}/{n} (target: render "
+              f"within 2 points of fast over 20 starts; {verdict}).", ""]
     return "\n".join(lines)
 
 
