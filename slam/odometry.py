@@ -258,10 +258,9 @@ def gps_position_map(fix: GpsFix, origin: GpsOrigin,
     return position, np.maximum(sigmas, 1e-3)
 
 
-def gps_factor(key: int, fix: GpsFix, origin: GpsOrigin, default_sigma_m: float) -> Any:
-    """Return a GPSFactor on a pose key from a fix (ENU about the origin)."""
-    position, sigmas = gps_position_map(fix, origin, default_sigma_m)
-    return gtsam.GPSFactor(key, position, gtsam.noiseModel.Diagonal.Sigmas(sigmas))
+def gps_factor(key: int, position_m: FloatArray, sigmas_m: FloatArray) -> Any:
+    """Return a GPSFactor on a pose key from a fix's `gps_position_map` position and sigmas."""
+    return gtsam.GPSFactor(key, position_m, gtsam.noiseModel.Diagonal.Sigmas(sigmas_m))
 
 
 def initial_pose_without_tags(accel_mean_base: FloatArray | None,
@@ -357,8 +356,8 @@ def aiding_factors(key_previous: int | None, key: int, stamp_ns: int,
     while fixes and config.gps_origin is not None:
         fix = fixes.popleft()
         if abs(fix.stamp_ns - stamp_ns) <= 100_000_000:
-            factors.append(gps_factor(key, fix, config.gps_origin, config.gps_sigma_m))
-            _, sigmas = gps_position_map(fix, config.gps_origin, config.gps_sigma_m)
+            position, sigmas = gps_position_map(fix, config.gps_origin, config.gps_sigma_m)
+            factors.append(gps_factor(key, position, sigmas))
             aided = aided or float(np.max(sigmas[:2])) <= config.seen_max_gps_sigma_m
     return factors, odometry, aided
 
