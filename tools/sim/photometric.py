@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property
 from typing import NamedTuple
 
 import cv2
@@ -143,6 +143,37 @@ class ShadowStrip:
     penumbra_m: float
     depth: float
 
+    @cached_property
+    def rows(self) -> _StripRows:
+        """The float32 vectors and pre-filter bounds `shadow_factor` uses, made once."""
+        normal = self.normal_map.astype(np.float32)
+        across = self.across_map.astype(np.float32)
+        # Cheap pre-filter, a box round the band's reach: along the plane's dominant axis
+        # (exact for walls along x or y) a point within 2 cm of the plane and the reach
+        # of the origin differs from it by at most `depth`; along the others by `reach`.
+        axis = int(np.argmax(np.abs(normal)))
+        n_axis = float(abs(normal[axis]))
+        reach = _SHADOW_REACH_M + 0.02
+        depth = (0.02 + reach * math.sqrt(max(0.0, 1.0 - n_axis**2))) / n_axis
+        bound = np.full(3, reach, dtype=np.float32)
+        bound[axis] = depth
+        origin = self.origin_map.astype(np.float32)
+        return _StripRows(normal, origin, across, np.cross(normal, across), axis, depth, reach,
+                          origin - bound, origin + bound)
+
+
+class _StripRows(NamedTuple):
+    # A strip's constants in float32 (see `ShadowStrip.rows`).
+    normal: F32Array
+    origin: F32Array
+    across: F32Array
+    along: F32Array
+    axis: int
+    depth_m: float
+    reach_m: float
+    low: F32Array
+    high: F32Array
+
 
 def exposure_at(stamp_ns: int, config: PhotometricConfig, seed: int) -> float:
     """Return the camera's exposure gain at a time: slow drift times occasional steps.
@@ -233,34 +264,24 @@ def shadow_factor(points_map: F32Array, normals_map: F32Array,
     # The points' bounding box: a band whose reach misses it costs nothing more.
     low, high = points_map.min(axis=1), points_map.max(axis=1)
     for strip in shadows:
-        normal = strip.normal_map.astype(np.float32)
-        origin = strip.origin_map.astype(np.float32)
-        # Cheap pre-filter, a box round the band's reach: along the plane's dominant axis
-        # (exact for walls along x or y) a point within 2 cm of the plane and the reach
-        # of the origin differs from it by at most `depth`; along the others by `reach`.
-        axis = int(np.argmax(np.abs(normal)))
-        n_axis = float(abs(normal[axis]))
-        reach = _SHADOW_REACH_M + 0.02
-        depth = (0.02 + reach * math.sqrt(max(0.0, 1.0 - n_axis**2))) / n_axis
-        bound = np.full(3, reach, dtype=np.float32)
-        bound[axis] = depth
-        if np.any((origin + bound < low) | (origin - bound > high)):
+        c = strip.rows
+        if np.any((c.high < low) | (c.low > high)):
             continue
+        normal, origin, axis = c.normal, c.origin, c.axis
         # The plane's axis first (it rules out all but one wall), then the others on
         # what is left.
-        rows = np.flatnonzero(np.abs(points_map[axis] - origin[axis]) < depth)
+        rows = np.flatnonzero(np.abs(points_map[axis] - origin[axis]) < c.depth_m)
         for other in {0, 1, 2} - {axis}:
-            rows = rows[np.abs(np.take(points_map[other], rows) - origin[other]) < reach]
+            rows = rows[np.abs(np.take(points_map[other], rows) - origin[other]) < c.reach_m]
         if rows.size == 0:
             continue
         # Row-wise gathers: numpy picks columns of a (3, N) block far slower.
         offset = np.take(points_map, rows, axis=1) - origin[:, None]
-        along_map = np.cross(normal, strip.across_map.astype(np.float32))
         keep = ((np.abs(normal @ offset) < 0.02)
                 & (normal @ np.take(normals_map, rows, axis=1) > 0.9)
-                & (np.abs(along_map @ offset) < _SHADOW_REACH_M))
+                & (np.abs(c.along @ offset) < _SHADOW_REACH_M))
         rows, offset = rows[keep], np.take(offset, np.flatnonzero(keep), axis=1)
-        across = np.abs(strip.across_map.astype(np.float32) @ offset)
+        across = np.abs(c.across @ offset)
         # Coverage 1 inside, 0 outside, linear across a penumbra centred on the edge.
         coverage = np.clip((strip.half_width_m - across) / strip.penumbra_m + 0.5, 0.0, 1.0)
         light[rows] *= (1.0 - strip.depth * coverage).astype(np.float32)

@@ -301,9 +301,20 @@ class RaycastScene:
             bitmaps = np.ones((len(mesh.tags), side, side), dtype=bool)
             for i, q in enumerate(mesh.tags):
                 bitmaps[i, : q.white_cells.shape[0], : q.white_cells.shape[1]] = q.white_cells
-            self._bitmaps = bitmaps
-            self._cells = np.array([q.white_cells.shape[0] for q in mesh.tags], dtype=np.int32)
-            self._cell_m = np.array([q.cell_m for q in mesh.tags], dtype=np.float32)
+            # Flat, so that a cell lookup is one `take` (a 3-index gather costs 3x more).
+            self._bitmaps = bitmaps.reshape(-1)
+            self._side = side
+            cells = np.array([q.white_cells.shape[0] for q in mesh.tags], dtype=np.int32)
+            cell_m = np.array([q.cell_m for q in mesh.tags], dtype=np.float32)
+            self._last_cell = cells - 1
+            # Per tag, the cell lookup's float64 constants (half the printed side, the
+            # cell), gathered per ray instead of recomputed per ray.
+            self._half_m = 0.5 * cells * cell_m
+            self._cell_m = cell_m.astype(np.float64)
+            # Tag-frame x and y axes and origins as (T,) rows, for planar gathers.
+            self._axes_xy = [[np.ascontiguousarray(self._R_map_tag[:, j, i]) for j in range(3)]
+                             for i in range(2)]
+            self._origin_rows = [np.ascontiguousarray(self._t_map_tag[:, j]) for j in range(3)]
         # open3d builds its acceleration structure on the first cast; do it here so that
         # threads casting at once never race to build it.
         probe = _tensor(np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0]], dtype=np.float32))
@@ -404,18 +415,21 @@ class RaycastScene:
         rows = candidates[hit]
         ids = tag["geometry_ids"].numpy()[hit].astype(np.int64)
         t_tag = t_tag[hit]
-        ray_dirs = np.take(directions, rows, axis=1).T
-        normal_tag = self._R_map_tag[ids, :, 2]
+        ray_dirs = np.take(directions, rows, axis=1)
+        normal_tag = [np.take(values, ids) for values in self._normal_tag]
         # The along-ray gap between a tag and its wall grows as 1/cos(incidence).
-        cos_in = np.abs(np.einsum("ij,ij->i", normal_tag, ray_dirs))
+        cos_in = normal_tag[0] * ray_dirs[0] + normal_tag[1] * ray_dirs[1]
+        cos_in += normal_tag[2] * ray_dirs[2]
+        np.abs(cos_in, out=cos_in)
         wins = t_tag <= t_env[rows] + _MOUNT_TOLERANCE_M / np.maximum(cos_in, 0.05)
-        rows, ids, t_tag = rows[wins], ids[wins], t_tag[wins]
+        keep = np.flatnonzero(wins)
+        rows, ids, t_tag = rows[keep], ids[keep], t_tag[keep]
         t_env[rows] = t_tag
         material[rows] = Material.TAG
-        for component, values in zip(normal, self._normal_tag):
-            component[rows] = np.take(values, ids)
+        for component, values in zip(normal, normal_tag):
+            component[rows] = values[keep]
         tag_index[rows] = ids
-        white[rows] = self._white_of(origin, ray_dirs[wins], t_tag, ids)
+        white[rows] = self._white_of(origin, np.take(ray_dirs, keep, axis=1), t_tag, ids)
 
     def cast_onto_tags(self, origin_map: F32Array, directions_map: F32Array,
                        tag_index: npt.NDArray[np.integer[Any]]) -> Hits:
@@ -435,17 +449,27 @@ class RaycastScene:
         ids = np.asarray(tag_index, dtype=np.int64)
         at_origin, along = self._tag_frame(origin, directions_map, ids)
         t = -at_origin[2] / along[2]
-        white = self._white_of(origin, np.ascontiguousarray(directions_map.T), t, ids)
+        white = self._white_of(origin, directions_map, t, ids)
         return Hits(t, np.full(n, Material.TAG, dtype=np.uint8),
                     np.take(self._normal_tag, ids, axis=1), ids.astype(np.int32), white)
 
     def _white_of(self, origin: F32Array, ray_dirs: F32Array, t_m: F32Array,
                   ids: npt.NDArray[np.int64]) -> BoolArray:
-        # p_tag = R_map_tag^T (o + t d - t_map_tag); only x, y matter on the quad.
-        points = origin + t_m[:, None] * ray_dirs
-        local = np.einsum("nji,nj->ni", self._R_map_tag[ids][:, :, :2],
-                          points - self._t_map_tag[ids])
-        return self._white_at(ids, local[:, 0], local[:, 1])
+        # p_tag = R_map_tag^T (o + t d - t_map_tag); only x, y matter on the quad. Row by
+        # row, summed over j in order as einsum("nji,nj->ni") sums (same float32 bits).
+        offset = []
+        for j in range(3):
+            component = t_m * ray_dirs[j]
+            component += origin[j]
+            component -= np.take(self._origin_rows[j], ids)
+            offset.append(component)
+        local = []
+        for axis in self._axes_xy:
+            total = np.take(axis[0], ids) * offset[0]
+            total += np.take(axis[1], ids) * offset[1]
+            total += np.take(axis[2], ids) * offset[2]
+            local.append(total)
+        return self._white_at(ids, local[0], local[1])
 
     def _tag_frame(self, origin_map: F32Array, directions_map: F32Array,
                    ids: npt.NDArray[np.int64]) -> tuple[list[F32Array], list[F32Array]]:
@@ -464,11 +488,15 @@ class RaycastScene:
 
     def _white_at(self, ids: npt.NDArray[np.int64], x_m: F32Array, y_m: F32Array) -> BoolArray:
         # Cell (row, col) of a tag-frame point: columns run with +x, rows down from +y.
-        cells = self._cells[ids]
-        cell_m = self._cell_m[ids]
-        half = 0.5 * cells * cell_m
+        last = np.take(self._last_cell, ids)
+        cell_m = np.take(self._cell_m, ids)
+        half = np.take(self._half_m, ids)
         col = np.floor((x_m + half) / cell_m).astype(np.int64)
         row = np.floor((half - y_m) / cell_m).astype(np.int64)
-        np.clip(col, 0, cells - 1, out=col)
-        np.clip(row, 0, cells - 1, out=row)
-        return np.asarray(self._bitmaps[ids, row, col], dtype=bool)
+        np.clip(col, 0, last, out=col)
+        np.clip(row, 0, last, out=row)
+        # Flat index (id, row, col) into the (T, side, side) bitmaps.
+        row += ids * self._side
+        row *= self._side
+        row += col
+        return np.asarray(np.take(self._bitmaps, row), dtype=bool)

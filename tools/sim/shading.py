@@ -105,10 +105,15 @@ def make_textures(rng: np.random.Generator, size: int = 1024) -> SurfaceTextures
 
 def _sample(textures: SurfaceTextures, a_m: F32Array, b_m: F32Array) -> F32Array:
     # Nearest texel; the texture is a power of two wide so wrapping is a bit mask.
-    mask = textures.noise.shape[0] - 1
-    i = (a_m * np.float32(textures.texels_per_m)).astype(np.int32) & mask
-    j = (b_m * np.float32(textures.texels_per_m)).astype(np.int32) & mask
-    return np.asarray(textures.noise[j, i], dtype=np.float32)
+    # One flat `take` (row j, column i): a 2-index gather costs twice as much.
+    side = textures.noise.shape[0]
+    i = (a_m * np.float32(textures.texels_per_m)).astype(np.int32)
+    i &= side - 1
+    j = (b_m * np.float32(textures.texels_per_m)).astype(np.int32)
+    j &= side - 1
+    j *= side
+    j += i
+    return np.asarray(textures.noise.reshape(-1).take(j), dtype=np.float32)
 
 
 def _sky_level(up: npt.NDArray[np.floating[Any]]) -> F32Array:
