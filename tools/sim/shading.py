@@ -164,6 +164,11 @@ def shade(
     sun = lighting.sun_direction_map
     gx = np.float32(lighting.gradient_per_m * math.cos(lighting.gradient_azimuth_rad))
     gy = np.float32(lighting.gradient_per_m * math.sin(lighting.gradient_azimuth_rad))
+    solid = np.flatnonzero(material > Material.WATER)
+    if solid.size == material.size:
+        # Only surfaces (a batch of tag samples): no sky, no gathers, no scatters.
+        return _shade_solid(hits, None, (ox, oy, oz), directions_map, lighting, textures,
+                            shadows, sun_visible, out)
     # Sky behind every ray first (cheaper than picking the misses out); hits overwrite
     # it. Channel by channel: numpy scatters one row far faster than a (3, N) block.
     level = _sky_level(dz)
@@ -183,20 +188,37 @@ def shade(
                            irradiance.astype(np.float32), sunlit)
         for c in range(3):
             out[c][water] = _WATER_BGR[c] * body + _SKY_BGR[c] * sky
-    solid = np.flatnonzero(material > Material.WATER)
-    if solid.size == 0:
-        return out
-    t = hits.t_m[solid]
-    sx, sy, sz = np.take(directions_map, solid, axis=1)
+    if solid.size:
+        _shade_solid(hits, solid, (ox, oy, oz), directions_map, lighting, textures, shadows,
+                     sun_visible, out)
+    return out
+
+
+def _shade_solid(hits: Hits, solid: npt.NDArray[np.int64] | None,
+                 origin: tuple[np.float32, np.float32, np.float32], directions_map: F32Array,
+                 lighting: LightingConfig, textures: SurfaceTextures,
+                 shadows: tuple[ShadowStrip, ...], sun_visible: npt.NDArray[np.bool_] | None,
+                 out: F32Array) -> F32Array:
+    # Walls, deck, dock and tags: the rays `solid` of the batch (None: every ray).
+    ox, oy, oz = origin
+    sun = lighting.sun_direction_map
+    gx = np.float32(lighting.gradient_per_m * math.cos(lighting.gradient_azimuth_rad))
+    gy = np.float32(lighting.gradient_per_m * math.sin(lighting.gradient_azimuth_rad))
+    if solid is None:
+        t, kind, white = hits.t_m, hits.material, hits.white
+        sx, sy, sz = directions_map
+        normals = hits.normal_map.copy()
+    else:
+        t, kind, white = hits.t_m[solid], hits.material[solid], hits.white[solid]
+        sx, sy, sz = np.take(directions_map, solid, axis=1)
+        normals = np.take(hits.normal_map, solid, axis=1)
     points = np.stack([ox + t * sx, oy + t * sy, oz + t * sz])
-    normals = np.take(hits.normal_map, solid, axis=1)
     # Light both sides of a face alike: turn its normal toward the viewer.
     toward = sx * normals[0] + sy * normals[1] + sz * normals[2]
     normals *= np.where(toward > 0, np.float32(-1.0), np.float32(1.0))[None, :]
-    kind = material[solid]
     cos_sun = np.maximum(sun[0] * normals[0] + sun[1] * normals[1] + sun[2] * normals[2], 0.0)
     if sun_visible is not None:
-        cos_sun *= sun_visible[solid]
+        cos_sun *= sun_visible if solid is None else sun_visible[solid]
     gradient = np.clip(1.0 + gx * points[0] + gy * points[1], 0.4, 1.8)
     texture = (lighting.sky_irradiance + lighting.sun_irradiance * cos_sun) * gradient
     if shadows:
@@ -212,9 +234,12 @@ def shade(
         grain *= _CONTRAST[kind]
         grain += np.float32(1.0)
         texture *= grain
-    code = _SOLID_CODE[kind] + hits.white[solid]
+    code = _SOLID_CODE[kind] + white
     for c in range(3):
-        out[c][solid] = _PALETTE[c].take(code) * texture
+        if solid is None:
+            np.multiply(_PALETTE[c].take(code), texture, out=out[c])
+        else:
+            out[c][solid] = _PALETTE[c].take(code) * texture
     return out
 
 
