@@ -158,6 +158,15 @@ class Renderer:
         self._pool = ThreadPoolExecutor(self._threads) if self._threads > 1 else None
         self._sub_fine = subpixel_offsets(_SUPERSAMPLE)
         self._sub_coarse = subpixel_offsets(2)
+        # Each tag's 9x9 grid of sample points over its printed square, (T, 81, 3) map.
+        grid = np.linspace(-1.0, 1.0, 9)
+        gx, gy = np.meshgrid(grid, grid)
+        samples = []
+        for quad in self.scene.mesh.tags:
+            h = quad.half_extent_m
+            local = np.column_stack([gx.ravel() * h, gy.ravel() * h, np.zeros(gx.size)])
+            samples.append(local @ quad.T_map_tag[:3, :3].T + quad.T_map_tag[:3, 3])
+        self._tag_samples_map = np.array(samples).reshape(-1, grid.size**2, 3)
 
     @property
     def threads(self) -> int:
@@ -211,36 +220,36 @@ class Renderer:
 
     def _tag_candidate_mask(self, T_map_base: Pose3) -> BoolArray:
         # Pixels that may see a tag: the bounding boxes of each tag's projected quad
-        # (sampled on a 9x9 grid, grown by the largest gap between samples).
+        # (sampled on a 9x9 grid, grown by the largest gap between samples). Every tag
+        # at once: a Python loop over the tags cost more than the numpy work.
         width, height = self.camera.size
         T_cam_map = T_map_base.compose(self.T_base_cam).inverse()
         R = np.asarray(T_cam_map.rotation().matrix())
         t = np.asarray(T_cam_map.translation())
         mask = np.zeros((height, width), dtype=bool)
-        grid = np.linspace(-1.0, 1.0, 9)
-        gx, gy = np.meshgrid(grid, grid)
-        for quad in self.scene.mesh.tags:
-            h = quad.half_extent_m
-            local = np.column_stack([gx.ravel() * h, gy.ravel() * h, np.zeros(gx.size)])
-            points_map = local @ quad.T_map_tag[:3, :3].T + quad.T_map_tag[:3, 3]
-            points_cam = points_map @ R.T + t
-            theta = np.arctan2(np.hypot(points_cam[:, 0], points_cam[:, 1]), points_cam[:, 2])
-            if not np.any(theta < self.field.max_theta_rad + 0.1):
-                continue
-            pixels = project_rays(self.camera, points_cam).reshape(9, 9, 2)
-            if np.any(theta > math.pi - 0.2) or not np.all(np.isfinite(pixels)):
-                # Near straight behind the lens the mapping runs off: the whole frame.
-                mask[:] = True
-                continue
-            # A fisheye maps on continuously past its field, so the box round every
-            # sample's pixel (seen or not) holds the part of the quad that is seen.
-            step = max(float(np.max(np.linalg.norm(np.diff(pixels, axis=0), axis=-1))),
-                       float(np.max(np.linalg.norm(np.diff(pixels, axis=1), axis=-1))))
-            samples = pixels.reshape(-1, 2)
-            lo = np.floor(samples.min(axis=0) - step - 2.0).astype(int)
-            hi = np.ceil(samples.max(axis=0) + step + 2.0).astype(int)
-            x0, y0 = max(lo[0], 0), max(lo[1], 0)
-            x1, y1 = min(hi[0], width - 1), min(hi[1], height - 1)
+        if not self._tag_samples_map.size:
+            return mask.reshape(-1)
+        points_cam = self._tag_samples_map @ R.T + t
+        theta = np.arctan2(np.hypot(points_cam[..., 0], points_cam[..., 1]), points_cam[..., 2])
+        count = points_cam.shape[0]
+        pixels = project_rays(self.camera, points_cam.reshape(-1, 3)).reshape(count, 9, 9, 2)
+        in_field = np.any(theta < self.field.max_theta_rad + 0.1, axis=1)
+        # Near straight behind the lens the mapping runs off: the whole frame.
+        behind = (np.any(theta > math.pi - 0.2, axis=1)
+                  | ~np.all(np.isfinite(pixels), axis=(1, 2, 3)))
+        if np.any(in_field & behind):
+            mask[:] = True
+            return mask.reshape(-1)
+        # A fisheye maps on continuously past its field, so the box round every
+        # sample's pixel (seen or not) holds the part of the quad that is seen.
+        step = np.maximum(np.max(np.linalg.norm(np.diff(pixels, axis=1), axis=-1), axis=(1, 2)),
+                          np.max(np.linalg.norm(np.diff(pixels, axis=2), axis=-1), axis=(1, 2)))
+        samples = pixels.reshape(count, -1, 2)
+        lo = np.floor(samples.min(axis=1) - step[:, None] - 2.0).astype(int)
+        hi = np.ceil(samples.max(axis=1) + step[:, None] + 2.0).astype(int)
+        for index in np.flatnonzero(in_field):
+            x0, y0 = max(lo[index, 0], 0), max(lo[index, 1], 0)
+            x1, y1 = min(hi[index, 0], width - 1), min(hi[index, 1], height - 1)
             if x0 <= x1 and y0 <= y1:
                 mask[y0: y1 + 1, x0: x1 + 1] = True
         return mask.reshape(-1)
