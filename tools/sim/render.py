@@ -261,10 +261,12 @@ class Renderer:
         radiance, hits = self._shade_rays(frame.origin_map, dirs, frame.stamp_ns,
                                           np.flatnonzero(candidates[lo:hi]))
         np.multiply(radiance, self.pixels.vignette[lo:hi], out=frame.planes[:, lo:hi])
-        labels = np.where(hits.tag_index >= 0,
-                          TAG_LABEL_BASE + 2 * hits.tag_index + hits.white, hits.material)
+        labels = frame.labels[lo:hi]
+        labels[:] = hits.material
+        # Few pixels see a tag: label those alone rather than select over the chunk.
+        on_tag = np.flatnonzero(hits.tag_index >= 0)
+        labels[on_tag] = TAG_LABEL_BASE + 2 * hits.tag_index[on_tag] + hits.white[on_tag]
         labels[~self.pixels.valid[lo:hi]] = -1
-        frame.labels[lo:hi] = labels
 
     def _supersample(self, frame: _Frame, pixels: I64Array, kind: str) -> None:
         # Average sub-pixel rays: "cells" land on the one tag all neighbours see,

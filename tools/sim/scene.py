@@ -355,8 +355,11 @@ class RaycastScene:
             material = np.zeros(n, dtype=np.uint8)
         else:
             water, sky, t_water = shortcut
-            t_env = np.where(water, t_water, np.float32(np.inf))
-            material = np.where(water, np.uint8(Material.WATER), np.uint8(Material.NONE))
+            t_env = t_water.copy()
+            t_env[~water] = np.inf
+            # NONE is 0: the mask's bytes times WATER are the materials (no select).
+            material = water.astype(np.uint8)
+            material *= np.uint8(Material.WATER)
             rest = np.flatnonzero(~(water | sky))
             if tag_candidates is None:
                 tag_candidates = rest
