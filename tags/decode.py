@@ -127,6 +127,20 @@ def _square_to_quads(quads: FloatArray, side: float) -> FloatArray:
     return H
 
 
+def _median_rows(values: FloatArray) -> FloatArray:
+    """Row medians of an N x M array, as `np.median(values, axis=1)` gives them (no NaN).
+
+    A sort and the middle one or two entries: `np.median`'s checks and partition cost
+    more than the sort of a few dozen cells.
+    """
+    ordered = np.sort(values, axis=1)
+    half = ordered.shape[1] // 2
+    if ordered.shape[1] % 2:
+        return np.asarray(ordered[:, half])
+    # The mean of the two middle entries, as np.median takes it: (a + b) / 2.
+    return np.asarray((ordered[:, half - 1] + ordered[:, half]) / 2.0)
+
+
 def _levels(values: FloatArray) -> tuple[float, float]:
     ring, border = _ring_masks(values.shape[0])
     return float(np.median(values[border])), float(np.median(values[ring]))
@@ -179,7 +193,7 @@ def read_tags_bits(
     cells = expected.shape[1]
     values = sample_cells_batch(image, corners_px, cells)
     ring, border = _ring_masks(cells + 2)
-    threshold = 0.5 * (np.median(values[:, border], axis=1) + np.median(values[:, ring], axis=1))
+    threshold = 0.5 * (_median_rows(values[:, border]) + _median_rows(values[:, ring]))
     inner = values[:, 1:-1, 1:-1] - threshold[:, None, None]
     data = (slice(None), slice(1, cells - 1), slice(1, cells - 1))
     hamming = np.count_nonzero((inner[data] > 0) != expected[data], axis=(1, 2))
@@ -306,8 +320,12 @@ def decode_quads(
     cells = _official_bits(0, family).shape[0]
     values = sample_cells_batch(image, quads, cells)
     ring, border = _ring_masks(cells + 2)
-    black = np.median(values[:, border], axis=1)
-    white = np.median(values[:, ring], axis=1)
+    black = _median_rows(values[:, border])
+    white = _median_rows(values[:, ring])
+    contrast = white - black >= 10.0
+    out: list[DecodedTag | None] = [None] * count
+    if not np.any(contrast):
+        return out  # no quad has a tag's contrast: nothing to match against the table
     threshold = 0.5 * (black + white)
     data = values[:, 2:-2, 2:-2] > threshold[:, None, None]
     observed = (data.reshape(count, -1).astype(np.uint64) * _bit_weights(data[0].size)).sum(
@@ -316,8 +334,7 @@ def decode_quads(
     best = distances.reshape(count, -1).argmin(axis=1)
     k_all, id_all = np.unravel_index(best, words.shape)
     hamming_all = distances.reshape(count, -1)[np.arange(count), best]
-    keep = (white - black >= 10.0) & (hamming_all <= max_hamming)
-    out: list[DecodedTag | None] = [None] * count
+    keep = contrast & (hamming_all <= max_hamming)
     index = np.flatnonzero(keep)
     if index.size == 0:
         return out

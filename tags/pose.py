@@ -174,8 +174,7 @@ def observe_tags(
         t_all = np.array(tvecs, dtype=np.float64).reshape(-1, 3)
         r_all = np.array(rvecs, dtype=np.float64).reshape(-1, 3)
         front = np.flatnonzero(t_all[:, 2] > 0)
-        rotations = [gtsam.Rot3.Expmap(r_all[s]) for s in front.tolist()]
-        R_all = np.array([rot.matrix() for rot in rotations]).reshape(-1, 3, 3)
+        R_all = _rodrigues(r_all[front])
         t_all = t_all[front]
         index = np.array(owner)[front]
         size = np.asarray(sizes_m, dtype=float)[index]
@@ -185,8 +184,13 @@ def observe_tags(
         with np.errstate(invalid="ignore"):
             rms = np.sqrt((diff * diff).sum(axis=2).mean(axis=1))
         rms = np.where(np.isfinite(rms), rms, np.inf)
-        for i, rot, t, error in zip(index.tolist(), rotations, t_all, rms.tolist()):
-            solutions[i].append(TagPoseSolution(gtsam.Pose3(rot, t), error))
+        # One 4x4 per solution: a single gtsam call builds each pose.
+        T_all = np.zeros((front.size, 4, 4))
+        T_all[:, :3, :3] = R_all
+        T_all[:, :3, 3] = t_all
+        T_all[:, 3, 3] = 1.0
+        for i, T, error in zip(index.tolist(), T_all, rms.tolist()):
+            solutions[i].append(TagPoseSolution(gtsam.Pose3(T), error))
     out: list[TagObservation | None] = []
     for i in range(count):
         if not solutions[i]:
@@ -196,6 +200,26 @@ def observe_tags(
         out.append(TagObservation(stamp_ns, int(tag_ids[i]), corners[i].copy(), sizes_m[i],
                                   tuple(solutions[i]), decision_margins[i], hammings[i]))
     return out
+
+
+def _rodrigues(rvecs: FloatArray) -> FloatArray:
+    """Rotation matrices (N x 3 x 3) of N rotation vectors, all at once (SO(3) exp).
+
+    R = cos(theta) I + sin(theta) [k]x + (1 - cos(theta)) k k^T, k = r / theta; near
+    theta = 0 the first-order R = I + [r]x.
+    """
+    r = np.asarray(rvecs, dtype=float).reshape(-1, 3)
+    theta = np.linalg.norm(r, axis=1)
+    small = theta < 1e-12
+    k = r / np.where(small, 1.0, theta)[:, None]
+    cross = np.zeros((r.shape[0], 3, 3))
+    cross[:, 0, 1], cross[:, 0, 2], cross[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    cross[:, 1, 0], cross[:, 2, 0], cross[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    c = np.where(small, 1.0, np.cos(theta))[:, None, None]
+    # theta ~ 0: k holds r itself, so s [k]x = [r]x and 1 - cos = 0 to first order.
+    s = np.where(small, 1.0, np.sin(theta))[:, None, None]
+    R = c * np.eye(3) + s * cross + (1.0 - c) * k[:, :, None] * k[:, None, :]
+    return np.asarray(R)
 
 
 def solve_multi_tag_pnp(
