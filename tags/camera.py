@@ -160,18 +160,24 @@ class CameraModel:
         return out
 
     def _project_fisheye(self, pts: FloatArray) -> FloatArray:
-        rho = np.hypot(pts[:, 0], pts[:, 1])
-        theta = np.arctan2(rho, pts[:, 2])
-        theta_d = kannala_brandt_distort(theta, self.D[:4])
-        # On the axis theta_d / rho -> 1 / z; guard the division there.
-        safe_rho = np.where(rho > 1e-15, rho, 1.0)
-        scale = np.where(rho > 1e-15, theta_d / safe_rho, 1.0 / np.maximum(pts[:, 2], 1e-15))
-        xd, yd = pts[:, 0] * scale, pts[:, 1] * scale
+        # Few numpy calls: the callers (tag corners, edge points) pass small arrays.
+        x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+        rho = np.hypot(x, y)
+        theta = np.arctan2(rho, z)
+        # theta_d / rho off the axis (rows near it are overwritten below).
+        scale = kannala_brandt_distort(theta, self.D[:4])
+        scale /= np.maximum(rho, 1e-300)
+        on_axis = rho <= 1e-15
+        if on_axis.any():
+            # On the axis theta_d / rho -> 1 / z.
+            scale[on_axis] = 1.0 / np.maximum(z[on_axis], 1e-15)
         K = self.K
-        u = K[0, 0] * xd + K[0, 1] * yd + K[0, 2]
-        v = K[1, 1] * yd + K[1, 2]
-        out = np.column_stack([u, v])
-        out[(theta > self._max_angle_rad) | ~np.isfinite(theta)] = np.nan
+        out = np.empty((pts.shape[0], 2))
+        yd = y * scale
+        out[:, 0] = K[0, 0] * (x * scale) + K[0, 1] * yd + K[0, 2]
+        out[:, 1] = K[1, 1] * yd + K[1, 2]
+        # Beyond the lens' field (or NaN input): no pixel.
+        out[~(theta <= self._max_angle_rad)] = np.nan
         return out
 
     def ideal_to_raw(self, ideal_px: FloatArray) -> FloatArray:

@@ -104,8 +104,8 @@ def sample_cells_batch(image: Image, corners_px: FloatArray, cells: int) -> Floa
     px[~np.isfinite(px)] = -1.0
     samples = cv2.remap(image, px[..., 0].reshape(1, -1), px[..., 1].reshape(1, -1),
                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return np.asarray(samples, dtype=float).reshape(quads.shape[0], n, n, -1).mean(axis=3)
-
+    values = np.asarray(samples, dtype=float).reshape(quads.shape[0], n, n, -1)
+    return np.asarray(values.sum(axis=3) / values.shape[3])  # each cell's mean
 
 def _square_to_quads(quads: FloatArray, side: float) -> FloatArray:
     """Homographies (N x 3 x 3) taking the square (0, 0), (side, 0), (side, side),

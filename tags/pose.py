@@ -149,7 +149,8 @@ def observe_tags(
         ideal = np.asarray(corners_ideal, dtype=float).reshape(count, 4, 2)
         y = (ideal[..., 1] - K[1, 2]) / K[1, 1]
         x = (ideal[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
-        normalized = np.stack([x, y], axis=-1)
+        normalized = np.empty(ideal.shape)
+        normalized[..., 0], normalized[..., 1] = x, y
     owner: list[int] = []
     rvecs: list[FloatArray] = []
     tvecs: list[FloatArray] = []
@@ -182,7 +183,7 @@ def observe_tags(
                    * size[:, None, None] + t_all[:, None, :])
         diff = camera.project(pts_cam.reshape(-1, 3)).reshape(-1, 4, 2) - corners[index]
         with np.errstate(invalid="ignore"):
-            rms = np.sqrt((diff * diff).sum(axis=2).mean(axis=1))
+            rms = np.sqrt((diff * diff).sum(axis=2).sum(axis=1) / 4)  # mean over corners
         rms = np.where(np.isfinite(rms), rms, np.inf)
         # One 4x4 per solution: a single gtsam call builds each pose.
         T_all = np.zeros((front.size, 4, 4))

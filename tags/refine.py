@@ -188,7 +188,8 @@ def _refine_pass(gray: Image, corners: FloatArray, ideal: FloatArray,
     ok = np.asarray(np.isfinite(ideal).all(axis=(1, 2)))
     ideal = np.where(ok[:, None, None], ideal, 0.0)
     edge_raw = corners[:, _NEXT] - corners
-    side_raw = np.hypot(edge_raw[..., 0], edge_raw[..., 1]).mean(axis=1)
+    # Sums over the 4 corners / 4: what .mean(axis=1) computes, in one call fewer.
+    side_raw = np.hypot(edge_raw[..., 0], edge_raw[..., 1]).sum(axis=1) / 4
     cell_raw = side_raw / cells
     n_points = np.clip(side_raw / _POINT_SPACING_PX, _POINTS_MIN, _POINTS_MAX).astype(int)
     n_max = int(n_points.max())
@@ -200,7 +201,7 @@ def _refine_pass(gray: Image, corners: FloatArray, ideal: FloatArray,
     t = (1.0 / cells + frac * (1.0 - 2.0 / cells))[:, None, :, None]
     edge_dir = ideal[:, _NEXT] - ideal  # M x 4 x 2, edge i runs from corner i to i + 1
     along_ideal = ideal[:, :, None, :] + t * edge_dir[:, :, None, :]  # M x 4 x n x 2
-    centres = ideal.mean(axis=1)
+    centres = ideal.sum(axis=1) / 4
     points = along_ideal.reshape(-1, 2)
     n_pts = points.shape[0]
     shape = (count, 4, n_max)
@@ -290,7 +291,11 @@ def _fit_lines(x: FloatArray, y: FloatArray, weight: BoolArray
     b = (dx * dy).sum(axis=2)
     c = (dy * dy).sum(axis=2)
     angle = 0.5 * np.arctan2(2.0 * b, a - c)
-    return np.stack([mx, my], axis=-1), np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    centre = np.empty((*mx.shape, 2))
+    centre[..., 0], centre[..., 1] = mx, my
+    direction = np.empty((*mx.shape, 2))
+    direction[..., 0], direction[..., 1] = np.cos(angle), np.sin(angle)
+    return centre, direction
 
 
 def _intersect(pa: FloatArray, da: FloatArray, pb: FloatArray, db: FloatArray

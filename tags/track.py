@@ -136,7 +136,7 @@ def predict_tags(
     R = np.asarray(T_cam_map.rotation().matrix())
     t = np.asarray(T_cam_map.translation())
     corners_cam = layout.corners_map @ R.T + t  # T x 4 x 3
-    centre_cam = corners_cam.mean(axis=1)
+    centre_cam = corners_cam.sum(axis=1) / 4  # the mean of the 4 corners
     normal_cam = layout.normals_map @ R.T
     distance = np.maximum(np.linalg.norm(centre_cam, axis=1), 1e-12)
     cos_view = np.sum(normal_cam * -centre_cam, axis=1) / distance
@@ -151,8 +151,9 @@ def predict_tags(
     with np.errstate(divide="ignore", invalid="ignore"):
         xy = np.where(z > 1e-9, corners_cam[..., :2] / z, np.nan)
     K = camera.K
-    ideal = np.stack([K[0, 0] * xy[..., 0] + K[0, 1] * xy[..., 1] + K[0, 2],
-                      K[1, 1] * xy[..., 1] + K[1, 2]], axis=-1)
+    ideal = np.empty(xy.shape)
+    ideal[..., 0] = K[0, 0] * xy[..., 0] + K[0, 1] * xy[..., 1] + K[0, 2]
+    ideal[..., 1] = K[1, 1] * xy[..., 1] + K[1, 2]
     # Decided for all tags at once: the per-tag loop only builds the records.
     keep = (cos_view > cos_max_view) & np.isfinite(px).all(axis=(1, 2))
     corners_px = px[:, :4]
