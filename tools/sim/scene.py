@@ -26,6 +26,7 @@ from tags.family import family_size_cells, official_tag_image
 from tags.types import FloatArray
 from tools.errors import ToolError
 from tools.sim.openwater import OpenWater
+from tools.sim.tagcells import TagCells
 
 __all__ = ["Hits", "Material", "OpenWater", "RaycastScene", "SceneMesh", "Surface", "TagQuad",
            "build_scene"]
@@ -293,28 +294,8 @@ class RaycastScene:
                               [-h, h, 0.0, 1.0]])
             vertices, triangles = _quad((local @ quad.T_map_tag.T)[:, :3])
             self._tags.add_triangles(_tensor(vertices), _tensor(triangles))
-        if mesh.tags:
-            self._R_map_tag = np.stack([q.T_map_tag[:3, :3] for q in mesh.tags]).astype(np.float32)
-            self._t_map_tag = np.stack([q.T_map_tag[:3, 3] for q in mesh.tags]).astype(np.float32)
-            self._normal_tag = np.ascontiguousarray(self._R_map_tag[:, :, 2].T)
-            side = max(q.white_cells.shape[0] for q in mesh.tags)
-            bitmaps = np.ones((len(mesh.tags), side, side), dtype=bool)
-            for i, q in enumerate(mesh.tags):
-                bitmaps[i, : q.white_cells.shape[0], : q.white_cells.shape[1]] = q.white_cells
-            # Flat, so that a cell lookup is one `take` (a 3-index gather costs 3x more).
-            self._bitmaps = bitmaps.reshape(-1)
-            self._side = side
-            cells = np.array([q.white_cells.shape[0] for q in mesh.tags], dtype=np.int32)
-            cell_m = np.array([q.cell_m for q in mesh.tags], dtype=np.float32)
-            self._last_cell = cells - 1
-            # Per tag, the cell lookup's float64 constants (half the printed side, the
-            # cell), gathered per ray instead of recomputed per ray.
-            self._half_m = 0.5 * cells * cell_m
-            self._cell_m = cell_m.astype(np.float64)
-            # Tag-frame x and y axes and origins as (T,) rows, for planar gathers.
-            self._axes_xy = [[np.ascontiguousarray(self._R_map_tag[:, j, i]) for j in range(3)]
-                             for i in range(2)]
-            self._origin_rows = [np.ascontiguousarray(self._t_map_tag[:, j]) for j in range(3)]
+        # Which cell of which tag a point falls in (None without tags).
+        self._cells = TagCells(mesh.tags) if mesh.tags else None
         # open3d builds its acceleration structure on the first cast; do it here so that
         # threads casting at once never race to build it.
         probe = _tensor(np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1.0]], dtype=np.float32))
@@ -407,7 +388,8 @@ class RaycastScene:
     def _cast_tags(self, origin: F32Array, directions: F32Array,
                    candidates: npt.NDArray[np.int64], t_env: F32Array, material: U8Array,
                    normal: F32Array, tag_index: I32Array, white: BoolArray) -> None:
-        if candidates.size == 0:
+        cells = self._cells
+        if candidates.size == 0 or cells is None:
             return
         tag = self._tags.cast_rays(_rays(origin, directions, candidates),
                                    nthreads=self._nthreads)
@@ -419,7 +401,7 @@ class RaycastScene:
         ids = tag["geometry_ids"].numpy()[hit].astype(np.int64)
         t_tag = t_tag[hit]
         ray_dirs = np.take(directions, rows, axis=1)
-        normal_tag = [np.take(values, ids) for values in self._normal_tag]
+        normal_tag = [np.take(values, ids) for values in cells.normal_rows]
         # The along-ray gap between a tag and its wall grows as 1/cos(incidence).
         cos_in = normal_tag[0] * ray_dirs[0] + normal_tag[1] * ray_dirs[1]
         cos_in += normal_tag[2] * ray_dirs[2]
@@ -432,7 +414,7 @@ class RaycastScene:
         for component, values in zip(normal, normal_tag):
             component[rows] = values[keep]
         tag_index[rows] = ids
-        white[rows] = self._white_of(origin, np.take(ray_dirs, keep, axis=1), t_tag, ids)
+        white[rows] = cells.white_of(origin, np.take(ray_dirs, keep, axis=1), t_tag, ids)
 
     def cast_onto_tags(self, origin_map: F32Array, directions_map: F32Array,
                        tag_index: npt.NDArray[np.integer[Any]]) -> Hits:
@@ -450,56 +432,8 @@ class RaycastScene:
         origin = np.asarray(origin_map, dtype=np.float32).reshape(3)
         n = directions_map.shape[1]
         ids = np.asarray(tag_index, dtype=np.int64)
-        at_origin, along = self._tag_frame(origin, directions_map, ids)
-        t = -at_origin[2] / along[2]
-        white = self._white_of(origin, directions_map, t, ids)
-        return Hits(t, np.full(n, Material.TAG, dtype=np.uint8),
-                    np.take(self._normal_tag, ids, axis=1), ids.astype(np.int32), white)
-
-    def _white_of(self, origin: F32Array, ray_dirs: F32Array, t_m: F32Array,
-                  ids: npt.NDArray[np.int64]) -> BoolArray:
-        # p_tag = R_map_tag^T (o + t d - t_map_tag); only x, y matter on the quad. Row by
-        # row, summed over j in order as einsum("nji,nj->ni") sums (same float32 bits).
-        offset = []
-        for j in range(3):
-            component = t_m * ray_dirs[j]
-            component += origin[j]
-            component -= np.take(self._origin_rows[j], ids)
-            offset.append(component)
-        local = []
-        for axis in self._axes_xy:
-            total = np.take(axis[0], ids) * offset[0]
-            total += np.take(axis[1], ids) * offset[1]
-            total += np.take(axis[2], ids) * offset[2]
-            local.append(total)
-        return self._white_at(ids, local[0], local[1])
-
-    def _tag_frame(self, origin_map: F32Array, directions_map: F32Array,
-                   ids: npt.NDArray[np.int64]) -> tuple[list[F32Array], list[F32Array]]:
-        # For each tag axis a (x, y, normal) and ray: a . (o - t_map_tag) and a . d, so
-        # that the ray's point at t has tag-frame coordinate a . (o - c) + t a . d.
-        origin = np.asarray(origin_map, dtype=np.float32).reshape(3)
-        axes = self._R_map_tag.transpose(0, 2, 1)
-        at_origin = np.einsum("tac,tc->ta", axes, origin - self._t_map_tag)
-        along = []
-        for a in range(3):
-            total = np.take(axes[:, a, 0], ids) * directions_map[0]
-            total += np.take(axes[:, a, 1], ids) * directions_map[1]
-            total += np.take(axes[:, a, 2], ids) * directions_map[2]
-            along.append(total)
-        return [np.take(at_origin[:, a], ids) for a in range(3)], along
-
-    def _white_at(self, ids: npt.NDArray[np.int64], x_m: F32Array, y_m: F32Array) -> BoolArray:
-        # Cell (row, col) of a tag-frame point: columns run with +x, rows down from +y.
-        last = np.take(self._last_cell, ids)
-        cell_m = np.take(self._cell_m, ids)
-        half = np.take(self._half_m, ids)
-        col = np.floor((x_m + half) / cell_m).astype(np.int64)
-        row = np.floor((half - y_m) / cell_m).astype(np.int64)
-        np.clip(col, 0, last, out=col)
-        np.clip(row, 0, last, out=row)
-        # Flat index (id, row, col) into the (T, side, side) bitmaps.
-        row += ids * self._side
-        row *= self._side
-        row += col
-        return np.asarray(np.take(self._bitmaps, row), dtype=bool)
+        if self._cells is None:
+            raise ToolError("the scene has no tags to cast onto")
+        t, normal, white = self._cells.plane_hits(origin, directions_map, ids)
+        return Hits(t, np.full(n, Material.TAG, dtype=np.uint8), normal, ids.astype(np.int32),
+                    white)
