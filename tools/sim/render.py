@@ -146,8 +146,11 @@ class Renderer:
         self.lighting = lighting or LightingConfig()
         self.field: LensField = lens_field(camera, max_field_angle_rad)
         self._threads = max(1, min(threads, os.cpu_count() or 1))
-        # With our own workers, each open3d cast stays on its worker's core.
-        self.scene = RaycastScene(build_scene(world), nthreads=1 if self._threads > 1 else 0)
+        # open3d's cast_rays holds the GIL (py-spy --gil: most GIL-held time of a frame
+        # is in it), so while one worker casts the other soon waits for the GIL: the cast
+        # may as well use every worker's core (same pixels, less CPU, no slower).
+        self.scene = RaycastScene(build_scene(world),
+                                  nthreads=0 if self._threads == 1 else self._threads)
         static_rng = np.random.default_rng([self.seed, 0x5CE])
         self._textures = make_textures(static_rng)
         self._shadows = make_tag_shadows(world.tags, static_rng, self.photometric)
