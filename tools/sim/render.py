@@ -4,8 +4,9 @@
 frame then costs one rotation of the ray bundle, the casts (the open-water shortcut,
 open3d for the rest, tags), shading, and supersampling of the pixels on an edge: 4x4 on
 tags so that corners are area-sampled rather than staircased, 2x2 on silhouettes. The
-frame runs in row chunks on a small thread pool (numpy, OpenCV and open3d release the
-GIL), and the sensor (blur, noise, tone curve) in row bands likewise. `visible_tags`
+frame runs in row chunks on a small thread pool (numpy and OpenCV release the GIL;
+open3d's cast holds it, so each cast runs on all the pool's cores), and the sensor (blur,
+noise, tone curve) in row bands likewise. `visible_tags`
 gives the true corner pixels that detector accuracy is measured against.
 
 Run `python -m tools.sim.render --bench` for frames/s at 1280x720 and 1920x1080.
