@@ -68,7 +68,10 @@ class OpenWater:
         # Distance to the plane the ray leaves the box through: water (z = 0) or top.
         with np.errstate(divide="ignore", invalid="ignore"):
             inv_z = np.float32(1.0) / dz
-        t = np.where(down, np.float32(-oz) * inv_z, np.float32(h - oz) * inv_z)
+        # The plane's offset picked per ray, then one product (the same per-ray product
+        # as picking between two products, at a third of the passes).
+        t = np.where(down, np.float32(-oz), np.float32(h - oz))
+        t *= inv_z
         px, py = ox + t * dx, oy + t * dy
         clear = (down | up) & (px > x0) & (px < x1) & (py > y0) & (py < y1)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -109,14 +112,19 @@ class OpenWater:
     def _misses_dock(self, origin: tuple[float, float, float],
                      inv: tuple[F32Array, F32Array, F32Array], t: F32Array) -> BoolArray:
         # Slab test per box: the segment [0, t] enters every slab before it leaves any.
-        clear = np.ones(t.shape, dtype=bool)
+        clear: BoolArray | None = None
+        a, b, near, far = (np.empty_like(t) for _ in range(4))
         for lo, hi in self.dock_boxes_m:
-            t_in = np.zeros_like(t)
-            t_out = t.copy()
             for axis, o in enumerate(origin):
-                a = (np.float32(lo[axis] - o)) * inv[axis]
-                b = (np.float32(hi[axis] - o)) * inv[axis]
-                np.maximum(t_in, np.minimum(a, b), out=t_in)
-                np.minimum(t_out, np.maximum(a, b), out=t_out)
-            clear &= ~(t_in <= t_out)
-        return clear
+                np.multiply(np.float32(lo[axis] - o), inv[axis], out=a)
+                np.multiply(np.float32(hi[axis] - o), inv[axis], out=b)
+                if axis == 0:
+                    # The segment starts at 0 and ends at t: the first slab clips that.
+                    np.maximum(np.float32(0.0), np.minimum(a, b), out=near)
+                    np.minimum(t, np.maximum(a, b), out=far)
+                else:
+                    np.maximum(near, np.minimum(a, b), out=near)
+                    np.minimum(far, np.maximum(a, b), out=far)
+            misses = ~(near <= far)
+            clear = misses if clear is None else clear & misses
+        return np.ones(t.shape, dtype=bool) if clear is None else clear
