@@ -181,11 +181,16 @@ def shade(
         px, py = ox + t * wx, oy + t * wy
         # Illumination grows along one map direction (sun from one side, far trees, ...).
         gradient = np.clip(1.0 + gx * px + gy * py, 0.4, 1.8)
-        sunlit = np.ones(water.size, dtype=bool) if sun_visible is None else sun_visible[water]
-        irradiance = gradient * (lighting.sky_irradiance
-                                 + np.float32(lighting.sun_irradiance * float(sun[2])) * sunlit)
+        sun_z = np.float32(lighting.sun_irradiance * float(sun[2]))
+        if sun_visible is None:
+            # Every ray sunlit: the float32 sum sky + sun once, not once per ray.
+            sunlit = None
+            irradiance = gradient * (np.float32(lighting.sky_irradiance) + sun_z)
+        else:
+            sunlit = sun_visible[water]
+            irradiance = gradient * (lighting.sky_irradiance + sun_z * sunlit)
         body, sky = _water(px, py, wx, wy, wz, stamp_ns, lighting, textures,
-                           irradiance.astype(np.float32), sunlit)
+                           np.asarray(irradiance, dtype=np.float32), sunlit)
         for c in range(3):
             out[c][water] = _WATER_BGR[c] * body + _SKY_BGR[c] * sky
     if solid.size:
@@ -245,20 +250,29 @@ def _shade_solid(hits: Hits, solid: npt.NDArray[np.int64] | None,
 
 def _water(px: F32Array, py: F32Array, dx: F32Array, dy: F32Array, dz: F32Array,
            stamp_ns: int, lighting: LightingConfig, textures: SurfaceTextures,
-           irradiance: F32Array, sunlit: npt.NDArray[np.bool_]) -> tuple[F32Array, F32Array]:
-    # Returns the water body's and the reflected sky's shares of the radiance.
+           irradiance: F32Array, sunlit: npt.NDArray[np.bool_] | None
+           ) -> tuple[F32Array, F32Array]:
+    # Returns the water body's and the reflected sky's shares of the radiance (sunlit
+    # None: every ray is).
     t_s = (stamp_ns % 3_600_000_000_000) * 1e-9
     # Ripple height h = sum a_i sin(k_i . p - w_i t + phi_i) with a_i k_i = slope scale;
     # the surface normal is (-dh/dx, -dh/dy, 1) normalised.
     slope = lighting.ripple_slope / math.sqrt(0.5 * len(textures.waves))
-    hx = np.zeros(px.size, dtype=np.float32)
-    hy = np.zeros_like(hx)
+    hx = hy = None
     for kx, ky, omega, phase in textures.waves.astype(float):
         c = np.cos(np.float32(kx) * px + np.float32(ky) * py
                    + np.float32((phase - omega * t_s) % (2 * math.pi)))
         k = math.hypot(kx, ky)
-        hx += c * np.float32(slope * kx / k)
-        hy += c * np.float32(slope * ky / k)
+        # The first wave's term starts the sums (a cosine is never exactly 0, so 0 + x
+        # would give the same bits).
+        wave_x, wave_y = c * np.float32(slope * kx / k), c * np.float32(slope * ky / k)
+        if hx is None or hy is None:
+            hx, hy = wave_x, wave_y
+        else:
+            hx += wave_x
+            hy += wave_y
+    if hx is None or hy is None:
+        hx = hy = np.zeros(px.size, dtype=np.float32)
     nz = 1.0 / np.sqrt(1.0 + hx * hx + hy * hy)
     nx, ny = -hx * nz, -hy * nz
     cos_view = np.clip(-(dx * nx + dy * ny + dz * nz), 0.0, 1.0)
@@ -279,7 +293,7 @@ def _water(px: F32Array, py: F32Array, dx: F32Array, dy: F32Array, dz: F32Array,
     sky *= np.float32(0.8) * fresnel
     sun = lighting.sun_direction_map
     cos_glint = (dx + twice * nx) * sun[0] + (dy + twice * ny) * sun[1] + rz * sun[2]
-    near = np.nonzero((cos_glint > 0.97) & sunlit)[0]
+    near = np.nonzero(cos_glint > 0.97 if sunlit is None else (cos_glint > 0.97) & sunlit)[0]
     if near.size:
         sky[near] += cos_glint[near] ** 300 * (lighting.sun_glint * fresnel[near])
     return np.asarray(body, dtype=np.float32), sky
