@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 
 from tags.camera import CameraModel
-from tags.decode import _square_to_quads, decode_quad, decode_quads
+from tags.decode import _median_rows, _square_to_quads, decode_quad, decode_quads
 from tags.family import aruco_dictionary
 from tags.types import Image
 
@@ -54,3 +54,11 @@ def test_square_to_quad_homographies_match_opencv() -> None:
         ref = cv2.getPerspectiveTransform((8.0 * square).astype(np.float32),
                                           quad.astype(np.float32))
         assert np.allclose(h / h[2, 2], ref / ref[2, 2], rtol=1e-4, atol=1e-4)
+
+
+def test_row_medians_are_numpys_medians_for_odd_and_even_rows() -> None:
+    rng = np.random.default_rng(3)
+    for width in (5, 7, 28, 36):  # the cell rings' sizes are even; odd for completeness
+        values = rng.uniform(0.0, 255.0, (40, width))
+        values[:, ::3] = np.round(values[:, ::3])  # ties, as grey levels have
+        assert np.array_equal(_median_rows(values), np.median(values, axis=1))
