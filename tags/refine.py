@@ -144,6 +144,14 @@ def refine_corners_ideal(
     bends = camera.fisheye or bool(np.any(_edges_bend(camera, corners, ideal)))
     lens = camera if bends else None
     work_ideal = ideal.copy() if bends else corners.copy()
+    if iterations == 1:
+        # One pass (a tracker's): no convergence bookkeeping. A failed tag keeps its
+        # input corners; the pass already returns those in raw pixels.
+        out, work_ideal, ok = _refine_pass(gray, corners, work_ideal, lens, cells, lut)
+        if not bends:
+            work_ideal = camera.undistort_corners(out)
+        work_ideal[~ok] = ideal[~ok]
+        return out, work_ideal, ok
     active = np.ones(count, dtype=bool)
     out = corners.copy()
     for _ in range(iterations):
