@@ -120,25 +120,42 @@ class Path:
         kappa = self.curvature_1pm[i] + t * (self.curvature_1pm[i + 1] - self.curvature_1pm[i])
         return float(x), float(y), heading, float(kappa)
 
-    def closest_point(self, x_m: float, y_m: float) -> ClosestPoint:
+    def closest_point(self, x_m: float, y_m: float,
+                      s_range_m: tuple[float, float] | None = None) -> ClosestPoint:
         """Return the point of the path nearest to (x, y) (the thesis's min-norm search).
 
         Every segment is tested, so the result is the global minimum; ties keep the
         earliest arc length.
+
+        Args:
+            x_m, y_m: the query point in map, m.
+            s_range_m: only the segments overlapping this arc-length window (a
+                follower's progress: a path that doubles back on itself has two legs at
+                one place, and the global nearest can be the other one). None: all.
         """
         x0, y0 = self.x_m[:-1], self.y_m[:-1]
         dx, dy, seg_len2 = self._dx, self._dy, self._seg_len2
+        if s_range_m is not None:
+            lo = min(len(self) - 2,
+                     max(0, int(np.searchsorted(self.s_m, s_range_m[0], side="right")) - 1))
+            hi = min(len(self) - 1, max(lo + 1, int(np.searchsorted(self.s_m, s_range_m[1]))))
+            window = slice(lo, hi)
+            x0, y0, dx, dy, seg_len2 = x0[window], y0[window], dx[window], dy[window], \
+                seg_len2[window]
+        else:
+            lo = 0
         # Projection parameter of the query on each segment, clamped to the segment.
         t = np.clip(((x_m - x0) * dx + (y_m - y0) * dy) / seg_len2, 0.0, 1.0)
         px, py = x0 + t * dx, y0 + t * dy
         dist2 = (x_m - px) ** 2 + (y_m - py) ** 2
-        i = int(np.argmin(dist2))
-        s = float(self.s_m[i] + t[i] * math.sqrt(seg_len2[i]))
+        j = int(np.argmin(dist2))
+        i = lo + j
+        s = float(self.s_m[i] + t[j] * math.sqrt(seg_len2[j]))
         _, _, heading, kappa = self.point_at(s)
-        distance = math.sqrt(float(dist2[i]))
+        distance = math.sqrt(float(dist2[j]))
         # Left of the tangent is positive: z of tangent x (query - point).
-        cross = math.cos(heading) * (y_m - py[i]) - math.sin(heading) * (x_m - px[i])
-        return ClosestPoint(s, float(px[i]), float(py[i]), heading, kappa, distance,
+        cross = math.cos(heading) * (y_m - py[j]) - math.sin(heading) * (x_m - px[j])
+        return ClosestPoint(s, float(px[j]), float(py[j]), heading, kappa, distance,
                             math.copysign(distance, cross) if distance > 0 else 0.0)
 
     def look_ahead(self, s_m: float, ahead_m: float) -> tuple[float, float]:

@@ -75,3 +75,29 @@ def test_malformed_csv_and_degenerate_paths_raise_planning_errors(tmp_path: File
         Path(np.array([0.0, 0.0]), np.array([1.0, 1.0]), np.zeros(2))
     with pytest.raises(PlanningError):
         straight_path((0.0, 0.0), (0.0, 0.0))
+
+
+def _hairpin() -> Path:
+    # Out along y = 0 to x = 1.2, a U-turn of radius 5 mm, back along y = 0.01.
+    out = np.linspace(0.0, 1.2, 121)
+    back = np.linspace(1.2, 0.0, 121)[1:]
+    xs = np.concatenate([out, back])
+    ys = np.concatenate([np.zeros_like(out), np.full_like(back, 0.01)])
+    heading = np.concatenate([np.zeros_like(out), np.full_like(back, math.pi)])
+    return Path(xs, ys, heading)
+
+
+def test_closest_point_within_an_arc_window_keeps_to_the_leg_being_followed() -> None:
+    path = _hairpin()
+    # At (0.6, 0.004) the outward leg (s = 0.6) is nearer than the return leg (s = 1.81).
+    assert path.closest_point(0.6, 0.004).s_m == pytest.approx(0.6, abs=1e-6)
+    back = path.closest_point(0.6, 0.004, s_range_m=(1.5, 2.1))
+    assert back.s_m == pytest.approx(1.2 + 0.01 + 0.6, abs=0.02)
+    assert abs(float(wrap_angle(back.heading_rad - math.pi))) < 1e-6
+    assert back.distance_m == pytest.approx(0.006, abs=1e-6)
+    # A window past the end or before the start still yields its end segment (the first
+    # segment ends at s = 0.01).
+    assert path.closest_point(0.0, 0.0, s_range_m=(10.0, 11.0)).s_m == pytest.approx(
+        path.length_m)
+    assert path.closest_point(1.0, 0.0, s_range_m=(-1.0, 0.0)).s_m == pytest.approx(
+        0.01, abs=1e-6)
