@@ -44,6 +44,9 @@ class DropReason(str, Enum):
     BOW_MARKER = "bow_marker"
     MARKER_GEOMETRY = "marker_geometry"
     MARKER_CONFIDENCE = "marker_confidence"
+    # Part of a marker missing (under the roof, washed out by glare): its unmixed area is
+    # well short of the footprint's, and its centroid the centre of what is left.
+    MARKER_OCCLUDED = "marker_occluded"
     SHUTTER_MOTION = "shutter_motion"  # rolling shutter: no measured neighbour frame
 
 
@@ -128,6 +131,8 @@ class GroundtruthSettings:
         footprint_inset_px: a marker's footprint is shrunk by this before its fill is
             measured (its anti-aliased rim is not a wash-out), px.
         max_separation_error: largest relative error of the stern-bow distance.
+        min_marker_area_ratio: frames where a marker's unmixed area is below this share
+            of its footprint's image at the measured pose are dropped (`marker_occluded`).
         mapping: the water plane -> image model (a similarity is right for a nadir
             camera only; auto picks it per frame unless the homography fits better).
         similarity_tolerance_px: auto keeps the similarity while the homography explains
@@ -152,6 +157,9 @@ class GroundtruthSettings:
     min_marker_confidence: float = 0.95
     footprint_inset_px: float = 1.5
     max_separation_error: float = 0.06
+    # Whole markers unmix to 0.93-1.03 of their footprint on development seeds; a marker
+    # a third under the roof or washed out, 0.6-0.75 (and its centre 10+ px off).
+    min_marker_area_ratio: float = 0.85
     circle_search_m: float = 0.15
     preview_width_px: int = 960
     colours: dict[str, tuple[tuple[int, int, int], tuple[int, int, int]]] = field(

@@ -206,6 +206,12 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
     stern_m = plane.to_map(pair_px[:1], markers.stern.height_m)[0]
     bow_m = plane.to_map(pair_px[1:], markers.bow.height_m)[0]
     fix = pose_from_markers(stern_m, bow_m, markers, stern.centre_px, bow.centre_px, 1.0)
+    # The search above only wants blobs of about the right size; a marker partly hidden
+    # passes it with its centre pulled into the visible part. Judged against its own
+    # footprint at the measured pose (the scale varies across a tilted frame).
+    for centroid, spec in ((stern, markers.stern), (bow, markers.bow)):
+        if centroid.area_px < settings.min_marker_area_ratio * footprint_area_px(spec, fix, plane):
+            return DropReason.MARKER_OCCLUDED
     # Confidence: how evenly each marker's known footprint, placed at the measured pose,
     # is filled with its colour. Glare or shadow washing out part of a marker drags its
     # centroid toward the rest; the footprint then shows the missing part.
@@ -217,6 +223,21 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
     if confidence < settings.min_marker_confidence:
         return DropReason.MARKER_CONFIDENCE
     return dataclasses.replace(fix, confidence=confidence)
+
+
+def footprint_area_px(spec: MarkerSpec, fix: BoatFix, plane: PlaneMap) -> float:
+    """Return the marker's image area at the measured pose, px^2 (ideal pixels).
+
+    The footprint's box is projected at the marker's own height: under a tilted camera
+    the scale varies across the frame, so the frame centre's scale would misjudge it.
+    """
+    c, s = math.cos(fix.heading_rad), math.sin(fix.heading_rad)
+    half = 0.5 * np.asarray(spec.size_m, dtype=float)
+    corners_body = spec.position_base_m + half * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]])
+    corners_map = corners_body @ np.array([[c, s], [-s, c]]) + np.array([fix.x_m, fix.y_m])
+    corners_px = plane.to_image(corners_map, spec.height_m)
+    box_px = float(abs(cv2.contourArea(corners_px.astype(np.float32))))
+    return box_px * (math.pi / 4.0 if spec.disc else 1.0)
 
 
 def _area_ratio(area_px: float, expected_px: float) -> float:
