@@ -51,8 +51,8 @@ class DropReason(str, Enum):
 
 
 COLOURS: dict[str, tuple[tuple[int, int, int], tuple[int, int, int]]] = {
-    "pink": ((150, 90, 50), (175, 255, 255)),
-    "green": ((45, 100, 50), (80, 255, 255)),
+    "pink": ((150, 40, 50), (175, 255, 255)),
+    "green": ((45, 40, 50), (80, 255, 255)),
     "yellow": ((20, 120, 50), (35, 255, 255)),
 }
 """OpenCV HSV (H 0-180) ranges of the marker colours the renderer and the thesis used."""

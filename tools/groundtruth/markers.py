@@ -105,9 +105,15 @@ def find_blobs(hsv_small: np.ndarray, scale: float, lo: tuple[int, int, int],
     return blobs[:keep]
 
 
+# Reach of the local plateau (px): beyond an anti-aliased or JPEG-smeared edge's ramp.
+_PLATEAU_REACH_PX = 3
+# A local plateau below this share of the core's contrast is not unmixed against.
+_MIN_PLATEAU_SHARE = 0.25
+
+
 def refine_centroid(frame_bgr: Image, blob: Blob, lo: tuple[int, int, int],
                     hi: tuple[int, int, int], margin_px: int,
-                    colour_bgr: tuple[int, int, int]
+                    colour_bgr: tuple[int, int, int], local_plateau: bool = False
                     ) -> Centroid | None:
     """Return a blob's sub-pixel centre (px), its unmixed area (px^2) and chroma contrast.
 
@@ -115,7 +121,10 @@ def refine_centroid(frame_bgr: Image, blob: Blob, lo: tuple[int, int, int],
     u = c - mean(c) (c the marker's nominal BGR): adding white light (glare) leaves s
     unchanged. The score is unmixed between the window's rim (background) and the
     marker's plateau, w = clip((s - s_bg) / (s_fg - s_bg), 0, 1), and the centre is the
-    w-weighted mean pixel position over the region connected to the blob.
+    w-weighted mean pixel position over the region connected to the blob. With
+    `local_plateau`, s_fg is lowered to the marker's own local level where that is
+    lower (glare); only for markers several `_PLATEAU_REACH_PX` across, since on a
+    smaller one the local level is the marker's own edge profile.
     """
     h, w = frame_bgr.shape[:2]
     pad = margin_px + 2
@@ -142,7 +151,25 @@ def refine_centroid(frame_bgr: Image, blob: Blob, lo: tuple[int, int, int],
     contrast = s_fg - s_bg
     if contrast < 5.0:
         return None
-    weight = np.clip((score - s_bg) / contrast, 0.0, 1.0)
+    # The plateau a pixel is unmixed against: the core's, or lower where the marker's own
+    # chroma is (the sun glare clips its bright channel, so the chroma falls across the
+    # marker toward the glare; against the core's plateau that part would weigh less and
+    # pull the centre away from the glare). Local: the smoothed score's maximum within
+    # `_PLATEAU_REACH_PX` (an edge pixel still sees the plateau beside it), taken
+    # relative to the smoothed core's level, so that smoothing a narrow marker's core
+    # lowers nothing by itself.
+    size = 2 * _PLATEAU_REACH_PX + 1
+    smooth = cv2.blur(score, (3, 3))
+    smooth_fg = float(np.percentile(smooth[core], 75)) - s_bg
+    if smooth_fg <= 0:
+        return None
+    local = cv2.dilate(smooth, np.ones((size, size), np.uint8)) - s_bg
+    plateau = (contrast * np.minimum(local, smooth_fg) / smooth_fg if local_plateau
+               else np.full_like(score, contrast))
+    # Where the local plateau is near the background there is no marker to unmix against.
+    usable = plateau >= max(5.0, _MIN_PLATEAU_SHARE * contrast)
+    weight = np.where(usable, np.clip((score - s_bg) / np.maximum(plateau, 1e-6), 0.0, 1.0),
+                      0.0)
     # Only the region around the blob: another marker or the hull's edge is not it.
     near = cv2.dilate(in_range, np.ones((2 * margin_px + 1,) * 2, np.uint8))
     weight = np.where(near > 0, weight, 0.0)
@@ -177,9 +204,11 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
         lo, hi = settings.colours[spec.colour]
         expected_px = spec.area_m2 * px_per_m**2
         blobs = find_blobs(hsv_small, scale, lo, hi, 0.2 * expected_px)
+        wide = min(spec.size_m) * px_per_m >= 3 * _PLATEAU_REACH_PX
         refined = [c for c in (refine_centroid(frame_bgr, blob, lo, hi,
                                                settings.marker_window_px,
-                                               COLOUR_BGR[spec.colour]) for blob in blobs)
+                                               COLOUR_BGR[spec.colour], wide)
+                               for blob in blobs)
                    if c is not None and _area_ratio(c.area_px, expected_px) > 0.5]
         if not refined:
             return reason
