@@ -20,7 +20,7 @@ import pytest
 from tests.badinput.conftest import short_bag
 from tools.bags import BagSource
 from tools.bags.inventory import inventory, open_bag
-from tools.bags.repair import _records
+from tools.bags.ros1_records import _records
 from tools.errors import BagError
 
 # The middle one of the bag's chunks is damaged (so chunks remain on both sides).

@@ -25,7 +25,7 @@ from typing import Any
 from rosbags.rosbag1.reader import normalize
 from rosbags.typesys.msg import normalize_msgtype
 
-from tools.bags.repair import ROS1_MAGIC, _chunk_payload, _fields, _records
+from tools.bags.ros1_records import ROS1_MAGIC, _chunk_payload, _fields, _records
 
 __all__ = ["IndexProblem", "header_index_pos", "index_problem"]
 

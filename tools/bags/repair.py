@@ -14,7 +14,6 @@ rosbags' writer; `recovered_copy` keeps one repaired temporary copy per damaged 
 
 from __future__ import annotations
 
-import bz2
 import contextlib
 import logging
 import mmap
@@ -26,6 +25,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from tools.bags.ros1_records import (
+    _OP_CHUNK,
+    _OP_CONNECTION,
+    _OP_MSG_DATA,
+    ROS1_MAGIC,
+    RecoveredConnection,
+    _chunk_payload,
+    _connection,
+    _DamagedRecordError,
+    _message_key,
+    _records,
+)
 from tools.errors import BagError
 
 __all__ = ["MCAP_MAGIC", "ROS1_MAGIC", "RecoveredConnection", "RepairReport", "is_mcap",
@@ -33,31 +44,11 @@ __all__ = ["MCAP_MAGIC", "ROS1_MAGIC", "RecoveredConnection", "RepairReport", "i
 
 _LOG = logging.getLogger(__name__)
 
-ROS1_MAGIC = b"#ROSBAG V2.0\n"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 # MCAP opcodes: header, footer, schema, channel, message, chunk, data end.
 _MCAP_HEADER, _MCAP_FOOTER, _MCAP_CHUNK, _MCAP_DATA_END = 0x01, 0x02, 0x06, 0x0F
 _MCAP_INNER = (0x03, 0x04, 0x05)
-
-# Record opcodes of the ROS1 bag format v2.0.
-_OP_MSG_DATA = 0x02
-_OP_CHUNK = 0x05
-_OP_CONNECTION = 0x07
-
-
-@dataclass(frozen=True)
-class RecoveredConnection:
-    """A connection record: the topic, its type and what the recorder stored with it."""
-
-    conn_id: int
-    topic: str
-    msgtype: str
-    md5sum: str
-    msgdef: str
-    callerid: str | None
-    latching: int | None
-
 
 @dataclass(frozen=True)
 class RepairReport:
@@ -119,98 +110,6 @@ def is_ros1(path: Path) -> bool:
 def is_mcap(path: Path) -> bool:
     """Return True when the file starts with the MCAP magic."""
     return path.is_file() and _starts_with(path, MCAP_MAGIC)
-
-
-def _fields(header: bytes) -> dict[str, bytes]:
-    """Split a record header (length-prefixed `name=value` fields) into a dict."""
-    fields: dict[str, bytes] = {}
-    i = 0
-    while i + 4 <= len(header):
-        (length,) = struct.unpack_from("<I", header, i)
-        i += 4
-        name, _, value = header[i:i + length].partition(b"=")
-        fields[name.decode("latin-1")] = value
-        i += length
-    return fields
-
-
-def _records(buffer: bytes | memoryview,
-             start: int = 0) -> Iterator[tuple[dict[str, bytes], memoryview, int]]:
-    """Yield (header fields, data, end offset) of each complete record from `start` on."""
-    view = memoryview(buffer)
-    pos = start
-    while pos + 4 <= len(view):
-        (header_len,) = struct.unpack_from("<I", view, pos)
-        data_at = pos + 4 + header_len
-        if data_at + 4 > len(view):
-            return
-        (data_len,) = struct.unpack_from("<I", view, data_at)
-        end = data_at + 4 + data_len
-        if end > len(view):
-            # The header is complete but the data is not: let the caller see the header.
-            yield _fields(bytes(view[pos + 4:data_at])), view[data_at + 4:], -1
-            return
-        yield _fields(bytes(view[pos + 4:data_at])), view[data_at + 4:end], end
-        pos = end
-
-
-class _DamagedRecordError(Exception):
-    """A record whose fields cannot be parsed: the scan ends before it."""
-
-
-def _connection(fields: dict[str, bytes], data: memoryview) -> RecoveredConnection:
-    try:
-        return _parse_connection(fields, data)
-    except (KeyError, IndexError, ValueError, struct.error) as err:  # UnicodeDecodeError too
-        raise _DamagedRecordError(f"connection record: {err!r}") from err
-
-
-def _message_key(fields: dict[str, bytes]) -> tuple[int, int]:
-    """Return (connection id, time ns) of a message-data record."""
-    try:
-        return int(struct.unpack("<I", fields["conn"])[0]), _time_ns(fields["time"])
-    except (KeyError, struct.error) as err:
-        raise _DamagedRecordError(f"message record: {err!r}") from err
-
-
-def _parse_connection(fields: dict[str, bytes], data: memoryview) -> RecoveredConnection:
-    info = _fields(bytes(data))
-    latching = info.get("latching")
-    return RecoveredConnection(
-        conn_id=struct.unpack("<I", fields["conn"])[0],
-        topic=fields.get("topic", info.get("topic", b"")).decode(),
-        msgtype=info["type"].decode(),
-        md5sum=info["md5sum"].decode(),
-        msgdef=info.get("message_definition", b"").decode(),
-        callerid=info["callerid"].decode() if "callerid" in info else None,
-        latching=int(latching.decode() or 0) if latching is not None else None,
-    )
-
-
-def _time_ns(value: bytes) -> int:
-    sec, nsec = struct.unpack("<II", value)
-    return int(sec) * 1_000_000_000 + int(nsec)
-
-
-def _chunk_payload(compression: bytes, data: memoryview, complete: bool) -> bytes:
-    """Return the (possibly partial) uncompressed content of a chunk."""
-    if compression == b"none":
-        return bytes(data)
-    if compression == b"bz2":
-        # A stream decompressor hands out what the available blocks hold.
-        decompressor = bz2.BZ2Decompressor()
-        try:
-            return decompressor.decompress(bytes(data))
-        except (OSError, EOFError, ValueError):
-            return b""
-    if compression == b"lz4" and complete:
-        import lz4.frame
-
-        try:
-            return bytes(lz4.frame.decompress(bytes(data)))
-        except RuntimeError:  # lz4's error for damaged frames
-            return b""
-    return b""
 
 
 def scan_ros1(path: Path) -> Iterator[tuple[str, Any]]:
