@@ -15,7 +15,7 @@ from collections.abc import Callable
 from contextlib import suppress
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Self
+from typing import Any, TypeVar
 
 from rosbags.interfaces import (
     Connection,
@@ -37,6 +37,8 @@ from tools.bags.msgdefs import BagFormat, writer_typestore
 from tools.errors import BagError
 
 __all__ = ["StagedBag", "bag_format_for"]
+
+_Bag = TypeVar("_Bag", bound="StagedBag")
 
 # What tf2's static broadcaster offers, so `ros2 bag play` republishes /tf_static latched.
 _LATCHED_QOS = Qos(
@@ -160,7 +162,7 @@ class StagedBag:
         if staging is not None:
             shutil.rmtree(staging, ignore_errors=True)
 
-    def __enter__(self) -> Self:
+    def __enter__(self: _Bag) -> _Bag:
         """Open the bag."""
         self.open()
         return self
