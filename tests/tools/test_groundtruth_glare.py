@@ -7,17 +7,22 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from planning.world import WorldConfig, default_dataset_dir, load_world
+from tags.errors import ConfigError
 from tools.groundtruth import (
     BoatMarkers,
     DropReason,
     GroundtruthSettings,
+    Occluder,
     References,
     load_markers,
+    load_occluders,
     measure_frame,
     reference_geometry,
 )
@@ -26,9 +31,12 @@ from tools.sim.overhead import (
     DroneView,
     OverheadSettings,
     circle_position_map,
+    dock_roof_m,
     drone_views,
+    markers_visible,
     render_overhead,
 )
+from tools.sim.overhead_files import write_overhead_sidecars
 
 HD = OverheadSettings(width_px=1920, height_px=1080, metres_per_px=0.0028, altitude_m=10.0)
 POSE = np.array([1.2, -0.6, 0.7])
@@ -115,3 +123,50 @@ def test_a_stripe_partly_hidden_is_dropped_as_occluded_not_measured(
                                                       - radius_px)
     boat = _measure(scene, view, (centre, radius_px))
     assert boat == DropReason.MARKER_OCCLUDED
+
+
+def _roofed_measure(x_m: float, occluders: bool) -> tuple[BoatFix | DropReason | None, bool]:
+    """Measure a boat entering the roofed berth bow first; also the renderer's truth."""
+    dataset = default_dataset_dir()
+    world = load_world(dataset / "world.yaml")
+    roofed = dataclasses.replace(HD, dock_roof=True)
+    roof = (Occluder(dock_roof_m(world)),) if occluders else ()
+    refs = reference_geometry(world, circle_position_map(world), roof)
+    view = drone_views(np.array([0, 3_000_000_000]), world, roofed,
+                       np.random.default_rng(5))[1]
+    pose = np.array([x_m, 0.01, math.pi - 0.05])
+    frame = render_overhead(view, world, pose, 0.48, 0.26, roofed, np.random.default_rng(6))
+    boat = measure_frame(frame, refs, load_markers(dataset / "boat.yaml"),
+                         GroundtruthSettings(), None)[1]
+    return boat, markers_visible(view, world, pose, 0.48, 0.26, roofed)
+
+
+@pytest.mark.parametrize("x_m", [0.166, 0.17])
+def test_a_marker_a_sliver_under_a_listed_roof_is_dropped_not_guessed(x_m: float) -> None:
+    # The bow stripe's corner a few mm under the roof's edge (the renderer's truth: not
+    # visible). Planted: without the roof listed as an occluder the frame is measured,
+    # the stripe's centre pulled off by the hidden corner (area and fill checks pass).
+    boat, visible = _roofed_measure(x_m, occluders=True)
+    assert not visible
+    assert boat == DropReason.MARKER_OCCLUDED
+
+
+def test_a_boat_clear_of_a_listed_roof_is_measured() -> None:
+    boat, visible = _roofed_measure(0.24, occluders=True)
+    assert visible
+    assert isinstance(boat, BoatFix), boat
+
+
+def test_occluders_load_from_world_yaml_and_the_sim_lists_its_roof(tmp_path: Path) -> None:
+    world_path = tmp_path / "world.yaml"
+    shutil.copyfile(default_dataset_dir() / "world.yaml", world_path)
+    assert load_occluders(world_path) == ()
+    write_overhead_sidecars(tmp_path / "cam.yaml", None, dataclasses.replace(HD, dock_roof=True),
+                            world_path)
+    (roof,) = load_occluders(world_path)
+    np.testing.assert_allclose(roof.polygon_m, dock_roof_m(load_world(world_path)))
+    assert roof.height_m == 0.0
+    world_path.write_text(world_path.read_text()
+                          + "\noverhead_occluders:\n  - {polygon: [[0, 0], [1, 0]]}\n")
+    with pytest.raises(ConfigError, match=r"overhead_occluders\[0\]\.polygon"):
+        load_occluders(world_path)

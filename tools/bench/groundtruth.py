@@ -75,6 +75,7 @@ def _case(name: str, seed: int, width: int, height: int, metres_per_px: float,
         extract_groundtruth,
         load_circle_centre,
         load_markers,
+        load_occluders,
         reference_geometry,
     )
     from tools.groundtruth.config import load_readout_s
@@ -97,7 +98,8 @@ def _case(name: str, seed: int, width: int, height: int, metres_per_px: float,
                                  overhead_settings=settings), sim_dir)
         world = load_world(sim_dir / "world.yaml")
         refs = reference_geometry(world, load_circle_centre(sim_dir / "world.yaml",
-                                                            circle_position_map(world)))
+                                                            circle_position_map(world)),
+                                  load_occluders(sim_dir / "world.yaml"))
         truth = read_tum(sim_dir / "truth.tum")
         visible = _visible(sim_dir / "overhead.csv")
         camera_path = sim_dir / "overhead_camera.yaml"

@@ -107,6 +107,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         extract_groundtruth,
         load_circle_centre,
         load_markers,
+        load_occluders,
         reference_geometry,
         write_truth,
     )
@@ -120,7 +121,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     world_path = _input_file(args.world, "world.yaml", video)
     boat_path = _input_file(args.boat, "boat.yaml", video)
     world = load_world(world_path)
-    refs = reference_geometry(world, load_circle_centre(world_path, circle_position_map(world)))
+    refs = reference_geometry(world, load_circle_centre(world_path, circle_position_map(world)),
+                              load_occluders(world_path))
     markers = load_markers(boat_path)
     camera = None
     readout_s = 0.0

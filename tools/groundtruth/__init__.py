@@ -13,9 +13,11 @@ from tools.groundtruth.config import (
     DropReason,
     GroundtruthSettings,
     MarkerSpec,
+    Occluder,
     References,
     load_circle_centre,
     load_markers,
+    load_occluders,
 )
 from tools.groundtruth.extract import (
     FramePoses,
@@ -28,6 +30,6 @@ from tools.groundtruth.plane import MappingModel
 from tools.groundtruth.references import reference_geometry
 
 __all__ = ["BoatMarkers", "DropReason", "FramePoses", "GroundtruthResult",
-           "GroundtruthSettings", "MappingModel", "MarkerSpec", "References",
-           "extract_groundtruth", "load_circle_centre", "load_markers", "measure_frame",
-           "reference_geometry", "write_truth"]
+           "GroundtruthSettings", "MappingModel", "MarkerSpec", "Occluder", "References",
+           "extract_groundtruth", "load_circle_centre", "load_markers", "load_occluders",
+           "measure_frame", "reference_geometry", "write_truth"]

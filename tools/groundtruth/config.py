@@ -10,7 +10,14 @@ The boat's colour markers come from boat.yaml's optional `overhead_markers` sect
 Missing, they default to what `berth sim --overhead` paints (a pink dot at -0.375 L and
 a green stripe centred at +0.3125 L on the centreline, L the boat's length). The yellow
 reference circle comes from world.yaml's optional `overhead_circle: {centre: [x, y]}`,
-else the simulator's placement on the dock.
+else the simulator's placement on the dock. What hides the water from the drone (a roof
+over the berth) is world.yaml's optional list
+
+    overhead_occluders:
+      - {polygon: [[-0.6, -0.3], [0.0, -0.3], [0.0, 0.3], [-0.6, 0.3]], height: 0.0}
+
+of convex polygons in map (x, y, m) at a height above the water (m): a marker whose
+footprint reaches one is not measured (`marker_occluded`).
 """
 
 from __future__ import annotations
@@ -26,8 +33,8 @@ from tags.yamlio import Fields, load_yaml
 from tools.groundtruth.plane import MappingModel
 
 __all__ = ["COLOURS", "COLOUR_BGR", "READOUT_KEY", "BoatMarkers", "DropReason",
-           "GroundtruthSettings", "MarkerSpec", "References", "load_circle_centre",
-           "load_markers", "load_readout_s"]
+           "GroundtruthSettings", "MarkerSpec", "Occluder", "References",
+           "load_circle_centre", "load_markers", "load_occluders", "load_readout_s"]
 
 READOUT_KEY = "rolling_shutter_readout_s"
 """A camera YAML's optional key: the rolling shutter's readout time, s (absent: 0, global)."""
@@ -101,12 +108,25 @@ class BoatMarkers:
 
 
 @dataclass(frozen=True)
+class Occluder:
+    """Something fixed between the drone and the water: a convex polygon (N, 2) in map, m,
+    at `height_m` above the water."""
+
+    polygon_m: FloatArray
+    height_m: float = 0.0
+
+
+@dataclass(frozen=True)
 class References:
-    """Fixed references in map: pool corners (4, 2), edges (start, end) and the circle, m."""
+    """Fixed references in map: pool corners (4, 2), edges (start, end) and the circle, m.
+
+    `occluders` are not references: the fixed things (a roof) that may hide the boat.
+    """
 
     corners_m: FloatArray
     edges_m: tuple[tuple[FloatArray, FloatArray], ...]
     circle_m: FloatArray
+    occluders: tuple[Occluder, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -131,6 +151,8 @@ class GroundtruthSettings:
         footprint_inset_px: a marker's footprint is shrunk by this before its fill is
             measured (its anti-aliased rim is not a wash-out), px.
         max_separation_error: largest relative error of the stern-bow distance.
+        occluder_margin_px: a marker whose footprint at the measured pose comes this
+            close to an occluder (world.yaml's `overhead_occluders`) is dropped, px.
         min_marker_area_ratio: frames where a marker's unmixed area is below this share
             of its footprint's image at the measured pose are dropped (`marker_occluded`).
         mapping: the water plane -> image model (a similarity is right for a nadir
@@ -160,6 +182,7 @@ class GroundtruthSettings:
     # Whole markers unmix to 0.93-1.03 of their footprint on development seeds; a marker
     # a third under the roof or washed out, 0.6-0.75 (and its centre 10+ px off).
     min_marker_area_ratio: float = 0.85
+    occluder_margin_px: float = 1.0
     circle_search_m: float = 0.15
     preview_width_px: int = 960
     colours: dict[str, tuple[tuple[int, int, int], tuple[int, int, int]]] = field(
@@ -219,6 +242,34 @@ def load_circle_centre(path: str | Path, default_m: FloatArray) -> FloatArray:
         return np.asarray(default_m, dtype=float)
     out: FloatArray = np.asarray(fields.sub("overhead_circle").vector("centre", 2), dtype=float)
     return out
+
+
+def load_occluders(path: str | Path) -> tuple[Occluder, ...]:
+    """Return world.yaml's `overhead_occluders` (none if absent).
+
+    Raises:
+        ConfigError: naming the file and field (a polygon needs >= 3 finite points).
+    """
+    data = load_yaml(path)
+    fields = Fields(data, path)
+    if not fields.has("overhead_occluders"):
+        return ()
+    items = data["overhead_occluders"] if isinstance(data, dict) else None
+    if not isinstance(items, list):
+        raise fields.error("overhead_occluders", "must be a list of {polygon, height}")
+    out = []
+    for i, item in enumerate(items):
+        entry = Fields(item, path, f"overhead_occluders[{i}]")
+        try:
+            polygon = np.asarray(entry.raw("polygon"), dtype=float)
+        except (TypeError, ValueError):
+            polygon = None
+        if (polygon is None or polygon.ndim != 2 or polygon.shape[1] != 2
+                or len(polygon) < 3 or not np.all(np.isfinite(polygon))):
+            raise entry.error("polygon", "must be >= 3 [x, y] points in metres")
+        height = entry.number("height", lo=0.0) if entry.has("height") else 0.0
+        out.append(Occluder(polygon, float(height)))
+    return tuple(out)
 
 
 def load_readout_s(path: str | Path) -> float:

@@ -171,7 +171,7 @@ def measure_frame(frame_bgr: Image, refs: References, markers: BoatMarkers,
     if K is not None and raised and plane.R_cam_map is None:
         return DropReason.REFERENCE_ERROR, None  # no pose: the deck's parallax cannot be undone
     boat = measure_boat(frame_bgr, hsv_small, scale, plane, markers, settings,
-                        None if lens is None else lens.to_ideal)
+                        None if lens is None else lens.to_ideal, refs.occluders)
     return fit, boat
 
 

@@ -25,6 +25,7 @@ from tools.groundtruth.config import (
     DropReason,
     GroundtruthSettings,
     MarkerSpec,
+    Occluder,
 )
 from tools.groundtruth.plane import PlaneMap
 
@@ -183,8 +184,8 @@ def refine_centroid(frame_bgr: Image, blob: Blob, lo: tuple[int, int, int],
 
 def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
                  plane: PlaneMap, markers: BoatMarkers, settings: GroundtruthSettings,
-                 to_ideal_px: Callable[[FloatArray], FloatArray] | None = None
-                 ) -> BoatFix | DropReason:
+                 to_ideal_px: Callable[[FloatArray], FloatArray] | None = None,
+                 occluders: tuple[Occluder, ...] = ()) -> BoatFix | DropReason:
     """Find the stern and bow markers and return base_link in map, or why not.
 
     Args:
@@ -195,6 +196,8 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
         markers: the boat's marker layout.
         settings: thresholds.
         to_ideal_px: maps (N, 2) image pixels to undistorted pixels (None: no lens model).
+        occluders: fixed things over the water (a roof); a marker whose footprint at the
+            measured pose comes within `settings.occluder_margin_px` of one is not measured.
     """
     px_per_m = plane.px_per_m(plane.to_map(np.array([[0.5 * frame_bgr.shape[1],
                                                       0.5 * frame_bgr.shape[0]]]))[0])
@@ -235,6 +238,16 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
     stern_m = plane.to_map(pair_px[:1], markers.stern.height_m)[0]
     bow_m = plane.to_map(pair_px[1:], markers.bow.height_m)[0]
     fix = pose_from_markers(stern_m, bow_m, markers, stern.centre_px, bow.centre_px, 1.0)
+    # A marker partly under a roof is the centre of its visible part, pulled away from the
+    # roof by half the part hidden: its footprint placed there still reaches under it.
+    margin_m = settings.occluder_margin_px / px_per_m
+    for spec in (markers.stern, markers.bow):
+        reach_px = footprint_corners_px(spec, fix, plane, margin_m).astype(np.float32)
+        for occluder in occluders:
+            over_px = plane.to_image(occluder.polygon_m, occluder.height_m).astype(np.float32)
+            overlap, _ = cv2.intersectConvexConvex(reach_px, over_px)
+            if overlap > 0.0:
+                return DropReason.MARKER_OCCLUDED
     # The search above only wants blobs of about the right size; a marker partly hidden
     # passes it with its centre pulled into the visible part. Judged against its own
     # footprint at the measured pose (the scale varies across a tilted frame).
@@ -254,17 +267,26 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
     return dataclasses.replace(fix, confidence=confidence)
 
 
+def footprint_corners_px(spec: MarkerSpec, fix: BoatFix, plane: PlaneMap,
+                         grow_m: float = 0.0) -> FloatArray:
+    """Return the corners (4, 2) of the marker's box grown by `grow_m` at the pose, ideal px.
+
+    Projected at the marker's own height (a disc: its bounding square).
+    """
+    c, s = math.cos(fix.heading_rad), math.sin(fix.heading_rad)
+    half = 0.5 * np.asarray(spec.size_m, dtype=float) + grow_m
+    corners_body = spec.position_base_m + half * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]])
+    corners_map = corners_body @ np.array([[c, s], [-s, c]]) + np.array([fix.x_m, fix.y_m])
+    return plane.to_image(corners_map, spec.height_m)
+
+
 def footprint_area_px(spec: MarkerSpec, fix: BoatFix, plane: PlaneMap) -> float:
     """Return the marker's image area at the measured pose, px^2 (ideal pixels).
 
     The footprint's box is projected at the marker's own height: under a tilted camera
     the scale varies across the frame, so the frame centre's scale would misjudge it.
     """
-    c, s = math.cos(fix.heading_rad), math.sin(fix.heading_rad)
-    half = 0.5 * np.asarray(spec.size_m, dtype=float)
-    corners_body = spec.position_base_m + half * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]])
-    corners_map = corners_body @ np.array([[c, s], [-s, c]]) + np.array([fix.x_m, fix.y_m])
-    corners_px = plane.to_image(corners_map, spec.height_m)
+    corners_px = footprint_corners_px(spec, fix, plane)
     box_px = float(abs(cv2.contourArea(corners_px.astype(np.float32))))
     return box_px * (math.pi / 4.0 if spec.disc else 1.0)
 

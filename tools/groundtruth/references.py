@@ -20,7 +20,7 @@ import numpy as np
 
 from planning.world import WorldConfig
 from tags.types import FloatArray, Image
-from tools.groundtruth.config import DropReason, GroundtruthSettings, References
+from tools.groundtruth.config import DropReason, GroundtruthSettings, Occluder, References
 from tools.groundtruth.plane import (
     MappingModel,
     fit_homography,
@@ -65,9 +65,12 @@ class ReferenceFit:
     circle_px: FloatArray
 
 
-def reference_geometry(world: WorldConfig, circle_centre_m: FloatArray
-                       ) -> References:
-    """Return the fixed references of a world: pool corners, edges and the circle."""
+def reference_geometry(world: WorldConfig, circle_centre_m: FloatArray,
+                       occluders: tuple[Occluder, ...] = ()) -> References:
+    """Return the fixed references of a world: pool corners, edges and the circle.
+
+    `occluders` (world.yaml's `overhead_occluders`) are carried along for the markers.
+    """
     pool, dock = world.pool, world.dock
     corners = np.array([[pool.x_min_m, pool.y_min_m], [pool.x_max_m, pool.y_min_m],
                         [pool.x_max_m, pool.y_max_m], [pool.x_min_m, pool.y_max_m]])
@@ -93,7 +96,8 @@ def reference_geometry(world: WorldConfig, circle_centre_m: FloatArray
         for y in (inner, outer):
             edges.append((np.array([max(pool.x_min_m, dock.back_x_m) + d, sign * y]),
                           np.array([-d, sign * y])))
-    return References(corners_m=corners, edges_m=tuple(edges), circle_m=circle_centre_m)
+    return References(corners_m=corners, edges_m=tuple(edges), circle_m=circle_centre_m,
+                      occluders=occluders)
 
 
 def _blob_centre(mask: np.ndarray) -> FloatArray | None:

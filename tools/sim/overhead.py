@@ -28,8 +28,18 @@ from tags.camera import plane_homography
 from tags.types import CameraInfo, FloatArray, Image
 from tools.sim.overhead_effects import add_glare, motion_blur, noise_bank, shadow_field, vignette
 
-__all__ = ["DroneView", "OverheadSettings", "circle_position_map", "cloud_shadow", "drone_views",
-           "hard_footage", "markers_visible", "overhead_camera_info", "render_overhead"]
+__all__ = [
+    "DroneView",
+    "OverheadSettings",
+    "circle_position_map",
+    "cloud_shadow",
+    "dock_roof_m",
+    "drone_views",
+    "hard_footage",
+    "markers_visible",
+    "overhead_camera_info",
+    "render_overhead",
+]
 
 _YELLOW_BGR = (0, 230, 255)
 _PINK_BGR = (180, 60, 255)
@@ -324,7 +334,7 @@ def _boat_shapes(pose: FloatArray, boat_length_m: float, boat_beam_m: float,
     return [(to_map(hull), _HULL_BGR), (to_map(stripe), _GREEN_BGR), (to_map(dot), _PINK_BGR)]
 
 
-def _roof_m(world: WorldConfig) -> FloatArray:
+def dock_roof_m(world: WorldConfig) -> FloatArray:
     """Return the roof over the berth and its fingers, back wall to mouth, in map (m)."""
     dock = world.dock
     roof_half_m = dock.half_width_m + dock.finger_thickness_m
@@ -343,7 +353,7 @@ def markers_visible(view: DroneView, world: WorldConfig, pose: FloatArray, boat_
         settings: camera settings (size, tilt, marker height, roof on or off).
     """
     H_deck = view.homography(settings, settings.marker_height_m)
-    roof_px = _project(_roof_m(world), view.homography(settings)).astype(np.float32)
+    roof_px = _project(dock_roof_m(world), view.homography(settings)).astype(np.float32)
     w, h = settings.width_px, settings.height_px
     for marker_m, _ in _boat_shapes(np.asarray(pose), boat_length_m, boat_beam_m, settings)[1:]:
         px = _project(marker_m, H_deck)
@@ -394,7 +404,7 @@ def render_overhead(view: DroneView, world: WorldConfig, boat_xy_heading: tuple[
     _draw_boat(image, view, np.atleast_2d(np.asarray(boat_xy_heading, dtype=float)),
                boat_length_m, boat_beam_m, settings)
     if settings.dock_roof:
-        cv2.fillPoly(image, [_poly(_roof_m(world), H_water)], _ROOF_BGR, cv2.LINE_AA, 4)
+        cv2.fillPoly(image, [_poly(dock_roof_m(world), H_water)], _ROOF_BGR, cv2.LINE_AA, 4)
     # Lighting: global gain x vignette (x cloud shadows), a sun glare spot, then sensor noise.
     light = vignette(w, h) * np.float32(view.gain)
     if settings.cloud_shadow_depth > 0:

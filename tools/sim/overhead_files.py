@@ -13,25 +13,30 @@ from pathlib import Path
 
 import cv2
 
+from planning.world import load_world
 from tags.camera_yaml import camera_info_to_yaml
 from tags.types import Image
 from tags.yamlio import atomic_write_text, dump_yaml, load_yaml
 from tools.errors import ToolError
 from tools.groundtruth.config import READOUT_KEY
-from tools.sim.overhead import DroneView, OverheadSettings, overhead_camera_info
+from tools.sim.overhead import DroneView, OverheadSettings, dock_roof_m, overhead_camera_info
 
 __all__ = ["write_overhead_sidecars", "write_overhead_video"]
 
 
 def write_overhead_sidecars(camera_path: Path, boat_path: Path | None,
-                            settings: OverheadSettings) -> None:
-    """Write the drone camera's YAML, and the marker height into the run's boat.yaml.
+                            settings: OverheadSettings, world_path: Path | None = None
+                            ) -> None:
+    """Write the drone camera's YAML, the marker height into the run's boat.yaml, the roof.
 
     Args:
         camera_path: overhead_camera.yaml to write.
         boat_path: the run's copy of boat.yaml (rewritten if the markers sit above the
             water; None: left alone).
         settings: the overhead camera.
+        world_path: the run's copy of world.yaml (given the roof as
+            `overhead_occluders` if it was drawn, as a lab lists its dock's roof; None:
+            left alone).
     """
     data = camera_info_to_yaml(overhead_camera_info(settings))
     data[READOUT_KEY] = float(settings.readout_s)
@@ -42,6 +47,13 @@ def write_overhead_sidecars(camera_path: Path, boat_path: Path | None,
         markers["height"] = float(settings.marker_height_m)
         boat["overhead_markers"] = markers
         dump_yaml(boat_path, boat)
+    if world_path is not None and settings.dock_roof:
+        world = dict(load_yaml(world_path))
+        # The renderer draws the roof on the water plane's homography: height 0.
+        roof_m = dock_roof_m(load_world(world_path))
+        world["overhead_occluders"] = [{"polygon": [[float(x), float(y)] for x, y in roof_m],
+                                        "height": 0.0}]
+        dump_yaml(world_path, world)
 
 
 def write_overhead_video(path: Path, csv_path: Path, views: list[DroneView],

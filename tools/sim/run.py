@@ -352,8 +352,11 @@ def run_simulation(config: SimConfig, out_dir: str | Path,
         files["overhead_camera"] = out / "overhead_camera.yaml"
         copied = Path(inputs.dataset_dir / "boat.yaml").resolve() != files["boat"].resolve()
         # The dataset's own boat.yaml is never rewritten (a run written into its folder).
+        world_copied = (Path(inputs.dataset_dir / "world.yaml").resolve()
+                        != files["world"].resolve())
         write_overhead_sidecars(files["overhead_camera"], files["boat"] if copied else None,
-                                config.overhead_settings)
+                                config.overhead_settings,
+                                files["world"] if world_copied else None)
     if config.alvar:
         files["flips"] = flips_path
     files["summary"] = out / "sim.json"
