@@ -25,6 +25,7 @@ from tools.groundtruth.config import (
     DropReason,
     GroundtruthSettings,
     MarkerSpec,
+    Occluder,
 )
 from tools.groundtruth.plane import PlaneMap
 
@@ -105,9 +106,15 @@ def find_blobs(hsv_small: np.ndarray, scale: float, lo: tuple[int, int, int],
     return blobs[:keep]
 
 
+# Reach of the local plateau (px): beyond an anti-aliased or JPEG-smeared edge's ramp.
+_PLATEAU_REACH_PX = 3
+# A local plateau below this share of the core's contrast is not unmixed against.
+_MIN_PLATEAU_SHARE = 0.25
+
+
 def refine_centroid(frame_bgr: Image, blob: Blob, lo: tuple[int, int, int],
                     hi: tuple[int, int, int], margin_px: int,
-                    colour_bgr: tuple[int, int, int]
+                    colour_bgr: tuple[int, int, int], local_plateau: bool = False
                     ) -> Centroid | None:
     """Return a blob's sub-pixel centre (px), its unmixed area (px^2) and chroma contrast.
 
@@ -115,7 +122,10 @@ def refine_centroid(frame_bgr: Image, blob: Blob, lo: tuple[int, int, int],
     u = c - mean(c) (c the marker's nominal BGR): adding white light (glare) leaves s
     unchanged. The score is unmixed between the window's rim (background) and the
     marker's plateau, w = clip((s - s_bg) / (s_fg - s_bg), 0, 1), and the centre is the
-    w-weighted mean pixel position over the region connected to the blob.
+    w-weighted mean pixel position over the region connected to the blob. With
+    `local_plateau`, s_fg is lowered to the marker's own local level where that is
+    lower (glare); only for markers several `_PLATEAU_REACH_PX` across, since on a
+    smaller one the local level is the marker's own edge profile.
     """
     h, w = frame_bgr.shape[:2]
     pad = margin_px + 2
@@ -142,7 +152,25 @@ def refine_centroid(frame_bgr: Image, blob: Blob, lo: tuple[int, int, int],
     contrast = s_fg - s_bg
     if contrast < 5.0:
         return None
-    weight = np.clip((score - s_bg) / contrast, 0.0, 1.0)
+    # The plateau a pixel is unmixed against: the core's, or lower where the marker's own
+    # chroma is (the sun glare clips its bright channel, so the chroma falls across the
+    # marker toward the glare; against the core's plateau that part would weigh less and
+    # pull the centre away from the glare). Local: the smoothed score's maximum within
+    # `_PLATEAU_REACH_PX` (an edge pixel still sees the plateau beside it), taken
+    # relative to the smoothed core's level, so that smoothing a narrow marker's core
+    # lowers nothing by itself.
+    size = 2 * _PLATEAU_REACH_PX + 1
+    smooth = cv2.blur(score, (3, 3))
+    smooth_fg = float(np.percentile(smooth[core], 75)) - s_bg
+    if smooth_fg <= 0:
+        return None
+    local = cv2.dilate(smooth, np.ones((size, size), np.uint8)) - s_bg
+    plateau = (contrast * np.minimum(local, smooth_fg) / smooth_fg if local_plateau
+               else np.full_like(score, contrast))
+    # Where the local plateau is near the background there is no marker to unmix against.
+    usable = plateau >= max(5.0, _MIN_PLATEAU_SHARE * contrast)
+    weight = np.where(usable, np.clip((score - s_bg) / np.maximum(plateau, 1e-6), 0.0, 1.0),
+                      0.0)
     # Only the region around the blob: another marker or the hull's edge is not it.
     near = cv2.dilate(in_range, np.ones((2 * margin_px + 1,) * 2, np.uint8))
     weight = np.where(near > 0, weight, 0.0)
@@ -156,8 +184,8 @@ def refine_centroid(frame_bgr: Image, blob: Blob, lo: tuple[int, int, int],
 
 def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
                  plane: PlaneMap, markers: BoatMarkers, settings: GroundtruthSettings,
-                 to_ideal_px: Callable[[FloatArray], FloatArray] | None = None
-                 ) -> BoatFix | DropReason:
+                 to_ideal_px: Callable[[FloatArray], FloatArray] | None = None,
+                 occluders: tuple[Occluder, ...] = ()) -> BoatFix | DropReason:
     """Find the stern and bow markers and return base_link in map, or why not.
 
     Args:
@@ -168,6 +196,8 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
         markers: the boat's marker layout.
         settings: thresholds.
         to_ideal_px: maps (N, 2) image pixels to undistorted pixels (None: no lens model).
+        occluders: fixed things over the water (a roof); a marker whose footprint at the
+            measured pose comes within `settings.occluder_margin_px` of one is not measured.
     """
     px_per_m = plane.px_per_m(plane.to_map(np.array([[0.5 * frame_bgr.shape[1],
                                                       0.5 * frame_bgr.shape[0]]]))[0])
@@ -177,9 +207,11 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
         lo, hi = settings.colours[spec.colour]
         expected_px = spec.area_m2 * px_per_m**2
         blobs = find_blobs(hsv_small, scale, lo, hi, 0.2 * expected_px)
+        wide = min(spec.size_m) * px_per_m >= 3 * _PLATEAU_REACH_PX
         refined = [c for c in (refine_centroid(frame_bgr, blob, lo, hi,
                                                settings.marker_window_px,
-                                               COLOUR_BGR[spec.colour]) for blob in blobs)
+                                               COLOUR_BGR[spec.colour], wide)
+                               for blob in blobs)
                    if c is not None and _area_ratio(c.area_px, expected_px) > 0.5]
         if not refined:
             return reason
@@ -206,6 +238,22 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
     stern_m = plane.to_map(pair_px[:1], markers.stern.height_m)[0]
     bow_m = plane.to_map(pair_px[1:], markers.bow.height_m)[0]
     fix = pose_from_markers(stern_m, bow_m, markers, stern.centre_px, bow.centre_px, 1.0)
+    # A marker partly under a roof is the centre of its visible part, pulled away from the
+    # roof by half the part hidden: its footprint placed there still reaches under it.
+    margin_m = settings.occluder_margin_px / px_per_m
+    for spec in (markers.stern, markers.bow):
+        reach_px = footprint_corners_px(spec, fix, plane, margin_m).astype(np.float32)
+        for occluder in occluders:
+            over_px = plane.to_image(occluder.polygon_m, occluder.height_m).astype(np.float32)
+            overlap, _ = cv2.intersectConvexConvex(reach_px, over_px)
+            if overlap > 0.0:
+                return DropReason.MARKER_OCCLUDED
+    # The search above only wants blobs of about the right size; a marker partly hidden
+    # passes it with its centre pulled into the visible part. Judged against its own
+    # footprint at the measured pose (the scale varies across a tilted frame).
+    for centroid, spec in ((stern, markers.stern), (bow, markers.bow)):
+        if centroid.area_px < settings.min_marker_area_ratio * footprint_area_px(spec, fix, plane):
+            return DropReason.MARKER_OCCLUDED
     # Confidence: how evenly each marker's known footprint, placed at the measured pose,
     # is filled with its colour. Glare or shadow washing out part of a marker drags its
     # centroid toward the rest; the footprint then shows the missing part.
@@ -217,6 +265,30 @@ def measure_boat(frame_bgr: Image, hsv_small: np.ndarray, scale: float,
     if confidence < settings.min_marker_confidence:
         return DropReason.MARKER_CONFIDENCE
     return dataclasses.replace(fix, confidence=confidence)
+
+
+def footprint_corners_px(spec: MarkerSpec, fix: BoatFix, plane: PlaneMap,
+                         grow_m: float = 0.0) -> FloatArray:
+    """Return the corners (4, 2) of the marker's box grown by `grow_m` at the pose, ideal px.
+
+    Projected at the marker's own height (a disc: its bounding square).
+    """
+    c, s = math.cos(fix.heading_rad), math.sin(fix.heading_rad)
+    half = 0.5 * np.asarray(spec.size_m, dtype=float) + grow_m
+    corners_body = spec.position_base_m + half * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]])
+    corners_map = corners_body @ np.array([[c, s], [-s, c]]) + np.array([fix.x_m, fix.y_m])
+    return plane.to_image(corners_map, spec.height_m)
+
+
+def footprint_area_px(spec: MarkerSpec, fix: BoatFix, plane: PlaneMap) -> float:
+    """Return the marker's image area at the measured pose, px^2 (ideal pixels).
+
+    The footprint's box is projected at the marker's own height: under a tilted camera
+    the scale varies across the frame, so the frame centre's scale would misjudge it.
+    """
+    corners_px = footprint_corners_px(spec, fix, plane)
+    box_px = float(abs(cv2.contourArea(corners_px.astype(np.float32))))
+    return box_px * (math.pi / 4.0 if spec.disc else 1.0)
 
 
 def _area_ratio(area_px: float, expected_px: float) -> float:
