@@ -60,7 +60,8 @@ from control.drift import DriftObserver
 from control.health import Health, estimate_health
 from control.hold import HoldGains, HoldInput, hold_command
 from control.state import PlanarState
-from planning.path import ClosestPoint, Path
+from planning.path import Path
+from planning.progress import PathProgress
 from tags.frames import wrap_angle
 from tags.types import StateEstimate
 
@@ -95,8 +96,6 @@ class DockGains:
         terminal_m, terminal_max_angle_rad: the berth phase and its heading limit.
         go_around_m, go_around_offset_m, go_around_until_m, go_around_min_m: go-around.
         back_off_after_s, back_off_speed_mps: lost-estimate behaviour.
-        progress_ahead_m, progress_behind_m, progress_regress_m, progress_jump_m: the
-            closest-point search around the last point (`_closest`), m.
     """
 
     converge_1pm: float = 3.0
@@ -135,10 +134,6 @@ class DockGains:
     go_around_min_m: float = 0.1
     back_off_after_s: float = 3.0
     back_off_speed_mps: float = 0.05
-    progress_ahead_m: float = 0.5
-    progress_behind_m: float = 0.3
-    progress_regress_m: float = 0.02
-    progress_jump_m: float = 0.3
 
 
 @dataclass
@@ -174,7 +169,7 @@ class DockController:
     _holding: bool = field(default=False, init=False, repr=False)
     _tilt_n: float | None = field(default=None, init=False, repr=False)
     _force_n: float = field(default=0.0, init=False, repr=False)
-    _s_m: float | None = field(default=None, init=False, repr=False)
+    progress: PathProgress = field(default_factory=PathProgress, repr=False)
 
     @classmethod
     def for_boat(cls, boat: BoatConfig, period_s: float = 0.05,
@@ -205,7 +200,7 @@ class DockController:
         """Clear filters and integrals but keep the drift estimate (the water is the same)."""
         self._holding = False
         self._tilt_n = None
-        self._s_m = None
+        self.progress.reset()
         self._t_s = None
         self._e_int = 0.0
         self._r_filt = 0.0
@@ -242,7 +237,8 @@ class DockController:
         alpha = dt / (g.rate_filter_tau_s + dt) if dt > 0 else 0.0
         self._r_filt += alpha * (state.r_radps - self._r_filt)
 
-        closest = self._closest(path, state.x_m, state.y_m)
+        # Near where it was: a path that doubles back has two legs at one place.
+        closest = self.progress.closest(path, state.x_m, state.y_m, self._backing)
         remaining = path.length_m - closest.s_m
         end_x, end_y, end_heading = path.end_pose
         if remaining <= 1e-9:
@@ -329,32 +325,6 @@ class DockController:
         force = self._surge(speed_ref, state.u_mps, current_u, dt)
         self._applied(force, torque)
         return force, torque
-
-    def _closest(self, path: Path, x_m: float, y_m: float) -> ClosestPoint:
-        """Return the boat's point on the path near its progress so far.
-
-        A path that doubles back (out along the dock axis, a hairpin, in along it) has
-        two legs at one place; the global nearest point jumped between them, and with
-        it the heading reference and the distance left (a boat near the dock on the way
-        out spun on the spot for 80 s, development seed 9). So the search runs ahead of
-        the last point (`progress_ahead_m`); a point behind it (within
-        `progress_behind_m`) wins only when it is `progress_regress_m` nearer, or at
-        all while backing out, and the global nearest only when it is
-        `progress_jump_m` nearer still (the estimate moved the boat).
-        """
-        g = self.gains
-        full = path.closest_point(x_m, y_m)
-        if self._s_m is not None:
-            s_prev = self._s_m
-            near = path.closest_point(x_m, y_m, (s_prev, s_prev + g.progress_ahead_m))
-            behind = path.closest_point(x_m, y_m, (s_prev - g.progress_behind_m, s_prev))
-            margin = 0.0 if self._backing else g.progress_regress_m
-            if behind.distance_m < near.distance_m - margin:
-                near = behind
-            if near.distance_m <= full.distance_m + g.progress_jump_m:
-                full = near
-        self._s_m = full.s_m
-        return full
 
     def _course_heading(self, vx: float, vy: float, speed: float, water_x: float,
                         water_y: float, e: float, path_heading: float, curvature_1pm: float,

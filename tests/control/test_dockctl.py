@@ -12,7 +12,7 @@ from control.controllers import PathFollowingController, make_docking_controller
 from control.dockctl import DockController
 from control.health import Health
 from control.state import PlanarState
-from planning.path import straight_path
+from planning.path import Path, straight_path
 from planning.world import default_dataset_dir
 from tags.frames import wrap_angle
 
@@ -122,16 +122,19 @@ def test_arrival_is_slow_and_stops_on_the_dock_point() -> None:
     assert abs(base[3]) < 0.01
 
 
+def _hairpin() -> Path:
+    # Out along y = 0 to x = 1.2, a U-turn, back along y = 0.01.
+    out = np.linspace(0.0, 1.2, 121)
+    back = np.linspace(1.2, 0.0, 121)[1:]
+    return Path(np.concatenate([out, back]),
+                np.concatenate([np.zeros_like(out), np.full_like(back, 0.01)]),
+                np.concatenate([np.zeros_like(out), np.full_like(back, math.pi)]))
+
+
 def test_progress_keeps_the_leg_being_followed_where_a_path_doubles_back() -> None:
     # Out along the axis, a hairpin at x = 1.2, back in along it: a boat on the way back
     # at x = 0.6 is nearer the outward leg, but the distance left is the return leg's.
-    from planning.path import Path
-
-    out = np.linspace(0.0, 1.2, 121)
-    back = np.linspace(1.2, 0.0, 121)[1:]
-    path = Path(np.concatenate([out, back]),
-                np.concatenate([np.zeros_like(out), np.full_like(back, 0.01)]),
-                np.concatenate([np.zeros_like(out), np.full_like(back, math.pi)]))
+    path = _hairpin()
     controller = _controller()
     for i, x in enumerate(np.linspace(1.25, 0.6, 66)):
         controller.compute(PlanarState(float(x), 0.004, math.pi, u_mps=0.1), path, 0.05 * i)
@@ -142,13 +145,7 @@ def test_progress_keeps_the_leg_being_followed_where_a_path_doubles_back() -> No
 def test_a_boat_stopped_past_a_hairpin_vertex_moves_on_once_it_points_along_the_leg() -> None:
     # Past the vertex of a U-turn the closest point stays on the vertex; once the boat
     # points along the return leg the speed reference is no longer the corner's creep.
-    from planning.path import Path
-
-    out = np.linspace(0.0, 1.2, 121)
-    back = np.linspace(1.2, 0.0, 121)[1:]
-    path = Path(np.concatenate([out, back]),
-                np.concatenate([np.zeros_like(out), np.full_like(back, 0.01)]),
-                np.concatenate([np.zeros_like(out), np.full_like(back, math.pi)]))
+    path = _hairpin()
     controller = _controller()
     controller.compute(PlanarState(1.3, 0.005, math.pi, u_mps=0.0), path, 0.0)
     assert controller.debug[3] == pytest.approx(path.length_m - 1.205, abs=0.01)
