@@ -261,26 +261,40 @@ def make_docking_controller(name: str, boat: BoatConfig, period_s: float,
         name: "dock", or a CONTROLLERS name (wrapped in HealthGated).
         boat: the boat (dock's inertia and drag).
         period_s: the control period, s.
-        gains: dock: DockGains fields by name; a thesis law: its gain tuple.
+        gains: dock: DockGains fields by name, and HoldGains / DriftGains fields as
+            "hold.<field>" / "drift.<field>"; a thesis law: its gain tuple.
 
     Raises:
         ControlError: unknown name or gain.
     """
     if name == "dock":
-        from dataclasses import fields
+        from dataclasses import fields, replace
 
         from control.dockctl import DockController, DockGains
+        from control.drift import DriftGains
+        from control.hold import HoldGains
 
         if isinstance(gains, Sequence):
-            raise ControlError("dock takes its gains by name (DockGains fields)")
-        by_name = dict(gains or {})
-        known = {f.name for f in fields(DockGains)}
-        unknown = sorted(set(by_name) - known)
-        if unknown:
-            raise ControlError(f"unknown dock gain(s) {', '.join(unknown)}; "
-                               f"DockGains has {', '.join(sorted(known))}")
-        return DockController.for_boat(boat, period_s=period_s,
-                                       gains=DockGains(**{k: float(v) for k, v in by_name.items()}))
+            raise ControlError("dock takes its gains by name (DockGains fields, "
+                               "hold.<HoldGains field>, drift.<DriftGains field>)")
+        groups: dict[str, dict[str, float]] = {"": {}, "hold.": {}, "drift.": {}}
+        for key, value in dict(gains or {}).items():
+            prefix = next((p for p in ("hold.", "drift.") if key.startswith(p)), "")
+            groups[prefix][key[len(prefix):]] = float(value)
+        for prefix, cls in (("", DockGains), ("hold.", HoldGains), ("drift.", DriftGains)):
+            known = {f.name for f in fields(cls)}
+            unknown = sorted(set(groups[prefix]) - known)
+            if unknown:
+                raise ControlError(
+                    f"unknown dock gain(s) {', '.join(prefix + u for u in unknown)}; "
+                    f"{cls.__name__} has {', '.join(prefix + k for k in sorted(known))}")
+        controller = DockController.for_boat(boat, period_s=period_s,
+                                              gains=DockGains(**groups[""]))
+        if groups["hold."]:
+            controller.hold = replace(controller.hold or HoldGains(), **groups["hold."])
+        if groups["drift."]:
+            controller.observer.gains = replace(controller.observer.gains, **groups["drift."])
+        return controller
     if name in CONTROLLERS:
         if isinstance(gains, Mapping):
             raise ControlError(f"{name} takes its gains as a tuple")

@@ -264,7 +264,7 @@ class DockController:
                             self._v_filt[1] + gamma * (vy - self._v_filt[1]))
         if self.hold is not None and not self._backing:
             held = self._hold(state, (vx, vy), self._v_filt, (current_x, current_y), path,
-                              remaining, now)
+                              remaining, now, dt)
             if held is not None:
                 return held
         vx, vy = self._v_filt
@@ -370,7 +370,7 @@ class DockController:
 
     def _hold(self, state: PlanarState, velocity: tuple[float, float],
               smooth: tuple[float, float], current: tuple[float, float], path: Path,
-              remaining: float, now_s: float) -> tuple[float, float] | None:
+              remaining: float, now_s: float, dt: float) -> tuple[float, float] | None:
         """Return (F, T) holding the dock point against the drift, or None off the berth.
 
         Args:
@@ -378,6 +378,7 @@ class DockController:
                 lateral loop reads the low-pass: an estimator's velocity noise would
                 swing the bow; the along-axis loop tracks the dither and cannot wait).
             current: the drift estimate in map, m/s.
+            dt: time since the previous call, s (the tilt's low-pass).
         """
         assert self.hold is not None
         end_x, end_y, end_heading = path.end_pose
@@ -397,7 +398,6 @@ class DockController:
                          now_s, self._tilt_n)
         offset, rate, accel, force, feedback = hold_command(
             view, self.mass_kg, self.surge_drag_d1, self.sway_drag_d2, self.hold)
-        dt = self.period_s
         if self._tilt_n is None:
             self._tilt_n = feedback
         self._tilt_n += dt / (self.hold.tilt_filter_tau_s + dt) * (feedback - self._tilt_n)

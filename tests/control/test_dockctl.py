@@ -150,3 +150,17 @@ def test_a_boat_stopped_past_a_hairpin_vertex_moves_on_once_it_points_along_the_
     controller.compute(PlanarState(1.3, 0.005, math.pi, u_mps=0.0), path, 0.0)
     assert controller.debug[3] == pytest.approx(path.length_m - 1.205, abs=0.01)
     assert controller.debug[4] > 5 * controller.gains.corner_speed_mps
+
+
+def test_hold_and_drift_gains_are_set_by_prefixed_name() -> None:
+    from control.errors import ControlError
+
+    controller = make_docking_controller(
+        "dock", BOAT, 0.05, {"zeta": 1.2, "hold.max_offset_rad": 0.05,
+                             "drift.current_gain_1ps": 0.3})
+    assert isinstance(controller, DockController)
+    assert controller.gains.zeta == 1.2
+    assert controller.hold is not None and controller.hold.max_offset_rad == 0.05
+    assert controller.observer.gains.current_gain_1ps == 0.3
+    with pytest.raises(ControlError, match="hold.max_ofset_rad"):
+        make_docking_controller("dock", BOAT, 0.05, {"hold.max_ofset_rad": 0.05})
