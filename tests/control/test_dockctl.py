@@ -162,5 +162,5 @@ def test_hold_and_drift_gains_are_set_by_prefixed_name() -> None:
     assert controller.gains.zeta == 1.2
     assert controller.hold is not None and controller.hold.max_offset_rad == 0.05
     assert controller.observer.gains.current_gain_1ps == 0.3
-    with pytest.raises(ControlError, match="hold.max_ofset_rad"):
+    with pytest.raises(ControlError, match=r"hold\.max_ofset_rad"):
         make_docking_controller("dock", BOAT, 0.05, {"hold.max_ofset_rad": 0.05})
