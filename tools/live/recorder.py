@@ -140,12 +140,12 @@ def _writer_main(items: Any, results: Any, out_dir: Path, limits: RecorderLimits
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     import functools
 
-    import tools.bags.writer
+    import tools.bags.staged
 
-    # A BagWriter builds a fresh typestore, and rosbags compiles its serializers per
-    # typestore: per 1 s segment that costs more than the data. This process only writes
-    # segments, so it shares one (the lead may prefer a typestore argument on BagWriter).
-    namespace = vars(tools.bags.writer)
+    # A BagWriter builds a fresh typestore (in its base class, tools.bags.staged), and
+    # rosbags compiles its serializers per typestore: per 1 s segment that costs more
+    # than the data. This process only writes segments, so it shares one.
+    namespace = vars(tools.bags.staged)
     namespace["writer_typestore"] = functools.lru_cache(maxsize=None)(
         namespace["writer_typestore"])
 
