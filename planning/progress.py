@@ -59,14 +59,19 @@ class PathProgress:
             backing: the follower reverses along the path: a point behind needs no margin.
         """
         g = self.gains
-        full = path.closest_point(x_m, y_m)
-        if self.s_m is not None:
+        if self.s_m is None:
+            best = path.closest_point(x_m, y_m)
+        else:
             s_prev = self.s_m
-            near = path.closest_point(x_m, y_m, (s_prev, s_prev + g.ahead_m))
+            best = path.closest_point(x_m, y_m, (s_prev, s_prev + g.ahead_m))
             behind = path.closest_point(x_m, y_m, (s_prev - g.behind_m, s_prev))
-            if behind.distance_m < near.distance_m - (0.0 if backing else g.regress_m):
-                near = behind
-            if near.distance_m <= full.distance_m + g.jump_m:
-                full = near
-        self.s_m = full.s_m
-        return full
+            if behind.distance_m < best.distance_m - (0.0 if backing else g.regress_m):
+                best = behind
+            # The whole path is searched only when the windowed point is far enough off
+            # for another part to be `jump_m` nearer (every control step calls this).
+            if best.distance_m > g.jump_m:
+                full = path.closest_point(x_m, y_m)
+                if best.distance_m > full.distance_m + g.jump_m:
+                    best = full
+        self.s_m = best.s_m
+        return best
