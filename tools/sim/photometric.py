@@ -418,7 +418,9 @@ def develop_rows(planes: F32Array, width: int, rows: tuple[int, int], frame: Fra
     image *= scale
     image += np.float32(0.5)
     np.clip(image, 0, scale, out=image)
-    np.take(_tone_lut(float(config.tone_gamma)), image.astype(np.uint16), out=out[r0:r1])
+    # A plain take then a copy: `take` into `out` goes through a buffer (about 1.6x the
+    # cost of both).
+    out[r0:r1] = np.take(_tone_lut(float(config.tone_gamma)), image.astype(np.uint16))
 
 
 def add_sensor_noise(image: F32Array, rng: np.random.Generator,

@@ -70,11 +70,14 @@ class PixelRays:
         about the pixel centre (the lens' second derivative over half a pixel moves a
         ray by < 1e-3 px).
         """
-        def at(rays: F32Array) -> F32Array:
-            return np.take(rays, pixels, axis=1)[:, :, None]
-
-        sub: F32Array = (at(self.rays_cam) + du[None, None, :] * at(self.drays_du)
-               + dv[None, None, :] * at(self.drays_dv)).reshape(3, -1)
+        # Row by row (a gather per component, then a (P, K) broadcast): a (3, P) gather
+        # costs 3-4x as much. Per component r + du dr/du + dv dr/dv, summed in that order.
+        sub = np.empty((3, pixels.size * du.size), dtype=np.float32)
+        for component in range(3):
+            total = sub[component].reshape(pixels.size, du.size)
+            np.multiply(self.drays_du[component].take(pixels)[:, None], du[None, :], out=total)
+            total += self.rays_cam[component].take(pixels)[:, None]
+            total += self.drays_dv[component].take(pixels)[:, None] * dv[None, :]
         sub /= np.sqrt(sub[0] * sub[0] + sub[1] * sub[1] + sub[2] * sub[2])
         return sub
 
