@@ -112,7 +112,9 @@ def pose3_from_msg(position: Msg, orientation: Msg) -> Pose3:
     """
     t = _vec3(position)
     q = _quat_xyzw(orientation)
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))) or np.linalg.norm(q) < 1e-9:
+    # Checked on the Python floats: numpy reductions over 3 or 4 values cost more than
+    # the rest of a message's conversion.
+    if not (_finite(t) and _finite(q)) or math.hypot(*q) < 1e-9:
         raise UnusableMessageError("nan")
     return pose3_from_tq(t, q)
 
@@ -172,6 +174,11 @@ IMU_MAX_ACCEL_MPS2 = 1000.0
 IMU_MAX_GYRO_RADPS = 100.0
 
 
+def _finite(values: FloatArray) -> bool:
+    # All finite, on the Python floats (a numpy reduction over 3 values costs ~5 us).
+    return all(map(math.isfinite, values.tolist()))
+
+
 def _fmt(vec: FloatArray) -> str:
     return "(" + ", ".join(f"{v:.6g}" for v in vec) + ")"
 
@@ -195,13 +202,13 @@ def imu_from_msg(msg: Msg, stamp_ns: int) -> ImuSample:
     gyro = _vec3(msg.angular_velocity)
     if msg.linear_acceleration_covariance[0] == -1 or msg.angular_velocity_covariance[0] == -1:
         raise UnusableMessageError("no_data")
-    if not (np.all(np.isfinite(accel)) and np.all(np.isfinite(gyro))):
+    if not (_finite(accel) and _finite(gyro)):
         raise UnusableMessageError("nan", f"linear_acceleration {_fmt(accel)}, "
                                    f"angular_velocity {_fmt(gyro)}")
-    if np.max(np.abs(accel)) > IMU_MAX_ACCEL_MPS2:
+    if max(map(abs, accel.tolist())) > IMU_MAX_ACCEL_MPS2:
         raise UnusableMessageError("absurd", f"linear_acceleration {_fmt(accel)} m/s^2 "
                                    f"(beyond {IMU_MAX_ACCEL_MPS2:g})")
-    if np.max(np.abs(gyro)) > IMU_MAX_GYRO_RADPS:
+    if max(map(abs, gyro.tolist())) > IMU_MAX_GYRO_RADPS:
         raise UnusableMessageError("absurd", f"angular_velocity {_fmt(gyro)} rad/s "
                                    f"(beyond {IMU_MAX_GYRO_RADPS:g})")
     orientation, orientation_cov = _imu_orientation(msg)
@@ -211,10 +218,11 @@ def imu_from_msg(msg: Msg, stamp_ns: int) -> ImuSample:
 def _imu_orientation(msg: Msg) -> tuple[FloatArray | None, FloatArray | None]:
     # ROS marks "no orientation" with covariance[0] = -1; a zero quaternion is no
     # orientation either (drivers that never fill it).
+    if msg.orientation_covariance[0] == -1:
+        return None, None
     q = _quat_xyzw(msg.orientation)
     cov = np.asarray(msg.orientation_covariance, dtype=float).reshape(3, 3)
-    if cov[0, 0] == -1 or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9 \
-            or not np.all(np.isfinite(cov)):
+    if not _finite(q) or math.hypot(*q) < 1e-9 or not np.all(np.isfinite(cov)):
         return None, None
     return q / np.linalg.norm(q), cov
 

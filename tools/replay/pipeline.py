@@ -7,6 +7,7 @@ owns no I/O: it decodes, detects, and feeds the estimator, counting what it skip
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
@@ -140,7 +141,11 @@ class LocalizationPipeline:
 
     def on_imu(self, sample: ImuSample) -> FrameResult | None:
         """Pass an IMU sample on, skipping non-finite ones (a keyframe when camera-less)."""
-        if not (np.all(np.isfinite(sample.accel_mps2)) and np.all(np.isfinite(sample.gyro_radps))):
+        # On the six Python floats: two numpy reductions per sample cost ~4 % of a
+        # precomputed-detection replay.
+        values = [*np.asarray(sample.accel_mps2).reshape(-1).tolist(),
+                  *np.asarray(sample.gyro_radps).reshape(-1).tolist()]
+        if not all(map(math.isfinite, values)):
             self.counts["imu_nonfinite"] += 1
             return None
         self.counts["imu_samples"] += 1
