@@ -15,11 +15,10 @@ from tools.sim.photometric import (
     decode_jpeg,
     encode_jpeg,
     exposure_at,
-    make_tag_shadows,
     motion_blur,
-    shadow_factor,
     to_uint8,
 )
+from tools.sim.shadows import make_tag_shadows, shadow_factor
 
 
 def test_exposure_schedule_is_a_pure_function_of_seed_and_time() -> None:

@@ -9,7 +9,8 @@ Map of the package:
     alvar.py       ar_track_alvar emulation with the mirrored-branch "singularity" flips
     overhead.py    the overhead drone video (yellow circle, pink stern dot, green bow)
     run.py         run_simulation: everything above, rendered frames, the bag, side files
-    scene.py, openwater.py, rays.py, pixels.py, shading.py, photometric.py, render.py
+    scene.py, openwater.py, rays.py, pixels.py, shading.py, shadows.py, photometric.py,
+    render.py
                    the fisheye camera renderer (ray casting the pool scene)
 
 Names are imported lazily so that importing one module does not pull in the renderer.

@@ -1,4 +1,6 @@
-"""Photometric realism as pure functions: exposure schedule, shadows, blur, noise, JPEG.
+"""Photometric realism as pure functions: exposure schedule, blur, noise, JPEG.
+
+The shadow bands across tags live in `tools.sim.shadows`.
 
 Everything works on linear radiance (float32, BGR) until `to_uint8` applies the sensor's
 tone curve, because shot noise and motion blur are linear-light phenomena. Randomness comes
@@ -11,21 +13,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cache, cached_property
+from functools import cache
 from typing import NamedTuple
 
 import cv2
 import numpy as np
 import numpy.typing as npt
 
-from tags.layout import TagLayout
 from tags.types import FloatArray, Image
 from tools.errors import ToolError
 
 __all__ = [
     "FrameFilter",
     "PhotometricConfig",
-    "ShadowStrip",
     "add_sensor_noise",
     "decode_jpeg",
     "develop_rows",
@@ -33,11 +33,9 @@ __all__ = [
     "exposure_at",
     "frame_filter",
     "has_sensor_noise",
-    "make_tag_shadows",
     "motion_blur",
     "optical_blur",
     "sensor_normals",
-    "shadow_factor",
     "to_uint8",
 ]
 
@@ -46,10 +44,6 @@ F32Array = npt.NDArray[np.float32]
 # Exposure steps are drawn per block of this length and decay with this time constant, s.
 _STEP_BLOCK_S = 60.0
 _STEP_DECAY_S = 8.0
-
-# Shadow bands are cast by things near their tag (a post, a railing): they reach this far
-# from the band's origin within the wall plane, m.
-_SHADOW_REACH_M = 0.6
 
 # Linear values are quantized to 12 bits before the 8-bit tone curve (a sensor's ADC).
 _LUT_BITS = 12
@@ -123,58 +117,6 @@ class PhotometricConfig:
                    shadow_fraction=0.0)
 
 
-@dataclass(frozen=True)
-class ShadowStrip:
-    """A soft-edged band of shadow on a planar surface (the shadow of a post or railing).
-
-    Attributes:
-        origin_map: a point on the band's centre line, on the surface, m.
-        normal_map: the surface's unit normal (the band applies to surfaces facing it).
-        across_map: unit vector in the surface, perpendicular to the band.
-        half_width_m: half the band's width, m.
-        penumbra_m: width of its soft edges, m.
-        depth: fraction of light removed in the umbra.
-    """
-
-    origin_map: FloatArray
-    normal_map: FloatArray
-    across_map: FloatArray
-    half_width_m: float
-    penumbra_m: float
-    depth: float
-
-    @cached_property
-    def rows(self) -> _StripRows:
-        """The float32 vectors and pre-filter bounds `shadow_factor` uses, made once."""
-        normal = self.normal_map.astype(np.float32)
-        across = self.across_map.astype(np.float32)
-        # Cheap pre-filter, a box round the band's reach: along the plane's dominant axis
-        # (exact for walls along x or y) a point within 2 cm of the plane and the reach
-        # of the origin differs from it by at most `depth`; along the others by `reach`.
-        axis = int(np.argmax(np.abs(normal)))
-        n_axis = float(abs(normal[axis]))
-        reach = _SHADOW_REACH_M + 0.02
-        depth = (0.02 + reach * math.sqrt(max(0.0, 1.0 - n_axis**2))) / n_axis
-        bound = np.full(3, reach, dtype=np.float32)
-        bound[axis] = depth
-        origin = self.origin_map.astype(np.float32)
-        return _StripRows(normal, origin, across, np.cross(normal, across), axis, depth, reach,
-                          origin - bound, origin + bound)
-
-
-class _StripRows(NamedTuple):
-    # A strip's constants in float32 (see `ShadowStrip.rows`).
-    normal: F32Array
-    origin: F32Array
-    across: F32Array
-    along: F32Array
-    axis: int
-    depth_m: float
-    reach_m: float
-    low: F32Array
-    high: F32Array
-
-
 def exposure_at(stamp_ns: int, config: PhotometricConfig, seed: int) -> float:
     """Return the camera's exposure gain at a time: slow drift times occasional steps.
 
@@ -209,83 +151,6 @@ def exposure_at(stamp_ns: int, config: PhotometricConfig, seed: int) -> float:
             past = times <= t_s
             stops += float(np.sum(sizes[past] * np.exp(-(t_s - times[past]) / _STEP_DECAY_S)))
     return float(2.0**stops)
-
-
-def make_tag_shadows(
-    layout: TagLayout, rng: np.random.Generator, config: PhotometricConfig
-) -> tuple[ShadowStrip, ...]:
-    """Choose tags that get a shadow edge across them and build the shadow bands.
-
-    Each chosen tag gets a band, tilted up to 35 deg from vertical, whose one edge crosses
-    the black square, so part of the tag is lit and part is not.
-
-    Args:
-        layout: the tags.
-        rng: randomness (deterministic per seed).
-        config: shadow fraction, depth and penumbra.
-    """
-    strips = []
-    for spec in sorted(layout, key=lambda s: s.tag_id):
-        draw = rng.uniform(size=6)
-        if draw[0] >= config.shadow_fraction:
-            continue
-        R = np.asarray(spec.T_map_tag.rotation().matrix())
-        centre = np.asarray(spec.T_map_tag.translation())
-        tilt = (draw[1] - 0.5) * math.radians(70.0)
-        across = R[:, 0] * math.cos(tilt) + R[:, 1] * math.sin(tilt)
-        half_width = 0.05 + 0.25 * float(draw[2])
-        # Put one band edge within the middle 60 % of the black square.
-        edge = (draw[3] - 0.5) * 0.6 * spec.size_m
-        side = 1.0 if draw[4] < 0.5 else -1.0
-        origin = centre + across * (edge + side * half_width)
-        lo, hi = config.shadow_penumbra_m
-        depth_lo, depth_hi = config.shadow_depth
-        strips.append(ShadowStrip(origin, R[:, 2].copy(), across, half_width,
-                                  lo + (hi - lo) * float(draw[5]),
-                                  depth_lo + (depth_hi - depth_lo) * float(rng.uniform())))
-    return tuple(strips)
-
-
-def shadow_factor(points_map: F32Array, normals_map: F32Array,
-                  shadows: tuple[ShadowStrip, ...]) -> F32Array:
-    """Return the fraction of light reaching each point (1 = unshadowed).
-
-    A band darkens points within 2 cm of its surface plane (and 0.6 m of its origin) whose
-    normal faces the same way; its edges ramp linearly over the penumbra.
-
-    Args:
-        points_map: (3, N) surface points, one row per component, m.
-        normals_map: (3, N) unit surface normals, one row per component.
-        shadows: the bands.
-    """
-    light = np.ones(points_map.shape[1], dtype=np.float32)
-    if points_map.shape[1] == 0:
-        return light
-    # The points' bounding box: a band whose reach misses it costs nothing more.
-    low, high = points_map.min(axis=1), points_map.max(axis=1)
-    for strip in shadows:
-        c = strip.rows
-        if np.any((c.high < low) | (c.low > high)):
-            continue
-        normal, origin, axis = c.normal, c.origin, c.axis
-        # The plane's axis first (it rules out all but one wall), then the others on
-        # what is left.
-        rows = np.flatnonzero(np.abs(points_map[axis] - origin[axis]) < c.depth_m)
-        for other in {0, 1, 2} - {axis}:
-            rows = rows[np.abs(np.take(points_map[other], rows) - origin[other]) < c.reach_m]
-        if rows.size == 0:
-            continue
-        # Row-wise gathers: numpy picks columns of a (3, N) block far slower.
-        offset = np.take(points_map, rows, axis=1) - origin[:, None]
-        keep = ((np.abs(normal @ offset) < 0.02)
-                & (normal @ np.take(normals_map, rows, axis=1) > 0.9)
-                & (np.abs(c.along @ offset) < _SHADOW_REACH_M))
-        rows, offset = rows[keep], np.take(offset, np.flatnonzero(keep), axis=1)
-        across = np.abs(c.across @ offset)
-        # Coverage 1 inside, 0 outside, linear across a penumbra centred on the edge.
-        coverage = np.clip((strip.half_width_m - across) / strip.penumbra_m + 0.5, 0.0, 1.0)
-        light[rows] *= (1.0 - strip.depth * coverage).astype(np.float32)
-    return light
 
 
 def optical_blur(image: F32Array, sigma_px: float) -> F32Array:

@@ -41,7 +41,6 @@ from tools.sim.photometric import (
     exposure_at,
     frame_filter,
     has_sensor_noise,
-    make_tag_shadows,
     sensor_normals,
 )
 from tools.sim.pixels import (
@@ -55,6 +54,7 @@ from tools.sim.pixels import (
 from tools.sim.rays import LensField, lens_field, project_rays
 from tools.sim.scene import Hits, Material, RaycastScene, build_scene
 from tools.sim.shading import LightingConfig, make_textures, shade
+from tools.sim.shadows import ShadowBands, make_tag_shadows
 
 __all__ = ["Renderer", "TagTruth", "main"]
 
@@ -154,7 +154,7 @@ class Renderer:
                                   nthreads=0 if self._threads == 1 else self._threads)
         static_rng = np.random.default_rng([self.seed, 0x5CE])
         self._textures = make_textures(static_rng)
-        self._shadows = make_tag_shadows(world.tags, static_rng, self.photometric)
+        self._shadows = ShadowBands(make_tag_shadows(world.tags, static_rng, self.photometric))
         self.pixels: PixelRays = pixel_rays(camera, self.field, self.photometric.vignetting)
         self._chunks = self.pixels.chunks()
         self._bands = [(r, min(r + _SENSOR_BAND_ROWS, height))

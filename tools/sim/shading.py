@@ -14,8 +14,8 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from tools.sim.photometric import ShadowStrip, shadow_factor
 from tools.sim.scene import Hits, Material
+from tools.sim.shadows import ShadowBands
 
 __all__ = ["LightingConfig", "SurfaceTextures", "make_textures", "shade"]
 
@@ -142,7 +142,7 @@ def shade(
     stamp_ns: int,
     lighting: LightingConfig,
     textures: SurfaceTextures,
-    shadows: tuple[ShadowStrip, ...],
+    shadows: ShadowBands,
     sun_visible: npt.NDArray[np.bool_] | None = None,
 ) -> F32Array:
     """Return the radiance reaching the camera along each ray, (3, N) BGR linear.
@@ -202,7 +202,7 @@ def shade(
 def _shade_solid(hits: Hits, solid: npt.NDArray[np.int64] | None,
                  origin: tuple[np.float32, np.float32, np.float32], directions_map: F32Array,
                  lighting: LightingConfig, textures: SurfaceTextures,
-                 shadows: tuple[ShadowStrip, ...], sun_visible: npt.NDArray[np.bool_] | None,
+                 shadows: ShadowBands, sun_visible: npt.NDArray[np.bool_] | None,
                  out: F32Array) -> F32Array:
     # Walls, deck, dock and tags: the rays `solid` of the batch (None: every ray).
     ox, oy, oz = origin
@@ -227,7 +227,7 @@ def _shade_solid(hits: Hits, solid: npt.NDArray[np.int64] | None,
     gradient = np.clip(1.0 + gx * points[0] + gy * points[1], 0.4, 1.8)
     texture = (lighting.sky_irradiance + lighting.sun_irradiance * cos_sun) * gradient
     if shadows:
-        texture *= shadow_factor(points, normals, shadows)
+        texture *= shadows.factor(points, normals)
     if np.any(kind != Material.TAG):
         # Texture coordinates from the two map axes spanning the face (its normal's
         # dominant axis): walls facing x use (y, z), walls facing y use (x, z), tops
