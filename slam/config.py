@@ -80,7 +80,15 @@ class EstimatorConfig:
         mode: causal or full-run output.
         tag_factor: corners, pose or both.
         robust_kernel: M-estimator on tag factors.
-        robust_k: kernel width in whitened units (sigmas).
+        robust_k: kernel width in whitened units (sigmas). 3: a Cauchy kernel keeps
+            96 % of the Gaussian efficiency of the 2- to 6-D tag factors there (2 kept
+            91 %), and the tags' noise models are approximations (pose-only noise is
+            fitted, not known), so inliers a little beyond them must keep their
+            weight: 2 -> 3 lowered fg's RMSE on 34 of 40 development runs (seeds
+            60-69, both tools.sim flip sources and modes; median -8 %, worst +13 %)
+            and on the synthetic image runs, and left the real tagslam_test runs
+            within 0.1 mm. Gross outliers are the gates' and the flip hypotheses'
+            job, not the kernel's.
         use_imu: False for camera-only recordings (random-walk pose motion prior).
         lag_s: fixed-lag smoother window, s.
         lost_after_s: declare `lost` when no tag was accepted for this long, s.
@@ -207,7 +215,7 @@ class EstimatorConfig:
     mode: Mode = Mode.ONLINE
     tag_factor: TagFactorKind = TagFactorKind.CORNERS
     robust_kernel: RobustKernel = RobustKernel.CAUCHY
-    robust_k: float = 2.0
+    robust_k: float = 3.0
     use_imu: bool = True
     lag_s: float = 3.0
     lost_after_s: float = 1.0

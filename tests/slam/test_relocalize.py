@@ -22,31 +22,50 @@ def _recovery_s(errors, back_at_s: float) -> float:
     return float(t_s[bad[-1]] - back_at_s) if len(bad) else 0.0
 
 
-@pytest.fixture(scope="module")
-def kidnap_run(layout, camera, rig) -> SyntheticRun:
-    # Blind for 0.3 s, moved 1 m meanwhile with nothing felt by the IMU.
+def _kidnap_run(layout, camera, rig, offset_m: float) -> SyntheticRun:
+    # Blind for 0.3 s, moved offset_m meanwhile with nothing felt by the IMU.
     return make_run(layout, camera, rig, SyntheticConfig(
         duration_s=7.0, seed=2, blind_s=((3.0, 3.3),), kidnap_at_s=3.1,
-        kidnap_offset_m=(1.0, 0.0, 0.0)))
+        kidnap_offset_m=(offset_m, 0.0, 0.0)))
 
 
-def test_a_kidnapped_boat_is_relocalised_within_a_second_and_it_is_reported(
-        layout, camera, rig, kidnap_run) -> None:
-    estimator = make_estimator("fg", EstimatorConfig(layout=layout, camera=camera, rig=rig))
-    errors = score_against_truth(feed_run(estimator, kidnap_run), kidnap_run, skip_s=1.0)
-    assert _recovery_s(errors, 3.3) < _BACK_S
+@pytest.fixture(scope="module")
+def kidnap_run(layout, camera, rig) -> SyntheticRun:
+    return _kidnap_run(layout, camera, rig, 1.0)
+
+
+@pytest.fixture(scope="module")
+def far_kidnap_run(layout, camera, rig) -> SyntheticRun:
+    return _kidnap_run(layout, camera, rig, 2.0)
+
+
+def _recovery_of(layout, camera, rig, run: SyntheticRun, relocalize: bool) -> tuple[float, list]:
+    config = EstimatorConfig(layout=layout, camera=camera, rig=rig) if relocalize else \
+        EstimatorConfig(layout=layout, camera=camera, rig=rig, relocalize_after_s=None)
+    estimator = make_estimator("fg", config)
+    errors = score_against_truth(feed_run(estimator, run), run, skip_s=1.0)
     assert errors.translation_m[-1] < 0.01
-    stamps = estimator.history.reinitialisation_stamps_ns()
+    return _recovery_s(errors, 3.3), estimator.history.reinitialisation_stamps_ns()
+
+
+@pytest.mark.parametrize("run_name", ["kidnap_run", "far_kidnap_run"])
+def test_a_kidnapped_boat_is_relocalised_within_a_second_and_it_is_reported(
+        layout, camera, rig, run_name, request) -> None:
+    recovery_s, stamps = _recovery_of(layout, camera, rig, request.getfixturevalue(run_name),
+                                      relocalize=True)
+    assert recovery_s < _BACK_S
     assert len(stamps) == 1 and 3.3 <= stamps[0] * 1e-9 <= 3.3 + _BACK_S
 
 
-def test_without_relocalization_the_kidnapped_boat_takes_longer_than_a_second(
-        layout, camera, rig, kidnap_run) -> None:
-    config = EstimatorConfig(layout=layout, camera=camera, rig=rig, relocalize_after_s=None)
-    estimator = make_estimator("fg", config)
-    errors = score_against_truth(feed_run(estimator, kidnap_run), kidnap_run, skip_s=1.0)
-    assert _recovery_s(errors, 3.3) > _BACK_S
-    assert estimator.history.reinitialisation_stamps_ns() == []
+def test_without_relocalization_the_kidnapped_boat_takes_longer(
+        layout, camera, rig, kidnap_run, far_kidnap_run) -> None:
+    # The robust kernel lets fg walk back from 1 m by itself in under a second (0.9 s),
+    # but at half the speed of a re-initialisation (0.4 s); from 2 m it takes 1.5 s.
+    with_s, _ = _recovery_of(layout, camera, rig, kidnap_run, relocalize=True)
+    without_s, stamps = _recovery_of(layout, camera, rig, kidnap_run, relocalize=False)
+    assert stamps == [] and without_s > 2.0 * with_s
+    far_s, stamps = _recovery_of(layout, camera, rig, far_kidnap_run, relocalize=False)
+    assert stamps == [] and far_s > _BACK_S
 
 
 def test_after_a_thirty_second_blind_gap_fg_is_back_within_a_second_and_ekf_said_lost(
