@@ -24,6 +24,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, V, X
 
+import slam.relocalize as reloc
 from slam.config import EstimatorConfig, Mode, TagFactorKind
 from slam.corner_tags import CornerLandmarks
 from slam.errors import EstimatorError
@@ -54,11 +55,6 @@ from slam.odometry import (
     start_odometry,
 )
 from slam.pose_tags import seen_by_tags
-from slam.relocalize import (
-    RelocalizationMonitor,
-    RelocalizationSettings,
-    disagreeing_pnp_pose,
-)
 from slam.start_hold import HeldEvent, StartHold, held_report
 from slam.trajectory import Trajectory
 from slam.window import OnlineTrack, rebuild_smoother
@@ -97,7 +93,7 @@ class FactorGraphEstimator:
         self._R_base_imu = np.asarray(config.rig.T_base_imu.rotation().matrix())
         self._smoother = new_smoother(self._config)
         self._relocalizer = None if config.relocalize_after_s is None else \
-            RelocalizationMonitor(RelocalizationSettings(
+            reloc.RelocalizationMonitor(reloc.RelocalizationSettings(
                 after_s=config.relocalize_after_s,
                 pose_only_after_s=max(config.relocalize_after_s,
                                       (config.bundle_jump_max_s or 0.0) + 1.0)))
@@ -395,8 +391,10 @@ class FactorGraphEstimator:
                                graph, values, stamps)
         if P_pred is not None:
             T_reinit = None if self._relocalizer is None else self._relocalizer.observe(
-                stamp_ns, disagreeing_pnp_pose(obs, T_pred, P_pred, tally, config),
-                not any(o.corners_measured for o in obs))
+                stamp_ns, reloc.disagreeing_pnp_pose(obs, T_pred, P_pred, tally, config),
+                not any(o.corners_measured for o in obs),
+                reloc.frame_position_hint(obs, self._T_base_cam, config),
+                clean=tally.accepted > 0 and not reloc.gated(tally))
             if T_reinit is None:
                 T_reinit = self._frame.believed_jump_restart(obs)
             if T_reinit is not None:

@@ -9,7 +9,12 @@ estimate is what is wrong and the estimator restarts from the latest PnP pose.
 
 Pose-only (ar_track_alvar) frames need a longer window: an ar_track_alvar bundle jump is
 exactly a run of consistent wrong frames (every tag reported from one mirrored camera),
-and it can last up to `bundle_jump_max_s`.
+and it can last up to `bundle_jump_max_s`. But a jump has an onset: the frames' own pose
+leaps, from one frame to the next, by what the mirrored branch moves the camera (tens of
+centimetres). When instead the run's first frame is where the last clean frame (tags
+accepted, none gated) put the boat, within a second, the frames moved on smoothly and the
+estimate drifted away from them (e.g. after an IMU bias corrupted by a jump, or holding
+one far tag): no jump began, and the short window holds.
 """
 
 from __future__ import annotations
@@ -21,18 +26,31 @@ import gtsam
 import numpy as np
 
 from slam.config import EstimatorConfig
-from slam.factors import POSE_ONLY_INIT_FACTOR, pnp_base_pose, pose_innovation
+from slam.factors import (
+    POSE_ONLY_INIT_FACTOR,
+    base_pose_from_tag,
+    pnp_base_pose,
+    pose_innovation,
+)
 from slam.health import RejectReason
 from slam.pose_tags import FRAME_PNP_SIGMA_M, FRAME_PNP_SIGMA_RAD, FrameTally
 from tags.types import FloatArray, Pose3, TagObservation
 
-__all__ = ["RelocalizationMonitor", "RelocalizationSettings", "disagreeing_pnp_pose"]
+__all__ = ["RelocalizationMonitor", "RelocalizationSettings", "disagreeing_pnp_pose",
+           "frame_position_hint", "gated"]
 
 # Rejections that mean "the estimate disagrees" (not "the tag is unusable").
 _GATE_REASONS = (RejectReason.REPROJECTION, RejectReason.MAHALANOBIS,
                  RejectReason.FLIP_BRANCH, RejectReason.AMBIGUOUS, RejectReason.BUNDLE_JUMP)
 # Mean normalized innovation of a frame's tags beyond which its own PnP is checked.
 _SUSPICIOUS_SIGMAS = 4.0
+# A clean frame older than this says nothing of where a run began (the boat moved on), s.
+_CLEAN_HINT_MAX_AGE_S = 1.0
+
+
+def gated(tally: FrameTally) -> bool:
+    """Return True if a gate rejected one of the frame's tags (the estimate disagrees)."""
+    return any(tally.rejected.get(reason, 0) for reason in _GATE_REASONS)
 
 
 def disagreeing_pnp_pose(obs: list[TagObservation], T_pred: Pose3, P_pred: FloatArray,
@@ -52,8 +70,7 @@ def disagreeing_pnp_pose(obs: list[TagObservation], T_pred: Pose3, P_pred: Float
     Returns:
         The PnP pose, or None (the frame agrees, is not suspicious, or its PnP is poor).
     """
-    gated = sum(tally.rejected.get(reason, 0) for reason in _GATE_REASONS)
-    if gated == 0 and not (tally.innovations and
+    if not gated(tally) and not (tally.innovations and
                            float(np.mean(tally.innovations)) > _SUSPICIOUS_SIGMAS):
         return None
     pose_only = not any(o.corners_measured for o in obs)
@@ -69,6 +86,20 @@ def disagreeing_pnp_pose(obs: list[TagObservation], T_pred: Pose3, P_pred: Float
     return solved[0]
 
 
+def frame_position_hint(obs: list[TagObservation], T_base_cam: Pose3,
+                        config: EstimatorConfig) -> FloatArray | None:
+    """Return where the frame's own tags put base_link, m: the median over its known tags.
+
+    Cheap (one compose per tag, no PnP), for continuity between consecutive frames only;
+    None if the frame has no known tag with a pose.
+    """
+    positions = [np.asarray(base_pose_from_tag(config.layout.tags[o.tag_id].T_map_tag,
+                                               o.solutions[0].T_cam_tag,
+                                               T_base_cam).translation(), dtype=float)
+                 for o in obs if o.tag_id in config.layout and o.solutions]
+    return np.median(np.array(positions), axis=0) if positions else None
+
+
 @dataclass(frozen=True)
 class RelocalizationSettings:
     """When the monitor calls for a re-initialisation.
@@ -76,7 +107,8 @@ class RelocalizationSettings:
     Attributes:
         after_s: consistent rejected frames must span at least this long, s.
         min_frames: and number at least this many.
-        pose_only_after_s: the span for frames with pose-only tags only, s.
+        pose_only_after_s: the span for frames with pose-only tags only, s, unless the
+            run began without a leap of the frames' own pose (then `after_s`).
         max_step_m, max_step_rad: consecutive frames' PnP poses must be this close
             (they are the same boat a frame apart), m and rad.
     """
@@ -96,15 +128,19 @@ class RelocalizationMonitor:
         self._first_ns: int | None = None
         self._frames = 0
         self._last: Pose3 | None = None
+        # The run began where the last clean frame was (no jump onset).
+        self._continuous = False
+        self._clean_hint: tuple[int, FloatArray] | None = None
 
     def reset(self) -> None:
         """Forget the current run (tags were accepted, or the estimator re-initialised)."""
         self._first_ns = None
         self._frames = 0
         self._last = None
+        self._continuous = False
 
-    def observe(self, stamp_ns: int, frame_pose: Pose3 | None,
-                pose_only: bool) -> Pose3 | None:
+    def observe(self, stamp_ns: int, frame_pose: Pose3 | None, pose_only: bool,
+                hint: FloatArray | None = None, clean: bool = False) -> Pose3 | None:
         """Add one frame; return the pose to re-initialise from, or None.
 
         Args:
@@ -113,22 +149,36 @@ class RelocalizationMonitor:
                 trustworthy and outside the prediction's gate; None otherwise (the
                 frame agrees with the estimate, or says nothing).
             pose_only: the frame's tags are pose-only (no measured corners).
+            hint: `frame_position_hint` of this frame (None: none, or not tracked).
+            clean: the estimate accepted the frame's tags and no gate rejected any.
         """
         if frame_pose is None:
+            if clean and hint is not None:
+                self._clean_hint = (stamp_ns, hint)
             self.reset()
             return None
         if self._last is not None and not self._close(self._last, frame_pose):
             self.reset()
         if self._first_ns is None:
             self._first_ns = stamp_ns
+            self._continuous = self._continues_clean(stamp_ns, frame_pose)
         self._frames += 1
         self._last = frame_pose
-        window_s = self._settings.pose_only_after_s if pose_only else self._settings.after_s
+        window_s = self._settings.pose_only_after_s if pose_only and not self._continuous \
+            else self._settings.after_s
         if self._frames >= self._settings.min_frames and \
                 (stamp_ns - self._first_ns) * 1e-9 >= window_s:
             self.reset()
             return frame_pose
         return None
+
+    def _continues_clean(self, stamp_ns: int, frame_pose: Pose3) -> bool:
+        # The run's first frame is where the last clean frame's tags put the boat.
+        if self._clean_hint is None:
+            return False
+        hint_ns, hint = self._clean_hint
+        return (stamp_ns - hint_ns) * 1e-9 <= _CLEAN_HINT_MAX_AGE_S and float(np.linalg.norm(
+            np.asarray(frame_pose.translation()) - hint)) <= self._settings.max_step_m
 
     def _close(self, a: Pose3, b: Pose3) -> bool:
         step = a.between(b)

@@ -1,0 +1,93 @@
+"""Relocalization of pose-only frames: a run of disagreeing frames that began without a
+leap of the frames' own pose is the estimate's drift, not a bundle jump (dev seeds)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pytest
+
+from slam.relocalize import RelocalizationMonitor, RelocalizationSettings
+from slam.trajectory import read_tum
+from tools.replay.run import DetectionSource, ReplayConfig, replay
+from tools.sim.alvar import AlvarMode, FlipSource
+from tools.sim.config import SimConfig
+from tools.sim.run import run_simulation
+
+_FRAME_NS = 200_000_000  # 5 Hz, ar_track_alvar's rate in tools.sim
+
+
+def _pose(x_m: float) -> gtsam.Pose3:
+    return gtsam.Pose3(gtsam.Rot3(), np.array([x_m, 0.0, 0.0]))
+
+
+def _first_reinit_s(monitor: RelocalizationMonitor, run_x_m: float,
+                    clean_x_m: float | None, clean_age_frames: int = 1) -> float | None:
+    """Feed a clean frame (if any), then a run of disagreeing pose-only frames at run_x_m."""
+    t_ns = 0
+    if clean_x_m is not None:
+        monitor.observe(t_ns, None, True, np.array([clean_x_m, 0.0, 0.0]), clean=True)
+        for _ in range(clean_age_frames - 1):
+            t_ns += _FRAME_NS
+            monitor.observe(t_ns, None, True, None, clean=False)
+    start_ns = t_ns + _FRAME_NS
+    for i in range(60):
+        t_ns = start_ns + i * _FRAME_NS
+        if monitor.observe(t_ns, _pose(run_x_m), True, np.array([run_x_m, 0.0, 0.0])):
+            return (t_ns - start_ns) * 1e-9
+    return None
+
+
+@pytest.mark.parametrize(("clean_x_m", "age_frames", "expect_short"), [
+    (1.03, 1, True),     # the run starts where the last clean frame put the boat
+    (1.30, 1, False),    # a 30 cm leap: a jump's onset
+    (None, 1, False),    # no clean frame at all
+    (1.03, 8, False),    # the clean frame is 1.6 s old: says nothing any more
+])
+def test_the_pose_only_window_is_short_only_for_a_run_without_an_onset(
+        clean_x_m: float | None, age_frames: int, expect_short: bool) -> None:
+    settings = RelocalizationSettings(after_s=0.4, pose_only_after_s=6.0)
+    reinit_s = _first_reinit_s(RelocalizationMonitor(settings), 1.0, clean_x_m, age_frames)
+    assert reinit_s is not None
+    if expect_short:
+        assert reinit_s < 1.0
+    else:
+        assert reinit_s >= 6.0
+
+
+def test_a_frame_that_was_gated_is_not_a_clean_reference() -> None:
+    monitor = RelocalizationMonitor(RelocalizationSettings())
+    monitor.observe(0, None, True, np.array([1.03, 0.0, 0.0]), clean=False)
+    reinit_s = _first_reinit_s(monitor, 1.0, None)
+    assert reinit_s is not None and reinit_s >= 6.0
+
+
+@pytest.fixture(scope="module")
+def drift_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    # Development seed 64 starts inside a bundle jump; from 7 s fg, its bias corrupted by
+    # the jump, drifts off clean frames, rejects them, and keeps only one far tag.
+    out = tmp_path_factory.mktemp("drift")
+    run_simulation(SimConfig(seed=64, duration_s=14.0, alvar=True,
+                             alvar_mode=AlvarMode.BUNDLE, alvar_flips=FlipSource.MIRROR,
+                             images=False, progress=False), out)
+    return out
+
+
+def test_fg_drifting_off_clean_frames_relocalises_within_a_second(drift_run: Path) -> None:
+    result = replay(ReplayConfig(bags=(drift_run / "run.bag",), estimators=("fg",),
+                                 detections=DetectionSource.PRECOMPUTED, write_mcap=False,
+                                 progress=False))
+    estimate = result.runs[0].trajectory
+    truth = read_tum(drift_run / "truth.tum")
+    t0_ns = truth.stamps_ns[0]
+    reinit_s = [(s - t0_ns) * 1e-9 for s in result.runs[0].history.reinitialisation_stamps_ns()]
+    # The drift's first rejected frame is at 7.2 s; the 6 s pose-only window would wait
+    # until 13 s (23 cm off by then).
+    assert any(7.2 <= s <= 8.2 for s in reinit_s)
+    window = (estimate.stamps_ns >= t0_ns + 8 * 10**9) & (estimate.stamps_ns <= t0_ns + 13 * 10**9)
+    index = np.clip(np.searchsorted(truth.stamps_ns, estimate.stamps_ns[window]), 0,
+                    len(truth.stamps_ns) - 1)
+    errors = np.linalg.norm(estimate.positions_xyz[window] - truth.positions_xyz[index], axis=1)
+    assert errors.max() < 0.10
