@@ -157,8 +157,11 @@ class EstimatorConfig:
             a boat's waterline is rarely surveyed to the centimetre); None holds the
             surface at map z = 0.
         random_walk_sigma_mps, random_walk_sigma_radps: camera-only motion prior, per s
-            (loose: an identity-mean random walk biases a moving camera; on tagslam_test
-            0.5 m/s gave 6 mm RMS against TagSLAM, 2 m/s 2 mm).
+            (loose: an identity-mean random walk biases a moving camera, and it only has
+            to keep the solve conditioned; on tagslam_test test_16, hand-held, 0.5 m/s
+            gave 6 mm RMS against TagSLAM, 2 m/s 2.1 mm, 20 m/s 1.1 mm; test_17 and
+            test_23 unchanged within 0.02 mm. A constant-velocity mean instead was worse
+            on test_16, 2.3 mm: the hand-held camera is jerky).
         init_max_rms_px: initial multi-tag PnP must reproject better than this, px.
         relocalize_after_s: re-initialise from a frame's own multi-tag PnP when, for at
             least this long, every frame's tags were rejected while their PnP solutions
@@ -246,8 +249,8 @@ class EstimatorConfig:
     heave_sigma_m: float = 0.01
     tilt_sigma_rad: float = math.radians(3.0)
     water_plane_sigma_m: float | None = None
-    random_walk_sigma_mps: float = 2.0
-    random_walk_sigma_radps: float = 4.0
+    random_walk_sigma_mps: float = 20.0
+    random_walk_sigma_radps: float = 40.0
     init_max_rms_px: float = 3.0
     relocalize_after_s: float | None = 0.4
     gps_origin: GpsOrigin | None = None

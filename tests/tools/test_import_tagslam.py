@@ -80,3 +80,23 @@ def test_importing_a_folder_that_is_not_tagslam_is_one_line(
     assert berth(["import", "tagslam", str(tmp_path), "--out", str(tmp_path / "o")]) == 1
     err = capsys.readouterr().err
     assert err.startswith("berth: error:") and err.count("\n") == 1
+
+
+def test_on_the_hand_held_run_fg_does_not_lose_to_the_per_frame_pnp(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # test_16's camera is hand-held and jerky: a tight identity-mean motion prior made fg
+    # lag it (2.1 mm against pnp's 1.1 mm at random_walk_sigma_mps = 2).
+    summary = _import("test_16", tmp_path, capsys)
+    assert berth(["map", str(DATA / "test_16" / "tag_detections.bag"), "--anchor-tags",
+                  *map(str, summary["known_tags"]), "--world", str(tmp_path / "world.yaml"),
+                  "--camera", str(tmp_path / "camera.yaml"), "--out",
+                  str(tmp_path / "world.yaml"), "--json"]) == 0
+    capsys.readouterr()
+    assert berth(["replay", str(DATA / "test_16" / "tag_detections.bag"),
+                  "--world", str(tmp_path / "world.yaml"),
+                  "--camera", str(tmp_path / "camera.yaml"), "--boat", str(tmp_path / "boat.yaml"),
+                  "--truth", str(tmp_path / "truth.tum"), "--estimator", "fg,pnp", "--no-imu", "--platform", "free", "--no-mcap",
+                  "--json"]) == 0
+    metrics = json.loads(capsys.readouterr().out)
+    assert metrics["fg"]["ape_translation_m"]["rmse"] <= \
+        1.1 * metrics["pnp"]["ape_translation_m"]["rmse"]
