@@ -95,8 +95,8 @@ def test_on_the_hand_held_run_fg_does_not_lose_to_the_per_frame_pnp(
     assert berth(["replay", str(DATA / "test_16" / "tag_detections.bag"),
                   "--world", str(tmp_path / "world.yaml"),
                   "--camera", str(tmp_path / "camera.yaml"), "--boat", str(tmp_path / "boat.yaml"),
-                  "--truth", str(tmp_path / "truth.tum"), "--estimator", "fg,pnp", "--no-imu", "--platform", "free", "--no-mcap",
-                  "--json"]) == 0
+                  "--truth", str(tmp_path / "truth.tum"), "--estimator", "fg,pnp", "--no-imu",
+                  "--platform", "free", "--no-mcap", "--json"]) == 0
     metrics = json.loads(capsys.readouterr().out)
     assert metrics["fg"]["ape_translation_m"]["rmse"] <= \
         1.1 * metrics["pnp"]["ape_translation_m"]["rmse"]
