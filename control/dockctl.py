@@ -56,6 +56,7 @@ import numpy as np
 
 from control.allocation import allocate
 from control.boat import BoatConfig
+from control.crab import crab_heading
 from control.drift import DriftObserver
 from control.health import Health, estimate_health
 from control.hold import HoldGains, HoldInput, hold_command
@@ -96,6 +97,9 @@ class DockGains:
         terminal_m, terminal_max_angle_rad: the berth phase and its heading limit.
         go_around_m, go_around_offset_m, go_around_until_m, go_around_min_m: go-around.
         back_off_after_s, back_off_speed_mps: lost-estimate behaviour.
+        max_crab_rad: largest crab into the drift estimate at low speed (control/crab.py;
+            0 turns it off), rad.
+        crab_deadband_mps: the drift estimate is shrunk by this before the crab, m/s.
     """
 
     converge_1pm: float = 3.0
@@ -134,6 +138,8 @@ class DockGains:
     go_around_min_m: float = 0.1
     back_off_after_s: float = 3.0
     back_off_speed_mps: float = 0.05
+    max_crab_rad: float = math.radians(35.0)
+    crab_deadband_mps: float = 0.005
 
 
 @dataclass
@@ -284,6 +290,11 @@ class DockController:
         # stays on the outgoing leg when the boat stops past a sharp corner.
         carrot_x, carrot_y = path.look_ahead(closest.s_m, g.lookahead_m)
         los = math.atan2(carrot_y - state.y_m, carrot_x - state.x_m)
+        # Crab into the drift: the boat is about to move off along the bow, and it should
+        # head over ground for the carrot at the speed it will reach, not be set by the
+        # current (the course law inherits a course 20-40 deg off otherwise).
+        los = crab_heading(los, self._go_speed(remaining), (current_x, current_y),
+                           g.max_crab_rad, g.crab_deadband_mps)
         if self._backing:
             # Reversing along the axis: the bow keeps the axis, the stern leads; a
             # heading change moves the stern the other way, hence the sign.
@@ -444,6 +455,13 @@ class DockController:
         ahead = max(0.0, float(arc[lo + sharp[0]]) - s_m)
         return min(g.cruise_speed_mps,
                    math.sqrt(g.corner_speed_mps ** 2 + 2 * g.corner_decel_mps2 * ahead))
+
+    def _go_speed(self, remaining_m: float) -> float:
+        """Return the speed a boat setting off `remaining_m` from the end will reach, m/s."""
+        g = self.gains
+        stop = math.sqrt(g.arrival_speed_mps ** 2 + 2 * g.decel_mps2
+                         * max(0.0, remaining_m - g.arrival_m))
+        return max(2 * g.course_speed_mps, min(g.cruise_speed_mps, stop))
 
     def _speed_profile(self, remaining_m: float, heading_error_rad: float,
                        cross_track_m: float, health: Health) -> float:
