@@ -168,10 +168,11 @@ def test_a_replan_that_fails_keeps_the_old_path(monkeypatch: pytest.MonkeyPatch)
             return self.inner.plan(x, y, heading)
 
     monkeypatch.setattr(loop, "make_planner", lambda name, world: FailsAfterFirst())
-    # A 0.15 m/s drift (the boat's cruise speed) pushes it more than 0.35 m off its first
-    # path. (Toward +y the drift-compensating controller holds the path: it must be -y.)
+    # A 0.25 m/s drift (well above the boat's cruise speed: no crab can stem it) pushes it
+    # more than 0.35 m off its first path. (At 0.15 m/s the controller, crabbing into the
+    # drift, holds the path either way.)
     config = LoopConfig((1.5, 1.5, -1.6), estimator="truth", seed=1, duration_s=25.0,
-                        current_mps=(0.0, -0.15))
+                        current_mps=(0.0, -0.25))
     metrics = run_loop(config, WORLD, BOAT).metrics
     assert metrics["replan_failures"] >= 1
     assert metrics["replans"] == 0
