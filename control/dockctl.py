@@ -139,7 +139,7 @@ class DockGains:
     back_off_after_s: float = 3.0
     back_off_speed_mps: float = 0.05
     max_crab_rad: float = math.radians(35.0)
-    crab_deadband_mps: float = 0.005
+    crab_deadband_mps: float = 0.01
 
 
 @dataclass
