@@ -33,6 +33,8 @@ def crab_heading(course_rad: float, speed_mps: float, current_xy_mps: tuple[floa
         current_xy_mps: water velocity in map (the drift estimate), m/s.
         max_crab_rad: largest angle between the returned heading and the course (or its
             reverse), rad: a current as fast as the boat would ask for a crab across it.
+        deadband_mps: the current's speed is shrunk by this first (an estimate of still
+            water is never exactly zero), m/s.
         reverse: the boat reverses along the course (the stern leads).
 
     Returns:
