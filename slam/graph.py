@@ -18,6 +18,7 @@ import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import replace
+from functools import partial
 from typing import Any
 
 import gtsam
@@ -393,7 +394,7 @@ class FactorGraphEstimator:
             T_reinit = None if self._relocalizer is None else self._relocalizer.observe(
                 stamp_ns, reloc.disagreeing_pnp_pose(obs, T_pred, P_pred, tally, config),
                 not any(o.corners_measured for o in obs),
-                reloc.frame_position_hint(obs, self._T_base_cam, config),
+                partial(reloc.frame_position_hint, obs, self._T_base_cam, config),
                 clean=tally.accepted > 0 and not reloc.gated(tally))
             if T_reinit is None:
                 T_reinit = self._frame.believed_jump_restart(obs)

@@ -20,6 +20,7 @@ one far tag): no jump began, and the short window holds.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import gtsam
@@ -130,7 +131,7 @@ class RelocalizationMonitor:
         self._last: Pose3 | None = None
         # The run began where the last clean frame was (no jump onset).
         self._continuous = False
-        self._clean_hint: tuple[int, FloatArray] | None = None
+        self._clean_hint: tuple[int, Callable[[], FloatArray | None]] | None = None
 
     def reset(self) -> None:
         """Forget the current run (tags were accepted, or the estimator re-initialised)."""
@@ -140,7 +141,8 @@ class RelocalizationMonitor:
         self._continuous = False
 
     def observe(self, stamp_ns: int, frame_pose: Pose3 | None, pose_only: bool,
-                hint: FloatArray | None = None, clean: bool = False) -> Pose3 | None:
+                hint: Callable[[], FloatArray | None] | None = None,
+                clean: bool = False) -> Pose3 | None:
         """Add one frame; return the pose to re-initialise from, or None.
 
         Args:
@@ -149,7 +151,8 @@ class RelocalizationMonitor:
                 trustworthy and outside the prediction's gate; None otherwise (the
                 frame agrees with the estimate, or says nothing).
             pose_only: the frame's tags are pose-only (no measured corners).
-            hint: `frame_position_hint` of this frame (None: none, or not tracked).
+            hint: returns `frame_position_hint` of this frame; called only when a run
+                starts after this frame, so the per-frame update pays nothing for it.
             clean: the estimate accepted the frame's tags and no gate rejected any.
         """
         if frame_pose is None:
@@ -176,8 +179,11 @@ class RelocalizationMonitor:
         # The run's first frame is where the last clean frame's tags put the boat.
         if self._clean_hint is None:
             return False
-        hint_ns, hint = self._clean_hint
-        return (stamp_ns - hint_ns) * 1e-9 <= _CLEAN_HINT_MAX_AGE_S and float(np.linalg.norm(
+        hint_ns, hint_of = self._clean_hint
+        if (stamp_ns - hint_ns) * 1e-9 > _CLEAN_HINT_MAX_AGE_S:
+            return False
+        hint = hint_of()
+        return hint is not None and float(np.linalg.norm(
             np.asarray(frame_pose.translation()) - hint)) <= self._settings.max_step_m
 
     def _close(self, a: Pose3, b: Pose3) -> bool:

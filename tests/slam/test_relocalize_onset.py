@@ -28,14 +28,15 @@ def _first_reinit_s(monitor: RelocalizationMonitor, run_x_m: float,
     """Feed a clean frame (if any), then a run of disagreeing pose-only frames at run_x_m."""
     t_ns = 0
     if clean_x_m is not None:
-        monitor.observe(t_ns, None, True, np.array([clean_x_m, 0.0, 0.0]), clean=True)
+        hint = np.array([clean_x_m, 0.0, 0.0])
+        monitor.observe(t_ns, None, True, lambda: hint, clean=True)
         for _ in range(clean_age_frames - 1):
             t_ns += _FRAME_NS
             monitor.observe(t_ns, None, True, None, clean=False)
     start_ns = t_ns + _FRAME_NS
     for i in range(60):
         t_ns = start_ns + i * _FRAME_NS
-        if monitor.observe(t_ns, _pose(run_x_m), True, np.array([run_x_m, 0.0, 0.0])):
+        if monitor.observe(t_ns, _pose(run_x_m), True, lambda: np.array([run_x_m, 0.0, 0.0])):
             return (t_ns - start_ns) * 1e-9
     return None
 
@@ -59,7 +60,7 @@ def test_the_pose_only_window_is_short_only_for_a_run_without_an_onset(
 
 def test_a_frame_that_was_gated_is_not_a_clean_reference() -> None:
     monitor = RelocalizationMonitor(RelocalizationSettings())
-    monitor.observe(0, None, True, np.array([1.03, 0.0, 0.0]), clean=False)
+    monitor.observe(0, None, True, lambda: np.array([1.03, 0.0, 0.0]), clean=False)
     reinit_s = _first_reinit_s(monitor, 1.0, None)
     assert reinit_s is not None and reinit_s >= 6.0
 
