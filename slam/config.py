@@ -176,8 +176,6 @@ class EstimatorConfig:
             (even segments fused, odd ones held out for scoring); None fuses all.
         extra_iterations: additional iSAM2 iterations per frame (camera-only mode always
             does at least one: its constant-velocity guess is far poorer than the IMU's).
-        shared_landmarks: one landmark per tag corner for the whole window (True) or
-            fresh pinned landmarks per frame (False, cheaper: they are leaves).
         corner_landmark_window_s: per-frame pinned corner landmarks leave the smoother
             this long after their keyframe (their projection factors then stay as one
             marginal on that pose until it leaves); None keeps them the whole lag. Kept
@@ -261,7 +259,6 @@ class EstimatorConfig:
     truth_max_dt_s: float = 0.02
     truth_fusion_segments_s: float | None = None
     extra_iterations: int = 0
-    shared_landmarks: bool = False
     corner_landmark_window_s: float | None = 0.3
     covariance_every_frames: int = 3
     relinearize_threshold: float = 0.05

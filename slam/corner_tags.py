@@ -56,7 +56,7 @@ class CornerLandmarks:
     """Adds a tag's corner projection factors on landmarks pinned at the survey.
 
     Args:
-        config: layout, noise and `shared_landmarks`, `lag_s`.
+        config: layout, noise, `lag_s` and `corner_landmark_window_s`.
         camera: the corner-factor lens model.
         T_base_cam: camera optical frame in base_link (body_P_sensor).
     """
@@ -95,7 +95,7 @@ class CornerLandmarks:
         measured_px = self._camera.measurement_px(observation.corners_px)
         pose_key = X(k)
         noise = self._noise if noise is None else noise
-        shift_noise = None if shift_sigma_m is None or self._config.shared_landmarks else \
+        shift_noise = None if shift_sigma_m is None else \
             gtsam.noiseModel.Isotropic.Sigma(3, shift_sigma_m)
         # Values.insert dispatches on the type in Python; insertPoint3 does not.
         insert = values.insertPoint3
@@ -125,8 +125,7 @@ class CornerLandmarks:
         # landmark stamped (window - lag) earlier leaves `corner_landmark_window_s` after
         # its frame (never in the update that adds it: + 1 us).
         window_s = self._config.corner_landmark_window_s
-        if self._config.shared_landmarks or window_s is None \
-                or window_s >= self._config.lag_s:
+        if window_s is None or window_s >= self._config.lag_s:
             return t_s
         return t_s - self._config.lag_s + window_s + 1e-6
 
@@ -148,10 +147,9 @@ class CornerLandmarks:
         self._last_seen_s.clear()
 
     def _key(self, k: int, tag_id: int, corner: int) -> int:
-        # Shared keys tie every pose in the window to one landmark (denser Bayes tree);
-        # per-frame keys are leaves eliminated at once. Both are pinned by a tight prior.
-        if self._config.shared_landmarks:
-            return int(L(tag_id * 4 + corner))
+        # Per-frame keys are leaves eliminated at once, pinned by a tight prior. (Keys
+        # shared by every frame of the window made a denser Bayes tree, and keys that
+        # the smoother's fast marginalization cannot remove: gone since 2026-12-18.)
         return int(L(k * _MAX_TAG_CORNERS + tag_id * 4 + corner))
 
     def _alive(self, key: int, prev_t_s: float) -> bool:

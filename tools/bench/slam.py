@@ -46,7 +46,6 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 
 CHOICES: dict[str, dict[str, Any]] = {
-    "corners-shared-landmarks": {"tag_factor": TagFactorKind.CORNERS, "shared_landmarks": True},
     "corners-lag5": {"tag_factor": TagFactorKind.CORNERS, "lag_s": 5.0},
     "corners-lag2": {"tag_factor": TagFactorKind.CORNERS, "lag_s": 2.0},
     "corners-no-water-prior": {"tag_factor": TagFactorKind.CORNERS, "platform": Platform.FREE},
