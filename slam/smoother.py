@@ -38,6 +38,9 @@ class FixedLagSmoother:
         self._stamps_s: dict[int, float] = {}
         self._latest_s = float("-inf")
         self._result: Any = None
+        # Every key of the window at _WINDOW, kept across updates: building the ~300-key
+        # map afresh cost a tenth of an fg frame. None until built (and after a failure).
+        self._window_groups: Any = None
 
     def update(self, graph: Any = None, values: Any = None,
                stamps: Mapping[int, float] | None = None) -> Any:
@@ -57,31 +60,58 @@ class FixedLagSmoother:
             self._latest_s = max(self._latest_s, max(new.values()))
         cutoff_s = self._latest_s - self._lag_s
         leaving = [key for key, stamp_s in self._stamps_s.items() if stamp_s < cutoff_s]
-        groups = self._ordering_groups(leaving, new)
+        window_groups, self._window_groups = self._window_groups, None
+        groups = self._ordering_groups(leaving, new, window_groups)
         self._result = self._isam.update(graph, values, [], groups)
         if leaving:
             self._marginalize(leaving)
+        self._window_groups = self._carry_groups(window_groups, leaving, new)
         return self._result
 
-    def _ordering_groups(self, leaving: list[int], new: Mapping[int, float]) -> Any:
+    def _ordering_groups(self, leaving: list[int], new: Mapping[int, float],
+                         window_groups: Any) -> Any:
         # CCOLAMD wants every group below the number of variables it orders, and iSAM2
         # passes it only the affected ones: the new keys and at least the one old key
         # they hang on. So three groups only when two or more keys are new, two for one,
         # and iSAM2's own ordering while nothing is new, everything is, or the window
-        # is tiny.
+        # is tiny. A key the map leaves out is in group 0 (gtsam's
+        # Ordering::ColamdConstrained), so _LEAVING keys need no entry.
         if not new or len(new) == len(self._stamps_s) or len(self._stamps_s) < 3:
             return None
-        three = bool(leaving) and len(new) >= 2
-        first = set(leaving)
         groups: Any = gtsam.KeyGroupMap()
-        for key in self._stamps_s:
-            if key in new:
-                groups.insert2(key, _NEW if three else _WINDOW)
-            elif key in first or not three:
-                groups.insert2(key, _LEAVING)
-            else:
+        if not (leaving and len(new) >= 2):
+            for key in new:
                 groups.insert2(key, _WINDOW)
-        return groups
+            return groups
+        if window_groups is None:  # the window's keys before this update, at _WINDOW
+            window_groups = groups
+            for key in self._stamps_s:
+                if key not in new:
+                    groups.insert2(key, _WINDOW)
+        for key in leaving:
+            window_groups.erase(key)
+        for key in new:
+            window_groups.erase(key)
+            window_groups.insert2(key, _NEW)
+        return window_groups
+
+    def _carry_groups(self, window_groups: Any, leaving: list[int],
+                      new: Mapping[int, float]) -> Any:
+        # After an update: this update's keys join the rest of the window at _WINDOW and
+        # the marginalized ones are gone, so the next update changes only those entries.
+        groups: Any = window_groups
+        if groups is None:
+            groups = gtsam.KeyGroupMap()
+            for key in self._stamps_s:
+                if key not in new:
+                    groups.insert2(key, _WINDOW)
+        for key in leaving:
+            groups.erase(key)
+        for key in new:
+            groups.erase(key)
+            if key in self._stamps_s:
+                groups.insert2(key, _WINDOW)
+        return groups if groups.size() == len(self._stamps_s) else None
 
     def _marginalize(self, leaving: list[int]) -> None:
         try:

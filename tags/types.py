@@ -6,6 +6,7 @@ Every record carries `stamp_ns` (integer nanoseconds) and SI units. Poses are
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -265,7 +266,8 @@ class TagObservation:
     @property
     def range_m(self) -> float:
         """Distance from the camera to the tag centre (best solution), m."""
-        return float(np.linalg.norm(self.best.T_cam_tag.translation()))
+        x, y, z = self.best.T_cam_tag.translation().tolist()
+        return math.sqrt(x * x + y * y + z * z)
 
     @property
     def viewing_angle_rad(self) -> float:
@@ -273,7 +275,11 @@ class TagObservation:
 
         0 when the camera looks straight at the tag.
         """
+        # normal . (-t) / |t| with the normal R e_z: -(R^T t)_z / |t|, in scalars (this
+        # runs for every tag of every frame; the numpy version cost 3x as much)
         T = self.best.T_cam_tag
-        normal_cam = T.rotation().matrix()[:, 2]
-        to_camera = -np.asarray(T.translation()) / max(self.range_m, 1e-12)
-        return float(np.arccos(np.clip(normal_cam @ to_camera, -1.0, 1.0)))
+        t_cam = T.translation()
+        x, y, z = t_cam.tolist()
+        cos_angle = -float(T.rotation().unrotate(t_cam)[2]) / max(
+            math.sqrt(x * x + y * y + z * z), 1e-12)
+        return math.acos(min(1.0, max(-1.0, cos_angle)))

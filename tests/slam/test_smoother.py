@@ -143,3 +143,74 @@ def test_keys_that_are_not_leaves_are_reordered_then_marginalized() -> None:
                            plain.calculateEstimatePose3(key).translation(), atol=1e-9)
     assert np.allclose(refusing.marginalCovariance(X(29)), plain.marginalCovariance(X(29)),
                        atol=1e-9)
+
+
+class _RecordsGroups:
+    """An ISAM2 that checks each update's ordering groups against the rule, from scratch."""
+
+    def __init__(self, smoother: FixedLagSmoother) -> None:
+        self._smoother, self._isam = smoother, smoother._isam
+        self.checked = {"none": 0, "two": 0, "three": 0}
+
+    def update(self, graph: Any, values: Any, removed: Any, groups: Any, *rest: Any) -> Any:
+        stamps = self._smoother._stamps_s  # already holds this update's keys
+        new = self._smoother.last_new
+        cutoff_s = self._smoother._latest_s - self._smoother._lag_s
+        leaving = {key for key, t in stamps.items() if t < cutoff_s}
+        if not new or len(new) == len(stamps) or len(stamps) < 3:
+            assert groups is None
+            self.checked["none"] += 1
+        else:
+            three = bool(leaving) and len(new) >= 2
+            for key in stamps:
+                want = (2 if three else 1) if key in new else \
+                    0 if key in leaving or not three else 1
+                try:
+                    got = groups.at(key)
+                except (IndexError, RuntimeError):
+                    got = 0  # absent keys are group 0 in Ordering::ColamdConstrained
+                assert got == want, (gtsam.DefaultKeyFormatter(key), got, want)
+            assert groups.size() <= len(stamps)
+            self.checked["three" if three else "two"] += 1
+        return self._isam.update(graph, values, removed, groups, *rest)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._isam, name)
+
+
+def _checked_updates(config: EstimatorConfig, run: Any) -> dict[str, int]:
+    # Feed the run with every smoother's ISAM2 behind _RecordsGroups; count the cases.
+    estimator = make_estimator("fg", config)
+    recorders: list[_RecordsGroups] = []
+    original_update = FixedLagSmoother.update
+
+    def update(self: FixedLagSmoother, graph: Any = None, values: Any = None,
+               stamps: Any = None) -> Any:
+        if not isinstance(self._isam, _RecordsGroups):
+            self._isam = _RecordsGroups(self)
+            recorders.append(self._isam)
+        self.last_new = dict(stamps or {})  # type: ignore[attr-defined]
+        return original_update(self, graph, values, stamps)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(FixedLagSmoother, "update", update)
+        for stamp_ns, event in run.events():
+            if isinstance(event, ImuSample):
+                estimator.add_imu(event)
+            else:
+                estimator.add_tags(stamp_ns, event)
+    return {k: sum(r.checked[k] for r in recorders) for k in ("none", "two", "three")}
+
+
+def test_the_carried_ordering_groups_follow_the_rule_every_update(layout, camera,
+                                                                  rig) -> None:
+    # The window's group map is kept across updates (not rebuilt each one): every update's
+    # map must still say what a fresh one would, through keys leaving (poses, per-frame
+    # landmarks), in each case of the rule.
+    run = make_run(layout, camera, rig,
+                   SyntheticConfig(duration_s=2.5, seed=7, camera_hz=_CAMERA_HZ))
+    for window_s in (0.3, None):  # landmarks leave before their pose, or with it
+        checked = _checked_updates(EstimatorConfig(
+            layout=layout, camera=camera, rig=rig, lag_s=0.8,
+            corner_landmark_window_s=window_s), run)
+        assert checked["three"] > 10 and checked["two"] > 0 and checked["none"] > 0, checked
