@@ -78,16 +78,13 @@ class FixedLagSmoother:
         # Ordering::ColamdConstrained), so _LEAVING keys need no entry.
         if not new or len(new) == len(self._stamps_s) or len(self._stamps_s) < 3:
             return None
-        groups: Any = gtsam.KeyGroupMap()
         if not (leaving and len(new) >= 2):
+            groups: Any = gtsam.KeyGroupMap()
             for key in new:
                 groups.insert2(key, _WINDOW)
             return groups
         if window_groups is None:  # the window's keys before this update, at _WINDOW
-            window_groups = groups
-            for key in self._stamps_s:
-                if key not in new:
-                    groups.insert2(key, _WINDOW)
+            window_groups = self._old_keys_map(new)
         for key in leaving:
             window_groups.erase(key)
         for key in new:
@@ -99,12 +96,7 @@ class FixedLagSmoother:
                       new: Mapping[int, float]) -> Any:
         # After an update: this update's keys join the rest of the window at _WINDOW and
         # the marginalized ones are gone, so the next update changes only those entries.
-        groups: Any = window_groups
-        if groups is None:
-            groups = gtsam.KeyGroupMap()
-            for key in self._stamps_s:
-                if key not in new:
-                    groups.insert2(key, _WINDOW)
+        groups: Any = self._old_keys_map(new) if window_groups is None else window_groups
         for key in leaving:
             groups.erase(key)
         for key in new:
@@ -112,6 +104,14 @@ class FixedLagSmoother:
             if key in self._stamps_s:
                 groups.insert2(key, _WINDOW)
         return groups if groups.size() == len(self._stamps_s) else None
+
+    def _old_keys_map(self, new: Mapping[int, float]) -> Any:
+        # The map afresh: every key of the window but this update's, at _WINDOW.
+        groups: Any = gtsam.KeyGroupMap()
+        for key in self._stamps_s:
+            if key not in new:
+                groups.insert2(key, _WINDOW)
+        return groups
 
     def _marginalize(self, leaving: list[int]) -> None:
         try:
