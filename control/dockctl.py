@@ -224,9 +224,14 @@ class DockController:
         los = crab_heading(los, self._go_speed(remaining), (current_x, current_y),
                            g.max_crab_rad, g.crab_deadband_mps)
         if self._backing:
-            # Reversing along the axis: the bow keeps the axis, the stern leads; a
-            # heading change moves the stern the other way, hence the sign.
-            heading_ref = path_heading + math.atan2(e, 4 * g.lookahead_m)
+            # Reversing along the axis, the stern leads, on a course over ground bent back
+            # onto the axis, crabbed into the drift: backing out slowly, a cross current
+            # otherwise sets the boat further off than it came in, and it comes in off
+            # again.
+            heading_ref = crab_heading(
+                path_heading + math.pi + math.atan2(e, 4 * g.lookahead_m),
+                g.back_off_speed_mps, (current_x, current_y), g.max_crab_rad,
+                g.crab_deadband_mps, reverse=True)
         elif steer_speed < g.course_speed_mps:
             # In the berth a slow boat keeps the axis: pointing the bow at the path
             # there only turns the hull under a velocity it keeps (sway).

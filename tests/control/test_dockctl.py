@@ -164,3 +164,30 @@ def test_hold_and_drift_gains_are_set_by_prefixed_name() -> None:
     assert controller.observer.gains.current_gain_1ps == 0.3
     with pytest.raises(ControlError, match=r"hold\.max_ofset_rad"):
         make_docking_controller("dock", BOAT, 0.05, {"hold.max_ofset_rad": 0.05})
+
+
+def test_a_go_around_backs_out_onto_the_axis_against_a_cross_current() -> None:
+    # 7 cm off the axis 0.25 m from the dock point: too far off to go in, so it backs out
+    # to 1 m and comes in again. A 2 cm/s current pushes it further off (-y), and the
+    # drift observer knows it (as after an approach). Backing out along the axis with
+    # only a small heading correction, the boat was set 16 cm off by the time it turned
+    # (dev seed 7's first start went around until the time limit, never inside 5 cm).
+    from control.dynamics import base_to_cg, cg_to_base, step
+
+    current = (0.0, -0.02)
+    controller = _controller()
+    controller.observer.current_xy_mps = current
+    state = base_to_cg(np.array([0.25, -0.07, math.pi, 0.08, 0.0, 0.0]), BOAT)
+    backing = []
+    for k in range(round(20.0 / 0.05)):
+        base = cg_to_base(state, BOAT)
+        force, torque = controller.compute(PlanarState.from_array(base), APPROACH, k * 0.05)
+        backing.append((controller.debug[4] < 0, float(base[0]), float(base[1])))
+        for _ in range(10):
+            state = step(state, np.array([force, 0.0, torque]), BOAT, 0.005, current)
+    assert backing[0][0], "the offset start must call a go-around"
+    end = next(i for i, (b, _, _) in enumerate(backing) if not b)
+    _, x_m, y_m = backing[end]
+    assert x_m > 0.95  # backed out to go_around_until_m
+    assert abs(y_m) < 0.03  # back on the axis, not set further off
+    assert all(not b for b, _, _ in backing[end:])  # and in without a second go-around
