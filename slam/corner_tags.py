@@ -148,8 +148,8 @@ class CornerLandmarks:
 
     def _key(self, k: int, tag_id: int, corner: int) -> int:
         # Per-frame keys are leaves eliminated at once, pinned by a tight prior. (Keys
-        # shared by every frame of the window made a denser Bayes tree, and keys that
-        # the smoother's fast marginalization cannot remove: gone since 2026-12-18.)
+        # shared by the window's frames were an option until 2026-12-18: a denser Bayes
+        # tree, and keys the smoother's marginalization could not remove.)
         return int(L(k * _MAX_TAG_CORNERS + tag_id * 4 + corner))
 
     def _alive(self, key: int, prev_t_s: float) -> bool:
