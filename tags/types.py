@@ -28,6 +28,16 @@ Pose3 = Any
 """`gtsam.Pose3` (gtsam ships no type stubs)."""
 
 
+def all_finite(*vectors: npt.ArrayLike) -> bool:
+    """Return True if every value of the small vectors is finite.
+
+    On the Python floats: per message or sample, a numpy reduction over 3 or 4 values
+    costs more (~5 us) than the rest of the check.
+    """
+    return all(all(map(math.isfinite, np.asarray(v, dtype=float).reshape(-1).tolist()))
+               for v in vectors)
+
+
 @dataclass(frozen=True)
 class ImuSample:
     """One IMU reading in the IMU frame.
@@ -278,8 +288,6 @@ class TagObservation:
         # normal . (-t) / |t| with the normal R e_z: -(R^T t)_z / |t|, in scalars (this
         # runs for every tag of every frame; the numpy version cost 3x as much)
         T = self.best.T_cam_tag
-        t_cam = T.translation()
-        x, y, z = t_cam.tolist()
-        cos_angle = -float(T.rotation().unrotate(t_cam)[2]) / max(
-            math.sqrt(x * x + y * y + z * z), 1e-12)
+        cos_angle = -float(T.rotation().unrotate(T.translation())[2]) / max(
+            self.range_m, 1e-12)
         return math.acos(min(1.0, max(-1.0, cos_angle)))

@@ -26,6 +26,7 @@ from tags.types import (
     TagDetections,
     TagPoseDetection,
     TruthPose,
+    all_finite,
 )
 from tools.bags.covariance import covariance_gtsam_from_ros, covariance_ros_from_gtsam
 from tools.bags.images import decode_raw_image
@@ -112,9 +113,7 @@ def pose3_from_msg(position: Msg, orientation: Msg) -> Pose3:
     """
     t = _vec3(position)
     q = _quat_xyzw(orientation)
-    # Checked on the Python floats: numpy reductions over 3 or 4 values cost more than
-    # the rest of a message's conversion.
-    if not (_finite(t) and _finite(q)) or math.hypot(*q) < 1e-9:
+    if not all_finite(t, q) or math.hypot(*q) < 1e-9:
         raise UnusableMessageError("nan")
     return pose3_from_tq(t, q)
 
@@ -174,11 +173,6 @@ IMU_MAX_ACCEL_MPS2 = 1000.0
 IMU_MAX_GYRO_RADPS = 100.0
 
 
-def _finite(values: FloatArray) -> bool:
-    # All finite, on the Python floats (a numpy reduction over 3 values costs ~5 us).
-    return all(map(math.isfinite, values.tolist()))
-
-
 def _fmt(vec: FloatArray) -> str:
     return "(" + ", ".join(f"{v:.6g}" for v in vec) + ")"
 
@@ -202,7 +196,7 @@ def imu_from_msg(msg: Msg, stamp_ns: int) -> ImuSample:
     gyro = _vec3(msg.angular_velocity)
     if msg.linear_acceleration_covariance[0] == -1 or msg.angular_velocity_covariance[0] == -1:
         raise UnusableMessageError("no_data")
-    if not (_finite(accel) and _finite(gyro)):
+    if not all_finite(accel, gyro):
         raise UnusableMessageError("nan", f"linear_acceleration {_fmt(accel)}, "
                                    f"angular_velocity {_fmt(gyro)}")
     if max(map(abs, accel.tolist())) > IMU_MAX_ACCEL_MPS2:
@@ -222,7 +216,7 @@ def _imu_orientation(msg: Msg) -> tuple[FloatArray | None, FloatArray | None]:
         return None, None
     q = _quat_xyzw(msg.orientation)
     cov = np.asarray(msg.orientation_covariance, dtype=float).reshape(3, 3)
-    if not _finite(q) or math.hypot(*q) < 1e-9 or not np.all(np.isfinite(cov)):
+    if not all_finite(q) or math.hypot(*q) < 1e-9 or not np.all(np.isfinite(cov)):
         return None, None
     return q / np.linalg.norm(q), cov
 

@@ -7,14 +7,11 @@ owns no I/O: it decodes, detects, and feeds the estimator, counting what it skip
 
 from __future__ import annotations
 
-import math
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
-
-import numpy as np
 
 from slam.estimator import Estimator
 from slam.health import UpdateReport
@@ -31,6 +28,7 @@ from tags.types import (
     TagDetections,
     TagObservation,
     TruthPose,
+    all_finite,
 )
 from tools.replay.precomputed import observations_from_detections
 
@@ -141,11 +139,7 @@ class LocalizationPipeline:
 
     def on_imu(self, sample: ImuSample) -> FrameResult | None:
         """Pass an IMU sample on, skipping non-finite ones (a keyframe when camera-less)."""
-        # On the six Python floats: two numpy reductions per sample cost ~4 % of a
-        # precomputed-detection replay.
-        values = [*np.asarray(sample.accel_mps2).reshape(-1).tolist(),
-                  *np.asarray(sample.gyro_radps).reshape(-1).tolist()]
-        if not all(map(math.isfinite, values)):
+        if not all_finite(sample.accel_mps2, sample.gyro_radps):
             self.counts["imu_nonfinite"] += 1
             return None
         self.counts["imu_samples"] += 1
