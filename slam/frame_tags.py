@@ -48,7 +48,7 @@ from slam.factors import (
 )
 from slam.health import RejectReason
 from slam.pose_tags import FrameTally, add_pose_only_factors, add_pose_tag
-from slam.tag_position import add_tag_position
+from slam.tag_position import add_tag_position, mirror_witness
 from tags.types import FloatArray, Pose3, TagObservation, TagPoseSolution
 
 __all__ = ["FrameContext", "add_frame_tags", "is_bundle_frame"]
@@ -207,6 +207,11 @@ class FrameContext:
                 self.noise.add(side_px(o), residual)
         self._pending.clear()
         self.noise.refit()
+
+    def mirror_witness(self, obs: list[TagObservation], T_pred: Pose3,
+                       P_pred: FloatArray) -> bool:
+        """Return `slam.tag_position.mirror_witness` of a frame, with this rig's camera."""
+        return mirror_witness(obs, T_pred, P_pred, self.T_base_cam, self.focal_px, self.config)
 
     def believed_jump_restart(self, observations: list[TagObservation]) -> Pose3 | None:
         """Return the frame's PnP T_map_base if a tracked jump was believed this frame.

@@ -395,7 +395,8 @@ class FactorGraphEstimator:
                 stamp_ns, reloc.disagreeing_pnp_pose(obs, T_pred, P_pred, tally, config),
                 not any(o.corners_measured for o in obs),
                 partial(reloc.frame_position_hint, obs, self._T_base_cam, config),
-                clean=tally.accepted > 0 and not reloc.gated(tally))
+                clean=tally.accepted > 0 and not reloc.gated(tally),
+                witnessed=partial(self._frame.mirror_witness, obs, T_pred, P_pred))
             if T_reinit is None:
                 T_reinit = self._frame.believed_jump_restart(obs)
             if T_reinit is not None:

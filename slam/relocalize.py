@@ -109,7 +109,8 @@ class RelocalizationSettings:
         after_s: consistent rejected frames must span at least this long, s.
         min_frames: and number at least this many.
         pose_only_after_s: the span for frames with pose-only tags only, s, unless the
-            run began without a leap of the frames' own pose (then `after_s`).
+            run began without a leap of the frames' own pose, or its latest frames
+            (`after_s` and `min_frames` of them) have no mirror witness (then `after_s`).
         max_step_m, max_step_rad: consecutive frames' PnP poses must be this close
             (they are the same boat a frame apart), m and rad.
     """
@@ -131,6 +132,8 @@ class RelocalizationMonitor:
         self._last: Pose3 | None = None
         # The run began where the last clean frame was (no jump onset).
         self._continuous = False
+        # The run's latest frames without a mirror witness: first stamp, count.
+        self._unwitnessed: tuple[int, int] | None = None
         self._clean_hint: tuple[int, Callable[[], FloatArray | None]] | None = None
 
     def reset(self) -> None:
@@ -139,10 +142,12 @@ class RelocalizationMonitor:
         self._frames = 0
         self._last = None
         self._continuous = False
+        self._unwitnessed = None
 
     def observe(self, stamp_ns: int, frame_pose: Pose3 | None, pose_only: bool,
                 hint: Callable[[], FloatArray | None] | None = None,
-                clean: bool = False) -> Pose3 | None:
+                clean: bool = False,
+                witnessed: Callable[[], bool] | None = None) -> Pose3 | None:
         """Add one frame; return the pose to re-initialise from, or None.
 
         Args:
@@ -154,6 +159,9 @@ class RelocalizationMonitor:
             hint: returns `frame_position_hint` of this frame; called only when a run
                 starts after this frame, so the per-frame update pays nothing for it.
             clean: the estimate accepted the frame's tags and no gate rejected any.
+            witnessed: returns `slam.tag_position.mirror_witness` of this frame (a
+                pose-only run's frame could be a bundle jump of the prediction);
+                called only for pose-only frames in a run. None: always witnessed.
         """
         if frame_pose is None:
             if clean and hint is not None:
@@ -167,13 +175,26 @@ class RelocalizationMonitor:
             self._continuous = self._continues_clean(stamp_ns, frame_pose)
         self._frames += 1
         self._last = frame_pose
-        window_s = self._settings.pose_only_after_s if pose_only and not self._continuous \
-            else self._settings.after_s
-        if self._frames >= self._settings.min_frames and \
-                (stamp_ns - self._first_ns) * 1e-9 >= window_s:
+        window_s, first_ns, frames = self._settings.after_s, self._first_ns, self._frames
+        if pose_only and not self._continuous:
+            self._count_unwitnessed(stamp_ns, witnessed)
+            if self._unwitnessed is None:
+                window_s = self._settings.pose_only_after_s
+            else:
+                # No mirror of the prediction: the short window, over those frames.
+                first_ns, frames = self._unwitnessed
+        if frames >= self._settings.min_frames and (stamp_ns - first_ns) * 1e-9 >= window_s:
             self.reset()
             return frame_pose
         return None
+
+    def _count_unwitnessed(self, stamp_ns: int, witnessed: Callable[[], bool] | None) -> None:
+        # The run's latest frames without a mirror witness; a witnessed frame ends them.
+        if witnessed is None or witnessed():
+            self._unwitnessed = None
+            return
+        first_ns, frames = self._unwitnessed or (stamp_ns, 0)
+        self._unwitnessed = (first_ns, frames + 1)
 
     def _continues_clean(self, stamp_ns: int, frame_pose: Pose3) -> bool:
         # The run's first frame is where the last clean frame's tags put the boat.

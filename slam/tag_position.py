@@ -27,7 +27,7 @@ from slam.health import RejectReason
 from slam.pose_tags import FrameTally
 from tags.types import FloatArray, Pose3, TagObservation
 
-__all__ = ["TagPositionMeasurement", "add_tag_position"]
+__all__ = ["TagPositionMeasurement", "add_tag_position", "mirror_witness"]
 
 # Pixel noise of a pose-only tag's centre and of its apparent size, px (chosen on
 # development seed 1 of tools.sim's iterative-PnP and mirror alvar sources).
@@ -96,6 +96,29 @@ class TagPositionMeasurement:
             self._config.robust_kernel, self._config.robust_k)
         graph.add(gtsam.BearingRangeFactor3D(X(k), key, gtsam.Unit3(self.point_base),
                                              range_m, noise))
+
+
+def mirror_witness(obs: list[TagObservation], T_pred: Pose3, P_pred: FloatArray,
+                   T_base_cam: Pose3, focal_px: float, config: EstimatorConfig) -> bool:
+    """Return True if some pose-only tag's centre lies where the prediction puts it.
+
+    An ar_track_alvar bundle jump reports every tag from the camera that one tag's
+    mirrored branch implies, and a flip keeps that tag's centre: so while the
+    prediction is right, a jumped frame keeps one witness, its reference tag, inside
+    the position gate. A frame whose every centre is off by the same amount is no
+    mirror of the prediction: the prediction itself is what moved.
+
+    Args:
+        obs: the frame's tags (those without a surveyed pose or a pose are skipped).
+        T_pred, P_pred: the prediction and its 6x6 covariance.
+        T_base_cam: camera optical frame in base_link.
+        focal_px: focal length, px.
+        config: the layout and the noise settings.
+    """
+    return any(TagPositionMeasurement(o, config.layout.tags[o.tag_id].T_map_tag, T_base_cam,
+                                      focal_px, config).mahalanobis_sq(T_pred, P_pred)
+               <= _POSITION_GATE
+               for o in obs if o.tag_id in config.layout and o.solutions)
 
 
 def add_tag_position(k: int, t_s: float, observation: TagObservation, T_map_tag: Pose3,

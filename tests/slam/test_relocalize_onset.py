@@ -1,8 +1,11 @@
 """Relocalization of pose-only frames: a run of disagreeing frames that began without a
-leap of the frames' own pose is the estimate's drift, not a bundle jump (dev seeds)."""
+leap of the frames' own pose, or that no tag's centre ties to the prediction (no mirror
+witness), is the estimate's error, not a bundle jump (dev seeds)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import gtsam
@@ -24,7 +27,8 @@ def _pose(x_m: float) -> gtsam.Pose3:
 
 
 def _first_reinit_s(monitor: RelocalizationMonitor, run_x_m: float,
-                    clean_x_m: float | None, clean_age_frames: int = 1) -> float | None:
+                    clean_x_m: float | None, clean_age_frames: int = 1,
+                    witnessed: Callable[[int], bool] | None = None) -> float | None:
     """Feed a clean frame (if any), then a run of disagreeing pose-only frames at run_x_m."""
     t_ns = 0
     if clean_x_m is not None:
@@ -36,7 +40,8 @@ def _first_reinit_s(monitor: RelocalizationMonitor, run_x_m: float,
     start_ns = t_ns + _FRAME_NS
     for i in range(60):
         t_ns = start_ns + i * _FRAME_NS
-        if monitor.observe(t_ns, _pose(run_x_m), True, lambda: np.array([run_x_m, 0.0, 0.0])):
+        if monitor.observe(t_ns, _pose(run_x_m), True, lambda: np.array([run_x_m, 0.0, 0.0]),
+                           witnessed=None if witnessed is None else partial(witnessed, i)):
             return (t_ns - start_ns) * 1e-9
     return None
 
@@ -65,6 +70,25 @@ def test_a_frame_that_was_gated_is_not_a_clean_reference() -> None:
     assert reinit_s is not None and reinit_s >= 6.0
 
 
+@pytest.mark.parametrize(("witnessed", "expect_short"), [
+    (lambda i: True, False),         # a mirror of the prediction: wait the jump out
+    (lambda i: False, True),         # no tag where the prediction puts it
+    (lambda i: i % 3 > 0, False),    # a witness lost now and then is not the end of it
+    (lambda i: i < 10, True),        # witnessed, then not: the short window from then
+])
+def test_the_pose_only_window_is_short_for_frames_without_a_mirror_witness(
+        witnessed: Callable[[int], bool], expect_short: bool) -> None:
+    settings = RelocalizationSettings(after_s=0.4, pose_only_after_s=6.0)
+    reinit_s = _first_reinit_s(RelocalizationMonitor(settings), 1.0, None,
+                               witnessed=witnessed)
+    assert reinit_s is not None
+    if expect_short:
+        # 4 unwitnessed frames spanning 0.4 s at 5 Hz: the fourth's 0.6 s after the first
+        assert reinit_s <= (10 * 0.2 if witnessed(0) else 0.0) + 0.6 + 1e-9
+    else:
+        assert reinit_s >= 6.0
+
+
 @pytest.fixture(scope="module")
 def drift_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # Development seed 64 starts inside a bundle jump; from 7 s fg, its bias corrupted by
@@ -88,6 +112,36 @@ def test_fg_drifting_off_clean_frames_relocalises_within_a_second(drift_run: Pat
     # until 13 s (23 cm off by then).
     assert any(7.2 <= s <= 8.2 for s in reinit_s)
     window = (estimate.stamps_ns >= t0_ns + 8 * 10**9) & (estimate.stamps_ns <= t0_ns + 13 * 10**9)
+    index = np.clip(np.searchsorted(truth.stamps_ns, estimate.stamps_ns[window]), 0,
+                    len(truth.stamps_ns) - 1)
+    errors = np.linalg.norm(estimate.positions_xyz[window] - truth.positions_xyz[index], axis=1)
+    assert errors.max() < 0.10
+
+
+@pytest.fixture(scope="module")
+def dragged_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    # Development seed 21: a bundle jump from 7 s drags fg about 40 cm (its velocity
+    # with it); the jump ends at 8.5 s, and every clean frame after it is off the
+    # prediction by the same 40-100 cm, no tag's centre where the prediction puts it.
+    out = tmp_path_factory.mktemp("dragged")
+    run_simulation(SimConfig(seed=21, duration_s=14.0, alvar=True,
+                             alvar_mode=AlvarMode.BUNDLE, alvar_flips=FlipSource.MIRROR,
+                             images=False, progress=False), out)
+    return out
+
+
+def test_clean_frames_without_a_mirror_witness_relocalise_fg_within_a_second(
+        dragged_run: Path) -> None:
+    result = replay(ReplayConfig(bags=(dragged_run / "run.bag",), estimators=("fg",),
+                                 detections=DetectionSource.PRECOMPUTED, write_mcap=False,
+                                 progress=False))
+    truth = read_tum(dragged_run / "truth.tum")
+    t0_ns = truth.stamps_ns[0]
+    reinit_s = [(s - t0_ns) * 1e-9 for s in result.runs[0].history.reinitialisation_stamps_ns()]
+    # Waiting out the 6 s pose-only window held fg off until 11.4 s, 1 m off by then.
+    assert any(8.6 <= s <= 9.6 for s in reinit_s)
+    estimate = result.runs[0].trajectory
+    window = (estimate.stamps_ns >= t0_ns + 10 * 10**9) & (estimate.stamps_ns <= t0_ns + 13 * 10**9)
     index = np.clip(np.searchsorted(truth.stamps_ns, estimate.stamps_ns[window]), 0,
                     len(truth.stamps_ns) - 1)
     errors = np.linalg.norm(estimate.positions_xyz[window] - truth.positions_xyz[index], axis=1)
