@@ -181,6 +181,8 @@ class FrameContext:
         self.bundled = False
         # The tracked jump outlasted `bundle_jump_max_s` this frame (it is the truth).
         self.jump_believed = False
+        # When the estimator last (re)started, s since the first keyframe.
+        self.start_s = 0.0
         self.noise = PoseOnlyCornerNoise(config.pose_only_corner_sigma_px)
         self._pending: list[TagObservation] = []
 
@@ -253,6 +255,26 @@ def add_rotation_prior(k: int, observation: TagObservation, T_map_tag: Pose3,
                              np.full(3, 1.0e3)])
     graph.add(gtsam.PriorFactorPose3(X(k), choice.T_map_base, robust_noise(
         gtsam.noiseModel.Diagonal.Sigmas(sigmas), config.robust_kernel, config.robust_k)))
+
+
+def _hold_out_the_jumped_camera(tally: FrameTally) -> None:
+    """Keep only the mirrored reference of a bundle frame whose mirror branch was chosen.
+
+    A bundle report is one camera, and a bundle jump is that camera moved to the one
+    its reference tag's mirrored branch implies. When the prediction rules out a tag's
+    reported branch and admits its mirror, that tag is the reference and every other
+    tag of the frame was reported from the jumped camera: those are held out (as the
+    jump's candidates), the reference's mirror (the true camera) kept.
+    """
+    mirrored = [t for t in tally.pose_only
+                if t.T_cam_tag is not t.observation.solutions[0].T_cam_tag]
+    if not mirrored:
+        return
+    for t in tally.pose_only:
+        if t not in mirrored:
+            tally.reject(RejectReason.BUNDLE_JUMP, t.observation.tag_id)
+            tally.outliers.append(replace(t, factor=None))
+    tally.pose_only = mirrored
 
 
 def _add_bundle_corners(context: FrameContext, k: int, t_s: float, prev_t_s: float,
@@ -368,6 +390,12 @@ def add_frame_tags(context: FrameContext, k: int, t_s: float, prev_t_s: float,
                 tally.rejected[RejectReason.AMBIGUOUS] -= 1
                 tally.rejected_ids.pop()
                 ambiguous.append(tally.outliers.pop())
+    if P_pred is None:
+        context.start_s = t_s
+    elif as_bundle and t_s - context.start_s > (config.bundle_jump_max_s or 0.0):
+        # A start may itself be on a jump (its frames are then the mirror of the truth's)
+        # until it has outlasted one.
+        _hold_out_the_jumped_camera(tally)
     context.jump = next_jump(context.jump, t_s, jump, tally.jumped, tally.outliers,
                              len(tally.pose_only) + len(tally.outliers), P_pred, config)
     tally.accepted += len(tally.pose_only)

@@ -12,6 +12,7 @@ import gtsam
 import numpy as np
 import pytest
 
+from slam import frame_tags
 from slam.relocalize import RelocalizationMonitor, RelocalizationSettings
 from slam.trajectory import read_tum
 from tools.replay.run import DetectionSource, ReplayConfig, replay
@@ -121,8 +122,9 @@ def test_fg_drifting_off_clean_frames_relocalises_within_a_second(drift_run: Pat
 @pytest.fixture(scope="module")
 def dragged_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # Development seed 21: a bundle jump from 7 s drags fg about 40 cm (its velocity
-    # with it); the jump ends at 8.5 s, and every clean frame after it is off the
-    # prediction by the same 40-100 cm, no tag's centre where the prediction puts it.
+    # with it) once the jumped camera's other tags are let in (the test turns off what
+    # keeps them out); the jump ends at 8.5 s, and every clean frame after it is off
+    # the prediction by the same 40-100 cm, no tag's centre where the prediction puts it.
     out = tmp_path_factory.mktemp("dragged")
     run_simulation(SimConfig(seed=21, duration_s=14.0, alvar=True,
                              alvar_mode=AlvarMode.BUNDLE, alvar_flips=FlipSource.MIRROR,
@@ -131,7 +133,8 @@ def dragged_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_clean_frames_without_a_mirror_witness_relocalise_fg_within_a_second(
-        dragged_run: Path) -> None:
+        dragged_run: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(frame_tags, "_hold_out_the_jumped_camera", lambda tally: None)
     result = replay(ReplayConfig(bags=(dragged_run / "run.bag",), estimators=("fg",),
                                  detections=DetectionSource.PRECOMPUTED, write_mcap=False,
                                  progress=False))
