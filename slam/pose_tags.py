@@ -156,8 +156,9 @@ def add_pose_only_factors(k: int, pose_only: list[PoseTag], T_pred: Pose3,
     Gated like a tag pose; the per-tag priors are the fallback.
     """
     all_measured = all(t.observation.corners_measured for t in pose_only)
-    if (config.pose_only_frame_pnp or all_measured) and len(pose_only) >= 2 \
-            and P_pred is not None:
+    # At initialisation nothing gates the per-tag priors: the frame's PnP (the start's)
+    # enters instead, ungated.
+    if (config.pose_only_frame_pnp or all_measured or P_pred is None) and len(pose_only) >= 2:
         solved = frame_pose_from_branches(
             [(t.observation, t.T_cam_tag) for t in pose_only], config)
         if solved is not None:
@@ -166,9 +167,9 @@ def add_pose_only_factors(k: int, pose_only: list[PoseTag], T_pred: Pose3,
             scale = max(1.0, rms_px / _FRAME_PNP_REFERENCE_PX)
             sigmas = np.array([FRAME_PNP_SIGMA_RAD] * 3 + [FRAME_PNP_SIGMA_M] * 3) * scale
             e = pose_innovation(T_pred, frame)
-            # d^2 = e^T (P_pred + Sigma_meas)^-1 e
-            d2 = float(e @ np.linalg.solve(P_pred + np.diag(sigmas**2), e))
-            if d2 <= config.mahalanobis_gate:
+            # d^2 = e^T (P_pred + Sigma_meas)^-1 e; ungated at initialisation
+            if P_pred is None or float(e @ np.linalg.solve(P_pred + np.diag(sigmas**2), e)) \
+                    <= config.mahalanobis_gate:
                 noise = robust_noise(gtsam.noiseModel.Diagonal.Sigmas(sigmas),
                                      config.robust_kernel, config.robust_k)
                 graph.add(gtsam.PriorFactorPose3(X(k), frame, noise))

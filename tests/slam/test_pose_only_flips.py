@@ -13,6 +13,7 @@ import pytest
 
 from slam.config import EstimatorConfig
 from slam.frame_tags import is_bundle_frame
+from slam.trajectory import read_tum
 from tags.camera import CameraModel
 from tags.layout import TagLayout
 from tags.rig import RigConfig
@@ -77,3 +78,28 @@ def test_a_frame_is_a_bundle_only_if_every_tag_implies_the_same_camera(
     independent = [*bundle[:2], _observation(specs[2].tag_id, nudged.between(specs[2].T_map_tag))]
     assert not is_bundle_frame(independent, estimator_config)
     assert not is_bundle_frame(bundle[:1], estimator_config)
+
+
+@pytest.fixture(scope="module")
+def pnp_start_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    # Development seed 6: 9 of the first frame's 10 tags are wrong iterative-PnP reports
+    # (far tags), while the frame's multi-tag PnP is within 1 cm.
+    out = tmp_path_factory.mktemp("pnp_start")
+    with contextlib.redirect_stdout(io.StringIO()):
+        run_simulation(SimConfig(seed=6, duration_s=3.0, alvar=True,
+                                 alvar_mode=AlvarMode.INDEPENDENT, alvar_flips=FlipSource.PNP,
+                                 images=False, progress=False), out)
+    return out
+
+
+def test_the_first_frame_enters_as_the_multi_tag_pnp_that_started_fg(pnp_start_run: Path) -> None:
+    result = replay(ReplayConfig(bags=(pnp_start_run / "run.bag",), estimators=("fg",),
+                                 detections=DetectionSource.PRECOMPUTED, write_mcap=False,
+                                 progress=False))
+    estimate = result.runs[0].trajectory
+    truth = read_tum(pnp_start_run / "truth.tum")
+    index = np.clip(np.searchsorted(truth.stamps_ns, estimate.stamps_ns[:3]), 0,
+                    len(truth.stamps_ns) - 1)
+    errors = np.linalg.norm(estimate.positions_xyz[:3] - truth.positions_xyz[index], axis=1)
+    # Its tags' own pose priors, ungated at the start, put the first estimate 8.1 cm off.
+    assert errors.max() < 0.02
