@@ -16,6 +16,8 @@ from tools.sim.alvar import AlvarMode
 from tools.sim.config import SimConfig
 from tools.sim.run import run_simulation
 
+from .alvar_runs import errors_between_m, replay_fg, simulate_alvar
+
 
 @pytest.fixture(scope="module")
 def bundle_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
@@ -65,10 +67,7 @@ def reference_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # Development seed 21 jumps twice (3.8-6.0 s, 7.0-8.4 s). In the second, the
     # prediction admits the reference tag's mirrored branch while the tags near it
     # still pass their own gates, reported from the jumped camera.
-    out = tmp_path_factory.mktemp("reference")
-    run_simulation(SimConfig(seed=21, duration_s=10.0, alvar=True,
-                             alvar_mode=AlvarMode.BUNDLE, images=False, progress=False), out)
-    return out
+    return simulate_alvar(tmp_path_factory.mktemp("reference"), seed=21, duration_s=10.0)
 
 
 def test_a_bundle_frame_whose_reference_mirror_is_admitted_keeps_its_other_tags_out(
@@ -84,25 +83,12 @@ def jumped_start_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # Development seed 18 starts inside a jump (to 4.4 s) whose branch holds still for
     # the start hold: fg starts on the jumped camera, and the clean frames after it are
     # the mirror of its estimate about their reference tag.
-    out = tmp_path_factory.mktemp("jumped_start")
-    run_simulation(SimConfig(seed=18, duration_s=9.0, alvar=True,
-                             alvar_mode=AlvarMode.BUNDLE, images=False, progress=False), out)
-    return out
+    return simulate_alvar(tmp_path_factory.mktemp("jumped_start"), seed=18, duration_s=9.0)
 
 
 def test_until_a_start_has_outlasted_a_jump_the_clean_frames_after_it_are_let_in(
         jumped_start_run: Path) -> None:
-    result = replay(ReplayConfig(bags=(jumped_start_run / "run.bag",), estimators=("fg",),
-                                 detections=DetectionSource.PRECOMPUTED, write_mcap=False,
-                                 progress=False))
-    estimate = result.runs[0].trajectory
-    truth = read_tum(jumped_start_run / "truth.tum")
-    t0_ns = truth.stamps_ns[0]
-    window = (estimate.stamps_ns >= t0_ns + 6_500_000_000) & \
-        (estimate.stamps_ns <= t0_ns + 9 * 10**9)
-    index = np.clip(np.searchsorted(truth.stamps_ns, estimate.stamps_ns[window]), 0,
-                    len(truth.stamps_ns) - 1)
-    errors = np.linalg.norm(estimate.positions_xyz[window] - truth.positions_xyz[index], axis=1)
+    errors = errors_between_m(replay_fg(jumped_start_run), jumped_start_run, 6.5, 9.0)
     assert len(errors) >= 10
     # Holding them out as the jumped camera's kept fg on the jumped start till 7.4 s.
     assert errors.max() < 0.05

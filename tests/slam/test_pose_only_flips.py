@@ -13,7 +13,6 @@ import pytest
 
 from slam.config import EstimatorConfig
 from slam.frame_tags import is_bundle_frame
-from slam.trajectory import read_tum
 from tags.camera import CameraModel
 from tags.layout import TagLayout
 from tags.rig import RigConfig
@@ -22,6 +21,8 @@ from tools.replay.run import DetectionSource, ReplayConfig, replay
 from tools.sim.alvar import AlvarMode, FlipSource
 from tools.sim.config import SimConfig
 from tools.sim.run import run_simulation
+
+from .alvar_runs import errors_between_m, replay_fg, simulate_alvar
 
 
 @pytest.fixture(scope="module")
@@ -84,22 +85,12 @@ def test_a_frame_is_a_bundle_only_if_every_tag_implies_the_same_camera(
 def pnp_start_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # Development seed 6: 9 of the first frame's 10 tags are wrong iterative-PnP reports
     # (far tags), while the frame's multi-tag PnP is within 1 cm.
-    out = tmp_path_factory.mktemp("pnp_start")
-    with contextlib.redirect_stdout(io.StringIO()):
-        run_simulation(SimConfig(seed=6, duration_s=3.0, alvar=True,
-                                 alvar_mode=AlvarMode.INDEPENDENT, alvar_flips=FlipSource.PNP,
-                                 images=False, progress=False), out)
-    return out
+    return simulate_alvar(tmp_path_factory.mktemp("pnp_start"), seed=6, duration_s=3.0,
+                          mode=AlvarMode.INDEPENDENT, flips=FlipSource.PNP)
 
 
 def test_the_first_frame_enters_as_the_multi_tag_pnp_that_started_fg(pnp_start_run: Path) -> None:
-    result = replay(ReplayConfig(bags=(pnp_start_run / "run.bag",), estimators=("fg",),
-                                 detections=DetectionSource.PRECOMPUTED, write_mcap=False,
-                                 progress=False))
-    estimate = result.runs[0].trajectory
-    truth = read_tum(pnp_start_run / "truth.tum")
-    index = np.clip(np.searchsorted(truth.stamps_ns, estimate.stamps_ns[:3]), 0,
-                    len(truth.stamps_ns) - 1)
-    errors = np.linalg.norm(estimate.positions_xyz[:3] - truth.positions_xyz[index], axis=1)
+    errors = errors_between_m(replay_fg(pnp_start_run), pnp_start_run, 0.0, 0.5)
+    assert len(errors) >= 3
     # Its tags' own pose priors, ungated at the start, put the first estimate 8.1 cm off.
     assert errors.max() < 0.02

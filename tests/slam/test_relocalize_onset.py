@@ -14,11 +14,8 @@ import pytest
 
 from slam import frame_tags
 from slam.relocalize import RelocalizationMonitor, RelocalizationSettings
-from slam.trajectory import read_tum
-from tools.replay.run import DetectionSource, ReplayConfig, replay
-from tools.sim.alvar import AlvarMode, FlipSource
-from tools.sim.config import SimConfig
-from tools.sim.run import run_simulation
+
+from .alvar_runs import errors_between_m, reinitialised_s, replay_fg, simulate_alvar
 
 _FRAME_NS = 200_000_000  # 5 Hz, ar_track_alvar's rate in tools.sim
 
@@ -94,29 +91,15 @@ def test_the_pose_only_window_is_short_for_frames_without_a_mirror_witness(
 def drift_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # Development seed 64 starts inside a bundle jump; from 7 s fg, its bias corrupted by
     # the jump, drifts off clean frames, rejects them, and keeps only one far tag.
-    out = tmp_path_factory.mktemp("drift")
-    run_simulation(SimConfig(seed=64, duration_s=14.0, alvar=True,
-                             alvar_mode=AlvarMode.BUNDLE, alvar_flips=FlipSource.MIRROR,
-                             images=False, progress=False), out)
-    return out
+    return simulate_alvar(tmp_path_factory.mktemp("drift"), seed=64, duration_s=14.0)
 
 
 def test_fg_drifting_off_clean_frames_relocalises_within_a_second(drift_run: Path) -> None:
-    result = replay(ReplayConfig(bags=(drift_run / "run.bag",), estimators=("fg",),
-                                 detections=DetectionSource.PRECOMPUTED, write_mcap=False,
-                                 progress=False))
-    estimate = result.runs[0].trajectory
-    truth = read_tum(drift_run / "truth.tum")
-    t0_ns = truth.stamps_ns[0]
-    reinit_s = [(s - t0_ns) * 1e-9 for s in result.runs[0].history.reinitialisation_stamps_ns()]
+    run = replay_fg(drift_run)
     # The drift's first rejected frame is at 7.2 s; the 6 s pose-only window would wait
     # until 13 s (23 cm off by then).
-    assert any(7.2 <= s <= 8.2 for s in reinit_s)
-    window = (estimate.stamps_ns >= t0_ns + 8 * 10**9) & (estimate.stamps_ns <= t0_ns + 13 * 10**9)
-    index = np.clip(np.searchsorted(truth.stamps_ns, estimate.stamps_ns[window]), 0,
-                    len(truth.stamps_ns) - 1)
-    errors = np.linalg.norm(estimate.positions_xyz[window] - truth.positions_xyz[index], axis=1)
-    assert errors.max() < 0.10
+    assert any(7.2 <= s <= 8.2 for s in reinitialised_s(run, drift_run))
+    assert errors_between_m(run, drift_run, 8.0, 13.0).max() < 0.10
 
 
 @pytest.fixture(scope="module")
@@ -125,27 +108,13 @@ def dragged_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # with it) once the jumped camera's other tags are let in (the test turns off what
     # keeps them out); the jump ends at 8.5 s, and every clean frame after it is off
     # the prediction by the same 40-100 cm, no tag's centre where the prediction puts it.
-    out = tmp_path_factory.mktemp("dragged")
-    run_simulation(SimConfig(seed=21, duration_s=14.0, alvar=True,
-                             alvar_mode=AlvarMode.BUNDLE, alvar_flips=FlipSource.MIRROR,
-                             images=False, progress=False), out)
-    return out
+    return simulate_alvar(tmp_path_factory.mktemp("dragged"), seed=21, duration_s=14.0)
 
 
 def test_clean_frames_without_a_mirror_witness_relocalise_fg_within_a_second(
         dragged_run: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(frame_tags, "_hold_out_the_jumped_camera", lambda tally: None)
-    result = replay(ReplayConfig(bags=(dragged_run / "run.bag",), estimators=("fg",),
-                                 detections=DetectionSource.PRECOMPUTED, write_mcap=False,
-                                 progress=False))
-    truth = read_tum(dragged_run / "truth.tum")
-    t0_ns = truth.stamps_ns[0]
-    reinit_s = [(s - t0_ns) * 1e-9 for s in result.runs[0].history.reinitialisation_stamps_ns()]
+    run = replay_fg(dragged_run)
     # Waiting out the 6 s pose-only window held fg off until 11.4 s, 1 m off by then.
-    assert any(8.6 <= s <= 9.6 for s in reinit_s)
-    estimate = result.runs[0].trajectory
-    window = (estimate.stamps_ns >= t0_ns + 10 * 10**9) & (estimate.stamps_ns <= t0_ns + 13 * 10**9)
-    index = np.clip(np.searchsorted(truth.stamps_ns, estimate.stamps_ns[window]), 0,
-                    len(truth.stamps_ns) - 1)
-    errors = np.linalg.norm(estimate.positions_xyz[window] - truth.positions_xyz[index], axis=1)
-    assert errors.max() < 0.10
+    assert any(8.6 <= s <= 9.6 for s in reinitialised_s(run, dragged_run))
+    assert errors_between_m(run, dragged_run, 10.0, 13.0).max() < 0.10
