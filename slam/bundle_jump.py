@@ -43,6 +43,7 @@ class PoseTag:
         factor: its robust PriorFactorPose3, None for a rejected or held-back tag.
         innovation: pose_innovation(T_pred, its T_map_base), 6-vector.
         sigmas: its 6 measurement sigmas (rot rad, trans m).
+        mirrored: the chosen branch is not the reported one (its mirror, for pose-only).
     """
 
     observation: TagObservation
@@ -50,6 +51,7 @@ class PoseTag:
     factor: Any
     innovation: FloatArray
     sigmas: FloatArray
+    mirrored: bool = False
 
 
 @dataclass(frozen=True)

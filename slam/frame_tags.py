@@ -266,15 +266,13 @@ def _hold_out_the_jumped_camera(tally: FrameTally) -> None:
     tag of the frame was reported from the jumped camera: those are held out (as the
     jump's candidates), the reference's mirror (the true camera) kept.
     """
-    reported = [t.T_cam_tag is t.observation.solutions[0].T_cam_tag for t in tally.pose_only]
-    if all(reported):
+    if not any(t.mirrored for t in tally.pose_only):
         return
-    for t, jumped in zip(tally.pose_only, reported, strict=True):
-        if jumped:
+    for t in tally.pose_only:
+        if not t.mirrored:
             tally.reject(RejectReason.BUNDLE_JUMP, t.observation.tag_id)
             tally.outliers.append(replace(t, factor=None))
-    tally.pose_only = [t for t, jumped in zip(tally.pose_only, reported, strict=True)
-                       if not jumped]
+    tally.pose_only = [t for t in tally.pose_only if t.mirrored]
 
 
 def _add_bundle_corners(context: FrameContext, k: int, t_s: float, prev_t_s: float,

@@ -142,7 +142,7 @@ def add_pose_tag(k: int, observation: TagObservation, T_map_tag: Pose3, T_base_c
     tally.pose_only.append(PoseTag(o, o.solutions[choice.index].T_cam_tag, factor,
                                    pose_innovation(T_pred, choice.T_map_base)
                                    if P_pred is not None else np.zeros(6),
-                                   choice.sigmas))
+                                   choice.sigmas, mirrored=choice.index > 0))
 
 
 def add_pose_only_factors(k: int, pose_only: list[PoseTag], T_pred: Pose3,

@@ -12,9 +12,6 @@ import tools.replay.run as replay_run
 from slam import EstimatorConfig
 from slam.trajectory import read_tum
 from tools.replay.run import DetectionSource, ReplayConfig, replay
-from tools.sim.alvar import AlvarMode
-from tools.sim.config import SimConfig
-from tools.sim.run import run_simulation
 
 from .alvar_runs import errors_between_m, replay_fg, simulate_alvar
 
@@ -22,10 +19,7 @@ from .alvar_runs import errors_between_m, replay_fg, simulate_alvar
 @pytest.fixture(scope="module")
 def bundle_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # Seed 11 jumps for 3 s from 7 s on, the camera error shrinking from 1 m to 13 cm.
-    out = tmp_path_factory.mktemp("bundle")
-    run_simulation(SimConfig(seed=11, duration_s=12.0, alvar=True,
-                             alvar_mode=AlvarMode.BUNDLE, images=False, progress=False), out)
-    return out
+    return simulate_alvar(tmp_path_factory.mktemp("bundle"), seed=11, duration_s=12.0)
 
 
 def _jump_errors_m(out: Path, monkeypatch: pytest.MonkeyPatch, **config: object) -> np.ndarray:

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import io
 from pathlib import Path
 
 import gtsam
@@ -19,8 +17,6 @@ from tags.rig import RigConfig
 from tags.types import TagObservation, TagPoseSolution
 from tools.replay.run import DetectionSource, ReplayConfig, replay
 from tools.sim.alvar import AlvarMode, FlipSource
-from tools.sim.config import SimConfig
-from tools.sim.run import run_simulation
 
 from .alvar_runs import errors_between_m, replay_fg, simulate_alvar
 
@@ -28,12 +24,8 @@ from .alvar_runs import errors_between_m, replay_fg, simulate_alvar
 @pytest.fixture(scope="module")
 def pnp_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # Every pose from OpenCV's iterative PnP on noisy corners; ~90 wrong reports in 12 s.
-    out = tmp_path_factory.mktemp("pnp_independent")
-    with contextlib.redirect_stdout(io.StringIO()):
-        run_simulation(SimConfig(seed=3, duration_s=12.0, alvar=True,
-                                 alvar_mode=AlvarMode.INDEPENDENT, alvar_flips=FlipSource.PNP,
-                                 images=False, progress=False), out)
-    return out
+    return simulate_alvar(tmp_path_factory.mktemp("pnp_independent"), seed=3,
+                          duration_s=12.0, mode=AlvarMode.INDEPENDENT, flips=FlipSource.PNP)
 
 
 def _wrong_reports(flips_csv: Path) -> dict[int, set[int]]:

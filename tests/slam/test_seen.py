@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
-import io
 from pathlib import Path
 
 import gtsam
@@ -14,9 +12,8 @@ from slam.bundle_jump import PoseTag
 from slam.pose_tags import FrameTally, seen_by_tags
 from tags.types import TagObservation
 from tools.replay.run import DetectionSource, ReplayConfig, replay
-from tools.sim.alvar import AlvarMode, FlipSource
-from tools.sim.config import SimConfig
-from tools.sim.run import run_simulation
+
+from .alvar_runs import simulate_alvar
 
 
 def _pose_tag(sigma_m: float) -> PoseTag:
@@ -40,12 +37,7 @@ def bundle_jump_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # Development seed 15: a 3.3 s ar_track_alvar bundle jump 1.8 s in, while the boat
     # turns; only the dock's 8 cm tag (at 1.1-1.6 m, sigma 0.17 m) survives fg's gates,
     # and the simulated GNSS fix (1.5 m, wandering over 45 s) comes every second.
-    out = tmp_path_factory.mktemp("bundle_jump_15")
-    with contextlib.redirect_stdout(io.StringIO()):
-        run_simulation(SimConfig(seed=15, duration_s=10.0, alvar=True,
-                                 alvar_mode=AlvarMode.BUNDLE, alvar_flips=FlipSource.MIRROR,
-                                 images=False, progress=False), out)
-    return out
+    return simulate_alvar(tmp_path_factory.mktemp("bundle_jump_15"), seed=15, duration_s=10.0)
 
 
 def test_fg_declares_itself_lost_through_a_bundle_jump_and_stays_bounded(

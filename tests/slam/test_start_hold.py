@@ -20,9 +20,8 @@ from tags.layout import TagLayout
 from tags.rig import RigConfig
 from tags.types import ImuSample, TagObservation
 from tools.replay.run import DetectionSource, ReplayConfig, replay
-from tools.sim.alvar import AlvarMode
-from tools.sim.config import SimConfig
-from tools.sim.run import run_simulation
+
+from .alvar_runs import simulate_alvar
 
 
 def _held(monkeypatch: pytest.MonkeyPatch, layout: TagLayout, camera: CameraModel,
@@ -86,10 +85,7 @@ def test_a_frame_turning_with_the_gyro_implies_the_same_start_rotation() -> None
 def jumped_start(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # Development seed 3's bundle run starts inside a jump: for its first 2.2 s every tag
     # is reported from a camera 87 cm (shrinking to 29 cm) and 29 deg off the truth.
-    out = tmp_path_factory.mktemp("jumped-start")
-    run_simulation(SimConfig(seed=3, duration_s=6.0, alvar=True,
-                             alvar_mode=AlvarMode.BUNDLE, images=False, progress=False), out)
-    return out
+    return simulate_alvar(tmp_path_factory.mktemp("jumped-start"), seed=3, duration_s=6.0)
 
 
 def _fg(out: Path, monkeypatch: pytest.MonkeyPatch, **config: object) -> replay_run.EstimatorRun:
