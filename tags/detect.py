@@ -52,6 +52,8 @@ from tags.track import (
     Track,
     in_box,
     next_tracks,
+    point_in_any_quad,
+    point_in_quad,
     predict_tags,
     remeasure_tracks,
     search_boxes,
@@ -248,12 +250,16 @@ class TagDetector:
         self._places = {}
         if full:
             self.stats["full_frame_passes"] += 1
+            # Tracked tags are re-measured as on any frame (no refine-and-decode from
+            # scratch); the full pass then accepts only the tags the tracks do not hold.
+            self._track(gray, predicted, accepted)
+            tracked = set(accepted)
             self._accept(gray, self._run(gray, (0, 0, w, h), "raw"), accepted)
             if self.config.rectified_views is RectifiedViews.FIXED:
                 for view in self.views:
                     self._accept(gray, self._run_view(gray, view, (0, 0, *view.size)),
                                  accepted)
-            searched = set(accepted)
+            searched = set(accepted) - tracked
         else:
             self._track(gray, predicted, accepted)
             tracked = set(accepted)
@@ -356,13 +362,15 @@ class TagDetector:
         self.stats["rejected_quad_small"] += int(np.count_nonzero(~big))
         quads_px = quads_px[big]
         centres = quads_px.mean(axis=1) + offset
-        fresh = [i for i, centre in enumerate(centres) if not _inside_any(centre, found)]
+        found_quads = [c.corners_px for c in found]
+        fresh = [i for i, centre in enumerate(centres)
+                 if not point_in_any_quad(centre, found_quads)]
         self.stats["rejected_quad_inside_tag"] += len(centres) - len(fresh)
         decoded = decode_quads(crop, quads_px[fresh], self.config.family,
                                self.config.max_hamming)
         out: list[_Candidate] = []
         for i, tag in zip(fresh, decoded):
-            if tag is None or _inside_any(centres[i], out):
+            if tag is None or point_in_any_quad(centres[i], [c.corners_px for c in out]):
                 continue
             self.stats["decoded_rejected"] += 1
             out.append(_Candidate(tag.tag_id, tag.corners_px + offset, tag.hamming,
@@ -423,7 +431,7 @@ class TagDetector:
         places = self._places.setdefault(cand.tag_id, [])
         centre = cand.corners_px.mean(axis=0)
         for index, quad in enumerate(places):
-            if _inside(centre, quad) or _inside(quad.mean(axis=0), cand.corners_px):
+            if point_in_quad(centre, quad) or point_in_quad(quad.mean(axis=0), cand.corners_px):
                 return cand.tag_id + _INSTANCE_STRIDE * index
         places.append(cand.corners_px)
         return cand.tag_id + _INSTANCE_STRIDE * (len(places) - 1)
@@ -487,20 +495,3 @@ class TagDetector:
 
 # Ids are below 2**20 in every family: key = id + stride * place index stays unique.
 _INSTANCE_STRIDE = 1 << 20
-
-
-def _inside_any(point: FloatArray, candidates: list[_Candidate]) -> bool:
-    """Whether a point lies in (or on) the quad of any candidate."""
-    x, y = float(point[0]), float(point[1])
-    for cand in candidates:
-        c = cand.corners_px
-        if (c[:, 0].min() <= x <= c[:, 0].max() and c[:, 1].min() <= y <= c[:, 1].max()
-                and cv2.pointPolygonTest(c.astype(np.float32).reshape(-1, 1, 2), (x, y),
-                                         False) >= 0):
-            return True
-    return False
-
-
-def _inside(point: FloatArray, quad: Corners) -> bool:
-    return bool(cv2.pointPolygonTest(quad.astype(np.float32).reshape(-1, 1, 2),
-                                     (float(point[0]), float(point[1])), False) >= 0)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from tags.camera import CameraModel
@@ -31,6 +32,8 @@ __all__ = [
     "in_box",
     "merge_boxes",
     "next_tracks",
+    "point_in_any_quad",
+    "point_in_quad",
     "predict_tags",
     "remeasure_tracks",
     "search_boxes",
@@ -352,3 +355,16 @@ def remeasure_tracks(gray: Image, pairs: list[tuple[PredictedTag, Track]],
                        ideal[i], i in bits)
     stats["track_lost_refine"] += int(np.count_nonzero(~ok))
     return out
+
+
+def point_in_quad(point: FloatArray, quad: Corners) -> bool:
+    """Whether a pixel lies in (or on) a quad (4x2, either winding)."""
+    return bool(cv2.pointPolygonTest(np.asarray(quad, dtype=np.float32).reshape(-1, 1, 2),
+                                     (float(point[0]), float(point[1])), False) >= 0)
+
+
+def point_in_any_quad(point: FloatArray, quads: list[Corners]) -> bool:
+    """Whether a pixel lies in (or on) any of the quads (bounding boxes tried first)."""
+    x, y = float(point[0]), float(point[1])
+    return any(q[:, 0].min() <= x <= q[:, 0].max() and q[:, 1].min() <= y <= q[:, 1].max()
+               and point_in_quad(point, q) for q in quads)

@@ -90,3 +90,25 @@ def test_a_tracked_tag_replaced_by_another_is_dropped_at_its_next_verification(
     assert reported[:2] == [[5], [5]]
     assert reported[2:] == [[], [], []]
     assert tracker.stats["track_lost_verify"] == 1
+
+
+def test_a_full_pass_re_measures_tracked_tags_and_accepts_only_the_others(
+        pool_camera: CameraModel, fisheye_scenes: list) -> None:
+    # The periodic full pass is for tags the prediction misses: the tracked ones are
+    # re-measured as on any frame (no refine-and-decode from scratch, the cost of a full
+    # pass), and a tag the tracks do not hold is still accepted from it.
+    image, truth, tags = fisheye_scenes[0]
+    layout = layout_of(tags)
+    tracker = TagDetector(pool_camera, layout, DetectorConfig(full_frame_every_n=2))
+    first = {o.tag_id for o in tracker.detect(image, 0, gtsam.Pose3())}
+    dropped = min(first)
+    del tracker._tracks[dropped]  # as if its track had been lost
+    tracker.detect(image, FRAME_NS, gtsam.Pose3())  # tracked frame: searches for it
+    del tracker._tracks[dropped]
+    frame = {o.tag_id: o for o in tracker.detect(image, 2 * FRAME_NS, gtsam.Pose3())}
+    assert tracker.stats["full_frame_passes"] == 2
+    assert set(frame) == first
+    # Frame 1 tracked all but one, the full pass at frame 2 again all but the dropped one.
+    assert tracker.stats["tracked"] == 2 * (len(first) - 1)
+    for tag_id, obs in frame.items():
+        assert np.linalg.norm(obs.corners_px - truth[tag_id], axis=1).max() < 0.5
