@@ -248,12 +248,12 @@ class TagDetector:
         self._verified = set()
         self._ideal_of = {}
         self._places = {}
+        # Tracked tags are re-measured on every frame, full passes included (no
+        # refine-and-decode from scratch); the searches then accept only the others.
+        self._track(gray, predicted, accepted)
+        tracked = set(accepted)
         if full:
             self.stats["full_frame_passes"] += 1
-            # Tracked tags are re-measured as on any frame (no refine-and-decode from
-            # scratch); the full pass then accepts only the tags the tracks do not hold.
-            self._track(gray, predicted, accepted)
-            tracked = set(accepted)
             self._accept(gray, self._run(gray, (0, 0, w, h), "raw"), accepted)
             if self.config.rectified_views is RectifiedViews.FIXED:
                 for view in self.views:
@@ -261,8 +261,6 @@ class TagDetector:
                                  accepted)
             searched = set(accepted) - tracked
         else:
-            self._track(gray, predicted, accepted)
-            tracked = set(accepted)
             # Search only for the predicted tags that no track re-measured, that fit in
             # the image at a reportable size, and that the last two searches did not
             # miss (the periodic full pass looks for those).
@@ -369,11 +367,13 @@ class TagDetector:
         decoded = decode_quads(crop, quads_px[fresh], self.config.family,
                                self.config.max_hamming)
         out: list[_Candidate] = []
+        out_quads: list[Corners] = []
         for i, tag in zip(fresh, decoded):
-            if tag is None or point_in_any_quad(centres[i], [c.corners_px for c in out]):
+            if tag is None or point_in_any_quad(centres[i], out_quads):
                 continue
             self.stats["decoded_rejected"] += 1
-            out.append(_Candidate(tag.tag_id, tag.corners_px + offset, tag.hamming,
+            out_quads.append(tag.corners_px + offset)
+            out.append(_Candidate(tag.tag_id, out_quads[-1], tag.hamming,
                                   tag.decision_margin, source))
         return out
 
