@@ -251,7 +251,8 @@ class HealthGated:
 
 
 def make_docking_controller(name: str, boat: BoatConfig, period_s: float,
-                            gains: Mapping[str, float] | Sequence[float] | None = None) -> Any:
+                            gains: Mapping[str, float] | Sequence[float] | None = None,
+                            exact_state: bool = False) -> Any:
     """Build a controller for the closed loop: "dock" (control/dockctl.py) or a thesis law.
 
     The closed-loop simulation, `dock-mc`, `berth tune` and `berth live` all build it here,
@@ -263,6 +264,9 @@ def make_docking_controller(name: str, boat: BoatConfig, period_s: float,
         period_s: the control period, s.
         gains: dock: DockGains fields by name, and HoldGains / DriftGains fields as
             "hold.<field>" / "drift.<field>"; a thesis law: its gain tuple.
+        exact_state: the state is the simulator's truth (truth in the loop): dock's
+            velocity filter, set for an estimator's velocity noise, is off unless `gains`
+            sets `drift.velocity_noise_mps`.
 
     Raises:
         ControlError: unknown name or gain.
@@ -278,6 +282,8 @@ def make_docking_controller(name: str, boat: BoatConfig, period_s: float,
             raise ControlError("dock takes its gains by name (DockGains fields, "
                                "hold.<HoldGains field>, drift.<DriftGains field>)")
         groups: dict[str, dict[str, float]] = {"": {}, "hold.": {}, "drift.": {}}
+        if exact_state:
+            groups["drift."]["velocity_noise_mps"] = 0.0
         for key, value in dict(gains or {}).items():
             prefix = next((p for p in ("hold.", "drift.") if key.startswith(p)), "")
             groups[prefix][key[len(prefix):]] = float(value)

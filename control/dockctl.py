@@ -39,6 +39,9 @@ This law controls the *course* through the lateral force that the heading offset
   against the estimate's ground velocity) gives c; the course law's lateral force is
   D2 W^2 sin(delta)|sin(delta)| about the water course (the bow crabs into a cross
   current), and the surge feedforward is D1 on the water-relative surge speed;
+- velocity: the course law, the surge loop and the hold read the ground velocity
+  filtered through the same model (`DriftObserver.filter_velocity`: the thrust's effect
+  at once, the estimate's ~2 cm/s of noise averaged); truth in the loop reads it as is;
 - hold: from `HoldGains.enter_m` before the dock point, control/hold.py replaces the
   course law and the speed profile: an along-axis PD onto the dock point, and lateral
   force from tilting the thrust within the docked tolerance, with a surge dither when
@@ -186,8 +189,10 @@ class DockController:
         v_cg = state.v_mps + self.cg_x_m * self._r_filt
         current_x, current_y = self.observer.update((state.u_mps, v_cg), state.heading_rad,
                                                     self._r_filt, self._force_n, dt)
-        vx = c * state.u_mps - s * v_cg
-        vy = s * state.u_mps + c * v_cg
+        u_cg, v_cg = self.observer.filter_velocity((state.u_mps, v_cg), state.heading_rad,
+                                                   self._r_filt, self._force_n, dt)
+        vx = c * u_cg - s * v_cg
+        vy = s * u_cg + c * v_cg
         # The course law's gain on the course angle is ~8 rad/rad: low-pass the velocity
         # (the course itself turns at ~0.1 rad/s, so a few tenths of a second cost little).
         if self._v_filt is None:
@@ -266,7 +271,7 @@ class DockController:
         self.debug = (heading_ref, heading_error, e, remaining, speed_ref)
         # The surge drag sees the speed through the water: the current along the hull.
         current_u = c * current_x + s * current_y
-        force = self._surge(speed_ref, state.u_mps, current_u, dt)
+        force = self._surge(speed_ref, u_cg, current_u, dt)
         self._applied(force, torque)
         return force, torque
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from control.boat import load_boat
-from control.drift import DriftObserver
+from control.drift import DriftGains, DriftObserver
 from control.dynamics import base_to_cg, step
 from control.hold import hold_limit, holdable
 from planning.world import default_dataset_dir
@@ -65,3 +65,54 @@ def test_a_current_along_the_dock_axis_is_held_by_weathervaning() -> None:
     # Turning the bow 5 deg into a current 4 deg off the axis leaves none across.
     angle = math.radians(4.0)
     assert holdable((strong * math.cos(angle), strong * math.sin(angle)), limit, math.pi)
+
+
+def _filtered(noise_mps: float, gains: DriftGains | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Drive the plant from rest (surge force on at 1 s, a slow S-turn) in a current;
+    return time, true cg body velocity and the filter's, at the 20 Hz control rate."""
+    observer = DriftObserver.for_boat(BOAT, gains)
+    rng = np.random.default_rng(5)
+    state = base_to_cg(np.array([0.0, 0.0, 0.3, 0.0, 0.0, 0.0]), BOAT)
+    dt, control_every = 0.005, 10
+    noise = np.zeros(2)
+    times, truth, filtered = [], [], []
+    for k in range(round(12.0 / dt)):
+        t = k * dt
+        force, torque = (0.3 if t >= 1.0 else 0.0), 0.01 * math.sin(0.5 * t)
+        if k % control_every == 0:
+            # An estimator's velocity noise is correlated over ~0.1 s (fg: 0.75 at 50 ms).
+            noise = 0.75 * noise + math.sqrt(1 - 0.75 ** 2) * noise_mps * rng.standard_normal(2)
+            measured = (float(state[3] + noise[0]), float(state[4] + noise[1]))
+            args = (measured, float(state[2]), float(state[5]), force, dt * control_every)
+            observer.update(*args)
+            times.append(t)
+            truth.append(state[3:5].copy())
+            filtered.append(observer.filter_velocity(*args))
+        state = step(state, np.array([force, 0.0, torque]), BOAT, dt, (0.03, -0.02))
+    return np.array(times), np.array(truth), np.array(filtered)
+
+
+def test_velocity_filter_averages_the_estimate_noise() -> None:
+    # 2 cm/s of correlated noise is what fg's velocity carries (3 mm tag positions at
+    # 15 Hz, a 0.05 m/s^2/sqrt(Hz) accelerometer); the course law multiplies it ~8x.
+    t, truth, filtered = _filtered(0.02)
+    _, _, measured = _filtered(0.02, DriftGains(velocity_noise_mps=0.0))
+    settled = t > 2.0
+    error = np.sqrt(np.mean((filtered[settled] - truth[settled]) ** 2))
+    raw = np.sqrt(np.mean((measured[settled] - truth[settled]) ** 2))
+    assert 0.015 < raw < 0.025
+    assert error < 0.65 * raw
+
+
+def test_velocity_filter_carries_the_thrust_without_lag() -> None:
+    # The model predicts what the thrust does: noise-free, the filter follows the boat
+    # accelerating from rest (a low-pass of the same smoothing lags it by cm/s).
+    t, truth, filtered = _filtered(0.0, DriftGains(velocity_noise_mps=0.02))
+    accelerating = (t > 1.0) & (t < 4.0)
+    assert np.max(np.abs(filtered[accelerating] - truth[accelerating])) < 0.008
+
+
+def test_velocity_filter_with_no_measurement_noise_is_the_measurement() -> None:
+    _, truth, filtered = _filtered(0.0, DriftGains(velocity_noise_mps=0.0))
+    assert filtered == pytest.approx(truth, abs=1e-12)

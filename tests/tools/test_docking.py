@@ -223,3 +223,16 @@ def test_the_fast_camera_expects_as_many_tags_as_the_detector_finds_in_rendered_
                 expected += noise.detection_probability(side_px, angle_deg)
     assert found > 100
     assert abs(expected - found) / found < 0.1, (expected, found)
+
+
+def test_fg_in_the_loop_saturates_the_motors_little_more_than_truth() -> None:
+    # fg's velocity carries ~2 cm/s of noise; read raw, the course law turned it into
+    # torque and the pair saturated on a quarter of the steps (truth: 4 %), and this start
+    # docked only at 60 s. The controller's model-filtered velocity (control/drift.py)
+    # brings that to about one in eight. Development seed 5's first start, no drift.
+    spec = sample_runs(McConfig(starts=1, seed=5, max_drift_mps=0.0), WORLD, BOAT)[0]
+    config = LoopConfig(spec.start, estimator="fg", seed=spec.seed, duration_s=60.0)
+    metrics = run_loop(config, WORLD, BOAT).metrics
+    assert metrics["estimate_error_median_m"] < 0.01
+    assert metrics["success"], metrics["failure_cause"]
+    assert metrics["saturated_fraction"] < 0.18

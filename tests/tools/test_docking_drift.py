@@ -7,6 +7,7 @@ import math
 import pytest
 
 from control.boat import load_boat
+from control.controllers import make_docking_controller
 from control.dockctl import DockController
 from planning.world import default_dataset_dir, load_world
 from tools.docking.loop import LoopConfig, run_loop
@@ -21,6 +22,13 @@ START = (1.2, 0.3, 2.5)
 CROSS_DRIFT_MPS = (0.0, 0.012)
 
 
+def _controller() -> DockController:
+    # Truth in the loop: built as run_loop builds it (no velocity filter on the true state).
+    controller = make_docking_controller("dock", BOAT, 0.05, exact_state=True)
+    assert isinstance(controller, DockController)
+    return controller
+
+
 def _run(controller: DockController) -> dict[str, object]:
     config = LoopConfig(START, estimator="truth", current_mps=CROSS_DRIFT_MPS, seed=3,
                         duration_s=60.0)
@@ -28,7 +36,7 @@ def _run(controller: DockController) -> dict[str, object]:
 
 
 def test_dock_controller_holds_the_berth_in_a_lateral_drift() -> None:
-    controller = DockController.for_boat(BOAT, 0.05)
+    controller = _controller()
     metrics = _run(controller)
     assert metrics["success"], metrics["failure_cause"]
     assert metrics["final_position_error_m"] < 0.05
@@ -37,7 +45,7 @@ def test_dock_controller_holds_the_berth_in_a_lateral_drift() -> None:
 
 
 def test_without_the_hold_the_drift_carries_the_boat_out_of_the_berth() -> None:
-    controller = DockController.for_boat(BOAT, 0.05)
+    controller = _controller()
     controller.hold = None
     metrics = _run(controller)
     assert metrics["docked"] and not metrics["success"]

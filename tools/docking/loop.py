@@ -148,8 +148,9 @@ def run_loop(config: LoopConfig, world: WorldConfig, boat: BoatConfig,
     rng_plant, rng_imu, rng_cam, rng_wave = (np.random.default_rng(s) for s in seeds)
     planner = make_planner(config.planner, world)
     path = planner.plan(*config.start)
-    ctrl = controller or make_docking_controller(config.controller, boat,
-                                                 1.0 / config.control_rate_hz)
+    ctrl = controller or make_docking_controller(
+        config.controller, boat, 1.0 / config.control_rate_hz,
+        exact_state=config.estimator == "truth")
     ctrl.reset()
     walls = walls_from_world(world)
     dt = config.dt_s

@@ -61,7 +61,8 @@ def _run_docking(item: dict[str, Any]) -> dict[str, Any]:
         gains = item["gains"]
         controller = make_docking_controller(config.controller, boat,
                                              1.0 / config.control_rate_hz,
-                                             gains if isinstance(gains, dict) else tuple(gains))
+                                             gains if isinstance(gains, dict) else tuple(gains),
+                                             exact_state=config.estimator == "truth")
     cpu_start = time.process_time()
     result = run_loop(config, world, boat, controller=controller)
     metrics = dict(result.metrics)
