@@ -191,10 +191,9 @@ class DriftObserver:
         cx, cy = self.current_xy_mps
         cu, cv = c * cx + s * cy, -s * cx + c * cy
         meas = (ground_uv_mps[0] - cu, ground_uv_mps[1] - cv)
-        if self.filtered_uv_mps is None or dt_s <= 0:
-            self.filtered_uv_mps = meas if self.filtered_uv_mps is None \
-                else self.filtered_uv_mps
-        else:
+        if self.filtered_uv_mps is None:
+            self.filtered_uv_mps = meas
+        elif dt_s > 0:
             wu, wv = self.filtered_uv_mps
             du, dv = water_derivative(wu, wv, force_n, r_radps, self.mass_kg, self.drag_d123)
             wu, wv = wu + dt_s * du, wv + dt_s * dv
