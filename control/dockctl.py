@@ -40,7 +40,7 @@ This law controls the *course* through the lateral force that the heading offset
   D2 W^2 sin(delta)|sin(delta)| about the water course (the bow crabs into a cross
   current), and the surge feedforward is D1 on the water-relative surge speed;
 - velocity: the course law, the surge loop and the hold read the ground velocity
-  filtered through the same model (`DriftObserver.filter_velocity`: the thrust's effect
+  filtered through the same model (`DriftObserver.ground_velocity_mps`: the thrust's effect
   at once, the estimate's ~2 cm/s of noise averaged); truth in the loop reads it as is;
 - hold: from `HoldGains.enter_m` before the dock point, control/hold.py replaces the
   course law and the speed profile: an along-axis PD onto the dock point, and lateral
@@ -189,8 +189,7 @@ class DockController:
         v_cg = state.v_mps + self.cg_x_m * self._r_filt
         current_x, current_y = self.observer.update((state.u_mps, v_cg), state.heading_rad,
                                                     self._r_filt, self._force_n, dt)
-        u_cg, v_cg = self.observer.filter_velocity((state.u_mps, v_cg), state.heading_rad,
-                                                   self._r_filt, self._force_n, dt)
+        u_cg, v_cg = self.observer.ground_velocity_mps
         vx = c * u_cg - s * v_cg
         vy = s * u_cg + c * v_cg
         # The course law's gain on the course angle is ~8 rad/rad: low-pass the velocity

@@ -145,6 +145,7 @@ class DriftObserver:
     water_uv_mps: tuple[float, float] | None = field(default=None, init=False)
     current_xy_mps: tuple[float, float] = field(default=(0.0, 0.0), init=False)
     filtered_uv_mps: tuple[float, float] | None = field(default=None, init=False)
+    ground_velocity_mps: tuple[float, float] = field(default=(0.0, 0.0), init=False)
 
     @classmethod
     def for_boat(cls, boat: BoatConfig, gains: DriftGains | None = None) -> DriftObserver:
@@ -157,10 +158,14 @@ class DriftObserver:
         self.water_uv_mps = None
         self.current_xy_mps = (0.0, 0.0)
         self.filtered_uv_mps = None
+        self.ground_velocity_mps = (0.0, 0.0)
 
     def update(self, ground_uv_mps: tuple[float, float], heading_rad: float, r_radps: float,
                force_n: float, dt_s: float) -> tuple[float, float]:
         """Fold in one measurement and return the current estimate in map, m/s.
+
+        Also advances the velocity filter: `ground_velocity_mps` is then the cg's body
+        velocity over ground filtered through the model.
 
         Args:
             ground_uv_mps: the cg's body velocity over ground (FLU), m/s.
@@ -168,26 +173,16 @@ class DriftObserver:
             force_n: the surge force commanded over the last `dt_s`, N.
             dt_s: time since the previous update, s.
         """
+        c, s = math.cos(heading_rad), math.sin(heading_rad)
         if self.water_uv_mps is None:
-            c, s = math.cos(heading_rad), math.sin(heading_rad)
             cx, cy = self.current_xy_mps
             self.water_uv_mps = (ground_uv_mps[0] - (c * cx + s * cy),
                                  ground_uv_mps[1] - (-s * cx + c * cy))
-            return self.current_xy_mps
-        if dt_s <= 0:
-            return self.current_xy_mps
-        self.water_uv_mps, self.current_xy_mps = drift_observer_step(
-            self.water_uv_mps, self.current_xy_mps, ground_uv_mps, heading_rad, r_radps,
-            force_n, dt_s, self.mass_kg, self.drag_d123, self.gains)
-        return self.current_xy_mps
-
-    def filter_velocity(self, ground_uv_mps: tuple[float, float], heading_rad: float,
-                        r_radps: float, force_n: float, dt_s: float) -> tuple[float, float]:
-        """Return the cg's body velocity over ground, filtered through the model, m/s.
-
-        Call after `update` with the same arguments: it reads the current estimate.
-        """
-        c, s = math.cos(heading_rad), math.sin(heading_rad)
+        elif dt_s > 0:
+            self.water_uv_mps, self.current_xy_mps = drift_observer_step(
+                self.water_uv_mps, self.current_xy_mps, ground_uv_mps, heading_rad, r_radps,
+                force_n, dt_s, self.mass_kg, self.drag_d123, self.gains)
+        # The velocity filter, on the current estimate just made.
         cx, cy = self.current_xy_mps
         cu, cv = c * cx + s * cy, -s * cx + c * cy
         meas = (ground_uv_mps[0] - cu, ground_uv_mps[1] - cv)
@@ -200,4 +195,5 @@ class DriftObserver:
             k = steady_state_gain(self.gains.velocity_noise_mps,
                                   self.gains.model_accel_noise_mps2, dt_s)
             self.filtered_uv_mps = (wu + k * (meas[0] - wu), wv + k * (meas[1] - wv))
-        return self.filtered_uv_mps[0] + cu, self.filtered_uv_mps[1] + cv
+        self.ground_velocity_mps = (self.filtered_uv_mps[0] + cu, self.filtered_uv_mps[1] + cv)
+        return self.current_xy_mps

@@ -88,7 +88,7 @@ def _filtered(noise_mps: float, gains: DriftGains | None = None
             observer.update(*args)
             times.append(t)
             truth.append(state[3:5].copy())
-            filtered.append(observer.filter_velocity(*args))
+            filtered.append(observer.ground_velocity_mps)
         state = step(state, np.array([force, 0.0, torque]), BOAT, dt, (0.03, -0.02))
     return np.array(times), np.array(truth), np.array(filtered)
 
