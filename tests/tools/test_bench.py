@@ -174,3 +174,26 @@ def test_the_groundtruth_table_renders_a_case_that_measured_no_frame() -> None:
     text = render({"seeds": [7], "loadavg_before": [1.0], "loadavg_after": [1.0],
                    "cases": [empty]})
     assert "| 0.0 % | - | reference_edges 301 | - | - | 128.8 | - |" in text
+
+
+def test_docking_render_keeps_what_an_interrupted_run_flew(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Two real 1 s flights (rendered and fast camera) from a development start. The file is
+    # then cut after the first run, mid-line, as a kill leaves it: the same call flies only
+    # the missing run, and keeps the first one's result as it was written.
+    from tools.bench import docking_render
+
+    jobs = [((1.2, 0.3, 3.0), 1, kind, 1.0) for kind in ("render", "fast")]
+    flown = tmp_path / "flown.jsonl"
+    first = docking_render._fly_all(jobs, [0, 0], 1, flown)
+    lines = flown.read_text().splitlines()
+    assert sorted(json.loads(line)["camera"] for line in lines) == ["fast", "render"]
+    kept = json.loads(lines[0])
+    flown.write_text(lines[0] + "\n" + lines[1][: len(lines[1]) // 2])
+    capsys.readouterr()
+    again = docking_render._fly_all(jobs, [0, 0], 1, flown)
+    assert "1 of 2 runs already flown" in capsys.readouterr().err
+    assert again[["render", "fast"].index(kept["camera"])] == kept["result"]
+    assert [r["camera"] for r in again] == [r["camera"] for r in first] == ["render", "fast"]
+    assert len(flown.read_text().splitlines()) == 3
+    assert len(docking_render._load_flown(flown)) == 2

@@ -9,16 +9,25 @@ noise) and `--camera render` (every frame rendered, JPEG-compressed and detected
 berth's detector). The fast camera's error model is validated by what the estimator and
 the controller make of it: docking outcome, final errors, and the estimate's error
 against the truth (median / max) on the same runs, plus tags seen per frame. Rendering
-costs ~0.3 s of CPU a frame, so this is a handful of starts, not the issue's 20.
+costs ~0.3 s of CPU a frame, so 20 starts take over an hour on two cores.
+
+Each flown run is appended to `out/bench_cache/docking_render/` as it finishes (one JSON
+line; the file is keyed on the code the loop runs), with a progress line on stderr: an
+interrupted run keeps what it flew, and the same command run again flies only the rest.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import sys
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
 from typing import Any
+
+from tools.bench.registry import ROOT, tree_version
 
 BENCH_SEED = 1000
 KEYS = ("success", "failure_cause", "final_position_error_m", "final_heading_error_deg",
@@ -45,8 +54,68 @@ def _fly(job: tuple[tuple[float, float, float], int, str, float]) -> dict[str, A
     return out
 
 
-def run(quick: bool = False, starts: int | None = None, jobs: int = 2) -> dict[str, Any]:
-    """Fly each start with the fast and the rendered camera."""
+CACHE = ROOT / "out" / "bench_cache" / "docking_render"
+# What a flown run depends on (its outcome is cached under their committed ids).
+CODE = ("control", "planning", "slam", "tags", "tools/docking", "tools/sim",
+        "tools/replay", "datasets/pool_docking", "datasets/pool")
+
+
+def _flown_file(duration_s: float) -> Path:
+    return CACHE / f"s{BENCH_SEED}_{duration_s:g}s_{tree_version(*CODE)}.jsonl"
+
+
+def _load_flown(path: Path) -> dict[tuple[int, str], dict[str, Any]]:
+    """Return the runs an earlier (maybe interrupted) invocation flew, by (start, camera)."""
+    done: dict[tuple[int, str], dict[str, Any]] = {}
+    if not path.exists():
+        return done
+    for line in path.read_text().splitlines():
+        try:
+            entry = json.loads(line)
+            done[(int(entry["start"]), str(entry["camera"]))] = entry["result"]
+        except (ValueError, KeyError, TypeError):
+            continue  # a line cut short by the interruption
+    return done
+
+
+def _fly_all(jobs_list: list[tuple[tuple[float, float, float], int, str, float]],
+             indices: list[int], jobs: int, flown_path: Path | None) -> list[dict[str, Any]]:
+    """Fly every job (reusing those `flown_path` holds); return results in job order."""
+    done = _load_flown(flown_path) if flown_path is not None else {}
+    keys = [(index, job[2]) for index, job in zip(indices, jobs_list)]
+    todo = [i for i, key in enumerate(keys) if key not in done]
+    if flown_path is not None:
+        flown_path.parent.mkdir(parents=True, exist_ok=True)
+        if flown_path.exists() and not flown_path.read_bytes().endswith(b"\n"):
+            with flown_path.open("a") as out:  # a line cut short: the next starts afresh
+                out.write("\n")
+        print(f"docking_render: {len(keys) - len(todo)} of {len(keys)} runs already flown "
+              f"({flown_path})", file=sys.stderr, flush=True)
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(_fly, jobs_list[i]): i for i in todo}
+        for count, future in enumerate(as_completed(futures), start=1):
+            i = futures[future]
+            done[keys[i]] = result = future.result()
+            if flown_path is not None:
+                with flown_path.open("a") as out:
+                    out.write(json.dumps({"start": keys[i][0], "camera": keys[i][1],
+                                          "result": result}) + "\n")
+            print(f"docking_render: {count}/{len(todo)} flown (start {keys[i][0]} "
+                  f"{keys[i][1]}, {result['cpu_s']:.0f} CPU s)", file=sys.stderr, flush=True)
+    return [done[key] for key in keys]
+
+
+def run(quick: bool = False, starts: int | None = None, jobs: int = 2,
+        resume: bool = True) -> dict[str, Any]:
+    """Fly each start with the fast and the rendered camera.
+
+    Args:
+        quick: one start, 20 s.
+        starts: the number of benchmark starts (default 4).
+        jobs: processes.
+        resume: keep each flown run in `CACHE` and reuse those flown by an earlier,
+            interrupted invocation of the same code (False: fly all, keep nothing).
+    """
     from control.boat import load_boat
     from planning.world import default_dataset_dir, load_world
     from tools.docking.montecarlo import McConfig, sample_runs
@@ -60,8 +129,8 @@ def run(quick: bool = False, starts: int | None = None, jobs: int = 2) -> dict[s
     load_start = list(os.getloadavg())
     jobs_list = [(spec.start, spec.seed, kind, duration_s) for spec in specs
                  for kind in ("render", "fast")]
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        flown = list(pool.map(_fly, jobs_list))
+    indices = [spec.index for spec in specs for _ in ("render", "fast")]
+    flown = _fly_all(jobs_list, indices, jobs, _flown_file(duration_s) if resume else None)
     rows: list[dict[str, Any]] = [
         {"index": spec.index, "start": list(spec.start), "render": flown[2 * i],
          "fast": flown[2 * i + 1]} for i, spec in enumerate(specs)]

@@ -27,8 +27,7 @@ from tags.yamlio import atomic_write_text
 from tools.errors import ToolError
 
 __all__ = ["BENCHES", "ROOT", "BenchModule", "finite", "load", "machine", "run_benches",
-           "standalone_main",
-           "write_results"]
+           "standalone_main", "tree_version", "write_results"]
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -217,3 +216,19 @@ def write_results(path: Path, doc: dict[str, Any]) -> None:
     """Write the results document atomically (temp file, then rename)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(str(path), json.dumps(finite(doc), indent=1, allow_nan=False) + "\n")
+
+
+def tree_version(*paths: str) -> str:
+    """Return the committed content ids of `paths` (git tree/blob ids at HEAD), "nogit" off git.
+
+    A cache keyed on it survives commits that touch other files; uncommitted edits to the
+    paths are not seen.
+    """
+    try:
+        out = subprocess.run(["git", "-C", str(ROOT), "rev-parse",
+                              *(f"HEAD:{p}" for p in paths)],
+                             capture_output=True, text=True, check=True,
+                             timeout=30).stdout.split()
+    except (OSError, subprocess.SubprocessError):
+        out = []
+    return "-".join(h[:7] for h in out) or "nogit"

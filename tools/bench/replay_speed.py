@@ -45,14 +45,9 @@ QUICK_DURATION_S = {"1080p30_images": 3.0, "720p15_images": 4.0, "precomputed": 
 def _sim_version() -> str:
     """Content hash of what the rendered pixels depend on: the simulator and the lens model
     (git tree/blob ids, so a commit elsewhere keeps the cache)."""
-    try:
-        out = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD:tools/sim",
-                              "HEAD:tags/camera.py", "HEAD:datasets/pool"],
-                             capture_output=True, text=True, check=True,
-                             timeout=30).stdout.split()
-    except (OSError, subprocess.SubprocessError):
-        out = []
-    return "-".join(h[:7] for h in out) or "nogit"
+    from tools.bench.registry import tree_version
+
+    return tree_version("tools/sim", "tags/camera.py", "datasets/pool")
 
 
 def _recording(name: str, duration_s: float, seed: int) -> Path:
