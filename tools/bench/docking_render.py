@@ -27,7 +27,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from tools.bench.registry import ROOT, tree_version
+from tools.bench.registry import ROOT, tree_edited, tree_version
 
 BENCH_SEED = 1000
 KEYS = ("success", "failure_cause", "final_position_error_m", "final_heading_error_deg",
@@ -57,10 +57,16 @@ def _fly(job: tuple[tuple[float, float, float], int, str, float]) -> dict[str, A
 CACHE = ROOT / "out" / "bench_cache" / "docking_render"
 # What a flown run depends on (its outcome is cached under their committed ids).
 CODE = ("control", "planning", "slam", "tags", "tools/docking", "tools/sim",
-        "tools/replay", "datasets/pool_docking", "datasets/pool")
+        "tools/replay", "datasets/pool_docking", "datasets/pool",
+        "tools/bench/docking_render.py")
 
 
-def _flown_file(duration_s: float) -> Path:
+def _flown_file(duration_s: float) -> Path | None:
+    """Return where this code's flown runs are kept (None: uncommitted edits, keep none)."""
+    if tree_edited(*CODE):
+        print("docking_render: uncommitted changes to the code it runs: flying every run, "
+              "keeping none", file=sys.stderr, flush=True)
+        return None
     return CACHE / f"s{BENCH_SEED}_{duration_s:g}s_{tree_version(*CODE)}.jsonl"
 
 

@@ -27,7 +27,7 @@ from tags.yamlio import atomic_write_text
 from tools.errors import ToolError
 
 __all__ = ["BENCHES", "ROOT", "BenchModule", "finite", "load", "machine", "run_benches",
-           "standalone_main", "tree_version", "write_results"]
+           "standalone_main", "tree_edited", "tree_version", "write_results"]
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -232,3 +232,14 @@ def tree_version(*paths: str) -> str:
     except (OSError, subprocess.SubprocessError):
         out = []
     return "-".join(h[:7] for h in out) or "nogit"
+
+
+def tree_edited(*paths: str) -> bool:
+    """Return True if `paths` have uncommitted changes (or git cannot tell): a cache keyed on
+    `tree_version` would not describe them."""
+    try:
+        out = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--", *paths],
+                             capture_output=True, text=True, check=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError):
+        return True
+    return bool(out.strip())
