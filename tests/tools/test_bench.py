@@ -185,13 +185,15 @@ def test_docking_render_keeps_what_an_interrupted_run_flew(
 
     jobs = [((1.2, 0.3, 3.0), 1, kind, 1.0) for kind in ("render", "fast")]
     flown = tmp_path / "flown.jsonl"
-    first = docking_render._fly_all(jobs, [0, 0], 1, flown)
+    first, reused = docking_render._fly_all(jobs, [0, 0], 1, flown)
+    assert reused == 0
     lines = flown.read_text().splitlines()
     assert sorted(json.loads(line)["camera"] for line in lines) == ["fast", "render"]
     kept = json.loads(lines[0])
     flown.write_text(lines[0] + "\n" + lines[1][: len(lines[1]) // 2])
     capsys.readouterr()
-    again = docking_render._fly_all(jobs, [0, 0], 1, flown)
+    again, reused = docking_render._fly_all(jobs, [0, 0], 1, flown)
+    assert reused == 1
     assert "1 of 2 runs already flown" in capsys.readouterr().err
     assert again[["render", "fast"].index(kept["camera"])] == kept["result"]
     assert [r["camera"] for r in again] == [r["camera"] for r in first] == ["render", "fast"]

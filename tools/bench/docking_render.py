@@ -85,8 +85,10 @@ def _load_flown(path: Path) -> dict[tuple[int, str], dict[str, Any]]:
 
 
 def _fly_all(jobs_list: list[tuple[tuple[float, float, float], int, str, float]],
-             indices: list[int], jobs: int, flown_path: Path | None) -> list[dict[str, Any]]:
-    """Fly every job (reusing those `flown_path` holds); return results in job order."""
+             indices: list[int], jobs: int, flown_path: Path | None
+             ) -> tuple[list[dict[str, Any]], int]:
+    """Fly every job (reusing those `flown_path` holds); return (results in job order,
+    how many were reused)."""
     done = _load_flown(flown_path) if flown_path is not None else {}
     keys = [(index, job[2]) for index, job in zip(indices, jobs_list)]
     todo = [i for i, key in enumerate(keys) if key not in done]
@@ -108,7 +110,7 @@ def _fly_all(jobs_list: list[tuple[tuple[float, float, float], int, str, float]]
                                           "result": result}) + "\n")
             print(f"docking_render: {count}/{len(todo)} flown (start {keys[i][0]} "
                   f"{keys[i][1]}, {result['cpu_s']:.0f} CPU s)", file=sys.stderr, flush=True)
-    return [done[key] for key in keys]
+    return [done[key] for key in keys], len(keys) - len(todo)
 
 
 def run(quick: bool = False, starts: int | None = None, jobs: int = 2,
@@ -136,14 +138,15 @@ def run(quick: bool = False, starts: int | None = None, jobs: int = 2,
     jobs_list = [(spec.start, spec.seed, kind, duration_s) for spec in specs
                  for kind in ("render", "fast")]
     indices = [spec.index for spec in specs for _ in ("render", "fast")]
-    flown = _fly_all(jobs_list, indices, jobs, _flown_file(duration_s) if resume else None)
+    flown, reused = _fly_all(jobs_list, indices, jobs,
+                             _flown_file(duration_s) if resume else None)
     rows: list[dict[str, Any]] = [
         {"index": spec.index, "start": list(spec.start), "render": flown[2 * i],
          "fast": flown[2 * i + 1]} for i, spec in enumerate(specs)]
     docked = {kind: sum(1 for r in flown if r["camera"] == kind and r["success"])
               for kind in ("render", "fast")}
     return {"seed": BENCH_SEED, "starts": count, "duration_s": duration_s, "rows": rows,
-            "docked": docked,
+            "docked": docked, "reused_runs": reused,
             "loadavg_start": load_start, "load_average": list(os.getloadavg())}
 
 
@@ -158,7 +161,10 @@ def render(result: dict[str, Any]) -> str:
              f"{result['starts']} starts, no drift, fg in the loop, {result['duration_s']:g} s "
              f"runs; load {result['loadavg_start'][0]:.1f} -> {result['load_average'][0]:.1f}). "
              "Each start flown with projected corners (fast) and with rendered frames through "
-             "berth's detector (render):", "",
+             "berth's detector (render)"
+             + (f"; {result['reused_runs']} of {2 * result['starts']} runs were flown by an "
+                "interrupted invocation of the same code, so wall and CPU totals cover the "
+                "rest only" if result.get("reused_runs") else "") + ":", "",
              "| start | camera | docked | final cm / deg | estimate error median / max cm | "
              "tags per frame | CPU s |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for row in result["rows"]:
